@@ -1,0 +1,45 @@
+//! # traj-core
+//!
+//! `no_std`, allocation-free building blocks for generating and checking ballistic
+//! Earth->Mars transfer guesses onboard a spacecraft.
+//!
+//! ## Architecture
+//!
+//! ```text
+//!   time ──► ephemeris ──► (planar projection) ──► lambert ──► dataset rows (host)
+//!                                   │                 ▲
+//!                                   ▼                 │
+//!   kepler (exact, universal variables) ◄── metrics ──┘  (DRN, EDRN, Lambert dv, endpoints)
+//!   rk     (fixed-step RK4 / RK8, any f(t, y))  ◄──┘
+//! ```
+//!
+//! - [`time`]: calendar dates and MJD2000 (days since 2000-01-01 00:00).
+//! - [`ephemeris`]: JPL approximate Keplerian elements (Standish, 1800-2050) for the
+//!   Earth-Moon barycentre and Mars, heliocentric ecliptic J2000, metres and m/s.
+//! - [`kepler`]: exact two-body propagation in the plane by universal variables.
+//! - [`rk`]: fixed-step Runge-Kutta (RK4 and the 8th-order DOP853 propagation formula) for
+//!   any dynamics `f(t, y)`, with two-body dynamics supplied.
+//! - [`lambert`]: planar Izzo (2015) Lambert solver with the orbit normal fixed to +z.
+//! - [`metrics`]: the paper's DRN and EDRN, the Lambert comparison and endpoint misses.
+//!
+//! ## Conventions
+//! Every function states its units. Kepler, RK and Lambert work in any consistent units
+//! (length L, time s, `mu` in L^3/s^2); the ephemeris returns SI (m, m/s); the metrics take
+//! trajectories in the dataset's units (s, km, km/s). All constants live in [`constants`].
+//!
+//! Nothing here allocates or panics on bad input: every fallible function returns a typed
+//! error.
+#![cfg_attr(not(any(test, feature = "std")), no_std)]
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod constants;
+pub mod ephemeris;
+pub mod kepler;
+pub mod lambert;
+pub mod metrics;
+pub mod rk;
+pub mod state;
+pub mod time;
+
+pub use state::{PlanarState, Vec2};
