@@ -11,10 +11,19 @@
 //! two-body motion use [`propagate_two_body`] (L, L/s, `mu` in L^3/s^2).
 //!
 //! ## Error against exact Kepler propagation
-//! Measured by `core/benches/astro.rs`'s companion test `rk_error_table` (see the README):
-//! for the dataset's half-segments (a 64-node, 270-day transfer: 2.14 days per half
-//! segment) the scaled position error of RK8 falls as `steps^-8` and reaches the rounding
-//! floor near 1e-16 with 2 steps; RK4 needs about 40 steps for 1e-10.
+//! `cargo run --release -p traj-core --example rk_error` measures the DRN of the dataset's
+//! exact arcs with RK half segments (so the DRN is the RK error). Worst case over 1,800
+//! grid arcs, by nodes (half segment 9.0 / 2.1 / 0.53 / 0.13 days for a 270-day arc):
+//!
+//! | nodes | RK8 x1 | RK8 x2 | RK8 x4 | RK4 x4 | RK4 x16 | RK4 x64 |
+//! |---|---|---|---|---|---|---|
+//! | 16 | 3.6e-11 | 1.6e-13 | 8.6e-16 | 3.8e-8 | 1.5e-10 | 5.7e-13 |
+//! | 64 | 6.2e-16 | 6.5e-16 | 6.9e-16 | 2.9e-11 | 1.1e-13 | 8.2e-16 |
+//! | 256 | 5.6e-16 | 5.8e-16 | 6.2e-16 | 2.7e-14 | 5.9e-16 | 6.7e-16 |
+//! | 1024 | 5.4e-16 | 5.7e-16 | 6.0e-16 | 5.3e-16 | 5.7e-16 | 6.6e-16 |
+//!
+//! (the Kepler DRN of the same arcs is 5e-16 to 7e-16: rounding). RK8 with 2 steps per half
+//! segment is [`DEFAULT_RK`](crate::metrics::DEFAULT_RK).
 
 use crate::state::{PlanarState, Vec2};
 use nalgebra::SVector;

@@ -11,23 +11,15 @@
 
 pub mod drn;
 pub mod endpoints;
-//TEMP pub mod lambert_check;
+pub mod lambert_check;
 mod trajectory;
 
 pub use drn::{drn, edrn, segment_defects, Propagator, DEFAULT_RK};
 pub use endpoints::{endpoint_miss, EndpointMiss, DATASET_DEPARTURE_WINDOW_MJD2000};
-//TEMP pub use lambert_check::{lambert_comparison, LambertComparison};
+pub use lambert_check::{lambert_comparison, LambertComparison};
 pub use trajectory::{Node, TrajectoryView};
 
-use crate::{ephemeris::EphemerisError, kepler::KeplerError, rk::RkError};
-//TEMP
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[allow(missing_docs)]
-pub enum LambertError {}
-impl core::fmt::Display for LambertError { fn fmt(&self, _: &mut core::fmt::Formatter<'_>) -> core::fmt::Result { Ok(()) } }
-#[cfg(feature = "defmt")]
-impl defmt::Format for LambertError { fn format(&self, _: defmt::Formatter) {} }
-//TEMP-END
+use crate::{ephemeris::EphemerisError, kepler::KeplerError, lambert::LambertError, rk::RkError};
 
 /// Why a metric could not be computed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
