@@ -5,6 +5,9 @@
 #![deny(unsafe_code)]
 
 pub mod atomic;
+pub mod cli;
+pub mod dataset;
 pub mod npy;
 pub mod plot;
+pub mod stats;
 pub mod torch_info;

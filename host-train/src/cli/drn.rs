@@ -1,0 +1,132 @@
+//! `traj drn`: the paper's metrics, and endpoint misses, for trajectories in a .npy file.
+
+use std::path::PathBuf;
+
+use clap::ValueEnum;
+use serde_json::{json, Value};
+use traj_core::metrics::{self, Propagator, TrajectoryView, DATASET_DEPARTURE_WINDOW_MJD2000};
+use traj_core::rk::Method;
+use traj_core::time::CalendarDate;
+
+use super::{CliError, Report};
+use crate::npy;
+use crate::stats::Summary;
+
+/// How half segments are propagated.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum PropagatorArg {
+    /// Exact Kepler (universal variables): the reference.
+    Kepler,
+    /// Fixed-step RK8 (the onboard propagator).
+    Rk8,
+    /// Fixed-step RK4.
+    Rk4,
+}
+
+/// Arguments of `traj drn`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Trajectories, float64 or float32 [B, 5, n]: t (s), x, y (km), vx, vy (km/s).
+    #[arg(long)]
+    pub input: PathBuf,
+    /// Propagator for the DRN's half segments.
+    #[arg(long, value_enum, default_value_t = PropagatorArg::Kepler)]
+    pub propagator: PropagatorArg,
+    /// RK steps per half segment (with --propagator rk8 or rk4).
+    #[arg(long, default_value_t = 4)]
+    pub rk_steps: u32,
+    /// First departure date searched for the Earth miss (YYYY-MM-DD).
+    #[arg(long, default_value = "2005-01-01")]
+    pub window_start: String,
+    /// Last departure date searched for the Earth miss (YYYY-MM-DD).
+    #[arg(long, default_value = "2006-01-01")]
+    pub window_end: String,
+    /// Also print every trajectory's metrics in the text report.
+    #[arg(long)]
+    pub verbose: bool,
+}
+
+/// The metrics of one trajectory.
+fn one(view: &TrajectoryView<'_>, propagator: &Propagator, window: (f64, f64)) -> Result<Value, String> {
+    let drn = metrics::drn(view, propagator).map_err(|e| e.to_string())?;
+    let edrn = metrics::edrn(view, propagator).map_err(|e| e.to_string())?;
+    let lam = metrics::lambert_comparison(view).map_err(|e| e.to_string())?;
+    let ends = metrics::endpoint_miss(view, window).map_err(|e| e.to_string())?;
+    Ok(json!({
+        "drn": drn, "edrn": edrn,
+        "dv1_m_s": lam.dv1_m_s, "dv2_m_s": lam.dv2_m_s,
+        "dv1_scaled": lam.dv1_scaled, "dv2_scaled": lam.dv2_scaled,
+        "departure_mjd2000": ends.departure_mjd2000,
+        "earth_miss_km": ends.earth_miss_km, "mars_miss_km": ends.mars_miss_km,
+    }))
+}
+
+const FIELDS: [&str; 8] = ["drn", "edrn", "dv1_m_s", "dv2_m_s", "dv1_scaled", "dv2_scaled", "earth_miss_km", "mars_miss_km"];
+
+pub fn run(args: &Args) -> Result<Report, CliError> {
+    let arr = npy::read_f64(&args.input).map_err(|source| CliError::Npy { path: args.input.clone(), source })?;
+    let (b, n) = match arr.shape.as_slice() {
+        [b, 5, n] if *n >= 2 => (*b, *n),
+        other => {
+            return Err(CliError::Usage(format!(
+                "{}: expected shape [B, 5, n] with n >= 2, got {other:?}",
+                args.input.display()
+            )))
+        }
+    };
+    let propagator = match args.propagator {
+        PropagatorArg::Kepler => Propagator::Kepler,
+        PropagatorArg::Rk8 => Propagator::Rk { method: Method::Rk8, steps: args.rk_steps },
+        PropagatorArg::Rk4 => Propagator::Rk { method: Method::Rk4, steps: args.rk_steps },
+    };
+    if args.rk_steps == 0 {
+        return Err(CliError::Usage("--rk-steps must be at least 1".into()));
+    }
+    let date = |s: &str, flag: &str| {
+        CalendarDate::parse(s).map(|d| d.to_mjd2000()).map_err(|e| CliError::Usage(format!("{flag} {s:?}: {e}")))
+    };
+    let window = if args.window_start == "2005-01-01" && args.window_end == "2006-01-01" {
+        DATASET_DEPARTURE_WINDOW_MJD2000
+    } else {
+        (date(&args.window_start, "--window-start")?, date(&args.window_end, "--window-end")?)
+    };
+    if window.1 < window.0 {
+        return Err(CliError::Usage("--window-end is before --window-start".into()));
+    }
+
+    let mut per = Vec::with_capacity(b);
+    let mut failures = 0;
+    for i in 0..b {
+        let rows = &arr.data[i * 5 * n..(i + 1) * 5 * n];
+        let result = TrajectoryView::new(rows, n).map_err(|e| e.to_string()).and_then(|v| one(&v, &propagator, window));
+        per.push(match result {
+            Ok(v) => v,
+            Err(e) => {
+                failures += 1;
+                json!({ "error": e })
+            }
+        });
+    }
+    let mut summary = serde_json::Map::new();
+    let mut text = format!("{b} trajectories of {n} nodes from {} ({failures} could not be evaluated)\n", args.input.display());
+    text += &format!("  {:14} {:>12} {:>12} {:>12} {:>12}\n", "metric", "mean", "std", "min", "max");
+    for field in FIELDS {
+        let values: Vec<f64> = per.iter().filter_map(|v| v.get(field).and_then(Value::as_f64)).collect();
+        let s = Summary::of(&values);
+        text += &format!("  {field:14} {:12.4e} {:12.4e} {:12.4e} {:12.4e}\n", s.mean, s.std, s.min, s.max);
+        summary.insert(field.to_string(), json!(s));
+    }
+    if args.verbose {
+        for (i, v) in per.iter().enumerate() {
+            text += &format!("  [{i}] {v}\n");
+        }
+    }
+    Ok(Report {
+        json: json!({
+            "input": args.input, "count": b, "nodes": n, "failures": failures,
+            "propagator": format!("{propagator:?}"),
+            "summary": summary, "per_trajectory": per,
+        }),
+        text: text.trim_end().to_string(),
+    })
+}

@@ -1,0 +1,110 @@
+//! The `traj` command line: argument parsing and one module per subcommand.
+//!
+//! Every subcommand returns a [`Report`]: a JSON object (printed alone on stdout with
+//! `--json`) and the same facts as text for people. Errors are [`CliError`]s, printed on
+//! stderr by `main` with exit status 2.
+
+mod dataset;
+mod drn;
+mod ephem;
+mod info;
+mod lambert;
+
+use std::fmt;
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+
+/// What a subcommand produced.
+pub struct Report {
+    /// Machine-readable result (one JSON object).
+    pub json: serde_json::Value,
+    /// The same result for people.
+    pub text: String,
+}
+
+/// Why a subcommand failed.
+#[derive(Debug)]
+pub enum CliError {
+    /// The arguments are wrong (the message says how).
+    Usage(String),
+    /// A file could not be read or written.
+    Io { path: PathBuf, source: std::io::Error },
+    /// A .npy file is malformed or of the wrong shape.
+    Npy { path: PathBuf, source: crate::npy::NpyError },
+    /// Dataset generation failed.
+    Dataset(crate::dataset::DatasetError),
+    /// A computation in traj-core failed.
+    Compute(String),
+}
+
+impl fmt::Display for CliError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            CliError::Usage(m) => write!(f, "{m}"),
+            CliError::Io { path, source } => write!(f, "{}: {source}", path.display()),
+            CliError::Npy { path, source } => write!(f, "{}: {source}", path.display()),
+            CliError::Dataset(e) => write!(f, "{e}"),
+            CliError::Compute(m) => write!(f, "{m}"),
+        }
+    }
+}
+
+impl std::error::Error for CliError {}
+
+/// Initial guesses for ballistic Earth->Mars transfers: astrodynamics, the paper's dataset,
+/// and (with later releases) diffusion-model training, sampling and evaluation.
+///
+/// Units on the command line are SI unless a flag's name says otherwise (`--r1-m`,
+/// `--tof-s`, `--tof-days`). Every subcommand accepts `--json` and then prints exactly one
+/// JSON object on stdout; errors go to stderr with exit status 2.
+#[derive(Parser, Debug)]
+#[command(name = "traj", version, about, long_about = None, propagate_version = true)]
+pub struct Cli {
+    /// Print one JSON object on stdout instead of text.
+    #[arg(long, global = true)]
+    pub json: bool,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Position and velocity of Earth (EM barycentre) or Mars, heliocentric ecliptic J2000.
+    Ephem(ephem::Args),
+    /// Solve a planar Lambert problem (orbit normal +z, or -z with --retrograde).
+    Lambert(lambert::Args),
+    /// Generate the paper's dataset of 26,019 Earth->Mars transfers at N nodes.
+    Dataset(dataset::Args),
+    /// DRN, EDRN, Lambert dv and endpoint misses of trajectories in a .npy file.
+    Drn(drn::Args),
+    /// Build and runtime facts: versions, libtorch, CUDA.
+    Info(info::Args),
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: &Cli) -> Result<Report, CliError> {
+    match &cli.command {
+        Command::Ephem(a) => ephem::run(a),
+        Command::Lambert(a) => lambert::run(a),
+        Command::Dataset(a) => dataset::run(a, cli.json),
+        Command::Drn(a) => drn::run(a),
+        Command::Info(a) => info::run(a),
+    }
+}
+
+/// Parses `X,Y` into two finite numbers.
+pub(crate) fn parse_pair(text: &str) -> Result<[f64; 2], String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [x, y] = parts.as_slice() else {
+        return Err(format!("expected two comma-separated numbers X,Y, got {text:?}"));
+    };
+    let num = |s: &str| s.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| format!("not a finite number: {s:?}"));
+    Ok([num(x)?, num(y)?])
+}
+
+/// Parses a finite number.
+pub(crate) fn parse_finite(text: &str) -> Result<f64, String> {
+    text.trim().parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| format!("not a finite number: {text:?}"))
+}

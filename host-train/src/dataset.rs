@@ -1,0 +1,339 @@
+//! The paper's dataset of planar Earth->Mars ballistic transfers (REFERENCE section 4).
+//!
+//! Grid: 366 daily departures 2005-01-01 through 2006-01-01 at 00:00 x 76 times of flight
+//! 120, 122, ..., 270 days = 27,816 problems. Earth at departure and Mars at arrival come
+//! from the JPL approximate ephemeris with z set to 0; each problem is solved by the
+//! zero-revolution prograde Lambert arc, and problems whose prograde transfer angle lies in
+//! [175, 185] deg are dropped (1,797), leaving 26,019 transfers. Each transfer is sampled at
+//! `n` nodes `t_k = linspace(0, TOF, n)` by exact Kepler propagation of `(r1, v1)`.
+//!
+//! Layout: trajectories `[count, 5, n]` f64 with rows t (s), x, y (km), vx, vy (km/s); the
+//! network's input `[count, 1, 6, n]` f32 with row 0 = t / t_max, rows 1-4 min-max scaled
+//! by dataset-wide ranges per row, row 5 zeros.
+
+use std::fmt;
+
+use traj_core::constants::{DAY_S, MU_SUN_KM3_S2, RAD_PER_DEG};
+use traj_core::ephemeris::{self, Body};
+use traj_core::kepler;
+use traj_core::lambert::{self, Direction};
+use traj_core::state::PlanarState;
+
+/// Version of the generator, stored in `meta.json`; bump when the output changes.
+pub const GENERATOR_VERSION: u32 = 1;
+
+/// Normalisation time, s: 270 days, the longest time of flight.
+pub const T_MAX_S: f64 = 270.0 * DAY_S;
+
+/// Rows of a trajectory: t (s), x, y (km), vx, vy (km/s).
+pub const ROW_NAMES: [&str; 5] = ["t_s", "x_km", "y_km", "vx_km_s", "vy_km_s"];
+
+/// What to generate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DatasetConfig {
+    /// Nodes per transfer, `n >= 2` (the paper uses 16, 64, 256, 1024).
+    pub nodes: usize,
+    /// First departure, MJD2000 days (2005-01-01 00:00).
+    pub first_departure_mjd2000: f64,
+    /// Number of daily departures.
+    pub departures: u32,
+    /// Times of flight, days.
+    pub tof_days: Vec<f64>,
+    /// Prograde transfer angles in this closed range (deg) are dropped.
+    pub excluded_angle_deg: (f64, f64),
+    /// Seed of the train/test shuffle.
+    pub split_seed: u64,
+    /// Fraction of transfers held out for testing.
+    pub test_fraction: f64,
+}
+
+impl DatasetConfig {
+    /// The paper's grid at `nodes` nodes.
+    pub fn paper(nodes: usize) -> Self {
+        DatasetConfig {
+            nodes,
+            first_departure_mjd2000: 1827.0,
+            departures: 366,
+            tof_days: (0..76).map(|k| 120.0 + 2.0 * f64::from(k)).collect(),
+            excluded_angle_deg: (175.0, 185.0),
+            split_seed: 2019,
+            test_fraction: 0.1,
+        }
+    }
+}
+
+/// One Lambert problem of the grid that was kept.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Problem {
+    /// Departure epoch, MJD2000 days.
+    pub departure_mjd2000: f64,
+    /// Time of flight, days.
+    pub tof_days: f64,
+    /// Prograde transfer angle, deg in [0, 360).
+    pub angle_deg: f64,
+    /// Earth at departure (planar, km) and the Lambert departure velocity (km/s).
+    pub departure: PlanarState,
+}
+
+/// Why generation failed.
+#[derive(Debug)]
+pub enum DatasetError {
+    /// The configuration is unusable (the message says why).
+    Config(String),
+    /// A grid point has no Lambert solution or could not be propagated.
+    Solve { departure_mjd2000: f64, tof_days: f64, reason: String },
+}
+
+impl fmt::Display for DatasetError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            DatasetError::Config(m) => write!(f, "dataset configuration: {m}"),
+            DatasetError::Solve { departure_mjd2000, tof_days, reason } => {
+                write!(f, "dataset: departure MJD2000 {departure_mjd2000}, TOF {tof_days} d: {reason}")
+            }
+        }
+    }
+}
+
+impl std::error::Error for DatasetError {}
+
+/// Minimum and maximum of one row over the whole dataset.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Range {
+    /// Smallest value.
+    pub min: f64,
+    /// Largest value.
+    pub max: f64,
+}
+
+/// A generated dataset.
+#[derive(Clone, Debug)]
+pub struct Dataset {
+    /// Nodes per transfer.
+    pub nodes: usize,
+    /// The problems kept, in grid order (departure-major).
+    pub problems: Vec<Problem>,
+    /// Grid points dropped for their transfer angle.
+    pub excluded: usize,
+    /// Trajectories `[count, 5, nodes]`: t (s), x, y (km), vx, vy (km/s).
+    pub trajectories: Vec<f64>,
+    /// Dataset-wide range of each of the 5 rows.
+    pub ranges: [Range; 5],
+    /// Row indices of the training split (90 %), in shuffled order.
+    pub train: Vec<usize>,
+    /// Row indices of the held-out split (10 %), in shuffled order.
+    pub test: Vec<usize>,
+}
+
+/// Solves the grid's Lambert problems, keeping those outside the excluded angles.
+pub fn solve_grid(cfg: &DatasetConfig) -> Result<(Vec<Problem>, usize), DatasetError> {
+    let mut problems = Vec::with_capacity(cfg.departures as usize * cfg.tof_days.len());
+    let mut excluded = 0;
+    for d in 0..cfg.departures {
+        let dep = cfg.first_departure_mjd2000 + f64::from(d);
+        let err = |tof: f64, reason: String| DatasetError::Solve { departure_mjd2000: dep, tof_days: tof, reason };
+        let earth = ephemeris::position_planar_km(Body::Earth, dep).map_err(|e| err(0.0, e.to_string()))?;
+        for &tof in &cfg.tof_days {
+            let mars = ephemeris::position_planar_km(Body::Mars, dep + tof).map_err(|e| err(tof, e.to_string()))?;
+            let angle_deg = lambert::transfer_angle_rad(earth, mars, Direction::Prograde) / RAD_PER_DEG;
+            if angle_deg >= cfg.excluded_angle_deg.0 && angle_deg <= cfg.excluded_angle_deg.1 {
+                excluded += 1;
+                continue;
+            }
+            let sol = lambert::solve(earth, mars, tof * DAY_S, MU_SUN_KM3_S2, Direction::Prograde)
+                .map_err(|e| err(tof, e.to_string()))?;
+            problems.push(Problem {
+                departure_mjd2000: dep,
+                tof_days: tof,
+                angle_deg,
+                departure: PlanarState { r: earth, v: sol.v1 },
+            });
+        }
+    }
+    Ok((problems, excluded))
+}
+
+/// Fills one trajectory `[5, n]` by exact propagation of the problem's departure state.
+fn sample_nodes(p: &Problem, n: usize, out: &mut [f64]) -> Result<(), kepler::KeplerError> {
+    let tof_s = p.tof_days * DAY_S;
+    for k in 0..n {
+        // linspace(0, TOF, n) with exact endpoints.
+        let t = if k == n - 1 { tof_s } else { tof_s * k as f64 / (n - 1) as f64 };
+        let s = kepler::propagate(&p.departure, t, MU_SUN_KM3_S2)?;
+        for (row, v) in [t, s.r.x, s.r.y, s.v.x, s.v.y].into_iter().enumerate() {
+            out[row * n + k] = v;
+        }
+    }
+    Ok(())
+}
+
+/// A SplitMix64 stream (Steele, Lea and Flood 2014): the documented, portable generator
+/// behind the train/test shuffle.
+pub struct SplitMix64(u64);
+
+impl SplitMix64 {
+    /// A stream from `seed`.
+    pub fn new(seed: u64) -> Self {
+        SplitMix64(seed)
+    }
+
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in `0..bound` (`bound > 0`), by Lemire's multiply-shift with rejection.
+    pub fn below(&mut self, bound: u64) -> u64 {
+        loop {
+            let m = u128::from(self.next_u64()) * u128::from(bound);
+            let low = m as u64;
+            if low >= bound.wrapping_neg() % bound {
+                return (m >> 64) as u64;
+            }
+        }
+    }
+}
+
+/// A Fisher-Yates permutation of `0..count` from `seed`, split into (train, test) with
+/// `round(count * test_fraction)` held out.
+pub fn split_indices(count: usize, seed: u64, test_fraction: f64) -> (Vec<usize>, Vec<usize>) {
+    let mut idx: Vec<usize> = (0..count).collect();
+    let mut rng = SplitMix64::new(seed);
+    for i in (1..count).rev() {
+        let j = rng.below(i as u64 + 1) as usize;
+        idx.swap(i, j);
+    }
+    let n_test = ((count as f64) * test_fraction).round() as usize;
+    let test = idx.split_off(count - n_test.min(count));
+    (idx, test)
+}
+
+/// Generates the dataset: solves the grid, samples nodes (on all cores), computes ranges
+/// and the split.
+pub fn generate(cfg: &DatasetConfig) -> Result<Dataset, DatasetError> {
+    let n = cfg.nodes;
+    if n < 2 {
+        return Err(DatasetError::Config(format!("nodes must be at least 2, got {n}")));
+    }
+    if !(0.0..1.0).contains(&cfg.test_fraction) {
+        return Err(DatasetError::Config(format!("test fraction must be in [0, 1), got {}", cfg.test_fraction)));
+    }
+    if cfg.tof_days.iter().any(|t| !(t.is_finite() && *t > 0.0)) {
+        return Err(DatasetError::Config("times of flight must be positive".into()));
+    }
+    let (problems, excluded) = solve_grid(cfg)?;
+    let mut trajectories = vec![0.0; problems.len() * 5 * n];
+    let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).max(1);
+    let per_chunk = problems.len().div_ceil(threads).max(1);
+    std::thread::scope(|scope| {
+        let workers: Vec<_> = problems
+            .chunks(per_chunk)
+            .zip(trajectories.chunks_mut(per_chunk * 5 * n))
+            .map(|(ps, out)| {
+                scope.spawn(move || {
+                    for (p, rows) in ps.iter().zip(out.chunks_mut(5 * n)) {
+                        sample_nodes(p, n, rows).map_err(|e| DatasetError::Solve {
+                            departure_mjd2000: p.departure_mjd2000,
+                            tof_days: p.tof_days,
+                            reason: e.to_string(),
+                        })?;
+                    }
+                    Ok::<(), DatasetError>(())
+                })
+            })
+            .collect();
+        workers.into_iter().try_for_each(|w| w.join().unwrap_or_else(|_| Err(DatasetError::Config("worker panicked".into()))))
+    })?;
+
+    let mut ranges = [Range { min: f64::INFINITY, max: f64::NEG_INFINITY }; 5];
+    for traj in trajectories.chunks(5 * n) {
+        for (row, range) in ranges.iter_mut().enumerate() {
+            for &v in &traj[row * n..(row + 1) * n] {
+                range.min = range.min.min(v);
+                range.max = range.max.max(v);
+            }
+        }
+    }
+    let (train, test) = split_indices(problems.len(), cfg.split_seed, cfg.test_fraction);
+    Ok(Dataset { nodes: n, problems, excluded, trajectories, ranges, train, test })
+}
+
+impl Dataset {
+    /// Number of transfers.
+    pub fn count(&self) -> usize {
+        self.problems.len()
+    }
+
+    /// Trajectory `i` as `[5, n]` values.
+    pub fn trajectory(&self, i: usize) -> &[f64] {
+        &self.trajectories[i * 5 * self.nodes..(i + 1) * 5 * self.nodes]
+    }
+
+    /// The network's input `[count, 1, 6, n]` f32: t / t_max, min-max scaled x, y, vx, vy,
+    /// and a zero row (the network wants an even height).
+    pub fn scaled(&self) -> Vec<f32> {
+        let n = self.nodes;
+        let mut out = vec![0.0f32; self.count() * 6 * n];
+        for (traj, img) in self.trajectories.chunks(5 * n).zip(out.chunks_mut(6 * n)) {
+            for k in 0..n {
+                img[k] = (traj[k] / T_MAX_S) as f32;
+            }
+            for row in 1..5 {
+                let Range { min, max } = self.ranges[row];
+                let span = max - min;
+                for k in 0..n {
+                    img[row * n + k] = ((traj[row * n + k] - min) / span) as f32;
+                }
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn split_is_a_seeded_permutation() {
+        let (train, test) = split_indices(1000, 2019, 0.1);
+        assert_eq!((train.len(), test.len()), (900, 100));
+        let mut all: Vec<usize> = train.iter().chain(&test).copied().collect();
+        all.sort_unstable();
+        assert_eq!(all, (0..1000).collect::<Vec<_>>());
+        assert_eq!(split_indices(1000, 2019, 0.1).1, test);
+        assert_ne!(split_indices(1000, 2020, 0.1).1, test);
+    }
+
+    #[test]
+    fn bad_config_is_an_error() {
+        let mut cfg = DatasetConfig::paper(1);
+        assert!(matches!(generate(&cfg), Err(DatasetError::Config(_))));
+        cfg.nodes = 8;
+        cfg.test_fraction = 1.5;
+        assert!(matches!(generate(&cfg), Err(DatasetError::Config(_))));
+        cfg.test_fraction = 0.1;
+        cfg.first_departure_mjd2000 = 19_000.0; // past 2050
+        assert!(matches!(generate(&cfg), Err(DatasetError::Solve { .. })));
+    }
+
+    #[test]
+    fn small_grid_scales_into_unit_range() {
+        let mut cfg = DatasetConfig::paper(16);
+        cfg.departures = 5;
+        let ds = generate(&cfg).unwrap();
+        assert_eq!(ds.count() + ds.excluded, 5 * 76);
+        let img = ds.scaled();
+        assert_eq!(img.len(), ds.count() * 6 * 16);
+        assert!(img.iter().all(|v| (0.0..=1.0).contains(v)));
+        // The first node's time is 0 and the last is TOF / t_max.
+        let last_t = img[15] as f64 * T_MAX_S;
+        assert!((last_t - ds.problems[0].tof_days * DAY_S).abs() < 1.0);
+        // The zero row stays zero.
+        assert!(img[5 * 16..6 * 16].iter().all(|v| *v == 0.0));
+    }
+}
