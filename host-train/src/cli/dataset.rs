@@ -127,7 +127,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<Report, CliError> {
         None
     } else {
         let path = args.out.join("dataset.png");
-        //FIGURE crate::figures::dataset_figure(&ds, &path, 5000, cfg.split_seed)?;
+        crate::figures::dataset_figure(&ds, &path, 5000, cfg.split_seed)?;
         Some(path)
     };
     let write_s = t.elapsed().as_secs_f64();

@@ -1,0 +1,68 @@
+//! The project's figures, built from its data types on top of [`crate::plot`].
+
+use std::path::Path;
+
+use traj_core::ephemeris::{self, Body};
+
+use crate::cli::CliError;
+use crate::dataset::{Dataset, SplitMix64};
+use crate::plot::{self, OrbitFigure, RGBColor};
+
+const EARTH: RGBColor = RGBColor(31, 119, 180);
+const MARS: RGBColor = RGBColor(214, 39, 40);
+
+/// A planet's planar orbit (km) over one period from `from_mjd2000`, 360 points.
+fn orbit_polyline(body: Body, from_mjd2000: f64) -> Result<Vec<(f64, f64)>, CliError> {
+    let period_days = match body {
+        Body::Earth => 365.256,
+        Body::Mars => 686.98,
+    };
+    (0..=360)
+        .map(|k| {
+            let r = ephemeris::position_planar_km(body, from_mjd2000 + period_days * f64::from(k) / 360.0)
+                .map_err(|e| CliError::Compute(e.to_string()))?;
+            Ok((r.x, r.y))
+        })
+        .collect()
+}
+
+/// The dataset figure in the style of the paper's: `count` random transfers (seeded) with
+/// transparency, Earth's and Mars's orbits, Earth at the first departure and Mars at the
+/// last arrival.
+pub fn dataset_figure(ds: &Dataset, path: &Path, count: usize, seed: u64) -> Result<(), CliError> {
+    let per = 5 * ds.nodes;
+    let mut rng = SplitMix64::new(seed);
+    let mut picked = Vec::with_capacity(count.min(ds.count()) * per);
+    // Partial Fisher-Yates: `count` distinct transfers.
+    let mut idx: Vec<usize> = (0..ds.count()).collect();
+    for i in 0..count.min(ds.count()) {
+        let j = i + rng.below((idx.len() - i) as u64) as usize;
+        idx.swap(i, j);
+        picked.extend_from_slice(ds.trajectory(idx[i]));
+    }
+    let first_dep = ds.problems.iter().map(|p| p.departure_mjd2000).fold(f64::INFINITY, f64::min);
+    let last_arr = ds.problems.iter().map(|p| p.departure_mjd2000 + p.tof_days).fold(f64::NEG_INFINITY, f64::max);
+    let pos = |body, t| ephemeris::position_planar_km(body, t).map(|r| (r.x, r.y)).map_err(|e| CliError::Compute(e.to_string()));
+    let earth = orbit_polyline(Body::Earth, first_dep)?;
+    let mars = orbit_polyline(Body::Mars, first_dep)?;
+    let title = format!(
+        "{} of {} Earth->Mars transfers ({} nodes), departures 2005-01-01..2006-01-01",
+        count.min(ds.count()),
+        ds.count(),
+        ds.nodes
+    );
+    let orbits = [("Earth orbit", EARTH, earth.as_slice()), ("Mars orbit", MARS, mars.as_slice())];
+    let markers = [
+        ("Earth at first departure", EARTH, pos(Body::Earth, first_dep)?),
+        ("Mars at last arrival", MARS, pos(Body::Mars, last_arr)?),
+    ];
+    let fig = OrbitFigure {
+        title: &title,
+        trajectories: &picked,
+        nodes: ds.nodes,
+        orbits: &orbits,
+        markers: &markers,
+        arc_alpha: 0.03,
+    };
+    plot::draw_orbit_figure(path, &fig, (1400, 1100)).map_err(|e| CliError::Compute(format!("figure {}: {e}", path.display())))
+}
