@@ -1,0 +1,271 @@
+//! Atomic file replacement: a reader sees either the old file or the complete new one,
+//! never a torn write.
+//!
+//! The bytes go to a temporary file in the target's own directory (same filesystem, so the
+//! final `rename` is atomic on POSIX), named `.<name>.tmp-<pid>-<counter>`, created with
+//! `create_new` so two writers never share one. The file is flushed and `sync_all`ed before
+//! the rename, and the directory is synced after it (best effort). On any error, or a panic
+//! in the caller's writer, the temporary file is removed and the target is left untouched.
+//!
+//! The parent directory must already exist: a missing one is an error
+//! ([`io::ErrorKind::NotFound`]) that names it, not something created silently.
+//! The new file gets the default mode (`0o666` less the umask), like [`File::create`].
+
+use std::ffi::OsString;
+use std::fs::{self, File, OpenOptions};
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Buffer size of the writer handed to [`write_atomic_with`]: 1 MiB.
+const BUF_BYTES: usize = 1 << 20;
+
+/// Distinguishes temporary files of one process.
+static COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// Replaces `path` with `bytes`, atomically.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    write_atomic_with(path, |w| w.write_all(bytes))
+}
+
+/// Replaces `path` with what `write` puts into the buffered writer, atomically.
+///
+/// `write` need not flush; an error it returns is passed through unchanged and the target
+/// is left as it was.
+pub fn write_atomic_with<F>(path: &Path, write: F) -> io::Result<()>
+where
+    F: FnOnce(&mut BufWriter<File>) -> io::Result<()>,
+{
+    let (dir, name) = split_target(path)?;
+    let tmp = temp_path(&dir, &name);
+    let file = OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&tmp)
+        .map_err(|e| context(e, "creating temporary file", &tmp))?;
+    // From here on the guard removes `tmp` unless the rename succeeded.
+    let mut guard = TempGuard {
+        path: Some(tmp.clone()),
+    };
+
+    let mut writer = BufWriter::with_capacity(BUF_BYTES, file);
+    write(&mut writer)?;
+    let file = writer
+        .into_inner()
+        .map_err(|e| context(e.into_error(), "flushing", path))?;
+    file.sync_all().map_err(|e| context(e, "syncing", path))?;
+    drop(file);
+
+    fs::rename(&tmp, path).map_err(|e| context(e, "renaming temporary file onto", path))?;
+    guard.path = None;
+    sync_dir(&dir);
+    Ok(())
+}
+
+/// Splits `path` into its directory (checked to exist) and file name.
+fn split_target(path: &Path) -> io::Result<(PathBuf, OsString)> {
+    let name = path.file_name().ok_or_else(|| {
+        io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!("{}: not a file path (no file name)", path.display()),
+        )
+    })?;
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    match fs::metadata(&dir) {
+        Ok(m) if m.is_dir() => Ok((dir, name.to_os_string())),
+        Ok(_) => Err(io::Error::new(
+            io::ErrorKind::NotADirectory,
+            format!(
+                "cannot write {}: parent {} is not a directory",
+                path.display(),
+                dir.display()
+            ),
+        )),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => Err(io::Error::new(
+            io::ErrorKind::NotFound,
+            format!(
+                "cannot write {}: parent directory {} does not exist (it is not created)",
+                path.display(),
+                dir.display()
+            ),
+        )),
+        Err(e) => Err(context(e, "reading parent directory of", path)),
+    }
+}
+
+/// `<dir>/.<name>.tmp-<pid>-<counter>`.
+fn temp_path(dir: &Path, name: &OsString) -> PathBuf {
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let mut tmp_name = OsString::from(".");
+    tmp_name.push(name);
+    tmp_name.push(format!(".tmp-{}-{n}", std::process::id()));
+    dir.join(tmp_name)
+}
+
+/// Makes the rename durable. Best effort: some filesystems refuse to sync a directory, and
+/// by now the data itself is synced and in place.
+fn sync_dir(dir: &Path) {
+    #[cfg(unix)]
+    if let Ok(d) = File::open(dir) {
+        let _ = d.sync_all();
+    }
+    #[cfg(not(unix))]
+    let _ = dir;
+}
+
+/// Adds what was being done, and to which path, to an error; keeps its kind.
+fn context(e: io::Error, doing: &str, path: &Path) -> io::Error {
+    io::Error::new(e.kind(), format!("{doing} {}: {e}", path.display()))
+}
+
+/// Removes the temporary file on every exit path that did not rename it.
+struct TempGuard {
+    path: Option<PathBuf>,
+}
+
+impl Drop for TempGuard {
+    fn drop(&mut self) {
+        if let Some(p) = self.path.take() {
+            let _ = fs::remove_file(p);
+        }
+    }
+}
+
+/// Helpers for the tests of this crate's file-writing modules.
+#[cfg(test)]
+pub(crate) mod testutil {
+    use super::*;
+
+    /// A fresh, empty directory under the system temp dir, unique to this call.
+    pub(crate) fn scratch_dir(tag: &str) -> PathBuf {
+        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+        let d = std::env::temp_dir().join(format!("traj-test-{tag}-{}-{n}", std::process::id()));
+        let _ = fs::remove_dir_all(&d);
+        fs::create_dir_all(&d).unwrap();
+        d
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::testutil::scratch_dir;
+    use super::*;
+
+    fn entries(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn writes_new_file_and_leaves_no_temp() {
+        let d = scratch_dir("new");
+        let p = d.join("a.bin");
+        write_atomic(&p, b"hello").unwrap();
+        assert_eq!(fs::read(&p).unwrap(), b"hello");
+        assert_eq!(entries(&d), ["a.bin"]);
+        fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn replaces_existing_file() {
+        let d = scratch_dir("replace");
+        let p = d.join("a.bin");
+        fs::write(&p, b"old contents, longer than the new").unwrap();
+        write_atomic(&p, b"new").unwrap();
+        assert_eq!(fs::read(&p).unwrap(), b"new");
+        assert_eq!(entries(&d), ["a.bin"]);
+        fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn streaming_writer_error_keeps_old_file_and_removes_temp() {
+        let d = scratch_dir("err");
+        let p = d.join("a.bin");
+        fs::write(&p, b"old").unwrap();
+        let err = write_atomic_with(&p, |w| {
+            w.write_all(&[7u8; 3 * BUF_BYTES])?; // past the buffer: really on disk
+            Err(io::Error::other("encoder gave up"))
+        })
+        .unwrap_err();
+        assert_eq!(err.to_string(), "encoder gave up");
+        assert_eq!(fs::read(&p).unwrap(), b"old");
+        assert_eq!(entries(&d), ["a.bin"]);
+        fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn panic_in_writer_removes_temp() {
+        let d = scratch_dir("panic");
+        let p = d.join("a.bin");
+        let r = std::panic::catch_unwind(|| {
+            let _ = write_atomic_with(&p, |w| {
+                w.write_all(b"partial")?;
+                panic!("boom");
+            });
+        });
+        assert!(r.is_err());
+        assert!(entries(&d).is_empty());
+        fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn streaming_writes_many_chunks() {
+        let d = scratch_dir("stream");
+        let p = d.join("big.bin");
+        write_atomic_with(&p, |w| {
+            for i in 0..1000u32 {
+                w.write_all(&i.to_le_bytes())?;
+            }
+            Ok(())
+        })
+        .unwrap();
+        let b = fs::read(&p).unwrap();
+        assert_eq!(b.len(), 4000);
+        assert_eq!(&b[3996..], &999u32.to_le_bytes());
+        fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn missing_parent_is_a_clear_error() {
+        let d = scratch_dir("noparent");
+        let p = d.join("missing").join("a.bin");
+        let err = write_atomic(&p, b"x").unwrap_err();
+        assert_eq!(err.kind(), io::ErrorKind::NotFound);
+        assert!(err.to_string().contains("does not exist"), "{err}");
+        assert!(!d.join("missing").exists());
+        fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn parent_that_is_a_file_is_an_error() {
+        let d = scratch_dir("fileparent");
+        fs::write(d.join("f"), b"").unwrap();
+        let err = write_atomic(&d.join("f").join("a.bin"), b"x").unwrap_err();
+        assert!(err.to_string().contains("not a directory"), "{err}");
+        fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn path_without_file_name_is_rejected() {
+        let err = write_atomic(Path::new("/"), b"x").unwrap_err();
+        assert_eq!(err.kind(), io::ErrorKind::InvalidInput);
+    }
+
+    #[test]
+    fn temp_names_are_unique_and_hidden() {
+        let d = Path::new("/x");
+        let name = OsString::from("f.npy");
+        let a = temp_path(d, &name);
+        let b = temp_path(d, &name);
+        assert_ne!(a, b);
+        let a = a.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(a.starts_with(".f.npy.tmp-"), "{a}");
+    }
+}

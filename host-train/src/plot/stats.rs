@@ -1,0 +1,277 @@
+//! Distribution and per-node summary figures: overlaid histograms, mean with a ±std band.
+
+use std::path::Path;
+
+use plotters::coord::combinators::BindKeyPoints;
+use plotters::prelude::*;
+
+use super::legend::{self, Entry, Sample};
+use super::raster::{Coverage, PixelMap};
+use super::{PALETTE, PlotError, draw_err, finite_range, invalid, log_tick_label, render_png};
+use super::{style_mesh, tick_label, titled};
+
+/// Opacity of histogram fills.
+const FILL_ALPHA: f64 = 0.3;
+/// Opacity of the ±std band.
+const BAND_ALPHA: f64 = 0.22;
+
+/// Overlaid histograms, each normalised to unit area (a probability density), on `bins`
+/// common bins spanning all series; translucent fills under solid outlines, legend in the
+/// upper right. `series`: (label, colour, values); non-finite values are left out.
+pub fn draw_histograms(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    series: &[(&str, RGBColor, &[f64])],
+    bins: usize,
+    size_px: (u32, u32),
+) -> Result<(), PlotError> {
+    if !(1..=100_000).contains(&bins) {
+        return Err(invalid(format!("bins = {bins} (need 1..=100000)")));
+    }
+    if series.is_empty() {
+        return Err(invalid("no series to draw"));
+    }
+    let (mut lo, mut hi) = finite_range(series.iter().flat_map(|s| s.2.iter().copied()))
+        .ok_or_else(|| invalid("no finite values in any series"))?;
+    if hi - lo <= f64::EPSILON * lo.abs().max(1.0) {
+        (lo, hi) = (lo - 0.5, hi + 0.5);
+    }
+    let width = (hi - lo) / bins as f64;
+    let densities: Vec<Vec<f64>> = series
+        .iter()
+        .map(|s| density(s.2, lo, width, bins))
+        .collect();
+    let top = densities.iter().flatten().fold(0.0f64, |a, &b| a.max(b));
+    let top = if top > 0.0 { top * 1.12 } else { 1.0 };
+    let edge = |k: usize| lo + k as f64 * width;
+
+    render_png(path, size_px, |root, theme| {
+        root.fill(&WHITE).map_err(draw_err)?;
+        let area = titled(root, theme, title)?;
+        let mut chart = ChartBuilder::on(&area)
+            .margin(theme.margin)
+            .x_label_area_size(theme.x_label_area())
+            .y_label_area_size(theme.y_label_area())
+            .build_cartesian_2d(lo..hi, 0.0..top)
+            .map_err(draw_err)?;
+        let fmt = |v: &f64| tick_label(*v);
+        style_mesh(
+            &mut chart,
+            theme,
+            x_label,
+            "probability density",
+            &fmt,
+            &fmt,
+        )?;
+
+        for (&(_, color, _), dens) in series.iter().zip(&densities) {
+            let bars = dens.iter().enumerate().filter(|(_, d)| **d > 0.0);
+            chart
+                .draw_series(bars.map(|(k, &d)| {
+                    Rectangle::new(
+                        [(edge(k), 0.0), (edge(k + 1), d)],
+                        color.mix(FILL_ALPHA).filled(),
+                    )
+                }))
+                .map_err(draw_err)?;
+        }
+        let (px, py) = chart.plotting_area().get_pixel_range();
+        let map = PixelMap::new(px.clone(), py.clone(), (lo, hi), (0.0, top), false);
+        let mut cov = Coverage::new(px.start + 1, py.start + 1, px.end - 1, py.end - 1);
+        for (&(_, color, _), dens) in series.iter().zip(&densities) {
+            // Step outline along the bin tops.
+            let steps = dens
+                .iter()
+                .enumerate()
+                .flat_map(|(k, &d)| [(edge(k), d), (edge(k + 1), d)]);
+            let outline = [(lo, 0.0)].into_iter().chain(steps).chain([(hi, 0.0)]);
+            cov.stroke(root, outline.map(|p| map.map(p)), theme.line / 2.0, color)?;
+        }
+        let entries: Vec<Entry> = series
+            .iter()
+            .map(|s| Entry::new(s.0, s.1, Sample::Patch(FILL_ALPHA + 0.2, true)))
+            .collect();
+        legend::draw(
+            root,
+            theme,
+            &entries,
+            px.end - 1 - theme.margin as i32,
+            py.start + theme.margin as i32,
+        )
+    })
+}
+
+/// Probability density of the finite `values` on `bins` bins of `width` from `lo`.
+fn density(values: &[f64], lo: f64, width: f64, bins: usize) -> Vec<f64> {
+    let mut counts = vec![0usize; bins];
+    let mut n = 0usize;
+    for &v in values.iter().filter(|v| v.is_finite()) {
+        // `as usize` saturates: values at the top edge fall in the last bin.
+        let k = (((v - lo) / width) as usize).min(bins - 1);
+        counts[k] += 1;
+        n += 1;
+    }
+    let scale = if n > 0 { 1.0 / (n as f64 * width) } else { 0.0 };
+    counts.iter().map(|&c| c as f64 * scale).collect()
+}
+
+/// A mean curve with a shaded mean ± std band, e.g. the dynamics defect per node; legend
+/// in the upper right. `x`, `mean`, `std` have one entry per point; points with a
+/// non-finite x or mean are left out, a non-finite std counts as 0. With `log_y` the y
+/// axis is logarithmic, points whose mean is not positive are left out and the band's
+/// lower edge is clipped to a tenth of the smallest positive mean.
+#[allow(clippy::too_many_arguments)]
+pub fn draw_line_with_band(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    x: &[f64],
+    mean: &[f64],
+    std: &[f64],
+    log_y: bool,
+    size_px: (u32, u32),
+) -> Result<(), PlotError> {
+    if x.len() != mean.len() || x.len() != std.len() {
+        return Err(invalid(format!(
+            "x, mean, std have {}, {}, {} points (must be equal)",
+            x.len(),
+            mean.len(),
+            std.len()
+        )));
+    }
+    let usable = |m: f64| m.is_finite() && (!log_y || m > 0.0);
+    let pts: Vec<(f64, f64, f64)> = x
+        .iter()
+        .zip(mean)
+        .zip(std)
+        .filter(|((x, m), _)| x.is_finite() && usable(**m))
+        .map(|((&x, &m), &s)| (x, m, if s.is_finite() { s.abs() } else { 0.0 }))
+        .collect();
+    if pts.is_empty() {
+        return Err(invalid(if log_y {
+            "no finite positive mean for a log axis"
+        } else {
+            "no finite points"
+        }));
+    }
+    let floor = pts.iter().map(|p| p.1).fold(f64::INFINITY, f64::min) / 10.0;
+    let lower = |m: f64, s: f64| if log_y { (m - s).max(floor) } else { m - s };
+    let (mut x0, mut x1) = finite_range(pts.iter().map(|p| p.0)).unwrap_or((0.0, 1.0));
+    if x1 <= x0 {
+        (x0, x1) = (x0 - 0.5, x1 + 0.5);
+    }
+    let (mut y0, mut y1) =
+        finite_range(pts.iter().flat_map(|&(_, m, s)| [lower(m, s), m + s])).unwrap_or((0.0, 1.0));
+    if log_y {
+        (y0, y1) = (y0 / 1.5, y1 * 1.5);
+    } else {
+        let pad = ((y1 - y0) * 0.06)
+            .max(y1.abs().max(y0.abs()) * 1e-6)
+            .max(1e-300);
+        (y0, y1) = (y0 - pad, y1 + pad);
+    }
+    let band: Vec<(f64, f64)> = pts
+        .iter()
+        .map(|&(x, m, s)| (x, m + s))
+        .chain(pts.iter().rev().map(|&(x, m, s)| (x, lower(m, s))))
+        .collect();
+    let line: Vec<(f64, f64)> = pts.iter().map(|&(x, m, _)| (x, m)).collect();
+    let color = PALETTE[0];
+
+    render_png(path, size_px, |root, theme| {
+        root.fill(&WHITE).map_err(draw_err)?;
+        let area = titled(root, theme, title)?;
+        let mut builder = ChartBuilder::on(&area);
+        builder
+            .margin(theme.margin)
+            .x_label_area_size(theme.x_label_area())
+            .y_label_area_size(theme.y_label_area());
+        let xfmt = |v: &f64| tick_label(*v);
+        let (px, py) = if log_y {
+            let y_spec = (y0..y1).log_scale().with_key_points(log_ticks(y0, y1));
+            let mut chart = builder
+                .build_cartesian_2d(x0..x1, y_spec)
+                .map_err(draw_err)?;
+            let yfmt = |v: &f64| log_tick_label(*v);
+            style_mesh(&mut chart, theme, x_label, y_label, &xfmt, &yfmt)?;
+            chart
+                .draw_series([Polygon::new(band, color.mix(BAND_ALPHA).filled())])
+                .map_err(draw_err)?;
+            chart.plotting_area().get_pixel_range()
+        } else {
+            let mut chart = builder
+                .build_cartesian_2d(x0..x1, y0..y1)
+                .map_err(draw_err)?;
+            style_mesh(&mut chart, theme, x_label, y_label, &xfmt, &xfmt)?;
+            chart
+                .draw_series([Polygon::new(band, color.mix(BAND_ALPHA).filled())])
+                .map_err(draw_err)?;
+            chart.plotting_area().get_pixel_range()
+        };
+        let map = PixelMap::new(px.clone(), py.clone(), (x0, x1), (y0, y1), log_y);
+        let mut cov = Coverage::new(px.start + 1, py.start + 1, px.end - 1, py.end - 1);
+        cov.stroke(
+            root,
+            line.iter().map(|&p| map.map(p)),
+            theme.line / 2.0,
+            color,
+        )?;
+        let entries = [
+            Entry::new("mean", color, Sample::Line(theme.line)),
+            Entry::new("mean ± 1σ", color, Sample::Patch(BAND_ALPHA, false)),
+        ];
+        legend::draw(
+            root,
+            theme,
+            &entries,
+            px.end - 1 - theme.margin as i32,
+            py.start + theme.margin as i32,
+        )
+    })
+}
+
+/// Ticks for a log axis over `[lo, hi]` (0 < lo < hi): the decades, also 2x and 5x when
+/// it spans at most three, every k-th decade (at most nine ticks) when it spans more.
+fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
+    let (a, b) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    let mults: &[f64] = if b - a <= 3 { &[1.0, 2.0, 5.0] } else { &[1.0] };
+    let step = usize::try_from(b - a).unwrap_or(1).div_ceil(8).max(1);
+    let mut ticks = Vec::new();
+    for e in (a..=b).step_by(step) {
+        for m in mults {
+            let t = m * 10f64.powi(e);
+            if (lo..=hi).contains(&t) {
+                ticks.push(t);
+            }
+        }
+    }
+    ticks
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_ticks_are_decades_or_one_two_five() {
+        assert_eq!(log_ticks(1.2e-6, 6e-4).len(), 8); // 2e-6 5e-6 1e-5 ... 5e-4
+        assert_eq!(
+            log_ticks(1e-12, 1.0),
+            (0..=6).map(|k| 10f64.powi(2 * k - 12)).collect::<Vec<_>>()
+        );
+        assert_eq!(log_ticks(1e-9, 1e-1).len(), 9);
+        assert!(log_ticks(1e-300, 1e300).len() <= 10);
+    }
+
+    #[test]
+    fn density_integrates_to_one_and_keeps_the_top_edge() {
+        let v = [0.0, 0.1, 0.5, 0.9, 1.0, f64::NAN];
+        let d = density(&v, 0.0, 0.25, 4);
+        let area: f64 = d.iter().map(|x| x * 0.25).sum();
+        assert!((area - 1.0).abs() < 1e-12);
+        assert_eq!(d[3], 2.0 / (5.0 * 0.25)); // 0.9 and 1.0
+        assert_eq!(density(&[f64::NAN], 0.0, 1.0, 2), [0.0, 0.0]);
+    }
+}
