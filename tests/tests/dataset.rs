@@ -54,7 +54,7 @@ fn sixty_four_nodes_reproduce_the_paper_set() {
         let (ours_x, ours_y) = (traj[3 * 64] * 1000.0, traj[4 * 64] * 1000.0);
         worst_dv = worst_dv.max(((ours_x - vx).powi(2) + (ours_y - vy).powi(2)).sqrt());
     }
-X
+    // The ephemeris positions differ by ~10 m (pykep 3's AU); measured max 3.1e-6 m/s.
     println!("max |v1 - v1_pykep| = {worst_dv:.2e} m/s");
     assert!(worst_dv < 1e-4, "{worst_dv}");
 

@@ -1,1 +1,89 @@
-fn main() {}
+//! `cargo xtask`: the project's launcher (std only, so it builds in seconds).
+//!
+//! `cargo xtask main` runs the main job and `cargo xtask test` runs every test; both first
+//! install what they need (see [`setup`]), and a second run spends well under 5 s on that.
+//! Run `cargo xtask --help` for every command.
+//!
+//! Modules, one concern each:
+//! - [`paths`]: where the repository, the venv and the firmware are;
+//! - [`env`]: the environment every child build and run gets (venv, libtorch);
+//! - [`proc`]: running child commands (streamed) and timing named steps;
+//! - [`setup`]: the idempotent set-up (`venv` + PyTorch, `rustup` pieces, `apt` packages);
+//! - [`commands`]: the commands themselves (`main`, `test`, `traj`, `bench`, `fw`).
+
+mod commands;
+mod env;
+mod paths;
+mod proc;
+mod setup;
+
+use std::process::ExitCode;
+
+/// What `cargo xtask --help` prints.
+const HELP: &str = "\
+cargo xtask: set up, test and run the traj project
+
+USAGE:
+    cargo xtask <COMMAND> [ARGS...]
+
+COMMANDS:
+    setup          Install what the project needs, idempotently, and print the time it took:
+                   a Python venv at .venv with PyTorch (for tch/libtorch), the Rust target
+                   thumbv7em-none-eabihf and llvm-tools (rustup), and qemu-system-arm (apt,
+                   when root; otherwise the command to run is printed). A second run with
+                   everything present takes well under 5 s.
+    main [ARGS]    The main job: setup, then build `traj` in release and run
+                   `traj <MAIN_JOB_ARGS> [ARGS]` from the repository root
+                   (MAIN_JOB_ARGS is in xtask/src/commands.rs; ARGS are appended).
+    test           setup, then every test: `cargo test --workspace --all-targets`,
+                   `cargo test --workspace --doc`, traj-core built for thumbv7em-none-eabihf
+                   (no_std), the firmware-demo workspace built for thumb and run under QEMU.
+                   Runs all steps, prints a summary with durations, exits non-zero if any
+                   step failed.
+    traj [ARGS]    setup, then build and run the release `traj` binary with ARGS
+                   (e.g. `cargo xtask traj --help`). No environment variables needed.
+    bench [ARGS]   setup, then `cargo bench -p traj-core [ARGS]`.
+    fw [ARGS]      setup, then build firmware-demo (thumbv7em-none-eabihf, release) and run it
+                   under QEMU (mps2-an386, Cortex-M4F) with `cargo run --release [ARGS]`.
+    help           This text (also -h, --help).
+
+Every cargo command is run with the project environment: VIRTUAL_ENV=<repo>/.venv,
+PATH=<repo>/.venv/bin:$PATH, LIBTORCH_USE_PYTORCH=1, and the venv's torch/lib first on
+LD_LIBRARY_PATH (for test binaries of other crates that link traj-host). The `traj` binary
+itself finds libtorch through an rpath (host-train/build.rs), so it also runs without
+LD_LIBRARY_PATH. The tests read the oracles in <repo>/../shared (shared/ must sit beside
+the repository).
+";
+
+fn main() -> ExitCode {
+    let mut args = std::env::args().skip(1);
+    let command = args.next();
+    let rest: Vec<String> = args.collect();
+    let result = match command.as_deref() {
+        Some("setup") => commands::setup_only(),
+        Some("main") => commands::main_job(&rest),
+        Some("test") => commands::test(&rest),
+        Some("traj") => commands::traj(&rest),
+        Some("bench") => commands::bench(&rest),
+        Some("fw") => commands::fw(&rest),
+        Some("help" | "-h" | "--help") => {
+            print!("{HELP}");
+            return ExitCode::SUCCESS;
+        }
+        Some(other) => {
+            eprintln!("xtask: unknown command `{other}`\n\n{HELP}");
+            return ExitCode::from(2);
+        }
+        None => {
+            eprint!("{HELP}");
+            return ExitCode::from(2);
+        }
+    };
+    match result {
+        Ok(code) => code,
+        Err(message) => {
+            eprintln!("xtask: error: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}

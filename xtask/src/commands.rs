@@ -1,0 +1,193 @@
+//! The launcher's commands. Each runs [`setup::run`] first, then its cargo commands with the
+//! project environment ([`env::apply`]) from the repository root.
+
+use std::process::{Command, ExitCode, ExitStatus};
+use std::time::Duration;
+
+use crate::proc::{self, Outcome, Steps, TestCounts};
+use crate::{env, paths, setup};
+
+/// The main job's `traj` arguments; `cargo xtask main ARGS` appends ARGS.
+/// Change the main job here (e.g. to `train-and-export ...` once it exists).
+pub const MAIN_JOB_ARGS: &[&str] = &["dataset", "--nodes", "64", "--out", "runs/dataset-64"];
+
+/// How long the firmware may run under QEMU before it counts as hung.
+const FIRMWARE_RUN_TIMEOUT: Duration = Duration::from_secs(120);
+
+/// `cargo xtask setup`.
+pub fn setup_only() -> Result<ExitCode, String> {
+    setup::run()?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `cargo xtask main [ARGS]`: `traj MAIN_JOB_ARGS ARGS` in release.
+pub fn main_job(extra: &[String]) -> Result<ExitCode, String> {
+    let mut args: Vec<String> = MAIN_JOB_ARGS.iter().map(|s| s.to_string()).collect();
+    args.extend_from_slice(extra);
+    traj(&args)
+}
+
+/// `cargo xtask traj [ARGS]`: build the release `traj` and run it with ARGS, passing its
+/// exit code through.
+pub fn traj(args: &[String]) -> Result<ExitCode, String> {
+    setup::run()?;
+    let status = proc::status(
+        env::apply(&mut cargo_in_repo())
+            .args(["run", "--release", "-p", "traj-host", "--bin", "traj", "--"])
+            .args(args),
+    )?;
+    Ok(exit_code(status))
+}
+
+/// `cargo xtask bench [ARGS]`: `cargo bench -p traj-core ARGS`.
+pub fn bench(args: &[String]) -> Result<ExitCode, String> {
+    setup::run()?;
+    let status = proc::status(
+        env::apply(&mut cargo_in_repo())
+            .args(["bench", "-p", "traj-core"])
+            .args(args),
+    )?;
+    Ok(exit_code(status))
+}
+
+/// `cargo xtask fw [ARGS]`: build firmware-demo for thumb and run it under QEMU.
+pub fn fw(args: &[String]) -> Result<ExitCode, String> {
+    setup::run()?;
+    eprintln!("xtask: firmware-demo is a skeleton for now (the firmware issue comes later)");
+    let mut steps = Steps::default();
+    steps.run(
+        "firmware-demo: build (thumbv7em-none-eabihf, release)",
+        firmware_build,
+    );
+    if !steps.any_failed() {
+        steps.run("firmware-demo: run under QEMU", || firmware_run(args));
+    }
+    eprintln!("{}", steps.summary("cargo xtask fw"));
+    Ok(if steps.any_failed() {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// `cargo xtask test [ARGS]`: every test, all steps run, a summary at the end. ARGS are
+/// appended to the first `cargo test` (e.g. `-- --nocapture`).
+pub fn test(args: &[String]) -> Result<ExitCode, String> {
+    let mut steps = Steps::default();
+    steps.run("set-up", || setup::run().map(|()| Outcome::Ok));
+    if steps.any_failed() {
+        eprintln!("{}", steps.summary("cargo xtask test"));
+        return Ok(ExitCode::FAILURE);
+    }
+    let mut counts = TestCounts::default();
+    steps.run("cargo test --workspace --all-targets", || {
+        cargo_test_step(
+            &["test", "--workspace", "--all-targets", "--no-fail-fast"],
+            args,
+            &mut counts,
+        )
+    });
+    steps.run("cargo test --workspace --doc", || {
+        cargo_test_step(
+            &["test", "--workspace", "--doc", "--no-fail-fast"],
+            &[],
+            &mut counts,
+        )
+    });
+    steps.run("traj-core for thumbv7em-none-eabihf (no_std)", || {
+        cargo_step(
+            &[
+                "build",
+                "--release",
+                "-p",
+                "traj-core",
+                "--target",
+                "thumbv7em-none-eabihf",
+            ],
+            &[],
+        )
+    });
+    steps.run(
+        "firmware-demo: build (thumbv7em-none-eabihf, release)",
+        firmware_build,
+    );
+    steps.run("firmware-demo: run under QEMU", || firmware_run(&[]));
+    eprintln!("{}", steps.summary("cargo xtask test"));
+    // Last, on stdout, in the plain form that CI reads as the test count.
+    println!("{}", counts.line());
+    Ok(if steps.any_failed() {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// Builds the firmware workspace. Cargo runs in `firmware-demo/` so that its own
+/// `.cargo/config.toml` (target, QEMU runner) applies.
+fn firmware_build() -> Result<Outcome, String> {
+    proc::run(env::apply(&mut cargo_in_firmware()).args(["build", "--release"]))?;
+    Ok(Outcome::Ok)
+}
+
+/// Runs the firmware under QEMU (the runner in `firmware-demo/.cargo/config.toml`); it must
+/// exit 0 through semihosting within [`FIRMWARE_RUN_TIMEOUT`].
+fn firmware_run(args: &[String]) -> Result<Outcome, String> {
+    if !setup::have_qemu() {
+        return Ok(Outcome::Skipped(
+            "qemu-system-arm is not on PATH (see the set-up output)".to_owned(),
+        ));
+    }
+    let mut cmd = cargo_in_firmware();
+    env::apply(&mut cmd).args(["run", "--release"]).args(args);
+    proc::run_with_timeout(&mut cmd, FIRMWARE_RUN_TIMEOUT)?;
+    Ok(Outcome::Ok)
+}
+
+/// `cargo FIXED EXTRA` (a `cargo test`) as a step, adding its test counts to `counts`.
+fn cargo_test_step(
+    fixed: &[&str],
+    extra: &[String],
+    counts: &mut TestCounts,
+) -> Result<Outcome, String> {
+    let mut cmd = cargo_in_repo();
+    env::apply(&mut cmd).args(fixed).args(extra);
+    proc::run_counting_tests(&mut cmd, counts)?;
+    Ok(Outcome::Ok)
+}
+
+/// `cargo FIXED EXTRA` in the repository with the project environment, as a step.
+fn cargo_step(fixed: &[&str], extra: &[String]) -> Result<Outcome, String> {
+    proc::run(env::apply(&mut cargo_in_repo()).args(fixed).args(extra))?;
+    Ok(Outcome::Ok)
+}
+
+fn cargo_in_repo() -> Command {
+    let mut cmd = proc::cargo();
+    cmd.current_dir(paths::repo_root());
+    cmd
+}
+
+fn cargo_in_firmware() -> Command {
+    let mut cmd = proc::cargo();
+    cmd.current_dir(paths::firmware());
+    cmd
+}
+
+/// The child's exit code as ours (1 when it was killed by a signal).
+fn exit_code(status: ExitStatus) -> ExitCode {
+    match status.code() {
+        Some(0) => ExitCode::SUCCESS,
+        Some(code) => ExitCode::from(u8::try_from(code).unwrap_or(1)),
+        None => ExitCode::FAILURE,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn main_job_runs_traj_dataset() {
+        assert_eq!(MAIN_JOB_ARGS.first(), Some(&"dataset"));
+    }
+}
