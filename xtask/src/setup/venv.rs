@@ -23,11 +23,7 @@ pub fn ensure() -> Result<String, String> {
         did.push(format!("created {} with {base}", venv.display()));
     }
     match installed_torch_version() {
-        Some(v) if version_matches(&v) => {
-            if did.is_empty() {
-                return Ok(format!("present (torch {v})"));
-            }
-        }
+        Some(v) if version_matches(&v) => {}
         found => {
             let why = match found {
                 Some(v) => format!("torch {v} found, {TORCH_VERSION} wanted"),
@@ -47,8 +43,26 @@ pub fn ensure() -> Result<String, String> {
             did.push(format!("installed torch {now}"));
         }
     }
+    for (package, folder) in EXTRA_PACKAGES {
+        let present = paths::venv_site_packages().is_some_and(|site| site.join(folder).is_dir());
+        if !present {
+            eprintln!("xtask:   {package} not installed: installing it into the venv");
+            proc::run(
+                Command::new(&python).args(["-m", "pip", "install", "--disable-pip-version-check", package]),
+            )?;
+            did.push(format!("installed {package}"));
+        }
+    }
+    if did.is_empty() {
+        let v = installed_torch_version().unwrap_or_default();
+        return Ok(format!("present (torch {v})"));
+    }
     Ok(did.join(", "))
 }
+
+/// Python packages the tests use besides torch, with the site-packages folder that shows
+/// each is installed: numpy reads and writes the .npy files in the cross-checks.
+const EXTRA_PACKAGES: [(&str, &str); 1] = [("numpy", "numpy")];
 
 /// The Python to create the venv with: `python3` from `PATH`.
 fn base_python() -> Result<String, String> {
