@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use traj_core::constants::{DAY_S, DEG_PER_RAD, MU_SUN_M3_S2};
 use traj_core::lambert::{self, Direction};
-use traj_core::{kepler, PlanarState, Vec2};
+use traj_core::{PlanarState, Vec2, kepler};
 
 /// Relative velocity agreement with pykep, max over both ends, `|v - v_pykep| / |v_pykep|`.
 ///
@@ -101,8 +101,9 @@ fn lambert_matches_pykep_on_the_whole_grid() {
         iteration_histogram[(sol.iterations as usize).min(7)] += 1;
         if err > 1e-13 {
             let miss = |v1: Vec2| {
-                let end = kepler::propagate(&PlanarState { r: row.r1, v: v1 }, row.tof_s, MU_SUN_M3_S2)
-                    .expect("propagation");
+                let end =
+                    kepler::propagate(&PlanarState { r: row.r1, v: v1 }, row.tof_s, MU_SUN_M3_S2)
+                        .expect("propagation");
                 (end.r - row.r2).norm() / row.r2.norm()
             };
             our_worst_miss = our_worst_miss.max(miss(sol.v1));
@@ -124,14 +125,20 @@ fn lambert_matches_pykep_on_the_whole_grid() {
          relative miss of r2 after exact propagation: ours {our_worst_miss:.3e}, pykep's \
          {pykep_worst_miss:.3e}"
     );
-    assert!(max_err <= VELOCITY_REL_TOL, "max relative velocity error {max_err:e} at line {worst_line}");
+    assert!(
+        max_err <= VELOCITY_REL_TOL,
+        "max relative velocity error {max_err:e} at line {worst_line}"
+    );
     assert!(
         max_err_outside_band <= VELOCITY_REL_TOL_OUTSIDE_BAND,
         "max relative velocity error outside [175, 185] deg {max_err_outside_band:e}"
     );
     assert!(our_worst_miss <= MISS_REL_TOL, "our worst r2 miss {our_worst_miss:e}");
     assert!(our_worst_miss <= pykep_worst_miss, "pykep's arcs land closer than ours");
-    assert!(iteration_histogram[3..].iter().all(|&n| n == 0), "more than 2 iterations: {iteration_histogram:?}");
+    assert!(
+        iteration_histogram[3..].iter().all(|&n| n == 0),
+        "more than 2 iterations: {iteration_histogram:?}"
+    );
     assert!(max_angle_err <= ANGLE_TOL_DEG, "max angle error {max_angle_err:e} deg");
     assert_eq!(in_band, 1_797, "rows with a prograde transfer angle in [175, 185] deg");
     assert_eq!(rows.len() - in_band, 26_019);
