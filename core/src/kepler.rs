@@ -21,6 +21,13 @@
 //!
 //! `g` is formed from `U1` and `U2` rather than as `dt - U3/sqrt(mu)` and the `U_k` come from
 //! series for small `alpha chi^2`, so tiny and negative steps keep full relative accuracy.
+//!
+//! Limits: on strongly hyperbolic arcs (`-alpha chi^2` in the hundreds, e.g. 100x escape
+//! speed) the terms grow like `e^sqrt(-alpha chi^2)` and cancel, so the result carries that
+//! factor times the rounding error. The test `near_collision_hyperbola_converges` (2.2x
+//! eccentricity, 125x escape speed, periapsis at 4e-5 of the start radius) keeps energy to
+//! 7e-9 but angular momentum only to 8e-5. Transfers of up to one revolution on elliptic
+//! orbits have |alpha chi^2| <= 4 pi^2 and keep full accuracy.
 
 use crate::state::{PlanarState, Vec2};
 
@@ -169,9 +176,12 @@ pub fn propagate_with_iterations(
         chi -= delta;
         u = Universal::at(chi, alpha);
         // Laguerre converges cubically: once a step is below 1e-11 relative, the step just
-        // taken leaves an error far below rounding, and waiting for smaller steps would only
-        // chase rounding noise.
-        if libm::fabs(delta) <= 1e-11 * libm::fabs(chi) || f == 0.0 {
+        // taken leaves an error far below rounding. On strongly hyperbolic arcs (alpha chi^2
+        // in the hundreds) the terms of Kepler's equation grow like e^sqrt(-z) and cancel,
+        // so the residual bottoms out in rounding noise: stop there too.
+        let noise = 32.0 * f64::EPSILON
+            * (libm::fabs(r0 * u.u1) + libm::fabs(sigma0 * u.u2) + libm::fabs(u.u3) + libm::fabs(target));
+        if libm::fabs(delta) <= 1e-11 * libm::fabs(chi) || libm::fabs(f) <= noise {
             break;
         }
         if iterations >= MAX_ITERATIONS {
@@ -255,6 +265,22 @@ mod tests {
                 assert!((h(&out) - h(&s)).abs() < 1e-12 * h(&s).abs());
             }
         }
+    }
+
+    #[test]
+    fn near_collision_hyperbola_converges() {
+        // Nearly radial, 125x escape speed, through periapsis at ~2e-5 of r0: the residual
+        // sits at rounding noise (~1e-10) instead of converging to 1e-11 relative steps.
+        let s = PlanarState::new(0.3, 0.0, -322.1914717403226, 0.020571214808521268);
+        let dt = 0.0018617539242341509;
+        let out = propagate(&s, dt, MU).unwrap();
+        // The swing round the focus amplifies rounding (see the module docs): measured
+        // relative errors 6.8e-9 in energy and 7.6e-5 in angular momentum, and the round trip
+        // comes back to within 1e-4 of r0, not to 1e-12 as on ordinary arcs.
+        assert!((energy(&out) - energy(&s)).abs() < 1e-7 * energy(&s).abs());
+        assert!((h(&out) - h(&s)).abs() < 2e-4 * h(&s).abs());
+        let back = propagate(&out, -dt, MU).unwrap();
+        assert!((back.r - s.r).norm() < 1e-4 * s.r.norm(), "{back:?}");
     }
 
     #[test]
