@@ -10,14 +10,22 @@
 //!   Measured on the 2-core x86-64 dev VM (shared, so noisy): traj_core about 195-215 ns per
 //!   solve, lambert_izzo 2.0 about 340 ns (ratio 0.57-0.63); by process CPU time over 300
 //!   passes, 185-205 ns against 385-415 ns.
+//! - `kepler`: exact propagation of 1,000 grid transfers' departure states (km, km/s) by a
+//!   64-node half segment (TOF / 126) and by the whole time of flight.
+//! - `rk`: the same half segments with the fixed-step RK8 (2 steps, the DRN default) and RK4
+//!   (16 steps).
+//! - `drn`: the DRN of one 64-node dataset trajectory with Kepler and with the RK default.
 
 use std::hint::black_box;
 use std::path::Path;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use traj_core::Vec2;
-use traj_core::constants::{DAY_S, MU_SUN_M3_S2};
+use traj_core::constants::{DAY_S, MU_SUN_KM3_S2, MU_SUN_M3_S2};
 use traj_core::lambert::{self, Direction};
+use traj_core::metrics::{self, DEFAULT_RK, Propagator, TrajectoryView};
+use traj_core::rk::{self, Method};
+use traj_core::{PlanarState, kepler};
 
 /// One grid problem: positions in m, time of flight in s.
 #[derive(Clone, Copy)]
@@ -101,5 +109,75 @@ fn lambert_group(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, lambert_group);
+/// Departure states (km, km/s) and times of flight (s) of every 27th grid problem outside
+/// the 175-185 deg band (1,000 transfers).
+fn transfer_states() -> Vec<(PlanarState, f64)> {
+    grid_problems()
+        .into_iter()
+        .filter(|p| {
+            let a = lambert::transfer_angle_rad(p.r1, p.r2, Direction::Prograde).to_degrees();
+            !(175.0..=185.0).contains(&a)
+        })
+        .step_by(26)
+        .take(1000)
+        .map(|p| {
+            let (r1, r2) = (p.r1 / 1000.0, p.r2 / 1000.0);
+            let sol = lambert::solve(r1, r2, p.tof_s, MU_SUN_KM3_S2, Direction::Prograde).expect("grid solves");
+            (PlanarState { r: r1, v: sol.v1 }, p.tof_s)
+        })
+        .collect()
+}
+
+fn kepler_group(c: &mut Criterion) {
+    let states = transfer_states();
+    let mut group = c.benchmark_group("kepler");
+    group.throughput(Throughput::Elements(states.len() as u64));
+    for (name, fraction) in [("half_segment_64", 1.0 / 126.0), ("whole_tof", 1.0)] {
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                for (s, tof) in &states {
+                    black_box(kepler::propagate(black_box(s), tof * fraction, MU_SUN_KM3_S2).ok());
+                }
+            })
+        });
+    }
+    group.finish();
+}
+
+fn rk_group(c: &mut Criterion) {
+    let states = transfer_states();
+    let mut group = c.benchmark_group("rk");
+    group.throughput(Throughput::Elements(states.len() as u64));
+    for (name, method, steps) in [("rk8_x2_half_segment_64", Method::Rk8, 2), ("rk4_x16_half_segment_64", Method::Rk4, 16)] {
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                for (s, tof) in &states {
+                    black_box(rk::propagate_two_body(black_box(s), tof / 126.0, MU_SUN_KM3_S2, method, steps).ok());
+                }
+            })
+        });
+    }
+    group.finish();
+}
+
+fn drn_group(c: &mut Criterion) {
+    let (s0, tof) = transfer_states()[500];
+    let n = 64;
+    let mut rows = vec![0.0; 5 * n];
+    for k in 0..n {
+        let t = tof * k as f64 / (n - 1) as f64;
+        let s = kepler::propagate(&s0, t, MU_SUN_KM3_S2).expect("propagates");
+        for (row, v) in [t, s.r.x, s.r.y, s.v.x, s.v.y].into_iter().enumerate() {
+            rows[row * n + k] = v;
+        }
+    }
+    let view = TrajectoryView::new(&rows, n).expect("valid");
+    let mut group = c.benchmark_group("drn");
+    group.throughput(Throughput::Elements(1));
+    group.bench_function("kepler_64_nodes", |b| b.iter(|| black_box(metrics::drn(black_box(&view), &Propagator::Kepler))));
+    group.bench_function("rk8_x2_64_nodes", |b| b.iter(|| black_box(metrics::drn(black_box(&view), &DEFAULT_RK))));
+    group.finish();
+}
+
+criterion_group!(benches, lambert_group, kepler_group, rk_group, drn_group);
 criterion_main!(benches);
