@@ -75,6 +75,8 @@ impl core::fmt::Display for RkError {
 impl std::error::Error for RkError {}
 
 // DOP853 nodes c_i, coupling a_ij (row i, i = 1..11) and 8th-order weights b_i.
+// The published coefficients carry more digits than f64 holds; they are kept as printed.
+#[allow(clippy::excessive_precision)]
 const C: [f64; 12] = [
     0.0,
     0.526001519587677318785587544488e-1,
@@ -90,6 +92,7 @@ const C: [f64; 12] = [
     1.0,
 ];
 
+#[allow(clippy::excessive_precision)]
 const A: [[f64; 11]; 12] = [
     [0.0; 11],
     [5.26001519587677318785587544488e-2, 0., 0., 0., 0., 0., 0., 0., 0., 0., 0.],
@@ -105,6 +108,7 @@ const A: [[f64; 11]; 12] = [
     [2.27331014751653820792359768449, 0., 0., -1.05344954667372501984066689879e1, -2.00087205822486249909675718444, -1.79589318631187989172765950534e1, 2.79488845294199600508499808837e1, -2.85899827713502369474065508674, -8.87285693353062954433549289258, 1.23605671757943030647266201528e1, 6.43392746015763530355970484046e-1],
 ];
 
+#[allow(clippy::excessive_precision)]
 const B: [f64; 12] = [
     5.42937341165687622380535766363e-2,
     0.0,
