@@ -8,6 +8,7 @@ pub mod atomic;
 pub mod cli;
 pub mod dataset;
 pub mod figures;
+pub mod model;
 pub mod npy;
 pub mod plot;
 pub mod stats;
