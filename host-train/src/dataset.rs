@@ -273,24 +273,80 @@ impl Dataset {
         &self.trajectories[i * 5 * self.nodes..(i + 1) * 5 * self.nodes]
     }
 
+    /// The scaling of this dataset's rows.
+    pub fn scaling(&self) -> Scaling {
+        Scaling { t_max_s: T_MAX_S, ranges: self.ranges }
+    }
+
     /// The network's input `[count, 1, 6, n]` f32: t / t_max, min-max scaled x, y, vx, vy,
     /// and a zero row (the network wants an even height).
     pub fn scaled(&self) -> Vec<f32> {
         let n = self.nodes;
+        let scaling = self.scaling();
         let mut out = vec![0.0f32; self.count() * 6 * n];
         for (traj, img) in self.trajectories.chunks(5 * n).zip(out.chunks_mut(6 * n)) {
-            for k in 0..n {
-                img[k] = (traj[k] / T_MAX_S) as f32;
-            }
-            for row in 1..5 {
-                let Range { min, max } = self.ranges[row];
-                let span = max - min;
-                for k in 0..n {
-                    img[row * n + k] = ((traj[row * n + k] - min) / span) as f32;
-                }
-            }
+            scaling.scale(traj, img);
         }
         out
+    }
+}
+
+/// How physical rows map to the network's [0, 1] image: row 0 is `t / t_max`, rows 1-4 are
+/// `(v - min) / (max - min)` with dataset-wide ranges, row 5 is zero.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Scaling {
+    /// Time normalisation, s.
+    pub t_max_s: f64,
+    /// Range of each physical row (t, x, y, vx, vy); the t range is informative only.
+    pub ranges: [Range; 5],
+}
+
+impl Scaling {
+    /// Reads the scaling from a dataset's `meta.json` (`t_max_s` and `ranges`).
+    pub fn from_meta(meta: &serde_json::Value) -> Result<Scaling, String> {
+        let t_max_s = meta["t_max_s"].as_f64().ok_or("meta.json: no t_max_s")?;
+        let mut ranges = [Range { min: 0.0, max: 0.0 }; 5];
+        for (range, name) in ranges.iter_mut().zip(ROW_NAMES) {
+            let pair = &meta["ranges"][name];
+            let (Some(min), Some(max)) = (pair[0].as_f64(), pair[1].as_f64()) else {
+                return Err(format!("meta.json: ranges.{name} is not [min, max]"));
+            };
+            *range = Range { min, max };
+        }
+        if !(t_max_s > 0.0) || ranges[1..].iter().any(|r| !(r.max > r.min)) {
+            return Err("meta.json: degenerate scaling ranges".into());
+        }
+        Ok(Scaling { t_max_s, ranges })
+    }
+
+    /// Scales one trajectory `[5, n]` (physical) into one image `[6, n]` (f32).
+    pub fn scale(&self, traj: &[f64], img: &mut [f32]) {
+        let n = traj.len() / 5;
+        for k in 0..n {
+            img[k] = (traj[k] / self.t_max_s) as f32;
+            img[5 * n + k] = 0.0;
+        }
+        for row in 1..5 {
+            let Range { min, max } = self.ranges[row];
+            for k in 0..n {
+                img[row * n + k] = ((traj[row * n + k] - min) / (max - min)) as f32;
+            }
+        }
+    }
+
+    /// Unscales one image `[6, n]` (any float, widened to f64) into a trajectory `[5, n]`
+    /// in physical units; the sixth row is dropped.
+    pub fn unscale(&self, img: &[f64], traj: &mut [f64]) {
+        let n = img.len() / 6;
+        for k in 0..n {
+            traj[k] = img[k] * self.t_max_s;
+        }
+        for row in 1..5 {
+            let Range { min, max } = self.ranges[row];
+            for k in 0..n {
+                traj[row * n + k] = min + img[row * n + k] * (max - min);
+            }
+        }
     }
 }
 
@@ -335,5 +391,15 @@ mod tests {
         assert!((last_t - ds.problems[0].tof_days * DAY_S).abs() < 1.0);
         // The zero row stays zero.
         assert!(img[5 * 16..6 * 16].iter().all(|v| *v == 0.0));
+        // Unscaling inverts scaling to f32 precision.
+        let wide: Vec<f64> = img[..6 * 16].iter().map(|&v| f64::from(v)).collect();
+        let mut back = vec![0.0; 5 * 16];
+        ds.scaling().unscale(&wide, &mut back);
+        for (row, range) in ds.ranges.iter().enumerate().skip(1) {
+            for k in 0..16 {
+                let (a, b) = (back[row * 16 + k], ds.trajectory(0)[row * 16 + k]);
+                assert!((a - b).abs() <= 1e-7 * (range.max - range.min), "row {row}: {a} vs {b}");
+            }
+        }
     }
 }

@@ -11,5 +11,6 @@ pub mod figures;
 pub mod model;
 pub mod npy;
 pub mod plot;
+pub mod schedule;
 pub mod stats;
 pub mod torch_info;

@@ -1,0 +1,110 @@
+//! Noise levels and the annealed Langevin schedule (REFERENCE section 6).
+//!
+//! Noise levels are geometric from `sigma_max` down to `sigma_min` (scaled units of the
+//! [0, 1] image): `sigma_i = sigma_max * (sigma_min / sigma_max)^(i / (L - 1))`, i = 0..L-1.
+//! The authors' configurations share the ratio 1.0270 between neighbours.
+
+use serde::{Deserialize, Serialize};
+
+/// Geometric noise levels.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NoiseSchedule {
+    /// Largest noise level sigma_1 (scaled units).
+    pub sigma_max: f64,
+    /// Smallest noise level sigma_L (scaled units).
+    pub sigma_min: f64,
+    /// Number of levels L (>= 2).
+    pub levels: usize,
+}
+
+impl NoiseSchedule {
+    /// The authors' defaults per node count: n = 64: (10, 0.01, 260); n = 256: (19, 0.01,
+    /// 284); n = 1024: (38, 0.01, 310); n = 16: sigma_1 = 5 with the same ratio (L = 234);
+    /// other n: sigma_1 = 10 at the ratio of n = 64.
+    pub fn paper(nodes: usize) -> Self {
+        let (sigma_max, levels) = match nodes {
+            16 => (5.0, 234),
+            64 => (10.0, 260),
+            256 => (19.0, 284),
+            1024 => (38.0, 310),
+            _ => (10.0, 260),
+        };
+        NoiseSchedule { sigma_max, sigma_min: 0.01, levels }
+    }
+
+    /// The L noise levels, largest first.
+    pub fn sigmas(&self) -> Vec<f64> {
+        let l = self.levels.max(2);
+        let ratio = (self.sigma_min / self.sigma_max).ln() / (l - 1) as f64;
+        (0..l).map(|i| self.sigma_max * (ratio * i as f64).exp()).collect()
+    }
+
+    /// The ratio between neighbouring levels, sigma_i / sigma_{i+1}.
+    pub fn ratio(&self) -> f64 {
+        (self.sigma_max / self.sigma_min).powf(1.0 / (self.levels.max(2) - 1) as f64)
+    }
+
+    /// Checks that the schedule is usable.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.sigma_max.is_finite() && self.sigma_min.is_finite() && self.sigma_min > 0.0 && self.sigma_max > self.sigma_min) {
+            return Err(format!("noise levels need 0 < sigma_min < sigma_max, got {} and {}", self.sigma_min, self.sigma_max));
+        }
+        if self.levels < 2 {
+            return Err(format!("need at least 2 noise levels, got {}", self.levels));
+        }
+        Ok(())
+    }
+}
+
+/// Annealed Langevin dynamics: for each level i, `alpha_i = eps sigma_i^2 / sigma_L^2` and
+/// `steps_per_level` updates `x += alpha_i s(x, sigma_i) + sqrt(2 alpha_i) z`; then, if
+/// `denoise`, one step `x += sigma_L^2 s(x, sigma_L)`; x starts uniform in [0, 1] and ends
+/// clamped to [0, 1].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LangevinConfig {
+    /// Updates per noise level (T; the paper: 5).
+    pub steps_per_level: usize,
+    /// Step size constant eps (the paper: 1.00098684e-5).
+    pub eps: f64,
+    /// Whether to finish with the denoising step.
+    pub denoise: bool,
+}
+
+impl Default for LangevinConfig {
+    fn default() -> Self {
+        LangevinConfig { steps_per_level: 5, eps: 1.000_986_84e-5, denoise: true }
+    }
+}
+
+impl LangevinConfig {
+    /// Score evaluations per sample for `levels` noise levels: L T (+ 1 with denoising);
+    /// 1,301 for the paper's 64-node schedule.
+    pub fn evaluations(&self, levels: usize) -> usize {
+        levels * self.steps_per_level + usize::from(self.denoise)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_schedules() {
+        for n in [16, 64, 256, 1024] {
+            let s = NoiseSchedule::paper(n);
+            s.validate().unwrap();
+            let sig = s.sigmas();
+            assert_eq!(sig.len(), s.levels);
+            assert!((sig[0] - s.sigma_max).abs() < 1e-12 && (sig[s.levels - 1] - 0.01).abs() < 1e-14);
+            assert!((s.ratio() - 1.0270).abs() < 6e-4, "{n}: {}", s.ratio());
+        }
+        assert_eq!(LangevinConfig::default().evaluations(260), 1301);
+    }
+
+    #[test]
+    fn bad_schedules_are_rejected() {
+        assert!(NoiseSchedule { sigma_max: 1.0, sigma_min: 2.0, levels: 10 }.validate().is_err());
+        assert!(NoiseSchedule { sigma_max: 1.0, sigma_min: 0.1, levels: 1 }.validate().is_err());
+        assert!(NoiseSchedule { sigma_max: f64::NAN, sigma_min: 0.1, levels: 10 }.validate().is_err());
+    }
+}
