@@ -164,13 +164,7 @@ fn drn_group(c: &mut Criterion) {
     let (s0, tof) = transfer_states()[500];
     let n = 64;
     let mut rows = vec![0.0; 5 * n];
-    for k in 0..n {
-        let t = tof * k as f64 / (n - 1) as f64;
-        let s = kepler::propagate(&s0, t, MU_SUN_KM3_S2).expect("propagates");
-        for (row, v) in [t, s.r.x, s.r.y, s.v.x, s.v.y].into_iter().enumerate() {
-            rows[row * n + k] = v;
-        }
-    }
+    kepler::sample_arc(&s0, tof, MU_SUN_KM3_S2, &mut rows).expect("propagates");
     let view = TrajectoryView::new(&rows, n).expect("valid");
     let mut group = c.benchmark_group("drn");
     group.throughput(Throughput::Elements(1));

@@ -29,13 +29,7 @@ fn arcs(n: usize) -> Vec<Vec<f64>> {
             let sol = lambert::solve(r1, r2, tof * DAY_S, MU_SUN_KM3_S2, Direction::Prograde).unwrap();
             let s0 = PlanarState { r: r1, v: sol.v1 };
             let mut rows = vec![0.0; 5 * n];
-            for i in 0..n {
-                let t = tof * DAY_S * i as f64 / (n - 1) as f64;
-                let s = kepler::propagate(&s0, t, MU_SUN_KM3_S2).unwrap();
-                for (row, v) in [t, s.r.x, s.r.y, s.v.x, s.v.y].into_iter().enumerate() {
-                    rows[row * n + i] = v;
-                }
-            }
+            kepler::sample_arc(&s0, tof * DAY_S, MU_SUN_KM3_S2, &mut rows).unwrap();
             out.push(rows);
         }
     }

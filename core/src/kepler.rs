@@ -44,6 +44,8 @@ pub enum KeplerError {
     ZeroRadius,
     /// The universal anomaly did not converge within the iteration cap.
     NoConvergence,
+    /// An output buffer for [`sample_arc`] is not `5 n` values with `n >= 2`.
+    BadLength,
 }
 
 impl core::fmt::Display for KeplerError {
@@ -53,6 +55,7 @@ impl core::fmt::Display for KeplerError {
             KeplerError::NonPositiveMu => "kepler: mu must be positive",
             KeplerError::ZeroRadius => "kepler: initial position is at the origin",
             KeplerError::NoConvergence => "kepler: universal anomaly did not converge",
+            KeplerError::BadLength => "kepler: arc buffer must hold 5 rows of n >= 2 nodes",
         })
     }
 }
@@ -204,6 +207,26 @@ pub fn propagate_with_iterations(
     Ok((out, iterations))
 }
 
+/// Samples an exact arc at `n` nodes `t_k = linspace(0, tof_s, n)` (endpoints exact) by
+/// propagating `state` to each `t_k`, writing rows `[t (s), x, y, vx, vy]` row-major as
+/// `[5, n]` into `out` (the dataset's layout). Units: L, L/s, `mu` in L^3/s^2.
+///
+/// `out.len()` must be `5 n` with `n >= 2`, else [`KeplerError::BadLength`].
+pub fn sample_arc(state: &PlanarState, tof_s: f64, mu: f64, out: &mut [f64]) -> Result<(), KeplerError> {
+    let n = out.len() / 5;
+    if n < 2 || out.len() != 5 * n {
+        return Err(KeplerError::BadLength);
+    }
+    for k in 0..n {
+        let t = if k == n - 1 { tof_s } else { tof_s * k as f64 / (n - 1) as f64 };
+        let s = propagate(state, t, mu)?;
+        for (row, v) in [t, s.r.x, s.r.y, s.v.x, s.v.y].into_iter().enumerate() {
+            out[row * n + k] = v;
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -294,6 +317,17 @@ mod tests {
         let n = PlanarState::new(f64::INFINITY, 0.0, 0.0, 1.0);
         assert_eq!(propagate(&n, 1.0, MU), Err(KeplerError::NonFinite));
         assert_eq!(propagate(&s, 0.0, MU), Ok(s));
+    }
+
+    #[test]
+    fn sampled_arc_has_exact_endpoints() {
+        let s = PlanarState::new(1.0, 0.0, 0.0, 1.0);
+        let mut out = [0.0; 5 * 5];
+        sample_arc(&s, core::f64::consts::PI, MU, &mut out).unwrap();
+        assert_eq!((out[0], out[4]), (0.0, core::f64::consts::PI));
+        assert!((out[5 + 4] + 1.0).abs() < 1e-14 && (out[5] - 1.0).abs() < 1e-15);
+        assert_eq!(sample_arc(&s, 1.0, MU, &mut [0.0; 9]), Err(KeplerError::BadLength));
+        assert_eq!(sample_arc(&s, 1.0, MU, &mut [0.0; 5]), Err(KeplerError::BadLength));
     }
 
     proptest! {

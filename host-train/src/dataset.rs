@@ -153,20 +153,6 @@ pub fn solve_grid(cfg: &DatasetConfig) -> Result<(Vec<Problem>, usize), DatasetE
     Ok((problems, excluded))
 }
 
-/// Fills one trajectory `[5, n]` by exact propagation of the problem's departure state.
-fn sample_nodes(p: &Problem, n: usize, out: &mut [f64]) -> Result<(), kepler::KeplerError> {
-    let tof_s = p.tof_days * DAY_S;
-    for k in 0..n {
-        // linspace(0, TOF, n) with exact endpoints.
-        let t = if k == n - 1 { tof_s } else { tof_s * k as f64 / (n - 1) as f64 };
-        let s = kepler::propagate(&p.departure, t, MU_SUN_KM3_S2)?;
-        for (row, v) in [t, s.r.x, s.r.y, s.v.x, s.v.y].into_iter().enumerate() {
-            out[row * n + k] = v;
-        }
-    }
-    Ok(())
-}
-
 /// A SplitMix64 stream (Steele, Lea and Flood 2014): the documented, portable generator
 /// behind the train/test shuffle.
 pub struct SplitMix64(u64);
@@ -236,7 +222,7 @@ pub fn generate(cfg: &DatasetConfig) -> Result<Dataset, DatasetError> {
             .map(|(ps, out)| {
                 scope.spawn(move || {
                     for (p, rows) in ps.iter().zip(out.chunks_mut(5 * n)) {
-                        sample_nodes(p, n, rows).map_err(|e| DatasetError::Solve {
+                        kepler::sample_arc(&p.departure, p.tof_days * DAY_S, MU_SUN_KM3_S2, rows).map_err(|e| DatasetError::Solve {
                             departure_mjd2000: p.departure_mjd2000,
                             tof_days: p.tof_days,
                             reason: e.to_string(),

@@ -8,11 +8,13 @@ use crate::cli::CliError;
 use crate::dataset::{Dataset, SplitMix64};
 use crate::plot::{self, OrbitFigure, RGBColor};
 
-const EARTH: RGBColor = RGBColor(31, 119, 180);
-const MARS: RGBColor = RGBColor(214, 39, 40);
+/// Earth's colour in every figure.
+pub(crate) const EARTH: RGBColor = RGBColor(31, 119, 180);
+/// Mars's colour in every figure.
+pub(crate) const MARS: RGBColor = RGBColor(214, 39, 40);
 
 /// A planet's planar orbit (km) over one period from `from_mjd2000`, 360 points.
-fn orbit_polyline(body: Body, from_mjd2000: f64) -> Result<Vec<(f64, f64)>, CliError> {
+pub(crate) fn orbit_polyline(body: Body, from_mjd2000: f64) -> Result<Vec<(f64, f64)>, CliError> {
     let period_days = match body {
         Body::Earth => 365.256,
         Body::Mars => 686.98,

@@ -7,6 +7,7 @@
 pub mod atomic;
 pub mod cli;
 pub mod dataset;
+pub mod evaluate;
 pub mod figures;
 pub mod model;
 pub mod npy;

@@ -1,5 +1,7 @@
 //! `traj`: the command-line tool. See `traj --help`.
 
+use std::io::Write;
+
 use clap::Parser;
 use traj_host::cli::{self, Cli};
 
@@ -7,10 +9,14 @@ fn main() {
     let args = Cli::parse();
     match cli::run(&args) {
         Ok(report) => {
-            if args.json {
-                println!("{}", report.json);
-            } else {
-                println!("{}", report.text);
+            let text = if args.json { report.json.to_string() } else { report.text };
+            // A closed pipe (`traj ... | head`) is the reader's choice, not an error.
+            let mut out = std::io::stdout().lock();
+            if let Err(e) = writeln!(out, "{text}").and_then(|()| out.flush()) {
+                if e.kind() != std::io::ErrorKind::BrokenPipe {
+                    eprintln!("error: writing the report: {e}");
+                    std::process::exit(2);
+                }
             }
         }
         Err(e) => {

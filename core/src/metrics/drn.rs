@@ -118,13 +118,7 @@ mod tests {
     fn exact_arc(n: usize, tof_s: f64) -> Vec<f64> {
         let s0 = PlanarState::new(1.5e8, 0.0, 0.0, 32.0);
         let mut rows = std::vec![0.0; 5 * n];
-        for k in 0..n {
-            let t = tof_s * k as f64 / (n - 1) as f64;
-            let s = kepler::propagate(&s0, t, MU_SUN_KM3_S2).unwrap();
-            for (row, v) in [t, s.r.x, s.r.y, s.v.x, s.v.y].into_iter().enumerate() {
-                rows[row * n + k] = v;
-            }
-        }
+        kepler::sample_arc(&s0, tof_s, MU_SUN_KM3_S2, &mut rows).unwrap();
         rows
     }
 

@@ -4,11 +4,12 @@ use std::path::PathBuf;
 
 use clap::ValueEnum;
 use serde_json::{json, Value};
-use traj_core::metrics::{self, Propagator, TrajectoryView, DATASET_DEPARTURE_WINDOW_MJD2000};
+use traj_core::metrics::{Propagator, DATASET_DEPARTURE_WINDOW_MJD2000};
 use traj_core::rk::Method;
 use traj_core::time::CalendarDate;
 
 use super::{CliError, Report};
+use crate::evaluate::metrics::{all_metrics, MetricOptions, FIELDS};
 use crate::npy;
 use crate::stats::Summary;
 
@@ -21,6 +22,17 @@ pub enum PropagatorArg {
     Rk8,
     /// Fixed-step RK4.
     Rk4,
+}
+
+impl PropagatorArg {
+    /// The propagator, with `rk_steps` steps per half segment for the RK methods.
+    pub(super) fn to_propagator(self, rk_steps: u32) -> Propagator {
+        match self {
+            PropagatorArg::Kepler => Propagator::Kepler,
+            PropagatorArg::Rk8 => Propagator::Rk { method: Method::Rk8, steps: rk_steps },
+            PropagatorArg::Rk4 => Propagator::Rk { method: Method::Rk4, steps: rk_steps },
+        }
+    }
 }
 
 /// Arguments of `traj drn`.
@@ -46,23 +58,6 @@ pub struct Args {
     pub verbose: bool,
 }
 
-/// The metrics of one trajectory.
-fn one(view: &TrajectoryView<'_>, propagator: &Propagator, window: (f64, f64)) -> Result<Value, String> {
-    let drn = metrics::drn(view, propagator).map_err(|e| e.to_string())?;
-    let edrn = metrics::edrn(view, propagator).map_err(|e| e.to_string())?;
-    let lam = metrics::lambert_comparison(view).map_err(|e| e.to_string())?;
-    let ends = metrics::endpoint_miss(view, window).map_err(|e| e.to_string())?;
-    Ok(json!({
-        "drn": drn, "edrn": edrn,
-        "dv1_m_s": lam.dv1_m_s, "dv2_m_s": lam.dv2_m_s,
-        "dv1_scaled": lam.dv1_scaled, "dv2_scaled": lam.dv2_scaled,
-        "departure_mjd2000": ends.departure_mjd2000,
-        "earth_miss_km": ends.earth_miss_km, "mars_miss_km": ends.mars_miss_km,
-    }))
-}
-
-const FIELDS: [&str; 8] = ["drn", "edrn", "dv1_m_s", "dv2_m_s", "dv1_scaled", "dv2_scaled", "earth_miss_km", "mars_miss_km"];
-
 pub fn run(args: &Args) -> Result<Report, CliError> {
     let arr = npy::read_f64(&args.input).map_err(|source| CliError::Npy { path: args.input.clone(), source })?;
     let (b, n) = match arr.shape.as_slice() {
@@ -74,11 +69,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
             )))
         }
     };
-    let propagator = match args.propagator {
-        PropagatorArg::Kepler => Propagator::Kepler,
-        PropagatorArg::Rk8 => Propagator::Rk { method: Method::Rk8, steps: args.rk_steps },
-        PropagatorArg::Rk4 => Propagator::Rk { method: Method::Rk4, steps: args.rk_steps },
-    };
+    let propagator = args.propagator.to_propagator(args.rk_steps);
     if args.rk_steps == 0 {
         return Err(CliError::Usage("--rk-steps must be at least 1".into()));
     }
@@ -94,19 +85,10 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         return Err(CliError::Usage("--window-end is before --window-start".into()));
     }
 
-    let mut per = Vec::with_capacity(b);
-    let mut failures = 0;
-    for i in 0..b {
-        let rows = &arr.data[i * 5 * n..(i + 1) * 5 * n];
-        let result = TrajectoryView::new(rows, n).map_err(|e| e.to_string()).and_then(|v| one(&v, &propagator, window));
-        per.push(match result {
-            Ok(v) => v,
-            Err(e) => {
-                failures += 1;
-                json!({ "error": e })
-            }
-        });
-    }
+    let opts = MetricOptions { propagator, window_mjd2000: window, defects: false };
+    let metrics = all_metrics(&arr.data[..b * 5 * n], n, &opts);
+    let failures = metrics.iter().filter(|m| m.first_error().is_some()).count();
+    let per: Vec<Value> = metrics.iter().map(|m| m.drn_json()).collect();
     let mut summary = serde_json::Map::new();
     let mut text = format!("{b} trajectories of {n} nodes from {} ({failures} could not be evaluated)\n", args.input.display());
     text += &format!("  {:14} {:>12} {:>12} {:>12} {:>12}\n", "metric", "mean", "std", "min", "max");

@@ -7,6 +7,7 @@
 mod dataset;
 mod drn;
 mod ephem;
+mod evaluate;
 mod info;
 mod lambert;
 
@@ -79,6 +80,9 @@ pub enum Command {
     Dataset(dataset::Args),
     /// DRN, EDRN, Lambert dv and endpoint misses of trajectories in a .npy file.
     Drn(drn::Args),
+    /// Judge generated transfers: DRN, EDRN, Lambert dv, endpoint misses, grid coverage,
+    /// distance to the held-out set, defect per segment; evaluation.json and figures.
+    Evaluate(evaluate::Args),
     /// Build and runtime facts: versions, libtorch, CUDA.
     Info(info::Args),
 }
@@ -90,6 +94,7 @@ pub fn run(cli: &Cli) -> Result<Report, CliError> {
         Command::Lambert(a) => lambert::run(a),
         Command::Dataset(a) => dataset::run(a, cli.json),
         Command::Drn(a) => drn::run(a),
+        Command::Evaluate(a) => evaluate::run(a),
         Command::Info(a) => info::run(a),
     }
 }

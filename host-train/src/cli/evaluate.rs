@@ -1,0 +1,168 @@
+//! `traj evaluate`: judge generated transfers against two-body dynamics and the dataset.
+
+use std::path::{Path, PathBuf};
+
+use serde_json::json;
+
+use super::drn::PropagatorArg;
+use super::{CliError, Report};
+use crate::evaluate::figures::{self, FigureOptions};
+use crate::evaluate::{self, Reference, reference};
+use crate::{atomic, npy};
+
+/// Arguments of `traj evaluate`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Generated transfers, float64 or float32 [B, 5, n] in the dataset's units: t (s),
+    /// x, y (km), vx, vy (km/s).
+    #[arg(long)]
+    pub samples: PathBuf,
+    /// The dataset folder (`traj dataset --out DIR`) of the same node count: the held-out
+    /// split, ranges and grid. Default: runs/dataset-<n>.
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// Output folder for evaluation.json and the figures (created if missing).
+    /// Default: `<samples stem>-eval` beside the samples file.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Denoising snapshots of one sample, [S, 5, n] in the same units, drawn as small
+    /// multiples (snapshots.png).
+    #[arg(long)]
+    pub snapshots: Option<PathBuf>,
+    /// Propagator for the DRN's half segments (Kepler is the reference).
+    #[arg(long, value_enum, default_value_t = PropagatorArg::Kepler)]
+    pub propagator: PropagatorArg,
+    /// RK steps per half segment (with --propagator rk8 or rk4).
+    #[arg(long, default_value_t = 4)]
+    pub rk_steps: u32,
+    /// Transfers per panel of dataset_vs_generated.png.
+    #[arg(long, default_value_t = 1000)]
+    pub figure_transfers: usize,
+    /// Seed of the choice of transfers drawn and of the baseline's training transfers.
+    #[arg(long, default_value_t = 2019)]
+    pub seed: u64,
+    /// Skip the figures.
+    #[arg(long)]
+    pub no_plot: bool,
+}
+
+/// Reads a [B, 5, n] array (n >= 2, B >= 1) and returns it with (B, n).
+fn read_trajectories(path: &Path, flag: &str) -> Result<(Vec<f64>, usize, usize), CliError> {
+    let arr = npy::read_f64(path).map_err(|source| CliError::Npy {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    match arr.shape.as_slice() {
+        [b, 5, n] if *n >= 2 && *b >= 1 => Ok((arr.data, *b, *n)),
+        other => Err(CliError::Usage(format!(
+            "{flag} {}: expected shape [B, 5, n] with B >= 1 and n >= 2, got {other:?}",
+            path.display()
+        ))),
+    }
+}
+
+/// `<dir>/<stem>-eval` for `<dir>/<stem>.npy`.
+fn default_out(samples: &Path) -> PathBuf {
+    let stem = samples
+        .file_stem()
+        .map_or_else(|| "samples".into(), |s| s.to_string_lossy().into_owned());
+    samples.with_file_name(format!("{stem}-eval"))
+}
+
+pub fn run(args: &Args) -> Result<Report, CliError> {
+    if args.rk_steps == 0 {
+        return Err(CliError::Usage("--rk-steps must be at least 1".into()));
+    }
+    let (samples, _count, n) = read_trajectories(&args.samples, "--samples")?;
+    let dataset = args
+        .dataset
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/dataset-{n}")));
+    if !dataset.is_dir() {
+        return Err(CliError::Usage(format!(
+            "--dataset {}: no such folder (make one with `traj dataset --nodes {n} --out {}`)",
+            dataset.display(),
+            dataset.display()
+        )));
+    }
+    let ds_nodes = reference::folder_nodes(&dataset)?;
+    if ds_nodes != n {
+        return Err(CliError::Usage(format!(
+            "the samples have {n} nodes but the dataset {} has {ds_nodes}; pass --dataset of a {n}-node dataset",
+            dataset.display()
+        )));
+    }
+    let snapshots = match &args.snapshots {
+        None => None,
+        Some(p) => {
+            let (data, _, sn) = read_trajectories(p, "--snapshots")?;
+            if sn != n {
+                return Err(CliError::Usage(format!(
+                    "--snapshots {}: {sn} nodes, the samples have {n}",
+                    p.display()
+                )));
+            }
+            Some(data)
+        }
+    };
+    let reference = Reference::load(&dataset)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out(&args.samples));
+
+    let options = evaluate::EvalOptions {
+        propagator: args.propagator.to_propagator(args.rk_steps),
+        seed: args.seed,
+    };
+    let eval = evaluate::evaluate(&samples, &reference, &options);
+
+    std::fs::create_dir_all(&out).map_err(|source| CliError::Io {
+        path: out.clone(),
+        source,
+    })?;
+    let figures = if args.no_plot {
+        Default::default()
+    } else {
+        let opts = FigureOptions {
+            transfers: args.figure_transfers.max(1),
+            seed: args.seed,
+        };
+        figures::draw_all(
+            &out,
+            &samples,
+            &reference,
+            &eval,
+            snapshots.as_deref(),
+            &opts,
+        )?
+    };
+    let json_path = out.join("evaluation.json");
+    let mut extra = serde_json::Map::new();
+    extra.insert("samples".into(), json!(args.samples));
+    extra.insert("dataset".into(), json!(dataset));
+    extra.insert("snapshots".into(), json!(args.snapshots));
+    extra.insert("out".into(), json!(out));
+    extra.insert("evaluation_json".into(), json!(json_path));
+    extra.insert("figures".into(), json!(figures));
+    extra.insert("traj_version".into(), json!(env!("CARGO_PKG_VERSION")));
+    let report = eval.to_json(extra);
+    let bytes = serde_json::to_vec_pretty(&report).map_err(|e| CliError::Compute(e.to_string()))?;
+    atomic::write_atomic(&json_path, &bytes).map_err(|source| CliError::Io {
+        path: json_path.clone(),
+        source,
+    })?;
+
+    let mut text = format!(
+        "{} against {} ({} held-out transfers)\n",
+        args.samples.display(),
+        dataset.display(),
+        reference.test.len()
+    );
+    text += &eval.text();
+    text += &format!("wrote {}", json_path.display());
+    for p in figures.values() {
+        text += &format!("\n      {}", p.display());
+    }
+    Ok(Report { json: report, text })
+}

@@ -1,0 +1,295 @@
+//! Per-trajectory metrics, shared by `traj drn` and `traj evaluate`: DRN, EDRN, Lambert
+//! dv, endpoint misses, time of flight and the scaled defect per segment.
+//!
+//! Each metric is computed on its own, so a trajectory whose Lambert problem has no
+//! solution still gets its DRN; failures are kept as messages, never fatal. Trajectories
+//! are evaluated on all cores, results in input order.
+
+use serde_json::{Value, json};
+use traj_core::constants::DAY_S;
+use traj_core::metrics::{self, EndpointMiss, LambertComparison, Propagator, TrajectoryView};
+
+/// The summarised per-trajectory numbers, in report order (the fields of `traj drn`).
+pub const FIELDS: [&str; 8] = [
+    "drn",
+    "edrn",
+    "dv1_m_s",
+    "dv2_m_s",
+    "dv1_scaled",
+    "dv2_scaled",
+    "earth_miss_km",
+    "mars_miss_km",
+];
+
+/// What to compute besides the paper's metrics.
+#[derive(Clone, Copy, Debug)]
+pub struct MetricOptions {
+    /// Propagator of the DRN's half segments.
+    pub propagator: Propagator,
+    /// Departure search window for the Earth miss, MJD2000 days.
+    pub window_mjd2000: (f64, f64),
+    /// Also the scaled defect norm of every segment.
+    pub defects: bool,
+}
+
+/// The metrics of one trajectory; each is a value or why it could not be computed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrajectoryMetrics {
+    /// Dynamics residual norm.
+    pub drn: Result<f64, String>,
+    /// The DRN of the 16 condensed nodes.
+    pub edrn: Result<f64, String>,
+    /// Velocity differences to the Lambert arc of the same endpoints.
+    pub lambert: Result<LambertComparison, String>,
+    /// Distances of the endpoints to Earth and Mars, and the inferred departure.
+    pub endpoints: Result<EndpointMiss, String>,
+    /// Last time minus first time, days (when the time row is finite).
+    pub tof_days: Option<f64>,
+    /// `|[dx/AU, dy/AU, dvx/(30 km/s), dvy/(30 km/s)]|` per segment (`n - 1` values),
+    /// when asked for.
+    pub defects: Option<Result<Vec<f64>, String>>,
+}
+
+impl TrajectoryMetrics {
+    /// The value of one of [`FIELDS`], if it was computed.
+    pub fn field(&self, name: &str) -> Option<f64> {
+        let lam = self.lambert.as_ref().ok();
+        let ends = self.endpoints.as_ref().ok();
+        match name {
+            "drn" => self.drn.as_ref().ok().copied(),
+            "edrn" => self.edrn.as_ref().ok().copied(),
+            "dv1_m_s" => lam.map(|l| l.dv1_m_s),
+            "dv2_m_s" => lam.map(|l| l.dv2_m_s),
+            "dv1_scaled" => lam.map(|l| l.dv1_scaled),
+            "dv2_scaled" => lam.map(|l| l.dv2_scaled),
+            "earth_miss_km" => ends.map(|e| e.earth_miss_km),
+            "mars_miss_km" => ends.map(|e| e.mars_miss_km),
+            "departure_mjd2000" => ends.map(|e| e.departure_mjd2000),
+            "tof_days" => self.tof_days,
+            _ => None,
+        }
+    }
+
+    /// The first failure in the order DRN, EDRN, Lambert, endpoints, defects.
+    pub fn first_error(&self) -> Option<(&'static str, &str)> {
+        self.errors().into_iter().next()
+    }
+
+    /// Every failure: (metric, message).
+    pub fn errors(&self) -> Vec<(&'static str, &str)> {
+        let mut e = Vec::new();
+        if let Err(m) = &self.drn {
+            e.push(("drn", m.as_str()));
+        }
+        if let Err(m) = &self.edrn {
+            e.push(("edrn", m.as_str()));
+        }
+        if let Err(m) = &self.lambert {
+            e.push(("lambert", m.as_str()));
+        }
+        if let Err(m) = &self.endpoints {
+            e.push(("endpoints", m.as_str()));
+        }
+        if let Some(Err(m)) = &self.defects {
+            e.push(("defects", m.as_str()));
+        }
+        e
+    }
+
+    /// The object `traj drn` prints per trajectory: every metric, or `{"error": ...}` with
+    /// the first failure.
+    pub fn drn_json(&self) -> Value {
+        if let Some((_, e)) = self.first_error() {
+            return json!({ "error": e });
+        }
+        let f = |name| self.field(name);
+        json!({
+            "drn": f("drn"), "edrn": f("edrn"),
+            "dv1_m_s": f("dv1_m_s"), "dv2_m_s": f("dv2_m_s"),
+            "dv1_scaled": f("dv1_scaled"), "dv2_scaled": f("dv2_scaled"),
+            "departure_mjd2000": f("departure_mjd2000"),
+            "earth_miss_km": f("earth_miss_km"), "mars_miss_km": f("mars_miss_km"),
+        })
+    }
+
+    /// The per-sample object of `traj evaluate`: `index`, every metric that was computed,
+    /// `tof_days`, and `errors` (metric -> message) when any failed. No defects (they are
+    /// summarised per segment instead).
+    pub fn sample_json(&self, index: usize) -> Value {
+        let mut m = serde_json::Map::new();
+        m.insert("index".into(), json!(index));
+        for name in FIELDS.iter().chain(&["departure_mjd2000", "tof_days"]) {
+            if let Some(v) = self.field(name) {
+                m.insert((*name).into(), json!(v));
+            }
+        }
+        let errors = self.errors();
+        if !errors.is_empty() {
+            let e: serde_json::Map<String, Value> = errors
+                .into_iter()
+                .map(|(k, v)| (k.to_string(), json!(v)))
+                .collect();
+            m.insert("errors".into(), Value::Object(e));
+        }
+        Value::Object(m)
+    }
+}
+
+/// The scaled defect norm of each of the `n - 1` segments.
+pub fn defect_norms(
+    view: &TrajectoryView<'_>,
+    propagator: &Propagator,
+) -> Result<Vec<f64>, metrics::MetricError> {
+    let mut out = Vec::with_capacity(view.len() - 1);
+    metrics::segment_defects(view, propagator, |_, d| {
+        out.push(d.iter().map(|c| c * c).sum::<f64>().sqrt())
+    })?;
+    Ok(out)
+}
+
+/// The metrics of one trajectory, `rows` = `[5, n]` values (t s, x y km, vx vy km/s).
+pub fn trajectory_metrics(rows: &[f64], n: usize, opts: &MetricOptions) -> TrajectoryMetrics {
+    let tof_days = (rows.len() == 5 * n && n >= 1)
+        .then(|| (rows[n - 1] - rows[0]) / DAY_S)
+        .filter(|t| t.is_finite());
+    let view = match TrajectoryView::new(rows, n) {
+        Ok(v) => v,
+        Err(e) => {
+            let e = e.to_string();
+            return TrajectoryMetrics {
+                drn: Err(e.clone()),
+                edrn: Err(e.clone()),
+                lambert: Err(e.clone()),
+                endpoints: Err(e.clone()),
+                tof_days,
+                defects: opts.defects.then_some(Err(e)),
+            };
+        }
+    };
+    let s = |e: metrics::MetricError| e.to_string();
+    TrajectoryMetrics {
+        drn: metrics::drn(&view, &opts.propagator).map_err(s),
+        edrn: metrics::edrn(&view, &opts.propagator).map_err(s),
+        lambert: metrics::lambert_comparison(&view).map_err(s),
+        endpoints: metrics::endpoint_miss(&view, opts.window_mjd2000).map_err(s),
+        tof_days,
+        defects: opts
+            .defects
+            .then(|| defect_norms(&view, &opts.propagator).map_err(s)),
+    }
+}
+
+/// The metrics of every trajectory in `data` = `[count, 5, n]`, on all cores, in order.
+pub fn all_metrics(data: &[f64], n: usize, opts: &MetricOptions) -> Vec<TrajectoryMetrics> {
+    let per = 5 * n;
+    if per == 0 {
+        return Vec::new();
+    }
+    let count = data.len() / per;
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |t| t.get())
+        .clamp(1, count.max(1));
+    let chunk = count.div_ceil(threads).max(1);
+    std::thread::scope(|scope| {
+        let workers: Vec<_> = data[..count * per]
+            .chunks(chunk * per)
+            .map(|part| {
+                scope.spawn(move || {
+                    part.chunks_exact(per)
+                        .map(|rows| trajectory_metrics(rows, n, opts))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .collect()
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use traj_core::constants::MU_SUN_KM3_S2;
+    use traj_core::kepler;
+    use traj_core::state::PlanarState;
+
+    /// An exact Earth->Mars transfer of the dataset's grid, `[5, n]`.
+    fn exact(n: usize) -> Vec<f64> {
+        let (dep, tof) = (1827.0, 200.0);
+        let e = traj_core::ephemeris::position_planar_km(traj_core::ephemeris::Body::Earth, dep)
+            .unwrap();
+        let m =
+            traj_core::ephemeris::position_planar_km(traj_core::ephemeris::Body::Mars, dep + tof)
+                .unwrap();
+        let sol = traj_core::lambert::solve(
+            e,
+            m,
+            tof * DAY_S,
+            MU_SUN_KM3_S2,
+            traj_core::lambert::Direction::Prograde,
+        )
+        .unwrap();
+        let s0 = PlanarState { r: e, v: sol.v1 };
+        let mut rows = vec![0.0; 5 * n];
+        kepler::sample_arc(&s0, tof * DAY_S, MU_SUN_KM3_S2, &mut rows).unwrap();
+        rows
+    }
+
+    fn opts() -> MetricOptions {
+        MetricOptions {
+            propagator: Propagator::Kepler,
+            window_mjd2000: metrics::DATASET_DEPARTURE_WINDOW_MJD2000,
+            defects: true,
+        }
+    }
+
+    #[test]
+    fn exact_transfer_scores_zero_and_keeps_order() {
+        let n = 16;
+        let one = exact(n);
+        let mut data = one.clone();
+        data.extend(vec![f64::NAN; 5 * n]);
+        data.extend(&one);
+        let all = all_metrics(&data, n, &opts());
+        assert_eq!(all.len(), 3);
+        let m = &all[0];
+        assert!(m.drn.as_ref().unwrap() < &1e-13);
+        assert!(m.field("dv1_m_s").unwrap() < 1e-6 && m.field("earth_miss_km").unwrap() < 1e-3);
+        assert!((m.field("departure_mjd2000").unwrap() - 1827.0).abs() < 1e-6);
+        assert!((m.tof_days.unwrap() - 200.0).abs() < 1e-9);
+        let d = m.defects.as_ref().unwrap().as_ref().unwrap();
+        assert_eq!(d.len(), n - 1);
+        assert!(d.iter().all(|x| *x < 1e-13));
+        // The NaN trajectory fails everything, with a message, and does not disturb order.
+        assert_eq!(all[1].errors().len(), 5);
+        assert!(
+            all[1].drn_json()["error"]
+                .as_str()
+                .unwrap()
+                .contains("not finite")
+        );
+        assert!(all[1].sample_json(1)["errors"]["lambert"].is_string());
+        assert_eq!(all[2], all[0]);
+    }
+
+    #[test]
+    fn a_failing_metric_leaves_the_others() {
+        let n = 16;
+        let mut rows = exact(n);
+        // The last node at the first node's position: no Lambert arc (zero chord), but the
+        // DRN is still computed.
+        rows[n + n - 1] = rows[n];
+        rows[2 * n + n - 1] = rows[2 * n];
+        let m = trajectory_metrics(&rows, n, &opts());
+        assert!(m.drn.is_ok() && m.endpoints.is_ok());
+        let j = m.sample_json(7);
+        assert_eq!(j["index"], 7);
+        assert!(j["drn"].is_number());
+        if m.lambert.is_err() {
+            assert!(j["errors"]["lambert"].is_string());
+            assert!(j.get("dv1_m_s").is_none());
+        }
+    }
+}
