@@ -12,6 +12,8 @@ pub mod figures;
 pub mod model;
 pub mod npy;
 pub mod plot;
+pub mod sample;
 pub mod schedule;
 pub mod stats;
 pub mod torch_info;
+pub mod train;

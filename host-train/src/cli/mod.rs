@@ -10,6 +10,8 @@ mod ephem;
 mod evaluate;
 mod info;
 mod lambert;
+mod sample;
+mod train;
 
 use std::fmt;
 use std::path::PathBuf;
@@ -83,6 +85,12 @@ pub enum Command {
     /// Judge generated transfers: DRN, EDRN, Lambert dv, endpoint misses, grid coverage,
     /// distance to the held-out set, defect per segment; evaluation.json and figures.
     Evaluate(evaluate::Args),
+    /// Annealed Langevin samples from a training run's EMA weights, unscaled to the
+    /// dataset's units: float64 [N, 5, n] .npy (and denoising snapshots of one sample).
+    Sample(sample::Args),
+    /// Train the NCSNv2 score model (TOML config, command-line overrides, checkpoints,
+    /// `--resume RUN_DIR`).
+    Train(train::Args),
     /// Build and runtime facts: versions, libtorch, CUDA.
     Info(info::Args),
 }
@@ -95,6 +103,8 @@ pub fn run(cli: &Cli) -> Result<Report, CliError> {
         Command::Dataset(a) => dataset::run(a, cli.json),
         Command::Drn(a) => drn::run(a),
         Command::Evaluate(a) => evaluate::run(a),
+        Command::Sample(a) => sample::run(a),
+        Command::Train(a) => train::run(a, cli.json),
         Command::Info(a) => info::run(a),
     }
 }

@@ -1,0 +1,131 @@
+//! Checkpoints: `RUN_DIR/checkpoint.safetensors` and `RUN_DIR/checkpoint.json`.
+//!
+//! The safetensors file holds, for every model variable `<name>` (the PyTorch state_dict
+//! keys), `model.<name>`, `ema.<name>`, `adam_m.<name>` and `adam_v.<name>` (f32), plus
+//! `meta.step` (int64 scalar-vector [1]: optimiser steps taken, Adam's t). It is written to a
+//! temporary file in the run folder, synced and renamed over the old one. `checkpoint.json`
+//! (`{format, step, wall_s, saved_at_unix, reason}`) follows, also atomically; the step inside
+//! the safetensors file is the authoritative one. No RNG state is needed: every draw of step
+//! k is a function of (seed, k) (see [`super::data`]).
+
+use std::collections::HashMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use tch::{Device, Tensor};
+
+use super::TrainError;
+
+/// File names inside a run folder.
+pub const WEIGHTS: &str = "checkpoint.safetensors";
+/// The checkpoint's JSON summary.
+pub const SUMMARY: &str = "checkpoint.json";
+/// The checkpoint format version.
+pub const FORMAT: u32 = 1;
+
+/// The tensors of one checkpoint, by group.
+pub struct Checkpoint {
+    /// Steps taken.
+    pub step: u64,
+    /// `model.*`, `ema.*`, `adam_m.*`, `adam_v.*` without the prefix, by name.
+    pub groups: HashMap<String, HashMap<String, Tensor>>,
+}
+
+impl Checkpoint {
+    /// The tensor `<group>.<name>`.
+    pub fn get(&self, group: &str, name: &str, path: &Path) -> Result<&Tensor, TrainError> {
+        self.groups
+            .get(group)
+            .and_then(|g| g.get(name))
+            .ok_or_else(|| TrainError::Checkpoint {
+                path: path.to_path_buf(),
+                message: format!("no tensor {group}.{name}"),
+            })
+    }
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
+    move |e| TrainError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    }
+}
+
+/// Writes the checkpoint of `step`: `groups` maps a prefix to (names, tensors) in the same
+/// order. `extra` is merged into checkpoint.json.
+pub fn save(
+    run_dir: &Path,
+    step: u64,
+    groups: &[(&str, &[String], &[Tensor])],
+    extra: serde_json::Value,
+) -> Result<(), TrainError> {
+    let mut named: Vec<(String, Tensor)> = Vec::new();
+    for (prefix, names, tensors) in groups {
+        assert_eq!(names.len(), tensors.len());
+        for (n, t) in names.iter().zip(tensors.iter()) {
+            named.push((format!("{prefix}.{n}"), t.detach().to_device(Device::Cpu).contiguous()));
+        }
+    }
+    named.push(("meta.step".into(), Tensor::from_slice(&[step as i64])));
+    let path = run_dir.join(WEIGHTS);
+    let tmp: PathBuf = run_dir.join(format!(".{WEIGHTS}.tmp-{}", std::process::id()));
+    let result = Tensor::write_safetensors(&named, &tmp)
+        .map_err(|e| TrainError::Checkpoint {
+            path: tmp.clone(),
+            message: e.to_string(),
+        })
+        .and_then(|()| fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(io(&tmp)))
+        .and_then(|()| fs::rename(&tmp, &path).map_err(io(&path)));
+    if result.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    result?;
+    if let Ok(d) = fs::File::open(run_dir) {
+        let _ = d.sync_all();
+    }
+    let mut summary = serde_json::json!({ "format": FORMAT, "step": step, "weights": WEIGHTS });
+    if let (Some(s), serde_json::Value::Object(e)) = (summary.as_object_mut(), extra) {
+        s.extend(e);
+    }
+    let json_path = run_dir.join(SUMMARY);
+    crate::atomic::write_atomic(
+        &json_path,
+        format!("{}\n", serde_json::to_string_pretty(&summary).unwrap()).as_bytes(),
+    )
+    .map_err(io(&json_path))
+}
+
+/// Reads `RUN_DIR/checkpoint.safetensors`.
+pub fn load(run_dir: &Path) -> Result<Checkpoint, TrainError> {
+    let path = run_dir.join(WEIGHTS);
+    if !path.is_file() {
+        return Err(TrainError::Checkpoint {
+            path,
+            message: "no checkpoint here (not a training run folder?)".into(),
+        });
+    }
+    let tensors = Tensor::read_safetensors(&path).map_err(|e| TrainError::Checkpoint {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    let mut groups: HashMap<String, HashMap<String, Tensor>> = HashMap::new();
+    let mut step = None;
+    for (name, t) in tensors {
+        if name == "meta.step" {
+            step = Some(t.int64_value(&[0]) as u64);
+            continue;
+        }
+        let Some((group, rest)) = name.split_once('.') else {
+            return Err(TrainError::Checkpoint {
+                path,
+                message: format!("unexpected tensor name {name:?}"),
+            });
+        };
+        groups.entry(group.to_string()).or_default().insert(rest.to_string(), t);
+    }
+    let step = step.ok_or_else(|| TrainError::Checkpoint {
+        path: path.clone(),
+        message: "no meta.step".into(),
+    })?;
+    Ok(Checkpoint { step, groups })
+}

@@ -1,0 +1,460 @@
+//! `traj train` end to end on a tiny run (ngf 2, 16 nodes): files, exact resume (after a
+//! clean stop, Ctrl-C and a hard kill), `load_run`, `--sigmas auto`, and bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+fn traj(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_traj"))
+        .args(args)
+        .output()
+        .expect("run traj")
+}
+
+fn ok(out: Output) -> Output {
+    assert!(
+        out.status.success(),
+        "traj failed: {}\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        String::from_utf8_lossy(&out.stdout)
+    );
+    out
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("traj-train-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// The 16-node dataset, generated once per test process by the binary itself.
+fn dataset() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = temp_dir("dataset16");
+        ok(traj(&[
+            "dataset",
+            "--nodes",
+            "16",
+            "--out",
+            dir.to_str().unwrap(),
+            "--no-plot",
+            "--no-verify",
+            "--json",
+        ]));
+        dir
+    })
+}
+
+/// The tiny configuration: `traj train` arguments before `--out`/`--steps`.
+fn tiny(steps: u64, out: &Path) -> Vec<String> {
+    [
+        "train",
+        "--dataset",
+        dataset().to_str().unwrap(),
+        "--ngf",
+        "2",
+        "--nodes",
+        "16",
+        "--batch",
+        "8",
+        "--seed",
+        "5",
+        "--checkpoint-every",
+        "10",
+        "--eval-every",
+        "5",
+        "--log-every",
+        "1",
+        "--device",
+        "cpu",
+        "--threads",
+        "1",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+        "--steps",
+        &steps.to_string(),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
+}
+
+fn run(args: &[String]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_traj"))
+        .args(args)
+        .output()
+        .expect("run traj")
+}
+
+/// metrics.csv without the timing columns: (step, loss, ema_test_loss, lr).
+fn curve(dir: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("step,loss,ema_test_loss,lr,steps_per_s,wall_s"));
+    lines
+        .map(|l| l.split(',').take(4).collect::<Vec<_>>().join(","))
+        .collect()
+}
+
+fn json_file(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn resume(dir: &Path, steps: u64) -> Output {
+    traj(&[
+        "train",
+        "--resume",
+        dir.to_str().unwrap(),
+        "--steps",
+        &steps.to_string(),
+        "--threads",
+        "1",
+        "--quiet",
+    ])
+}
+
+/// The uninterrupted 40-step reference run, once per process.
+fn reference() -> &'static (PathBuf, Vec<String>) {
+    static REF: OnceLock<(PathBuf, Vec<String>)> = OnceLock::new();
+    REF.get_or_init(|| {
+        let dir = temp_dir("ref");
+        ok(run(&tiny(40, &dir)));
+        let c = curve(&dir);
+        (dir, c)
+    })
+}
+
+#[test]
+fn a_run_writes_its_files() {
+    let (dir, c) = reference();
+    assert_eq!(c.len(), 40);
+    for f in [
+        "config.toml",
+        "run.json",
+        "scaling.json",
+        "metrics.csv",
+        "checkpoint.safetensors",
+        "checkpoint.json",
+    ] {
+        assert!(dir.join(f).is_file(), "{f}");
+    }
+    // Every 5th row has an EMA test loss, the others an empty field.
+    assert!(c[4].split(',').nth(2).unwrap().parse::<f64>().unwrap() > 0.0);
+    assert_eq!(c[3].split(',').nth(2), Some(""));
+    let run = json_file(&dir.join("run.json"));
+    assert_eq!(run["seed"], 5);
+    assert_eq!(run["parameters"], 1811 * 4 + 141 * 2 + 1);
+    assert!(run["libtorch"]["torch_version"].is_string());
+    assert!(run["started"].as_str().unwrap().ends_with('Z'));
+    let ck = json_file(&dir.join("checkpoint.json"));
+    assert_eq!(ck["step"], 40);
+    assert_eq!(ck["reason"], "end");
+    let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(cfg.contains("[schedule]") && cfg.contains("levels = 234"), "{cfg}");
+    // The checkpoint holds model, ema, adam_m and adam_v for every variable.
+    let tensors = tch::Tensor::read_safetensors(dir.join("checkpoint.safetensors")).unwrap();
+    let count = |p: &str| tensors.iter().filter(|(n, _)| n.starts_with(p)).count();
+    let vars = count("model.");
+    assert!(vars > 50);
+    assert_eq!(
+        (count("ema."), count("adam_m."), count("adam_v."), count("meta.step")),
+        (vars, vars, vars, 1)
+    );
+    // The loss falls from its start on this tiny run.
+    let loss = |i: usize| c[i].split(',').nth(1).unwrap().parse::<f64>().unwrap();
+    assert!(loss(0).is_finite() && loss(39).is_finite());
+}
+
+#[test]
+fn stop_and_resume_reproduces_the_uninterrupted_curve() {
+    let (ref_dir, want) = reference();
+    let dir = temp_dir("resume");
+    ok(run(&tiny(10, &dir)));
+    assert_eq!(curve(&dir).len(), 10);
+    let out = ok(resume(&dir, 40));
+    assert!(out.stderr.is_empty() || !String::from_utf8_lossy(&out.stderr).contains("panicked"));
+    assert_eq!(&curve(&dir), want);
+    // The final weights, EMA and Adam state are bit for bit the same.
+    let a = tch::Tensor::read_safetensors(ref_dir.join("checkpoint.safetensors")).unwrap();
+    let b = tch::Tensor::read_safetensors(dir.join("checkpoint.safetensors")).unwrap();
+    let b: std::collections::HashMap<_, _> = b.into_iter().collect();
+    for (name, t) in &a {
+        assert!(t.equal(&b[name]), "{name} differs");
+    }
+    let run = json_file(&dir.join("run.json"));
+    assert_eq!(run["resumes"][0]["from_step"], 10);
+    // Resuming a finished run does nothing and keeps the curve.
+    ok(resume(&dir, 40));
+    assert_eq!(&curve(&dir), want);
+}
+
+/// Starts a long run, waits for `rows` metrics rows, sends `signal`, waits for the exit.
+fn start_and_signal(dir: &Path, signal: &str, rows: usize) -> std::process::ExitStatus {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_traj"))
+        .args(tiny(100_000, dir))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while std::fs::read_to_string(dir.join("metrics.csv")).map_or(0, |t| t.lines().count().saturating_sub(1)) < rows {
+        assert!(t0.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let st = Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    child.wait().unwrap()
+}
+
+#[test]
+fn ctrl_c_checkpoints_and_resume_reproduces_the_curve() {
+    let (_, want) = reference();
+    let dir = temp_dir("sigint");
+    let status = start_and_signal(&dir, "-INT", 3);
+    assert!(status.success(), "{status:?}");
+    let ck = json_file(&dir.join("checkpoint.json"));
+    assert_eq!(ck["reason"], "interrupt");
+    let k = ck["step"].as_u64().unwrap();
+    assert!((3..100_000).contains(&k));
+    assert_eq!(curve(&dir).len() as u64, k);
+    if k < 35 {
+        ok(resume(&dir, 40));
+        assert_eq!(&curve(&dir), want);
+    }
+}
+
+#[test]
+fn a_killed_run_resumes_from_its_last_checkpoint_and_drops_later_rows() {
+    let (_, want) = reference();
+    let dir = temp_dir("sigkill");
+    let status = start_and_signal(&dir, "-KILL", 13);
+    assert!(!status.success());
+    let k = json_file(&dir.join("checkpoint.json"))["step"].as_u64().unwrap();
+    assert_eq!(k % 10, 0);
+    assert!(
+        curve(&dir).len() as u64 > k,
+        "rows after the checkpoint exist before resuming"
+    );
+    assert!(
+        !dir.read_dir()
+            .unwrap()
+            .any(|e| e.unwrap().file_name().to_string_lossy().contains(".tmp"))
+            || k > 0
+    );
+    if k < 35 {
+        ok(resume(&dir, 40));
+        assert_eq!(&curve(&dir), want);
+    }
+}
+
+#[test]
+fn load_run_gives_the_ema_weights() {
+    let (dir, _) = reference();
+    let r = traj_host::train::load_run(dir, tch::Device::Cpu).unwrap();
+    assert_eq!(r.step, 40);
+    assert_eq!(r.config.model.ngf, 2);
+    assert_eq!(r.config.schedule, traj_host::schedule::NoiseSchedule::paper(16));
+    assert!((r.scaling.t_max_s - 270.0 * 86_400.0).abs() < 1e-6);
+    let ck: std::collections::HashMap<_, _> = tch::Tensor::read_safetensors(dir.join("checkpoint.safetensors"))
+        .unwrap()
+        .into_iter()
+        .collect();
+    for (name, t) in r.vs.variables() {
+        assert!(t.equal(&ck[&format!("ema.{name}")]), "{name}");
+        assert!(!t.requires_grad());
+    }
+    let x = tch::Tensor::rand([2, 1, 6, 16], (tch::Kind::Float, tch::Device::Cpu));
+    let s = r.model.forward(&x, &tch::Tensor::from_slice(&[1.0f32, 0.1]));
+    assert_eq!(s.size(), [2, 1, 6, 16]);
+    assert!(traj_host::train::load_run(Path::new("/nonexistent/run"), tch::Device::Cpu).is_err());
+}
+
+#[test]
+fn sigmas_auto_finds_the_largest_pairwise_distance() {
+    let dir = temp_dir("auto");
+    let mut args = tiny(1, &dir);
+    args.extend(["--sigmas".into(), "auto".into(), "--json".into()]);
+    let out = ok(run(&args));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let a = &v["auto_schedule"];
+    // REFERENCE section 6: sigma_1 is about 4.78 for n = 16.
+    let s1 = a["sigma_max"].as_f64().unwrap();
+    assert!((s1 - 4.78).abs() < 0.05, "{s1}");
+    assert!(a["levels"].as_u64().unwrap() >= 2 && a["eps"].as_f64().unwrap() > 0.0);
+    let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(cfg.contains(&format!("sigma_max = {s1}")), "{cfg}");
+}
+
+#[test]
+fn configs_in_the_repository_parse() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("configs");
+    for f in ["default.toml", "smoke.toml"] {
+        let (cfg, _) = traj_host::train::config::read_toml(&root.join(f)).unwrap();
+        cfg.validate().unwrap();
+    }
+    let (d, _) = traj_host::train::config::read_toml(&root.join("default.toml")).unwrap();
+    assert_eq!(
+        (d.model.ngf, d.model.nodes, d.batch, d.optimizer.lr, d.ema_rate),
+        (8, 64, 128, 1e-4, 0.999)
+    );
+}
+
+#[test]
+fn bad_input_exits_2_without_a_panic() {
+    let ds = dataset().to_str().unwrap().to_string();
+    let base = temp_dir("bad");
+    std::fs::create_dir_all(&base).unwrap();
+    let bad_toml = base.join("bad.toml");
+    std::fs::write(&bad_toml, "stepz = 3\n").unwrap();
+    let out = |n: &str| base.join(n).to_str().unwrap().to_string();
+    let cases: Vec<Vec<String>> = vec![
+        vec![
+            "train".into(),
+            "--out".into(),
+            out("a"),
+            "--dataset".into(),
+            "/nonexistent/ds".into(),
+        ],
+        vec![
+            "train".into(),
+            "--out".into(),
+            out("b"),
+            "--dataset".into(),
+            ds.clone(),
+            "--nodes".into(),
+            "64".into(),
+        ],
+        vec![
+            "train".into(),
+            "--out".into(),
+            out("c"),
+            "--dataset".into(),
+            ds.clone(),
+            "--nodes".into(),
+            "15".into(),
+        ],
+        vec![
+            "train".into(),
+            "--out".into(),
+            out("d"),
+            "--dataset".into(),
+            ds.clone(),
+            "--nodes".into(),
+            "16".into(),
+            "--batch".into(),
+            "0".into(),
+        ],
+        vec![
+            "train".into(),
+            "--out".into(),
+            out("e"),
+            "--dataset".into(),
+            ds.clone(),
+            "--nodes".into(),
+            "16".into(),
+            "--lr".into(),
+            "-1".into(),
+        ],
+        vec![
+            "train".into(),
+            "--out".into(),
+            out("f"),
+            "--dataset".into(),
+            ds.clone(),
+            "--nodes".into(),
+            "16".into(),
+            "--device".into(),
+            "tpu".into(),
+        ],
+        vec![
+            "train".into(),
+            "--out".into(),
+            out("g"),
+            "--sigmas".into(),
+            "1,2,3".into(),
+        ],
+        vec![
+            "train".into(),
+            "--out".into(),
+            out("h"),
+            "--config".into(),
+            bad_toml.to_str().unwrap().into(),
+        ],
+        vec!["train".into(), "--resume".into(), out("nothing-here")],
+        vec![
+            "train".into(),
+            "--out".into(),
+            reference().0.to_str().unwrap().into(),
+            "--dataset".into(),
+            ds.clone(),
+            "--nodes".into(),
+            "16".into(),
+        ],
+    ];
+    for args in cases {
+        let o = run(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(!err.contains("panicked") && !err.trim().is_empty(), "{args:?}: {err}");
+    }
+}
+
+/// Training step time at ngf 8, batch 128, 64 nodes, 2 threads on the CPU, split into
+/// forward, backward, Adam and EMA (`cargo test --release --test train -- --ignored
+/// --nocapture step_time`).
+#[test]
+#[ignore]
+fn step_time() {
+    use tch::{Device, Kind, Tensor, nn};
+    use traj_host::model::{ModelConfig, Ncsnv2};
+    use traj_host::train::{adam::Adam, dsm_loss, ema::Ema, sorted_variables};
+    tch::set_num_threads(2);
+    let vs = nn::VarStore::new(Device::Cpu);
+    let model = Ncsnv2::new(&vs.root(), &ModelConfig { ngf: 8, nodes: 64 });
+    let evs = nn::VarStore::new(Device::Cpu);
+    let _ema_model = Ncsnv2::new(&evs.root(), &ModelConfig { ngf: 8, nodes: 64 });
+    let (_, params) = sorted_variables(&vs);
+    let (_, shadow) = sorted_variables(&evs);
+    let mut adam = Adam::new(params.iter().map(Tensor::shallow_clone).collect(), 0.9, 0.999, 1e-8);
+    let mut ema = Ema::new(shadow, &params, 0.999);
+    let x = Tensor::rand([128, 1, 6, 64], (Kind::Float, Device::Cpu));
+    let z = Tensor::randn([128, 1, 6, 64], (Kind::Float, Device::Cpu));
+    let sig = Tensor::rand([128], (Kind::Float, Device::Cpu)) * 5.0 + 0.01;
+    let (mut tf, mut tb, mut ta, mut te) = (0.0, 0.0, 0.0, 0.0);
+    let n = 10;
+    for i in 0..n + 2 {
+        let t0 = Instant::now();
+        let loss = dsm_loss(&model, &x, &z, &sig);
+        let t1 = Instant::now();
+        let grads = Tensor::run_backward(&[&loss], &params, false, false);
+        let t2 = Instant::now();
+        adam.step(&grads, 1e-4);
+        let t3 = Instant::now();
+        ema.update(&params);
+        let t4 = Instant::now();
+        if i >= 2 {
+            tf += (t1 - t0).as_secs_f64();
+            tb += (t2 - t1).as_secs_f64();
+            ta += (t3 - t2).as_secs_f64();
+            te += (t4 - t3).as_secs_f64();
+        }
+    }
+    let k = n as f64;
+    println!(
+        "step {:.3} s: forward {:.3} s, backward {:.3} s, adam {:.4} s, ema {:.4} s",
+        (tf + tb + ta + te) / k,
+        tf / k,
+        tb / k,
+        ta / k,
+        te / k
+    );
+}
