@@ -8,8 +8,8 @@ use crate::proc::{self, Outcome, Steps, TestCounts};
 use crate::{env, paths, setup};
 
 /// The main job's `traj` arguments; `cargo xtask main ARGS` appends ARGS.
-/// Change the main job here (e.g. to `train-and-export ...` once it exists).
-pub const MAIN_JOB_ARGS: &[&str] = &["dataset", "--nodes", "64", "--out", "runs/dataset-64"];
+/// The main job is `traj train-and-export` with its default preset (ngf 8, 64 nodes).
+pub const MAIN_JOB_ARGS: &[&str] = &["train-and-export"];
 
 /// How long the firmware may run under QEMU before it counts as hung.
 const FIRMWARE_RUN_TIMEOUT: Duration = Duration::from_secs(120);
@@ -187,7 +187,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn main_job_runs_traj_dataset() {
-        assert_eq!(MAIN_JOB_ARGS.first(), Some(&"dataset"));
+    fn main_job_is_train_and_export() {
+        assert_eq!(MAIN_JOB_ARGS.first(), Some(&"train-and-export"));
     }
 }

@@ -12,6 +12,7 @@ mod info;
 mod lambert;
 mod sample;
 mod train;
+mod train_and_export;
 
 use std::fmt;
 use std::path::PathBuf;
@@ -91,6 +92,9 @@ pub enum Command {
     /// Train the NCSNv2 score model (TOML config, command-line overrides, checkpoints,
     /// `--resume RUN_DIR`).
     Train(train::Args),
+    /// The main job: dataset, training, sampling, evaluation (export with its issue).
+    /// `--preset smoke` runs the whole pipeline on a tiny model in under a minute.
+    TrainAndExport(train_and_export::Args),
     /// Build and runtime facts: versions, libtorch, CUDA.
     Info(info::Args),
 }
@@ -105,6 +109,7 @@ pub fn run(cli: &Cli) -> Result<Report, CliError> {
         Command::Evaluate(a) => evaluate::run(a),
         Command::Sample(a) => sample::run(a),
         Command::Train(a) => train::run(a, cli.json),
+        Command::TrainAndExport(a) => train_and_export::run(a),
         Command::Info(a) => info::run(a),
     }
 }
