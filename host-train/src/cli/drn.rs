@@ -44,8 +44,9 @@ pub struct Args {
     /// Propagator for the DRN's half segments.
     #[arg(long, value_enum, default_value_t = PropagatorArg::Kepler)]
     pub propagator: PropagatorArg,
-    /// RK steps per half segment (with --propagator rk8 or rk4).
-    #[arg(long, default_value_t = 4)]
+    /// RK steps per half segment (with --propagator rk8 or rk4; 2 is traj-core's onboard
+    /// default, within 1.6e-13 of Kepler on exact arcs).
+    #[arg(long, default_value_t = 2)]
     pub rk_steps: u32,
     /// First departure date searched for the Earth miss (YYYY-MM-DD).
     #[arg(long, default_value = "2005-01-01")]
