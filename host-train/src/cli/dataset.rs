@@ -40,12 +40,13 @@ pub fn max_drn(ds: &Dataset) -> Result<f64, CliError> {
     Ok(worst)
 }
 
+/// The dataset-wide range of each row, `{row name: [min, max]}`.
+fn ranges_json(ds: &Dataset) -> serde_json::Value {
+    ROW_NAMES.iter().zip(ds.ranges.iter()).map(|(name, r)| ((*name).to_string(), json!([r.min, r.max]))).collect()
+}
+
 fn meta_json(ds: &Dataset, cfg: &DatasetConfig) -> serde_json::Value {
-    let ranges: serde_json::Map<String, serde_json::Value> = ROW_NAMES
-        .iter()
-        .zip(ds.ranges.iter())
-        .map(|(name, r)| ((*name).to_string(), json!([r.min, r.max])))
-        .collect();
+    let ranges = ranges_json(ds);
     json!({
         "generator": "traj dataset",
         "generator_version": GENERATOR_VERSION,
@@ -131,11 +132,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<Report, CliError> {
         Some(path)
     };
     let write_s = t.elapsed().as_secs_f64();
-    let ranges: serde_json::Map<String, serde_json::Value> = ROW_NAMES
-        .iter()
-        .zip(ds.ranges.iter())
-        .map(|(name, r)| ((*name).to_string(), json!([r.min, r.max])))
-        .collect();
+    let ranges = ranges_json(&ds);
     let json = json!({
         "count": ds.count(),
         "nodes": ds.nodes,
