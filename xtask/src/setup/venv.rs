@@ -61,8 +61,13 @@ pub fn ensure() -> Result<String, String> {
 }
 
 /// Python packages the tests use besides torch, with the site-packages folder that shows
-/// each is installed: numpy reads and writes the .npy files in the cross-checks.
-const EXTRA_PACKAGES: [(&str, &str); 1] = [("numpy", "numpy")];
+/// each is installed: numpy reads and writes the .npy files in the cross-checks; onnx
+/// (`onnx.checker`) and onnxruntime check the exported ONNX model.
+const EXTRA_PACKAGES: [(&str, &str); 3] = [
+    ("numpy", "numpy"),
+    ("onnx", "onnx"),
+    ("onnxruntime", "onnxruntime"),
+];
 
 /// The Python to create the venv with: `python3` from `PATH`.
 fn base_python() -> Result<String, String> {
