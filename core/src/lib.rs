@@ -21,6 +21,7 @@
 //!   any dynamics `f(t, y)`, with two-body dynamics supplied.
 //! - [`lambert`]: planar Izzo (2015) Lambert solver with the orbit normal fixed to +z.
 //! - [`metrics`]: the paper's DRN and EDRN, the Lambert comparison and endpoint misses.
+//! - [`weights`]: the versioned, checksummed flat weight format, read in place without copying.
 //!
 //! ## Conventions
 //! Every function states its units. Kepler, RK and Lambert work in any consistent units
@@ -41,5 +42,6 @@ pub mod metrics;
 pub mod rk;
 pub mod state;
 pub mod time;
+pub mod weights;
 
 pub use state::{PlanarState, Vec2};

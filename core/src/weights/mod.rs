@@ -1,0 +1,263 @@
+//! The flat weight format: a trained NCSNv2 in one versioned, checksummed file that is read in
+//! place (from flash) without an allocator and without copying.
+//!
+//! The byte layout, the versioning rules and what a reader must check are specified in
+//! `core/src/weights/FORMAT.md`, beside this file. In short: a 256-byte little-endian header (magic, version,
+//! the architecture and `ngf`, the image size, the noise schedule, the dataset scaling), a table
+//! of one 32-byte entry per variable in the fixed [`layout`] order (dtype, shape, offset,
+//! length), the payloads (f32 or f16, each 16-byte aligned), and a trailing CRC-32 over
+//! everything before it.
+//!
+//! - [`layout`]: the NCSNv2 variables (names, shapes in units of `ngf`) in file order.
+//! - [`Header`], [`Schedule`], [`Scaling`]: what a file says about the model besides weights;
+//!   the writer (`traj-export`) takes the same structs as input.
+//! - [`Tensor`], [`TensorData`]: a borrowed view of one variable (f32 or f16, row-major).
+//!
+//! The writer lives in `traj-export` (`traj_export::flat`).
+
+pub mod layout;
+
+pub use layout::{Dim, LayoutEntry, Shape, LAYOUT, TENSOR_COUNT};
+
+/// The network architecture a file holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Architecture {
+    /// NCSNv2 (ermongroup/ncsnv2, the branch for images other than 28 x 28) with the
+    /// variables of [`layout`].
+    Ncsnv2,
+}
+
+impl Architecture {
+    /// The code stored in the header.
+    pub const fn code(self) -> u16 {
+        match self {
+            Architecture::Ncsnv2 => 1,
+        }
+    }
+
+    /// The architecture for a header code, or `None` for an unknown one.
+    pub const fn from_code(code: u16) -> Option<Self> {
+        match code {
+            1 => Some(Architecture::Ncsnv2),
+            _ => None,
+        }
+    }
+}
+
+/// How the weights are stored. Readers compute in f32 either way.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Dtype {
+    /// IEEE 754 binary32, bit-exact copies of the training weights.
+    F32,
+    /// IEEE 754 binary16, each weight rounded once (to nearest, ties to even) at export.
+    F16,
+}
+
+impl Dtype {
+    /// The code stored in the header and the tensor table.
+    pub const fn code(self) -> u16 {
+        match self {
+            Dtype::F32 => 1,
+            Dtype::F16 => 2,
+        }
+    }
+
+    /// The dtype for a stored code, or `None` for an unknown one.
+    pub const fn from_code(code: u16) -> Option<Self> {
+        match code {
+            1 => Some(Dtype::F32),
+            2 => Some(Dtype::F16),
+            _ => None,
+        }
+    }
+
+    /// Bytes per element (4 or 2).
+    pub const fn size(self) -> usize {
+        match self {
+            Dtype::F32 => 4,
+            Dtype::F16 => 2,
+        }
+    }
+}
+
+/// The geometric noise levels and the annealed Langevin settings the model was trained and is
+/// meant to be sampled with (host `NoiseSchedule` and `LangevinConfig`). Sigmas are in the
+/// scaled units of the image (data in [0, 1]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Schedule {
+    /// sigma_1, the largest noise level (> `sigma_min`, finite).
+    pub sigma_max: f64,
+    /// sigma_L, the smallest noise level (> 0).
+    pub sigma_min: f64,
+    /// L, the number of levels (>= 2).
+    pub levels: u32,
+    /// T, Langevin steps per level (>= 1).
+    pub steps_per_level: u32,
+    /// The Langevin step size scale epsilon (> 0, finite); the step at level i is
+    /// `eps * sigma_i^2 / sigma_L^2`.
+    pub eps: f64,
+    /// Whether sampling ends with one denoising step at sigma_L (Tweedie).
+    pub denoise: bool,
+}
+
+impl Schedule {
+    /// sigma_i for `level` in `0..levels` (0 is sigma_max), geometric in f64 exactly as the
+    /// host computes it: `sigma_max * exp(i * ln(sigma_min / sigma_max) / (L - 1))`. `None`
+    /// for a level out of range or a schedule with fewer than 2 levels.
+    pub fn sigma(&self, level: u32) -> Option<f64> {
+        if self.levels < 2 || level >= self.levels {
+            return None;
+        }
+        let ratio = libm::log(self.sigma_min / self.sigma_max) / f64::from(self.levels - 1);
+        Some(self.sigma_max * libm::exp(ratio * f64::from(level)))
+    }
+}
+
+/// A closed interval `[min, max]` (`max > min`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Range {
+    /// The lower end.
+    pub min: f64,
+    /// The upper end.
+    pub max: f64,
+}
+
+/// How the dataset maps trajectories to the image (host `dataset::Scaling`): row 0 is
+/// `t / t_max_s`, rows 1-4 are `(v - min) / (max - min)` for x, y, vx, vy, row 5 is zero.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Scaling {
+    /// The time of flight that maps to 1 in row 0, seconds (> 0).
+    pub t_max_s: f64,
+    /// The ranges for t (s), x (km), y (km), vx (km/s), vy (km/s), in that order
+    /// ([`Scaling::T`] .. [`Scaling::VY`]).
+    pub ranges: [Range; 5],
+}
+
+impl Scaling {
+    /// Index of the time range in [`Scaling::ranges`] (s).
+    pub const T: usize = 0;
+    /// Index of the x range (km).
+    pub const X: usize = 1;
+    /// Index of the y range (km).
+    pub const Y: usize = 2;
+    /// Index of the vx range (km/s).
+    pub const VX: usize = 3;
+    /// Index of the vy range (km/s).
+    pub const VY: usize = 4;
+}
+
+/// What a weight file says besides the weights: enough to build the network and sample from it
+/// without any other file. The writer takes this as input; the reader returns it validated.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Header {
+    /// The network architecture.
+    pub architecture: Architecture,
+    /// The filter count f (>= 1, at most [`MAX_NGF`]).
+    pub ngf: u32,
+    /// Image channels (1).
+    pub channels: u32,
+    /// Image rows (6: t, x, y, vx, vy and a zero row).
+    pub rows: u32,
+    /// Image columns, the trajectory nodes n (even, >= 2).
+    pub nodes: u32,
+    /// The noise schedule.
+    pub schedule: Schedule,
+    /// The dataset scaling.
+    pub scaling: Scaling,
+    /// Optimiser steps the weights were trained for (informational).
+    pub train_steps: u64,
+}
+
+/// The largest `ngf` a file may declare: keeps every shape and offset far inside `u32`
+/// (`ngf = 1024` is already 1.9 G parameters).
+pub const MAX_NGF: u32 = 1024;
+
+/// A borrowed view of one variable's values, row-major, in the file's dtype.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TensorData<'a> {
+    /// f32 values.
+    F32(&'a [f32]),
+    /// f16 values (widen with [`Tensor::get`] or [`Tensor::widen_into`]).
+    F16(&'a [half::f16]),
+}
+
+/// One variable of a weight file: its shape and its values in place.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tensor<'a> {
+    /// The dimensions, outermost first.
+    pub shape: Shape,
+    /// `shape.numel()` values, row-major.
+    pub data: TensorData<'a>,
+}
+
+/// [`Tensor::widen_into`] was given a buffer of the wrong length.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct LengthError {
+    /// The tensor's element count.
+    pub expected: usize,
+    /// The buffer's length.
+    pub actual: usize,
+}
+
+impl core::fmt::Display for LengthError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "weights: buffer holds {} values, the tensor has {}", self.actual, self.expected)
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for LengthError {}
+
+impl<'a> Tensor<'a> {
+    /// The number of values.
+    pub fn len(&self) -> usize {
+        match self.data {
+            TensorData::F32(d) => d.len(),
+            TensorData::F16(d) => d.len(),
+        }
+    }
+
+    /// True for a tensor without values (never the case for an NCSNv2 variable).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The stored dtype.
+    pub fn dtype(&self) -> Dtype {
+        match self.data {
+            TensorData::F32(_) => Dtype::F32,
+            TensorData::F16(_) => Dtype::F16,
+        }
+    }
+
+    /// Value `i` (row-major) as f32 (f16 widened exactly), or `None` past the end.
+    pub fn get(&self, i: usize) -> Option<f32> {
+        match self.data {
+            TensorData::F32(d) => d.get(i).copied(),
+            TensorData::F16(d) => d.get(i).map(|h| h.to_f32()),
+        }
+    }
+
+    /// Copies all values, widened to f32, into `out`, which must hold exactly `len()` values.
+    pub fn widen_into(&self, out: &mut [f32]) -> Result<(), LengthError> {
+        if out.len() != self.len() {
+            return Err(LengthError { expected: self.len(), actual: out.len() });
+        }
+        match self.data {
+            TensorData::F32(d) => out.copy_from_slice(d),
+            TensorData::F16(d) => {
+                for (o, h) in out.iter_mut().zip(d) {
+                    *o = h.to_f32();
+                }
+            }
+        }
+        Ok(())
+    }
+}
