@@ -22,6 +22,8 @@
 //! - [`lambert`]: planar Izzo (2015) Lambert solver with the orbit normal fixed to +z.
 //! - [`metrics`]: the paper's DRN and EDRN, the Lambert comparison and endpoint misses.
 //! - [`weights`]: the versioned, checksummed flat weight format, read in place without copying.
+//! - [`nn`]: the NCSNv2 score network and its kernels, f32 arithmetic on f32 or f16 weights, in
+//!   caller-supplied memory.
 //!
 //! ## Conventions
 //! Every function states its units. Kepler, RK and Lambert work in any consistent units
@@ -39,6 +41,7 @@ pub mod ephemeris;
 pub mod kepler;
 pub mod lambert;
 pub mod metrics;
+pub mod nn;
 pub mod rk;
 pub mod state;
 pub mod time;

@@ -1,0 +1,1276 @@
+//! The NCSNv2 score network (ermongroup/ncsnv2 `models/ncsnv2.py`, the branch for images other
+//! than 28 x 28; REFERENCE section 5) for one `1 x 6 x n` image, from the flat weights, in a
+//! caller-supplied scratch buffer.
+//!
+//! The same computation as the host's tch model (`host-train/src/model/ncsnv2.rs`), layer by
+//! layer and in the same order of additions at every residual and multi-scale sum:
+//!
+//! | stage | output (f = ngf) |
+//! | --- | --- |
+//! | `h = 2x - 1`, `begin_conv` (3 x 3, 1 -> f) | `[f, 6, n]` |
+//! | `res1` (2 blocks f -> f) = layer1 | `[f, 6, n]` |
+//! | `res2` ('down' f -> 2f: conv then 2 x 2 mean pool, 1 x 1 + pool shortcut; then 2f) = layer2 | `[2f, 3, n/2]` |
+//! | `res3` ('down' with dilation 2: no pooling, dilated 3 x 3 shortcut; then 2f) = layer3 | `[2f, 3, n/2]` |
+//! | `res4` (the same with dilation 4) = layer4 | `[2f, 3, n/2]` |
+//! | `refine1([layer4])`, `refine2([layer3, ref1])` | `[2f, 3, n/2]` |
+//! | `refine3([layer2, ref2])` | `[f, 3, n/2]` |
+//! | `refine4([layer1, ref3])` (bilinear up, align corners; 3 output RCUs) | `[f, 6, n]` |
+//! | `normalizer` (IN++) -> ELU -> `end_conv` (3 x 3, f -> 1), then `/ sigma` | `[1, 6, n]` |
+//!
+//! # Scratch plan
+//!
+//! With `F = f * 6 * n` (one full-resolution f-channel tensor) every half-resolution 2f
+//! tensor is `F / 2` and the `[f, 3, n/2]` output of refine3 is `F / 4`. The scratch is cut
+//! once into fixed regions:
+//!
+//! ```text
+//!   R1 [F] | R2 [F/2] | R3 [F/2] | R4 [F/2] | R5 [F/2] | P [pad] | W [4 * 2f * 9] | ROW [n] | NORM [4f]
+//! ```
+//!
+//! - R1 holds layer1, R2 layer2, R3 layer3, R4 layer4: the skips live across the refine path.
+//! - P is the padded input of the convolution running now (see
+//!   [`pad`](super::kernels::pad)): every convolution reads only P, so it may write over the
+//!   tensor P was copied from. The element-wise op before a convolution (ELU, IN++ then ELU,
+//!   `2x - 1`) runs during that copy, and the 5 x 5 max pool of CRP writes straight into P.
+//! - Temporaries: a full-resolution temporary is R3 + R4 (adjacent, `F`), used only while
+//!   layer3 and layer4 do not exist yet (res1, res2.0) or no longer matter (refine4); a
+//!   half-resolution one is R5.
+//! - W holds one output-channel block's weights widened to f32, ROW one row of column maxima
+//!   of the max pool, NORM the InstanceNorm++ coefficients of the layer running now.
+//!
+//! | step | reads | writes | temporary |
+//! | --- | --- | --- | --- |
+//! | begin_conv, res1 (in place) | x, R1 | R1 | R3+R4 |
+//! | res2.0 (shortcut added last, from R1 still intact) | R1 | R2 | R3+R4 |
+//! | res2.1, res3.1, res4.1 (in place) | R2 / R3 / R4 | same | R5 |
+//! | res3.0, res4.0 (the output region is conv1's temporary) | R2 / R3 | R3 / R4 | - |
+//! | refine1 (in place), refine2 (MSF sum into R3) | R4; R3, R4 | R4; R3 | R5 |
+//! | refine3 (MSF into the first F/4 of R2) | R2, R3 | R2 | R5 |
+//! | refine4 (MSF sum into R1, upsample fused into the sum) | R1, R2 | R1 | R3+R4, R5 |
+//! | normalizer, end_conv | R1 | `out` | - |
+//!
+//! In place means `x += conv2(...)` (residual blocks, RCUs) and `x += conv(maxpool(...))`
+//! (CRP): the convolution adds into the tensor instead of writing a temporary. In all,
+//! [`Ncsnv2::scratch_len`] is `3 F + pad + 72 f + n + 4 f` f32 values with `pad` the largest
+//! padded input, `f * 6 * (round_up(n, 16) + 2)` or `2f * 3 * (round_up(n/2, 16) + 8)`: for
+//! ngf 8 and 64 nodes `9216 + 3168 + 576 + 64 + 32 = 13056` values, 52,224 bytes (51 KiB).
+
+use super::kernels::conv::{OC_BLOCK, Pool, conv_padded, weight_scratch_len};
+use super::kernels::norm::coefficients;
+use super::kernels::pad::{Map, PadLayout, pad_map, row_stride};
+use super::kernels::pool::max_pool5x5_padded;
+use super::kernels::upsample::upsample_bilinear;
+use super::kernels::{Store, Taps, elu_in_place};
+use super::{NnError, Shape, check_len, check_scratch};
+use crate::weights::{Tensor, TensorData};
+
+/// Image rows: t, x, y, vx, vy and a zero row.
+pub const ROWS: usize = 6;
+
+/// A resolved convolution: its weights in place and its geometry.
+#[derive(Clone, Copy, Debug)]
+struct Conv<'a> {
+    weight: TensorData<'a>,
+    bias: Option<TensorData<'a>>,
+    c_in: usize,
+    c_out: usize,
+    taps: Taps,
+}
+
+/// A resolved InstanceNorm++.
+#[derive(Clone, Copy, Debug)]
+struct Norm<'a> {
+    alpha: TensorData<'a>,
+    gamma: TensorData<'a>,
+    beta: TensorData<'a>,
+}
+
+/// A residual block: `IN++ -> ELU -> conv1 -> IN++ -> ELU -> conv2`, plus the shortcut.
+#[derive(Clone, Copy, Debug)]
+struct ResBlock<'a> {
+    norm1: Norm<'a>,
+    conv1: Conv<'a>,
+    norm2: Norm<'a>,
+    conv2: Conv<'a>,
+    /// `None`: identity. Else the shortcut convolution of a 'down' block.
+    shortcut: Option<Conv<'a>>,
+    /// Whether conv2 and the shortcut are followed by a 2 x 2 mean pool (`ConvMeanPool`).
+    pool: bool,
+}
+
+/// Residual conv units: up to 3 blocks of 2 convolutions (3 x 3, no bias).
+#[derive(Clone, Copy, Debug)]
+struct Rcu<'a> {
+    blocks: [Option<[Conv<'a>; 2]>; 3],
+}
+
+/// A RefineNet block: an RCU per input, MSF when there are two inputs, CRP, output RCU.
+#[derive(Clone, Copy, Debug)]
+struct Refine<'a> {
+    adapt: [Option<Rcu<'a>>; 2],
+    msf: Option<[Conv<'a>; 2]>,
+    crp: [Conv<'a>; 2],
+    output: Rcu<'a>,
+}
+
+/// NCSNv2 with its tensors resolved once from a weights file.
+///
+/// Build it with [`Ncsnv2::from_tensors`], then call
+/// [`forward`](Ncsnv2::forward) with a scratch buffer of [`scratch_len`](Ncsnv2::scratch_len)
+/// values. The struct only borrows the weights (about 3 KB of slices and sizes), so it can
+/// live in static memory beside a weights file in flash.
+#[derive(Clone, Copy, Debug)]
+pub struct Ncsnv2<'a> {
+    ngf: usize,
+    nodes: usize,
+    begin_conv: Conv<'a>,
+    /// res1.0, res1.1, res2.0, res2.1, res3.0, res3.1, res4.0, res4.1.
+    res: [ResBlock<'a>; 8],
+    refine: [Refine<'a>; 4],
+    normalizer: Norm<'a>,
+    end_conv: Conv<'a>,
+}
+
+/// Resolves `name` through `get` and checks its shape against `dims`.
+fn tensor<'a>(
+    get: &impl Fn(&str) -> Option<Tensor<'a>>,
+    name: &'static str,
+    dims: &[usize],
+) -> Result<TensorData<'a>, NnError> {
+    let t = get(name).ok_or(NnError::MissingTensor { name })?;
+    let same_dims = t.shape.dims().len() == dims.len()
+        && t.shape
+            .dims()
+            .iter()
+            .zip(dims)
+            .all(|(&a, &b)| usize::try_from(a).ok() == Some(b));
+    let numel = dims.iter().try_fold(1usize, |n, &d| n.checked_mul(d));
+    if !same_dims || numel != Some(t.len()) {
+        return Err(NnError::TensorShape { name });
+    }
+    Ok(t.data)
+}
+
+/// A 3 x 3 or 1 x 1 convolution `prefix.weight` (+ `prefix.bias`).
+macro_rules! conv {
+    ($get:expr, $prefix:expr, $c_in:expr, $c_out:expr, $taps:expr, bias) => {
+        conv!(@ $get, $prefix, $c_in, $c_out, $taps,
+              Some(tensor($get, concat!($prefix, ".bias"), &[$c_out])?))
+    };
+    ($get:expr, $prefix:expr, $c_in:expr, $c_out:expr, $taps:expr, nobias) => {
+        conv!(@ $get, $prefix, $c_in, $c_out, $taps, None)
+    };
+    (@ $get:expr, $prefix:expr, $c_in:expr, $c_out:expr, $taps:expr, $bias:expr) => {{
+        let taps: Taps = $taps;
+        let k = taps.k();
+        Conv {
+            weight: tensor($get, concat!($prefix, ".weight"), &[$c_out, $c_in, k, k])?,
+            bias: $bias,
+            c_in: $c_in,
+            c_out: $c_out,
+            taps,
+        }
+    }};
+}
+
+/// InstanceNorm++ `prefix.{alpha,gamma,beta}` over `c` channels.
+macro_rules! norm {
+    ($get:expr, $prefix:expr, $c:expr) => {
+        Norm {
+            alpha: tensor($get, concat!($prefix, ".alpha"), &[$c])?,
+            gamma: tensor($get, concat!($prefix, ".gamma"), &[$c])?,
+            beta: tensor($get, concat!($prefix, ".beta"), &[$c])?,
+        }
+    };
+}
+
+/// A residual block `prefix` (`res1.0`, ...), as the host's `ResidualBlock::new`.
+macro_rules! res_block {
+    ($get:expr, $p:expr, $c_in:expr, $c_out:expr, plain, $d:expr) => {
+        ResBlock {
+            norm1: norm!($get, concat!($p, ".normalize1"), $c_in),
+            conv1: conv!(
+                $get,
+                concat!($p, ".conv1"),
+                $c_in,
+                $c_out,
+                Taps::Three { dilation: $d },
+                bias
+            ),
+            norm2: norm!($get, concat!($p, ".normalize2"), $c_out),
+            conv2: conv!(
+                $get,
+                concat!($p, ".conv2"),
+                $c_out,
+                $c_out,
+                Taps::Three { dilation: $d },
+                bias
+            ),
+            shortcut: None,
+            pool: false,
+        }
+    };
+    // 'down' without dilation: ConvMeanPool for conv2 (3 x 3) and the shortcut (1 x 1).
+    ($get:expr, $p:expr, $c_in:expr, $c_out:expr, down_pool) => {
+        ResBlock {
+            norm1: norm!($get, concat!($p, ".normalize1"), $c_in),
+            conv1: conv!(
+                $get,
+                concat!($p, ".conv1"),
+                $c_in,
+                $c_in,
+                Taps::Three { dilation: 1 },
+                bias
+            ),
+            norm2: norm!($get, concat!($p, ".normalize2"), $c_in),
+            conv2: conv!(
+                $get,
+                concat!($p, ".conv2.conv"),
+                $c_in,
+                $c_out,
+                Taps::Three { dilation: 1 },
+                bias
+            ),
+            shortcut: Some(conv!(
+                $get,
+                concat!($p, ".shortcut.conv"),
+                $c_in,
+                $c_out,
+                Taps::One,
+                bias
+            )),
+            pool: true,
+        }
+    };
+    // 'down' with dilation: no pooling, dilated conv2 and a dilated 3 x 3 shortcut.
+    ($get:expr, $p:expr, $c_in:expr, $c_out:expr, down_dilated, $d:expr) => {
+        ResBlock {
+            norm1: norm!($get, concat!($p, ".normalize1"), $c_in),
+            conv1: conv!(
+                $get,
+                concat!($p, ".conv1"),
+                $c_in,
+                $c_in,
+                Taps::Three { dilation: $d },
+                bias
+            ),
+            norm2: norm!($get, concat!($p, ".normalize2"), $c_in),
+            conv2: conv!(
+                $get,
+                concat!($p, ".conv2"),
+                $c_in,
+                $c_out,
+                Taps::Three { dilation: $d },
+                bias
+            ),
+            shortcut: Some(conv!(
+                $get,
+                concat!($p, ".shortcut"),
+                $c_in,
+                $c_out,
+                Taps::Three { dilation: $d },
+                bias
+            )),
+            pool: false,
+        }
+    };
+}
+
+/// One RCU unit `prefix.{b}_1_conv`, `prefix.{b}_2_conv` over `c` channels.
+macro_rules! rcu_unit {
+    ($get:expr, $p:expr, $b:literal, $c:expr) => {
+        Some([
+            conv!(
+                $get,
+                concat!($p, ".", $b, "_1_conv"),
+                $c,
+                $c,
+                Taps::Three { dilation: 1 },
+                nobias
+            ),
+            conv!(
+                $get,
+                concat!($p, ".", $b, "_2_conv"),
+                $c,
+                $c,
+                Taps::Three { dilation: 1 },
+                nobias
+            ),
+        ])
+    };
+}
+
+/// An RCU of 1, 2 or 3 units.
+macro_rules! rcu {
+    ($get:expr, $p:expr, $c:expr, 1) => {
+        Rcu {
+            blocks: [rcu_unit!($get, $p, "1", $c), None, None],
+        }
+    };
+    ($get:expr, $p:expr, $c:expr, 2) => {
+        Rcu {
+            blocks: [
+                rcu_unit!($get, $p, "1", $c),
+                rcu_unit!($get, $p, "2", $c),
+                None,
+            ],
+        }
+    };
+    ($get:expr, $p:expr, $c:expr, 3) => {
+        Rcu {
+            blocks: [
+                rcu_unit!($get, $p, "1", $c),
+                rcu_unit!($get, $p, "2", $c),
+                rcu_unit!($get, $p, "3", $c),
+            ],
+        }
+    };
+}
+
+/// CRP `prefix.crp.convs.{0,1}` over `c` channels.
+macro_rules! crp {
+    ($get:expr, $p:expr, $c:expr) => {
+        [
+            conv!(
+                $get,
+                concat!($p, ".crp.convs.0"),
+                $c,
+                $c,
+                Taps::Three { dilation: 1 },
+                nobias
+            ),
+            conv!(
+                $get,
+                concat!($p, ".crp.convs.1"),
+                $c,
+                $c,
+                Taps::Three { dilation: 1 },
+                nobias
+            ),
+        ]
+    };
+}
+
+/// MSF `prefix.msf.convs.{0,1}`: inputs of `c_in` channels to `c_out`.
+macro_rules! msf {
+    ($get:expr, $p:expr, $c_in:expr, $c_out:expr) => {
+        Some([
+            conv!(
+                $get,
+                concat!($p, ".msf.convs.0"),
+                $c_in,
+                $c_out,
+                Taps::Three { dilation: 1 },
+                bias
+            ),
+            conv!(
+                $get,
+                concat!($p, ".msf.convs.1"),
+                $c_in,
+                $c_out,
+                Taps::Three { dilation: 1 },
+                bias
+            ),
+        ])
+    };
+}
+
+impl<'a> Ncsnv2<'a> {
+    /// Resolves every tensor through `get` (name -> tensor, PyTorch `state_dict` names such
+    /// as `res1.0.conv1.weight`) for a network of `ngf` filters on `nodes` columns.
+    ///
+    /// Errors: [`NnError::UnsupportedNetwork`] for `ngf < 2` or an odd node count,
+    /// [`NnError::MissingTensor`] or [`NnError::TensorShape`] for a tensor that `ngf` does
+    /// not match.
+    pub fn from_tensors(
+        ngf: usize,
+        nodes: usize,
+        get: impl Fn(&str) -> Option<Tensor<'a>>,
+    ) -> Result<Self, NnError> {
+        let unsupported = NnError::UnsupportedNetwork { ngf, nodes };
+        if ngf < 2
+            || nodes < 2
+            || !nodes.is_multiple_of(2)
+            || Self::scratch_len(ngf, nodes) == usize::MAX
+        {
+            return Err(unsupported);
+        }
+        let (f, f2) = (ngf, 2 * ngf);
+        let g = &get;
+        let res = [
+            res_block!(g, "res1.0", f, f, plain, 1),
+            res_block!(g, "res1.1", f, f, plain, 1),
+            res_block!(g, "res2.0", f, f2, down_pool),
+            res_block!(g, "res2.1", f2, f2, plain, 1),
+            res_block!(g, "res3.0", f2, f2, down_dilated, 2),
+            res_block!(g, "res3.1", f2, f2, plain, 2),
+            res_block!(g, "res4.0", f2, f2, down_dilated, 4),
+            res_block!(g, "res4.1", f2, f2, plain, 4),
+        ];
+        let refine = [
+            Refine {
+                adapt: [Some(rcu!(g, "refine1.adapt_convs.0", f2, 2)), None],
+                msf: None,
+                crp: crp!(g, "refine1", f2),
+                output: rcu!(g, "refine1.output_convs", f2, 1),
+            },
+            Refine {
+                adapt: [
+                    Some(rcu!(g, "refine2.adapt_convs.0", f2, 2)),
+                    Some(rcu!(g, "refine2.adapt_convs.1", f2, 2)),
+                ],
+                msf: msf!(g, "refine2", f2, f2),
+                crp: crp!(g, "refine2", f2),
+                output: rcu!(g, "refine2.output_convs", f2, 1),
+            },
+            Refine {
+                adapt: [
+                    Some(rcu!(g, "refine3.adapt_convs.0", f2, 2)),
+                    Some(rcu!(g, "refine3.adapt_convs.1", f2, 2)),
+                ],
+                msf: msf!(g, "refine3", f2, f),
+                crp: crp!(g, "refine3", f),
+                output: rcu!(g, "refine3.output_convs", f, 1),
+            },
+            Refine {
+                adapt: [
+                    Some(rcu!(g, "refine4.adapt_convs.0", f, 2)),
+                    Some(rcu!(g, "refine4.adapt_convs.1", f, 2)),
+                ],
+                msf: msf!(g, "refine4", f, f),
+                crp: crp!(g, "refine4", f),
+                output: rcu!(g, "refine4.output_convs", f, 3),
+            },
+        ];
+        Ok(Ncsnv2 {
+            ngf,
+            nodes,
+            begin_conv: conv!(g, "begin_conv", 1, f, Taps::Three { dilation: 1 }, bias),
+            res,
+            refine,
+            normalizer: norm!(g, "normalizer", f),
+            end_conv: conv!(g, "end_conv", f, 1, Taps::Three { dilation: 1 }, bias),
+        })
+    }
+
+    /// The filter count f.
+    pub const fn ngf(&self) -> usize {
+        self.ngf
+    }
+
+    /// The image columns n (trajectory nodes); inputs and outputs hold `6 n` values.
+    pub const fn nodes(&self) -> usize {
+        self.nodes
+    }
+
+    /// The exact number of f32 scratch values [`forward`](Ncsnv2::forward) needs for `ngf`
+    /// filters and `nodes` columns (see the module's scratch plan): `3 F + pad + 76 f + n`
+    /// with `F = 6 f n`. Saturates to `usize::MAX` when the size overflows (such a network is
+    /// refused by [`Ncsnv2::from_tensors`]). 13,056 (52,224 bytes) for ngf 8, 64 nodes.
+    pub const fn scratch_len(ngf: usize, nodes: usize) -> usize {
+        match Regions::new(ngf, nodes) {
+            Some(r) => r.total,
+            None => usize::MAX,
+        }
+    }
+
+    /// The score `s(x, sigma)`: the network's output divided by `sigma`.
+    ///
+    /// - `x`: `6 * nodes` values, the (noisy) scaled image `[6, n]` row-major, data in
+    ///   [0, 1] (mapped to `2x - 1` inside).
+    /// - `sigma`: the noise level (> 0, finite), in the same scaled units.
+    /// - `scratch`: at least [`scratch_len`](Ncsnv2::scratch_len) values; overwritten.
+    /// - `out`: `6 * nodes` values, the score `[6, n]`.
+    ///
+    /// Errors: [`NnError::Length`] for `x` or `out`, [`NnError::ScratchTooSmall`],
+    /// [`NnError::BadSigma`].
+    pub fn forward(
+        &self,
+        x: &[f32],
+        sigma: f32,
+        scratch: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<(), NnError> {
+        let (f, n) = (self.ngf, self.nodes);
+        let regions = Regions::new(f, n).ok_or(NnError::UnsupportedNetwork { ngf: f, nodes: n })?;
+        check_len("network input", x.len(), ROWS * n)?;
+        check_len("network output", out.len(), ROWS * n)?;
+        check_scratch(scratch.len(), regions.total)?;
+        if !(sigma.is_finite() && sigma > 0.0) {
+            return Err(NnError::BadSigma);
+        }
+        let full = Shape::new(f, ROWS, n);
+        let half = Shape::new(2 * f, ROWS / 2, n / 2);
+        let quarter = Shape::new(f, ROWS / 2, n / 2);
+        let (q, hl) = (f * (ROWS / 2) * (n / 2), regions.half);
+
+        let (r1, rest) = scratch.split_at_mut(regions.full);
+        let (r2, rest) = rest.split_at_mut(hl);
+        let (r34, rest) = rest.split_at_mut(2 * hl);
+        let (r5, rest) = rest.split_at_mut(hl);
+        let (p, rest) = rest.split_at_mut(regions.pad);
+        let (w, rest) = rest.split_at_mut(regions.weights);
+        let (row, rest) = rest.split_at_mut(n);
+        let norm = &mut rest[..regions.norm];
+        let mut k = Kit { p, w, row, norm };
+
+        // h = 2x - 1 (tch: x * 2 - 1), begin_conv -> R1.
+        let l = k.pad_for(
+            &self.begin_conv,
+            x,
+            Shape::new(1, ROWS, n),
+            Pre::Affine { a: 2.0, b: -1.0 },
+        )?;
+        k.conv(&self.begin_conv, l, Pool::None, Store::Write, r1)?;
+
+        // res1: layer1 in R1.
+        for block in &self.res[0..2] {
+            k.res_plain(block, r1, full, r34)?;
+        }
+        // res2: layer2 in R2.
+        k.res_down(&self.res[2], r1, full, r2, Some(&mut *r34))?;
+        k.res_plain(&self.res[3], r2, half, r5)?;
+        // res3, res4: layer3 in R3, layer4 in R4.
+        let (r3, r4) = r34.split_at_mut(hl);
+        k.res_down(&self.res[4], r2, half, r3, None)?;
+        k.res_plain(&self.res[5], r3, half, r5)?;
+        k.res_down(&self.res[6], r3, half, r4, None)?;
+        k.res_plain(&self.res[7], r4, half, r5)?;
+
+        // refine1([layer4]) in place in R4.
+        let rf = &self.refine[0];
+        k.rcu_opt(&rf.adapt[0], r4, half, r5)?;
+        k.crp_and_output(rf, r4, half, r5)?;
+
+        // refine2([layer3, ref1]): MSF (same size, no resize) summed into R3.
+        let rf = &self.refine[1];
+        k.rcu_opt(&rf.adapt[0], r3, half, r5)?;
+        k.rcu_opt(&rf.adapt[1], r4, half, r5)?;
+        let [m0, m1] = rf.msf.as_ref().ok_or(NnError::BadShape {
+            what: "refine2 without MSF",
+        })?;
+        let l = k.pad_for(m0, r3, half, Pre::Identity)?;
+        k.conv(m0, l, Pool::None, Store::Write, r3)?;
+        let l = k.pad_for(m1, r4, half, Pre::Identity)?;
+        k.conv(m1, l, Pool::None, Store::Add, r3)?;
+        k.crp_and_output(rf, r3, half, r5)?;
+
+        // refine3([layer2, ref2]) -> [f, 3, n/2] in the first F/4 of R2.
+        let rf = &self.refine[2];
+        k.rcu_opt(&rf.adapt[0], r2, half, r5)?;
+        k.rcu_opt(&rf.adapt[1], r3, half, r5)?;
+        let [m0, m1] = rf.msf.as_ref().ok_or(NnError::BadShape {
+            what: "refine3 without MSF",
+        })?;
+        let l = k.pad_for(m0, r2, half, Pre::Identity)?;
+        let ref3 = &mut r2[..q];
+        k.conv(m0, l, Pool::None, Store::Write, ref3)?;
+        let l = k.pad_for(m1, r3, half, Pre::Identity)?;
+        k.conv(m1, l, Pool::None, Store::Add, ref3)?;
+        let r5q = &mut r5[..q];
+        k.crp_and_output(rf, ref3, quarter, r5q)?;
+
+        // refine4([layer1, ref3]) -> [f, 6, n] in R1; R3 + R4 are free again (a full-size
+        // temporary).
+        let rf = &self.refine[3];
+        k.rcu_opt(&rf.adapt[0], r1, full, r34)?;
+        k.rcu_opt(&rf.adapt[1], ref3, quarter, r5q)?;
+        let [m0, m1] = rf.msf.as_ref().ok_or(NnError::BadShape {
+            what: "refine4 without MSF",
+        })?;
+        let l = k.pad_for(m1, ref3, quarter, Pre::Identity)?;
+        k.conv(m1, l, Pool::None, Store::Write, ref3)?;
+        let l = k.pad_for(m0, r1, full, Pre::Identity)?;
+        k.conv(m0, l, Pool::None, Store::Write, r1)?;
+        // tch: h0 + upsample(h1), the resize fused into the sum.
+        upsample_bilinear(ref3, quarter, ROWS, n, Store::Add, r1)?;
+        k.crp_and_output(rf, r1, full, r34)?;
+
+        // normalizer -> ELU -> end_conv, then / sigma.
+        let l = k.pad_for(&self.end_conv, r1, full, Pre::NormElu(&self.normalizer))?;
+        k.conv(&self.end_conv, l, Pool::None, Store::Write, out)?;
+        for v in out.iter_mut() {
+            *v /= sigma;
+        }
+        Ok(())
+    }
+}
+
+/// The sizes of the scratch regions (module docs), in f32 values.
+#[derive(Clone, Copy, Debug)]
+struct Regions {
+    /// `F = f * 6 * n`: R1, and R3 + R4 together.
+    full: usize,
+    /// `2f * 3 * (n/2)`: R2 .. R5 each.
+    half: usize,
+    /// The largest padded convolution input.
+    pad: usize,
+    /// One output-channel block of widened weights for the widest input (2f, 3 x 3).
+    weights: usize,
+    /// InstanceNorm++ coefficients for the widest layer (2f channels).
+    norm: usize,
+    /// Everything: `full + 4 half + pad + weights + n + norm`.
+    total: usize,
+}
+
+/// `c * h * row_stride(w, halo)`, or `None` on overflow.
+const fn padded_len(c: usize, h: usize, w: usize, halo: usize) -> Option<usize> {
+    let Some(stride) = row_stride(w, halo) else {
+        return None;
+    };
+    let Some(ch) = c.checked_mul(h) else {
+        return None;
+    };
+    ch.checked_mul(stride)
+}
+
+/// `a * b + c` for const contexts, `None` on overflow.
+const fn mul_add(a: usize, b: usize, c: usize) -> Option<usize> {
+    match a.checked_mul(b) {
+        Some(ab) => ab.checked_add(c),
+        None => None,
+    }
+}
+
+impl Regions {
+    const fn new(ngf: usize, nodes: usize) -> Option<Regions> {
+        let Some(f2) = ngf.checked_mul(2) else {
+            return None;
+        };
+        let Some(full) = mul_add(ngf, ROWS * nodes, 0) else {
+            return None;
+        };
+        let Some(half) = mul_add(f2, (ROWS / 2) * (nodes / 2), 0) else {
+            return None;
+        };
+        // Full resolution, f channels, 3 x 3 dilation 1 (res1, refine4, end_conv; begin_conv's
+        // one channel and the 1 x 1 shortcut are smaller), and half resolution, 2f channels,
+        // dilation up to 4 (res3, res4; dilation 1, 2 and refine3's f channels are smaller).
+        let Some(pad_full) = padded_len(ngf, ROWS, nodes, 1) else {
+            return None;
+        };
+        let Some(pad_half) = padded_len(f2, ROWS / 2, nodes / 2, 4) else {
+            return None;
+        };
+        let pad = if pad_full > pad_half {
+            pad_full
+        } else {
+            pad_half
+        };
+        let weights = weight_scratch_len(f2, Taps::Three { dilation: 1 });
+        let Some(_) = mul_add(OC_BLOCK * 9, f2, 0) else {
+            return None;
+        };
+        let norm = 2 * f2;
+        let Some(t) = mul_add(4, half, full) else {
+            return None;
+        };
+        let Some(t) = t.checked_add(pad) else {
+            return None;
+        };
+        let Some(t) = t.checked_add(weights) else {
+            return None;
+        };
+        let Some(t) = t.checked_add(nodes) else {
+            return None;
+        };
+        let Some(total) = t.checked_add(norm) else {
+            return None;
+        };
+        Some(Regions {
+            full,
+            half,
+            pad,
+            weights,
+            norm,
+            total,
+        })
+    }
+}
+
+/// What runs on a convolution's input while it is copied into the padded buffer.
+#[derive(Clone, Copy)]
+enum Pre<'n, 'a> {
+    /// Nothing.
+    Identity,
+    /// ELU.
+    Elu,
+    /// `v * a + b`.
+    Affine { a: f32, b: f32 },
+    /// InstanceNorm++ then ELU.
+    NormElu(&'n Norm<'a>),
+}
+
+/// The working buffers of one forward pass (the regions P, W, ROW, NORM of the plan).
+struct Kit<'s> {
+    p: &'s mut [f32],
+    w: &'s mut [f32],
+    row: &'s mut [f32],
+    norm: &'s mut [f32],
+}
+
+impl Kit<'_> {
+    /// Copies `pre(x)` (`shape`) into P, padded for `conv`.
+    fn pad_for(
+        &mut self,
+        conv: &Conv<'_>,
+        x: &[f32],
+        shape: Shape,
+        pre: Pre<'_, '_>,
+    ) -> Result<PadLayout, NnError> {
+        if shape.c != conv.c_in {
+            return Err(NnError::BadShape {
+                what: "convolution input channels",
+            });
+        }
+        let layout = PadLayout::new(shape, conv.taps.reach()).ok_or(NnError::BadShape {
+            what: "convolution input",
+        })?;
+        let map = match pre {
+            Pre::Identity => Map::Identity,
+            Pre::Elu => Map::Elu,
+            Pre::Affine { a, b } => Map::Affine { a, b },
+            Pre::NormElu(nm) => {
+                coefficients(x, shape, nm.alpha, nm.gamma, nm.beta, self.norm)?;
+                Map::NormElu { coeffs: self.norm }
+            }
+        };
+        pad_map(x, layout, self.p, map)?;
+        Ok(layout)
+    }
+
+    /// The 5 x 5 max pool of `x` (`shape`) into P, padded for `conv`.
+    fn max_pool_for(
+        &mut self,
+        conv: &Conv<'_>,
+        x: &[f32],
+        shape: Shape,
+    ) -> Result<PadLayout, NnError> {
+        if shape.c != conv.c_in {
+            return Err(NnError::BadShape {
+                what: "convolution input channels",
+            });
+        }
+        let layout = PadLayout::new(shape, conv.taps.reach()).ok_or(NnError::BadShape {
+            what: "convolution input",
+        })?;
+        max_pool5x5_padded(x, layout, self.row, self.p)?;
+        Ok(layout)
+    }
+
+    /// Runs `conv` on P (`layout`) into `out`; one dispatch on the weights' dtype.
+    fn conv(
+        &mut self,
+        conv: &Conv<'_>,
+        layout: PadLayout,
+        pool: Pool,
+        store: Store,
+        out: &mut [f32],
+    ) -> Result<(), NnError> {
+        let (taps, bias, c_out) = (conv.taps, conv.bias, conv.c_out);
+        match conv.weight {
+            TensorData::F32(wt) => conv_padded(
+                self.p, layout, taps, wt, bias, c_out, pool, store, self.w, out,
+            ),
+            TensorData::F16(wt) => conv_padded(
+                self.p, layout, taps, wt, bias, c_out, pool, store, self.w, out,
+            ),
+        }
+    }
+
+    /// A residual block with the identity shortcut, in place on `x` (`shape`); `t` is a
+    /// temporary of at least `x.len()` values.
+    fn res_plain(
+        &mut self,
+        b: &ResBlock<'_>,
+        x: &mut [f32],
+        shape: Shape,
+        t: &mut [f32],
+    ) -> Result<(), NnError> {
+        let t = prefix(t, x.len())?;
+        let l = self.pad_for(&b.conv1, x, shape, Pre::NormElu(&b.norm1))?;
+        self.conv(&b.conv1, l, Pool::None, Store::Write, t)?;
+        let mid = Shape::new(b.conv1.c_out, shape.h, shape.w);
+        let l = self.pad_for(&b.conv2, t, mid, Pre::NormElu(&b.norm2))?;
+        // tch: x + h.
+        self.conv(&b.conv2, l, Pool::None, Store::Add, x)
+    }
+
+    /// A 'down' block from `x` (`shape`, left intact) into `out`. conv1's output goes to
+    /// `temp` when given (it is larger than `out` when pooling follows), else into `out`.
+    fn res_down(
+        &mut self,
+        b: &ResBlock<'_>,
+        x: &[f32],
+        shape: Shape,
+        out: &mut [f32],
+        temp: Option<&mut [f32]>,
+    ) -> Result<(), NnError> {
+        let mid = Shape::new(b.conv1.c_out, shape.h, shape.w);
+        let mid_len = mid.valid_len("residual block")?;
+        let pool = if b.pool { Pool::Mean2x2 } else { Pool::None };
+        let l = self.pad_for(&b.conv1, x, shape, Pre::NormElu(&b.norm1))?;
+        let l2 = match temp {
+            Some(t) => {
+                let t = prefix(t, mid_len)?;
+                self.conv(&b.conv1, l, Pool::None, Store::Write, t)?;
+                self.pad_for(&b.conv2, t, mid, Pre::NormElu(&b.norm2))?
+            }
+            None => {
+                self.conv(&b.conv1, l, Pool::None, Store::Write, out)?;
+                self.pad_for(&b.conv2, out, mid, Pre::NormElu(&b.norm2))?
+            }
+        };
+        self.conv(&b.conv2, l2, pool, Store::Write, out)?;
+        let sc = b.shortcut.as_ref().ok_or(NnError::BadShape {
+            what: "down block without shortcut",
+        })?;
+        // tch: shortcut(x) + h.
+        let l = self.pad_for(sc, x, shape, Pre::Identity)?;
+        self.conv(sc, l, pool, Store::Add, out)
+    }
+
+    /// The RCU, if there is one, in place on `x`; `t` is a temporary of `x.len()` values.
+    fn rcu_opt(
+        &mut self,
+        rcu: &Option<Rcu<'_>>,
+        x: &mut [f32],
+        shape: Shape,
+        t: &mut [f32],
+    ) -> Result<(), NnError> {
+        match rcu {
+            Some(r) => self.rcu(r, x, shape, t),
+            None => Ok(()),
+        }
+    }
+
+    /// `x = x + conv2(elu(conv1(elu(x))))` per unit, in place.
+    fn rcu(
+        &mut self,
+        rcu: &Rcu<'_>,
+        x: &mut [f32],
+        shape: Shape,
+        t: &mut [f32],
+    ) -> Result<(), NnError> {
+        let t = prefix(t, x.len())?;
+        for [c1, c2] in rcu.blocks.iter().flatten() {
+            let l = self.pad_for(c1, x, shape, Pre::Elu)?;
+            self.conv(c1, l, Pool::None, Store::Write, t)?;
+            let l = self.pad_for(c2, t, shape, Pre::Elu)?;
+            self.conv(c2, l, Pool::None, Store::Add, x)?;
+        }
+        Ok(())
+    }
+
+    /// CRP then the output RCU of a RefineBlock, in place on `x`.
+    ///
+    /// CRP (tch): `x = elu(x); path = x; twice { path = conv(maxpool(path)); x = path + x }`.
+    fn crp_and_output(
+        &mut self,
+        rf: &Refine<'_>,
+        x: &mut [f32],
+        shape: Shape,
+        t: &mut [f32],
+    ) -> Result<(), NnError> {
+        let t = prefix(t, x.len())?;
+        elu_in_place(x);
+        let [c0, c1] = &rf.crp;
+        let l = self.max_pool_for(c0, x, shape)?;
+        self.conv(c0, l, Pool::None, Store::Write, t)?;
+        for (a, &b) in x.iter_mut().zip(t.iter()) {
+            *a += b;
+        }
+        let l = self.max_pool_for(c1, t, shape)?;
+        self.conv(c1, l, Pool::None, Store::Add, x)?;
+        self.rcu(&rf.output, x, shape, t)
+    }
+}
+
+/// The first `len` values of `t`, or [`NnError::ScratchTooSmall`].
+fn prefix(t: &mut [f32], len: usize) -> Result<&mut [f32], NnError> {
+    let got = t.len();
+    t.get_mut(..len)
+        .ok_or(NnError::ScratchTooSmall { needed: len, got })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::kernels::conv::tests::naive;
+    use crate::nn::kernels::tests::Lcg;
+    use crate::nn::kernels::{instance_norm_plus, max_pool5x5, mean_pool2x2};
+    use crate::weights::layout::LAYOUT;
+    use std::collections::HashMap;
+    use std::string::String;
+    use std::vec;
+    use std::vec::Vec;
+
+    /// Random weights for every tensor of the layout at `ngf`, scaled like PyTorch's init
+    /// (convolutions U(-1/sqrt(fan_in), ..), IN++ alpha and gamma near 1, beta small).
+    fn random_weights(ngf: u32, seed: u64) -> HashMap<String, (Vec<u32>, Vec<f32>)> {
+        let mut r = Lcg(seed);
+        LAYOUT
+            .iter()
+            .map(|e| {
+                let shape = e.shape(ngf).unwrap();
+                let dims = shape.dims().to_vec();
+                let numel = shape.numel().unwrap() as usize;
+                let name = String::from(e.name());
+                let values: Vec<f32> = if name.ends_with(".alpha") || name.ends_with(".gamma") {
+                    (0..numel).map(|_| 1.0 + 0.05 * r.next()).collect()
+                } else if name.ends_with(".beta") {
+                    (0..numel).map(|_| 0.05 * r.next()).collect()
+                } else {
+                    let fan_in: u32 = if dims.len() == 4 {
+                        dims[1..].iter().product()
+                    } else {
+                        dims[0]
+                    };
+                    let bound = 1.0 / (fan_in as f32).sqrt();
+                    (0..numel).map(|_| bound * r.next()).collect()
+                };
+                (name, (dims, values))
+            })
+            .collect()
+    }
+
+    fn net<'a>(
+        ngf: usize,
+        nodes: usize,
+        w: &'a HashMap<String, (Vec<u32>, Vec<f32>)>,
+    ) -> Ncsnv2<'a> {
+        Ncsnv2::from_tensors(ngf, nodes, |name| {
+            w.get(name).map(|(dims, v)| Tensor {
+                shape: crate::weights::Shape::new(dims).unwrap(),
+                data: TensorData::F32(v),
+            })
+        })
+        .unwrap()
+    }
+
+    /// The tch model's forward in plain, unfused steps on Vecs: the naive convolution, the
+    /// separate pooling, upsampling, norm and ELU kernels, one fresh tensor per step.
+    struct Reference<'w> {
+        w: &'w HashMap<String, (Vec<u32>, Vec<f32>)>,
+    }
+
+    impl Reference<'_> {
+        fn t(&self, name: &str) -> &[f32] {
+            &self.w[name].1
+        }
+        fn conv(&self, x: &[f32], s: Shape, p: &str, taps: Taps, bias: bool) -> (Vec<f32>, Shape) {
+            let (dims, wt) = &self.w[&format!("{p}.weight")];
+            let c_out = dims[0] as usize;
+            let b = bias.then(|| self.t(&format!("{p}.bias")));
+            (naive(x, s, taps, wt, b, c_out), Shape::new(c_out, s.h, s.w))
+        }
+        fn norm(&self, x: &[f32], s: Shape, p: &str) -> Vec<f32> {
+            let mut coeffs = vec![0.0; 2 * s.c];
+            let mut out = vec![0.0; x.len()];
+            let (a, g, b) = (
+                self.t(&format!("{p}.alpha")),
+                self.t(&format!("{p}.gamma")),
+                self.t(&format!("{p}.beta")),
+            );
+            instance_norm_plus(x, s, a, g, b, &mut coeffs, &mut out).unwrap();
+            out
+        }
+        fn elu(x: &[f32]) -> Vec<f32> {
+            x.iter().map(|&v| crate::nn::kernels::elu(v)).collect()
+        }
+        fn add(a: &[f32], b: &[f32]) -> Vec<f32> {
+            a.iter().zip(b).map(|(x, y)| x + y).collect()
+        }
+        fn pool(x: &[f32], s: Shape) -> (Vec<f32>, Shape) {
+            let mut out = vec![0.0; x.len() / 4];
+            mean_pool2x2(x, s, &mut out).unwrap();
+            (out, Shape::new(s.c, s.h / 2, s.w / 2))
+        }
+        /// kind: 0 plain, 1 down with pooling, 2 down dilated.
+        fn res(&self, x: &[f32], s: Shape, p: &str, kind: u8, d: usize) -> (Vec<f32>, Shape) {
+            let taps = Taps::Three { dilation: d };
+            let h = Self::elu(&self.norm(x, s, &format!("{p}.normalize1")));
+            let (h, hs) = self.conv(&h, s, &format!("{p}.conv1"), taps, true);
+            let h2 = Self::elu(&self.norm(&h, hs, &format!("{p}.normalize2")));
+            match kind {
+                0 => {
+                    let (h, _) = self.conv(&h2, hs, &format!("{p}.conv2"), taps, true);
+                    (Self::add(x, &h), s)
+                }
+                1 => {
+                    let (h, os) = self.conv(&h2, hs, &format!("{p}.conv2.conv"), taps, true);
+                    let (h, ps) = Self::pool(&h, os);
+                    let (sc, ss) = self.conv(x, s, &format!("{p}.shortcut.conv"), Taps::One, true);
+                    let (sc, _) = Self::pool(&sc, ss);
+                    (Self::add(&sc, &h), ps)
+                }
+                _ => {
+                    let (h, os) = self.conv(&h2, hs, &format!("{p}.conv2"), taps, true);
+                    let (sc, _) = self.conv(x, s, &format!("{p}.shortcut"), taps, true);
+                    (Self::add(&sc, &h), os)
+                }
+            }
+        }
+        fn rcu(&self, x: &[f32], s: Shape, p: &str, blocks: usize) -> Vec<f32> {
+            let mut x = x.to_vec();
+            let t1 = Taps::Three { dilation: 1 };
+            for b in 1..=blocks {
+                let residual = x.clone();
+                for st in 1..=2 {
+                    x = self
+                        .conv(&Self::elu(&x), s, &format!("{p}.{b}_{st}_conv"), t1, false)
+                        .0;
+                }
+                x = Self::add(&x, &residual);
+            }
+            x
+        }
+        fn refine(&self, xs: &[(&[f32], Shape)], out: Shape, p: &str, end: bool) -> Vec<f32> {
+            let t1 = Taps::Three { dilation: 1 };
+            let hs: Vec<(Vec<f32>, Shape)> = xs
+                .iter()
+                .enumerate()
+                .map(|(i, (x, s))| (self.rcu(x, *s, &format!("{p}.adapt_convs.{i}"), 2), *s))
+                .collect();
+            let mut h = if hs.len() == 1 {
+                hs[0].0.clone()
+            } else {
+                let mut sum: Option<Vec<f32>> = None;
+                for (i, (x, s)) in hs.iter().enumerate() {
+                    let (c, cs) = self.conv(x, *s, &format!("{p}.msf.convs.{i}"), t1, true);
+                    let c = if (cs.h, cs.w) == (out.h, out.w) {
+                        c
+                    } else {
+                        let mut u = vec![0.0; cs.c * out.h * out.w];
+                        upsample_bilinear(&c, cs, out.h, out.w, Store::Write, &mut u).unwrap();
+                        u
+                    };
+                    sum = Some(match sum {
+                        Some(s) => Self::add(&s, &c),
+                        None => c,
+                    });
+                }
+                sum.unwrap()
+            };
+            // CRP.
+            h = Self::elu(&h);
+            let mut path = h.clone();
+            for i in 0..2 {
+                let mut pooled = vec![0.0; path.len()];
+                let mut row = vec![0.0; out.w];
+                max_pool5x5(&path, out, &mut row, &mut pooled).unwrap();
+                path = self
+                    .conv(&pooled, out, &format!("{p}.crp.convs.{i}"), t1, false)
+                    .0;
+                h = Self::add(&path, &h);
+            }
+            self.rcu(
+                &h,
+                out,
+                &format!("{p}.output_convs"),
+                if end { 3 } else { 1 },
+            )
+        }
+        fn forward(&self, f: usize, n: usize, x: &[f32], sigma: f32) -> Vec<f32> {
+            let t1 = Taps::Three { dilation: 1 };
+            let h: Vec<f32> = x.iter().map(|&v| v * 2.0 - 1.0).collect();
+            let (h, s) = self.conv(&h, Shape::new(1, 6, n), "begin_conv", t1, true);
+            let (h, s) = self.res(&h, s, "res1.0", 0, 1);
+            let (l1, s1) = self.res(&h, s, "res1.1", 0, 1);
+            let (h, s) = self.res(&l1, s1, "res2.0", 1, 1);
+            let (l2, s2) = self.res(&h, s, "res2.1", 0, 1);
+            let (h, s) = self.res(&l2, s2, "res3.0", 2, 2);
+            let (l3, s3) = self.res(&h, s, "res3.1", 0, 2);
+            let (h, s) = self.res(&l3, s3, "res4.0", 2, 4);
+            let (l4, s4) = self.res(&h, s, "res4.1", 0, 4);
+            let half = Shape::new(2 * f, 3, n / 2);
+            let r1 = self.refine(&[(&l4, s4)], half, "refine1", false);
+            let r2 = self.refine(&[(&l3, s3), (&r1, half)], half, "refine2", false);
+            let q = Shape::new(f, 3, n / 2);
+            let r3 = self.refine(&[(&l2, s2), (&r2, half)], q, "refine3", false);
+            let full = Shape::new(f, 6, n);
+            let r4 = self.refine(&[(&l1, s1), (&r3, q)], full, "refine4", true);
+            let h = Self::elu(&self.norm(&r4, full, "normalizer"));
+            let (o, _) = self.conv(&h, full, "end_conv", t1, true);
+            o.iter().map(|v| v / sigma).collect()
+        }
+    }
+
+    fn input(n: usize, seed: u64) -> Vec<f32> {
+        let mut r = Lcg(seed);
+        (0..6 * n).map(|_| 0.5 + 0.6 * r.next()).collect()
+    }
+
+    #[test]
+    fn forward_equals_the_unfused_reference_bit_for_bit() {
+        for (ngf, nodes, seed) in [
+            (8usize, 64usize, 1u64),
+            (2, 8, 2),
+            (3, 2, 3),
+            (5, 18, 4),
+            (4, 40, 5),
+        ] {
+            let w = random_weights(ngf as u32, seed);
+            let net = net(ngf, nodes, &w);
+            let x = input(nodes, seed + 100);
+            let sigma = 0.37;
+            let mut scratch = vec![f32::NAN; Ncsnv2::scratch_len(ngf, nodes)];
+            let mut out = vec![0.0; 6 * nodes];
+            net.forward(&x, sigma, &mut scratch, &mut out).unwrap();
+            let want = Reference { w: &w }.forward(ngf, nodes, &x, sigma);
+            let max = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            assert!(max > 0.1, "a degenerate output ({max}) would prove little");
+            assert_eq!(out, want, "ngf {ngf}, nodes {nodes}");
+        }
+    }
+
+    #[test]
+    fn scratch_len_is_exact_and_its_contents_do_not_matter() {
+        assert_eq!(Ncsnv2::scratch_len(8, 64), 13_056);
+        let (ngf, nodes) = (4, 16);
+        let w = random_weights(ngf as u32, 9);
+        let net = net(ngf, nodes, &w);
+        let x = input(nodes, 10);
+        let len = Ncsnv2::scratch_len(ngf, nodes);
+        let mut out_a = vec![0.0; 6 * nodes];
+        let mut scratch = vec![0.0; len + 7];
+        net.forward(&x, 1.0, &mut scratch, &mut out_a).unwrap();
+        let mut out_b = vec![0.0; 6 * nodes];
+        let mut scratch = vec![f32::NAN; len];
+        net.forward(&x, 1.0, &mut scratch, &mut out_b).unwrap();
+        assert_eq!(out_a, out_b);
+        let mut scratch = vec![0.0; len - 1];
+        assert_eq!(
+            net.forward(&x, 1.0, &mut scratch, &mut out_b),
+            Err(NnError::ScratchTooSmall {
+                needed: len,
+                got: len - 1
+            })
+        );
+        // Dividing by sigma is the last step.
+        let mut out_c = vec![0.0; 6 * nodes];
+        let mut scratch = vec![0.0; len];
+        net.forward(&x, 0.25, &mut scratch, &mut out_c).unwrap();
+        for (a, c) in out_a.iter().zip(&out_c) {
+            assert_eq!(*c, *a / 0.25);
+        }
+    }
+
+    #[test]
+    fn f16_weights_equal_f32_weights_of_the_same_values() {
+        let (ngf, nodes) = (4, 16);
+        let w32 = random_weights(ngf as u32, 11);
+        let rounded: HashMap<String, (Vec<u32>, Vec<f32>)> = w32
+            .iter()
+            .map(|(k, (d, v))| {
+                (
+                    k.clone(),
+                    (
+                        d.clone(),
+                        v.iter().map(|&x| half::f16::from_f32(x).to_f32()).collect(),
+                    ),
+                )
+            })
+            .collect();
+        let halves: HashMap<String, (Vec<u32>, Vec<half::f16>)> = w32
+            .iter()
+            .map(|(k, (d, v))| {
+                (
+                    k.clone(),
+                    (
+                        d.clone(),
+                        v.iter().map(|&x| half::f16::from_f32(x)).collect(),
+                    ),
+                )
+            })
+            .collect();
+        let net16 = Ncsnv2::from_tensors(ngf, nodes, |name| {
+            halves.get(name).map(|(dims, v)| Tensor {
+                shape: crate::weights::Shape::new(dims).unwrap(),
+                data: TensorData::F16(v),
+            })
+        })
+        .unwrap();
+        let net32 = net(ngf, nodes, &rounded);
+        let x = input(nodes, 12);
+        let mut scratch = vec![0.0; Ncsnv2::scratch_len(ngf, nodes)];
+        let (mut a, mut b) = (vec![0.0; 6 * nodes], vec![0.0; 6 * nodes]);
+        net16.forward(&x, 0.1, &mut scratch, &mut a).unwrap();
+        net32.forward(&x, 0.1, &mut scratch, &mut b).unwrap();
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn bad_weights_and_arguments_are_errors() {
+        let (ngf, nodes) = (2, 8);
+        let w = random_weights(ngf as u32, 13);
+        let lookup = |skip: &'static str, bad_shape: &'static str| {
+            let w = &w;
+            move |name: &str| {
+                if name == skip {
+                    return None;
+                }
+                w.get(name).map(|(dims, v)| {
+                    let dims: Vec<u32> = if name == bad_shape {
+                        vec![dims.iter().product()]
+                    } else {
+                        dims.clone()
+                    };
+                    Tensor {
+                        shape: crate::weights::Shape::new(&dims).unwrap(),
+                        data: TensorData::F32(v),
+                    }
+                })
+            }
+        };
+        assert_eq!(
+            Ncsnv2::from_tensors(ngf, nodes, lookup("refine3.msf.convs.1.bias", "")).err(),
+            Some(NnError::MissingTensor {
+                name: "refine3.msf.convs.1.bias"
+            })
+        );
+        assert_eq!(
+            Ncsnv2::from_tensors(ngf, nodes, lookup("", "res4.0.shortcut.weight")).err(),
+            Some(NnError::TensorShape {
+                name: "res4.0.shortcut.weight"
+            })
+        );
+        // Weights of another ngf do not fit.
+        assert!(matches!(
+            Ncsnv2::from_tensors(3, nodes, lookup("", "")).err(),
+            Some(NnError::TensorShape { .. })
+        ));
+        for (f, n) in [(1, 8), (2, 7), (2, 0), (usize::MAX / 4, 8)] {
+            assert_eq!(
+                Ncsnv2::from_tensors(f, n, lookup("", "")).err(),
+                Some(NnError::UnsupportedNetwork { ngf: f, nodes: n })
+            );
+        }
+        assert_eq!(Ncsnv2::scratch_len(usize::MAX / 4, 8), usize::MAX);
+
+        let net = Ncsnv2::from_tensors(ngf, nodes, lookup("", "")).unwrap();
+        let mut scratch = vec![0.0; Ncsnv2::scratch_len(ngf, nodes)];
+        let x = input(nodes, 14);
+        let mut out = vec![0.0; 6 * nodes];
+        for sigma in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+            assert_eq!(
+                net.forward(&x, sigma, &mut scratch, &mut out),
+                Err(NnError::BadSigma)
+            );
+        }
+        assert!(matches!(
+            net.forward(&x[1..], 1.0, &mut scratch, &mut out),
+            Err(NnError::Length {
+                what: "network input",
+                ..
+            })
+        ));
+        assert!(matches!(
+            net.forward(&x, 1.0, &mut scratch, &mut out[1..]),
+            Err(NnError::Length {
+                what: "network output",
+                ..
+            })
+        ));
+    }
+}
