@@ -2,22 +2,62 @@
 //! place (from flash) without an allocator and without copying.
 //!
 //! The byte layout, the versioning rules and what a reader must check are specified in
-//! `core/src/weights/FORMAT.md`, beside this file. In short: a 256-byte little-endian header (magic, version,
+//! `core/src/weights/FORMAT.md`, beside this file, rendered here as [`spec`]. In short: a
+//! 256-byte little-endian header (magic, version,
 //! the architecture and `ngf`, the image size, the noise schedule, the dataset scaling), a table
 //! of one 32-byte entry per variable in the fixed [`layout`] order (dtype, shape, offset,
 //! length), the payloads (f32 or f16, each 16-byte aligned), and a trailing CRC-32 over
 //! everything before it.
 //!
+//! - [`WeightsView`]: `from_bytes` validates a whole file once; then `header()`,
+//!   `tensor(i)`, `get(name)` read in place and cannot panic. [`FormatError`] says which check
+//!   failed.
+//! - [`include_weights!`](crate::include_weights): embeds a file with the 16-byte alignment
+//!   the reader needs (`include_bytes!` alone guarantees 1).
 //! - [`layout`]: the NCSNv2 variables (names, shapes in units of `ngf`) in file order.
+//! - [`format`]: the byte offsets and the header / table encoding, shared with the writer.
+//! - [`crc`]: the CRC-32 (zlib's) over header, table and payload.
 //! - [`Header`], [`Schedule`], [`Scaling`]: what a file says about the model besides weights;
 //!   the writer (`traj-export`) takes the same structs as input.
 //! - [`Tensor`], [`TensorData`]: a borrowed view of one variable (f32 or f16, row-major).
 //!
 //! The writer lives in `traj-export` (`traj_export::flat`).
 
+pub mod crc;
+mod error;
+#[doc = include_str!("FORMAT.md")]
+pub mod spec {}
+pub mod format;
 pub mod layout;
+mod view;
 
-pub use layout::{Dim, LayoutEntry, Shape, LAYOUT, TENSOR_COUNT};
+pub use error::FormatError;
+pub use format::{VERSION, Version};
+pub use layout::{Dim, LAYOUT, LayoutEntry, Shape, TENSOR_COUNT};
+pub use view::WeightsView;
+
+/// Embeds the weight file at `path` (relative to the invoking source file, as for
+/// `include_bytes!`) with the 16-byte alignment [`WeightsView::from_bytes`] requires, and
+/// evaluates to a `&'static [u8]`.
+///
+/// ```ignore
+/// static WEIGHTS: &[u8] = traj_core::include_weights!("../model/ngf8-n64-f16.trajw");
+/// let view = traj_core::weights::WeightsView::from_bytes(WEIGHTS)?;
+/// ```
+///
+/// Safe code only: the bytes become the sole field of a `#[repr(C, align(16))]` struct, so the
+/// struct's alignment is the array's.
+#[macro_export]
+macro_rules! include_weights {
+    ($path:expr $(,)?) => {{
+        #[repr(C, align(16))]
+        struct Aligned<const N: usize>([u8; N]);
+        const LEN: usize = ::core::include_bytes!($path).len();
+        static ALIGNED: Aligned<LEN> = Aligned(*::core::include_bytes!($path));
+        let bytes: &'static [u8] = &ALIGNED.0;
+        bytes
+    }};
+}
 
 /// The network architecture a file holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -261,3 +301,4 @@ impl<'a> Tensor<'a> {
         Ok(())
     }
 }
+

@@ -1,0 +1,368 @@
+//! The byte layout of a weight file (`FORMAT.md`): constants, field offsets, and the
+//! little-endian encoding of the header and the table entries, shared by the reader here and
+//! the writer in `traj-export` so that the layout is written down in one place.
+//!
+//! ```text
+//! 0            header_len            header_len + count * entry_len        file_len - 4
+//! | header      | table (count entries) | pad | payload 0 | pad | payload 1 | ... | CRC-32 |
+//! ```
+
+use super::error::FormatError;
+use super::layout::{Shape, MAX_RANK};
+use super::{Architecture, Dtype, Header, MAX_NGF, Range, Scaling, Schedule};
+
+/// A format version. Readers reject an unknown `major` and accept any `minor` (a higher minor
+/// only adds fields in space that older readers skip: reserved bytes, a longer header, longer
+/// table entries).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Version {
+    /// Incompatible changes.
+    pub major: u16,
+    /// Compatible additions.
+    pub minor: u16,
+}
+
+/// The version this crate writes and reads (1.0).
+pub const VERSION: Version = Version { major: 1, minor: 0 };
+
+/// The first 8 bytes: a non-ASCII byte (catches 7-bit transfers), `TRJW`, CR LF (catches
+/// newline translation) and SUB (stops `type` on DOS), as PNG does.
+pub const MAGIC: [u8; 8] = *b"\x89TRJW\r\n\x1a";
+
+/// Written as a little-endian u32; a big-endian writer's file shows it byte-swapped.
+pub const ENDIAN_MARKER: u32 = 0x0A0B_0C0D;
+
+/// Header bytes in version 1.0 (readers accept more from a higher minor).
+pub const HEADER_LEN: usize = 256;
+
+/// Bytes per table entry in version 1.0 (readers accept more from a higher minor).
+pub const ENTRY_LEN: usize = 32;
+
+/// Alignment of the buffer and of every payload, bytes (enough for f32, f16 and 128-bit SIMD
+/// loads).
+pub const ALIGN: usize = 16;
+
+/// The trailing CRC-32, bytes.
+pub const CRC_LEN: usize = 4;
+
+/// Byte offsets of the header fields (all little-endian).
+pub mod field {
+    /// `[u8; 8]` [`MAGIC`](super::MAGIC).
+    pub const MAGIC: usize = 0;
+    /// u16 major version.
+    pub const MAJOR: usize = 8;
+    /// u16 minor version.
+    pub const MINOR: usize = 10;
+    /// u32 [`ENDIAN_MARKER`](super::ENDIAN_MARKER).
+    pub const ENDIAN: usize = 12;
+    /// u32 header length, bytes (multiple of 16, >= 256).
+    pub const HEADER_LEN: usize = 16;
+    /// u32 table entry length, bytes (multiple of 4, >= 32).
+    pub const ENTRY_LEN: usize = 20;
+    /// u32 number of tensors (153 for NCSNv2).
+    pub const TENSOR_COUNT: usize = 24;
+    /// u32 file length including the CRC, bytes.
+    pub const FILE_LEN: usize = 28;
+    /// u16 architecture code (1: NCSNv2).
+    pub const ARCHITECTURE: usize = 32;
+    /// u16 dtype code of every tensor (1: f32, 2: f16).
+    pub const DTYPE: usize = 34;
+    /// u32 filter count ngf.
+    pub const NGF: usize = 36;
+    /// u32 image channels (1).
+    pub const CHANNELS: usize = 40;
+    /// u32 image rows (6).
+    pub const ROWS: usize = 44;
+    /// u32 image columns, the nodes n.
+    pub const NODES: usize = 48;
+    /// u32 noise levels L.
+    pub const LEVELS: usize = 52;
+    /// f64 sigma_1 (scaled units).
+    pub const SIGMA_MAX: usize = 56;
+    /// f64 sigma_L (scaled units).
+    pub const SIGMA_MIN: usize = 64;
+    /// f64 Langevin step scale epsilon.
+    pub const EPS: usize = 72;
+    /// u32 Langevin steps per level T.
+    pub const STEPS_PER_LEVEL: usize = 80;
+    /// u8 denoising step (0 or 1), then 3 reserved bytes.
+    pub const DENOISE: usize = 84;
+    /// f64 t_max, seconds.
+    pub const T_MAX_S: usize = 88;
+    /// 5 x (f64 min, f64 max) for t (s), x (km), y (km), vx (km/s), vy (km/s).
+    pub const RANGES: usize = 96;
+    /// u64 training steps.
+    pub const TRAIN_STEPS: usize = 176;
+    /// Reserved (zero) from here to [`HEADER_LEN`](super::HEADER_LEN).
+    pub const RESERVED: usize = 184;
+}
+
+/// Byte offsets within a table entry (all little-endian).
+pub mod entry {
+    /// u16 dtype code (equal to the header's).
+    pub const DTYPE: usize = 0;
+    /// u16 rank (1..=4).
+    pub const RANK: usize = 2;
+    /// 4 x u32 dimensions, outermost first; those past the rank are 0.
+    pub const DIMS: usize = 4;
+    /// u32 payload offset from the start of the file (multiple of 16).
+    pub const OFFSET: usize = 20;
+    /// u32 payload length, bytes (elements x dtype size).
+    pub const LEN: usize = 24;
+    /// Reserved (zero) from here to [`ENTRY_LEN`](super::ENTRY_LEN).
+    pub const RESERVED: usize = 28;
+}
+
+/// `x` rounded up to a multiple of [`ALIGN`], or `None` on overflow.
+pub const fn align_up(x: u64) -> Option<u64> {
+    match x.checked_add(ALIGN as u64 - 1) {
+        Some(v) => Some(v & !(ALIGN as u64 - 1)),
+        None => None,
+    }
+}
+
+// --- little-endian field access (bounds-checked: never panics) ---------------------------
+
+pub(crate) fn bytes_at<const N: usize>(b: &[u8], off: usize) -> Option<[u8; N]> {
+    b.get(off..off.checked_add(N)?)?.try_into().ok()
+}
+pub(crate) fn u16_at(b: &[u8], off: usize) -> Option<u16> {
+    bytes_at(b, off).map(u16::from_le_bytes)
+}
+pub(crate) fn u32_at(b: &[u8], off: usize) -> Option<u32> {
+    bytes_at(b, off).map(u32::from_le_bytes)
+}
+pub(crate) fn u64_at(b: &[u8], off: usize) -> Option<u64> {
+    bytes_at(b, off).map(u64::from_le_bytes)
+}
+pub(crate) fn f64_at(b: &[u8], off: usize) -> Option<f64> {
+    bytes_at(b, off).map(f64::from_le_bytes)
+}
+
+fn put(out: &mut [u8], off: usize, v: &[u8]) {
+    if let Some(dst) = out.get_mut(off..off + v.len()) {
+        dst.copy_from_slice(v);
+    }
+}
+
+// --- header ----------------------------------------------------------------------------
+
+impl Header {
+    /// Checks every field against its documented range (what the reader checks), so a writer
+    /// can refuse to write a header no reader would accept.
+    pub fn validate(&self) -> Result<(), FormatError> {
+        let bad = |field| Err(FormatError::BadHeader { field });
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        if self.ngf == 0 || self.ngf > MAX_NGF {
+            return bad("ngf");
+        }
+        if self.channels != 1 {
+            return bad("channels");
+        }
+        if self.rows != 6 {
+            return bad("rows");
+        }
+        if self.nodes < 2 || self.nodes % 2 != 0 {
+            return bad("nodes");
+        }
+        let s = &self.schedule;
+        if !pos(s.sigma_max) {
+            return bad("sigma_max");
+        }
+        if !pos(s.sigma_min) || s.sigma_min >= s.sigma_max {
+            return bad("sigma_min");
+        }
+        if s.levels < 2 {
+            return bad("levels");
+        }
+        if s.steps_per_level == 0 {
+            return bad("steps_per_level");
+        }
+        if !pos(s.eps) {
+            return bad("eps");
+        }
+        if !pos(self.scaling.t_max_s) {
+            return bad("t_max_s");
+        }
+        for r in &self.scaling.ranges {
+            if !(r.min.is_finite() && r.max.is_finite() && r.max > r.min) {
+                return bad("ranges");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Encodes a version-1.0 header into `out` (fields at [`field`], reserved bytes zeroed).
+/// `tensor_count` and `file_len` (bytes, including the CRC) are the writer's; the CRC is not
+/// part of the header.
+pub fn encode_header(h: &Header, dtype: Dtype, tensor_count: u32, file_len: u32, out: &mut [u8; HEADER_LEN]) {
+    out.fill(0);
+    put(out, field::MAGIC, &MAGIC);
+    put(out, field::MAJOR, &VERSION.major.to_le_bytes());
+    put(out, field::MINOR, &VERSION.minor.to_le_bytes());
+    put(out, field::ENDIAN, &ENDIAN_MARKER.to_le_bytes());
+    put(out, field::HEADER_LEN, &(HEADER_LEN as u32).to_le_bytes());
+    put(out, field::ENTRY_LEN, &(ENTRY_LEN as u32).to_le_bytes());
+    put(out, field::TENSOR_COUNT, &tensor_count.to_le_bytes());
+    put(out, field::FILE_LEN, &file_len.to_le_bytes());
+    put(out, field::ARCHITECTURE, &h.architecture.code().to_le_bytes());
+    put(out, field::DTYPE, &dtype.code().to_le_bytes());
+    put(out, field::NGF, &h.ngf.to_le_bytes());
+    put(out, field::CHANNELS, &h.channels.to_le_bytes());
+    put(out, field::ROWS, &h.rows.to_le_bytes());
+    put(out, field::NODES, &h.nodes.to_le_bytes());
+    put(out, field::LEVELS, &h.schedule.levels.to_le_bytes());
+    put(out, field::SIGMA_MAX, &h.schedule.sigma_max.to_le_bytes());
+    put(out, field::SIGMA_MIN, &h.schedule.sigma_min.to_le_bytes());
+    put(out, field::EPS, &h.schedule.eps.to_le_bytes());
+    put(out, field::STEPS_PER_LEVEL, &h.schedule.steps_per_level.to_le_bytes());
+    put(out, field::DENOISE, &[u8::from(h.schedule.denoise)]);
+    put(out, field::T_MAX_S, &h.scaling.t_max_s.to_le_bytes());
+    for (i, r) in h.scaling.ranges.iter().enumerate() {
+        put(out, field::RANGES + 16 * i, &r.min.to_le_bytes());
+        put(out, field::RANGES + 16 * i + 8, &r.max.to_le_bytes());
+    }
+    put(out, field::TRAIN_STEPS, &h.train_steps.to_le_bytes());
+}
+
+/// Encodes a version-1.0 table entry into `out` (reserved bytes and unused dimensions zeroed).
+pub fn encode_entry(dtype: Dtype, shape: &Shape, offset: u32, len: u32, out: &mut [u8; ENTRY_LEN]) {
+    out.fill(0);
+    put(out, entry::DTYPE, &dtype.code().to_le_bytes());
+    put(out, entry::RANK, &(shape.rank() as u16).to_le_bytes());
+    for (i, d) in shape.dims().iter().enumerate() {
+        put(out, entry::DIMS + 4 * i, &d.to_le_bytes());
+    }
+    put(out, entry::OFFSET, &offset.to_le_bytes());
+    put(out, entry::LEN, &len.to_le_bytes());
+}
+
+/// The fixed part of a header as read, before the checks that need the whole buffer.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Preamble {
+    pub version: Version,
+    pub header_len: u32,
+    pub entry_len: u32,
+    pub tensor_count: u32,
+    pub file_len: u32,
+}
+
+/// Reads and checks the first 32 bytes: alignment aside, the checks a reader can make before
+/// it knows the file length (`FORMAT.md`, reader checks 2-5).
+pub(crate) fn read_preamble(b: &[u8]) -> Result<Preamble, FormatError> {
+    let truncated = |needed: usize| FormatError::Truncated { needed: needed as u64, actual: b.len() as u64 };
+    let magic: [u8; 8] = bytes_at(b, field::MAGIC).ok_or(truncated(8))?;
+    if magic != MAGIC {
+        return Err(FormatError::BadMagic);
+    }
+    let major = u16_at(b, field::MAJOR).ok_or(truncated(10))?;
+    let minor = u16_at(b, field::MINOR).ok_or(truncated(12))?;
+    if major != VERSION.major {
+        return Err(FormatError::UnsupportedVersion { major, minor });
+    }
+    let marker = u32_at(b, field::ENDIAN).ok_or(truncated(16))?;
+    if marker == ENDIAN_MARKER.swap_bytes() {
+        return Err(FormatError::WrongEndianness);
+    }
+    if marker != ENDIAN_MARKER {
+        return Err(FormatError::BadHeader { field: "endianness" });
+    }
+    let header_len = u32_at(b, field::HEADER_LEN).ok_or(truncated(20))?;
+    let entry_len = u32_at(b, field::ENTRY_LEN).ok_or(truncated(24))?;
+    let tensor_count = u32_at(b, field::TENSOR_COUNT).ok_or(truncated(28))?;
+    let file_len = u32_at(b, field::FILE_LEN).ok_or(truncated(32))?;
+    // A file of this reader's minor has exactly the 1.0 sizes; a higher minor may grow them.
+    let same_minor = minor <= VERSION.minor;
+    if (header_len as usize) < HEADER_LEN
+        || header_len as usize % ALIGN != 0
+        || (same_minor && header_len as usize != HEADER_LEN)
+    {
+        return Err(FormatError::BadHeader { field: "header_len" });
+    }
+    if (entry_len as usize) < ENTRY_LEN || entry_len % 4 != 0 || (same_minor && entry_len as usize != ENTRY_LEN) {
+        return Err(FormatError::BadHeader { field: "entry_len" });
+    }
+    Ok(Preamble { version: Version { major, minor }, header_len, entry_len, tensor_count, file_len })
+}
+
+/// Decodes the model fields of a header whose buffer holds at least [`HEADER_LEN`] bytes, and
+/// validates them ([`Header::validate`], the architecture and dtype codes, reserved bytes).
+pub(crate) fn decode_header(b: &[u8], version: Version) -> Result<(Header, Dtype), FormatError> {
+    let short = FormatError::Truncated { needed: HEADER_LEN as u64, actual: b.len() as u64 };
+    let u16f = |o| u16_at(b, o).ok_or(short);
+    let u32f = |o| u32_at(b, o).ok_or(short);
+    let f64f = |o| f64_at(b, o).ok_or(short);
+    let architecture = Architecture::from_code(u16f(field::ARCHITECTURE)?)
+        .ok_or(FormatError::BadHeader { field: "architecture" })?;
+    let dtype = Dtype::from_code(u16f(field::DTYPE)?).ok_or(FormatError::BadHeader { field: "dtype" })?;
+    let denoise = match b.get(field::DENOISE) {
+        Some(0) => false,
+        Some(1) => true,
+        Some(_) => return Err(FormatError::BadHeader { field: "denoise" }),
+        None => return Err(short),
+    };
+    let mut ranges = [Range { min: 0.0, max: 0.0 }; 5];
+    for (i, r) in ranges.iter_mut().enumerate() {
+        r.min = f64f(field::RANGES + 16 * i)?;
+        r.max = f64f(field::RANGES + 16 * i + 8)?;
+    }
+    let header = Header {
+        architecture,
+        ngf: u32f(field::NGF)?,
+        channels: u32f(field::CHANNELS)?,
+        rows: u32f(field::ROWS)?,
+        nodes: u32f(field::NODES)?,
+        schedule: Schedule {
+            sigma_max: f64f(field::SIGMA_MAX)?,
+            sigma_min: f64f(field::SIGMA_MIN)?,
+            levels: u32f(field::LEVELS)?,
+            steps_per_level: u32f(field::STEPS_PER_LEVEL)?,
+            eps: f64f(field::EPS)?,
+            denoise,
+        },
+        scaling: Scaling { t_max_s: f64f(field::T_MAX_S)?, ranges },
+        train_steps: u64_at(b, field::TRAIN_STEPS).ok_or(short)?,
+    };
+    header.validate()?;
+    // Reserved bytes are zero in files of this reader's minor; a higher minor may use them.
+    if version.minor <= VERSION.minor {
+        let reserved = [field::DENOISE + 1..field::T_MAX_S, field::RESERVED..HEADER_LEN];
+        for r in reserved {
+            if b.get(r).is_none_or(|s| s.iter().any(|&x| x != 0)) {
+                return Err(FormatError::BadHeader { field: "reserved" });
+            }
+        }
+    }
+    Ok((header, dtype))
+}
+
+/// One table entry as read (no checks yet).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct RawEntry {
+    pub dtype: u16,
+    pub rank: u16,
+    pub dims: [u32; MAX_RANK],
+    pub offset: u32,
+    pub len: u32,
+    /// Whether the entry's reserved bytes (up to the 1.0 entry length) are all zero.
+    pub reserved_zero: bool,
+}
+
+/// Reads the entry that starts at `off`, or `None` when it does not fit in `b`.
+pub(crate) fn read_entry(b: &[u8], off: usize) -> Option<RawEntry> {
+    let e = b.get(off..off.checked_add(ENTRY_LEN)?)?;
+    let mut dims = [0u32; MAX_RANK];
+    for (i, d) in dims.iter_mut().enumerate() {
+        *d = u32_at(e, entry::DIMS + 4 * i)?;
+    }
+    Some(RawEntry {
+        dtype: u16_at(e, entry::DTYPE)?,
+        rank: u16_at(e, entry::RANK)?,
+        dims,
+        offset: u32_at(e, entry::OFFSET)?,
+        len: u32_at(e, entry::LEN)?,
+        reserved_zero: e.get(entry::RESERVED..ENTRY_LEN)?.iter().all(|&x| x == 0),
+    })
+}
