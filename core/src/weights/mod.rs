@@ -302,3 +302,5 @@ impl<'a> Tensor<'a> {
     }
 }
 
+#[cfg(test)]
+mod tests;
