@@ -166,8 +166,36 @@ impl Weight for f32 {
 impl Weight for half::f16 {
     #[inline(always)]
     fn widen(self) -> f32 {
-        self.to_f32()
+        f16_bits_to_f32(self.to_bits())
     }
+}
+
+/// The exact f32 value of IEEE binary16 `bits`, without branches (so loops of it vectorise;
+/// `half`'s portable conversion branches on the exponent class).
+///
+/// Normal halves move their exponent and mantissa into f32 position and rebias by
+/// `127 - 15 = 112`; subnormal ones (exponent 0) are `mantissa * 2^-24`, an exact integer
+/// conversion and scaling (no f32 subnormals are involved, so flush-to-zero modes cannot
+/// change it); infinities and NaNs keep their mantissa under an all-ones exponent, NaNs made
+/// quiet. The sign is OR-ed back last. Checked against `half` for all 65,536 values.
+#[inline(always)]
+pub(crate) fn f16_bits_to_f32(bits: u16) -> f32 {
+    let h = u32::from(bits);
+    let sign = (h & 0x8000) << 16;
+    let em = h & 0x7fff;
+    let normal = f32::from_bits((em << 13) + (112 << 23));
+    let subnormal = em as f32 * f32::from_bits(0x3380_0000); // 2^-24
+    // A NaN comes out quiet (bit 22 set), as from IEEE conversion and `half`.
+    let quiet = u32::from(em > 0x7c00) << 22;
+    let special = f32::from_bits((em << 13) | 0x7f80_0000 | quiet);
+    let magnitude = if em < 0x0400 {
+        subnormal
+    } else if em < 0x7c00 {
+        normal
+    } else {
+        special
+    };
+    f32::from_bits(magnitude.to_bits() | sign)
 }
 
 /// A vector of per-channel parameters (a bias, InstanceNorm++'s alpha, gamma, beta) in either
@@ -226,5 +254,20 @@ pub(crate) fn check_scratch(got: usize, needed: usize) -> Result<(), NnError> {
         Ok(())
     } else {
         Err(NnError::ScratchTooSmall { needed, got })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every one of the 65,536 binary16 values widens to what `half` says (NaNs bit for bit).
+    #[test]
+    fn f16_widening_is_exact_for_every_value() {
+        for bits in 0..=u16::MAX {
+            let want = half::f16::from_bits(bits).to_f32();
+            let got = f16_bits_to_f32(bits);
+            assert_eq!(got.to_bits(), want.to_bits(), "bits {bits:#06x}");
+        }
     }
 }

@@ -7,9 +7,9 @@
 //!
 //! with out-of-image inputs zero; the sum runs over `i`, then `ky`, then `kx`.
 //!
-//! The micro-kernel keeps a block of [`OC_BLOCK`] output channels x [`TILE`] columns of one
+//! The micro-kernel keeps a block of [`OC_BLOCK`] output channels x [`COLS`] columns of one
 //! output row in registers and accumulates over input channels and taps, each tap a
-//! contiguous [`TILE`]-wide load from the padded input (see [`pad`](super::pad)), so the
+//! contiguous [`COLS`]-wide load from the padded input (see [`pad`](super::pad)), so the
 //! inner loops have fixed trip counts and no border tests and vectorise on any target.
 //! Weights are widened to f32 once per output-channel block into a small scratch area
 //! (laid out `[c_in][k][k][OC_BLOCK]` so a tap's weights are adjacent), so f16 weights
@@ -21,6 +21,17 @@
 use super::super::{NnError, Params, Shape, Weight, check_len, check_scratch};
 use super::Store;
 use super::pad::{Map, PadLayout, TILE, pad_map};
+
+/// Columns per micro-kernel tile (divides [`TILE`], the padded rows' rounding): 16 where
+/// 256-bit vectors exist (4 x 16 accumulators fit AVX2's 16 and AVX-512's 32 registers), 8
+/// elsewhere (SSE2's 16 registers hold 4 x 8; 4 x 16 spills and measured 10-20 % slower).
+/// The tiling never changes a result: every output sums the same terms in the same order.
+#[cfg(any(target_feature = "avx2", target_feature = "avx512f"))]
+pub const COLS: usize = 16;
+/// Columns per micro-kernel tile (see the AVX2 variant).
+#[cfg(not(any(target_feature = "avx2", target_feature = "avx512f")))]
+pub const COLS: usize = 8;
+const _: () = assert!(TILE.is_multiple_of(COLS));
 
 /// Output channels per micro-kernel block.
 pub const OC_BLOCK: usize = 4;
@@ -290,9 +301,9 @@ fn block<T: Weight, const B: usize, const K: usize>(
         Pool::None => {
             let plane = g.h * g.w;
             for y in 0..g.h {
-                for x0 in (0..g.w).step_by(TILE) {
+                for x0 in (0..g.w).step_by(COLS) {
                     let acc = tile::<B, K>(a.p, g, y, x0, wb);
-                    let n = TILE.min(g.w - x0);
+                    let n = COLS.min(g.w - x0);
                     for (o, acc_o) in acc.iter().enumerate() {
                         let dst = &mut out[(a.oc0 + o) * plane + y * g.w + x0..][..n];
                         let b = bias[o];
@@ -315,10 +326,10 @@ fn block<T: Weight, const B: usize, const K: usize>(
         Pool::Mean2x2 => {
             let (ho, wo) = (g.h / 2, g.w / 2);
             for yo in 0..ho {
-                for x0 in (0..g.w).step_by(TILE) {
+                for x0 in (0..g.w).step_by(COLS) {
                     let top = tile::<B, K>(a.p, g, 2 * yo, x0, wb);
                     let bottom = tile::<B, K>(a.p, g, 2 * yo + 1, x0, wb);
-                    let n = TILE.min(g.w - x0) / 2;
+                    let n = COLS.min(g.w - x0) / 2;
                     for o in 0..B {
                         let dst = &mut out[((a.oc0 + o) * ho + yo) * wo + x0 / 2..][..n];
                         let (t, bt, b) = (&top[o], &bottom[o], bias[o]);
@@ -335,7 +346,7 @@ fn block<T: Weight, const B: usize, const K: usize>(
 }
 
 /// The convolution sums (without bias) of output channels `0..B` of the block at row `y`,
-/// columns `x0 .. x0 + TILE` (columns past `w` read the zero tail of the padded rows).
+/// columns `x0 .. x0 + COLS` (columns past `w` read the zero tail of the padded rows).
 #[inline(always)]
 fn tile<const B: usize, const K: usize>(
     p: &[f32],
@@ -343,9 +354,9 @@ fn tile<const B: usize, const K: usize>(
     y: usize,
     x0: usize,
     wb: &[f32],
-) -> [[f32; TILE]; B] {
-    let mut acc = [[0.0f32; TILE]; B];
-    let span = TILE + (K - 1) * g.d;
+) -> [[f32; COLS]; B] {
+    let mut acc = [[0.0f32; COLS]; B];
+    let span = COLS + (K - 1) * g.d;
     let reach = (K / 2) * g.d;
     for i in 0..g.c_in {
         for ky in 0..K {
@@ -360,17 +371,32 @@ fn tile<const B: usize, const K: usize>(
             let r = &p[start..start + span];
             let wk_row = &wb[(i * K + ky) * K * B..][..K * B];
             for kx in 0..K {
-                let seg = &r[kx * g.d..kx * g.d + TILE];
-                let wk = &wk_row[kx * B..kx * B + B];
-                for (acc_o, &wv) in acc.iter_mut().zip(wk) {
-                    for (a, &s) in acc_o.iter_mut().zip(seg) {
-                        *a += wv * s;
-                    }
+                // Fixed-size views: the loops below have constant trip counts, and the one
+                // over columns is the innermost, so it is the one that vectorises (with
+                // slices, LLVM's AVX-512 cost model preferred gathers across channels).
+                let Some(seg) = r[kx * g.d..].first_chunk::<COLS>() else {
+                    continue; // unreachable: r holds span = COLS + (K - 1) d values
+                };
+                let Some(wk) = wk_row[kx * B..].first_chunk::<B>() else {
+                    continue; // unreachable: wk_row holds K * B values
+                };
+                #[allow(clippy::needless_range_loop)] // as in fma_row
+                for o in 0..B {
+                    fma_row(&mut acc[o], wk[o], seg);
                 }
             }
         }
     }
     acc
+}
+
+/// `acc += w * seg`, column by column.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // index loops: with zip() LLVM vectorises the wrong loop
+fn fma_row(acc: &mut [f32; COLS], w: f32, seg: &[f32; COLS]) {
+    for i in 0..COLS {
+        acc[i] += w * seg[i];
+    }
 }
 
 #[cfg(test)]

@@ -65,13 +65,13 @@ pub(crate) fn coefficients<V: Params>(
         // The sum's rounding error, refined away by a second pass over the deviations (which
         // are small, so their sum is accurate): the mean comes out to about an ulp, as from
         // PyTorch's double accumulator.
-        let mu0 = sum8(plane.iter().copied()) / n_f;
-        let mu = mu0 + sum8(plane.iter().map(|&p| p - mu0)) / n_f;
+        let mu0 = sum8(plane, |p| p) / n_f;
+        let mu = mu0 + sum8(plane, |p| p - mu0) / n_f;
         *m = mu;
-        *v = sum8(plane.iter().map(|&p| (p - mu) * (p - mu))) / n_f;
+        *v = sum8(plane, |p| (p - mu) * (p - mu)) / n_f;
     }
-    let mm = sum8(mean.iter().copied()) / c as f32;
-    let vm = sum8(mean.iter().map(|&m| (m - mm) * (m - mm))) / (c as f32 - 1.0);
+    let mm = sum8(mean, |m| m) / c as f32;
+    let vm = sum8(mean, |m| (m - mm) * (m - mm)) / (c as f32 - 1.0);
     let denom = libm::sqrtf(vm + EPS);
     for (k, (m_k, v_k)) in mean.iter_mut().zip(var.iter_mut()).enumerate() {
         let mu = *m_k;
@@ -108,12 +108,20 @@ pub fn instance_norm_plus<T: Weight>(
     Ok(())
 }
 
-/// Sum of `values` over 8 interleaved partial sums, combined pairwise.
+/// Sum of `f(v)` over `values` in 8 interleaved partial sums (value `i` into sum `i % 8`),
+/// combined pairwise.
 #[inline]
-pub(crate) fn sum8(values: impl Iterator<Item = f32>) -> f32 {
+pub(crate) fn sum8(values: &[f32], f: impl Fn(f32) -> f32) -> f32 {
     let mut acc = [0.0f32; 8];
-    for (i, v) in values.enumerate() {
-        acc[i % 8] += v;
+    let chunks = values.chunks_exact(8);
+    let rest = chunks.remainder();
+    for chunk in chunks {
+        for (a, &v) in acc.iter_mut().zip(chunk) {
+            *a += f(v);
+        }
+    }
+    for (a, &v) in acc.iter_mut().zip(rest) {
+        *a += f(v);
     }
     ((acc[0] + acc[4]) + (acc[2] + acc[6])) + ((acc[1] + acc[5]) + (acc[3] + acc[7]))
 }
@@ -228,16 +236,26 @@ mod tests {
             let mut out = vec![0.0; x.len()];
             instance_norm_plus(&x, s, &alpha, &gamma, &beta, &mut coeffs, &mut out).unwrap();
             let want = by_hand(&x, s, &alpha, &gamma, &beta);
-            // Rounding x - mu in f32 costs about an ulp of |x|, amplified by 1/std: the
-            // tolerance scales with that conditioning (as PyTorch's float result would).
+            // Rounding x - mu in f32 costs about an ulp of |x|, amplified by 1/std; the
+            // channel means are then standardised across channels, which amplifies an ulp of
+            // |mu| by 1/std(mu). The tolerance scales with both conditionings (PyTorch's float
+            // result has the same sensitivity).
             let n = h * w;
+            let means: Vec<f64> =
+                x.chunks(n).map(|p| p.iter().map(|&v| v as f64).sum::<f64>() / n as f64).collect();
+            let mm = means.iter().sum::<f64>() / c as f64;
+            let sd_means =
+                (means.iter().map(|m| (m - mm).powi(2)).sum::<f64>() / (c as f64 - 1.0) + 1e-5).sqrt();
+            let big_mean = means.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let cross = 8.0 * f32::EPSILON as f64 * big_mean / sd_means * 1.3;
             for (k, (g, wv)) in out.chunks(n).zip(want.chunks(n)).enumerate() {
                 let p = &x[k * n..][..n];
                 let mu = p.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
                 let sd = (p.iter().map(|&v| (v as f64 - mu).powi(2)).sum::<f64>() / n as f64 + 1e-5).sqrt();
                 let big = p.iter().fold(0.0f64, |m, &v| m.max((v as f64).abs()));
                 let tol = 1e-5 * (1.0 + wv.iter().fold(0.0f64, |m, v| m.max(v.abs())))
-                    + 8.0 * f32::EPSILON as f64 * big / sd * 1.2;
+                    + 8.0 * f32::EPSILON as f64 * big / sd * 1.2
+                    + cross;
                 for (gv, w) in g.iter().zip(wv) {
                     prop_assert!((*gv as f64 - w).abs() <= tol, "{} vs {} (tol {})", gv, w, tol);
                 }

@@ -106,17 +106,46 @@ fn max_pool5x5_rows(
             let (mid, right) = rest.split_at_mut(w);
             left.fill(0.0);
             right.fill(0.0);
-            for (j, d) in mid.iter_mut().enumerate() {
-                let (lo, hi) = (j.saturating_sub(2), (j + 2).min(w - 1));
-                let mut m = colmax[j];
-                for &v in &colmax[lo..=hi] {
-                    m = max_nan(m, v);
-                }
-                *d = m;
-            }
+            row_max5(colmax, mid);
         }
     }
     Ok(())
+}
+
+/// `dst[j] = max(src[j-2 ..= j+2])` over the in-range part of the window
+/// (`dst.len() == src.len()`): the borders clipped, the interior as a fixed 5-wide window
+/// over shifted slices, which vectorises.
+#[inline]
+fn row_max5(src: &[f32], dst: &mut [f32]) {
+    let w = src.len();
+    let clipped = |j: usize| {
+        let (lo, hi) = (j.saturating_sub(2), (j + 2).min(w - 1));
+        src[lo..=hi].iter().fold(src[j], |m, &v| max_nan(m, v))
+    };
+    if w < 5 {
+        for (j, d) in dst.iter_mut().enumerate() {
+            *d = clipped(j);
+        }
+        return;
+    }
+    for j in [0, 1, w - 2, w - 1] {
+        dst[j] = clipped(j);
+    }
+    let inner = &mut dst[2..w - 2];
+    let n = inner.len();
+    let (a, b, c, d, e) = (
+        &src[..n],
+        &src[1..n + 1],
+        &src[2..n + 2],
+        &src[3..n + 3],
+        &src[4..n + 4],
+    );
+    for (j, o) in inner.iter_mut().enumerate() {
+        let m = max_nan(c[j], a[j]);
+        let m = max_nan(m, b[j]);
+        let m = max_nan(m, d[j]);
+        *o = max_nan(m, e[j]);
+    }
 }
 
 /// `max(a, b)` that propagates NaN from either side (PyTorch's `val > max || isnan(val)`).

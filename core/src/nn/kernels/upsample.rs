@@ -64,8 +64,9 @@ fn scale(n_in: usize, n_out: usize) -> f32 {
 #[inline]
 fn source(scale: f32, i: usize, n_in: usize) -> (usize, usize, f32) {
     let s = scale * i as f32;
-    // s >= 0; the cast saturates and the min keeps the index in the image.
-    let i0 = (libm::floorf(s) as usize).min(n_in - 1);
+    // s >= 0, so truncation is floor; the cast saturates and the min keeps the index in
+    // the image.
+    let i0 = (s as usize).min(n_in - 1);
     let l1 = (s - i0 as f32).clamp(0.0, 1.0);
     let i1 = if i0 < n_in - 1 { i0 + 1 } else { i0 };
     (i0, i1, l1)
