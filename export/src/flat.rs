@@ -139,7 +139,7 @@ fn table_end() -> u64 {
 }
 
 /// The tensors in layout order, after checking that they are exactly the layout's for `ngf`.
-fn in_layout_order<'t>(tensors: &'t [NamedTensor], ngf: u32) -> Result<Vec<&'t NamedTensor>, FlatError> {
+fn in_layout_order(tensors: &[NamedTensor], ngf: u32) -> Result<Vec<&NamedTensor>, FlatError> {
     let mut slots: Vec<Option<&NamedTensor>> = vec![None; TENSOR_COUNT];
     for t in tensors {
         let i = layout::index_of(&t.name).ok_or_else(|| FlatError::UnknownTensor { name: t.name.clone() })?;

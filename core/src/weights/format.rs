@@ -26,6 +26,18 @@ pub struct Version {
 /// The version this crate writes and reads (1.0).
 pub const VERSION: Version = Version { major: 1, minor: 0 };
 
+impl Version {
+    /// Whether this reader knows every field of a file of this version (same major, minor at
+    /// most ours): then reserved bytes must be zero and the header and entry lengths exact.
+    #[allow(
+        clippy::absurd_extreme_comparisons,
+        reason = "VERSION.minor is 0 today; the comparison is for later minors"
+    )]
+    pub const fn fully_known(self) -> bool {
+        self.major == VERSION.major && self.minor <= VERSION.minor
+    }
+}
+
 /// The first 8 bytes: a non-ASCII byte (catches 7-bit transfers), `TRJW`, CR LF (catches
 /// newline translation) and SUB (stops `type` on DOS), as PNG does.
 pub const MAGIC: [u8; 8] = *b"\x89TRJW\r\n\x1a";
@@ -163,7 +175,7 @@ impl Header {
         if self.rows != 6 {
             return bad("rows");
         }
-        if self.nodes < 2 || self.nodes % 2 != 0 {
+        if self.nodes < 2 || !self.nodes.is_multiple_of(2) {
             return bad("nodes");
         }
         let s = &self.schedule;
@@ -274,14 +286,14 @@ pub(crate) fn read_preamble(b: &[u8]) -> Result<Preamble, FormatError> {
     let tensor_count = u32_at(b, field::TENSOR_COUNT).ok_or(truncated(28))?;
     let file_len = u32_at(b, field::FILE_LEN).ok_or(truncated(32))?;
     // A file of this reader's minor has exactly the 1.0 sizes; a higher minor may grow them.
-    let same_minor = minor <= VERSION.minor;
+    let same_minor = Version { major, minor }.fully_known();
     if (header_len as usize) < HEADER_LEN
-        || header_len as usize % ALIGN != 0
+        || !(header_len as usize).is_multiple_of(ALIGN)
         || (same_minor && header_len as usize != HEADER_LEN)
     {
         return Err(FormatError::BadHeader { field: "header_len" });
     }
-    if (entry_len as usize) < ENTRY_LEN || entry_len % 4 != 0 || (same_minor && entry_len as usize != ENTRY_LEN) {
+    if (entry_len as usize) < ENTRY_LEN || !entry_len.is_multiple_of(4) || (same_minor && entry_len as usize != ENTRY_LEN) {
         return Err(FormatError::BadHeader { field: "entry_len" });
     }
     Ok(Preamble { version: Version { major, minor }, header_len, entry_len, tensor_count, file_len })
@@ -327,7 +339,7 @@ pub(crate) fn decode_header(b: &[u8], version: Version) -> Result<(Header, Dtype
     };
     header.validate()?;
     // Reserved bytes are zero in files of this reader's minor; a higher minor may use them.
-    if version.minor <= VERSION.minor {
+    if version.fully_known() {
         let reserved = [field::DENOISE + 1..field::T_MAX_S, field::RESERVED..HEADER_LEN];
         for r in reserved {
             if b.get(r).is_none_or(|s| s.iter().any(|&x| x != 0)) {

@@ -183,6 +183,9 @@ fn misaligned_buffer() {
     raw[1..1 + file.len()].copy_from_slice(&file);
     assert_eq!(check(&raw[1..1 + file.len()]).unwrap_err(), FormatError::Misaligned { offset: 1 });
     assert_eq!(WeightsView::from_prefix(&raw[1..]).unwrap_err(), FormatError::Misaligned { offset: 1 });
+    // No weight file at all says so first, whatever its address.
+    assert_eq!(check(&[]).unwrap_err(), FormatError::Truncated { needed: 8, actual: 0 });
+    assert_eq!(check(&raw[2..40]).unwrap_err(), FormatError::BadMagic);
 }
 
 #[test]

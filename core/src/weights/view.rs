@@ -6,6 +6,25 @@ use super::format::{self, ALIGN, CRC_LEN, Version};
 use super::layout::{self, LAYOUT, TENSOR_COUNT};
 use super::{Dtype, Header, Tensor, TensorData};
 
+/// Checks 1-6 of `FORMAT.md`: a little-endian host, the magic (so that a buffer that is no
+/// weight file at all, the empty one included, says so first), the buffer's alignment, and the
+/// fixed fields of the first 32 bytes.
+fn preamble(bytes: &[u8]) -> Result<format::Preamble, FormatError> {
+    if cfg!(target_endian = "big") {
+        return Err(FormatError::BigEndianHost);
+    }
+    match format::bytes_at::<8>(bytes, format::field::MAGIC) {
+        None => return Err(FormatError::Truncated { needed: 8, actual: bytes.len() as u64 }),
+        Some(m) if m != format::MAGIC => return Err(FormatError::BadMagic),
+        Some(_) => {}
+    }
+    let offset = (bytes.as_ptr() as usize % ALIGN) as u8;
+    if offset != 0 {
+        return Err(FormatError::Misaligned { offset });
+    }
+    format::read_preamble(bytes)
+}
+
 /// A weight file checked once by [`WeightsView::from_bytes`]; every accessor afterwards reads
 /// in place, allocates nothing and cannot panic.
 #[derive(Clone, Copy, Debug)]
@@ -22,21 +41,14 @@ pub struct WeightsView<'a> {
 impl<'a> WeightsView<'a> {
     /// Validates `bytes` as a whole weight file (exactly its length) and returns a view of it.
     ///
-    /// The checks, in order (`FORMAT.md`, "What a reader checks"): a little-endian host; the
-    /// buffer 16-byte aligned; magic; major version; endianness marker; header and entry
+    /// The checks, in order (`FORMAT.md`, "What a reader checks"): a little-endian host;
+    /// magic; the buffer 16-byte aligned; major version; endianness marker; header and entry
     /// lengths; file length against the buffer; the header fields; the tensor count; the table
     /// inside the file; per entry dtype, shape (against [`LAYOUT`] for the header's `ngf`),
     /// reserved bytes, byte length, bounds, alignment and order; the CRC-32; finite weights.
     /// Costs one pass over the file for the CRC and one over the weights.
     pub fn from_bytes(bytes: &'a [u8]) -> Result<Self, FormatError> {
-        if cfg!(target_endian = "big") {
-            return Err(FormatError::BigEndianHost);
-        }
-        let offset = (bytes.as_ptr() as usize % ALIGN) as u8;
-        if offset != 0 {
-            return Err(FormatError::Misaligned { offset });
-        }
-        let pre = format::read_preamble(bytes)?;
+        let pre = preamble(bytes)?;
         let file_len = u64::from(pre.file_len);
         let actual = bytes.len() as u64;
         if actual < file_len {
@@ -60,7 +72,7 @@ impl<'a> WeightsView<'a> {
         if table_end > payload_end {
             return Err(FormatError::TableOutOfBounds);
         }
-        let same_minor = pre.version.minor <= format::VERSION.minor;
+        let same_minor = pre.version.fully_known();
 
         let mut prev_end = table_end;
         for (i, layout_entry) in LAYOUT.iter().enumerate() {
@@ -88,7 +100,7 @@ impl<'a> WeightsView<'a> {
             if start < table_end || end > payload_end {
                 return Err(FormatError::TensorOutOfBounds { index });
             }
-            if start % ALIGN as u64 != 0 {
+            if !start.is_multiple_of(ALIGN as u64) {
                 return Err(FormatError::TensorMisaligned { index });
             }
             if start < prev_end {
@@ -122,14 +134,7 @@ impl<'a> WeightsView<'a> {
     /// Like [`from_bytes`](Self::from_bytes) for a buffer that may continue past the file (a
     /// flash partition): takes the length from the header and validates that prefix.
     pub fn from_prefix(bytes: &'a [u8]) -> Result<Self, FormatError> {
-        if cfg!(target_endian = "big") {
-            return Err(FormatError::BigEndianHost);
-        }
-        let offset = (bytes.as_ptr() as usize % ALIGN) as u8;
-        if offset != 0 {
-            return Err(FormatError::Misaligned { offset });
-        }
-        let pre = format::read_preamble(bytes)?;
+        let pre = preamble(bytes)?;
         let file = bytes
             .get(..pre.file_len as usize)
             .ok_or(FormatError::Truncated { needed: u64::from(pre.file_len), actual: bytes.len() as u64 })?;
