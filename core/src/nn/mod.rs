@@ -9,7 +9,7 @@
 //!   pooling, bilinear upsampling with aligned corners, ELU and InstanceNorm++, each on
 //!   caller-supplied buffers, with the fused forms the network uses.
 //! - [`ncsnv2`]: the NCSNv2 score network (REFERENCE section 5) built from those kernels,
-//!   reading its tensors once from the flat weights ([`crate::weights`]) and running
+//!   reading its tensors once from a [`WeightsView`](crate::weights::WeightsView) and running
 //!   in a caller-supplied scratch buffer of exactly [`Ncsnv2::scratch_len`] f32 values.
 //!
 //! Nothing here allocates, uses `unsafe` or panics: every public function checks its buffer

@@ -115,7 +115,7 @@ struct Refine<'a> {
 
 /// NCSNv2 with its tensors resolved once from a weights file.
 ///
-/// Build it with [`Ncsnv2::from_tensors`], then call
+/// Build it with [`Ncsnv2::new`] from a weights file (or [`Ncsnv2::from_tensors`]), then call
 /// [`forward`](Ncsnv2::forward) with a scratch buffer of [`scratch_len`](Ncsnv2::scratch_len)
 /// values. The struct only borrows the weights (about 3 KB of slices and sizes), so it can
 /// live in static memory beside a weights file in flash.
@@ -376,6 +376,19 @@ macro_rules! msf {
 }
 
 impl<'a> Ncsnv2<'a> {
+    /// Resolves every tensor of the network from a weights file, with `ngf` and the node
+    /// count from its header.
+    ///
+    /// Errors: [`NnError::UnsupportedNetwork`] for `ngf < 2` or an odd node count,
+    /// [`NnError::MissingTensor`] or [`NnError::TensorShape`] for a tensor the header's `ngf`
+    /// does not match.
+    pub fn new(view: &crate::weights::WeightsView<'a>) -> Result<Self, NnError> {
+        let h = view.header();
+        let ngf = usize::try_from(h.ngf).unwrap_or(usize::MAX);
+        let nodes = usize::try_from(h.nodes).unwrap_or(usize::MAX);
+        Self::from_tensors(ngf, nodes, |name| view.get(name))
+    }
+
     /// Resolves every tensor through `get` (name -> tensor, PyTorch `state_dict` names such
     /// as `res1.0.conv1.weight`) for a network of `ngf` filters on `nodes` columns.
     ///
@@ -466,7 +479,7 @@ impl<'a> Ncsnv2<'a> {
     /// The exact number of f32 scratch values [`forward`](Ncsnv2::forward) needs for `ngf`
     /// filters and `nodes` columns (see the module's scratch plan): `3 F + pad + 76 f + n`
     /// with `F = 6 f n`. Saturates to `usize::MAX` when the size overflows (such a network is
-    /// refused by [`Ncsnv2::from_tensors`]). 13,056 (52,224 bytes) for ngf 8, 64 nodes.
+    /// refused by [`Ncsnv2::new`]). 13,056 (52,224 bytes) for ngf 8, 64 nodes.
     pub const fn scratch_len(ngf: usize, nodes: usize) -> usize {
         match Regions::new(ngf, nodes) {
             Some(r) => r.total,
@@ -1198,6 +1211,18 @@ mod tests {
         net16.forward(&x, 0.1, &mut scratch, &mut a).unwrap();
         net32.forward(&x, 0.1, &mut scratch, &mut b).unwrap();
         assert_eq!(a, b);
+    }
+
+    #[test]
+    fn new_reads_the_header_and_refuses_a_one_filter_network() {
+        // The weights module's committed test file: a valid flat file for ngf 1, 4 nodes. With
+        // one filter InstanceNorm++ has no cross-channel variance (0 / 0), so it is refused.
+        let bytes = crate::include_weights!("../weights/testdata/ngf1-n4-f16.trajw");
+        let view = crate::weights::WeightsView::from_bytes(bytes).unwrap();
+        assert_eq!(
+            Ncsnv2::new(&view).err(),
+            Some(NnError::UnsupportedNetwork { ngf: 1, nodes: 4 })
+        );
     }
 
     #[test]
