@@ -358,16 +358,24 @@ fn tile<const B: usize, const K: usize>(
     let mut acc = [[0.0f32; COLS]; B];
     let span = COLS + (K - 1) * g.d;
     let reach = (K / 2) * g.d;
+    // The taps whose input row y + (ky - K/2) d is in the image (rows off it are the zero
+    // padding): the same for every input channel, so found once.
+    let ky_lo = (0..K).find(|&ky| y + ky * g.d >= reach).unwrap_or(K);
+    let ky_hi = (0..K)
+        .rev()
+        .find(|&ky| y + ky * g.d < g.h + reach)
+        .map_or(0, |k| k + 1);
+    let first = g.col0 + x0;
     for i in 0..g.c_in {
+        // A constant trip count (skipping the off-image taps inside) keeps the loop nest
+        // fully unrolled. LLVM's AVX-512 code went scalar (5x slower) with a loop over
+        // ky_lo..ky_hi, and again with chunks_exact over the planes: check the `nn` bench
+        // with `-C target-cpu=native` after touching this loop.
         for ky in 0..K {
-            // Input row y + (ky - K/2) d; rows off the image are zero padding: skip the tap.
-            let Some(row) = (y + ky * g.d).checked_sub(reach) else {
-                continue;
-            };
-            if row >= g.h {
+            if ky < ky_lo || ky >= ky_hi {
                 continue;
             }
-            let start = i * g.plane + row * g.stride + g.col0 + x0;
+            let start = i * g.plane + (y + ky * g.d - reach) * g.stride + first;
             let r = &p[start..start + span];
             let wk_row = &wb[(i * K + ky) * K * B..][..K * B];
             for kx in 0..K {
