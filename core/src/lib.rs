@@ -11,6 +11,10 @@
 //!                                   ▼                 │
 //!   kepler (exact, universal variables) ◄── metrics ──┘  (DRN, EDRN, Lambert dv, endpoints)
 //!   rk     (fixed-step RK4 / RK8, any f(t, y))  ◄──┘
+//!
+//!   weights (flat file, in place) ──► nn (NCSNv2 forward) ──► langevin ◄── rng
+//!                                                                │
+//!                                       guesses [5, n] (s, km, km/s) ──► metrics
 //! ```
 //!
 //! - [`time`]: calendar dates and MJD2000 (days since 2000-01-01 00:00).
@@ -24,6 +28,10 @@
 //! - [`weights`]: the versioned, checksummed flat weight format, read in place without copying.
 //! - [`nn`]: the NCSNv2 score network and its kernels, f32 arithmetic on f32 or f16 weights, in
 //!   caller-supplied memory.
+//! - [`rng`]: the portable random stream (SplitMix64 per sample, polar-method Gaussians) that
+//!   the host and the firmware share bit for bit.
+//! - [`langevin`]: annealed Langevin sampling on [`nn`] with the schedule of the weights
+//!   header, and unscaling to the dataset's units.
 //!
 //! ## Conventions
 //! Every function states its units. Kepler, RK and Lambert work in any consistent units
@@ -40,9 +48,11 @@ pub mod constants;
 pub mod ephemeris;
 pub mod kepler;
 pub mod lambert;
+pub mod langevin;
 pub mod metrics;
 pub mod nn;
 pub mod rk;
+pub mod rng;
 pub mod state;
 pub mod time;
 pub mod weights;
