@@ -10,6 +10,20 @@
 //!
 //! The weights are random with PyTorch's initial scales (the timing does not depend on the
 //! values beyond the share of negative ELU inputs, which this keeps near one half).
+//!
+//! Measured on the 2-core x86-64 dev VM (Sapphire Rapids, shared with a training job, so
+//! wall times are inflated; the CPU time of the forward thread over 500 passes, best of 5, in
+//! brackets):
+//!
+//! | build | f32 weights | f16 weights |
+//! | --- | --- | --- |
+//! | portable (SSE2) | 1.30 ms (1.04 ms CPU, 28 GFLOP/s) | 1.25 ms (1.10 ms CPU) |
+//! | `-C target-cpu=native` (AVX-512) | 0.73 ms (0.62 ms CPU, 47 GFLOP/s) | 0.79 ms (0.65 ms CPU) |
+//!
+//! A plain multiply-add loop peaks at 36 GFLOP/s on SSE2 (no FMA in the baseline) and an FMA
+//! loop at 114 GFLOP/s with AVX-512 (LLVM's 256-bit vectors): the portable forward reaches
+//! about 78 % of its peak, the native one 41 % (it multiplies and adds separately, as Rust
+//! does without `mul_add`, which `no_std` lacks).
 
 use std::hint::black_box;
 
