@@ -184,7 +184,14 @@ pub(crate) fn conv_padded<T: Weight, V: Params>(
     }
     check_scratch(p.len(), layout.len())?;
     let kk = taps.per_pair();
-    check_len("conv weight", weight.len(), c_out * c_in * kk)?;
+    let overflow = NnError::BadShape {
+        what: "conv size overflows",
+    };
+    let n_weights = c_out
+        .checked_mul(c_in)
+        .and_then(|v| v.checked_mul(kk))
+        .ok_or(overflow)?;
+    check_len("conv weight", weight.len(), n_weights)?;
     if let Some(b) = bias {
         check_len("conv bias", b.count(), c_out)?;
     }
@@ -205,7 +212,11 @@ pub(crate) fn conv_padded<T: Weight, V: Params>(
             what: "conv with no output channels",
         });
     }
-    check_len("conv output", out.len(), c_out * out_plane)?;
+    check_len(
+        "conv output",
+        out.len(),
+        c_out.checked_mul(out_plane).ok_or(overflow)?,
+    )?;
 
     let geo = Geometry {
         stride: layout.row_stride(),
@@ -613,6 +624,32 @@ pub(crate) mod tests {
             conv2d(&x, s, taps, &w, None, &mut scratch, &mut out[..0]),
             Err(NnError::BadShape { .. }) | Err(NnError::Length { .. })
         ));
+    }
+
+    #[test]
+    fn absurd_channel_counts_are_errors_not_overflows() {
+        let layout = PadLayout::new(Shape::new(2, 2, 2), 1).unwrap();
+        let p = vec![0.0; layout.len()];
+        let mut wbuf = vec![0.0; weight_scratch_len(2, Taps::Three { dilation: 1 })];
+        let mut out = [0.0; 8];
+        let r = conv_padded(
+            &p,
+            layout,
+            Taps::Three { dilation: 1 },
+            &[0.0f32; 36],
+            None::<&[f32]>,
+            usize::MAX / 4,
+            Pool::None,
+            Store::Write,
+            &mut wbuf,
+            &mut out,
+        );
+        assert_eq!(
+            r,
+            Err(NnError::BadShape {
+                what: "conv size overflows"
+            })
+        );
     }
 
     /// 2 x 2 mean of a CHW tensor in PyTorch's order.
