@@ -8,6 +8,7 @@ pub mod atomic;
 pub mod cli;
 pub mod dataset;
 pub mod evaluate;
+pub mod export;
 pub mod figures;
 pub mod model;
 pub mod npy;
