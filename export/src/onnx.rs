@@ -79,7 +79,7 @@ impl OnnxConfig {
                 self.ngf
             )));
         }
-        if !(2..=MAX_NODES).contains(&self.nodes) || self.nodes % 2 != 0 {
+        if !(2..=MAX_NODES).contains(&self.nodes) || !self.nodes.is_multiple_of(2) {
             return Err(OnnxError::InvalidConfig(format!(
                 "nodes must be even and in 2..={MAX_NODES}, got {}",
                 self.nodes

@@ -94,7 +94,7 @@ pub(crate) fn walk(ngf: usize, nodes: usize) -> Walk {
         Some(4),
     );
 
-    let ref1 = w.refine_block(&[layer4.clone()], "refine1", 2 * f, true, false);
+    let ref1 = w.refine_block(std::slice::from_ref(&layer4), "refine1", 2 * f, true, false);
     let ref2 = w.refine_block(&[layer3, ref1], "refine2", 2 * f, false, false);
     let ref3 = w.refine_block(&[layer2, ref2], "refine3", f, false, false);
     let output = w.refine_block(&[layer1, ref3], "refine4", f, false, true);

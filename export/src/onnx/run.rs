@@ -41,13 +41,13 @@ impl TractModel {
             ModelProto::decode(model_bytes).map_err(|e| OnnxError::Decode(e.to_string()))?;
         // The graph is fully convolutional, so tract would run it at any width; the weights
         // were trained for one, which the file records as the last dimension of `x`.
-        if let Some(exported) = exported_nodes(&proto) {
-            if exported != nodes {
-                return Err(OnnxError::NodesMismatch {
-                    exported,
-                    requested: nodes,
-                });
-            }
+        if let Some(exported) = exported_nodes(&proto)
+            && exported != nodes
+        {
+            return Err(OnnxError::NodesMismatch {
+                exported,
+                requested: nodes,
+            });
         }
         let plan = (|| -> TractResult<Arc<TypedRunnableModel>> {
             let model = tract_onnx::onnx()
