@@ -153,36 +153,9 @@ pub fn solve_grid(cfg: &DatasetConfig) -> Result<(Vec<Problem>, usize), DatasetE
     Ok((problems, excluded))
 }
 
-/// A SplitMix64 stream (Steele, Lea and Flood 2014): the documented, portable generator
-/// behind the train/test shuffle.
-pub struct SplitMix64(u64);
-
-impl SplitMix64 {
-    /// A stream from `seed`.
-    pub fn new(seed: u64) -> Self {
-        SplitMix64(seed)
-    }
-
-    /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `0..bound` (`bound > 0`), by Lemire's multiply-shift with rejection.
-    pub fn below(&mut self, bound: u64) -> u64 {
-        loop {
-            let m = u128::from(self.next_u64()) * u128::from(bound);
-            let low = m as u64;
-            if low >= bound.wrapping_neg() % bound {
-                return (m >> 64) as u64;
-            }
-        }
-    }
-}
+/// The documented, portable generator behind the train/test shuffle (and the sampler's
+/// portable noise): SplitMix64, from traj-core so that host and firmware share one copy.
+pub use traj_core::rng::SplitMix64;
 
 /// A Fisher-Yates permutation of `0..count` from `seed`, split into (train, test) with
 /// `round(count * test_fraction)` held out.

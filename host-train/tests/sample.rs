@@ -628,20 +628,16 @@ fn cli_sample_end_to_end() {
     std::fs::create_dir_all(&dir).unwrap();
     let p = |name: &str| dir.join(name).display().to_string();
 
-    // --engine core is rejected before anything is read.
+    // The core engine draws the portable stream only, and says so before reading anything.
     let out = traj(&[
-        "sample",
-        "--run",
-        &p("nowhere"),
-        "--count",
-        "1",
-        "--out",
-        &p("x.npy"),
-        "--engine",
-        "core",
+        "sample", "--run", &p("nowhere"), "--count", "1", "--out", &p("x.npy"), "--engine", "core", "--noise", "tch",
     ]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--engine core is not available yet"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("portable"), "{}", String::from_utf8_lossy(&out.stderr));
+    // A missing weight file is a clear error naming it.
+    let out = traj(&["sample", "--weights", &p("missing.trajw"), "--count", "1", "--out", &p("x.npy")]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("missing.trajw"), "{}", String::from_utf8_lossy(&out.stderr));
     // A missing run folder is a clear error.
     let out = traj(&[
         "sample",

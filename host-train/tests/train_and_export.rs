@@ -1,5 +1,5 @@
-//! The main job end to end on the smoke preset: dataset, training, sampling, evaluation,
-//! and the report that says export is not there yet.
+//! The main job end to end on the smoke preset: dataset, training, sampling, evaluation and
+//! export (flat f16 and f32, ONNX), with the exported files read back.
 
 use std::process::Command;
 
@@ -22,7 +22,25 @@ fn smoke_preset_runs_the_whole_pipeline() {
     assert_eq!(v["preset"], "smoke");
     assert_eq!(v["stages"]["train"]["step"], 60);
     assert_eq!(v["stages"]["sample"]["count"], 32);
-    assert!(v["export"].as_str().unwrap().starts_with("skipped"));
+    let export = &v["export"];
+    for (key, file) in [
+        ("flat-f16", "export/ncsnv2-ngf4-n16-f16.trajw"),
+        ("flat-f32", "export/ncsnv2-ngf4-n16-f32.trajw"),
+        ("onnx-f32", "export/ncsnv2-ngf4-n16-f32.onnx"),
+    ] {
+        assert!(out.join(file).is_file(), "{file} missing");
+        assert_eq!(export[key]["bytes"].as_u64().unwrap(), std::fs::metadata(out.join(file)).unwrap().len(), "{key}");
+    }
+    assert!(export["onnx-f32"]["check"]["max_rel_error"].as_f64().unwrap() <= 1e-4);
+    // The f16 file is what the firmware embeds: it must open in traj-core with the run's facts.
+    let bytes = traj_export::flat::AlignedBytes::copy_from(&std::fs::read(out.join("export/ncsnv2-ngf4-n16-f16.trajw")).unwrap());
+    let view = traj_core::weights::WeightsView::from_bytes(bytes.as_slice()).expect("a valid weight file");
+    let h = view.header();
+    assert_eq!((h.ngf, h.nodes, h.train_steps), (4, 16, 60));
+    assert_eq!(view.dtype(), traj_core::weights::Dtype::F16);
+    for f in ["f16", "f32"] {
+        assert_eq!(export[format!("flat-{f}")]["check"]["bit_exact_values"].as_u64().unwrap() > 0, true);
+    }
     let drn = v["evaluation"]["summary"]["drn"]["mean"].as_f64().unwrap();
     assert!(drn.is_finite() && drn > 0.0, "{drn}");
     for f in ["samples.npy", "snapshots.npy", "evaluation/evaluation.json", "train/checkpoint.safetensors", "train/metrics.csv"] {

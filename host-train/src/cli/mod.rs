@@ -8,6 +8,7 @@ mod dataset;
 mod drn;
 mod ephem;
 mod evaluate;
+mod export;
 mod info;
 mod lambert;
 mod sample;
@@ -89,10 +90,13 @@ pub enum Command {
     /// Annealed Langevin samples from a training run's EMA weights, unscaled to the
     /// dataset's units: float64 [N, 5, n] .npy (and denoising snapshots of one sample).
     Sample(sample::Args),
+    /// Export a training run's EMA weights: the flat format (f16 or f32) that traj-core and
+    /// the firmware read in place, or ONNX; each file is reloaded and checked before writing.
+    Export(export::Args),
     /// Train the NCSNv2 score model (TOML config, command-line overrides, checkpoints,
     /// `--resume RUN_DIR`).
     Train(train::Args),
-    /// The main job: dataset, training, sampling, evaluation (export with its issue).
+    /// The main job: dataset, training, sampling, evaluation, export (flat f16 and f32, ONNX).
     /// `--preset smoke` runs the whole pipeline on a tiny model in under a minute.
     TrainAndExport(train_and_export::Args),
     /// Build and runtime facts: versions, libtorch, CUDA.
@@ -108,6 +112,7 @@ pub fn run(cli: &Cli) -> Result<Report, CliError> {
         Command::Drn(a) => drn::run(a),
         Command::Evaluate(a) => evaluate::run(a),
         Command::Sample(a) => sample::run(a),
+        Command::Export(a) => export::run(a),
         Command::Train(a) => train::run(a, cli.json),
         Command::TrainAndExport(a) => train_and_export::run(a),
         Command::Info(a) => info::run(a),

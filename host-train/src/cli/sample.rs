@@ -17,7 +17,8 @@ use crate::{npy, train};
 pub enum Engine {
     /// libtorch (this crate's model).
     Tch,
-    /// traj-core's no_std engine (not available yet).
+    /// traj-core's no_std engine (the firmware's code) on the flat weights, portable noise,
+    /// one sample per thread.
     Core,
 }
 
@@ -34,9 +35,13 @@ pub enum NoiseArg {
 /// Arguments of `traj sample`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The training run folder (config.toml, checkpoint, scaling.json).
-    #[arg(long)]
-    pub run: PathBuf,
+    /// The training run folder (config.toml, checkpoint, scaling.json). With `--engine core`
+    /// its EMA weights are converted to an in-memory f32 flat file.
+    #[arg(long, required_unless_present = "weights")]
+    pub run: Option<PathBuf>,
+    /// A flat weight file (`traj export --format flat`); implies `--engine core`.
+    #[arg(long, conflicts_with = "run")]
+    pub weights: Option<PathBuf>,
     /// Number of samples.
     #[arg(long)]
     pub count: usize,
@@ -71,18 +76,20 @@ pub struct Args {
     /// Record a snapshot after every K-th visited level (plus x0, the last level, the output).
     #[arg(long, default_value_t = 1)]
     pub snapshot_every: usize,
-    /// Noise generator.
-    #[arg(long, value_enum, default_value_t = NoiseArg::Tch)]
-    pub noise: NoiseArg,
+    /// Noise generator (default: tch for `--engine tch`; `--engine core` always uses the
+    /// portable stream).
+    #[arg(long, value_enum)]
+    pub noise: Option<NoiseArg>,
     /// Device: auto (CUDA when present), cpu, cuda or cuda:N.
     #[arg(long, default_value = "auto")]
     pub device: String,
-    /// CPU threads for libtorch (default: libtorch's choice).
+    /// CPU threads: libtorch's (default: its choice), or `--engine core`'s sampling threads
+    /// (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Sampling engine.
-    #[arg(long, value_enum, default_value_t = Engine::Tch)]
-    pub engine: Engine,
+    /// Sampling engine (default: tch, or core with `--weights`).
+    #[arg(long, value_enum)]
+    pub engine: Option<Engine>,
 }
 
 fn sample_error(e: SampleError) -> CliError {
@@ -95,11 +102,7 @@ fn sample_error(e: SampleError) -> CliError {
 /// Runs `traj sample`; progress goes to stderr (one line per batch), also with `--json`.
 pub fn run(args: &Args) -> Result<Report, CliError> {
     let quiet = false;
-    if args.engine == Engine::Core {
-        return Err(CliError::Usage(
-            "--engine core is not available yet (traj-core's no_std sampler arrives with a later issue); use --engine tch".into(),
-        ));
-    }
+    let engine = args.engine.unwrap_or(if args.weights.is_some() { Engine::Core } else { Engine::Tch });
     if args.count == 0 || args.batch == 0 {
         return Err(CliError::Usage(
             "--count and --batch must be at least 1".into(),
@@ -118,6 +121,13 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
             args.snapshot_sample, args.count
         )));
     }
+    if engine == Engine::Core {
+        return run_core(args);
+    }
+    let Some(run_dir) = &args.run else {
+        return Err(CliError::Usage("--engine tch needs --run (a flat file is read by --engine core)".into()));
+    };
+    let noise_arg = args.noise.unwrap_or(NoiseArg::Tch);
     let device =
         train::config::parse_device(&args.device).map_err(|e| CliError::Usage(e.to_string()))?;
     if let Some(t) = args.threads {
@@ -126,8 +136,8 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         }
         tch::set_num_threads(t as i32);
     }
-    let run = train::load_run(&args.run, device)
-        .map_err(|e| CliError::Compute(format!("{}: {e}", args.run.display())))?;
+    let run = train::load_run(run_dir, device)
+        .map_err(|e| CliError::Compute(format!("{}: {e}", run_dir.display())))?;
     let mut langevin = run.config.langevin;
     if let Some(t) = args.steps_per_level {
         langevin.steps_per_level = t;
@@ -155,7 +165,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         count: args.count,
         batch: args.batch,
         seed: args.seed,
-        noise: match args.noise {
+        noise: match noise_arg {
             NoiseArg::Tch => NoiseKind::Tch,
             NoiseArg::Portable => NoiseKind::Portable,
         },
@@ -165,7 +175,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         eprintln!(
             "sampling {} x {nodes} nodes from {} (step {}) on {device:?}: {levels} levels, {evaluations} evaluations per sample, batch {}",
             args.count,
-            args.run.display(),
+            run_dir.display(),
             run.step,
             args.batch
         );
@@ -215,10 +225,10 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         "snapshot_count": generated.snapshot_count,
         "count": args.count,
         "nodes": n,
-        "run": args.run.display().to_string(),
+        "run": run_dir.display().to_string(),
         "checkpoint_step": run.step,
         "seed": args.seed,
-        "noise": format!("{:?}", args.noise).to_lowercase(),
+        "noise": format!("{noise_arg:?}").to_lowercase(),
         "engine": "tch",
         "batch": args.batch,
         "levels": levels,
@@ -243,6 +253,100 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         )),
         generated.seconds,
         per
+    );
+    Ok(Report { json, text })
+}
+
+/// `--engine core`: traj-core's sampler on a flat file (or on the run's weights, converted to
+/// an in-memory f32 flat file), portable noise, one sample per thread.
+fn run_core(args: &Args) -> Result<Report, CliError> {
+    if args.noise == Some(NoiseArg::Tch) {
+        return Err(CliError::Usage("--engine core draws the portable stream only (--noise portable)".into()));
+    }
+    if args.snapshots.is_some() {
+        return Err(CliError::Usage("--snapshots needs --engine tch (the core engine keeps no history)".into()));
+    }
+    let (bytes, source) = match (&args.weights, &args.run) {
+        (Some(path), _) => {
+            let raw = std::fs::read(path).map_err(|e| CliError::Io { path: path.clone(), source: e })?;
+            (traj_export::flat::AlignedBytes::copy_from(&raw), path.display().to_string())
+        }
+        (None, Some(run_dir)) => {
+            let loaded = train::load_run(run_dir, tch::Device::Cpu)
+                .map_err(|e| CliError::Compute(format!("{}: {e}", run_dir.display())))?;
+            let header = super::export::header_for(&loaded)?;
+            let tensors = crate::export::named_tensors(&loaded.vs).map_err(|e| CliError::Compute(e.to_string()))?;
+            let file = traj_export::flat::write(&header, &tensors, traj_core::weights::Dtype::F32)
+                .map_err(|e| CliError::Compute(format!("converting the run's weights: {e}")))?;
+            (traj_export::flat::AlignedBytes::copy_from(&file), format!("{} (EMA, f32)", run_dir.display()))
+        }
+        (None, None) => return Err(CliError::Usage("give --weights FILE or --run DIR".into())),
+    };
+    let view = traj_core::weights::WeightsView::from_bytes(bytes.as_slice())
+        .map_err(|e| CliError::Compute(format!("{source}: not a valid weight file: {e}")))?;
+    let h = *view.header();
+    let mut settings = traj_core::langevin::SamplerSettings::from_schedule(&h.schedule);
+    if let Some(k) = args.levels_every {
+        settings.level_every = u32::try_from(k).map_err(|_| CliError::Usage("--levels-every is too large".into()))?;
+    }
+    if let Some(t) = args.steps_per_level {
+        settings.steps_per_level = u32::try_from(t).map_err(|_| CliError::Usage("--steps-per-level is too large".into()))?;
+    }
+    if let Some(e) = args.eps {
+        settings.eps = e;
+    }
+    if args.no_denoise {
+        settings.denoise = false;
+    }
+    if settings.level_every == 0 || settings.steps_per_level == 0 {
+        return Err(CliError::Usage("--levels-every and --steps-per-level must be at least 1".into()));
+    }
+    let threads = match args.threads {
+        Some(0) => return Err(CliError::Usage("--threads must be at least 1".into())),
+        Some(t) => t,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let evaluations = settings.evaluations(h.schedule.levels);
+    eprintln!(
+        "sampling {} x {} nodes from {source} (step {}) with traj-core on {threads} threads: {} levels, {evaluations} evaluations per sample",
+        args.count, h.nodes, h.train_steps, settings.visited_levels(h.schedule.levels)
+    );
+    let every = (args.count / 20).max(1);
+    let progress = |done: usize, count: usize, seconds: f64| {
+        if done % every == 0 || done == count {
+            let per = seconds / done as f64;
+            eprintln!("  {done}/{count} samples, {seconds:.1} s, {per:.3} s per sample, ETA {:.0} s", per * (count - done) as f64);
+        }
+    };
+    let drawn = crate::sample::core_engine::sample_core(&view, &settings, args.seed, args.count, threads, &progress)
+        .map_err(CliError::Compute)?;
+    let n = drawn.nodes;
+    npy::write_f64(&args.out, &[args.count, 5, n], &drawn.trajectories)
+        .map_err(|source| CliError::Npy { path: args.out.clone(), source })?;
+    let per = drawn.seconds / args.count as f64;
+    let json = json!({
+        "out": args.out.display().to_string(),
+        "count": args.count,
+        "nodes": n,
+        "weights": source,
+        "checkpoint_step": h.train_steps,
+        "dtype": if view.dtype() == traj_core::weights::Dtype::F16 { "f16" } else { "f32" },
+        "seed": args.seed,
+        "noise": "portable",
+        "engine": "core",
+        "threads": threads,
+        "levels": drawn.levels,
+        "steps_per_level": settings.steps_per_level,
+        "eps": settings.eps,
+        "denoise": settings.denoise,
+        "evaluations_per_sample": drawn.evaluations,
+        "seconds": drawn.seconds,
+        "seconds_per_trajectory": per,
+        "cpu_seconds_per_trajectory": per * threads as f64,
+    });
+    let text = format!(
+        "wrote {} samples [{}, 5, {n}] to {} (traj-core engine)\n{} evaluations per sample, {:.1} s ({:.3} s per trajectory on {threads} threads)",
+        args.count, args.count, args.out.display(), drawn.evaluations, drawn.seconds, per
     );
     Ok(Report { json, text })
 }

@@ -4,8 +4,8 @@
 //! stages validate, report and write exactly as they do alone. Stages whose output already
 //! exists are skipped or continued: the dataset is reused when its `meta.json` has the right
 //! node count, and a training folder with a checkpoint is resumed to the preset's steps.
-//! Export needs the export issue's writers; until they land the job stops after the
-//! evaluation and says so in its report.
+//! The export stage writes the flat format in f16 and f32 and ONNX in f32 under `export/`,
+//! each checked on reload (`traj export`).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -176,15 +176,32 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         o.remove("per_sample");
     }
     seconds.insert("evaluate".into(), json!(t.elapsed().as_secs_f64()));
-    seconds.insert("total".into(), json!(started.elapsed().as_secs_f64()));
 
-    // 5. Export: not yet available.
-    let export = "skipped: the flat weight format and ONNX writers arrive with the export issue; \
-                  the job stops after the evaluation";
+    // 5. Export: flat f16 and f32 (traj-core, firmware) and ONNX f32, each checked on reload.
+    let t = Instant::now();
+    let export_dir = out.join("export");
+    let stem = format!("ncsnv2-ngf{}-n{}", stages["train"]["model"]["ngf"].as_u64().unwrap_or(0), spec.nodes);
+    let mut exports = serde_json::Map::new();
+    for (format, dtype, ext) in [("flat", "f16", "trajw"), ("flat", "f32", "trajw"), ("onnx", "f32", "onnx")] {
+        let file = export_dir.join(format!("{stem}-{dtype}.{ext}"));
+        let v = stage(&[
+            "export".into(), "--run".into(), path_arg(&train_dir), "--format".into(), format.into(),
+            "--dtype".into(), dtype.into(), "--out".into(), path_arg(&file),
+        ])?;
+        exports.insert(format!("{format}-{dtype}"), v);
+    }
+    seconds.insert("export".into(), json!(t.elapsed().as_secs_f64()));
+    seconds.insert("total".into(), json!(started.elapsed().as_secs_f64()));
+    let export_line = exports
+        .values()
+        .map(|v| format!("{} ({} bytes)", v["out"].as_str().unwrap_or("?"), v["bytes"].as_u64().unwrap_or(0)))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let export = Value::Object(exports);
     let summary = &evaluation["summary"];
     let mean = |k: &str| summary[k]["mean"].as_f64().unwrap_or(f64::NAN);
     let text = format!(
-        "train-and-export ({} preset) -> {}\n  trained to step {} in {:.1} s; {} samples in {:.1} s\n  mean DRN {:.3e}, EDRN {:.3e}, dv1 {:.3e}, dv2 {:.3e} (scaled)\n  evaluation: {}\n  export: {export}",
+        "train-and-export ({} preset) -> {}\n  trained to step {} in {:.1} s; {} samples in {:.1} s\n  mean DRN {:.3e}, EDRN {:.3e}, dv1 {:.3e}, dv2 {:.3e} (scaled)\n  evaluation: {}\n  export: {export_line}",
         args.preset.name(), out.display(),
         stages["train"]["step"].as_u64().unwrap_or(0), seconds["train"].as_f64().unwrap_or(0.0),
         count, seconds["sample"].as_f64().unwrap_or(0.0),

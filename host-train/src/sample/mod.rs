@@ -21,6 +21,7 @@
 //! score`), so tests can use an analytic score; [`sample_ncsnv2`] wraps the network, and
 //! [`generate`] runs many batches and unscales them to the dataset's physical units.
 
+pub mod core_engine;
 pub mod noise;
 
 use std::fmt;

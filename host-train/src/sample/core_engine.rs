@@ -1,0 +1,92 @@
+//! Sampling with traj-core's no_std engine on the host: the flat weight file, the network of
+//! `traj_core::nn` and the sampler of `traj_core::langevin`, exactly the code the firmware
+//! runs, over several threads (one sample per task; sample `j` always uses noise stream `j`,
+//! so the result does not depend on the thread count).
+
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use traj_core::langevin::{self, SamplerSettings};
+use traj_core::nn::Ncsnv2;
+use traj_core::rng::NoiseStream;
+use traj_core::weights::WeightsView;
+
+/// What [`sample_core`] produced.
+#[derive(Debug)]
+pub struct CoreSamples {
+    /// `[count, 5, n]` trajectories in the dataset's units (t s, x y km, vx vy km/s).
+    pub trajectories: Vec<f64>,
+    /// Nodes n.
+    pub nodes: usize,
+    /// Score evaluations per sample.
+    pub evaluations: u64,
+    /// Levels visited per sample.
+    pub levels: u32,
+    /// Wall time, s.
+    pub seconds: f64,
+}
+
+/// Draws `count` samples (global indices `0..count`, noise streams of `seed`) from the flat
+/// weights `view` on `threads` threads; `progress(done, count, seconds)` after each sample.
+///
+/// Errors: the first sampler error, with the sample's index.
+pub fn sample_core(
+    view: &WeightsView<'_>,
+    settings: &SamplerSettings,
+    seed: u64,
+    count: usize,
+    threads: usize,
+    progress: &(dyn Fn(usize, usize, f64) + Sync),
+) -> Result<CoreSamples, String> {
+    let h = view.header();
+    let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
+    let net = Ncsnv2::from_tensors(ngf, nodes, |name| view.get(name)).map_err(|e| format!("the weights do not make a network: {e:?}"))?;
+    let mut trajectories = vec![0.0f64; count * 5 * nodes];
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let failure: Mutex<Option<String>> = Mutex::new(None);
+    let stats = Mutex::new(None);
+    let started = Instant::now();
+    // Each task writes only its own sample's rows: hand out disjoint chunks up front.
+    let slots: Vec<Mutex<&mut [f64]>> = trajectories.chunks_mut(5 * nodes).map(Mutex::new).collect();
+    std::thread::scope(|scope| {
+        for _ in 0..threads.max(1).min(count.max(1)) {
+            scope.spawn(|| {
+                let mut scratch = vec![0f32; langevin::scratch_len(ngf, nodes)];
+                let mut image = vec![0f32; 6 * nodes];
+                loop {
+                    let j = next.fetch_add(1, Ordering::Relaxed);
+                    if j >= count || failure.lock().map(|f| f.is_some()).unwrap_or(true) {
+                        return;
+                    }
+                    let mut stream = NoiseStream::new(seed, j as u64);
+                    let result = langevin::sample(&net, &h.schedule, settings, &mut stream, &mut scratch, &mut image)
+                        .and_then(|s| {
+                            let mut slot = slots[j].lock().expect("a sample's slot is used by one task");
+                            langevin::unscale(&h.scaling, &image, &mut slot).map(|()| s)
+                        });
+                    match result {
+                        Ok(s) => {
+                            *stats.lock().expect("stats lock") = Some(s);
+                            let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+                            progress(d, count, started.elapsed().as_secs_f64());
+                        }
+                        Err(e) => {
+                            if let Ok(mut f) = failure.lock() {
+                                f.get_or_insert(format!("sample {j}: {e}"));
+                            }
+                            return;
+                        }
+                    }
+                }
+            });
+        }
+    });
+    drop(slots);
+    if let Some(f) = failure.into_inner().ok().flatten() {
+        return Err(f);
+    }
+    let s = stats.into_inner().ok().flatten().ok_or("no sample was drawn")?;
+    Ok(CoreSamples { trajectories, nodes, evaluations: s.evaluations, levels: s.levels, seconds: started.elapsed().as_secs_f64() })
+}
