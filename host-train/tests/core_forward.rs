@@ -1,0 +1,143 @@
+//! traj-core's allocation-free NCSNv2 forward (`traj_core::nn::Ncsnv2`) against the tch model
+//! on the same trained weights: the partial run `models/run-ngf8-n64-partial` (ngf 8, 64
+//! nodes, EMA weights), written to a flat weights file by `traj_export::flat::write` and read
+//! back with `WeightsView`, as the firmware would.
+//!
+//! Inputs are fresh each run (seeded): x = u + sigma z, u ~ U[0, 1], z ~ N(0, 1), batch 1, at
+//! sigmas from 10 down to 0.01. The measure is the relative error max|a - b| / max|b| over
+//! the 6 x 64 score, b from tch:
+//! - f32 file: traj-core against tch on the same f32 weights, at most 1e-5;
+//! - f16 file: traj-core widening the f16 weights against tch on the same weights rounded to
+//!   f16 and back (`to_kind(Half).to_kind(Float)` in the VarStore), at most 1e-5.
+//!
+//! Run with `--nocapture` to see the largest error per case.
+
+use std::path::{Path, PathBuf};
+
+use tch::{Device, Kind, Tensor};
+use traj_core::nn::Ncsnv2;
+use traj_core::weights::{self, Architecture, Dtype, Header, WeightsView};
+use traj_export::flat;
+use traj_host::export::named_tensors;
+use traj_host::train::{LoadedRun, load_run, sorted_variables};
+
+/// The largest relative error allowed (issue 5).
+const TOLERANCE: f64 = 1e-5;
+
+/// Noise levels spanning the schedule (sigma_1 = 10 .. sigma_L = 0.01).
+const SIGMAS: [f32; 7] = [10.0, 3.0, 1.0, 0.3, 0.1, 0.03, 0.01];
+
+/// Inputs per noise level.
+const PER_SIGMA: usize = 3;
+
+fn run_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/run-ngf8-n64-partial")
+}
+
+/// The flat-file header for a loaded run (the forward pass reads only ngf and nodes; the rest
+/// must merely validate, and is the run's own).
+fn header(run: &LoadedRun) -> Header {
+    let s = &run.scaling;
+    let range = |i: usize| weights::Range {
+        min: s.ranges[i].min,
+        max: s.ranges[i].max,
+    };
+    Header {
+        architecture: Architecture::Ncsnv2,
+        ngf: run.config.model.ngf as u32,
+        channels: 1,
+        rows: 6,
+        nodes: run.config.model.nodes as u32,
+        schedule: weights::Schedule {
+            sigma_max: run.config.schedule.sigma_max,
+            sigma_min: run.config.schedule.sigma_min,
+            levels: run.config.schedule.levels as u32,
+            steps_per_level: run.config.langevin.steps_per_level as u32,
+            eps: run.config.langevin.eps,
+            denoise: run.config.langevin.denoise,
+        },
+        scaling: weights::Scaling {
+            t_max_s: s.t_max_s,
+            ranges: [range(0), range(1), range(2), range(3), range(4)],
+        },
+        train_steps: run.step,
+    }
+}
+
+/// Rounds every variable of the run to f16 and back, in place (what the f16 file stores).
+fn round_to_f16(run: &LoadedRun) {
+    let (_, tensors) = sorted_variables(&run.vs);
+    tch::no_grad(|| {
+        for mut t in tensors {
+            let rounded = t.to_kind(Kind::Half).to_kind(Kind::Float);
+            t.copy_(&rounded);
+        }
+    });
+}
+
+/// Runs every case through both engines; returns the largest relative error seen.
+fn compare(run: &LoadedRun, dtype: Dtype, seed: i64) -> f64 {
+    let nodes = run.config.model.nodes as usize;
+    let tensors = named_tensors(&run.vs).expect("the run's variables");
+    let bytes = flat::write(&header(run), &tensors, dtype).expect("flat file");
+    let aligned = flat::AlignedBytes::copy_from(&bytes);
+    let view = WeightsView::from_bytes(aligned.as_slice()).expect("valid weights file");
+    assert_eq!(view.dtype(), dtype);
+    let net = Ncsnv2::new(&view).expect("network from the file");
+    let mut scratch = vec![0.0f32; Ncsnv2::scratch_len(net.ngf(), net.nodes())];
+    let mut core_out = vec![0.0f32; 6 * nodes];
+
+    tch::manual_seed(seed);
+    let mut worst = 0.0f64;
+    for &sigma in &SIGMAS {
+        for _ in 0..PER_SIGMA {
+            let x = Tensor::rand([1, 1, 6, nodes as i64], (Kind::Float, Device::Cpu))
+                + Tensor::randn([1, 1, 6, nodes as i64], (Kind::Float, Device::Cpu))
+                    * f64::from(sigma);
+            let want = tch::no_grad(|| run.model.forward(&x, &Tensor::from_slice(&[sigma])));
+            let want = Vec::<f32>::try_from(want.reshape([-1])).expect("tch output");
+            let xv = Vec::<f32>::try_from(x.reshape([-1])).expect("input");
+            net.forward(&xv, sigma, &mut scratch, &mut core_out)
+                .expect("traj-core forward");
+            let scale = want.iter().fold(0.0f64, |m, &v| m.max(f64::from(v).abs()));
+            let diff = want.iter().zip(&core_out).fold(0.0f64, |m, (&a, &b)| {
+                m.max((f64::from(a) - f64::from(b)).abs())
+            });
+            assert!(scale > 0.0 && scale.is_finite(), "tch output scale {scale}");
+            let rel = diff / scale;
+            eprintln!(
+                "{dtype:?} sigma {sigma:>5}: max|score| {scale:.4e}, relative error {rel:.3e}"
+            );
+            assert!(
+                rel <= TOLERANCE,
+                "{dtype:?} sigma {sigma}: relative error {rel:.3e} > {TOLERANCE:e}"
+            );
+            worst = worst.max(rel);
+        }
+    }
+    worst
+}
+
+#[test]
+fn core_forward_matches_tch_with_f32_and_f16_weights() {
+    let run = load_run(&run_dir(), Device::Cpu).expect("the partial run loads");
+    assert_eq!((run.config.model.ngf, run.config.model.nodes), (8, 64));
+    let worst32 = compare(&run, Dtype::F32, 5);
+    // The f16 file holds the weights rounded once to f16; tch gets the same rounding, which
+    // must visibly change its output (else the f16 comparison would repeat the f32 one).
+    tch::manual_seed(7);
+    let probe = Tensor::rand([1, 1, 6, 64], (Kind::Float, Device::Cpu));
+    let sigma = Tensor::from_slice(&[0.1f32]);
+    let before = tch::no_grad(|| run.model.forward(&probe, &sigma));
+    round_to_f16(&run);
+    let after = tch::no_grad(|| run.model.forward(&probe, &sigma));
+    let change =
+        (&after - &before).abs().max().double_value(&[]) / before.abs().max().double_value(&[]);
+    eprintln!("f16 rounding of the weights changes tch's score by {change:.3e} (relative)");
+    assert!(
+        change > 1e-5,
+        "rounding to f16 changed tch's output by only {change:e}"
+    );
+    let worst16 = compare(&run, Dtype::F16, 6);
+    eprintln!("largest relative error: f32 weights {worst32:.3e}, f16 weights {worst16:.3e}");
+}
