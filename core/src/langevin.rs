@@ -58,7 +58,7 @@ impl SamplerSettings {
         }
         let strided = (levels - 1) / self.level_every + 1;
         // The last level is added when the stride does not land on it.
-        if (levels - 1) % self.level_every == 0 { strided } else { strided + 1 }
+        if (levels - 1).is_multiple_of(self.level_every) { strided } else { strided + 1 }
     }
 
     /// Score evaluations per sample: visited levels times T, plus one for denoising.
