@@ -46,7 +46,6 @@ pub fn sample_core(
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
     let failure: Mutex<Option<String>> = Mutex::new(None);
-    let stats = Mutex::new(None);
     let started = Instant::now();
     // Each task writes only its own sample's rows: hand out disjoint chunks up front.
     let slots: Vec<Mutex<&mut [f64]>> = trajectories.chunks_mut(5 * nodes).map(Mutex::new).collect();
@@ -67,8 +66,7 @@ pub fn sample_core(
                             langevin::unscale(&h.scaling, &image, &mut slot).map(|()| s)
                         });
                     match result {
-                        Ok(s) => {
-                            *stats.lock().expect("stats lock") = Some(s);
+                        Ok(_) => {
                             let d = done.fetch_add(1, Ordering::Relaxed) + 1;
                             progress(d, count, started.elapsed().as_secs_f64());
                         }
@@ -87,6 +85,13 @@ pub fn sample_core(
     if let Some(f) = failure.into_inner().ok().flatten() {
         return Err(f);
     }
-    let s = stats.into_inner().ok().flatten().ok_or("no sample was drawn")?;
-    Ok(CoreSamples { trajectories, nodes, evaluations: s.evaluations, levels: s.levels, seconds: started.elapsed().as_secs_f64() })
+    // Every sample visits the same levels: the counts follow from the settings.
+    let levels = h.schedule.levels;
+    Ok(CoreSamples {
+        trajectories,
+        nodes,
+        evaluations: settings.evaluations(levels),
+        levels: settings.visited_levels(levels),
+        seconds: started.elapsed().as_secs_f64(),
+    })
 }
