@@ -1,33 +1,63 @@
-//! Firmware skeleton: traj-core on a Cortex-M4F, run under QEMU (mps2-an386).
+//! traj-core on a Cortex-M4F (run under QEMU `mps2-an386`): the shipped ngf 8 fp16 weights in
+//! flash, onboard annealed Langevin sampling and the fixed-step RK8 DRN, logged over defmt
+//! (semihosting). See `README.md` beside `Cargo.toml` for what it logs, the exit codes, the
+//! footprint and the instruction counts.
 //!
-//! Prints one line through semihosting and exits 0 the same way, so
-//! `cargo run --release` (the QEMU runner in `.cargo/config.toml`) reports success.
-//! The real firmware (onboard sampling) comes with the firmware issue.
+//! - [`config`]: seed, trajectory count, the reduced CI schedule (shared with the host test).
+//! - [`run`]: the run itself. [`exit`]: exit codes. [`stack`]: the stack high-water mark.
+//! - [`marks`]: phase marks for the instruction-counting QEMU plugin.
 #![no_std]
 #![no_main]
+
+mod config;
+mod exit;
+mod marks;
+mod run;
+mod stack;
 
 use core::panic::PanicInfo;
 
 use cortex_m_rt::entry;
-use cortex_m_semihosting::{debug, hprintln};
-use traj_core::constants::DRN_POSITION_SCALE_KM;
+use defmt_semihosting as _;
+
+use exit::{ExitCode, exit};
+use run::{Buffers, IMAGE_LEN, SCRATCH_LEN, TRAJ_LEN};
+
+/// The embedded weight file, 16-byte aligned in flash. `build.rs` copies the shipped
+/// `models/run-ngf8-n64-20k/ncsnv2-ngf8-n64-f16.trajw` to OUT_DIR (with one byte flipped under
+/// the `corrupt-weights` feature, so that build must exit with [`ExitCode::BadWeights`]).
+static WEIGHTS: &[u8] = traj_core::include_weights!(concat!(env!("OUT_DIR"), "/weights.trajw"));
 
 #[entry]
 fn main() -> ! {
-    hprintln!(
-        "firmware-demo: traj-core DRN position scale = {} km",
-        DRN_POSITION_SCALE_KM
+    // cortex-m-rt turns these `static mut`s into `&'static mut` references that only this
+    // call holds (safe code): the buffers live in .bss, not on the stack, so the stack
+    // high-water mark measures call depth only.
+    static mut SCRATCH: [f32; SCRATCH_LEN] = [0.0; SCRATCH_LEN];
+    static mut IMAGE: [f32; IMAGE_LEN] = [0.0; IMAGE_LEN];
+    static mut TRAJ: [f64; TRAJ_LEN] = [0.0; TRAJ_LEN];
+
+    stack::paint();
+    let result = run::run(WEIGHTS, Buffers { scratch: SCRATCH, image: IMAGE, traj: TRAJ });
+    defmt::info!(
+        "stack: high-water {=usize} bytes of {=usize} (statics and stack share 256 KiB of RAM)",
+        stack::high_water_bytes(),
+        stack::region_bytes()
     );
-    debug::exit(debug::EXIT_SUCCESS);
-    #[allow(clippy::empty_loop)]
-    loop {}
+    let code = match result {
+        Ok(()) => ExitCode::Success,
+        Err(failure) => {
+            let code = failure.exit_code();
+            defmt::error!("failed: {}; exit code {} ({=u8})", failure, code, code as u8);
+            code
+        }
+    };
+    exit(code)
 }
 
-/// Reports the panic through semihosting and exits with a failure code.
+/// A panic is a bug (every bad input has a typed error): log it and exit with its own code.
 #[panic_handler]
 fn panic(info: &PanicInfo) -> ! {
-    hprintln!("firmware-demo: panic: {}", info);
-    debug::exit(debug::EXIT_FAILURE);
-    #[allow(clippy::empty_loop)]
-    loop {}
+    defmt::error!("panic: {}", defmt::Display2Format(info));
+    exit(ExitCode::Panic)
 }

@@ -1,0 +1,73 @@
+//! What one run of the firmware does: the seed, the number of trajectories, the reduced CI
+//! schedule and the trajectory checksum.
+//!
+//! This file depends on nothing but `traj-core`, so the host test
+//! (`tests/tests/firmware_qemu.rs`) includes it with `#[path]` and samples exactly what the
+//! firmware samples: one definition, no copy to drift.
+
+use traj_core::langevin::SamplerSettings;
+use traj_core::weights::Schedule;
+
+/// The seed of every trajectory's noise stream (`NoiseStream::new(SEED, j)` for trajectory
+/// `j`), the same convention as the host's `--noise portable`.
+pub const SEED: u64 = 20_260_613;
+
+/// Trajectories generated per run: 3 with the reduced CI schedule (about 3 s in QEMU), 1 with
+/// the full schedule (186 times the evaluations per trajectory, minutes in QEMU).
+pub const fn trajectories(full: bool) -> u32 {
+    if full { 1 } else { 3 }
+}
+
+/// The noise stream (`NoiseStream::new(SEED, PROBE_STREAM)`) of the score probe: one
+/// network evaluation on a uniform image at the smallest sigma, logged as a checksum of its
+/// 6 n f32 outputs. The sampled trajectories alone are a weak check of the network under the
+/// reduced schedule: one T = 1 step at sigma_max = 10 throws most values far outside [0, 1],
+/// so the final clamp hides them, and a difference in a score's last bit rarely survives the
+/// f32 update. The probe compares the network's outputs directly.
+pub const PROBE_STREAM: u64 = 1 << 32;
+
+/// The filter count the static buffers are sized for (the shipped model, ngf 8).
+pub const NGF: usize = 8;
+
+/// The node count the static buffers are sized for (the shipped model, 64 nodes).
+pub const NODES: usize = 64;
+
+/// The reduced CI schedule visits levels `0, 64, 128, 192, 256` and the last one, 259, of the
+/// shipped 260-level schedule: 6 levels, one Langevin step each, plus the denoising step =
+/// 7 score evaluations per trajectory. Its samples are not good transfers (the paper needs
+/// all 1,301 evaluations); it exists to exercise every part of the sampler on every CI run.
+pub const REDUCED_LEVEL_EVERY: u32 = 64;
+
+/// The sampler settings of a run: the weights' own schedule when `full` (every level, the
+/// header's T, eps and denoising step), otherwise the reduced CI schedule (every
+/// [`REDUCED_LEVEL_EVERY`]-th level and the last, T = 1, the header's eps, denoising on).
+pub fn settings(schedule: &Schedule, full: bool) -> SamplerSettings {
+    let own = SamplerSettings::from_schedule(schedule);
+    if full {
+        own
+    } else {
+        SamplerSettings { level_every: REDUCED_LEVEL_EVERY, steps_per_level: 1, eps: own.eps, denoise: true }
+    }
+}
+
+/// FNV-1a (64-bit) over the IEEE 754 bit patterns of `values`, each as 8 little-endian bytes,
+/// in order: one number that changes when any bit of any value changes.
+pub fn checksum(values: &[f64]) -> u64 {
+    values.iter().fold(FNV_OFFSET, |h, v| fnv1a(h, &v.to_bits().to_le_bytes()))
+}
+
+/// [`checksum`] for f32 values (4 little-endian bytes each).
+pub fn checksum_f32(values: &[f32]) -> u64 {
+    values.iter().fold(FNV_OFFSET, |h, v| fnv1a(h, &v.to_bits().to_le_bytes()))
+}
+
+const FNV_OFFSET: u64 = 0xCBF2_9CE4_8422_2325;
+
+fn fnv1a(mut h: u64, bytes: &[u8]) -> u64 {
+    const PRIME: u64 = 0x0000_0100_0000_01B3;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(PRIME);
+    }
+    h
+}

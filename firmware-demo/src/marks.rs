@@ -1,0 +1,25 @@
+//! Phase marks for counting instructions under QEMU.
+//!
+//! `tools/insn-count.c` (a TCG plugin) snapshots its instruction counter each time the first
+//! instruction of [`traj_fw_mark`] executes (its address comes from the ELF's symbol table),
+//! so the counts between marks are the cost of each phase. The firmware calls it in a fixed
+//! order (see `run`), which `tools/count-insns.sh` relies on. Without the plugin it costs a
+//! few instructions.
+
+use core::sync::atomic::{AtomicU32, Ordering};
+
+/// Marks passed so far. It is read at the end ([`passed`]) and logged: without a reader,
+/// LTO deletes the stores and then the empty function, and the plugin has nothing to watch.
+static PASSED: AtomicU32 = AtomicU32::new(0);
+
+/// A phase boundary (`id` names it in the code; the plugin sees only the order).
+#[unsafe(no_mangle)]
+#[inline(never)]
+pub extern "C" fn traj_fw_mark(id: u32) {
+    PASSED.fetch_add(core::hint::black_box(id).min(1), Ordering::SeqCst);
+}
+
+/// The number of marks passed.
+pub fn passed() -> u32 {
+    PASSED.load(Ordering::SeqCst)
+}

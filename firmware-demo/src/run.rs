@@ -1,0 +1,172 @@
+//! One run: validate the embedded weights, generate [`config::trajectories`], check each
+//! with the onboard DRN, log everything the host test compares.
+//!
+//! Log records (defmt, INFO). The host test parses the `traj` lines; floating-point values
+//! are logged both as numbers (for people) and as their IEEE 754 bit patterns in hex (for the
+//! bit-for-bit comparison, since a decimal rendering may round):
+//!
+//! ```text
+//! weights: <bytes> bytes, crc32 <hex>, ngf <f>, nodes <n>, train_steps <s>
+//! scratch: <values> f32 = <bytes> bytes
+//! schedule: <Schedule>; settings <SamplerSettings>; <levels> levels, <evals> evaluations per trajectory
+//! probe: sigma <f32> bits <hex> checksum <hex> first <f32> bits <hex>
+//! traj <j>: drn <f64> bits <hex> checksum <hex> evaluations <e>
+//! traj <j> first: t <f64> x <f64> y <f64> vx <f64> vy <f64>
+//! traj <j> first bits: <hex> <hex> <hex> <hex> <hex>
+//! traj <j> last: ... / traj <j> last bits: ...
+//! stack: high-water <bytes> bytes of <bytes>
+//! done: <k> trajectories, <m> marks
+//! ```
+
+use traj_core::langevin::{self, SamplerSettings};
+use traj_core::metrics::{self, DEFAULT_RK, TrajectoryView};
+use traj_core::nn::Ncsnv2;
+use traj_core::rng::NoiseStream;
+use traj_core::weights::WeightsView;
+
+use crate::config::{self, NODES, PROBE_STREAM, SEED};
+use crate::exit::Failure;
+use crate::marks::traj_fw_mark;
+
+/// f32 values of sampling scratch for the network the buffers are sized for (14,208 for
+/// ngf 8, 64 nodes: 56,832 bytes).
+pub const SCRATCH_LEN: usize = langevin::scratch_len(config::NGF, NODES);
+
+/// The scaled image `[6, n]`, f32 values.
+pub const IMAGE_LEN: usize = 6 * NODES;
+
+/// The unscaled trajectory `[5, n]` (t s, x y km, vx vy km/s), f64 values.
+pub const TRAJ_LEN: usize = 5 * NODES;
+
+/// The buffers a run works in (statics, sized at build time; see `main`).
+pub struct Buffers<'a> {
+    /// Sampler scratch, at least [`SCRATCH_LEN`] values.
+    pub scratch: &'a mut [f32],
+    /// One scaled image.
+    pub image: &'a mut [f32],
+    /// One trajectory.
+    pub traj: &'a mut [f64],
+}
+
+/// Whether this build samples with the weights' own schedule (`full-schedule` feature).
+const FULL_SCHEDULE: bool = cfg!(feature = "full-schedule");
+
+/// Runs the demo on `weights` (the embedded file) in `buf`.
+pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
+    let view = WeightsView::from_bytes(weights).map_err(Failure::Weights)?;
+    let h = *view.header();
+    defmt::info!(
+        "weights: {=usize} bytes, crc32 {=u32:#010x}, ngf {=u32}, nodes {=u32}, train_steps {=u64}",
+        view.len(),
+        view.crc32(),
+        h.ngf,
+        h.nodes,
+        h.train_steps
+    );
+    let net = Ncsnv2::new(&view).map_err(Failure::Network)?;
+    let (ngf, n) = (net.ngf(), net.nodes());
+    // The statics are sized for the shipped model; a file for a bigger network is refused
+    // here with its real needs rather than deep inside the sampler.
+    let needed = langevin::scratch_len(ngf, n);
+    if buf.scratch.len() < needed {
+        return Err(Failure::Buffers { what: "scratch", needed, got: buf.scratch.len() });
+    }
+    if buf.image.len() != 6 * n {
+        return Err(Failure::Buffers { what: "image", needed: 6 * n, got: buf.image.len() });
+    }
+    if buf.traj.len() != 5 * n {
+        return Err(Failure::Buffers { what: "trajectory", needed: 5 * n, got: buf.traj.len() });
+    }
+    defmt::info!("scratch: {=usize} f32 = {=usize} bytes", needed, needed * 4);
+
+    let settings: SamplerSettings = config::settings(&h.schedule, FULL_SCHEDULE);
+    defmt::info!(
+        "schedule: {}; settings {}; {=u32} levels, {=u64} evaluations per trajectory ({=str})",
+        h.schedule,
+        settings,
+        settings.visited_levels(h.schedule.levels),
+        settings.evaluations(h.schedule.levels),
+        if FULL_SCHEDULE { "full" } else { "reduced CI" }
+    );
+    probe(&net, &h.schedule, buf.scratch)?;
+    traj_fw_mark(1);
+
+    let count = config::trajectories(FULL_SCHEDULE);
+    for j in 0..count {
+        let mut stream = NoiseStream::new(SEED, u64::from(j));
+        traj_fw_mark(2);
+        let stats = langevin::sample(&net, &h.schedule, &settings, &mut stream, buf.scratch, buf.image)
+            .map_err(Failure::Sample)?;
+        traj_fw_mark(3);
+        langevin::unscale(&h.scaling, buf.image, buf.traj).map_err(Failure::Sample)?;
+        let view = TrajectoryView::new(buf.traj, n).map_err(Failure::Metric)?;
+        let drn = metrics::drn(&view, &DEFAULT_RK).map_err(Failure::Metric)?;
+        traj_fw_mark(4);
+        defmt::info!(
+            "traj {=u32}: drn {=f64} bits {=u64:#018x} checksum {=u64:#018x} evaluations {=u64}",
+            j,
+            drn,
+            drn.to_bits(),
+            config::checksum(buf.traj),
+            stats.evaluations
+        );
+        log_node(j, "first", buf.traj, n, 0);
+        log_node(j, "last", buf.traj, n, n - 1);
+    }
+    traj_fw_mark(5);
+    defmt::info!("done: {=u32} trajectories, {=u32} marks", count, crate::marks::passed());
+    Ok(())
+}
+
+/// The score probe ([`PROBE_STREAM`]): one forward pass on a uniform image at the smallest
+/// sigma, its outputs logged as a checksum. Works inside `scratch` (the network's part, then
+/// two of the sampler's three images), so it needs no memory of its own.
+fn probe(net: &Ncsnv2<'_>, schedule: &traj_core::weights::Schedule, scratch: &mut [f32]) -> Result<(), Failure> {
+    let len = 6 * net.nodes();
+    let net_len = Ncsnv2::scratch_len(net.ngf(), net.nodes());
+    let too_small = Failure::Buffers { what: "scratch", needed: net_len + 2 * len, got: scratch.len() };
+    let (net_scratch, rest) = scratch.split_at_mut_checked(net_len).ok_or(too_small)?;
+    let (x, rest) = rest.split_at_mut_checked(len).ok_or(too_small)?;
+    let out = rest.get_mut(..len).ok_or(too_small)?;
+    NoiseStream::new(SEED, PROBE_STREAM).fill_uniform(x);
+    let sigma = schedule.sigma(schedule.levels.wrapping_sub(1)).ok_or(Failure::Sample(
+        langevin::SampleError::Settings("the schedule needs at least 2 levels"),
+    ))? as f32;
+    net.forward(x, sigma, net_scratch, out).map_err(Failure::Network)?;
+    let first = out.first().copied().unwrap_or(f32::NAN);
+    defmt::info!(
+        "probe: sigma {=f32} bits {=u32:#010x} checksum {=u64:#018x} first {=f32} bits {=u32:#010x}",
+        sigma,
+        sigma.to_bits(),
+        config::checksum_f32(out),
+        first,
+        first.to_bits()
+    );
+    Ok(())
+}
+
+/// Logs node `k` of the `[5, n]` trajectory `traj` as values and as bit patterns.
+fn log_node(j: u32, which: &str, traj: &[f64], n: usize, k: usize) {
+    let v = |row: usize| traj.get(row * n + k).copied().unwrap_or(f64::NAN);
+    let (t, x, y, vx, vy) = (v(0), v(1), v(2), v(3), v(4));
+    defmt::info!(
+        "traj {=u32} {=str}: t {=f64} x {=f64} y {=f64} vx {=f64} vy {=f64}",
+        j,
+        which,
+        t,
+        x,
+        y,
+        vx,
+        vy
+    );
+    defmt::info!(
+        "traj {=u32} {=str} bits: {=u64:#018x} {=u64:#018x} {=u64:#018x} {=u64:#018x} {=u64:#018x}",
+        j,
+        which,
+        t.to_bits(),
+        x.to_bits(),
+        y.to_bits(),
+        vx.to_bits(),
+        vy.to_bits()
+    );
+}
