@@ -35,28 +35,6 @@ use traj_core::weights::{Shape, Tensor, TensorData};
 const NGF: usize = 8;
 const NODES: usize = 64;
 
-/// Dense FLOPs of one forward for ngf 8, n 64: `2 * weights * pixels` summed over the
-/// convolutions (full resolution 6 x 64 for begin/end, res1, res2.0, refine4 except its
-/// half-resolution second input; 3 x 32 elsewhere).
-fn dense_flops(ngf: u32, nodes: u64) -> u64 {
-    let (full, half) = (6 * nodes, 3 * (nodes / 2));
-    LAYOUT
-        .iter()
-        .filter(|e| e.name().ends_with("weight"))
-        .map(|e| {
-            let name = e.name();
-            let numel = e.shape(ngf).and_then(|s| s.numel()).expect("layout shape");
-            let full_res = ["begin_conv", "end_conv", "res1.", "res2.0."]
-                .iter()
-                .any(|p| name.starts_with(p))
-                || (name.starts_with("refine4")
-                    && !name.contains("adapt_convs.1")
-                    && !name.contains("msf.convs.1"));
-            2 * numel * if full_res { full } else { half }
-        })
-        .sum()
-}
-
 /// Random weights for every tensor (Knuth's MMIX LCG): convolutions U(-1/sqrt(fan_in), ..),
 /// IN++ alpha and gamma near 1, beta near 0.
 fn weights(ngf: u32) -> Vec<(&'static str, Vec<u32>, Vec<f32>)> {
@@ -115,7 +93,7 @@ fn forward_group(c: &mut Criterion) {
     let mut scratch = vec![0.0f32; Ncsnv2::scratch_len(NGF, NODES)];
     let mut out = vec![0.0f32; 6 * NODES];
 
-    let flops = dense_flops(NGF as u32, NODES as u64);
+    let flops = Ncsnv2::dense_flops(NGF as u32, NODES as u64);
     assert_eq!(flops, 29_073_408, "the count the module docs state");
     let mut g = c.benchmark_group("nn");
     g.throughput(Throughput::Elements(flops));

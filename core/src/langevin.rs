@@ -172,6 +172,47 @@ pub fn sample(
     scratch: &mut [f32],
     image: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
+    anneal(net, schedule, settings, Start::Uniform, stream, scratch, image)
+}
+
+/// Continues annealed Langevin from the caller's image instead of `x0 ~ U[0, 1)`: `image`
+/// holds a state at noise level `first_level` (for example a dataset image plus
+/// `sigma_first z`, to measure how well the model denoises from there), and the run visits
+/// `first_level`, `first_level + k`, ... and always the last level, then denoises and clamps
+/// as [`sample`] does. `first_level = 0` with a uniform image is [`sample`].
+///
+/// Errors: as [`sample`], and [`SampleError::Settings`] when `first_level` is not a level of
+/// the schedule.
+pub fn anneal_from(
+    net: &Ncsnv2<'_>,
+    schedule: &Schedule,
+    settings: &SamplerSettings,
+    first_level: u32,
+    stream: &mut NoiseStream,
+    scratch: &mut [f32],
+    image: &mut [f32],
+) -> Result<SampleStats, SampleError> {
+    anneal(net, schedule, settings, Start::Given { first_level }, stream, scratch, image)
+}
+
+/// Where a run starts.
+#[derive(Clone, Copy)]
+enum Start {
+    /// `x0 ~ U[0, 1)` from the stream, at level 0.
+    Uniform,
+    /// The caller's image, at this level.
+    Given { first_level: u32 },
+}
+
+fn anneal(
+    net: &Ncsnv2<'_>,
+    schedule: &Schedule,
+    settings: &SamplerSettings,
+    start: Start,
+    stream: &mut NoiseStream,
+    scratch: &mut [f32],
+    image: &mut [f32],
+) -> Result<SampleStats, SampleError> {
     settings.check()?;
     let levels = schedule.levels;
     let sigma_l = schedule.sigma(levels.wrapping_sub(1)).ok_or(SampleError::Settings("the schedule needs at least 2 levels"))?;
@@ -188,9 +229,15 @@ pub fn sample(
     let z = &mut rest[..len];
     let x = image;
 
-    stream.fill_uniform(x);
+    let mut level = match start {
+        Start::Uniform => {
+            stream.fill_uniform(x);
+            0
+        }
+        Start::Given { first_level } if first_level < levels => first_level,
+        Start::Given { .. } => return Err(SampleError::Settings("first level outside the schedule")),
+    };
     let mut stats = SampleStats { evaluations: 0, levels: 0 };
-    let mut level = 0u32;
     loop {
         let sigma = schedule.sigma(level).ok_or(SampleError::Settings("level outside the schedule"))?;
         let alpha = settings.eps * sigma * sigma / (sigma_l * sigma_l);

@@ -487,6 +487,26 @@ impl<'a> Ncsnv2<'a> {
         }
     }
 
+    /// Floating-point operations of one [`forward`](Ncsnv2::forward), counted densely as an
+    /// engine such as onnxruntime computes them: 2 per multiply-add of every convolution tap
+    /// (padding included) at the resolution it runs at (`6 x n` for begin/end, res1, res2.0
+    /// and refine4 except its half-resolution input; `3 x n/2` elsewhere); norms, ELU,
+    /// pooling and upsampling are not counted. 29,073,408 for ngf 8, 64 nodes.
+    pub fn dense_flops(ngf: u32, nodes: u64) -> u64 {
+        let (full, half) = (6 * nodes, 3 * (nodes / 2));
+        crate::weights::layout::LAYOUT
+            .iter()
+            .filter(|e| e.name().ends_with("weight"))
+            .map(|e| {
+                let name = e.name();
+                let numel = e.shape(ngf).and_then(|s| s.numel()).unwrap_or(0);
+                let full_res = ["begin_conv", "end_conv", "res1.", "res2.0."].iter().any(|p| name.starts_with(p))
+                    || (name.starts_with("refine4") && !name.contains("adapt_convs.1") && !name.contains("msf.convs.1"));
+                2 * numel * if full_res { full } else { half }
+            })
+            .sum()
+    }
+
     /// The score `s(x, sigma)`: the network's output divided by `sigma`.
     ///
     /// - `x`: `6 * nodes` values, the (noisy) scaled image `[6, n]` row-major, data in
@@ -917,6 +937,16 @@ mod tests {
     use std::string::String;
     use std::vec;
     use std::vec::Vec;
+
+    #[test]
+    fn dense_flops_of_the_default_network() {
+        // Hand count for ngf 8, n 64: begin 3x3 1->8 at 384 px is 2*72*384 = 55,296 FLOP,
+        // and the total is dominated by the 3x3 16->16 convolutions at 96 px.
+        assert_eq!(Ncsnv2::dense_flops(8, 64), 29_073_408);
+        // Convolution weights scale with ngf^2 (plus lower-order terms): ngf 16 is ~4x.
+        let r = Ncsnv2::dense_flops(16, 64) as f64 / Ncsnv2::dense_flops(8, 64) as f64;
+        assert!((3.8..4.0).contains(&r), "{r}");
+    }
 
     /// Random weights for every tensor of the layout at `ngf`, scaled like PyTorch's init
     /// (convolutions U(-1/sqrt(fan_in), ..), IN++ alpha and gamma near 1, beta small).

@@ -22,16 +22,18 @@ use super::super::{NnError, Params, Shape, Weight, check_len, check_scratch};
 use super::Store;
 use super::pad::{Map, PadLayout, TILE, pad_map};
 
-/// Columns per micro-kernel tile (divides [`TILE`], the padded rows' rounding): 16 where
-/// 256-bit vectors exist (4 x 16 accumulators fit AVX2's 16 and AVX-512's 32 registers), 8
-/// elsewhere (SSE2's 16 registers hold 4 x 8; 4 x 16 spills and measured 10-20 % slower).
-/// The tiling never changes a result: every output sums the same terms in the same order.
+/// Columns per micro-kernel tile of this build (divides [`TILE`], the padded rows'
+/// rounding): 16 where 256-bit vectors exist (4 x 16 accumulators fit AVX2's 16 and
+/// AVX-512's 32 registers), 8 elsewhere (SSE2's 16 registers hold 4 x 8; 4 x 16 spills and
+/// measured 10-20 % slower). The host fast path ([`host_simd`](crate::nn::host_simd)) uses
+/// 16 with AVX2 picked at run time. The tiling never changes a result: every output sums the
+/// same terms in the same order.
 #[cfg(any(target_feature = "avx2", target_feature = "avx512f"))]
 pub const COLS: usize = 16;
 /// Columns per micro-kernel tile (see the AVX2 variant).
 #[cfg(not(any(target_feature = "avx2", target_feature = "avx512f")))]
 pub const COLS: usize = 8;
-const _: () = assert!(TILE.is_multiple_of(COLS));
+const _: () = assert!(TILE.is_multiple_of(COLS) && TILE.is_multiple_of(16));
 
 /// Output channels per micro-kernel block.
 pub const OC_BLOCK: usize = 4;
@@ -241,15 +243,15 @@ pub(crate) fn conv_padded<T: Weight, V: Params>(
         if c_out - oc0 >= OC_BLOCK {
             let b = block_bias::<V, OC_BLOCK>(bias, oc0);
             match taps {
-                Taps::One => block::<T, OC_BLOCK, 1>(args, b, wbuf, out),
-                Taps::Three { .. } => block::<T, OC_BLOCK, 3>(args, b, wbuf, out),
+                Taps::One => run_block::<T, OC_BLOCK, 1>(args, b, wbuf, out),
+                Taps::Three { .. } => run_block::<T, OC_BLOCK, 3>(args, b, wbuf, out),
             }
             oc0 += OC_BLOCK;
         } else {
             let b = block_bias::<V, 1>(bias, oc0);
             match taps {
-                Taps::One => block::<T, 1, 1>(args, b, wbuf, out),
-                Taps::Three { .. } => block::<T, 1, 3>(args, b, wbuf, out),
+                Taps::One => run_block::<T, 1, 1>(args, b, wbuf, out),
+                Taps::Three { .. } => run_block::<T, 1, 3>(args, b, wbuf, out),
             }
             oc0 += 1;
         }
@@ -290,8 +292,48 @@ struct BlockArgs<'a, T> {
     store: Store,
 }
 
-/// Output channels `oc0 .. oc0 + B` of the convolution (lengths validated by the caller).
-fn block<T: Weight, const B: usize, const K: usize>(
+/// [`block`] with this build's [`COLS`], or, with the `host-simd` feature on an x86-64
+/// CPU that has AVX2 (checked at run time), the same code compiled for AVX2 with 16 columns.
+#[inline(always)]
+fn run_block<T: Weight, const B: usize, const K: usize>(
+    a: BlockArgs<'_, T>,
+    bias: [f32; B],
+    wbuf: &mut [f32],
+    out: &mut [f32],
+) {
+    #[cfg(all(feature = "host-simd", target_arch = "x86_64", not(target_feature = "avx2")))]
+    #[allow(unsafe_code)] // the crate's only `unsafe`: host builds with `host-simd`, see below
+    if crate::nn::host_simd::avx2_enabled() {
+        // SAFETY: `block_avx2` is `block` compiled with `#[target_feature(enable = "avx2")]`,
+        // which is sound to call exactly when the CPU supports AVX2; `avx2_enabled` has just
+        // checked that at run time (std's `is_x86_feature_detected!`). The `peers` benchmark
+        // shows the gain (about 1.7x per forward pass on this machine's cores).
+        unsafe { block_avx2::<T, B, K>(a, bias, wbuf, out) };
+        return;
+    }
+    block::<T, B, K, COLS>(a, bias, wbuf, out)
+}
+
+/// [`block`] for AVX2 (16 columns, 256-bit vectors): `block` is inlined here, so it is
+/// compiled with the feature; it still multiplies and adds separately (no FMA), so every
+/// result is bit-identical to the portable code's.
+#[cfg(all(feature = "host-simd", target_arch = "x86_64", not(target_feature = "avx2")))]
+#[target_feature(enable = "avx2")]
+fn block_avx2<T: Weight, const B: usize, const K: usize>(
+    a: BlockArgs<'_, T>,
+    bias: [f32; B],
+    wbuf: &mut [f32],
+    out: &mut [f32],
+) {
+    block::<T, B, K, 16>(a, bias, wbuf, out)
+}
+
+/// Output channels `oc0 .. oc0 + B` of the convolution (lengths validated by the caller),
+/// in tiles of `C` columns.
+// Inlined into `block_avx2` with the host fast path so that it is compiled for AVX2 there;
+// without the feature the portable build is unchanged.
+#[cfg_attr(feature = "host-simd", inline(always))]
+fn block<T: Weight, const B: usize, const K: usize, const C: usize>(
     a: BlockArgs<'_, T>,
     bias: [f32; B],
     wbuf: &mut [f32],
@@ -312,9 +354,9 @@ fn block<T: Weight, const B: usize, const K: usize>(
         Pool::None => {
             let plane = g.h * g.w;
             for y in 0..g.h {
-                for x0 in (0..g.w).step_by(COLS) {
-                    let acc = tile::<B, K>(a.p, g, y, x0, wb);
-                    let n = COLS.min(g.w - x0);
+                for x0 in (0..g.w).step_by(C) {
+                    let acc = tile::<B, K, C>(a.p, g, y, x0, wb);
+                    let n = C.min(g.w - x0);
                     for (o, acc_o) in acc.iter().enumerate() {
                         let dst = &mut out[(a.oc0 + o) * plane + y * g.w + x0..][..n];
                         let b = bias[o];
@@ -337,10 +379,10 @@ fn block<T: Weight, const B: usize, const K: usize>(
         Pool::Mean2x2 => {
             let (ho, wo) = (g.h / 2, g.w / 2);
             for yo in 0..ho {
-                for x0 in (0..g.w).step_by(COLS) {
-                    let top = tile::<B, K>(a.p, g, 2 * yo, x0, wb);
-                    let bottom = tile::<B, K>(a.p, g, 2 * yo + 1, x0, wb);
-                    let n = COLS.min(g.w - x0) / 2;
+                for x0 in (0..g.w).step_by(C) {
+                    let top = tile::<B, K, C>(a.p, g, 2 * yo, x0, wb);
+                    let bottom = tile::<B, K, C>(a.p, g, 2 * yo + 1, x0, wb);
+                    let n = C.min(g.w - x0) / 2;
                     for o in 0..B {
                         let dst = &mut out[((a.oc0 + o) * ho + yo) * wo + x0 / 2..][..n];
                         let (t, bt, b) = (&top[o], &bottom[o], bias[o]);
@@ -357,17 +399,17 @@ fn block<T: Weight, const B: usize, const K: usize>(
 }
 
 /// The convolution sums (without bias) of output channels `0..B` of the block at row `y`,
-/// columns `x0 .. x0 + COLS` (columns past `w` read the zero tail of the padded rows).
+/// columns `x0 .. x0 + C` (columns past `w` read the zero tail of the padded rows).
 #[inline(always)]
-fn tile<const B: usize, const K: usize>(
+fn tile<const B: usize, const K: usize, const C: usize>(
     p: &[f32],
     g: Geometry,
     y: usize,
     x0: usize,
     wb: &[f32],
-) -> [[f32; COLS]; B] {
-    let mut acc = [[0.0f32; COLS]; B];
-    let span = COLS + (K - 1) * g.d;
+) -> [[f32; C]; B] {
+    let mut acc = [[0.0f32; C]; B];
+    let span = C + (K - 1) * g.d;
     let reach = (K / 2) * g.d;
     // The taps whose input row y + (ky - K/2) d is in the image (rows off it are the zero
     // padding): the same for every input channel, so found once.
@@ -393,8 +435,8 @@ fn tile<const B: usize, const K: usize>(
                 // Fixed-size views: the loops below have constant trip counts, and the one
                 // over columns is the innermost, so it is the one that vectorises (with
                 // slices, LLVM's AVX-512 cost model preferred gathers across channels).
-                let Some(seg) = r[kx * g.d..].first_chunk::<COLS>() else {
-                    continue; // unreachable: r holds span = COLS + (K - 1) d values
+                let Some(seg) = r[kx * g.d..].first_chunk::<C>() else {
+                    continue; // unreachable: r holds span = C + (K - 1) d values
                 };
                 let Some(wk) = wk_row[kx * B..].first_chunk::<B>() else {
                     continue; // unreachable: wk_row holds K * B values
@@ -412,8 +454,8 @@ fn tile<const B: usize, const K: usize>(
 /// `acc += w * seg`, column by column.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // index loops: with zip() LLVM vectorises the wrong loop
-fn fma_row(acc: &mut [f32; COLS], w: f32, seg: &[f32; COLS]) {
-    for i in 0..COLS {
+fn fma_row<const C: usize>(acc: &mut [f32; C], w: f32, seg: &[f32; C]) {
+    for i in 0..C {
         acc[i] += w * seg[i];
     }
 }
