@@ -2,11 +2,12 @@
 //! [`NamedTensor`]s, and the tch forward pass on plain slices to check an export against.
 
 use tch::{Device, Kind, TchError, Tensor, nn};
+use traj_core::weights::{Architecture, Header, Range, Scaling, Schedule};
 use traj_export::NamedTensor;
 
 use crate::model::Ncsnv2;
 use crate::model::ncsnv2::ROWS;
-use crate::train::sorted_variables;
+use crate::train::{LoadedRun, sorted_variables};
 
 /// Every variable of `vs` as a [`NamedTensor`] (its `state_dict` name, shape and f32 values,
 /// copied to the host), sorted by name.
@@ -68,4 +69,36 @@ pub fn tch_forward_f32(
     let st = Tensor::f_from_slice(sigma)?;
     let out = tch::no_grad(|| model.forward(&xt, &st));
     Vec::<f32>::try_from(&out.f_contiguous()?.f_reshape([-1])?)
+}
+
+/// The flat-file header a run's weights carry: architecture, image size, the run's noise
+/// schedule and Langevin settings, the dataset scaling and the checkpoint's step.
+///
+/// Errors: a message when a setting does not fit the header or the header does not validate.
+pub fn flat_header(run: &LoadedRun) -> Result<Header, String> {
+    let cfg = &run.config;
+    let int = |v: i64, what: &str| u32::try_from(v).map_err(|_| format!("{what} {v} does not fit the header"));
+    let levels = u32::try_from(cfg.schedule.levels).map_err(|_| "too many noise levels".to_owned())?;
+    let steps_per_level =
+        u32::try_from(cfg.langevin.steps_per_level).map_err(|_| "too many Langevin steps".to_owned())?;
+    let ranges = run.scaling.ranges.map(|r| Range { min: r.min, max: r.max });
+    let header = Header {
+        architecture: Architecture::Ncsnv2,
+        ngf: int(cfg.model.ngf, "ngf")?,
+        channels: 1,
+        rows: 6,
+        nodes: int(cfg.model.nodes, "nodes")?,
+        schedule: Schedule {
+            sigma_max: cfg.schedule.sigma_max,
+            sigma_min: cfg.schedule.sigma_min,
+            levels,
+            steps_per_level,
+            eps: cfg.langevin.eps,
+            denoise: cfg.langevin.denoise,
+        },
+        scaling: Scaling { t_max_s: run.scaling.t_max_s, ranges },
+        train_steps: run.step,
+    };
+    header.validate().map_err(|e| format!("the run's settings make no valid header: {e}"))?;
+    Ok(header)
 }

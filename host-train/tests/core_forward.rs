@@ -16,9 +16,9 @@ use std::path::{Path, PathBuf};
 
 use tch::{Device, Kind, Tensor};
 use traj_core::nn::Ncsnv2;
-use traj_core::weights::{self, Architecture, Dtype, Header, WeightsView};
+use traj_core::weights::{Dtype, WeightsView};
 use traj_export::flat;
-use traj_host::export::named_tensors;
+use traj_host::export::{flat_header, named_tensors};
 use traj_host::train::{LoadedRun, load_run, sorted_variables};
 
 /// The largest relative error allowed (issue 5).
@@ -32,36 +32,6 @@ const PER_SIGMA: usize = 3;
 
 fn run_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/run-ngf8-n64-partial")
-}
-
-/// The flat-file header for a loaded run (the forward pass reads only ngf and nodes; the rest
-/// must merely validate, and is the run's own).
-fn header(run: &LoadedRun) -> Header {
-    let s = &run.scaling;
-    let range = |i: usize| weights::Range {
-        min: s.ranges[i].min,
-        max: s.ranges[i].max,
-    };
-    Header {
-        architecture: Architecture::Ncsnv2,
-        ngf: run.config.model.ngf as u32,
-        channels: 1,
-        rows: 6,
-        nodes: run.config.model.nodes as u32,
-        schedule: weights::Schedule {
-            sigma_max: run.config.schedule.sigma_max,
-            sigma_min: run.config.schedule.sigma_min,
-            levels: run.config.schedule.levels as u32,
-            steps_per_level: run.config.langevin.steps_per_level as u32,
-            eps: run.config.langevin.eps,
-            denoise: run.config.langevin.denoise,
-        },
-        scaling: weights::Scaling {
-            t_max_s: s.t_max_s,
-            ranges: [range(0), range(1), range(2), range(3), range(4)],
-        },
-        train_steps: run.step,
-    }
 }
 
 /// Rounds every variable of the run to f16 and back, in place (what the f16 file stores).
@@ -79,7 +49,7 @@ fn round_to_f16(run: &LoadedRun) {
 fn compare(run: &LoadedRun, dtype: Dtype, seed: i64) -> f64 {
     let nodes = run.config.model.nodes as usize;
     let tensors = named_tensors(&run.vs).expect("the run's variables");
-    let bytes = flat::write(&header(run), &tensors, dtype).expect("flat file");
+    let bytes = flat::write(&flat_header(run).expect("the run's header"), &tensors, dtype).expect("flat file");
     let aligned = flat::AlignedBytes::copy_from(&bytes);
     let view = WeightsView::from_bytes(aligned.as_slice()).expect("valid weights file");
     assert_eq!(view.dtype(), dtype);

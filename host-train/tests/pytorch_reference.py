@@ -16,6 +16,9 @@ Usage:
     pytorch_reference.py --bench NGF NODES
         Times forward (batch 1 / 32 / 100) and a DSM training step with Adam (batch 128) on
         the CPU with torch.set_num_threads(2) and prints one JSON line.
+    pytorch_reference.py --bench-sample NGF NODES BATCH
+        Times one batch of annealed Langevin sampling with the paper's schedule (1,301
+        evaluations) on two threads and prints one JSON line.
 
 Only torch and the standard library are needed (safetensors files are read and written here).
 """
@@ -333,9 +336,37 @@ def bench_command(ngf, nodes):
     print(json.dumps(result))
 
 
+def bench_sample_command(ngf, nodes, batch):
+    """Annealed Langevin as ncsnv2's `anneal_Langevin_dynamics` with the paper's 64-node
+    schedule (sigma 10 -> 0.01, L 260, T 5, eps 1.00098684e-5, final denoising step: 1,301
+    evaluations), one batch, two threads, untrained weights (the time does not depend on them)."""
+    torch.set_num_threads(2)
+    torch.manual_seed(0)
+    net = NCSNv2(ngf)
+    sigmas = torch.exp(torch.linspace(torch.log(torch.tensor(10.)), torch.log(torch.tensor(0.01)), 260))
+    eps, steps = 1.00098684e-5, 5
+    start = time.perf_counter()
+    with torch.no_grad():
+        x = torch.rand(batch, 1, 6, nodes)
+        for sigma in sigmas:
+            labels = torch.full((batch,), float(sigma))
+            step_size = eps * (sigma / sigmas[-1]) ** 2
+            for _ in range(steps):
+                noise = torch.randn_like(x)
+                x = x + step_size * net(x, labels) + noise * torch.sqrt(step_size * 2)
+        x = x + sigmas[-1] ** 2 * net(x, torch.full((batch,), float(sigmas[-1])))
+        x.clamp_(0.0, 1.0)
+    seconds = time.perf_counter() - start
+    print(json.dumps({"torch": torch.__version__, "threads": torch.get_num_threads(), "batch": batch,
+                      "evaluations": 260 * steps + 1, "seconds": seconds,
+                      "seconds_per_trajectory": seconds / batch}))
+
+
 def main(argv):
     if len(argv) == 4 and argv[1] == "--bench":
         bench_command(int(argv[2]), int(argv[3]))
+    elif len(argv) == 5 and argv[1] == "--bench-sample":
+        bench_sample_command(int(argv[2]), int(argv[3]), int(argv[4]))
     elif len(argv) == 4:
         forward_command(argv[1], argv[2], argv[3])
     else:

@@ -39,15 +39,19 @@ pub fn traj(args: &[String]) -> Result<ExitCode, String> {
     Ok(exit_code(status))
 }
 
-/// `cargo xtask bench [ARGS]`: `cargo bench -p traj-core ARGS`.
+/// `cargo xtask bench [ARGS]`: `cargo bench -p traj-core ARGS` (criterion);
+/// `cargo xtask bench --peers [forward|train] [--json FILE]`: the one-run peer tables,
+/// `cargo bench -p traj-host --bench peers -- ...`.
 pub fn bench(args: &[String]) -> Result<ExitCode, String> {
     setup::run()?;
-    let status = proc::status(
-        env::apply(&mut cargo_in_repo())
-            .args(["bench", "-p", "traj-core"])
-            .args(args),
-    )?;
-    Ok(exit_code(status))
+    let mut cmd = cargo_in_repo();
+    env::apply(&mut cmd);
+    if args.first().map(String::as_str) == Some("--peers") {
+        cmd.args(["bench", "-p", "traj-host", "--bench", "peers", "--"]).args(&args[1..]);
+    } else {
+        cmd.args(["bench", "-p", "traj-core"]).args(args);
+    }
+    Ok(exit_code(proc::status(&mut cmd)?))
 }
 
 /// `cargo xtask fw [ARGS]`: build firmware-demo for thumb and run it under QEMU.

@@ -42,7 +42,9 @@ COMMANDS:
                    step failed.
     traj [ARGS]    setup, then build and run the release `traj` binary with ARGS
                    (e.g. `cargo xtask traj --help`). No environment variables needed.
-    bench [ARGS]   setup, then `cargo bench -p traj-core [ARGS]`.
+    bench [ARGS]   setup, then `cargo bench -p traj-core [ARGS]` (criterion);
+    bench --peers [forward|train] [--json FILE]
+                   the one-run peer tables (`cargo bench -p traj-host --bench peers`).
     fw [ARGS]      setup, then build firmware-demo (thumbv7em-none-eabihf, release) and run it
                    under QEMU (mps2-an386, Cortex-M4F) with `cargo run --release [ARGS]`.
     help           This text (also -h, --help).

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use clap::ValueEnum;
 use serde_json::{Value, json};
 use tch::Device;
-use traj_core::weights::{Architecture, Dtype, Header, Range, Scaling, Schedule};
+use traj_core::weights::{Dtype, Header};
 use traj_export::{NamedTensor, flat, onnx};
 
 use super::{CliError, Report};
@@ -79,34 +79,9 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     }
 }
 
-/// The header a run's weights carry: architecture, image size, the run's noise schedule and
-/// Langevin settings, the dataset scaling and the checkpoint's step.
+/// [`crate::export::flat_header`] as a CLI error.
 pub fn header_for(run: &LoadedRun) -> Result<Header, CliError> {
-    let cfg = &run.config;
-    let int = |v: i64, what: &str| u32::try_from(v).map_err(|_| CliError::Compute(format!("{what} {v} does not fit the header")));
-    let levels = u32::try_from(cfg.schedule.levels).map_err(|_| CliError::Compute("too many noise levels".into()))?;
-    let steps_per_level =
-        u32::try_from(cfg.langevin.steps_per_level).map_err(|_| CliError::Compute("too many Langevin steps".into()))?;
-    let ranges = run.scaling.ranges.map(|r| Range { min: r.min, max: r.max });
-    let header = Header {
-        architecture: Architecture::Ncsnv2,
-        ngf: int(cfg.model.ngf, "ngf")?,
-        channels: 1,
-        rows: 6,
-        nodes: int(cfg.model.nodes, "nodes")?,
-        schedule: Schedule {
-            sigma_max: cfg.schedule.sigma_max,
-            sigma_min: cfg.schedule.sigma_min,
-            levels,
-            steps_per_level,
-            eps: cfg.langevin.eps,
-            denoise: cfg.langevin.denoise,
-        },
-        scaling: Scaling { t_max_s: run.scaling.t_max_s, ranges },
-        train_steps: run.step,
-    };
-    header.validate().map_err(|e| CliError::Compute(format!("the run's settings make no valid header: {e}")))?;
-    Ok(header)
+    crate::export::flat_header(run).map_err(CliError::Compute)
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<(), CliError> {

@@ -334,6 +334,7 @@ fn run_core(args: &Args) -> Result<Report, CliError> {
         "seed": args.seed,
         "noise": "portable",
         "engine": "core",
+        "kernel": traj_core::nn::host_simd::active(),
         "threads": threads,
         "levels": drawn.levels,
         "steps_per_level": settings.steps_per_level,

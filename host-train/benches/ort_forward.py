@@ -1,0 +1,47 @@
+#!/usr/bin/env python3
+"""onnxruntime's side of `cargo bench -p traj-host --bench peers` (the forward table).
+
+Usage: ort_forward.py MODEL.onnx NODES ROUNDS REPS
+
+Times `session.run` on the exported NCSNv2 (inputs x [1, 1, 6, NODES] and sigma [1]) with one
+intra-op and one inter-op thread, sequential execution and all graph optimisations: ROUNDS
+rounds of REPS calls after 20 warm-up calls, cycling through 16 fixed inputs (x = u + sigma z,
+sigma log-uniform over the schedule, as the Rust side). Prints one JSON line: the mean time
+per call of every round in ms, and onnxruntime's version.
+"""
+
+import json
+import sys
+import time
+
+import numpy as np
+import onnxruntime as ort
+
+
+def main():
+    model, nodes, rounds, reps = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    session = ort.InferenceSession(model, opts, providers=["CPUExecutionProvider"])
+    rng = np.random.default_rng(3)
+    inputs = []
+    for _ in range(16):
+        sigma = np.float32(np.exp(rng.uniform(np.log(0.01), np.log(10.0))))
+        x = (rng.random((1, 1, 6, nodes)) + sigma * rng.standard_normal((1, 1, 6, nodes))).astype(np.float32)
+        inputs.append({"x": x, "sigma": np.array([sigma], dtype=np.float32)})
+    for i in range(20):
+        session.run(None, inputs[i % 16])
+    per_round_ms = []
+    for _ in range(rounds):
+        start = time.perf_counter()
+        for i in range(reps):
+            session.run(None, inputs[i % 16])
+        per_round_ms.append(1e3 * (time.perf_counter() - start) / reps)
+    print(json.dumps({"onnxruntime": ort.__version__, "round_ms": per_round_ms}))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,91 @@
+//! What limits the DRN of generated transfers: the model's accuracy at the small noise
+//! levels, or the large-noise part of the chain that finds a transfer at all?
+//!
+//! Held-out dataset images (exact transfers, DRN ~ 1e-16) are perturbed at a level of the
+//! schedule, `x = x_data + sigma_i z`, and annealed Langevin runs from there to the end of the
+//! paper's schedule (traj-core, `langevin::anneal_from`, T = 5, eps and the final denoising
+//! step from the weights header). The DRN (Kepler) of the result says how well the model
+//! repairs a transfer from that level on; the row "perturbed" is the DRN of `x` itself. If
+//! even the last level (sigma_L = 0.01, 6 evaluations) leaves a DRN near the generated
+//! samples', the small-noise score is the limit, not the number of training steps spent on
+//! the large levels.
+//!
+//! `cargo run --release -p traj-host --example denoise_floor -- WEIGHTS.trajw DATASET_DIR [COUNT]`
+
+use std::path::PathBuf;
+
+use tch::Device;
+use traj_core::langevin::{self, SamplerSettings};
+use traj_core::metrics::{self, Propagator, TrajectoryView};
+use traj_core::nn::Ncsnv2;
+use traj_core::rng::NoiseStream;
+use traj_core::weights::WeightsView;
+use traj_export::flat::AlignedBytes;
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let m = v.iter().sum::<f64>() / v.len() as f64;
+    (m, (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64).sqrt())
+}
+
+fn main() -> Result<(), String> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let [weights, dataset] = [0, 1].map(|i| args.get(i).map(PathBuf::from));
+    let (Some(weights), Some(dataset)) = (weights, dataset) else {
+        return Err("usage: denoise_floor WEIGHTS.trajw DATASET_DIR [COUNT]".into());
+    };
+    let count: usize = args.get(2).map_or(Ok(100), |c| c.parse()).map_err(|e| format!("COUNT: {e}"))?;
+    let bytes = std::fs::read(&weights).map_err(|e| format!("{}: {e}", weights.display()))?;
+    let aligned = AlignedBytes::copy_from(&bytes);
+    let view = WeightsView::from_bytes(aligned.as_slice()).map_err(|e| format!("{e:?}"))?;
+    let h = view.header();
+    let n = h.nodes as usize;
+    let net = Ncsnv2::new(&view).map_err(|e| format!("{e:?}"))?;
+    let data = traj_host::train::data::load(&dataset, n as i64, Device::Cpu).map_err(|e| e.to_string())?;
+    let test = Vec::<f32>::try_from(data.test.reshape([-1])).map_err(|e| e.to_string())?;
+    let count = count.min(test.len() / (6 * n));
+    let settings = SamplerSettings::from_schedule(&h.schedule);
+    let drn_of = |image: &[f32]| -> f64 {
+        let mut traj = vec![0f64; 5 * n];
+        let clamped: Vec<f32> = image.iter().map(|v| v.clamp(0.0, 1.0)).collect();
+        langevin::unscale(&h.scaling, &clamped, &mut traj).expect("unscale");
+        TrajectoryView::new(&traj, n).and_then(|t| metrics::drn(&t, &Propagator::Kepler)).unwrap_or(f64::NAN)
+    };
+    let data_drn: Vec<f64> = test.chunks_exact(6 * n).take(count).map(drn_of).collect();
+    println!("{count} held-out transfers; their own DRN: mean {:.2e}", mean_std(&data_drn).0);
+    println!("\n| start level i | sigma_i | evaluations | DRN perturbed (mean) | DRN after the chain (mean +- std) |");
+    println!("| ---: | ---: | ---: | ---: | ---: |");
+    let levels = h.schedule.levels;
+    for first in [levels - 1, 218, 173, 131, 86, 45] {
+        let sigma = h.schedule.sigma(first).ok_or("level outside the schedule")?;
+        let results = std::sync::Mutex::new(Vec::new());
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        std::thread::scope(|s| {
+            for _ in 0..2 {
+                s.spawn(|| {
+                    let mut scratch = vec![0f32; langevin::scratch_len(net.ngf(), n)];
+                    let mut z = vec![0f32; 6 * n];
+                    loop {
+                        let j = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        if j >= count {
+                            return;
+                        }
+                        let mut stream = NoiseStream::new(11, j as u64);
+                        stream.fill_gaussian(&mut z);
+                        let mut x: Vec<f32> =
+                            test[j * 6 * n..][..6 * n].iter().zip(&z).map(|(d, z)| d + sigma as f32 * z).collect();
+                        let before = drn_of(&x);
+                        let stats = langevin::anneal_from(&net, &h.schedule, &settings, first, &mut stream, &mut scratch, &mut x)
+                            .expect("chain");
+                        results.lock().expect("results").push((before, drn_of(&x), stats.evaluations));
+                    }
+                });
+            }
+        });
+        let r = results.into_inner().expect("results");
+        let before: Vec<f64> = r.iter().map(|t| t.0).collect();
+        let after: Vec<f64> = r.iter().map(|t| t.1).collect();
+        let (m, sd) = mean_std(&after);
+        println!("| {first} | {sigma:.4} | {} | {:.2e} | {m:.2e} +- {sd:.1e} |", r[0].2, mean_std(&before).0);
+    }
+    Ok(())
+}
