@@ -41,7 +41,7 @@ fn main() -> ! {
     let result = run::run(WEIGHTS, Buffers { scratch: SCRATCH, image: IMAGE, traj: TRAJ });
     defmt::info!(
         "stack: high-water {=usize} bytes of {=usize} (statics and stack share 256 KiB of RAM)",
-        stack::high_water_bytes(),
+        stack::run_high_water_bytes(),
         stack::region_bytes()
     );
     let code = match result {

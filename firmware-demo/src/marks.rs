@@ -3,8 +3,9 @@
 //! `tools/insn-count.c` (a TCG plugin) snapshots its instruction counter each time the first
 //! instruction of [`traj_fw_mark`] executes (its address comes from the ELF's symbol table),
 //! so the counts between marks are the cost of each phase. The firmware calls it in a fixed
-//! order (see `run`), which `tools/count-insns.sh` relies on. Without the plugin it costs a
-//! few instructions.
+//! order (see `run`: 0 before the score probe, 1 after it, per trajectory 2 before sampling,
+//! 3 after it, 4 after the DRN, and 5 at the end), which `tools/count-insns.sh` relies on.
+//! Without the plugin a mark costs a few instructions.
 
 use core::sync::atomic::{AtomicU32, Ordering};
 
@@ -16,7 +17,8 @@ static PASSED: AtomicU32 = AtomicU32::new(0);
 #[unsafe(no_mangle)]
 #[inline(never)]
 pub extern "C" fn traj_fw_mark(id: u32) {
-    PASSED.fetch_add(core::hint::black_box(id).min(1), Ordering::SeqCst);
+    let _ = core::hint::black_box(id);
+    PASSED.fetch_add(1, Ordering::SeqCst);
 }
 
 /// The number of marks passed.

@@ -10,11 +10,12 @@
 //! scratch: <values> f32 = <bytes> bytes
 //! schedule: <Schedule>; settings <SamplerSettings>; <levels> levels, <evals> evaluations per trajectory
 //! probe: sigma <f32> bits <hex> checksum <hex> first <f32> bits <hex>
+//! stack: phase <name>: high-water <bytes> bytes
 //! traj <j>: drn <f64> bits <hex> checksum <hex> evaluations <e>
 //! traj <j> first: t <f64> x <f64> y <f64> vx <f64> vy <f64>
 //! traj <j> first bits: <hex> <hex> <hex> <hex> <hex>
 //! traj <j> last: ... / traj <j> last bits: ...
-//! stack: high-water <bytes> bytes of <bytes>
+//! stack: high-water <bytes> bytes of <bytes> (the deepest of the whole run)
 //! done: <k> trajectories, <m> marks
 //! ```
 
@@ -27,6 +28,7 @@ use traj_core::weights::WeightsView;
 use crate::config::{self, NODES, PROBE_STREAM, SEED};
 use crate::exit::Failure;
 use crate::marks::traj_fw_mark;
+use crate::stack;
 
 /// f32 values of sampling scratch for the network the buffers are sized for (14,208 for
 /// ngf 8, 64 nodes: 56,832 bytes).
@@ -53,7 +55,9 @@ const FULL_SCHEDULE: bool = cfg!(feature = "full-schedule");
 
 /// Runs the demo on `weights` (the embedded file) in `buf`.
 pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
-    let view = WeightsView::from_bytes(weights).map_err(Failure::Weights)?;
+    let view = WeightsView::from_bytes(weights);
+    stack::end_phase("weights check");
+    let view = view.map_err(Failure::Weights)?;
     let h = *view.header();
     defmt::info!(
         "weights: {=usize} bytes, crc32 {=u32:#010x}, ngf {=u32}, nodes {=u32}, train_steps {=u64}",
@@ -88,8 +92,10 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
         settings.evaluations(h.schedule.levels),
         if FULL_SCHEDULE { "full" } else { "reduced CI" }
     );
+    traj_fw_mark(0);
     probe(&net, &h.schedule, buf.scratch)?;
     traj_fw_mark(1);
+    stack::end_phase("network set-up and one forward (probe)");
 
     let count = config::trajectories(FULL_SCHEDULE);
     for j in 0..count {
@@ -102,6 +108,7 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
         let view = TrajectoryView::new(buf.traj, n).map_err(Failure::Metric)?;
         let drn = metrics::drn(&view, &DEFAULT_RK).map_err(Failure::Metric)?;
         traj_fw_mark(4);
+        stack::end_phase("sample (annealed Langevin), unscale and RK8 DRN");
         defmt::info!(
             "traj {=u32}: drn {=f64} bits {=u64:#018x} checksum {=u64:#018x} evaluations {=u64}",
             j,

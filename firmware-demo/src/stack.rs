@@ -8,6 +8,7 @@
 //! volatile accesses to memory no Rust object owns); `traj-core` has none.
 
 use core::ptr;
+use core::sync::atomic::{AtomicUsize, Ordering};
 
 /// The word painted into the free stack (an odd value no pointer or small integer has).
 const PAINT: u32 = 0xC5AC_CE55;
@@ -15,6 +16,9 @@ const PAINT: u32 = 0xC5AC_CE55;
 /// Bytes below the painting function's own stack pointer left unpainted: the painting loop's
 /// frame and anything the compiler spills live there.
 const MARGIN: usize = 256;
+
+/// The deepest high-water mark of the phases ended so far ([`end_phase`] repaints).
+static DEEPEST: AtomicUsize = AtomicUsize::new(0);
 
 unsafe extern "C" {
     /// Top of the stack (exclusive), from cortex-m-rt's `link.x`.
@@ -48,6 +52,22 @@ pub fn paint() {
         unsafe { ptr::write_volatile(p as *mut u32, PAINT) };
         p += 4;
     }
+}
+
+/// Logs the high-water mark of the phase that just ended (`phase` names it) and repaints, so
+/// that the next phase's mark is its own. The marks are depths below `_stack_start`, so each
+/// includes the frames of the callers the phase ran in.
+pub fn end_phase(phase: &str) {
+    let depth = high_water_bytes();
+    DEEPEST.fetch_max(depth, Ordering::Relaxed);
+    defmt::info!("stack: phase {=str}: high-water {=usize} bytes", phase, depth);
+    paint();
+}
+
+/// The high-water mark of the whole run so far: the deepest of the ended phases and the
+/// current one.
+pub fn run_high_water_bytes() -> usize {
+    DEEPEST.load(Ordering::Relaxed).max(high_water_bytes())
 }
 
 /// The deepest the stack has reached since [`paint`], bytes below `_stack_start` (the

@@ -1,0 +1,70 @@
+#!/usr/bin/env bash
+# Counts the instructions the firmware executes under QEMU, per phase, with the insn-count
+# TCG plugin (insn-count.c beside this script), and prints them with instructions per FLOP
+# and the implied time on a 168 MHz Cortex-M4F at one instruction per cycle (an estimate:
+# real M4F code takes more than one cycle for loads, branches and f32 divides, and flash wait
+# states add more).
+#
+#   firmware-demo/tools/count-insns.sh [--full] [ELF]
+#
+# Builds the firmware (release; `--full`: with the `full-schedule` feature) unless an ELF is
+# given, builds the plugin with gcc, runs QEMU with `-plugin insn-count.so,mark=<address of
+# traj_fw_mark>`. The firmware passes its marks in a fixed order (src/run.rs): before the score
+# probe, after it, then per trajectory before sampling, after sampling, after the DRN, and
+# once at the end. The evaluations per trajectory are read from src/config.rs's schedule: 7
+# (reduced) or 1,301 (full) for the shipped weights; pass EVALS=N to override.
+set -euo pipefail
+here="$(cd "$(dirname "$0")" && pwd)"
+fw="$(dirname "$here")"
+full=0
+if [[ "${1:-}" == "--full" ]]; then full=1; shift; fi
+elf="${1:-}"
+if [[ -z "$elf" ]]; then
+    features=()
+    if [[ $full == 1 ]]; then features=(--features full-schedule); fi
+    (cd "$fw" && cargo build --release "${features[@]}")
+    elf="$fw/target/thumbv7em-none-eabihf/release/firmware-demo"
+fi
+evals="${EVALS:-$([[ $full == 1 ]] && echo 1301 || echo 7)}"
+flops=29073408 # Ncsnv2::dense_flops(8, 64): one forward, dense multiply-adds x 2
+mhz=168
+
+llvm_bin="$(dirname "$(ls ~/.rustup/toolchains/*/lib/rustlib/*/bin/llvm-nm | head -1)")"
+mark="$("$llvm_bin/llvm-nm" "$elf" | awk '$3 == "traj_fw_mark" { print $1 }')"
+if [[ -z "$mark" ]]; then echo "count-insns: no traj_fw_mark symbol in $elf" >&2; exit 1; fi
+plugin="$fw/target/insn-count.so"
+mkdir -p "$fw/target"
+gcc -shared -fPIC -O2 -Wall -o "$plugin" "$here/insn-count.c"
+
+log="$(mktemp)"; out="$(mktemp)"
+trap 'rm -f "$log" "$out"' EXIT
+set +e
+qemu-system-arm -machine mps2-an386 -cpu cortex-m4 -nographic -monitor none -serial none \
+    -semihosting-config enable=on,target=native -plugin "$plugin,mark=0x$mark" -d plugin \
+    -kernel "$elf" > "$out" 2> "$log"
+rc=$?
+set -e
+echo "qemu exit code $rc ($(qemu-system-arm --version | head -1))"
+if command -v defmt-print > /dev/null; then defmt-print -e "$elf" < "$out" | sed 's/^/  log: /'; fi
+awk -v evals="$evals" -v flops="$flops" -v mhz="$mhz" '
+    $1 == "mark" { m[$2] = $3; n = $2 + 1 }
+    $1 == "total" { total = $2 }
+    END {
+        if (n < 3) { print "count-insns: too few marks (" n ")"; exit 1 }
+        printf "%-44s %15s\n", "phase", "instructions"
+        printf "%-44s %15d\n", "boot, weights check (CRC), network set-up", m[0]
+        printf "%-44s %15d\n", "one score evaluation (the probe forward)", m[1] - m[0]
+        k = 0
+        for (i = 2; i + 2 < n; i += 3) {
+            s = m[i + 1] - m[i]; d = m[i + 2] - m[i + 1]
+            printf "%-44s %15d  (%d evaluations, %.0f per evaluation)\n", "trajectory " k ": sample", s, evals, s / evals
+            printf "%-44s %15d\n", "trajectory " k ": unscale + RK8 DRN", d
+            k++
+        }
+        printf "%-44s %15d\n", "total", total
+        f = m[1] - m[0]
+        printf "instructions per FLOP (forward): %.2f  (%d dense FLOP per forward)\n", f / flops, flops
+        printf "at %d MHz, 1 instruction/cycle (estimate): forward %.3f s, sample of %d evaluations %.1f s\n", mhz, f / (mhz * 1e6), evals, (m[3] - m[2]) / (mhz * 1e6)
+        printf "full paper sample (1,301 evaluations) at that rate: %.0f s (from the per-evaluation count of trajectory 0)\n", (m[3] - m[2]) / evals * 1301 / (mhz * 1e6)
+    }' "$log"
+exit $rc

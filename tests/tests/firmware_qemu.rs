@@ -1,0 +1,305 @@
+//! The firmware under QEMU against a host `traj-core` run, bit for bit (issue 6, section 2).
+//!
+//! Builds `firmware-demo` (release, thumbv7em-none-eabihf; cargo runs in `firmware-demo/` so
+//! its `.cargo/config.toml` applies), runs it in `qemu-system-arm -machine mps2-an386 -cpu
+//! cortex-m4` with a timeout, decodes its defmt stream in-process with `defmt-decoder` and the
+//! ELF's defmt table, and compares every per-trajectory record with the same computation on
+//! the host: the same weights file, seed, sampler settings (the firmware's own
+//! `src/config.rs`, included below) and functions. Both sides are IEEE 754 f32/f64 running
+//! the same code without fused multiply-adds, so the bits must agree exactly.
+//!
+//! A second build with the `corrupt-weights` feature must exit with the bad-weights code.
+//! Without `qemu-system-arm` on PATH both tests print a SKIPPED line and pass (`cargo xtask
+//! setup` installs it, so CI runs them).
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use traj_core::langevin::{self, SamplerSettings};
+use traj_core::metrics::{self, DEFAULT_RK, TrajectoryView};
+use traj_core::nn::Ncsnv2;
+use traj_core::rng::NoiseStream;
+use traj_core::weights::WeightsView;
+
+/// The firmware's run configuration (seed, trajectory count, reduced schedule, checksum),
+/// compiled here from the firmware's own source.
+#[path = "../../firmware-demo/src/config.rs"]
+#[allow(dead_code)]
+mod fw_config;
+
+/// The weights the firmware embeds (`firmware-demo/build.rs` copies this file).
+static WEIGHTS: &[u8] = traj_core::include_weights!("../../models/run-ngf8-n64-20k/ncsnv2-ngf8-n64-f16.trajw");
+
+/// `ExitCode::BadWeights` in `firmware-demo/src/exit.rs`.
+const EXIT_BAD_WEIGHTS: i32 = 2;
+
+/// A reduced-schedule run must end well within this (it takes about 3 s on a loaded 2-core
+/// VM).
+const QEMU_TIMEOUT: Duration = Duration::from_secs(120);
+
+/// The same for the full schedule (one trajectory of 1,301 evaluations: a few minutes).
+const QEMU_TIMEOUT_FULL: Duration = Duration::from_secs(1800);
+
+/// Firmware builds share `firmware-demo/target`; one at a time, and each ELF is copied out
+/// before the next build overwrites it.
+static BUILD: Mutex<()> = Mutex::new(());
+
+fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ has a parent").to_path_buf()
+}
+
+fn have_qemu() -> bool {
+    Command::new("qemu-system-arm").arg("--version").output().is_ok_and(|o| o.status.success())
+}
+
+/// Builds the firmware with `features` and returns a copy of its ELF named `name`.
+fn build_firmware(features: &[&str], name: &str) -> PathBuf {
+    let _guard = BUILD.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = repo_root().join("firmware-demo");
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let mut cmd = Command::new(cargo);
+    cmd.current_dir(&dir).args(["build", "--release", "--target-dir", "target"]);
+    if !features.is_empty() {
+        cmd.args(["--features", &features.join(",")]);
+    }
+    // Variables cargo set for this test binary would leak into the nested build.
+    for name in ["CARGO_MANIFEST_DIR", "CARGO_PKG_NAME", "CARGO_PRIMARY_PACKAGE", "CARGO_TARGET_DIR", "RUSTFLAGS"] {
+        cmd.env_remove(name);
+    }
+    let status = cmd.status().expect("run cargo build for firmware-demo");
+    assert!(status.success(), "firmware build with features {features:?} failed: {status}");
+    let elf = dir.join("target/thumbv7em-none-eabihf/release/firmware-demo");
+    let copy = dir.join("target").join(format!("qemu-test-{name}.elf"));
+    std::fs::copy(&elf, &copy).unwrap_or_else(|e| panic!("copy {} -> {}: {e}", elf.display(), copy.display()));
+    copy
+}
+
+/// What one QEMU run gave: the exit code and the decoded log lines.
+struct Run {
+    code: Option<i32>,
+    lines: Vec<String>,
+    seconds: f64,
+}
+
+/// Runs `elf` under QEMU, capturing stdout (the defmt stream), and decodes it.
+fn run_qemu(elf: &Path, timeout: Duration) -> Run {
+    let start = Instant::now();
+    let mut child = Command::new("qemu-system-arm")
+        .args(["-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none", "-serial", "none"])
+        .args(["-semihosting-config", "enable=on,target=native", "-kernel"])
+        .arg(elf)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start qemu-system-arm");
+    let mut stdout = child.stdout.take().expect("piped stdout");
+    let reader = std::thread::spawn(move || {
+        let mut bytes = Vec::new();
+        let _ = stdout.read_to_end(&mut bytes);
+        bytes
+    });
+    let status = loop {
+        if let Some(status) = child.try_wait().expect("wait for qemu") {
+            break status;
+        }
+        if start.elapsed() > timeout {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("the firmware ran longer than {timeout:?} under QEMU (hung?)");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let seconds = start.elapsed().as_secs_f64();
+    let bytes = reader.join().expect("stdout reader");
+    Run { code: status.code(), lines: decode(elf, &bytes), seconds }
+}
+
+/// Decodes a defmt byte stream with the table of `elf`, one string per log frame.
+fn decode(elf: &Path, bytes: &[u8]) -> Vec<String> {
+    let elf_bytes = std::fs::read(elf).expect("read the firmware ELF");
+    let table = defmt_decoder::Table::parse(&elf_bytes).expect("parse the defmt table").expect("the ELF has defmt data");
+    let mut decoder = table.new_stream_decoder();
+    decoder.received(bytes);
+    let mut lines = Vec::new();
+    loop {
+        match decoder.decode() {
+            Ok(frame) => lines.push(frame.display_message().to_string()),
+            Err(defmt_decoder::DecodeError::UnexpectedEof) => break,
+            Err(defmt_decoder::DecodeError::Malformed) => panic!("malformed defmt frame after {} frames: {lines:#?}", lines.len()),
+        }
+    }
+    lines
+}
+
+/// One trajectory as both sides report it: the DRN's bits, the checksum of all 5 x n
+/// values, the evaluations, and the bits of the first and last nodes (t, x, y, vx, vy).
+#[derive(Debug, Default, PartialEq, Eq)]
+struct Record {
+    drn_bits: u64,
+    checksum: u64,
+    evaluations: u64,
+    first: [u64; 5],
+    last: [u64; 5],
+}
+
+fn hex(s: &str) -> u64 {
+    u64::from_str_radix(s.trim_start_matches("0x"), 16).unwrap_or_else(|e| panic!("not hex: {s:?}: {e}"))
+}
+
+/// Parses the firmware's `traj` lines (format in `firmware-demo/src/run.rs`).
+fn parse_records(lines: &[String], count: usize) -> Vec<Record> {
+    let mut records: Vec<Record> = (0..count).map(|_| Record::default()).collect();
+    let mut seen = vec![[false; 3]; count];
+    for line in lines {
+        let w: Vec<&str> = line.split_whitespace().collect();
+        if w.first() != Some(&"traj") || w.len() < 3 {
+            continue;
+        }
+        let j: usize = w[1].trim_end_matches(':').parse().unwrap_or_else(|_| panic!("bad index in {line:?}"));
+        assert!(j < count, "unexpected trajectory {j} in {line:?}");
+        let r = &mut records[j];
+        match (w[1].ends_with(':'), w[2], w.get(3).copied()) {
+            // traj j: drn D bits B checksum C evaluations E
+            (true, "drn", _) => {
+                assert_eq!((w[4], w[6], w[8]), ("bits", "checksum", "evaluations"), "{line:?}");
+                r.drn_bits = hex(w[5]);
+                r.checksum = hex(w[7]);
+                r.evaluations = w[9].parse().expect("evaluations");
+                seen[j][0] = true;
+            }
+            // traj j first bits: B B B B B
+            (false, which @ ("first" | "last"), Some("bits:")) => {
+                let bits: Vec<u64> = w[4..9].iter().map(|s| hex(s)).collect();
+                let node = if which == "first" { &mut r.first } else { &mut r.last };
+                node.copy_from_slice(&bits);
+                seen[j][if which == "first" { 1 } else { 2 }] = true;
+            }
+            _ => {}
+        }
+    }
+    assert!(seen.iter().all(|s| s.iter().all(|&b| b)), "missing records ({seen:?}) in {lines:#?}");
+    records
+}
+
+/// The host's run of the firmware's computation, on x86-64: the score probe's log line and
+/// the per-trajectory records.
+fn host_run(settings: &SamplerSettings, count: u32) -> (String, Vec<Record>) {
+    let view = WeightsView::from_bytes(WEIGHTS).expect("the shipped weights are valid");
+    let h = *view.header();
+    let net = Ncsnv2::new(&view).expect("build the network");
+    let n = net.nodes();
+    let mut scratch = vec![0f32; langevin::scratch_len(net.ngf(), n)];
+    let mut image = vec![0f32; 6 * n];
+    let mut traj = vec![0f64; 5 * n];
+
+    // The probe, as `probe` in firmware-demo/src/run.rs.
+    let mut x = vec![0f32; 6 * n];
+    let mut out = vec![0f32; 6 * n];
+    NoiseStream::new(fw_config::SEED, fw_config::PROBE_STREAM).fill_uniform(&mut x);
+    let sigma = h.schedule.sigma(h.schedule.levels - 1).expect("levels >= 2") as f32;
+    net.forward(&x, sigma, &mut scratch, &mut out).expect("forward");
+    let probe = format!(
+        "probe: sigma {:?} bits {:#010x} checksum {:#018x} first {:?} bits {:#010x}",
+        sigma,
+        sigma.to_bits(),
+        fw_config::checksum_f32(&out),
+        out[0],
+        out[0].to_bits()
+    );
+
+    let records = (0..count)
+        .map(|j| {
+            let mut stream = NoiseStream::new(fw_config::SEED, u64::from(j));
+            let stats = langevin::sample(&net, &h.schedule, settings, &mut stream, &mut scratch, &mut image).expect("sample");
+            langevin::unscale(&h.scaling, &image, &mut traj).expect("unscale");
+            let drn = metrics::drn(&TrajectoryView::new(&traj, n).expect("finite"), &DEFAULT_RK).expect("drn");
+            let node = |k: usize| std::array::from_fn(|row| traj[row * n + k].to_bits());
+            Record {
+                drn_bits: drn.to_bits(),
+                checksum: fw_config::checksum(&traj),
+                evaluations: stats.evaluations,
+                first: node(0),
+                last: node(n - 1),
+            }
+        })
+        .collect();
+    (probe, records)
+}
+
+/// Builds the firmware with `features`, runs it, and compares it with the host.
+fn check_against_host(features: &[&str], name: &str, full: bool) {
+    let elf = build_firmware(features, name);
+    let run = run_qemu(&elf, if full { QEMU_TIMEOUT_FULL } else { QEMU_TIMEOUT });
+    println!("firmware ({name}) ran {:.2} s under QEMU; log:", run.seconds);
+    for line in &run.lines {
+        println!("  {line}");
+    }
+    assert_eq!(run.code, Some(0), "the firmware must exit 0; log: {:#?}", run.lines);
+
+    let view = WeightsView::from_bytes(WEIGHTS).expect("valid weights");
+    let h = view.header();
+    let crc_line = format!("crc32 {:#010x},", view.crc32());
+    assert!(run.lines.iter().any(|l| l.starts_with("weights:") && l.contains(&crc_line)), "weights line with {crc_line}");
+    let scratch = langevin::scratch_len(h.ngf as usize, h.nodes as usize);
+    assert!(run.lines.iter().any(|l| l.starts_with(&format!("scratch: {scratch} f32"))), "scratch line");
+    let settings = fw_config::settings(&h.schedule, full);
+    let evals = settings.evaluations(h.schedule.levels);
+    assert!(
+        run.lines.iter().any(|l| l.starts_with("schedule:") && l.contains(&format!("{evals} evaluations per trajectory"))),
+        "schedule line with {evals} evaluations"
+    );
+    let count = fw_config::trajectories(full);
+    assert!(run.lines.iter().any(|l| l.starts_with(&format!("done: {count} trajectories"))), "the run finished");
+
+    let (probe, host) = host_run(&settings, count);
+    // The bit patterns must agree; the decimal renderings are compared through the bits only
+    // (defmt and Rust may print a float differently).
+    let bits_only = |l: &str| l.split_whitespace().enumerate().filter(|(i, _)| ![2, 8].contains(i)).map(|(_, w)| w.to_owned()).collect::<Vec<_>>();
+    let device_probe = run.lines.iter().find(|l| l.starts_with("probe:")).expect("probe line");
+    assert_eq!(bits_only(device_probe), bits_only(&probe), "score probe: firmware (left) and host (right) differ");
+
+    let device = parse_records(&run.lines, count as usize);
+    for (j, (d, h)) in device.iter().zip(&host).enumerate() {
+        assert_eq!(d, h, "trajectory {j}: firmware (left) and host (right) differ");
+        assert_eq!(d.evaluations, evals);
+    }
+}
+
+#[test]
+fn firmware_matches_host_bit_for_bit() {
+    if !have_qemu() {
+        println!("SKIPPED firmware_matches_host_bit_for_bit: qemu-system-arm is not on PATH (`cargo xtask setup` installs it)");
+        return;
+    }
+    check_against_host(&[], "reduced", false);
+}
+
+/// The full paper schedule (1,301 evaluations, one trajectory): minutes under QEMU, so not
+/// part of every run: `cargo test -p traj-tests --test firmware_qemu -- --ignored`.
+#[test]
+#[ignore = "minutes under QEMU; run with --ignored"]
+fn full_schedule_firmware_matches_host_bit_for_bit() {
+    if !have_qemu() {
+        println!("SKIPPED full_schedule_firmware_matches_host_bit_for_bit: qemu-system-arm is not on PATH");
+        return;
+    }
+    check_against_host(&["full-schedule"], "full-schedule", true);
+}
+
+#[test]
+fn corrupted_weights_exit_with_the_bad_weights_code() {
+    if !have_qemu() {
+        println!("SKIPPED corrupted_weights_exit_with_the_bad_weights_code: qemu-system-arm is not on PATH");
+        return;
+    }
+    let elf = build_firmware(&["corrupt-weights"], "corrupt-weights");
+    let run = run_qemu(&elf, QEMU_TIMEOUT);
+    for line in &run.lines {
+        println!("  {line}");
+    }
+    assert_eq!(run.code, Some(EXIT_BAD_WEIGHTS), "log: {:#?}", run.lines);
+    assert!(run.lines.iter().any(|l| l.starts_with("failed: Weights(")), "the failure is logged: {:#?}", run.lines);
+}
