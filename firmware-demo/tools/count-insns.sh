@@ -52,16 +52,16 @@ awk -v evals="$evals" -v flops="$flops" -v mhz="$mhz" '
     END {
         if (n < 3) { print "count-insns: too few marks (" n ")"; exit 1 }
         printf "%-44s %15s\n", "phase", "instructions"
-        printf "%-44s %15d\n", "boot, weights check (CRC), network set-up", m[0]
-        printf "%-44s %15d\n", "one score evaluation (the probe forward)", m[1] - m[0]
+        printf "%-44s %15.0f\n", "boot, weights check (CRC), network set-up", m[0]
+        printf "%-44s %15.0f\n", "one score evaluation (the probe forward)", m[1] - m[0]
         k = 0
         for (i = 2; i + 2 < n; i += 3) {
             s = m[i + 1] - m[i]; d = m[i + 2] - m[i + 1]
-            printf "%-44s %15d  (%d evaluations, %.0f per evaluation)\n", "trajectory " k ": sample", s, evals, s / evals
-            printf "%-44s %15d\n", "trajectory " k ": unscale + RK8 DRN", d
+            printf "%-44s %15.0f  (%d evaluations, %.0f per evaluation)\n", "trajectory " k ": sample", s, evals, s / evals
+            printf "%-44s %15.0f\n", "trajectory " k ": unscale + RK8 DRN", d
             k++
         }
-        printf "%-44s %15d\n", "total", total
+        printf "%-44s %15.0f\n", "total", total
         f = m[1] - m[0]
         printf "instructions per FLOP (forward): %.2f  (%d dense FLOP per forward)\n", f / flops, flops
         printf "at %d MHz, 1 instruction/cycle (estimate): forward %.3f s, sample of %d evaluations %.1f s\n", mhz, f / (mhz * 1e6), evals, (m[3] - m[2]) / (mhz * 1e6)

@@ -36,11 +36,13 @@ static WEIGHTS: &[u8] = traj_core::include_weights!("../../models/run-ngf8-n64-2
 /// `ExitCode::BadWeights` in `firmware-demo/src/exit.rs`.
 const EXIT_BAD_WEIGHTS: i32 = 2;
 
-/// A reduced-schedule run must end well within this (it takes about 3 s on a loaded 2-core
-/// VM).
-const QEMU_TIMEOUT: Duration = Duration::from_secs(120);
+/// A reduced-schedule run must end within this. It needs about 3 s of CPU, but on a loaded
+/// 2-core VM with QEMU at `nice 19` one run took 129 s of wall time, so the limit only
+/// catches a hung firmware.
+const QEMU_TIMEOUT: Duration = Duration::from_secs(600);
 
-/// The same for the full schedule (one trajectory of 1,301 evaluations: a few minutes).
+/// The same for the full schedule (one trajectory of 1,301 evaluations: about 3 minutes of
+/// CPU).
 const QEMU_TIMEOUT_FULL: Duration = Duration::from_secs(1800);
 
 /// Firmware builds share `firmware-demo/target`; one at a time, and each ELF is copied out

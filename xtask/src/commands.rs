@@ -11,8 +11,9 @@ use crate::{env, paths, setup};
 /// The main job is `traj train-and-export` with its default preset (ngf 8, 64 nodes).
 pub const MAIN_JOB_ARGS: &[&str] = &["train-and-export"];
 
-/// How long the firmware may run under QEMU before it counts as hung.
-const FIRMWARE_RUN_TIMEOUT: Duration = Duration::from_secs(120);
+/// How long the firmware may run under QEMU before it counts as hung. A run needs about 3 s of
+/// CPU, but one took 129 s of wall time on a loaded 2-core VM at `nice 19`.
+const FIRMWARE_RUN_TIMEOUT: Duration = Duration::from_secs(600);
 
 /// `cargo xtask setup`.
 pub fn setup_only() -> Result<ExitCode, String> {
@@ -54,10 +55,17 @@ pub fn bench(args: &[String]) -> Result<ExitCode, String> {
     Ok(exit_code(proc::status(&mut cmd)?))
 }
 
-/// `cargo xtask fw [ARGS]`: build firmware-demo for thumb and run it under QEMU.
+/// `cargo xtask fw [ARGS]`: build firmware-demo for thumb and run it under QEMU, its defmt
+/// log decoded when `defmt-print` is on PATH (ARGS go to `cargo run`, e.g. `--features
+/// full-schedule`). `cargo xtask fw --count [--full]`: count the instructions per phase with
+/// the QEMU plugin (`firmware-demo/tools/count-insns.sh`).
 pub fn fw(args: &[String]) -> Result<ExitCode, String> {
     setup::run()?;
-    eprintln!("xtask: firmware-demo is a skeleton for now (the firmware issue comes later)");
+    if args.first().map(String::as_str) == Some("--count") {
+        let script = paths::firmware().join("tools").join("count-insns.sh");
+        let status = proc::status(env::apply(&mut Command::new(script)).args(&args[1..]))?;
+        return Ok(exit_code(status));
+    }
     let mut steps = Steps::default();
     steps.run(
         "firmware-demo: build (thumbv7em-none-eabihf, release)",
@@ -134,17 +142,33 @@ fn firmware_build() -> Result<Outcome, String> {
 }
 
 /// Runs the firmware under QEMU (the runner in `firmware-demo/.cargo/config.toml`); it must
-/// exit 0 through semihosting within [`FIRMWARE_RUN_TIMEOUT`].
+/// exit 0 through semihosting within [`FIRMWARE_RUN_TIMEOUT`]. Its stdout is the binary defmt
+/// stream: it goes to `firmware-demo/target/defmt.bin`, decoded with `defmt-print` when that
+/// is installed (`cargo install defmt-print --locked`); the QEMU test decodes it in-process.
 fn firmware_run(args: &[String]) -> Result<Outcome, String> {
     if !setup::have_qemu() {
         return Ok(Outcome::Skipped(
             "qemu-system-arm is not on PATH (see the set-up output)".to_owned(),
         ));
     }
+    let log = paths::firmware().join("target").join("defmt.bin");
+    let file = std::fs::File::create(&log).map_err(|e| format!("create {}: {e}", log.display()))?;
     let mut cmd = cargo_in_firmware();
-    env::apply(&mut cmd).args(["run", "--release"]).args(args);
-    proc::run_with_timeout(&mut cmd, FIRMWARE_RUN_TIMEOUT)?;
-    Ok(Outcome::Ok)
+    env::apply(&mut cmd).args(["run", "--release"]).args(args).stdout(file);
+    let result = proc::run_with_timeout(&mut cmd, FIRMWARE_RUN_TIMEOUT);
+    let elf = paths::firmware().join("target/thumbv7em-none-eabihf/release/firmware-demo");
+    let decoded = std::fs::File::open(&log).ok().and_then(|input| {
+        Command::new("defmt-print").arg("-e").arg(&elf).stdin(input).status().ok()
+    });
+    if !decoded.is_some_and(|s| s.success()) {
+        eprintln!(
+            "xtask: the defmt log is in {} (decode: `defmt-print -e {} < {}`)",
+            log.display(),
+            elf.display(),
+            log.display()
+        );
+    }
+    result.map(|()| Outcome::Ok)
 }
 
 /// `cargo FIXED EXTRA` (a `cargo test`) as a step, adding its test counts to `counts`.

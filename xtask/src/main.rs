@@ -46,7 +46,10 @@ COMMANDS:
     bench --peers [forward|train] [--json FILE]
                    the one-run peer tables (`cargo bench -p traj-host --bench peers`).
     fw [ARGS]      setup, then build firmware-demo (thumbv7em-none-eabihf, release) and run it
-                   under QEMU (mps2-an386, Cortex-M4F) with `cargo run --release [ARGS]`.
+                   under QEMU (mps2-an386, Cortex-M4F) with `cargo run --release [ARGS]`;
+                   its defmt log is decoded when `defmt-print` is on PATH.
+    fw --count [--full]
+                   instructions per phase under QEMU (firmware-demo/tools/count-insns.sh).
     help           This text (also -h, --help).
 
 Every cargo command is run with the project environment: VIRTUAL_ENV=<repo>/.venv,
