@@ -15,6 +15,8 @@
 //!   weights (flat file, in place) ──► nn (NCSNv2 forward) ──► langevin ◄── rng
 //!                                                                │
 //!                                       guesses [5, n] (s, km, km/s) ──► metrics
+//!                                                                │
+//!                                            corrector (multiple shooting, rk + STM) ──► converged transfer
 //! ```
 //!
 //! - [`time`]: calendar dates and MJD2000 (days since 2000-01-01 00:00).
@@ -32,6 +34,8 @@
 //!   the host and the firmware share bit for bit.
 //! - [`langevin`]: annealed Langevin sampling on [`nn`] with the schedule of the weights
 //!   header, and unscaling to the dataset's units.
+//! - [`corrector`]: multiple shooting that refines a guess into a converged transfer (damped
+//!   Newton on the DRN's defects, banded Jacobian from RK state transition matrices).
 //!
 //! ## Conventions
 //! Every function states its units. Kepler, RK and Lambert work in any consistent units
@@ -45,6 +49,7 @@
 #![warn(missing_docs)]
 
 pub mod constants;
+pub mod corrector;
 pub mod ephemeris;
 pub mod kepler;
 pub mod lambert;

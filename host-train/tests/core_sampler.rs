@@ -12,8 +12,9 @@
 //!    pulls nearby states together.
 //! 2. fp16 against fp32: 200 samples with the same seeds from the shipped
 //!    `models/run-ngf8-n64-20k` files; the mean DRN (Kepler) must agree within 5 %. CI uses
-//!    every 13th noise level (21 levels, 106 evaluations) to stay fast; the full-schedule
-//!    figure is in the README ("No_std inference").
+//!    every 4th noise level (66 levels, 331 evaluations; mean DRN about 2.7e-2, real if rough
+//!    transfers: every 8th level no longer makes transfers at all) to stay fast; the
+//!    full-schedule figure (0.36 % apart) is in the README ("No_std inference").
 //!
 //! Run with `--nocapture` to see the distances.
 
@@ -122,12 +123,13 @@ fn mean_drn(path: &Path, settings_every: u32, count: usize, seed: u64) -> f64 {
 #[test]
 fn f16_weights_give_the_same_mean_drn_as_f32_weights() {
     let dir = models().join("run-ngf8-n64-20k");
-    let (count, every, seed) = (200, 13, 7);
+    let (count, every, seed) = (200, 4, 7);
     let drn32 = mean_drn(&dir.join("ncsnv2-ngf8-n64-f32.trajw"), every, count, seed);
     let drn16 = mean_drn(&dir.join("ncsnv2-ngf8-n64-f16.trajw"), every, count, seed);
     let rel = (drn16 - drn32).abs() / drn32;
     eprintln!("{count} samples, every {every}th level: mean DRN f32 {drn32:.4e}, f16 {drn16:.4e}, relative difference {rel:.3e}");
-    assert!(drn32.is_finite() && drn32 > 0.0);
+    // Transfers, not noise (a broken schedule gives DRN ~ 2), or the comparison says nothing.
+    assert!(drn32.is_finite() && drn32 > 0.0 && drn32 < 0.1, "mean DRN {drn32}");
     assert!(rel <= DRN_TOLERANCE, "f16 mean DRN {drn16:e} vs f32 {drn32:e}: {rel:.3} apart (> {DRN_TOLERANCE})");
 }
 
