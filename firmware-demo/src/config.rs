@@ -46,19 +46,28 @@ pub fn settings(schedule: &Schedule, full: bool) -> SamplerSettings {
     if full {
         own
     } else {
-        SamplerSettings { level_every: REDUCED_LEVEL_EVERY, steps_per_level: 1, eps: own.eps, denoise: true }
+        SamplerSettings {
+            level_every: REDUCED_LEVEL_EVERY,
+            steps_per_level: 1,
+            eps: own.eps,
+            denoise: true,
+        }
     }
 }
 
 /// FNV-1a (64-bit) over the IEEE 754 bit patterns of `values`, each as 8 little-endian bytes,
 /// in order: one number that changes when any bit of any value changes.
 pub fn checksum(values: &[f64]) -> u64 {
-    values.iter().fold(FNV_OFFSET, |h, v| fnv1a(h, &v.to_bits().to_le_bytes()))
+    values
+        .iter()
+        .fold(FNV_OFFSET, |h, v| fnv1a(h, &v.to_bits().to_le_bytes()))
 }
 
 /// [`checksum`] for f32 values (4 little-endian bytes each).
 pub fn checksum_f32(values: &[f32]) -> u64 {
-    values.iter().fold(FNV_OFFSET, |h, v| fnv1a(h, &v.to_bits().to_le_bytes()))
+    values
+        .iter()
+        .fold(FNV_OFFSET, |h, v| fnv1a(h, &v.to_bits().to_le_bytes()))
 }
 
 const FNV_OFFSET: u64 = 0xCBF2_9CE4_8422_2325;

@@ -38,7 +38,14 @@ fn main() -> ! {
     static mut TRAJ: [f64; TRAJ_LEN] = [0.0; TRAJ_LEN];
 
     stack::paint();
-    let result = run::run(WEIGHTS, Buffers { scratch: SCRATCH, image: IMAGE, traj: TRAJ });
+    let result = run::run(
+        WEIGHTS,
+        Buffers {
+            scratch: SCRATCH,
+            image: IMAGE,
+            traj: TRAJ,
+        },
+    );
     defmt::info!(
         "stack: high-water {=usize} bytes of {=usize} (statics and stack share 256 KiB of RAM)",
         stack::run_high_water_bytes(),

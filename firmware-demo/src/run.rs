@@ -8,6 +8,7 @@
 //! ```text
 //! weights: <bytes> bytes, crc32 <hex>, ngf <f>, nodes <n>, train_steps <s>
 //! scratch: <values> f32 = <bytes> bytes
+//! structs: Ncsnv2 <bytes> bytes, WeightsView <bytes> bytes
 //! schedule: <Schedule>; settings <SamplerSettings>; <levels> levels, <evals> evaluations per trajectory
 //! probe: sigma <f32> bits <hex> checksum <hex> first <f32> bits <hex>
 //! stack: phase <name>: high-water <bytes> bytes
@@ -73,15 +74,34 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
     // here with its real needs rather than deep inside the sampler.
     let needed = langevin::scratch_len(ngf, n);
     if buf.scratch.len() < needed {
-        return Err(Failure::Buffers { what: "scratch", needed, got: buf.scratch.len() });
+        return Err(Failure::Buffers {
+            what: "scratch",
+            needed,
+            got: buf.scratch.len(),
+        });
     }
     if buf.image.len() != 6 * n {
-        return Err(Failure::Buffers { what: "image", needed: 6 * n, got: buf.image.len() });
+        return Err(Failure::Buffers {
+            what: "image",
+            needed: 6 * n,
+            got: buf.image.len(),
+        });
     }
     if buf.traj.len() != 5 * n {
-        return Err(Failure::Buffers { what: "trajectory", needed: 5 * n, got: buf.traj.len() });
+        return Err(Failure::Buffers {
+            what: "trajectory",
+            needed: 5 * n,
+            got: buf.traj.len(),
+        });
     }
     defmt::info!("scratch: {=usize} f32 = {=usize} bytes", needed, needed * 4);
+    // The network and view structs live on the stack (in this frame); their sizes explain
+    // most of the stack high-water mark.
+    defmt::info!(
+        "structs: Ncsnv2 {=usize} bytes, WeightsView {=usize} bytes",
+        core::mem::size_of::<Ncsnv2<'static>>(),
+        core::mem::size_of::<WeightsView<'static>>()
+    );
 
     let settings: SamplerSettings = config::settings(&h.schedule, FULL_SCHEDULE);
     defmt::info!(
@@ -131,14 +151,21 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
 fn probe(net: &Ncsnv2<'_>, schedule: &traj_core::weights::Schedule, scratch: &mut [f32]) -> Result<(), Failure> {
     let len = 6 * net.nodes();
     let net_len = Ncsnv2::scratch_len(net.ngf(), net.nodes());
-    let too_small = Failure::Buffers { what: "scratch", needed: net_len + 2 * len, got: scratch.len() };
+    let too_small = Failure::Buffers {
+        what: "scratch",
+        needed: net_len + 2 * len,
+        got: scratch.len(),
+    };
     let (net_scratch, rest) = scratch.split_at_mut_checked(net_len).ok_or(too_small)?;
     let (x, rest) = rest.split_at_mut_checked(len).ok_or(too_small)?;
     let out = rest.get_mut(..len).ok_or(too_small)?;
     NoiseStream::new(SEED, PROBE_STREAM).fill_uniform(x);
-    let sigma = schedule.sigma(schedule.levels.wrapping_sub(1)).ok_or(Failure::Sample(
-        langevin::SampleError::Settings("the schedule needs at least 2 levels"),
-    ))? as f32;
+    let sigma =
+        schedule
+            .sigma(schedule.levels.wrapping_sub(1))
+            .ok_or(Failure::Sample(langevin::SampleError::Settings(
+                "the schedule needs at least 2 levels",
+            )))? as f32;
     net.forward(x, sigma, net_scratch, out).map_err(Failure::Network)?;
     let first = out.first().copied().unwrap_or(f32::NAN);
     defmt::info!(

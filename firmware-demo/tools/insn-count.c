@@ -7,7 +7,9 @@
  *   qemu-system-arm ... -plugin ./insn-count.so,mark=0x1234 -d plugin -kernel ELF
  *
  * Prints "mark <k> <count>" for each mark passed and "total <count>" at exit (stderr, via -d
- * plugin). Debian's qemu-system-arm ships no qemu-plugin.h, so the few declarations used are
+ * plugin). With `profile=FILE` it also writes "<tb address> <instructions>" per translation
+ * block to FILE (counted per block entry, so a block left early by an exception counts whole:
+ * good for a profile, not exact); tools/profile.py sums them per function. Debian's qemu-system-arm ships no qemu-plugin.h, so the few declarations used are
  * written out below, as in QEMU 7.2's include/qemu/qemu-plugin.h (API version 1).
  */
 #include <inttypes.h>
@@ -29,6 +31,9 @@ void qemu_plugin_register_vcpu_tb_trans_cb(qemu_plugin_id_t id, qemu_plugin_vcpu
 size_t qemu_plugin_tb_n_insns(const struct qemu_plugin_tb *tb);
 struct qemu_plugin_insn *qemu_plugin_tb_get_insn(const struct qemu_plugin_tb *tb, size_t idx);
 uint64_t qemu_plugin_insn_vaddr(const struct qemu_plugin_insn *insn);
+uint64_t qemu_plugin_tb_vaddr(const struct qemu_plugin_tb *tb);
+void qemu_plugin_register_vcpu_tb_exec_inline(struct qemu_plugin_tb *tb, enum qemu_plugin_op op, void *ptr,
+                                              uint64_t imm);
 void qemu_plugin_register_vcpu_insn_exec_inline(struct qemu_plugin_insn *insn, enum qemu_plugin_op op,
                                                 void *ptr, uint64_t imm);
 void qemu_plugin_register_vcpu_insn_exec_cb(struct qemu_plugin_insn *insn, qemu_plugin_vcpu_udata_cb_t cb,
@@ -42,6 +47,10 @@ static uint64_t count;       /* instructions executed so far (one vCPU: no race)
 static uint64_t mark_addr;   /* address of the mark instruction (0: none) */
 static uint64_t marks[4096]; /* the count at each mark, in order */
 static size_t n_marks;
+static const char *profile_path;        /* profile=FILE, or NULL */
+static struct block { uint64_t vaddr, count; } *blocks;
+static size_t n_blocks;
+#define MAX_BLOCKS (1u << 20)
 
 static void on_mark(unsigned int vcpu, void *userdata) {
     (void)vcpu; (void)userdata;
@@ -50,6 +59,12 @@ static void on_mark(unsigned int vcpu, void *userdata) {
 
 static void tb_trans(qemu_plugin_id_t id, struct qemu_plugin_tb *tb) {
     (void)id;
+    if (blocks && n_blocks < MAX_BLOCKS) {
+        struct block *b = &blocks[n_blocks++];
+        b->vaddr = qemu_plugin_tb_vaddr(tb);
+        qemu_plugin_register_vcpu_tb_exec_inline(tb, QEMU_PLUGIN_INLINE_ADD_U64, &b->count,
+                                                 qemu_plugin_tb_n_insns(tb));
+    }
     for (size_t i = 0; i < qemu_plugin_tb_n_insns(tb); i++) {
         struct qemu_plugin_insn *insn = qemu_plugin_tb_get_insn(tb, i);
         qemu_plugin_register_vcpu_insn_exec_inline(insn, QEMU_PLUGIN_INLINE_ADD_U64, &count, 1);
@@ -67,6 +82,10 @@ static void at_exit(qemu_plugin_id_t id, void *userdata) {
     }
     snprintf(line, sizeof line, "total %" PRIu64 "\n", count);
     qemu_plugin_outs(line);
+    FILE *f = profile_path ? fopen(profile_path, "w") : NULL;
+    for (size_t k = 0; f && k < n_blocks; k++)
+        if (blocks[k].count) fprintf(f, "%" PRIx64 " %" PRIu64 "\n", blocks[k].vaddr, blocks[k].count);
+    if (f) fclose(f);
 }
 
 __attribute__((visibility("default"))) int qemu_plugin_install(qemu_plugin_id_t id, const qemu_info_t *info,
@@ -74,6 +93,9 @@ __attribute__((visibility("default"))) int qemu_plugin_install(qemu_plugin_id_t 
     (void)info;
     for (int i = 0; i < argc; i++)
         if (strncmp(argv[i], "mark=", 5) == 0) mark_addr = strtoull(argv[i] + 5, NULL, 0) & ~1ull;
+        else if (strncmp(argv[i], "profile=", 8) == 0) profile_path = strdup(argv[i] + 8); /* argv is freed */
+    /* Allocated once: records must not move, QEMU keeps pointers to their counters. */
+    if (profile_path) blocks = calloc(MAX_BLOCKS, sizeof *blocks);
     qemu_plugin_register_vcpu_tb_trans_cb(id, tb_trans);
     qemu_plugin_register_atexit_cb(id, at_exit, NULL);
     return 0;

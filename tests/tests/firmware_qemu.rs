@@ -50,11 +50,17 @@ const QEMU_TIMEOUT_FULL: Duration = Duration::from_secs(1800);
 static BUILD: Mutex<()> = Mutex::new(());
 
 fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ has a parent").to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ has a parent")
+        .to_path_buf()
 }
 
 fn have_qemu() -> bool {
-    Command::new("qemu-system-arm").arg("--version").output().is_ok_and(|o| o.status.success())
+    Command::new("qemu-system-arm")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success())
 }
 
 /// Builds the firmware with `features` and returns a copy of its ELF named `name`.
@@ -63,16 +69,26 @@ fn build_firmware(features: &[&str], name: &str) -> PathBuf {
     let dir = repo_root().join("firmware-demo");
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let mut cmd = Command::new(cargo);
-    cmd.current_dir(&dir).args(["build", "--release", "--target-dir", "target"]);
+    cmd.current_dir(&dir)
+        .args(["build", "--release", "--target-dir", "target"]);
     if !features.is_empty() {
         cmd.args(["--features", &features.join(",")]);
     }
     // Variables cargo set for this test binary would leak into the nested build.
-    for name in ["CARGO_MANIFEST_DIR", "CARGO_PKG_NAME", "CARGO_PRIMARY_PACKAGE", "CARGO_TARGET_DIR", "RUSTFLAGS"] {
+    for name in [
+        "CARGO_MANIFEST_DIR",
+        "CARGO_PKG_NAME",
+        "CARGO_PRIMARY_PACKAGE",
+        "CARGO_TARGET_DIR",
+        "RUSTFLAGS",
+    ] {
         cmd.env_remove(name);
     }
     let status = cmd.status().expect("run cargo build for firmware-demo");
-    assert!(status.success(), "firmware build with features {features:?} failed: {status}");
+    assert!(
+        status.success(),
+        "firmware build with features {features:?} failed: {status}"
+    );
     let elf = dir.join("target/thumbv7em-none-eabihf/release/firmware-demo");
     let copy = dir.join("target").join(format!("qemu-test-{name}.elf"));
     std::fs::copy(&elf, &copy).unwrap_or_else(|e| panic!("copy {} -> {}: {e}", elf.display(), copy.display()));
@@ -90,7 +106,17 @@ struct Run {
 fn run_qemu(elf: &Path, timeout: Duration) -> Run {
     let start = Instant::now();
     let mut child = Command::new("qemu-system-arm")
-        .args(["-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none", "-serial", "none"])
+        .args([
+            "-machine",
+            "mps2-an386",
+            "-cpu",
+            "cortex-m4",
+            "-nographic",
+            "-monitor",
+            "none",
+            "-serial",
+            "none",
+        ])
         .args(["-semihosting-config", "enable=on,target=native", "-kernel"])
         .arg(elf)
         .stdout(Stdio::piped())
@@ -116,13 +142,19 @@ fn run_qemu(elf: &Path, timeout: Duration) -> Run {
     };
     let seconds = start.elapsed().as_secs_f64();
     let bytes = reader.join().expect("stdout reader");
-    Run { code: status.code(), lines: decode(elf, &bytes), seconds }
+    Run {
+        code: status.code(),
+        lines: decode(elf, &bytes),
+        seconds,
+    }
 }
 
 /// Decodes a defmt byte stream with the table of `elf`, one string per log frame.
 fn decode(elf: &Path, bytes: &[u8]) -> Vec<String> {
     let elf_bytes = std::fs::read(elf).expect("read the firmware ELF");
-    let table = defmt_decoder::Table::parse(&elf_bytes).expect("parse the defmt table").expect("the ELF has defmt data");
+    let table = defmt_decoder::Table::parse(&elf_bytes)
+        .expect("parse the defmt table")
+        .expect("the ELF has defmt data");
     let mut decoder = table.new_stream_decoder();
     decoder.received(bytes);
     let mut lines = Vec::new();
@@ -130,7 +162,9 @@ fn decode(elf: &Path, bytes: &[u8]) -> Vec<String> {
         match decoder.decode() {
             Ok(frame) => lines.push(frame.display_message().to_string()),
             Err(defmt_decoder::DecodeError::UnexpectedEof) => break,
-            Err(defmt_decoder::DecodeError::Malformed) => panic!("malformed defmt frame after {} frames: {lines:#?}", lines.len()),
+            Err(defmt_decoder::DecodeError::Malformed) => {
+                panic!("malformed defmt frame after {} frames: {lines:#?}", lines.len())
+            }
         }
     }
     lines
@@ -160,7 +194,10 @@ fn parse_records(lines: &[String], count: usize) -> Vec<Record> {
         if w.first() != Some(&"traj") || w.len() < 3 {
             continue;
         }
-        let j: usize = w[1].trim_end_matches(':').parse().unwrap_or_else(|_| panic!("bad index in {line:?}"));
+        let j: usize = w[1]
+            .trim_end_matches(':')
+            .parse()
+            .unwrap_or_else(|_| panic!("bad index in {line:?}"));
         assert!(j < count, "unexpected trajectory {j} in {line:?}");
         let r = &mut records[j];
         match (w[1].ends_with(':'), w[2], w.get(3).copied()) {
@@ -182,7 +219,10 @@ fn parse_records(lines: &[String], count: usize) -> Vec<Record> {
             _ => {}
         }
     }
-    assert!(seen.iter().all(|s| s.iter().all(|&b| b)), "missing records ({seen:?}) in {lines:#?}");
+    assert!(
+        seen.iter().all(|s| s.iter().all(|&b| b)),
+        "missing records ({seen:?}) in {lines:#?}"
+    );
     records
 }
 
@@ -215,7 +255,8 @@ fn host_run(settings: &SamplerSettings, count: u32) -> (String, Vec<Record>) {
     let records = (0..count)
         .map(|j| {
             let mut stream = NoiseStream::new(fw_config::SEED, u64::from(j));
-            let stats = langevin::sample(&net, &h.schedule, settings, &mut stream, &mut scratch, &mut image).expect("sample");
+            let stats =
+                langevin::sample(&net, &h.schedule, settings, &mut stream, &mut scratch, &mut image).expect("sample");
             langevin::unscale(&h.scaling, &image, &mut traj).expect("unscale");
             let drn = metrics::drn(&TrajectoryView::new(&traj, n).expect("finite"), &DEFAULT_RK).expect("drn");
             let node = |k: usize| std::array::from_fn(|row| traj[row * n + k].to_bits());
@@ -244,24 +285,51 @@ fn check_against_host(features: &[&str], name: &str, full: bool) {
     let view = WeightsView::from_bytes(WEIGHTS).expect("valid weights");
     let h = view.header();
     let crc_line = format!("crc32 {:#010x},", view.crc32());
-    assert!(run.lines.iter().any(|l| l.starts_with("weights:") && l.contains(&crc_line)), "weights line with {crc_line}");
+    assert!(
+        run.lines
+            .iter()
+            .any(|l| l.starts_with("weights:") && l.contains(&crc_line)),
+        "weights line with {crc_line}"
+    );
     let scratch = langevin::scratch_len(h.ngf as usize, h.nodes as usize);
-    assert!(run.lines.iter().any(|l| l.starts_with(&format!("scratch: {scratch} f32"))), "scratch line");
+    assert!(
+        run.lines
+            .iter()
+            .any(|l| l.starts_with(&format!("scratch: {scratch} f32"))),
+        "scratch line"
+    );
     let settings = fw_config::settings(&h.schedule, full);
     let evals = settings.evaluations(h.schedule.levels);
     assert!(
-        run.lines.iter().any(|l| l.starts_with("schedule:") && l.contains(&format!("{evals} evaluations per trajectory"))),
+        run.lines
+            .iter()
+            .any(|l| l.starts_with("schedule:") && l.contains(&format!("{evals} evaluations per trajectory"))),
         "schedule line with {evals} evaluations"
     );
     let count = fw_config::trajectories(full);
-    assert!(run.lines.iter().any(|l| l.starts_with(&format!("done: {count} trajectories"))), "the run finished");
+    assert!(
+        run.lines
+            .iter()
+            .any(|l| l.starts_with(&format!("done: {count} trajectories"))),
+        "the run finished"
+    );
 
     let (probe, host) = host_run(&settings, count);
     // The bit patterns must agree; the decimal renderings are compared through the bits only
     // (defmt and Rust may print a float differently).
-    let bits_only = |l: &str| l.split_whitespace().enumerate().filter(|(i, _)| ![2, 8].contains(i)).map(|(_, w)| w.to_owned()).collect::<Vec<_>>();
+    let bits_only = |l: &str| {
+        l.split_whitespace()
+            .enumerate()
+            .filter(|(i, _)| ![2, 8].contains(i))
+            .map(|(_, w)| w.to_owned())
+            .collect::<Vec<_>>()
+    };
     let device_probe = run.lines.iter().find(|l| l.starts_with("probe:")).expect("probe line");
-    assert_eq!(bits_only(device_probe), bits_only(&probe), "score probe: firmware (left) and host (right) differ");
+    assert_eq!(
+        bits_only(device_probe),
+        bits_only(&probe),
+        "score probe: firmware (left) and host (right) differ"
+    );
 
     let device = parse_records(&run.lines, count as usize);
     for (j, (d, h)) in device.iter().zip(&host).enumerate() {
@@ -273,7 +341,9 @@ fn check_against_host(features: &[&str], name: &str, full: bool) {
 #[test]
 fn firmware_matches_host_bit_for_bit() {
     if !have_qemu() {
-        println!("SKIPPED firmware_matches_host_bit_for_bit: qemu-system-arm is not on PATH (`cargo xtask setup` installs it)");
+        println!(
+            "SKIPPED firmware_matches_host_bit_for_bit: qemu-system-arm is not on PATH (`cargo xtask setup` installs it)"
+        );
         return;
     }
     check_against_host(&[], "reduced", false);
@@ -303,5 +373,9 @@ fn corrupted_weights_exit_with_the_bad_weights_code() {
         println!("  {line}");
     }
     assert_eq!(run.code, Some(EXIT_BAD_WEIGHTS), "log: {:#?}", run.lines);
-    assert!(run.lines.iter().any(|l| l.starts_with("failed: Weights(")), "the failure is logged: {:#?}", run.lines);
+    assert!(
+        run.lines.iter().any(|l| l.starts_with("failed: Weights(")),
+        "the failure is logged: {:#?}",
+        run.lines
+    );
 }
