@@ -65,6 +65,7 @@ pub fn dataset_figure(ds: &Dataset, path: &Path, count: usize, seed: u64) -> Res
         orbits: &orbits,
         markers: &markers,
         arc_alpha: 0.03,
+        highlights: &[],
     };
     plot::draw_orbit_figure(path, &fig, (1400, 1100)).map_err(|e| CliError::Compute(format!("figure {}: {e}", path.display())))
 }

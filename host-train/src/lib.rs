@@ -13,6 +13,7 @@ pub mod figures;
 pub mod model;
 pub mod npy;
 pub mod plot;
+pub mod refine;
 pub mod sample;
 pub mod schedule;
 pub mod stats;

@@ -73,7 +73,7 @@ impl<'a> BandMatrix<'a> {
 
     /// Solves `A x = b` in place (`b` becomes `x`), destroying `A`. A pivot whose magnitude
     /// is at most `1e-14` times the largest entry of `A` counts as zero.
-    pub fn solve(mut self, b: &mut [f64]) -> Result<(), BandError> {
+    pub fn solve(self, b: &mut [f64]) -> Result<(), BandError> {
         let (n, kl, ku) = (self.n, self.kl, self.ku);
         if b.len() != n {
             return Err(BandError::Length);

@@ -11,6 +11,7 @@ mod evaluate;
 mod export;
 mod info;
 mod lambert;
+mod refine;
 mod sample;
 mod train;
 mod train_and_export;
@@ -90,6 +91,9 @@ pub enum Command {
     /// Annealed Langevin samples from a training run's EMA weights, unscaled to the
     /// dataset's units: float64 [N, 5, n] .npy (and denoising snapshots of one sample).
     Sample(sample::Args),
+    /// Refine guesses into converged transfers (traj-core's multiple-shooting corrector),
+    /// against baseline guesses for the same boundary conditions; table, refined .npy, figure.
+    Refine(refine::Args),
     /// Export a training run's EMA weights: the flat format (f16 or f32) that traj-core and
     /// the firmware read in place, or ONNX; each file is reloaded and checked before writing.
     Export(export::Args),
@@ -112,6 +116,7 @@ pub fn run(cli: &Cli) -> Result<Report, CliError> {
         Command::Drn(a) => drn::run(a),
         Command::Evaluate(a) => evaluate::run(a),
         Command::Sample(a) => sample::run(a),
+        Command::Refine(a) => refine::run(a),
         Command::Export(a) => export::run(a),
         Command::Train(a) => train::run(a, cli.json),
         Command::TrainAndExport(a) => train_and_export::run(a),

@@ -127,6 +127,7 @@ pub fn draw_all(
             orbits: &orbits,
             markers: &markers,
             arc_alpha: arc_alpha(shown),
+            highlights: &[],
         };
         plot::draw_orbit_figure(tile, &fig, size)
     })
@@ -278,6 +279,7 @@ pub fn draw_all(
                 orbits: &orbits,
                 markers: &[],
                 arc_alpha: 1.0,
+                highlights: &[],
             };
             plot::draw_orbit_figure(tile, &fig, size)
         })

@@ -35,7 +35,7 @@ use plotters::style::FontStyle;
 
 use crate::atomic::write_atomic;
 
-pub use orbit::{Marker, Orbit, OrbitFigure, draw_orbit_figure};
+pub use orbit::{Highlight, Marker, Orbit, OrbitFigure, draw_orbit_figure};
 pub use panels::draw_panels;
 pub use plotters::style::RGBColor;
 pub use stats::{draw_histograms, draw_line_with_band};

@@ -19,6 +19,9 @@ const MAX_ARC_POINTS: usize = 400;
 pub type Orbit<'a> = (&'a str, RGBColor, &'a [(f64, f64)]);
 /// A marked point: label, colour, position (km).
 pub type Marker<'a> = (&'a str, RGBColor, (f64, f64));
+/// One trajectory drawn on top in its own colour with a legend entry: label, colour,
+/// `[5, nodes]` values (rows t, x, y, vx, vy; km).
+pub type Highlight<'a> = (&'a str, RGBColor, &'a [f64]);
 
 /// Many transfer arcs in the ecliptic plane around the Sun.
 pub struct OrbitFigure<'a> {
@@ -36,6 +39,9 @@ pub struct OrbitFigure<'a> {
     pub markers: &'a [Marker<'a>],
     /// Line alpha for the arcs in (0, 1] (e.g. 0.05 for 5,000 arcs).
     pub arc_alpha: f64,
+    /// Trajectories drawn over everything else, opaque, each in its colour (e.g. a guess and
+    /// its refined transfer); usually empty.
+    pub highlights: &'a [Highlight<'a>],
 }
 
 /// Draws `fig` as a `size_px` (width, height) PNG at `path`: axes in AU at equal scale,
@@ -69,6 +75,11 @@ pub fn draw_orbit_figure(
     }
     let count = fig.trajectories.len() / row;
     let arcs = arc_polylines(fig.trajectories, fig.nodes);
+    if fig.highlights.iter().any(|h| h.2.len() != row) {
+        return Err(invalid(format!("a highlighted trajectory is not [5, {}]", fig.nodes)));
+    }
+    let highlighted: Vec<Vec<(f64, f64)>> =
+        fig.highlights.iter().map(|h| arc_polylines(h.2, fig.nodes).into_iter().flatten().collect()).collect();
 
     let orbit_pts = fig.orbits.iter().flat_map(|o| o.2.iter().map(|&p| au(p)));
     let marker_pts = fig.markers.iter().map(|m| au(m.2));
@@ -78,6 +89,7 @@ pub fn draw_orbit_figure(
         .copied()
         .chain(orbit_pts)
         .chain(marker_pts)
+        .chain(highlighted.iter().flatten().copied())
         .chain([(0.0, 0.0)])
         .collect();
     let (x0, x1) = finite_range(pts.iter().map(|p| p.0)).unwrap_or((-1.0, 1.0));
@@ -89,11 +101,11 @@ pub fn draw_orbit_figure(
         let (arc_w, orbit_w) = (theme.line * 0.65, theme.line * 1.4);
         let (r_sun, r_mark) = ((theme.tick * 0.55).max(3.0), (theme.tick * 0.4).max(2.5));
 
-        let mut entries = vec![Entry::new(
-            format!("transfer arcs ({count})"),
-            ARC_COLOR,
-            Sample::Line(theme.line),
-        )];
+        let mut entries = Vec::new();
+        if count > 0 {
+            entries.push(Entry::new(format!("transfer arcs ({count})"), ARC_COLOR, Sample::Line(theme.line)));
+        }
+        entries.extend(fig.highlights.iter().map(|h| Entry::new(h.0, h.1, Sample::Line(orbit_w))));
         entries.extend(
             fig.orbits
                 .iter()
@@ -145,6 +157,9 @@ pub fn draw_orbit_figure(
         for &(_, color, pts) in fig.orbits {
             let closed = pts.iter().chain(pts.first()).map(|&p| map.map(au(p)));
             cov.stroke(root, closed, orbit_w / 2.0, color)?;
+        }
+        for (pts, &(_, color, _)) in highlighted.iter().zip(fig.highlights) {
+            cov.stroke(root, pts.iter().map(|&p| map.map(p)), orbit_w / 2.0, color)?;
         }
         cov.dot(root, map.map((0.0, 0.0)), r_sun, SUN_COLOR, false)?;
         for &(_, color, p) in fig.markers {

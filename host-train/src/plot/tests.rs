@@ -82,6 +82,7 @@ fn example(dir: &Path, count: usize, nodes: usize, size: (u32, u32)) -> Result<P
         orbits: &orbits,
         markers: &markers,
         arc_alpha: (20.0 / count as f64).min(1.0),
+        highlights: &[],
     };
     let p = dir.join("orbits.png");
     draw_orbit_figure(&p, &fig, size)?;
@@ -109,6 +110,7 @@ fn orbit_figure_rejects_bad_input() {
         orbits: &[],
         markers: &[],
         arc_alpha: alpha,
+        highlights: &[],
     };
     assert!(draw_orbit_figure(&p, &fig(&[0.0; 10], 1, 0.5), (100, 100)).is_err());
     assert!(draw_orbit_figure(&p, &fig(&[0.0; 11], 2, 0.5), (100, 100)).is_err());
