@@ -275,6 +275,24 @@ fn forward_section() -> Value {
     })
 }
 
+/// Test mode: traj-core (f32 file) against tract on the shipped ONNX, one input.
+fn smoke() {
+    let dir = model_dir();
+    let file = read_aligned(&dir.join("ncsnv2-ngf8-n64-f32.trajw"));
+    let view = WeightsView::from_bytes(file.as_slice()).expect("f32 weights");
+    let net = Ncsnv2::new(&view).expect("network");
+    let tract = TractModel::load(&std::fs::read(dir.join("ncsnv2-ngf8-n64-f32.onnx")).expect("ONNX"), 1, NODES).expect("tract");
+    let mut x = vec![0f32; 6 * NODES];
+    NoiseStream::new(1, 0).fill_uniform(&mut x);
+    let mut ours = vec![0f32; 6 * NODES];
+    net.forward(&x, 0.3, &mut vec![0f32; Ncsnv2::scratch_len(8, NODES)], &mut ours).expect("forward");
+    let theirs = tract.run(&x, &[0.3]).expect("tract");
+    let scale = theirs.iter().fold(0f32, |m, v| m.max(v.abs()));
+    let d = ours.iter().zip(&theirs).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+    assert!(d <= 1e-5 * scale, "traj-core and tract differ by {d} (scale {scale})");
+    eprintln!("peers (test mode, no timing): traj-core and tract agree to {:.1e}; run `cargo bench -p traj-host --bench peers` for the tables", d / scale);
+}
+
 fn traj() -> Command {
     Command::new(env!("CARGO_BIN_EXE_traj"))
 }
@@ -314,6 +332,12 @@ fn train_section() -> Value {
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    // `cargo test --all-targets` runs bench targets too, without `--bench`: check only that
+    // the shipped files load and the engines agree, and time nothing.
+    if !args.iter().any(|a| a == "--bench") {
+        smoke();
+        return;
+    }
     let section = args.iter().find(|a| matches!(a.as_str(), "forward" | "train" | "all")).map_or("all", String::as_str);
     // Relative to the repository root (cargo runs benches in the package folder).
     let json_path = args.iter().position(|a| a == "--json").and_then(|i| args.get(i + 1)).map(|p| repo().join(p));

@@ -91,6 +91,8 @@ fn chain_distance(run: &LoadedRun, view: &WeightsView<'_>, level_every: u32, cou
 
 #[test]
 fn core_sampler_follows_the_host_sampler_with_the_same_noise() {
+    // One libtorch thread: the f16 test beside this one keeps both cores busy already.
+    tch::set_num_threads(1);
     let run = load_run(&models().join("run-ngf8-n64-partial"), Device::Cpu).expect("the partial run loads");
     let tensors = named_tensors(&run.vs).expect("the run's variables");
     let bytes = flat::write(&flat_header(&run).expect("header"), &tensors, Dtype::F32).expect("flat file");
