@@ -8,7 +8,9 @@
 //! the 6 x 64 score, b from tch:
 //! - f32 file: traj-core against tch on the same f32 weights, at most 1e-5;
 //! - f16 file: traj-core widening the f16 weights against tch on the same weights rounded to
-//!   f16 and back (`to_kind(Half).to_kind(Float)` in the VarStore), at most 1e-5.
+//!   f16 and back (`to_kind(Half).to_kind(Float)` in the VarStore), at most 1e-5;
+//! - f32 file: traj-core against tract-onnx running the ONNX export of the same weights
+//!   (written in memory by `traj_export::onnx`), at most 1e-5.
 //!
 //! Run with `--nocapture` to see the largest error per case.
 
@@ -17,7 +19,7 @@ use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
 use traj_core::nn::Ncsnv2;
 use traj_core::weights::{Dtype, WeightsView};
-use traj_export::flat;
+use traj_export::{flat, onnx};
 use traj_host::export::{flat_header, named_tensors};
 use traj_host::train::{LoadedRun, load_run, sorted_variables};
 
@@ -56,6 +58,12 @@ fn compare(run: &LoadedRun, dtype: Dtype, seed: i64) -> f64 {
     let net = Ncsnv2::new(&view).expect("network from the file");
     let mut scratch = vec![0.0f32; Ncsnv2::scratch_len(net.ngf(), net.nodes())];
     let mut core_out = vec![0.0f32; 6 * nodes];
+    // tract on the ONNX export of the same (f32) weights, for the f32 file only.
+    let tract = (dtype == Dtype::F32).then(|| {
+        let cfg = onnx::OnnxConfig::new(run.config.model.ngf as usize, nodes);
+        let bytes = onnx::write(&onnx::ncsnv2_model(cfg, &tensors).expect("ONNX model")).expect("ONNX bytes");
+        onnx::TractModel::load(&bytes, 1, nodes).expect("tract loads the export")
+    });
 
     tch::manual_seed(seed);
     let mut worst = 0.0f64;
@@ -83,6 +91,14 @@ fn compare(run: &LoadedRun, dtype: Dtype, seed: i64) -> f64 {
                 "{dtype:?} sigma {sigma}: relative error {rel:.3e} > {TOLERANCE:e}"
             );
             worst = worst.max(rel);
+            if let Some(t) = &tract {
+                let theirs = t.run(&xv, &[sigma]).expect("tract run");
+                let scale = theirs.iter().fold(0.0f64, |m, &v| m.max(f64::from(v).abs()));
+                let diff = theirs.iter().zip(&core_out).fold(0.0f64, |m, (&a, &b)| m.max((f64::from(a) - f64::from(b)).abs()));
+                let rel = diff / scale;
+                eprintln!("{dtype:?} sigma {sigma:>5}: traj-core vs tract relative error {rel:.3e}");
+                assert!(rel <= TOLERANCE, "tract sigma {sigma}: relative error {rel:.3e} > {TOLERANCE:e}");
+            }
         }
     }
     worst
