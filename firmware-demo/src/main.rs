@@ -28,12 +28,16 @@ use run::{Buffers, IMAGE_LEN, SCRATCH_LEN, TRAJ_LEN};
 /// the `corrupt-weights` feature, so that build must exit with [`ExitCode::BadWeights`]).
 static WEIGHTS: &[u8] = traj_core::include_weights!(concat!(env!("OUT_DIR"), "/weights.trajw"));
 
+/// f32 values the scratch is short by: 1 under the `test-small-scratch` feature (the run must
+/// exit with [`ExitCode::BufferTooSmall`]), else 0.
+const SCRATCH_SHORT: usize = cfg!(feature = "test-small-scratch") as usize;
+
 #[entry]
 fn main() -> ! {
     // cortex-m-rt turns these `static mut`s into `&'static mut` references that only this
     // call holds (safe code): the buffers live in .bss, not on the stack, so the stack
     // high-water mark measures call depth only.
-    static mut SCRATCH: [f32; SCRATCH_LEN] = [0.0; SCRATCH_LEN];
+    static mut SCRATCH: [f32; SCRATCH_LEN - SCRATCH_SHORT] = [0.0; SCRATCH_LEN - SCRATCH_SHORT];
     static mut IMAGE: [f32; IMAGE_LEN] = [0.0; IMAGE_LEN];
     static mut TRAJ: [f64; TRAJ_LEN] = [0.0; TRAJ_LEN];
 

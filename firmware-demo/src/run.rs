@@ -103,7 +103,13 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
         core::mem::size_of::<WeightsView<'static>>()
     );
 
-    let settings: SamplerSettings = config::settings(&h.schedule, FULL_SCHEDULE);
+    let mut settings: SamplerSettings = config::settings(&h.schedule, FULL_SCHEDULE);
+    if cfg!(feature = "test-nonfinite") {
+        // Finite, so the settings pass their checks, but the first step size
+        // eps sigma_max^2 / sigma_min^2 overflows to infinity: sampling must stop with
+        // SampleError::NonFinite (exit 3).
+        settings.eps = f64::MAX;
+    }
     defmt::info!(
         "schedule: {}; settings {}; {=u32} levels, {=u64} evaluations per trajectory ({=str})",
         h.schedule,

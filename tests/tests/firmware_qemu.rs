@@ -36,6 +36,12 @@ static WEIGHTS: &[u8] = traj_core::include_weights!("../../models/run-ngf8-n64-2
 /// `ExitCode::BadWeights` in `firmware-demo/src/exit.rs`.
 const EXIT_BAD_WEIGHTS: i32 = 2;
 
+/// `ExitCode::NonFinite`.
+const EXIT_NON_FINITE: i32 = 3;
+
+/// `ExitCode::BufferTooSmall`.
+const EXIT_BUFFER_TOO_SMALL: i32 = 4;
+
 /// A reduced-schedule run must end within this. It needs about 3 s of CPU, but on a loaded
 /// 2-core VM with QEMU at `nice 19` one run took 129 s of wall time, so the limit only
 /// catches a hung firmware.
@@ -378,4 +384,24 @@ fn corrupted_weights_exit_with_the_bad_weights_code() {
         "the failure is logged: {:#?}",
         run.lines
     );
+}
+
+#[test]
+fn injected_faults_exit_with_their_codes() {
+    if !have_qemu() {
+        println!("SKIPPED injected_faults_exit_with_their_codes: qemu-system-arm is not on PATH");
+        return;
+    }
+    for (feature, code, logged) in [
+        ("test-small-scratch", EXIT_BUFFER_TOO_SMALL, "failed: Buffers {"),
+        ("test-nonfinite", EXIT_NON_FINITE, "failed: Sample(NonFinite {"),
+    ] {
+        let elf = build_firmware(&[feature], feature);
+        let run = run_qemu(&elf, QEMU_TIMEOUT);
+        for line in &run.lines {
+            println!("  {feature}: {line}");
+        }
+        assert_eq!(run.code, Some(code), "{feature}: log: {:#?}", run.lines);
+        assert!(run.lines.iter().any(|l| l.starts_with(logged)), "{feature}: {logged:?} in {:#?}", run.lines);
+    }
 }
