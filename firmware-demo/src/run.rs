@@ -1,5 +1,5 @@
-//! One run: validate the embedded weights, generate [`config::trajectories`], check each
-//! with the onboard DRN, log everything the host test compares.
+//! One run: validate the embedded weights, generate [`config::trajectories`] trajectories, check
+//! each one with the onboard DRN, and log everything the host test compares.
 //!
 //! Log records (defmt, INFO). The host test parses the `traj` lines; floating-point values
 //! are logged both as numbers (for people) and as their IEEE 754 bit patterns in hex (for the
