@@ -147,9 +147,7 @@ pub fn nearest_dataset(reference: &Reference, ends: &Ends) -> Option<Vec<f64>> {
         d(a).total_cmp(&d(b))
     })?;
     let mut traj = reference.trajectory(best).to_vec();
-    for k in 0..n {
-        traj[k] = ends.times_s[k];
-    }
+    traj[..n].copy_from_slice(&ends.times_s);
     let (v1, v2) = (Vec2::new(traj[3 * n], traj[4 * n]), Vec2::new(traj[4 * n - 1], traj[5 * n - 1]));
     write_node(&mut traj, n, 0, ends.times_s[0], ends.r1, v1);
     write_node(&mut traj, n, n - 1, ends.times_s[n - 1], ends.r2, v2);

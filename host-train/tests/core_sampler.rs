@@ -47,7 +47,7 @@ fn models() -> PathBuf {
 fn chain_distance(run: &LoadedRun, view: &WeightsView<'_>, level_every: u32, count: usize, seed: u64) -> f32 {
     let h = view.header();
     let nodes = h.nodes as usize;
-    let langevin_cfg = run.config.langevin.clone();
+    let langevin_cfg = run.config.langevin;
     let cfg = SamplerConfig {
         levels: if level_every == 1 { Levels::All } else { Levels::Every(level_every as usize) },
         ..SamplerConfig::new(&run.config.schedule, langevin_cfg)

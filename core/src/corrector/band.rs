@@ -87,7 +87,8 @@ impl<'a> BandMatrix<'a> {
             let (p, pivot) = rows.map(|i| (i, self.get(i, k))).fold((k, 0.0f64), |best, (i, v)| {
                 if v.abs() > best.1.abs() { (i, v) } else { best }
             });
-            if !(pivot.abs() > tiny) {
+            // Also catches NaN.
+            if pivot.abs().partial_cmp(&tiny) != Some(core::cmp::Ordering::Greater) {
                 return Err(BandError::Singular { column: k });
             }
             if p != k {
@@ -117,8 +118,8 @@ impl<'a> BandMatrix<'a> {
         }
         for i in (0..n).rev() {
             let mut s = b[i];
-            for j in i + 1..=last(i) {
-                s -= self.get(i, j) * b[j];
+            for (j, bj) in b.iter().enumerate().take(last(i) + 1).skip(i + 1) {
+                s -= self.get(i, j) * bj;
             }
             b[i] = s / self.get(i, i);
         }
@@ -145,8 +146,9 @@ mod tests {
             b.swap(k, p);
             for i in k + 1..n {
                 let l = a[i][k] / a[k][k];
-                for j in k..n {
-                    a[i][j] -= l * a[k][j];
+                let pivot_row = a[k].clone();
+                for (aij, akj) in a[i].iter_mut().zip(&pivot_row).skip(k) {
+                    *aij -= l * akj;
                 }
                 b[i] -= l * b[k];
             }

@@ -291,8 +291,8 @@ fn apply_boundary(traj: &mut [f64], n: usize, boundary: Boundary) -> Result<(), 
         return Err(CorrectorError::BadBoundary("the time of flight must be finite and positive"));
     }
     let (t0, span) = (traj[0], traj[n - 1] - traj[0]);
-    for k in 0..n {
-        traj[k] = (traj[k] - t0) / span * tof_s;
+    for t in traj[..n].iter_mut() {
+        *t = (*t - t0) / span * tof_s;
     }
     traj[n - 1] = tof_s;
     let earth = ephemeris::position_planar_km(Body::Earth, depart_mjd2000).map_err(CorrectorError::Ephemeris)?;
@@ -322,7 +322,7 @@ pub fn refine<D: Dynamics>(
 ) -> Result<Outcome, CorrectorError> {
     let n = nodes;
     check_guess(traj, n)?;
-    if settings.steps == 0 || !(settings.tolerance_drn >= 0.0) {
+    if settings.steps == 0 || settings.tolerance_drn.is_nan() || settings.tolerance_drn < 0.0 {
         return Err(CorrectorError::BadBoundary("settings: steps must be positive and the tolerance non-negative"));
     }
     let needed = workspace_len(n);

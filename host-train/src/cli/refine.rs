@@ -116,8 +116,8 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     for g in uniform.chunks_exact_mut(per) {
         let (t0, t1) = (g[0], g[n - 1]);
         if t1 > t0 {
-            for k in 0..n {
-                g[k] = t0 + (t1 - t0) * k as f64 / (n - 1) as f64;
+            for (k, t) in g[..n].iter_mut().enumerate() {
+                *t = t0 + (t1 - t0) * k as f64 / (n - 1) as f64;
             }
         }
     }
