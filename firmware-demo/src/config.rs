@@ -1,10 +1,11 @@
 //! What one run of the firmware does: the seed, the number of trajectories, the reduced CI
-//! schedule and the trajectory checksum.
+//! schedule, the refinement's preparation and summary, and the trajectory checksum.
 //!
 //! This file depends on nothing but `traj-core`, so the host test
 //! (`tests/tests/firmware_qemu.rs`) includes it with `#[path]` and samples exactly what the
 //! firmware samples: one definition, no copy to drift.
 
+use traj_core::corrector::{CorrectorError, Outcome};
 use traj_core::langevin::SamplerSettings;
 use traj_core::weights::Schedule;
 
@@ -52,6 +53,72 @@ pub fn settings(schedule: &Schedule, full: bool) -> SamplerSettings {
             eps: own.eps,
             denoise: true,
         }
+    }
+}
+
+/// Sets the node times of the `[5, n]` trajectory `traj` uniform over its time of flight,
+/// `t_k = t_0 + (t_{n-1} - t_0) k / (n - 1)`, when `t_{n-1} > t_0`, exactly as `traj refine`
+/// does before refining (generated time rows are close to uniform but not always monotone, and
+/// boundary (a) keeps the time of flight, not every node time). Returns whether it did; a
+/// guess whose last time is not after its first keeps its times, and the corrector refuses it
+/// with a typed error.
+pub fn uniform_times(traj: &mut [f64], n: usize) -> bool {
+    let (Some(&t0), Some(&t1)) = (traj.first(), traj.get(n.wrapping_sub(1))) else {
+        return false;
+    };
+    if n >= 2 && t1 > t0 {
+        for (k, t) in traj.iter_mut().take(n).enumerate() {
+            *t = t0 + (t1 - t0) * k as f64 / (n - 1) as f64;
+        }
+        true
+    } else {
+        false
+    }
+}
+
+/// What a refinement gave, in the fields the firmware logs and the host test compares.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RefineSummary {
+    /// `converged`, or the name of the [`CorrectorError`] variant.
+    pub status: &'static str,
+    /// Newton iterations taken (for `Singular`, the iteration it happened at; 0 for the input
+    /// errors).
+    pub iterations: u32,
+    /// DRN of the guess (NaN unless converged: the errors do not carry it).
+    pub initial_drn: f64,
+    /// DRN of the result or of the best iterate (NaN for the input errors).
+    pub drn: f64,
+    /// The node index of `NonIncreasingTimes` and `ZeroRadius`, else 0.
+    pub node: u32,
+}
+
+/// The [`RefineSummary`] of a `corrector::refine` result.
+pub fn summarize(result: &Result<Outcome, CorrectorError>) -> RefineSummary {
+    let s = |status, iterations, drn, node: usize| RefineSummary {
+        status,
+        iterations,
+        initial_drn: f64::NAN,
+        drn,
+        node: node as u32,
+    };
+    match *result {
+        Ok(o) => RefineSummary {
+            status: "converged",
+            iterations: o.iterations,
+            initial_drn: o.initial_drn,
+            drn: o.drn,
+            node: 0,
+        },
+        Err(CorrectorError::NotConverged { iterations, drn }) => s("NotConverged", iterations, drn, 0),
+        Err(CorrectorError::Singular { iteration, drn }) => s("Singular", iteration, drn, 0),
+        Err(CorrectorError::NonIncreasingTimes { node }) => s("NonIncreasingTimes", 0, f64::NAN, node),
+        Err(CorrectorError::ZeroRadius { node }) => s("ZeroRadius", 0, f64::NAN, node),
+        Err(CorrectorError::BadShape) => s("BadShape", 0, f64::NAN, 0),
+        Err(CorrectorError::NonFinite) => s("NonFinite", 0, f64::NAN, 0),
+        Err(CorrectorError::WorkspaceTooSmall { .. }) => s("WorkspaceTooSmall", 0, f64::NAN, 0),
+        Err(CorrectorError::BadBoundary(_)) => s("BadBoundary", 0, f64::NAN, 0),
+        Err(CorrectorError::Ephemeris(_)) => s("Ephemeris", 0, f64::NAN, 0),
+        Err(CorrectorError::Propagation(_)) => s("Propagation", 0, f64::NAN, 0),
     }
 }
 

@@ -1,5 +1,6 @@
 //! traj-core on a Cortex-M4F (run under QEMU `mps2-an386`): the shipped ngf 8 fp16 weights in
-//! flash, onboard annealed Langevin sampling and the fixed-step RK8 DRN, logged over defmt
+//! flash, onboard annealed Langevin sampling, the fixed-step RK8 DRN and the multiple-shooting
+//! corrector, logged over defmt
 //! (semihosting). See `README.md` beside `Cargo.toml` for what it logs, the exit codes, the
 //! footprint and the instruction counts.
 //!
@@ -21,7 +22,7 @@ use cortex_m_rt::entry;
 use defmt_semihosting as _;
 
 use exit::{ExitCode, exit};
-use run::{Buffers, IMAGE_LEN, SCRATCH_LEN, TRAJ_LEN};
+use run::{Buffers, IMAGE_LEN, SCRATCH_LEN, TRAJ_LEN, WORK_LEN};
 
 /// The embedded weight file, 16-byte aligned in flash. `build.rs` copies the shipped
 /// `models/run-ngf8-n64-20k/ncsnv2-ngf8-n64-f16.trajw` to OUT_DIR (with one byte flipped under
@@ -40,6 +41,7 @@ fn main() -> ! {
     static mut SCRATCH: [f32; SCRATCH_LEN - SCRATCH_SHORT] = [0.0; SCRATCH_LEN - SCRATCH_SHORT];
     static mut IMAGE: [f32; IMAGE_LEN] = [0.0; IMAGE_LEN];
     static mut TRAJ: [f64; TRAJ_LEN] = [0.0; TRAJ_LEN];
+    static mut WORK: [f64; WORK_LEN] = [0.0; WORK_LEN];
 
     stack::paint();
     let result = run::run(
@@ -48,6 +50,7 @@ fn main() -> ! {
             scratch: SCRATCH,
             image: IMAGE,
             traj: TRAJ,
+            work: WORK,
         },
     );
     defmt::info!(

@@ -4,7 +4,8 @@
 //! instruction of [`traj_fw_mark`] executes (its address comes from the ELF's symbol table),
 //! so the counts between marks are the cost of each phase. The firmware calls it in a fixed
 //! order (see `run`: 0 before the score probe, 1 after it, per trajectory 2 before sampling,
-//! 3 after it, 4 after the DRN, and 5 at the end), which `tools/count-insns.sh` relies on.
+//! 3 after it, 4 after the DRN, 6 before the refinement (uniform times and `corrector::refine`)
+//! and 7 after it, and 5 at the end), which `tools/count-insns.sh` relies on.
 //! Without the plugin a mark costs a few instructions.
 
 use core::sync::atomic::{AtomicU32, Ordering};

@@ -1,5 +1,7 @@
 //! One run: validate the embedded weights, generate [`config::trajectories`] trajectories, check
-//! each one with the onboard DRN, and log everything the host test compares.
+//! each one with the onboard DRN, refine it with `traj-core`'s multiple-shooting corrector
+//! (boundary (a): the guess's end positions and time of flight, node times made uniform first,
+//! as `traj refine` does), and log everything the host test compares.
 //!
 //! Log records (defmt, INFO). The host test parses the `traj` lines; floating-point values
 //! are logged both as numbers (for people) and as their IEEE 754 bit patterns in hex (for the
@@ -16,10 +18,21 @@
 //! traj <j> first: t <f64> x <f64> y <f64> vx <f64> vy <f64>
 //! traj <j> first bits: <hex> <hex> <hex> <hex> <hex>
 //! traj <j> last: ... / traj <j> last bits: ...
+//! refine <j>: <status> iterations <i> initial_drn <f64> bits <hex> drn <f64> bits <hex> node <k> checksum <hex> times <uniform|kept>
+//! refine <j> error: <CorrectorError>          (only when it did not converge)
 //! stack: high-water <bytes> bytes of <bytes> (the deepest of the whole run)
 //! done: <k> trajectories, <m> marks
 //! ```
+//!
+//! In the `refine` line, `status` is `converged` or the error variant's name
+//! ([`config::summarize`]), the DRNs are NaN where the result does not carry them, and the
+//! checksum is over the trajectory after refinement (the converged transfer, the best iterate,
+//! or the guess with uniform times when the corrector refused it). A refinement that does not
+//! converge is a result, not a failure of the run: the reduced schedule's samples are not
+//! transfers (their time of flight is not even positive), so the corrector refuses them.
 
+use traj_core::constants::MU_SUN_KM3_S2;
+use traj_core::corrector::{self, Boundary, TwoBody};
 use traj_core::langevin::{self, SamplerSettings};
 use traj_core::metrics::{self, DEFAULT_RK, TrajectoryView};
 use traj_core::nn::Ncsnv2;
@@ -41,6 +54,9 @@ pub const IMAGE_LEN: usize = 6 * NODES;
 /// The unscaled trajectory `[5, n]` (t s, x y km, vx vy km/s), f64 values.
 pub const TRAJ_LEN: usize = 5 * NODES;
 
+/// The corrector's workspace, f64 values (4,540 for 64 nodes: 36,320 bytes).
+pub const WORK_LEN: usize = corrector::workspace_len(NODES);
+
 /// The buffers a run works in (statics, sized at build time; see `main`).
 pub struct Buffers<'a> {
     /// Sampler scratch, at least [`SCRATCH_LEN`] values.
@@ -49,6 +65,8 @@ pub struct Buffers<'a> {
     pub image: &'a mut [f32],
     /// One trajectory.
     pub traj: &'a mut [f64],
+    /// The corrector's workspace, at least [`WORK_LEN`] values.
+    pub work: &'a mut [f64],
 }
 
 /// Whether this build samples with the weights' own schedule (`full-schedule` feature).
@@ -94,7 +112,21 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
             got: buf.traj.len(),
         });
     }
+    let work_needed = corrector::workspace_len(n);
+    if buf.work.len() < work_needed {
+        return Err(Failure::Buffers {
+            what: "corrector workspace",
+            needed: work_needed,
+            got: buf.work.len(),
+        });
+    }
     defmt::info!("scratch: {=usize} f32 = {=usize} bytes", needed, needed * 4);
+    defmt::info!(
+        "corrector: workspace {=usize} f64 = {=usize} bytes; settings {}",
+        work_needed,
+        work_needed * 8,
+        corrector::Settings::default()
+    );
     // The network and view structs live on the stack (in this frame); their sizes explain
     // most of the stack high-water mark.
     defmt::info!(
@@ -145,10 +177,45 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
         );
         log_node(j, "first", buf.traj, n, 0);
         log_node(j, "last", buf.traj, n, n - 1);
+        refine(j, buf.traj, n, buf.work);
+        stack::end_phase("refine (uniform times, multiple shooting)");
     }
     traj_fw_mark(5);
     defmt::info!("done: {=u32} trajectories, {=u32} marks", count, crate::marks::passed());
     Ok(())
+}
+
+/// Refines trajectory `j` in `traj` (boundary (a), `corrector::Settings::default()`) and logs
+/// the outcome. Not converging is logged, not returned: it says how good the guess was.
+fn refine(j: u32, traj: &mut [f64], n: usize, work: &mut [f64]) {
+    traj_fw_mark(6);
+    let uniform = config::uniform_times(traj, n);
+    let result = corrector::refine(
+        &TwoBody { mu: MU_SUN_KM3_S2 },
+        traj,
+        n,
+        Boundary::KeepEndpoints,
+        &corrector::Settings::default(),
+        work,
+    );
+    traj_fw_mark(7);
+    let s = config::summarize(&result);
+    defmt::info!(
+        "refine {=u32}: {=str} iterations {=u32} initial_drn {=f64} bits {=u64:#018x} drn {=f64} bits {=u64:#018x} node {=u32} checksum {=u64:#018x} times {=str}",
+        j,
+        s.status,
+        s.iterations,
+        s.initial_drn,
+        s.initial_drn.to_bits(),
+        s.drn,
+        s.drn.to_bits(),
+        s.node,
+        config::checksum(traj),
+        if uniform { "uniform" } else { "kept" }
+    );
+    if let Err(e) = result {
+        defmt::info!("refine {=u32} error: {}", j, e);
+    }
 }
 
 /// The score probe ([`PROBE_STREAM`]): one forward pass on a uniform image at the smallest

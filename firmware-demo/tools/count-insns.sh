@@ -10,8 +10,8 @@
 # Builds the firmware (release; `--full`: with the `full-schedule` feature) unless an ELF is
 # given, builds the plugin with gcc, runs QEMU with `-plugin insn-count.so,mark=<address of
 # traj_fw_mark>`. The firmware passes its marks in a fixed order (src/run.rs): before the score
-# probe, after it, then per trajectory before sampling, after sampling, after the DRN, and
-# once at the end. The evaluations per trajectory are read from src/config.rs's schedule: 7
+# probe, after it, then per trajectory before sampling, after sampling, after the DRN, before
+# the refinement and after it, and once at the end. The evaluations per trajectory are read from src/config.rs's schedule: 7
 # (reduced) or 1,301 (full) for the shipped weights; pass EVALS=N to override.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
@@ -55,10 +55,11 @@ awk -v evals="$evals" -v flops="$flops" -v mhz="$mhz" '
         printf "%-44s %15.0f\n", "boot, weights check (CRC), network set-up", m[0]
         printf "%-44s %15.0f\n", "one score evaluation (the probe forward)", m[1] - m[0]
         k = 0
-        for (i = 2; i + 2 < n; i += 3) {
-            s = m[i + 1] - m[i]; d = m[i + 2] - m[i + 1]
+        for (i = 2; i + 4 < n; i += 5) {
+            s = m[i + 1] - m[i]; d = m[i + 2] - m[i + 1]; r = m[i + 4] - m[i + 3]
             printf "%-44s %15.0f  (%d evaluations, %.0f per evaluation)\n", "trajectory " k ": sample", s, evals, s / evals
             printf "%-44s %15.0f\n", "trajectory " k ": unscale + RK8 DRN", d
+            printf "%-44s %15.0f  (see its refine log line for the iterations)\n", "trajectory " k ": refinement (corrector)", r
             k++
         }
         printf "%-44s %15.0f\n", "total", total

@@ -8,6 +8,13 @@
 //! `src/config.rs`, included below) and functions. Both sides are IEEE 754 f32/f64 running
 //! the same code without fused multiply-adds, so the bits must agree exactly.
 //!
+//! Each trajectory is then refined onboard by `traj-core`'s multiple-shooting corrector
+//! (boundary (a), node times made uniform first, as `traj refine` does); the `refine` line
+//! (outcome, iterations, DRN bits, checksum of the refined trajectory) must equal the host's
+//! refinement of the host's trajectory. The reduced schedule's samples have a time of flight
+//! of zero or less, so the corrector refuses them (`NonIncreasingTimes`) on both sides; the
+//! full schedule's sample converges (checked in the ignored test).
+//!
 //! A second build with the `corrupt-weights` feature must exit with the bad-weights code.
 //! Without `qemu-system-arm` on PATH both tests print a SKIPPED line and pass (`cargo xtask
 //! setup` installs it, so CI runs them).
@@ -18,6 +25,8 @@ use std::process::{Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+use traj_core::constants::MU_SUN_KM3_S2;
+use traj_core::corrector::{self, Boundary, TwoBody};
 use traj_core::langevin::{self, SamplerSettings};
 use traj_core::metrics::{self, DEFAULT_RK, TrajectoryView};
 use traj_core::nn::Ncsnv2;
@@ -232,9 +241,34 @@ fn parse_records(lines: &[String], count: usize) -> Vec<Record> {
     records
 }
 
-/// The host's run of the firmware's computation, on x86-64: the score probe's log line and
-/// the per-trajectory records.
-fn host_run(settings: &SamplerSettings, count: u32) -> (String, Vec<Record>) {
+/// The firmware's `refine j:` lines (format in `firmware-demo/src/run.rs`), one per trajectory.
+fn refine_lines(lines: &[String], count: usize) -> Vec<String> {
+    (0..count)
+        .map(|j| {
+            let prefix = format!("refine {j}: ");
+            let found: Vec<&String> = lines.iter().filter(|l| l.starts_with(&prefix)).collect();
+            assert_eq!(found.len(), 1, "one {prefix:?} line expected in {lines:#?}");
+            found[0].clone()
+        })
+        .collect()
+}
+
+/// A `refine` line without its decimal renderings of the two DRNs (words 6 and 10), which
+/// defmt and Rust may print differently; their bit patterns stay.
+fn refine_bits(line: &str) -> Vec<String> {
+    let words: Vec<String> = line.split_whitespace().map(str::to_owned).collect();
+    assert_eq!(words.len(), 19, "refine line format: {line:?}");
+    words
+        .into_iter()
+        .enumerate()
+        .filter(|(i, _)| ![6, 10].contains(i))
+        .map(|(_, w)| w)
+        .collect()
+}
+
+/// The host's run of the firmware's computation, on x86-64: the score probe's log line, the
+/// per-trajectory records and the per-trajectory `refine` lines.
+fn host_run(settings: &SamplerSettings, count: u32) -> (String, Vec<Record>, Vec<String>) {
     let view = WeightsView::from_bytes(WEIGHTS).expect("the shipped weights are valid");
     let h = *view.header();
     let net = Ncsnv2::new(&view).expect("build the network");
@@ -258,6 +292,8 @@ fn host_run(settings: &SamplerSettings, count: u32) -> (String, Vec<Record>) {
         out[0].to_bits()
     );
 
+    let mut work = vec![0f64; corrector::workspace_len(n)];
+    let mut refined = Vec::new();
     let records = (0..count)
         .map(|j| {
             let mut stream = NoiseStream::new(fw_config::SEED, u64::from(j));
@@ -266,16 +302,40 @@ fn host_run(settings: &SamplerSettings, count: u32) -> (String, Vec<Record>) {
             langevin::unscale(&h.scaling, &image, &mut traj).expect("unscale");
             let drn = metrics::drn(&TrajectoryView::new(&traj, n).expect("finite"), &DEFAULT_RK).expect("drn");
             let node = |k: usize| std::array::from_fn(|row| traj[row * n + k].to_bits());
-            Record {
+            let record = Record {
                 drn_bits: drn.to_bits(),
                 checksum: fw_config::checksum(&traj),
                 evaluations: stats.evaluations,
                 first: node(0),
                 last: node(n - 1),
-            }
+            };
+            // The refinement, as `refine` in firmware-demo/src/run.rs.
+            let uniform = fw_config::uniform_times(&mut traj, n);
+            let result = corrector::refine(
+                &TwoBody { mu: MU_SUN_KM3_S2 },
+                &mut traj,
+                n,
+                Boundary::KeepEndpoints,
+                &corrector::Settings::default(),
+                &mut work,
+            );
+            let s = fw_config::summarize(&result);
+            refined.push(format!(
+                "refine {j}: {} iterations {} initial_drn {:?} bits {:#018x} drn {:?} bits {:#018x} node {} checksum {:#018x} times {}",
+                s.status,
+                s.iterations,
+                s.initial_drn,
+                s.initial_drn.to_bits(),
+                s.drn,
+                s.drn.to_bits(),
+                s.node,
+                fw_config::checksum(&traj),
+                if uniform { "uniform" } else { "kept" }
+            ));
+            record
         })
         .collect();
-    (probe, records)
+    (probe, records, refined)
 }
 
 /// Builds the firmware with `features`, runs it, and compares it with the host.
@@ -320,7 +380,7 @@ fn check_against_host(features: &[&str], name: &str, full: bool) {
         "the run finished"
     );
 
-    let (probe, host) = host_run(&settings, count);
+    let (probe, host, host_refined) = host_run(&settings, count);
     // The bit patterns must agree; the decimal renderings are compared through the bits only
     // (defmt and Rust may print a float differently).
     let bits_only = |l: &str| {
@@ -341,6 +401,20 @@ fn check_against_host(features: &[&str], name: &str, full: bool) {
     for (j, (d, h)) in device.iter().zip(&host).enumerate() {
         assert_eq!(d, h, "trajectory {j}: firmware (left) and host (right) differ");
         assert_eq!(d.evaluations, evals);
+    }
+    let device_refined = refine_lines(&run.lines, count as usize);
+    for (j, (d, h)) in device_refined.iter().zip(&host_refined).enumerate() {
+        println!("host: {h}");
+        assert_eq!(
+            refine_bits(d),
+            refine_bits(h),
+            "refinement of trajectory {j}: firmware (left) and host (right) differ"
+        );
+        if full {
+            // The full schedule's sample is a good guess: it must converge (2 iterations on the
+            // host, DRN 1.1e-12).
+            assert!(d.starts_with(&format!("refine {j}: converged ")), "{d}");
+        }
     }
 }
 
