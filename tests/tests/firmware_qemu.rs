@@ -11,9 +11,9 @@
 //! Each trajectory is then refined onboard by `traj-core`'s multiple-shooting corrector
 //! (boundary (a), node times made uniform first, as `traj refine` does); the `refine` line
 //! (outcome, iterations, DRN bits, checksum of the refined trajectory) must equal the host's
-//! refinement of the host's trajectory. The reduced schedule's samples have a time of flight
-//! of zero or less, so the corrector refuses them (`NonIncreasingTimes`) on both sides; the
-//! full schedule's sample converges (checked in the ignored test).
+//! refinement of the host's trajectory, and every refinement must converge: the reduced
+//! schedule (28 evaluations, eps scaled with the removed work) and the full schedule (the
+//! ignored test) both give usable guesses, so each CI run checks real Newton solves.
 //!
 //! A second build with the `corrupt-weights` feature must exit with the bad-weights code.
 //! Without `qemu-system-arm` on PATH both tests print a SKIPPED line and pass (`cargo xtask
@@ -410,11 +410,10 @@ fn check_against_host(features: &[&str], name: &str, full: bool) {
             refine_bits(h),
             "refinement of trajectory {j}: firmware (left) and host (right) differ"
         );
-        if full {
-            // The full schedule's sample is a good guess: it must converge (2 iterations on the
-            // host, DRN 1.1e-12).
-            assert!(d.starts_with(&format!("refine {j}: converged ")), "{d}");
-        }
+        // Both schedules give good guesses: each must converge (the full schedule's sample in
+        // 2 iterations on the host, DRN 1.1e-12).
+        let _ = full;
+        assert!(d.starts_with(&format!("refine {j}: converged ")), "{d}");
     }
 }
 
