@@ -11,7 +11,7 @@
 # given, builds the plugin with gcc, runs QEMU with `-plugin insn-count.so,mark=<address of
 # traj_fw_mark>`. The firmware passes its marks in a fixed order (src/run.rs): before the score
 # probe, after it, then per trajectory before sampling, after sampling, after the DRN, before
-# the refinement and after it, and once at the end. The evaluations per trajectory are read from src/config.rs's schedule: 7
+# the refinement and after it, and once at the end. The evaluations per trajectory follow src/config.rs's schedule: 28
 # (reduced) or 1,301 (full) for the shipped weights; pass EVALS=N to override.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
@@ -25,7 +25,7 @@ if [[ -z "$elf" ]]; then
     (cd "$fw" && cargo build --release "${features[@]}")
     elf="$fw/target/thumbv7em-none-eabihf/release/firmware-demo"
 fi
-evals="${EVALS:-$([[ $full == 1 ]] && echo 1301 || echo 7)}"
+evals="${EVALS:-$([[ $full == 1 ]] && echo 1301 || echo 28)}"
 flops=29073408 # Ncsnv2::dense_flops(8, 64): one forward, dense multiply-adds x 2
 mhz=168
 
