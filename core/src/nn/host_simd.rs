@@ -38,8 +38,10 @@ mod tests {
     use super::*;
     use crate::nn::Ncsnv2;
     use crate::nn::kernels::tests::Lcg;
-    use crate::weights::layout::LAYOUT;
+    use crate::nn::ncsnv2::tests::{net, random_weights};
     use crate::weights::{Shape, Tensor, TensorData};
+    use std::collections::HashMap;
+    use std::string::String;
     use std::vec::Vec;
 
     /// The forward pass with and without the fast path, f32 and f16 weights, at several
@@ -47,29 +49,17 @@ mod tests {
     #[test]
     fn fast_path_is_bit_identical_to_the_portable_path() {
         let (ngf, nodes) = (8usize, 64usize);
-        let mut rng = Lcg(0x5eed);
-        let w32: Vec<(&str, Vec<u32>, Vec<f32>)> = LAYOUT
-            .iter()
-            .map(|e| {
-                let shape = e.shape(ngf as u32).expect("layout shape");
-                let n = shape.numel().expect("numel") as usize;
-                let v = (0..n).map(|_| 0.3 * rng.next()).collect();
-                (e.name(), shape.dims().to_vec(), v)
-            })
-            .collect();
-        let w16: Vec<(&str, Vec<u32>, Vec<half::f16>)> =
-            w32.iter().map(|(n, d, v)| (*n, d.clone(), v.iter().map(|&x| half::f16::from_f32(x)).collect())).collect();
-        let net32 = Ncsnv2::from_tensors(ngf, nodes, |name| {
-            let (_, d, v) = w32.iter().find(|(n, _, _)| *n == name)?;
-            Some(Tensor { shape: Shape::new(d)?, data: TensorData::F32(v) })
-        })
-        .expect("f32 network");
+        let w32 = random_weights(ngf as u32, 0x5eed);
+        let w16: HashMap<String, (Vec<u32>, Vec<half::f16>)> =
+            w32.iter().map(|(k, (d, v))| (k.clone(), (d.clone(), v.iter().map(|&x| half::f16::from_f32(x)).collect()))).collect();
+        let net32 = net(ngf, nodes, &w32);
         let net16 = Ncsnv2::from_tensors(ngf, nodes, |name| {
-            let (_, d, v) = w16.iter().find(|(n, _, _)| *n == name)?;
+            let (d, v) = w16.get(name)?;
             Some(Tensor { shape: Shape::new(d)?, data: TensorData::F16(v) })
         })
         .expect("f16 network");
         let mut scratch = std::vec![0f32; Ncsnv2::scratch_len(ngf, nodes)];
+        let mut rng = Lcg(7);
         let x: Vec<f32> = (0..6 * nodes).map(|_| 0.5 + 0.5 * rng.next()).collect();
         for net in [&net32, &net16] {
             for sigma in [10.0f32, 0.5, 0.01] {

@@ -927,7 +927,7 @@ fn prefix(t: &mut [f32], len: usize) -> Result<&mut [f32], NnError> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::nn::kernels::conv::tests::naive;
     use crate::nn::kernels::tests::Lcg;
@@ -950,7 +950,7 @@ mod tests {
 
     /// Random weights for every tensor of the layout at `ngf`, scaled like PyTorch's init
     /// (convolutions U(-1/sqrt(fan_in), ..), IN++ alpha and gamma near 1, beta small).
-    fn random_weights(ngf: u32, seed: u64) -> HashMap<String, (Vec<u32>, Vec<f32>)> {
+    pub(crate) fn random_weights(ngf: u32, seed: u64) -> HashMap<String, (Vec<u32>, Vec<f32>)> {
         let mut r = Lcg(seed);
         LAYOUT
             .iter()
@@ -977,7 +977,7 @@ mod tests {
             .collect()
     }
 
-    fn net<'a>(
+    pub(crate) fn net<'a>(
         ngf: usize,
         nodes: usize,
         w: &'a HashMap<String, (Vec<u32>, Vec<f32>)>,
