@@ -212,12 +212,7 @@ mod tests {
             seed in any::<u64>(),
         ) {
             let mut s = seed | 1;
-            let mut next = || {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                (s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-            };
+            let mut next = || super::super::tests::xorshift_pm1(&mut s);
             let mut dense = vec![vec![0.0; n]; n];
             let mut storage = vec![0.0; n * band_width(kl, ku)];
             let mut m = BandMatrix::zeroed(&mut storage, n, kl, ku).unwrap();

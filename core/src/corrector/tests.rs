@@ -34,16 +34,19 @@ fn lambert_transfer(depart: f64, tof_days: f64, n: usize) -> (Vec<f64>, Vec2) {
 
 use crate::state::Vec2;
 
+/// The corrector tests' generator: xorshift64 (state must be non-zero), uniform in [-1, 1).
+pub(super) fn xorshift_pm1(s: &mut u64) -> f64 {
+    *s ^= *s << 13;
+    *s ^= *s >> 7;
+    *s ^= *s << 17;
+    (*s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+}
+
 /// Deterministic perturbation: positions by up to `dr` km and velocities by up to `dv` km/s
 /// on every node except the fixed end positions.
 fn perturb(traj: &mut [f64], n: usize, dr: f64, dv: f64, seed: u64) {
     let mut s = seed | 1;
-    let mut next = || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        (s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    };
+    let mut next = || xorshift_pm1(&mut s);
     for k in 0..n {
         for row in 1..5 {
             let is_end_position = row <= 2 && (k == 0 || k == n - 1);

@@ -62,12 +62,13 @@ fn read_trajectories(path: &Path, flag: &str) -> Result<(Vec<f64>, usize, usize)
     }
 }
 
-/// `<dir>/<stem>-eval` for `<dir>/<stem>.npy`.
-fn default_out(samples: &Path) -> PathBuf {
+/// `<dir>/<stem>-<suffix>` for `<dir>/<stem>.npy`: the default output folder of a command
+/// that reads a samples file (`-eval` for `traj evaluate`, `-refine` for `traj refine`).
+pub(super) fn folder_beside(samples: &Path, suffix: &str) -> PathBuf {
     let stem = samples
         .file_stem()
         .map_or_else(|| "samples".into(), |s| s.to_string_lossy().into_owned());
-    samples.with_file_name(format!("{stem}-eval"))
+    samples.with_file_name(format!("{stem}-{suffix}"))
 }
 
 pub fn run(args: &Args) -> Result<Report, CliError> {
@@ -110,7 +111,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let out = args
         .out
         .clone()
-        .unwrap_or_else(|| default_out(&args.samples));
+        .unwrap_or_else(|| folder_beside(&args.samples, "eval"));
 
     let options = evaluate::EvalOptions {
         propagator: args.propagator.to_propagator(args.rk_steps),

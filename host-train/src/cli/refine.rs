@@ -176,7 +176,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         all.insert(kind.name().into(), Value::Array(results.iter().map(per_guess).collect()));
     }
 
-    let out = args.out.clone().unwrap_or_else(|| default_out(&args.samples));
+    let out = args.out.clone().unwrap_or_else(|| super::evaluate::folder_beside(&args.samples, "refine"));
     std::fs::create_dir_all(&out).map_err(|source| CliError::Io { path: out.clone(), source })?;
     let refined_path = out.join("refined.npy");
     npy::write_f64(&refined_path, &[count, 5, n], &kinds[0].1).map_err(|source| CliError::Npy { path: refined_path.clone(), source })?;
@@ -207,11 +207,6 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         o.remove("per_guess");
     }
     Ok(Report { json: summary, text })
-}
-
-fn default_out(samples: &Path) -> PathBuf {
-    let stem = samples.file_stem().map_or_else(|| "samples".into(), |s| s.to_string_lossy().into_owned());
-    samples.with_file_name(format!("{stem}-refine"))
 }
 
 /// One guess, its refined transfer and the planets' orbits.
