@@ -164,6 +164,13 @@ pub fn propagate_with_iterations(
     }
     let mut iterations = 0;
     let mut u = Universal::at(chi, alpha);
+    // Kepler's equation f(chi) = 0 is increasing in chi (f' = r > 0), and f(0) = -target: the
+    // root lies on dt's side of 0. `lo < root < hi` narrows with every residual's sign, and
+    // `best` is the smallest |f| met. Laguerre alone can overshoot: through a periapsis close
+    // to the focus f' = r is tiny and one step lands at chi ~ 100, where the terms are ~1e30
+    // and Laguerre crawls back by about one unit of chi per step.
+    let (mut lo, mut hi) = if dt_s > 0.0 { (0.0, f64::INFINITY) } else { (f64::NEG_INFINITY, 0.0) };
+    let mut best = f64::INFINITY;
     loop {
         iterations += 1;
         let f = r0 * u.u1 + sigma0 * u.u2 + u.u3 - target;
@@ -176,15 +183,39 @@ pub fn propagate_with_iterations(
         if !delta.is_finite() {
             return Err(KeplerError::NonFinite);
         }
-        chi -= delta;
-        u = Universal::at(chi, alpha);
-        // Laguerre converges cubically: once a step is below 1e-11 relative, the step just
-        // taken leaves an error far below rounding. On strongly hyperbolic arcs (alpha chi^2
-        // in the hundreds) the terms of Kepler's equation grow like e^sqrt(-z) and cancel,
-        // so the residual bottoms out in rounding noise: stop there too.
+        // On strongly hyperbolic arcs (alpha chi^2 in the hundreds) the terms of Kepler's
+        // equation grow like e^sqrt(-z) and cancel, so the residual bottoms out in rounding
+        // noise: stop there too, after this last (tiny, safeguarded) step. The noise is that
+        // of the terms `f` was computed from (the current chi): measured after the step
+        // instead, a step that overshoots through a near-focus periapsis (f' = r tiny) to a
+        // huge chi would count as converged.
         let noise = 32.0 * f64::EPSILON
             * (libm::fabs(r0 * u.u1) + libm::fabs(sigma0 * u.u2) + libm::fabs(u.u3) + libm::fabs(target));
-        if libm::fabs(delta) <= 1e-11 * libm::fabs(chi) || libm::fabs(f) <= noise {
+        if libm::fabs(f) <= noise {
+            chi -= delta;
+            u = Universal::at(chi, alpha);
+            break;
+        }
+        if f < 0.0 {
+            lo = lo.max(chi);
+        } else {
+            hi = hi.min(chi);
+        }
+        // Bisect the bracket when this iterate made |f| worse or Laguerre would leave it.
+        let laguerre = chi - delta;
+        let bracketed = lo.is_finite() && hi.is_finite();
+        let next = if bracketed && (libm::fabs(f) > best || !(lo..=hi).contains(&laguerre)) {
+            0.5 * (lo + hi)
+        } else {
+            laguerre
+        };
+        best = best.min(libm::fabs(f));
+        let step = next - chi;
+        chi = next;
+        u = Universal::at(chi, alpha);
+        // Laguerre converges cubically: once a step is below 1e-11 relative, the step just
+        // taken leaves an error far below rounding.
+        if libm::fabs(step) <= 1e-11 * libm::fabs(chi) {
             break;
         }
         if iterations >= MAX_ITERATIONS {
@@ -288,6 +319,19 @@ mod tests {
                 assert!((h(&out) - h(&s)).abs() < 1e-12 * h(&s).abs());
             }
         }
+    }
+
+    #[test]
+    fn a_step_through_a_close_periapsis_does_not_overshoot() {
+        // Found by the round-trip property test: 1.2x escape speed, periapsis at ~1e-3 of r0.
+        // Backward, Laguerre once jumped to chi ~ -87 (terms ~1e30) and, with the rounding
+        // noise taken from the new terms, stopped there: r came back as 1.4e29.
+        let s = PlanarState::new(0.8998328617422979, -1.0856173070348196, -0.8971144474068621, 1.132469825199813);
+        let dt = 15.802334438289888;
+        let out = propagate(&s, dt, MU).unwrap();
+        let (back, iterations) = propagate_with_iterations(&out, -dt, MU).unwrap();
+        assert!((back.r - s.r).norm() < 1e-11 * (1.0 + out.r.norm()), "{back:?}");
+        assert!(iterations < 20, "{iterations}");
     }
 
     #[test]
