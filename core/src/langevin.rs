@@ -19,10 +19,37 @@
 //! libtorch's separate multiply and add kernels do, so the host and this sampler differ only
 //! by the network's own rounding. The noise comes from a [`NoiseStream`], the same stream as
 //! the host's `--noise portable`.
+//!
+//! ## Inpainting (conditioning on known entries)
+//!
+//! [`sample_inpainted`] holds some entries `m` at known values `y`. Replacement alone (Song
+//! et al. 2021) sets, before each score evaluation at level `sigma_i` with the step's noise
+//! `z` already drawn, `x[m] = y[m] + sigma_i z[m]` (f32: `y + z * sigma_i`), updates only
+//! `x[!m]`, and after the clamp sets `x[m] = y[m]` exactly. The perturbation reuses the
+//! step's `z` (a known entry's own Langevin update is discarded), so the noise stream is the
+//! same as [`sample`]'s and an empty mask gives [`sample`]'s result bit for bit.
+//!
+//! With this model replacement alone ignores known positions: the rest of the transfer
+//! commits to another departure before sigma is small enough for the known node to be
+//! visible, and the first segment spans ~1.7 AU. [`Known::guidance`] `w > 0` adds
+//! reconstruction guidance (Ho et al. 2022, "Video diffusion models"): with Tweedie's
+//! estimate `x0(x) = x + sigma^2 s(x)` and the residual `r = m (y - x0(x))`,
+//!
+//! ```text
+//! s_guided = s(x) + (w / sigma^2) J r,    J = dx0/dx = I + sigma^2 ds/dx
+//! J r ~ (x0(x + d r) - x0(x)) / d,        d = 0.1 sigma / max|r|     (one more evaluation)
+//! ```
+//!
+//! `J` is symmetric for a true score (`ds/dx` is a Hessian), so `J r` stands for the
+//! gradient's `J^T r` and costs one forward pass instead of a backward pass: every step and
+//! the denoising step take two evaluations. The guided score is used for `x[!m]` only.
 
 use crate::nn::{NnError, Ncsnv2};
 use crate::rng::NoiseStream;
 use crate::weights::{Scaling, Schedule};
+
+/// The level stride of [`SamplerSettings::onboard`].
+pub const ONBOARD_LEVEL_EVERY: u32 = 10;
 
 /// Which part of the schedule a run visits.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -49,6 +76,29 @@ impl SamplerSettings {
             eps: schedule.eps,
             denoise: schedule.denoise,
         }
+    }
+
+    /// Every `level_every`-th level with `steps_per_level` steps, the header's denoising
+    /// step, and eps scaled by the Langevin work removed per level,
+    /// `eps' = eps_header * level_every * T_header / steps_per_level`, so the chain spends
+    /// as much Langevin time (the sum of step sizes) per decade of sigma as the full
+    /// schedule. Without that scaling subsampled chains stay near their start: every 10th
+    /// level at the header's eps gives no transfers at all (README, "Fewer score
+    /// evaluations"). `(1, T_header)` is [`SamplerSettings::from_schedule`].
+    pub fn subsampled(schedule: &Schedule, level_every: u32, steps_per_level: u32) -> Self {
+        let own = SamplerSettings::from_schedule(schedule);
+        let work = f64::from(level_every) * f64::from(own.steps_per_level) / f64::from(steps_per_level.max(1));
+        SamplerSettings { level_every, steps_per_level, eps: own.eps * work, denoise: own.denoise }
+    }
+
+    /// The onboard default: [`SamplerSettings::subsampled`] with every
+    /// [`ONBOARD_LEVEL_EVERY`]-th level and one step per level. For the shipped 260-level,
+    /// T = 5 schedule that is 27 levels plus the denoising step, 28 evaluations (46x fewer than
+    /// the paper's 1,301), eps x 50; on 1,000 samples it loses DRN (1.3e-1 against 8.3e-3)
+    /// but every guess still refines to a converged transfer, as with the full schedule
+    /// (README, "Fewer score evaluations").
+    pub fn onboard(schedule: &Schedule) -> Self {
+        SamplerSettings::subsampled(schedule, ONBOARD_LEVEL_EVERY, 1)
     }
 
     /// The number of levels visited out of `levels`.
@@ -132,6 +182,19 @@ impl core::fmt::Display for SampleError {
 #[cfg(feature = "std")]
 impl std::error::Error for SampleError {}
 
+/// The f32 scratch values [`sample_inpainted`] needs with guidance: [`scratch_len`] plus two
+/// more images (the shifted input and its score). 14,976 (59,904 bytes) for ngf 8, 64 nodes.
+pub const fn guided_scratch_len(ngf: usize, nodes: usize) -> usize {
+    let base = scratch_len(ngf, nodes);
+    match (6 * 2usize).checked_mul(nodes) {
+        Some(images) if base != usize::MAX => match base.checked_add(images) {
+            Some(total) => total,
+            None => usize::MAX,
+        },
+        _ => usize::MAX,
+    }
+}
+
 /// The f32 scratch values [`sample`] needs: the network's scratch plus three images (x, the
 /// score, the noise) of `6 nodes` values. 14,208 (56,832 bytes) for ngf 8, 64 nodes.
 pub const fn scratch_len(ngf: usize, nodes: usize) -> usize {
@@ -172,7 +235,51 @@ pub fn sample(
     scratch: &mut [f32],
     image: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
-    anneal(net, schedule, settings, Start::Uniform, stream, scratch, image)
+    anneal(net, schedule, settings, Start::Uniform, None, stream, scratch, image)
+}
+
+/// Known entries of the scaled image for [`sample_inpainted`]: both `6 n` long, `values[i]`
+/// is used where `known[i]` (scaled units; see [`crate::conditioning::known_entries`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Known<'a> {
+    /// The known values, scaled image `[6, n]`.
+    pub values: &'a [f32],
+    /// Where the values are known, `[6, n]`.
+    pub known: &'a [bool],
+    /// Reconstruction-guidance weight `w` (module docs; 0 = replacement only, which ignores
+    /// known positions with this model). [`Known::DEFAULT_GUIDANCE`] is the measured default.
+    pub guidance: f32,
+}
+
+impl Known<'_> {
+    /// `w = 32`: with both ends and the time row held, 8 guesses for 2005-08-15 + 200 d on the
+    /// paper's schedule have mean DRN 8.3e-2 at w = 0 (replacement alone), 5.8e-2 at 1,
+    /// 7.0e-3 at 4, 2.2e-3 at 8 and 1.6e-3 at 32 (README, "Guesses for a date and time of
+    /// flight").
+    pub const DEFAULT_GUIDANCE: f32 = 32.0;
+
+    /// Score evaluations per sample with these settings: [`SamplerSettings::evaluations`]
+    /// plus one per Langevin step with guidance.
+    pub fn evaluations(&self, settings: &SamplerSettings, levels: u32) -> u64 {
+        let steps = settings.visited_levels(levels) as u64 * settings.steps_per_level as u64;
+        settings.evaluations(levels) + if self.guidance > 0.0 { steps } else { 0 }
+    }
+}
+
+/// [`sample`] with the entries of `known` held at their values (module docs, "Inpainting"):
+/// the returned `image` equals `known.values` wherever `known.known` is set.
+///
+/// Errors: as [`sample`], and [`SampleError::Length`] when the known buffers are not `6 n`.
+pub fn sample_inpainted(
+    net: &Ncsnv2<'_>,
+    schedule: &Schedule,
+    settings: &SamplerSettings,
+    known: Known<'_>,
+    stream: &mut NoiseStream,
+    scratch: &mut [f32],
+    image: &mut [f32],
+) -> Result<SampleStats, SampleError> {
+    anneal(net, schedule, settings, Start::Uniform, Some(known), stream, scratch, image)
 }
 
 /// Continues annealed Langevin from the caller's image instead of `x0 ~ U[0, 1)`: `image`
@@ -192,7 +299,27 @@ pub fn anneal_from(
     scratch: &mut [f32],
     image: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
-    anneal(net, schedule, settings, Start::Given { first_level }, stream, scratch, image)
+    anneal(net, schedule, settings, Start::Given { first_level }, None, stream, scratch, image)
+}
+
+/// [`anneal_from`] with the entries of `known` held (module docs, "Inpainting"): for
+/// example a baseline guess that already meets the boundary conditions, plus
+/// `sigma_first z`, refined by the model from `first_level` on (SDEdit) while the boundary
+/// conditions stay fixed.
+///
+/// Errors: as [`anneal_from`] and [`sample_inpainted`].
+#[allow(clippy::too_many_arguments)]
+pub fn anneal_from_inpainted(
+    net: &Ncsnv2<'_>,
+    schedule: &Schedule,
+    settings: &SamplerSettings,
+    first_level: u32,
+    known: Known<'_>,
+    stream: &mut NoiseStream,
+    scratch: &mut [f32],
+    image: &mut [f32],
+) -> Result<SampleStats, SampleError> {
+    anneal(net, schedule, settings, Start::Given { first_level }, Some(known), stream, scratch, image)
 }
 
 /// Where a run starts.
@@ -204,11 +331,13 @@ enum Start {
     Given { first_level: u32 },
 }
 
+#[allow(clippy::too_many_arguments)]
 fn anneal(
     net: &Ncsnv2<'_>,
     schedule: &Schedule,
     settings: &SamplerSettings,
     start: Start,
+    known: Option<Known<'_>>,
     stream: &mut NoiseStream,
     scratch: &mut [f32],
     image: &mut [f32],
@@ -220,14 +349,36 @@ fn anneal(
     if image.len() != len {
         return Err(SampleError::Length { what: "image", expected: len, got: image.len() });
     }
-    let needed = scratch_len(net.ngf(), net.nodes());
+    let guided = known.filter(|k| k.guidance > 0.0);
+    if let Some(k) = known {
+        for (what, got) in [("known values", k.values.len()), ("known mask", k.known.len())] {
+            if got != len {
+                return Err(SampleError::Length { what, expected: len, got });
+            }
+        }
+        if !k.guidance.is_finite() || k.guidance < 0.0 {
+            return Err(SampleError::Settings("guidance must be finite and at least 0"));
+        }
+    }
+    let needed = if guided.is_some() { guided_scratch_len(net.ngf(), net.nodes()) } else { scratch_len(net.ngf(), net.nodes()) };
     if scratch.len() < needed {
         return Err(SampleError::Length { what: "sampler scratch", expected: needed, got: scratch.len() });
     }
     let (net_scratch, rest) = scratch.split_at_mut(Ncsnv2::scratch_len(net.ngf(), net.nodes()));
     let (score, rest) = rest.split_at_mut(len);
-    let z = &mut rest[..len];
+    let (z, rest) = rest.split_at_mut(len);
+    let (shifted, rest) = rest.split_at_mut(if guided.is_some() { len } else { 0 });
+    let shifted_score = &mut rest[..shifted.len()];
     let x = image;
+    let mut score_of = |x: &[f32], sigma: f64, score: &mut [f32], stats: &mut SampleStats| -> Result<(), SampleError> {
+        net.forward(x, sigma as f32, net_scratch, score)?;
+        stats.evaluations += 1;
+        if let Some(k) = guided {
+            guide(net, k, x, sigma, score, net_scratch, shifted, shifted_score)?;
+            stats.evaluations += 1;
+        }
+        Ok(())
+    };
 
     let mut level = match start {
         Start::Uniform => {
@@ -242,12 +393,22 @@ fn anneal(
         let sigma = schedule.sigma(level).ok_or(SampleError::Settings("level outside the schedule"))?;
         let alpha = settings.eps * sigma * sigma / (sigma_l * sigma_l);
         let (alpha32, noise32) = (alpha as f32, libm::sqrt(2.0 * alpha) as f32);
+        let sigma32 = sigma as f32;
         for step in 0..settings.steps_per_level {
             stream.fill_gaussian(z);
-            net.forward(x, sigma as f32, net_scratch, score)?;
-            stats.evaluations += 1;
+            if let Some(k) = known {
+                for (((xi, &yi), &m), &zi) in x.iter_mut().zip(k.values).zip(k.known).zip(z.iter()) {
+                    if m {
+                        *xi = yi + zi * sigma32;
+                    }
+                }
+            }
+            score_of(x, sigma, score, &mut stats)?;
             let mut finite = true;
-            for ((xi, &si), &zi) in x.iter_mut().zip(score.iter()).zip(z.iter()) {
+            for (i, ((xi, &si), &zi)) in x.iter_mut().zip(score.iter()).zip(z.iter()).enumerate() {
+                if known.is_some_and(|k| k.known[i]) {
+                    continue;
+                }
                 *xi = (*xi + si * alpha32) + zi * noise32;
                 finite &= xi.is_finite();
             }
@@ -263,11 +424,16 @@ fn anneal(
         level = level.saturating_add(settings.level_every).min(levels - 1);
     }
     if settings.denoise {
+        // Unguided: the denoising step moves by sigma_L^2 s, ten times the last Langevin
+        // step at the paper's eps, and the guidance term would overshoot by as much.
         net.forward(x, sigma_l as f32, net_scratch, score)?;
         stats.evaluations += 1;
         let step32 = (sigma_l * sigma_l) as f32;
         let mut finite = true;
-        for (xi, &si) in x.iter_mut().zip(score.iter()) {
+        for (i, (xi, &si)) in x.iter_mut().zip(score.iter()).enumerate() {
+            if known.is_some_and(|k| k.known[i]) {
+                continue;
+            }
             *xi += si * step32;
             finite &= xi.is_finite();
         }
@@ -278,7 +444,57 @@ fn anneal(
     for xi in x.iter_mut() {
         *xi = xi.clamp(0.0, 1.0);
     }
+    if let Some(k) = known {
+        for ((xi, &yi), &m) in x.iter_mut().zip(k.values).zip(k.known) {
+            if m {
+                *xi = yi;
+            }
+        }
+    }
     Ok(stats)
+}
+
+/// Adds reconstruction guidance to `score` = s(x) at `sigma` (module docs): one more forward
+/// pass at `x + d r` into `shifted_score`, then `s += w (r / sigma^2 + (s(x + d r) - s(x)) / d)`
+/// (the second term alone off the mask, where `r = 0`).
+#[allow(clippy::too_many_arguments)]
+fn guide(
+    net: &Ncsnv2<'_>,
+    known: Known<'_>,
+    x: &[f32],
+    sigma: f64,
+    score: &mut [f32],
+    net_scratch: &mut [f32],
+    shifted: &mut [f32],
+    shifted_score: &mut [f32],
+) -> Result<(), SampleError> {
+    let s2 = (sigma * sigma) as f32;
+    // r = m (y - x0), kept in `shifted` until the shifted input is formed.
+    let mut r_max = 0f32;
+    for i in 0..x.len() {
+        let r = if known.known[i] { known.values[i] - (x[i] + s2 * score[i]) } else { 0.0 };
+        shifted[i] = r;
+        r_max = r_max.max(libm::fabsf(r));
+    }
+    if !(r_max > 0.0 && r_max.is_finite()) {
+        // Nothing to pull towards (or a non-finite state, which the caller reports): spend the
+        // evaluation anyway so that the count does not depend on the values.
+        shifted.copy_from_slice(x);
+        net.forward(shifted, sigma as f32, net_scratch, shifted_score)?;
+        return Ok(());
+    }
+    let d = 0.1 * sigma as f32 / r_max;
+    let w = known.guidance;
+    // `shifted` holds r until here.
+    for (sh, &xi) in shifted.iter_mut().zip(x) {
+        *sh = xi + d * *sh;
+    }
+    net.forward(shifted, sigma as f32, net_scratch, shifted_score)?;
+    for i in 0..x.len() {
+        let r = if known.known[i] { known.values[i] - (x[i] + s2 * score[i]) } else { 0.0 };
+        score[i] += w * (r / s2 + (shifted_score[i] - score[i]) / d);
+    }
+    Ok(())
 }
 
 /// Unscales an image `[6, n]` into a trajectory `[5, n]` in the dataset's units (t s, x y km,
@@ -322,6 +538,97 @@ mod tests {
         assert_eq!(settings(3).visited_levels(10), 4);
         assert_eq!(settings(0).visited_levels(10), 0);
         assert_eq!(settings(1000).visited_levels(260), 2);
+    }
+
+    /// A random ngf 4, 8-node network, a 6-level schedule and its sampler buffers.
+    fn with_small_net(f: impl FnOnce(&Ncsnv2<'_>, &Schedule, &mut [f32])) {
+        let w = crate::nn::ncsnv2::tests::random_weights(4, 11);
+        let net = crate::nn::ncsnv2::tests::net(4, 8, &w);
+        let schedule = Schedule { sigma_max: 2.0, sigma_min: 0.05, levels: 6, steps_per_level: 2, eps: 1e-3, denoise: true };
+        let mut scratch = std::vec![0f32; guided_scratch_len(4, 8)];
+        f(&net, &schedule, &mut scratch);
+    }
+
+    #[test]
+    fn inpainting_with_nothing_known_is_plain_sampling() {
+        with_small_net(|net, schedule, scratch| {
+            let settings = SamplerSettings::from_schedule(schedule);
+            let (mut plain, mut painted) = ([0f32; 48], [0f32; 48]);
+            sample(net, schedule, &settings, &mut NoiseStream::new(3, 1), scratch, &mut plain).unwrap();
+            let known = Known { values: &[0.25; 48], known: &[false; 48], guidance: 0.0 };
+            sample_inpainted(net, schedule, &settings, known, &mut NoiseStream::new(3, 1), scratch, &mut painted).unwrap();
+            assert_eq!(plain.map(f32::to_bits), painted.map(f32::to_bits));
+        });
+    }
+
+    #[test]
+    fn inpainting_returns_the_known_values_and_changes_the_rest() {
+        with_small_net(|net, schedule, scratch| {
+            let settings = SamplerSettings::from_schedule(schedule);
+            let mut values = [0f32; 48];
+            let mut mask = [false; 48];
+            for (i, (v, m)) in values.iter_mut().zip(mask.iter_mut()).enumerate() {
+                // The time row and one position, with values outside the clamp range too.
+                if i <= 8 {
+                    *v = 0.1 * i as f32 - 0.2;
+                    *m = true;
+                }
+            }
+            let (mut plain, mut painted) = ([0f32; 48], [0f32; 48]);
+            sample(net, schedule, &settings, &mut NoiseStream::new(3, 1), scratch, &mut plain).unwrap();
+            let known = Known { values: &values, known: &mask, guidance: 0.0 };
+            let stats = sample_inpainted(net, schedule, &settings, known, &mut NoiseStream::new(3, 1), scratch, &mut painted).unwrap();
+            assert_eq!(stats.evaluations, 13);
+            let mut guided = [0f32; 48];
+            let with_guidance = Known { guidance: 4.0, ..known };
+            let stats = sample_inpainted(net, schedule, &settings, with_guidance, &mut NoiseStream::new(3, 1), scratch, &mut guided).unwrap();
+            assert_eq!(stats.evaluations, 25);
+            assert_eq!(with_guidance.evaluations(&settings, schedule.levels), 25);
+            for image in [&painted, &guided] {
+                for i in 0..48 {
+                    if mask[i] {
+                        assert_eq!(image[i], values[i], "entry {i}");
+                    } else {
+                        assert!((0.0..=1.0).contains(&image[i]));
+                    }
+                }
+            }
+            // The unknown entries saw other inputs (and, guided, other scores), so they differ.
+            assert!((9..48).any(|i| painted[i] != plain[i]));
+            assert!((9..48).any(|i| guided[i] != painted[i]));
+        });
+    }
+
+    #[test]
+    fn known_buffers_of_the_wrong_length_are_refused() {
+        with_small_net(|net, schedule, scratch| {
+            let settings = SamplerSettings::from_schedule(schedule);
+            let mut image = [0f32; 48];
+            let known = Known { values: &[0.0; 47], known: &[false; 48], guidance: 0.0 };
+            let r = sample_inpainted(net, schedule, &settings, known, &mut NoiseStream::new(3, 1), scratch, &mut image);
+            assert_eq!(r, Err(SampleError::Length { what: "known values", expected: 48, got: 47 }));
+            // Guidance needs two more images of scratch than plain sampling.
+            let guided = Known { values: &[0.0; 48], known: &[true; 48], guidance: 1.0 };
+            let plain_len = scratch_len(4, 8);
+            let r = sample_inpainted(net, schedule, &settings, guided, &mut NoiseStream::new(3, 1), &mut scratch[..plain_len], &mut image);
+            let (needed, got) = (guided_scratch_len(4, 8), scratch_len(4, 8));
+            assert_eq!(r, Err(SampleError::Length { what: "sampler scratch", expected: needed, got }));
+            let nan = Known { guidance: f32::NAN, ..guided };
+            let r = sample_inpainted(net, schedule, &settings, nan, &mut NoiseStream::new(3, 1), scratch, &mut image);
+            assert!(matches!(r, Err(SampleError::Settings(_))));
+        });
+    }
+
+    #[test]
+    fn subsampled_settings_scale_eps_by_the_work_removed() {
+        let schedule = Schedule { sigma_max: 10.0, sigma_min: 0.01, levels: 260, steps_per_level: 5, eps: 1e-5, denoise: true };
+        let onboard = SamplerSettings::onboard(&schedule);
+        assert_eq!(onboard.evaluations(260), 28);
+        assert_eq!((onboard.level_every, onboard.steps_per_level, onboard.denoise), (10, 1, true));
+        assert!((onboard.eps - 5e-4).abs() < 1e-18);
+        assert_eq!(SamplerSettings::subsampled(&schedule, 1, 5), SamplerSettings::from_schedule(&schedule));
+        // Every 4th level at T = 5: four times the step.
+        assert!((SamplerSettings::subsampled(&schedule, 4, 5).eps - 4e-5).abs() < 1e-18);
     }
 
     #[test]

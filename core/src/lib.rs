@@ -13,6 +13,7 @@
 //!   rk     (fixed-step RK4 / RK8, any f(t, y))  ◄──┘
 //!
 //!   weights (flat file, in place) ──► nn (NCSNv2 forward) ──► langevin ◄── rng
+//!   ephemeris ──► conditioning (known entries for a date and TOF) ──┘ (inpainting)
 //!                                                                │
 //!                                       guesses [5, n] (s, km, km/s) ──► metrics
 //!                                                                │
@@ -33,7 +34,10 @@
 //! - [`rng`]: the portable random stream (SplitMix64 per sample, polar-method Gaussians) that
 //!   the host and the firmware share bit for bit.
 //! - [`langevin`]: annealed Langevin sampling on [`nn`] with the schedule of the weights
-//!   header, and unscaling to the dataset's units.
+//!   header, optionally holding known entries (inpainting), and unscaling to the dataset's
+//!   units.
+//! - [`conditioning`]: the entries a departure date and time of flight fix (the time row, Earth
+//!   at departure, optionally Mars at arrival), for inpainting.
 //! - [`corrector`]: multiple shooting that refines a guess into a converged transfer (damped
 //!   Newton on the DRN's defects, banded Jacobian from RK state transition matrices).
 //!
@@ -48,6 +52,7 @@
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod conditioning;
 pub mod constants;
 pub mod corrector;
 pub mod ephemeris;

@@ -33,31 +33,15 @@ pub const NGF: usize = 8;
 /// The node count the static buffers are sized for (the shipped model, 64 nodes).
 pub const NODES: usize = 64;
 
-/// The reduced CI schedule visits levels `0, 10, 20, ..., 250` and the last one, 259, of the
-/// shipped 260-level schedule: 27 levels, one Langevin step each, plus the denoising step =
-/// 28 score evaluations per trajectory, 46x fewer than the paper's 1,301. Its step constant is
-/// the header's eps times the work removed per level, `k T_header / T` = 10 x 5 / 1 = 50, so
-/// the chain spends as much Langevin time per decade of sigma as the full schedule; on the
-/// host, 1,000 such samples all refine to converged transfers (README, "Fewer score
-/// evaluations"). Without that scaling, subsampled schedules give no transfers at all.
-pub const REDUCED_LEVEL_EVERY: u32 = 10;
-
 /// The sampler settings of a run: the weights' own schedule when `full` (every level, the
-/// header's T, eps and denoising step), otherwise the reduced CI schedule (every
-/// [`REDUCED_LEVEL_EVERY`]-th level and the last, T = 1, the header's eps scaled by
-/// `REDUCED_LEVEL_EVERY * T_header`, denoising on).
+/// header's T, eps and denoising step), otherwise traj-core's onboard default,
+/// [`SamplerSettings::onboard`] (the reduced CI schedule): levels `0, 10, 20, ..., 250` and the last one, 259, of the
+/// shipped 260-level schedule, one Langevin step each, plus the denoising step = 28 score
+/// evaluations per trajectory, 46x fewer than the paper's 1,301, with the header's eps times
+/// the work removed per level (`10 x 5 / 1 = 50`). On the host, 1,000 such samples all refine
+/// to converged transfers (README, "Fewer score evaluations").
 pub fn settings(schedule: &Schedule, full: bool) -> SamplerSettings {
-    let own = SamplerSettings::from_schedule(schedule);
-    if full {
-        own
-    } else {
-        SamplerSettings {
-            level_every: REDUCED_LEVEL_EVERY,
-            steps_per_level: 1,
-            eps: own.eps * f64::from(REDUCED_LEVEL_EVERY * own.steps_per_level),
-            denoise: true,
-        }
-    }
+    if full { SamplerSettings::from_schedule(schedule) } else { SamplerSettings::onboard(schedule) }
 }
 
 /// Sets the node times of the `[5, n]` trajectory `traj` uniform over its time of flight,

@@ -10,6 +10,7 @@ pub mod dataset;
 pub mod evaluate;
 pub mod export;
 pub mod figures;
+pub mod generate;
 pub mod model;
 pub mod npy;
 pub mod plot;

@@ -21,7 +21,8 @@
 use std::path::{Path, PathBuf};
 
 use tch::{Device, Tensor};
-use traj_core::langevin::{self, SamplerSettings};
+use traj_core::conditioning::{Condition, Ends, known_entries};
+use traj_core::langevin::{self, Known, SamplerSettings};
 use traj_core::metrics::{self, Propagator, TrajectoryView};
 use traj_core::nn::Ncsnv2;
 use traj_core::rng::NoiseStream;
@@ -29,7 +30,7 @@ use traj_core::weights::{Dtype, WeightsView};
 use traj_export::flat;
 use traj_host::export::{flat_header, named_tensors};
 use traj_host::sample::core_engine::sample_core;
-use traj_host::sample::{Levels, PortableNoise, SamplerConfig, annealed_langevin};
+use traj_host::sample::{KnownEntries, Levels, PortableNoise, SamplerConfig, annealed_langevin};
 use traj_host::train::{LoadedRun, load_run};
 
 /// The largest distance allowed between the two samplers' final images, scaled units.
@@ -43,13 +44,15 @@ fn models() -> PathBuf {
 }
 
 /// Runs `count` chains through both samplers with noise seed `seed`, visiting every
-/// `level_every`-th level; returns the largest absolute difference of the final images.
-fn chain_distance(run: &LoadedRun, view: &WeightsView<'_>, level_every: u32, count: usize, seed: u64) -> f32 {
+/// `level_every`-th level, holding `known` entries if given (inpainting); returns the largest
+/// absolute difference of the final images.
+fn chain_distance(run: &LoadedRun, view: &WeightsView<'_>, level_every: u32, count: usize, seed: u64, known: Option<&KnownEntries>) -> f32 {
     let h = view.header();
     let nodes = h.nodes as usize;
     let langevin_cfg = run.config.langevin;
     let cfg = SamplerConfig {
         levels: if level_every == 1 { Levels::All } else { Levels::Every(level_every as usize) },
+        known: known.cloned(),
         ..SamplerConfig::new(&run.config.schedule, langevin_cfg)
     };
     let mut noise = PortableNoise::new(seed, 0, Device::Cpu);
@@ -73,7 +76,19 @@ fn chain_distance(run: &LoadedRun, view: &WeightsView<'_>, level_every: u32, cou
     let mut previous: Option<Vec<f32>> = None;
     for (j, want) in host.chunks_exact(6 * nodes).enumerate() {
         let mut stream = NoiseStream::new(seed, j as u64);
-        langevin::sample(&net, &h.schedule, &settings, &mut stream, &mut scratch, &mut image).expect("core sampler");
+        match known {
+            Some(k) => {
+                let k = Known { values: &k.values, known: &k.known, guidance: k.guidance };
+                langevin::sample_inpainted(&net, &h.schedule, &settings, k, &mut stream, &mut scratch, &mut image)
+            }
+            None => langevin::sample(&net, &h.schedule, &settings, &mut stream, &mut scratch, &mut image),
+        }
+        .expect("core sampler");
+        if let Some(k) = known {
+            for (i, ((&m, &y), &x)) in k.known.iter().zip(&k.values).zip(&image).enumerate() {
+                assert!(!m || x == y, "sample {j}: known entry {i} is {x}, not {y}");
+            }
+        }
         let d = want.iter().zip(&image).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
         // A chain that stayed at its start, or images that are all zeros, would pass trivially.
         let spread = image.iter().fold(0f32, |m, v| m.max(*v)) - image.iter().fold(1f32, |m, v| m.min(*v));
@@ -100,9 +115,26 @@ fn core_sampler_follows_the_host_sampler_with_the_same_noise() {
     let view = WeightsView::from_bytes(aligned.as_slice()).expect("valid weights");
     assert_eq!(view.header().schedule.levels, 260);
     for (level_every, count, seed) in [(1, 2, 11), (13, 4, 12)] {
-        let d = chain_distance(&run, &view, level_every, count, seed);
+        let d = chain_distance(&run, &view, level_every, count, seed, None);
         assert!(d <= CHAIN_TOLERANCE, "level_every {level_every}: the samplers end {d:e} apart (> {CHAIN_TOLERANCE:e})");
     }
+}
+
+#[test]
+fn core_inpainting_follows_the_host_inpainting_with_the_same_noise() {
+    tch::set_num_threads(1);
+    let run = load_run(&models().join("run-ngf8-n64-partial"), Device::Cpu).expect("the partial run loads");
+    let tensors = named_tensors(&run.vs).expect("the run's variables");
+    let bytes = flat::write(&flat_header(&run).expect("header"), &tensors, Dtype::F32).expect("flat file");
+    let aligned = flat::AlignedBytes::copy_from(&bytes);
+    let view = WeightsView::from_bytes(aligned.as_slice()).expect("valid weights");
+    // 2005-08-15 + 200 days, both ends fixed.
+    let nodes = view.header().nodes as usize;
+    let condition = Condition { depart_mjd2000: 2053.0, tof_s: 200.0 * 86_400.0, ends: Ends::Both };
+    let mut known = KnownEntries { values: vec![0.0; 6 * nodes], known: vec![false; 6 * nodes], guidance: Known::DEFAULT_GUIDANCE };
+    known_entries(&view.header().scaling, &condition, &mut known.values, &mut known.known).expect("known entries");
+    let d = chain_distance(&run, &view, 13, 3, 14, Some(&known));
+    assert!(d <= CHAIN_TOLERANCE, "inpainting: the samplers end {d:e} apart (> {CHAIN_TOLERANCE:e})");
 }
 
 /// Mean Kepler DRN of `count` samples from the flat file at `path`.

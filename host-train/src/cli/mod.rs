@@ -9,6 +9,7 @@ mod drn;
 mod ephem;
 mod evaluate;
 mod export;
+mod generate;
 mod info;
 mod lambert;
 mod refine;
@@ -91,6 +92,9 @@ pub enum Command {
     /// Annealed Langevin samples from a training run's EMA weights, unscaled to the
     /// dataset's units: float64 [N, 5, n] .npy (and denoising snapshots of one sample).
     Sample(sample::Args),
+    /// Guesses for a chosen departure date and time of flight (inpainting with the shipped
+    /// model), checked against those boundary conditions; `--refine` converges them.
+    Generate(generate::Args),
     /// Refine guesses into converged transfers (traj-core's multiple-shooting corrector),
     /// against baseline guesses for the same boundary conditions; table, refined .npy, figure.
     Refine(refine::Args),
@@ -116,6 +120,7 @@ pub fn run(cli: &Cli) -> Result<Report, CliError> {
         Command::Drn(a) => drn::run(a),
         Command::Evaluate(a) => evaluate::run(a),
         Command::Sample(a) => sample::run(a),
+        Command::Generate(a) => generate::run(a),
         Command::Refine(a) => refine::run(a),
         Command::Export(a) => export::run(a),
         Command::Train(a) => train::run(a, cli.json),

@@ -7,7 +7,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-use traj_core::langevin::{self, SamplerSettings};
+use traj_core::langevin::{self, Known, SamplerSettings};
 use traj_core::nn::Ncsnv2;
 use traj_core::rng::NoiseStream;
 use traj_core::weights::WeightsView;
@@ -39,6 +39,20 @@ pub fn sample_core(
     threads: usize,
     progress: &(dyn Fn(usize, usize, f64) + Sync),
 ) -> Result<CoreSamples, String> {
+    sample_core_inpainted(view, settings, None, seed, count, threads, progress)
+}
+
+/// [`sample_core`] holding the `known` entries in every sample (inpainting,
+/// `traj_core::langevin::sample_inpainted`), or none.
+pub fn sample_core_inpainted(
+    view: &WeightsView<'_>,
+    settings: &SamplerSettings,
+    known: Option<Known<'_>>,
+    seed: u64,
+    count: usize,
+    threads: usize,
+    progress: &(dyn Fn(usize, usize, f64) + Sync),
+) -> Result<CoreSamples, String> {
     let h = view.header();
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
     let net = Ncsnv2::from_tensors(ngf, nodes, |name| view.get(name)).map_err(|e| format!("the weights do not make a network: {e:?}"))?;
@@ -52,7 +66,7 @@ pub fn sample_core(
     std::thread::scope(|scope| {
         for _ in 0..threads.max(1).min(count.max(1)) {
             scope.spawn(|| {
-                let mut scratch = vec![0f32; langevin::scratch_len(ngf, nodes)];
+                let mut scratch = vec![0f32; langevin::guided_scratch_len(ngf, nodes)];
                 let mut image = vec![0f32; 6 * nodes];
                 loop {
                     let j = next.fetch_add(1, Ordering::Relaxed);
@@ -60,7 +74,11 @@ pub fn sample_core(
                         return;
                     }
                     let mut stream = NoiseStream::new(seed, j as u64);
-                    let result = langevin::sample(&net, &h.schedule, settings, &mut stream, &mut scratch, &mut image)
+                    let drawn = match known {
+                        Some(k) => langevin::sample_inpainted(&net, &h.schedule, settings, k, &mut stream, &mut scratch, &mut image),
+                        None => langevin::sample(&net, &h.schedule, settings, &mut stream, &mut scratch, &mut image),
+                    };
+                    let result = drawn
                         .and_then(|s| {
                             let mut slot = slots[j].lock().expect("a sample's slot is used by one task");
                             langevin::unscale(&h.scaling, &image, &mut slot).map(|()| s)
@@ -90,7 +108,7 @@ pub fn sample_core(
     Ok(CoreSamples {
         trajectories,
         nodes,
-        evaluations: settings.evaluations(levels),
+        evaluations: known.map_or(settings.evaluations(levels), |k| k.evaluations(settings, levels)),
         levels: settings.visited_levels(levels),
         seconds: started.elapsed().as_secs_f64(),
     })

@@ -17,6 +17,15 @@
 //! After every update the batch is checked for NaN or infinity; the first one stops the run
 //! with [`SampleError::NonFinite`] naming the level and step.
 //!
+//! With [`SamplerConfig::known`] the sampler inpaints: the known entries `m` are replaced
+//! before each score evaluation by `y + z sigma_i` (the step's own `z`), left out of the
+//! updates, and set to `y` after the clamp; with guidance weight `w > 0` the score is
+//! `s + w (r / sigma^2 + (s(x + d r) - s) / d)`, `r = m (y - x - sigma^2 s)`,
+//! `d = 0.1 sigma / max|r|` per sample (reconstruction guidance, one more evaluation per
+//! Langevin step; the denoising step stays unguided), exactly
+//! as `traj_core::langevin::sample_inpainted` does (the two agree to the network's rounding;
+//! `tests/core_sampler.rs`).
+//!
 //! The score function is a parameter ([`annealed_langevin`]: any `FnMut(x, sigma[B]) ->
 //! score`), so tests can use an analytic score; [`sample_ncsnv2`] wraps the network, and
 //! [`generate`] runs many batches and unscales them to the dataset's physical units.
@@ -100,6 +109,21 @@ pub struct SamplerConfig {
     pub levels: Levels,
     /// Optional snapshots of one sample.
     pub snapshots: Option<SnapshotConfig>,
+    /// Entries held at known values for every sample of the batch (inpainting), if any.
+    pub known: Option<KnownEntries>,
+}
+
+/// Known entries of the scaled image `[6, n]` (f32 values, scaled units), the same for every
+/// sample: `values[i]` is used where `known[i]`. Built by
+/// `traj_core::conditioning::known_entries` for a departure date and time of flight.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KnownEntries {
+    /// The values, `[6, n]` row-major.
+    pub values: Vec<f32>,
+    /// Where they hold, `[6, n]`.
+    pub known: Vec<bool>,
+    /// Reconstruction-guidance weight (0 = replacement only); `traj_core::langevin::Known`.
+    pub guidance: f32,
 }
 
 impl SamplerConfig {
@@ -110,6 +134,7 @@ impl SamplerConfig {
             langevin,
             levels: Levels::All,
             snapshots: None,
+            known: None,
         }
     }
 
@@ -289,6 +314,25 @@ pub fn annealed_langevin_with_progress(
         }
     };
 
+    let known = match &cfg.known {
+        None => None,
+        Some(k) => {
+            let len = (ROWS * nodes) as usize;
+            if k.values.len() != len || k.known.len() != len {
+                return Err(SampleError::Config(format!(
+                    "known entries hold {} values and {} flags, {len} needed (6 x {nodes})",
+                    k.values.len(),
+                    k.known.len()
+                )));
+            }
+            let image = [1, CHANNELS, ROWS, nodes];
+            Some((
+                Tensor::from_slice(&k.values).view(image).to_device(device),
+                Tensor::from_slice(&k.known).view(image).to_device(device),
+                k.guidance,
+            ))
+        }
+    };
     let mut x = noise.uniform(&shape).to_kind(Kind::Float).to_device(device);
     assert_eq!(
         x.size(),
@@ -306,9 +350,15 @@ pub fn annealed_langevin_with_progress(
                 .gaussian(&shape)
                 .to_kind(Kind::Float)
                 .to_device(device);
-            let s = score(&x, &sigma_t);
-            evaluations += 1;
-            x = (&x + s * alpha) + z * noise_scale;
+            if let Some((y, m, _)) = &known {
+                x = (y + &z * sigma).where_self(m, &x);
+            }
+            let s = guided_score(score, &x, &sigma_t, sigma, known.as_ref(), &mut evaluations);
+            let stepped = (&x + s * alpha) + z * noise_scale;
+            x = match &known {
+                Some((_, m, _)) => x.where_self(m, &stepped),
+                None => stepped,
+            };
             check_finite(&x, i, sigma, Some(t))?;
         }
         if let Some(s) = cfg.snapshots
@@ -320,12 +370,20 @@ pub fn annealed_langevin_with_progress(
     }
     if cfg.langevin.denoise {
         let sigma_t = Tensor::full([batch], sigma_l, opts);
+        // Unguided, as traj-core: the guidance term would overshoot in this larger step.
         let s = score(&x, &sigma_t);
         evaluations += 1;
-        x = &x + s * (sigma_l * sigma_l);
+        let stepped = &x + s * (sigma_l * sigma_l);
+        x = match &known {
+            Some((_, m, _)) => x.where_self(m, &stepped),
+            None => stepped,
+        };
         check_finite(&x, last, sigma_l, None)?;
     }
-    let x = x.clamp(0.0, 1.0);
+    let mut x = x.clamp(0.0, 1.0);
+    if let Some((y, m, _)) = &known {
+        x = y.where_self(m, &x);
+    }
     snap(&x, &mut snaps);
     let snapshots = cfg.snapshots.map(|_| Tensor::cat(&snaps, 0));
     Ok(Sampled {
@@ -333,6 +391,34 @@ pub fn annealed_langevin_with_progress(
         snapshots,
         evaluations,
     })
+}
+
+/// The score at `x` and `sigma`, with reconstruction guidance when `known` has a positive
+/// weight (module docs); counts the evaluations.
+fn guided_score(
+    score: &mut dyn FnMut(&Tensor, &Tensor) -> Tensor,
+    x: &Tensor,
+    sigma_t: &Tensor,
+    sigma: f64,
+    known: Option<&(Tensor, Tensor, f32)>,
+    evaluations: &mut usize,
+) -> Tensor {
+    let s = score(x, sigma_t);
+    *evaluations += 1;
+    let Some((y, m, w)) = known.filter(|k| k.2 > 0.0) else {
+        return s;
+    };
+    *evaluations += 1;
+    let s2 = (sigma * sigma) as f32;
+    let r = (y - (x + &s * f64::from(s2))) * m.to_kind(Kind::Float);
+    let r_max = r.abs().amax([1, 2, 3], true);
+    let positive = r_max.gt(0.0);
+    // d = 0.1 sigma / max|r| per sample (f32, as traj-core), 1 where r vanishes.
+    let d = (r_max.ones_like() * f64::from(0.1 * sigma as f32)).divide(&r_max.where_self(&positive, &r_max.ones_like()));
+    let shifted = x + &d * &r;
+    let ss = score(&shifted, sigma_t);
+    let pull = (r / f64::from(s2) + (ss - &s) / &d) * f64::from(*w);
+    &s + pull.where_self(&positive, &s.zeros_like())
 }
 
 /// [`annealed_langevin`] with the NCSNv2 score network (nodes and device from the model's

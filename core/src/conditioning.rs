@@ -1,0 +1,192 @@
+//! What a chosen departure date and time of flight fix in the network's image, for sampling
+//! by inpainting ([`crate::langevin::sample_inpainted`]).
+//!
+//! A transfer that leaves on day `d` (MJD2000) and flies `tof_s` seconds has, in the scaled
+//! image `[6, n]` the network sees (rows t, x, y, vx, vy, padding):
+//!
+//! ```text
+//! row 0, every node k:    t_k / t_max,  t_k = tof_s k / (n - 1)   (the dataset's node times)
+//! rows 1-2, node 0:       Earth at d, planar (z dropped), min-max scaled
+//! rows 1-2, node n - 1:   Mars at d + tof_s / 86,400, planar, scaled   (ends = Both only)
+//! row 5, every node:      0                                          (the padding row)
+//! ```
+//!
+//! Everything else (the path between, every velocity) is left to the model. The values are
+//! computed in f64 with the dataset's own formulas and rounded once to f32, so a dataset
+//! transfer with the same date and time of flight scales to the same f32 values.
+
+use crate::constants::DAY_S;
+use crate::ephemeris::{self, Body, EphemerisError};
+use crate::weights::Scaling;
+
+/// Which ends of the transfer are fixed besides the time row.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Ends {
+    /// The first node's position (Earth at departure).
+    Departure,
+    /// The first node's position and the last node's (Mars at arrival).
+    Both,
+}
+
+/// A departure date, a time of flight and the ends to fix.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Condition {
+    /// Departure, days since 2000-01-01 00:00 (MJD2000).
+    pub depart_mjd2000: f64,
+    /// Time of flight, s (> 0, at most the scaling's `t_max_s` for an in-range time row).
+    pub tof_s: f64,
+    /// Which ends to fix.
+    pub ends: Ends,
+}
+
+/// Why the known entries could not be built.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum ConditionError {
+    /// The time of flight is not finite and positive (s).
+    TimeOfFlight(f64),
+    /// The buffers are not both `6 n` long with `n >= 2`.
+    Length {
+        /// Entries of `values`.
+        values: usize,
+        /// Entries of `known`.
+        known: usize,
+    },
+    /// The ephemeris refused a date (outside 1800-2050).
+    Ephemeris(EphemerisError),
+}
+
+impl From<EphemerisError> for ConditionError {
+    fn from(e: EphemerisError) -> Self {
+        ConditionError::Ephemeris(e)
+    }
+}
+
+impl core::fmt::Display for ConditionError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ConditionError::TimeOfFlight(t) => write!(f, "time of flight {t} s must be finite and positive"),
+            ConditionError::Length { values, known } => {
+                write!(f, "known-entry buffers hold {values} and {known} values; both must be 6 n with n >= 2")
+            }
+            ConditionError::Ephemeris(e) => write!(f, "ephemeris: {e}"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for ConditionError {}
+
+/// Scales a physical value of row `row` (1-4: x, y km, vx, vy km/s) as the dataset does:
+/// `(v - min) / (max - min)`, in f64, rounded to f32.
+pub fn scale_value(scaling: &Scaling, row: usize, v: f64) -> f32 {
+    let r = scaling.ranges[row];
+    ((v - r.min) / (r.max - r.min)) as f32
+}
+
+/// Fills `values` (scaled image `[6, n]`) and `known` (`[6, n]`, true where fixed) for
+/// `condition` under `scaling` (module docs); entries that are not known get value 0 and
+/// `false`. `n` is `values.len() / 6`.
+///
+/// Errors: [`ConditionError::Length`], [`ConditionError::TimeOfFlight`], and
+/// [`ConditionError::Ephemeris`] for dates the ephemeris does not cover.
+pub fn known_entries(scaling: &Scaling, condition: &Condition, values: &mut [f32], known: &mut [bool]) -> Result<(), ConditionError> {
+    let n = values.len() / 6;
+    if n < 2 || values.len() != 6 * n || known.len() != values.len() {
+        return Err(ConditionError::Length { values: values.len(), known: known.len() });
+    }
+    let tof_s = condition.tof_s;
+    if !(tof_s.is_finite() && tof_s > 0.0) {
+        return Err(ConditionError::TimeOfFlight(tof_s));
+    }
+    let earth = ephemeris::position_planar_km(Body::Earth, condition.depart_mjd2000)?;
+    let mars = match condition.ends {
+        Ends::Both => Some(ephemeris::position_planar_km(Body::Mars, condition.depart_mjd2000 + tof_s / DAY_S)?),
+        Ends::Departure => None,
+    };
+    values.fill(0.0);
+    known.fill(false);
+    for k in 0..n {
+        // `kepler::sample_arc`'s node times: the last one exactly the time of flight.
+        let t_s = if k == n - 1 { tof_s } else { tof_s * k as f64 / (n - 1) as f64 };
+        values[k] = (t_s / scaling.t_max_s) as f32;
+        known[k] = true;
+        known[5 * n + k] = true;
+    }
+    let mut fix = |row: usize, k: usize, v: f64| {
+        values[row * n + k] = scale_value(scaling, row, v);
+        known[row * n + k] = true;
+    };
+    fix(Scaling::X, 0, earth.x);
+    fix(Scaling::Y, 0, earth.y);
+    if let Some(m) = mars {
+        fix(Scaling::X, n - 1, m.x);
+        fix(Scaling::Y, n - 1, m.y);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::weights::Range;
+
+    fn scaling() -> Scaling {
+        // REFERENCE section 4's 64-node ranges.
+        Scaling {
+            t_max_s: 270.0 * DAY_S,
+            ranges: [
+                Range { min: 0.0, max: 270.0 * DAY_S },
+                Range { min: -2.7294e8, max: 2.0838e8 },
+                Range { min: -2.0241e8, max: 2.3568e8 },
+                Range { min: -29.93, max: 41.65 },
+                Range { min: -50.13, max: 33.45 },
+            ],
+        }
+    }
+
+    #[test]
+    fn fixes_the_time_row_the_padding_and_the_ends() {
+        let n = 8;
+        let (mut values, mut known) = ([9.0f32; 48], [false; 48]);
+        let c = Condition { depart_mjd2000: 2005.0, tof_s: 135.0 * DAY_S, ends: Ends::Both };
+        known_entries(&scaling(), &c, &mut values, &mut known).unwrap();
+        // Time row 0 .. 135/270 = 0.5, padding row, two positions at each end: 8 + 8 + 4.
+        assert_eq!(known.iter().filter(|&&k| k).count(), 20);
+        assert_eq!(values[0], 0.0);
+        assert_eq!(values[n - 1], 0.5);
+        assert!(known[n..3 * n].iter().enumerate().all(|(i, &k)| k == (i % n == 0 || i % n == n - 1)));
+        assert!(!known[3 * n..5 * n].iter().any(|&k| k), "velocities are left to the model");
+        assert!(values[5 * n..].iter().all(|&v| v == 0.0));
+        // Earth is about 1 AU from the Sun: its scaled position maps back to that radius.
+        let s = scaling();
+        let unscale = |row: usize, v: f32| s.ranges[row].min + f64::from(v) * (s.ranges[row].max - s.ranges[row].min);
+        let r_km = libm::hypot(unscale(1, values[n]), unscale(2, values[2 * n]));
+        assert!((1.47e8..1.53e8).contains(&r_km), "{r_km}");
+        let mars_km = libm::hypot(unscale(1, values[2 * n - 1]), unscale(2, values[3 * n - 1]));
+        assert!((2.0e8..2.5e8).contains(&mars_km), "{mars_km}");
+    }
+
+    #[test]
+    fn departure_only_leaves_the_arrival_free() {
+        let (mut values, mut known) = ([0.0f32; 48], [false; 48]);
+        let c = Condition { depart_mjd2000: 2005.0, tof_s: 200.0 * DAY_S, ends: Ends::Departure };
+        known_entries(&scaling(), &c, &mut values, &mut known).unwrap();
+        assert_eq!(known.iter().filter(|&&k| k).count(), 18);
+        assert!(!known[8 + 7] && !known[16 + 7]);
+    }
+
+    #[test]
+    fn bad_input_is_a_typed_error() {
+        let (mut values, mut known) = ([0.0f32; 48], [false; 48]);
+        let mut c = Condition { depart_mjd2000: 2005.0, tof_s: -1.0, ends: Ends::Both };
+        assert_eq!(known_entries(&scaling(), &c, &mut values, &mut known), Err(ConditionError::TimeOfFlight(-1.0)));
+        c.tof_s = 100.0 * DAY_S;
+        assert!(matches!(known_entries(&scaling(), &c, &mut values[..47], &mut known[..47]), Err(ConditionError::Length { .. })));
+        assert!(matches!(known_entries(&scaling(), &c, &mut values, &mut known[..42]), Err(ConditionError::Length { .. })));
+        c.depart_mjd2000 = 30_000.0; // 2082, past the table
+        assert!(matches!(known_entries(&scaling(), &c, &mut values, &mut known), Err(ConditionError::Ephemeris(_))));
+    }
+}

@@ -1,0 +1,302 @@
+//! `traj generate`: guesses for a chosen departure date and time of flight, by inpainting
+//! with traj-core's sampler (the firmware's code), checked against the requested boundary
+//! conditions and optionally refined into converged transfers.
+
+use std::path::{Path, PathBuf};
+
+use serde_json::{Value, json};
+use traj_core::conditioning::{Condition, Ends};
+use traj_core::constants::DAY_S;
+use traj_core::corrector::{Boundary, Settings};
+use traj_core::langevin::SamplerSettings;
+use traj_core::time::CalendarDate;
+use traj_core::weights::WeightsView;
+
+use super::{CliError, Report};
+use crate::figures::{EARTH, MARS, orbit_polyline};
+use crate::generate::{self, GuessCheck, Request, Target, ends_name};
+use crate::plot::{self, OrbitFigure, RGBColor};
+use crate::refine::{Refined, refine_all};
+use crate::stats::Summary;
+use crate::{atomic, npy};
+
+/// Which ends the sampler holds besides the time row.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EndsArg {
+    /// Earth at departure only; the model chooses where the transfer arrives.
+    Departure,
+    /// Earth at departure and Mars at arrival.
+    Both,
+}
+
+/// The sampler's schedule.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ScheduleArg {
+    /// The weights' own schedule (the paper's: 1,301 evaluations for 64 nodes).
+    Paper,
+    /// traj-core's onboard default: every 10th level, T = 1, eps scaled (28 evaluations).
+    Onboard,
+}
+
+/// Arguments of `traj generate`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Departure date, YYYY-MM-DD (00:00 TDB), 1800-2050.
+    #[arg(long)]
+    pub depart: String,
+    /// Time of flight, days (the shipped model knows 120-270).
+    #[arg(long)]
+    pub tof_days: f64,
+    /// Number of guesses.
+    #[arg(long, default_value_t = 8)]
+    pub count: usize,
+    /// Flat weight file (`traj export --format flat`).
+    #[arg(long, default_value = "models/run-ngf8-n64-20k/ncsnv2-ngf8-n64-f32.trajw")]
+    pub weights: PathBuf,
+    /// Ends held fixed while sampling.
+    #[arg(long, value_enum, default_value_t = EndsArg::Both)]
+    pub ends: EndsArg,
+    /// Sampler schedule.
+    #[arg(long, value_enum, default_value_t = ScheduleArg::Paper)]
+    pub schedule: ScheduleArg,
+    /// Visit every K-th noise level with --steps-per-level steps each, eps scaled by the work
+    /// removed (overrides --schedule).
+    #[arg(long)]
+    pub levels_every: Option<u32>,
+    /// Langevin steps per level with --levels-every (default 1).
+    #[arg(long, requires = "levels_every")]
+    pub steps_per_level: Option<u32>,
+    /// Reconstruction-guidance weight: 0 is replacement alone (which ignores the known
+    /// positions with this model), 16 the measured default (twice the evaluations).
+    #[arg(long, default_value_t = traj_core::langevin::Known::DEFAULT_GUIDANCE)]
+    pub guidance: f32,
+    /// Seed of the noise (guess j uses stream j).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Refine every guess with the corrector (Earth at departure, Mars at arrival, the
+    /// requested time of flight) and check the result against Lambert.
+    #[arg(long)]
+    pub refine: bool,
+    /// Output folder (guesses.npy, generate.json, generate.png, refined.npy);
+    /// default runs/generate/<date>-<tof>d.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Skip the figure.
+    #[arg(long)]
+    pub no_plot: bool,
+}
+
+fn sampler_settings(args: &Args, view: &WeightsView<'_>) -> Result<SamplerSettings, CliError> {
+    let schedule = view.header().schedule;
+    Ok(match (args.levels_every, args.schedule) {
+        (Some(0), _) => return Err(CliError::Usage("--levels-every must be at least 1".into())),
+        (Some(_), _) if args.steps_per_level == Some(0) => {
+            return Err(CliError::Usage("--steps-per-level must be at least 1".into()));
+        }
+        (Some(k), _) => SamplerSettings::subsampled(&schedule, k, args.steps_per_level.unwrap_or(1)),
+        (None, ScheduleArg::Paper) => SamplerSettings::from_schedule(&schedule),
+        (None, ScheduleArg::Onboard) => SamplerSettings::onboard(&schedule),
+    })
+}
+
+/// Runs `traj generate`; progress on stderr.
+pub fn run(args: &Args) -> Result<Report, CliError> {
+    let date = CalendarDate::parse(&args.depart).map_err(|e| CliError::Usage(format!("--depart {:?}: {e}", args.depart)))?;
+    let tof_days = args.tof_days;
+    if !(tof_days.is_finite() && tof_days > 0.0) {
+        return Err(CliError::Usage(format!("--tof-days must be positive, got {tof_days}")));
+    }
+    if args.count == 0 {
+        return Err(CliError::Usage("--count must be at least 1".into()));
+    }
+    let threads = match args.threads {
+        Some(0) => return Err(CliError::Usage("--threads must be at least 1".into())),
+        Some(t) => t,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let raw = std::fs::read(&args.weights).map_err(|source| CliError::Io { path: args.weights.clone(), source })?;
+    let bytes = traj_export::flat::AlignedBytes::copy_from(&raw);
+    let view = WeightsView::from_bytes(bytes.as_slice())
+        .map_err(|e| CliError::Compute(format!("{}: not a valid weight file: {e}", args.weights.display())))?;
+    let h = *view.header();
+    let n = h.nodes as usize;
+    let tof_s = tof_days * DAY_S;
+    if tof_s > h.scaling.t_max_s {
+        eprintln!(
+            "generate: {tof_days} days is beyond the model's time scale ({} days): the time row is outside [0, 1]",
+            h.scaling.t_max_s / DAY_S
+        );
+    }
+    let depart_mjd2000 = date.to_mjd2000();
+    let ends = match args.ends {
+        EndsArg::Departure => Ends::Departure,
+        EndsArg::Both => Ends::Both,
+    };
+    let target = Target::of(depart_mjd2000, tof_s).map_err(|e| CliError::Usage(format!("--depart/--tof-days: {e}")))?;
+    let settings = sampler_settings(args, &view)?;
+    if !(args.guidance.is_finite() && args.guidance >= 0.0) {
+        return Err(CliError::Usage(format!("--guidance must be finite and at least 0, got {}", args.guidance)));
+    }
+    let request = Request { condition: Condition { depart_mjd2000, tof_s, ends }, count: args.count, seed: args.seed, settings, guidance: args.guidance, threads };
+    let evaluations = traj_core::langevin::Known { values: &[], known: &[], guidance: args.guidance }.evaluations(&settings, h.schedule.levels);
+    eprintln!(
+        "generating {} guesses for {} + {tof_days} d ({} ends held, transfer angle {:.1} deg) from {}: {evaluations} evaluations each, {threads} threads",
+        args.count,
+        args.depart,
+        ends_name(ends),
+        target.angle_deg,
+        args.weights.display()
+    );
+    let every = (args.count / 10).max(1);
+    let progress = |done: usize, count: usize, seconds: f64| {
+        if done % every == 0 || done == count {
+            eprintln!("  {done}/{count} guesses, {seconds:.1} s");
+        }
+    };
+    let drawn = generate::generate(&view, &request, &progress).map_err(CliError::Compute)?;
+    let per = 5 * n;
+    let checks: Vec<GuessCheck> = drawn
+        .trajectories
+        .chunks_exact(per)
+        .enumerate()
+        .map(|(j, g)| generate::check(g, n, &target, tof_s).map_err(|e| CliError::Compute(format!("guess {j}: {e}"))))
+        .collect::<Result<_, _>>()?;
+
+    let out = args.out.clone().unwrap_or_else(|| default_out(&args.depart, tof_days));
+    std::fs::create_dir_all(&out).map_err(|source| CliError::Io { path: out.clone(), source })?;
+    let guesses_path = out.join("guesses.npy");
+    npy::write_f64(&guesses_path, &[args.count, 5, n], &drawn.trajectories)
+        .map_err(|source| CliError::Npy { path: guesses_path.clone(), source })?;
+
+    let mut refined_data = None;
+    let mut refined: Vec<Refined> = Vec::new();
+    if args.refine {
+        let mut data = drawn.trajectories.clone();
+        let boundary = Boundary::Ephemeris { depart_mjd2000, tof_s };
+        refined = refine_all(&mut data, n, boundary, &Settings::default(), threads, &|_, _| {});
+        let path = out.join("refined.npy");
+        npy::write_f64(&path, &[args.count, 5, n], &data).map_err(|source| CliError::Npy { path: path.clone(), source })?;
+        refined_data = Some((data, path));
+    }
+
+    let figure = if args.no_plot {
+        None
+    } else {
+        let path = out.join("generate.png");
+        let best = refined.iter().position(|r| r.converged);
+        let highlight = refined_data.as_ref().zip(best).map(|((d, _), j)| &d[j * per..(j + 1) * per]);
+        draw(&path, &drawn.trajectories, highlight, n, &target, &args.depart, tof_days)?;
+        Some(path)
+    };
+
+    let summary = summarise(&checks, &refined);
+    let per_guess: Vec<Value> = checks
+        .iter()
+        .enumerate()
+        .map(|(j, c)| {
+            let mut v = json!(c);
+            if let Some(r) = refined.get(j) {
+                v["refined"] = json!({ "converged": r.converged, "iterations": r.iterations, "drn": r.drn,
+                                       "lambert_dv_scaled": r.lambert_dv_scaled, "error": r.error });
+            }
+            v
+        })
+        .collect();
+    let json_path = out.join("generate.json");
+    let report = json!({
+        "depart": args.depart, "depart_mjd2000": depart_mjd2000, "tof_days": tof_days, "ends": ends_name(ends),
+        "transfer_angle_deg": target.angle_deg, "count": args.count, "nodes": n, "weights": args.weights,
+        "seed": args.seed, "sampler": { "level_every": settings.level_every, "steps_per_level": settings.steps_per_level,
+        "eps": settings.eps, "denoise": settings.denoise, "guidance": args.guidance, "evaluations": evaluations },
+        "seconds": drawn.seconds, "threads": threads, "summary": summary,
+        "guesses": guesses_path, "refined": refined_data.as_ref().map(|(_, p)| p), "figure": figure,
+        "generate_json": json_path, "per_guess": per_guess,
+    });
+    let bytes = serde_json::to_vec_pretty(&report).map_err(|e| CliError::Compute(e.to_string()))?;
+    atomic::write_atomic(&json_path, &bytes).map_err(|source| CliError::Io { path: json_path.clone(), source })?;
+
+    let mut text = format!(
+        "{} guesses for {} + {tof_days} d ({} ends held, {evaluations} evaluations each, {:.1} s)\n",
+        args.count,
+        args.depart,
+        ends_name(ends),
+        drawn.seconds
+    );
+    let s = &report["summary"];
+    let f = |k: &str| s[k]["mean"].as_f64().unwrap_or(f64::NAN);
+    text += &format!(
+        "mean DRN {:.3e}, Earth miss {:.0} km, Mars miss {:.3e} km, dv vs the requested Lambert arc {:.3e} / {:.3e} (scaled)\n",
+        f("drn"),
+        f("earth_miss_km"),
+        f("mars_miss_km"),
+        f("target_dv1_scaled"),
+        f("target_dv2_scaled")
+    );
+    if args.refine {
+        text += &format!(
+            "refined: {}/{} converged, {:.2} iterations on average, {} on the Lambert arc (dv <= 1e-6)\n",
+            s["refined"]["converged"], args.count, s["refined"]["iterations_mean"].as_f64().unwrap_or(f64::NAN), s["refined"]["lambert_agree_1e-6"]
+        );
+    }
+    text += &format!("wrote {}, {}", guesses_path.display(), json_path.display());
+    if let Some((_, p)) = &refined_data {
+        text += &format!(", {}", p.display());
+    }
+    if let Some(p) = &figure {
+        text += &format!(", {}", p.display());
+    }
+    let mut summary_json = report;
+    if let Some(o) = summary_json.as_object_mut() {
+        o.remove("per_guess");
+    }
+    Ok(Report { json: summary_json, text })
+}
+
+fn default_out(depart: &str, tof_days: f64) -> PathBuf {
+    PathBuf::from("runs/generate").join(format!("{depart}-{tof_days}d"))
+}
+
+/// Mean, spread and extremes of each check, and the refinement's totals.
+pub(crate) fn summarise(checks: &[GuessCheck], refined: &[Refined]) -> Value {
+    let stat = |f: &dyn Fn(&GuessCheck) -> f64| {
+        let v: Vec<f64> = checks.iter().map(f).collect();
+        let s = Summary::of(&v);
+        json!({ "mean": s.mean, "std": s.std, "min": s.min, "max": s.max })
+    };
+    let mut out = json!({
+        "earth_miss_km": stat(&|c| c.earth_miss_km), "mars_miss_km": stat(&|c| c.mars_miss_km),
+        "tof_error_s": stat(&|c| c.tof_error_s), "drn": stat(&|c| c.drn),
+        "dv1_scaled": stat(&|c| c.dv1_scaled), "dv2_scaled": stat(&|c| c.dv2_scaled),
+        "target_dv1_scaled": stat(&|c| c.target_dv1_scaled), "target_dv2_scaled": stat(&|c| c.target_dv2_scaled),
+    });
+    if !refined.is_empty() {
+        let conv: Vec<&Refined> = refined.iter().filter(|r| r.converged).collect();
+        let iters: Vec<f64> = conv.iter().map(|r| f64::from(r.iterations)).collect();
+        out["refined"] = json!({
+            "converged": conv.len(), "converged_fraction": conv.len() as f64 / refined.len() as f64,
+            "iterations_mean": Summary::of(&iters).mean,
+            "iterations_max": iters.iter().copied().fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v)))),
+            "lambert_agree_1e-6": conv.iter().filter(|r| r.lambert_dv_scaled.is_some_and(|d| d <= 1e-6)).count(),
+        });
+    }
+    out
+}
+
+/// The guesses (grey arcs), one refined transfer (black), the planets' orbits and the
+/// requested ends.
+fn draw(path: &Path, guesses: &[f64], refined: Option<&[f64]>, n: usize, target: &Target, depart: &str, tof_days: f64) -> Result<(), CliError> {
+    let earth = orbit_polyline(traj_core::ephemeris::Body::Earth, 1827.0)?;
+    let mars = orbit_polyline(traj_core::ephemeris::Body::Mars, 1827.0)?;
+    let orbits = [("Earth orbit", EARTH, earth.as_slice()), ("Mars orbit", MARS, mars.as_slice())];
+    let markers = [
+        ("Earth at departure", EARTH, (target.r1_km.x, target.r1_km.y)),
+        ("Mars at arrival", MARS, (target.r2_km.x, target.r2_km.y)),
+    ];
+    let highlights: Vec<(&str, RGBColor, &[f64])> = refined.map(|r| ("refined transfer", RGBColor(20, 20, 20), r)).into_iter().collect();
+    let title = format!("{} guesses for {depart} + {tof_days} d", guesses.len() / (5 * n));
+    let fig = OrbitFigure { title: &title, trajectories: guesses, nodes: n, orbits: &orbits, markers: &markers, arc_alpha: 0.6, highlights: &highlights };
+    plot::draw_orbit_figure(path, &fig, (1100, 950)).map_err(|e| CliError::Compute(format!("{}: {e}", path.display())))
+}

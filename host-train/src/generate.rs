@@ -1,0 +1,135 @@
+//! Guesses for a chosen departure date and time of flight: traj-core's sampler with the known
+//! entries held (inpainting, `traj_core::conditioning`), and the checks a mission designer
+//! wants of each guess against the boundary conditions asked for.
+//!
+//! For a request (departure `d`, MJD2000 days; time of flight `T`, s) and a guess `[5, n]`:
+//! - `earth_miss_km = |r_0 - r_Earth(d)|`, `mars_miss_km = |r_{n-1} - r_Mars(d + T)|`
+//!   (planar); with both ends held they are the f32 rounding of the scaled image (~10 km),
+//!   with the departure only the Mars miss says whether the model found Mars;
+//! - `tof_error_s = t_{n-1} - t_0 - T`;
+//! - DRN (Kepler, the paper's metric) and the paper's Lambert dv of the guess's own ends;
+//! - `target_dv1_scaled`, `target_dv2_scaled`: the guess's end velocities against the Lambert
+//!   arc of the requested ends (Earth at `d`, Mars at `d + T`), over 30 km/s.
+
+use traj_core::conditioning::{self, Condition, Ends};
+use traj_core::constants::{DAY_S, DRN_VELOCITY_SCALE_KM_S, MU_SUN_KM3_S2};
+use traj_core::ephemeris::{self, Body};
+use traj_core::langevin::{Known, SamplerSettings};
+use traj_core::lambert::{self, Direction};
+use traj_core::metrics::{self, Propagator, TrajectoryView};
+use traj_core::state::Vec2;
+use traj_core::weights::WeightsView;
+
+use crate::sample::core_engine::{CoreSamples, sample_core_inpainted};
+
+/// What to generate.
+#[derive(Clone, Copy, Debug)]
+pub struct Request {
+    /// The boundary conditions (departure MJD2000 days, time of flight s, ends held).
+    pub condition: Condition,
+    /// Guesses.
+    pub count: usize,
+    /// Seed of the noise streams (guess `j` uses stream `j`).
+    pub seed: u64,
+    /// The sampler's schedule.
+    pub settings: SamplerSettings,
+    /// Reconstruction-guidance weight (`traj_core::langevin::Known::guidance`; 0 =
+    /// replacement only).
+    pub guidance: f32,
+    /// Worker threads.
+    pub threads: usize,
+}
+
+/// The known entries of `condition` for the weights' scaling and node count.
+pub fn known_entries(view: &WeightsView<'_>, condition: &Condition) -> Result<(Vec<f32>, Vec<bool>), String> {
+    let n = view.header().nodes as usize;
+    let (mut values, mut known) = (vec![0f32; 6 * n], vec![false; 6 * n]);
+    conditioning::known_entries(&view.header().scaling, condition, &mut values, &mut known).map_err(|e| e.to_string())?;
+    Ok((values, known))
+}
+
+/// Samples `request.count` guesses `[count, 5, n]` (dataset units) holding the request's
+/// known entries, on the core engine.
+pub fn generate(view: &WeightsView<'_>, request: &Request, progress: &(dyn Fn(usize, usize, f64) + Sync)) -> Result<CoreSamples, String> {
+    if request.count == 0 {
+        return Err("at least one guess is needed".into());
+    }
+    let (values, known) = known_entries(view, &request.condition)?;
+    let known = Known { values: &values, known: &known, guidance: request.guidance };
+    sample_core_inpainted(view, &request.settings, Some(known), request.seed, request.count, request.threads, progress)
+}
+
+/// How one guess meets the boundary conditions asked for (module docs).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct GuessCheck {
+    /// Distance of the first node from Earth at departure, km.
+    pub earth_miss_km: f64,
+    /// Distance of the last node from Mars at arrival, km.
+    pub mars_miss_km: f64,
+    /// The guess's time of flight minus the requested one, s.
+    pub tof_error_s: f64,
+    /// DRN with Kepler propagation.
+    pub drn: f64,
+    /// The paper's scaled Lambert dv at departure (the guess's own ends).
+    pub dv1_scaled: f64,
+    /// The same at arrival.
+    pub dv2_scaled: f64,
+    /// Departure velocity against the Lambert arc of the requested ends, over 30 km/s.
+    pub target_dv1_scaled: f64,
+    /// Arrival velocity against the same arc, over 30 km/s.
+    pub target_dv2_scaled: f64,
+}
+
+/// The requested ends: Earth at departure, Mars at arrival (km), and the Lambert velocities
+/// (km/s) of the zero-revolution prograde arc between them.
+#[derive(Clone, Copy, Debug)]
+pub struct Target {
+    /// Earth at departure, km.
+    pub r1_km: Vec2,
+    /// Mars at arrival, km.
+    pub r2_km: Vec2,
+    /// Lambert departure velocity, km/s.
+    pub v1_km_s: Vec2,
+    /// Lambert arrival velocity, km/s.
+    pub v2_km_s: Vec2,
+    /// Prograde transfer angle, degrees.
+    pub angle_deg: f64,
+}
+
+impl Target {
+    /// The requested ends of `depart_mjd2000` + `tof_s`.
+    pub fn of(depart_mjd2000: f64, tof_s: f64) -> Result<Target, String> {
+        let r1_km = ephemeris::position_planar_km(Body::Earth, depart_mjd2000).map_err(|e| e.to_string())?;
+        let r2_km = ephemeris::position_planar_km(Body::Mars, depart_mjd2000 + tof_s / DAY_S).map_err(|e| e.to_string())?;
+        let sol = lambert::solve(r1_km, r2_km, tof_s, MU_SUN_KM3_S2, Direction::Prograde).map_err(|e| format!("Lambert: {e}"))?;
+        let angle_deg = lambert::transfer_angle_rad(r1_km, r2_km, Direction::Prograde).to_degrees();
+        Ok(Target { r1_km, r2_km, v1_km_s: sol.v1, v2_km_s: sol.v2, angle_deg })
+    }
+}
+
+/// Checks one guess `[5, n]` against `target` and the requested time of flight `tof_s`.
+pub fn check(traj: &[f64], n: usize, target: &Target, tof_s: f64) -> Result<GuessCheck, String> {
+    let view = TrajectoryView::new(traj, n).map_err(|e| format!("{e:?}"))?;
+    let drn = metrics::drn(&view, &Propagator::Kepler).map_err(|e| format!("DRN: {e:?}"))?;
+    let own = metrics::lambert_comparison(&view).map_err(|e| format!("Lambert: {e:?}"))?;
+    let node = |k: usize| (Vec2::new(traj[n + k], traj[2 * n + k]), Vec2::new(traj[3 * n + k], traj[4 * n + k]));
+    let ((r0, v0), (r1, v1)) = (node(0), node(n - 1));
+    Ok(GuessCheck {
+        earth_miss_km: (r0 - target.r1_km).norm(),
+        mars_miss_km: (r1 - target.r2_km).norm(),
+        tof_error_s: traj[n - 1] - traj[0] - tof_s,
+        drn,
+        dv1_scaled: own.dv1_scaled,
+        dv2_scaled: own.dv2_scaled,
+        target_dv1_scaled: (v0 - target.v1_km_s).norm() / DRN_VELOCITY_SCALE_KM_S,
+        target_dv2_scaled: (v1 - target.v2_km_s).norm() / DRN_VELOCITY_SCALE_KM_S,
+    })
+}
+
+/// The name of `ends` in tables and JSON.
+pub fn ends_name(ends: Ends) -> &'static str {
+    match ends {
+        Ends::Departure => "departure",
+        Ends::Both => "both",
+    }
+}
