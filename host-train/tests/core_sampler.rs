@@ -144,7 +144,7 @@ fn mean_drn(path: &Path, settings_every: u32, count: usize, seed: u64) -> f64 {
     let view = WeightsView::from_bytes(aligned.as_slice()).expect("valid weights");
     let settings = SamplerSettings { level_every: settings_every, ..SamplerSettings::from_schedule(&view.header().schedule) };
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let out = sample_core(&view, &settings, seed, count, threads, &|_, _, _| {}).expect("sampling");
+    let out = sample_core(&view, &CoreSampler::Langevin(settings), seed, count, threads, &|_, _, _| {}).expect("sampling");
     let n = out.nodes;
     let drns: Vec<f64> = out
         .trajectories

@@ -12,6 +12,17 @@ use crate::sample::{
 };
 use crate::{npy, train};
 
+/// The sampler of `--engine core`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SamplerArg {
+    /// Annealed Langevin (REFERENCE section 6).
+    Langevin,
+    /// Probability-flow ODE, Euler steps (one evaluation per visited level).
+    OdeEuler,
+    /// Probability-flow ODE, Heun steps (two evaluations per visited level).
+    OdeHeun,
+}
+
 /// The sampling engine.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Engine {
@@ -87,6 +98,10 @@ pub struct Args {
     /// (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Sampler of `--engine core`: the paper's annealed Langevin, or the deterministic
+    /// probability-flow ODE (Euler = DDIM-style, or Heun) over every `--levels-every`-th level.
+    #[arg(long, value_enum, default_value_t = SamplerArg::Langevin)]
+    pub sampler: SamplerArg,
     /// Sampling engine (default: tch, or core with `--weights`).
     #[arg(long, value_enum)]
     pub engine: Option<Engine>,
@@ -103,6 +118,9 @@ fn sample_error(e: SampleError) -> CliError {
 pub fn run(args: &Args) -> Result<Report, CliError> {
     let quiet = false;
     let engine = args.engine.unwrap_or(if args.weights.is_some() { Engine::Core } else { Engine::Tch });
+    if engine == Engine::Tch && args.sampler != SamplerArg::Langevin {
+        return Err(CliError::Usage("--sampler ode-euler/ode-heun needs --engine core".into()));
+    }
     if args.count == 0 || args.batch == 0 {
         return Err(CliError::Usage(
             "--count and --batch must be at least 1".into(),
@@ -306,10 +324,17 @@ fn run_core(args: &Args) -> Result<Report, CliError> {
         Some(t) => t,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
-    let evaluations = settings.evaluations(h.schedule.levels);
+    use crate::sample::core_engine::CoreSampler;
+    use traj_core::langevin::OdeMethod;
+    let sampler = match args.sampler {
+        SamplerArg::Langevin => CoreSampler::Langevin(settings),
+        SamplerArg::OdeEuler => CoreSampler::Ode { level_every: settings.level_every, method: OdeMethod::Euler },
+        SamplerArg::OdeHeun => CoreSampler::Ode { level_every: settings.level_every, method: OdeMethod::Heun },
+    };
+    let evaluations = sampler.evaluations(h.schedule.levels);
     eprintln!(
-        "sampling {} x {} nodes from {source} (step {}) with traj-core on {threads} threads: {} levels, {evaluations} evaluations per sample",
-        args.count, h.nodes, h.train_steps, settings.visited_levels(h.schedule.levels)
+        "sampling {} x {} nodes from {source} (step {}) with traj-core ({:?}) on {threads} threads: {} levels, {evaluations} evaluations per sample",
+        args.count, h.nodes, h.train_steps, args.sampler, sampler.visited_levels(h.schedule.levels)
     );
     let every = (args.count / 20).max(1);
     let progress = |done: usize, count: usize, seconds: f64| {
@@ -318,7 +343,7 @@ fn run_core(args: &Args) -> Result<Report, CliError> {
             eprintln!("  {done}/{count} samples, {seconds:.1} s, {per:.3} s per sample, ETA {:.0} s", per * (count - done) as f64);
         }
     };
-    let drawn = crate::sample::core_engine::sample_core(&view, &settings, args.seed, args.count, threads, &progress)
+    let drawn = crate::sample::core_engine::sample_core_with(&view, &sampler, None, args.seed, args.count, threads, &progress)
         .map_err(CliError::Compute)?;
     let n = drawn.nodes;
     npy::write_f64(&args.out, &[args.count, 5, n], &drawn.trajectories)
@@ -334,6 +359,7 @@ fn run_core(args: &Args) -> Result<Report, CliError> {
         "seed": args.seed,
         "noise": "portable",
         "engine": "core",
+        "sampler": format!("{:?}", args.sampler).to_lowercase(),
         "kernel": traj_core::nn::host_simd::active(),
         "threads": threads,
         "levels": drawn.levels,

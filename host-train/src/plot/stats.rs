@@ -232,6 +232,48 @@ pub fn draw_line_with_band(
     })
 }
 
+/// Lines with dot markers on log-log axes, e.g. sample quality against score evaluations,
+/// one series per (label, colour, points); points that are not finite and positive in both
+/// coordinates are left out; legend in the upper right.
+pub fn draw_log_log_series(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[(&str, RGBColor, Vec<(f64, f64)>)],
+    size_px: (u32, u32),
+) -> Result<(), PlotError> {
+    let ok = |&(x, y): &(f64, f64)| x.is_finite() && y.is_finite() && x > 0.0 && y > 0.0;
+    let kept: Vec<(&str, RGBColor, Vec<(f64, f64)>)> =
+        series.iter().map(|(l, c, p)| (*l, *c, p.iter().copied().filter(ok).collect::<Vec<_>>())).filter(|s| !s.2.is_empty()).collect();
+    let all = || kept.iter().flat_map(|s| s.2.iter().copied());
+    let (Some((x0, x1)), Some((y0, y1))) = (finite_range(all().map(|p| p.0)), finite_range(all().map(|p| p.1))) else {
+        return Err(invalid("no point is finite and positive"));
+    };
+    let (x0, x1, y0, y1) = (x0 / 1.5, x1 * 1.5, y0 / 1.5, y1 * 1.5);
+    render_png(path, size_px, |root, theme| {
+        root.fill(&WHITE).map_err(draw_err)?;
+        let area = titled(root, theme, title)?;
+        let mut builder = ChartBuilder::on(&area);
+        builder.margin(theme.margin).x_label_area_size(theme.x_label_area()).y_label_area_size(theme.y_label_area());
+        let x_spec = (x0..x1).log_scale().with_key_points(log_ticks(x0, x1));
+        let y_spec = (y0..y1).log_scale().with_key_points(log_ticks(y0, y1));
+        let mut chart = builder.build_cartesian_2d(x_spec, y_spec).map_err(draw_err)?;
+        let fmt = |v: &f64| log_tick_label(*v);
+        style_mesh(&mut chart, theme, x_label, y_label, &fmt, &fmt)?;
+        let stroke = (theme.line as u32).max(1);
+        for (_, color, pts) in &kept {
+            chart.draw_series(std::iter::once(PathElement::new(pts.clone(), color.stroke_width(stroke)))).map_err(draw_err)?;
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, stroke * 3, color.filled())))
+                .map_err(draw_err)?;
+        }
+        let (px, py) = (chart.plotting_area().get_pixel_range().0, chart.plotting_area().get_pixel_range().1);
+        let entries: Vec<Entry> = kept.iter().map(|(l, c, _)| Entry::new(*l, *c, Sample::Line(theme.line))).collect();
+        legend::draw(root, theme, &entries, px.end - 1 - theme.margin as i32, py.start + theme.margin as i32)
+    })
+}
+
 /// Ticks for a log axis over `[lo, hi]` (0 < lo < hi): the decades, also 2x and 5x when
 /// it spans at most three, every k-th decade (at most nine ticks) when it spans more.
 fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {

@@ -7,10 +7,44 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-use traj_core::langevin::{self, Known, SamplerSettings};
+use traj_core::langevin::{self, Known, OdeMethod, SamplerSettings};
 use traj_core::nn::Ncsnv2;
 use traj_core::rng::NoiseStream;
 use traj_core::weights::WeightsView;
+
+/// Which of traj-core's samplers runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CoreSampler {
+    /// Annealed Langevin (`langevin::sample`), the paper's.
+    Langevin(SamplerSettings),
+    /// The deterministic probability-flow ODE (`langevin::sample_ode`) over every k-th level.
+    Ode {
+        /// Visit levels 0, k, 2k, ... and the last.
+        level_every: u32,
+        /// Euler or Heun.
+        method: OdeMethod,
+    },
+}
+
+impl CoreSampler {
+    /// Score evaluations per sample for a schedule of `levels` levels.
+    pub fn evaluations(&self, levels: u32) -> u64 {
+        match *self {
+            CoreSampler::Langevin(s) => s.evaluations(levels),
+            CoreSampler::Ode { level_every, method } => langevin::ode_evaluations(levels, level_every, method),
+        }
+    }
+
+    /// Levels visited per sample.
+    pub fn visited_levels(&self, levels: u32) -> u32 {
+        match *self {
+            CoreSampler::Langevin(s) => s.visited_levels(levels),
+            CoreSampler::Ode { level_every, .. } => {
+                SamplerSettings { level_every, steps_per_level: 1, eps: 1.0, denoise: false }.visited_levels(levels)
+            }
+        }
+    }
+}
 
 /// What [`sample_core`] produced.
 #[derive(Debug)]
@@ -28,7 +62,8 @@ pub struct CoreSamples {
 }
 
 /// Draws `count` samples (global indices `0..count`, noise streams of `seed`) from the flat
-/// weights `view` on `threads` threads; `progress(done, count, seconds)` after each sample.
+/// weights `view` on `threads` threads with annealed Langevin; `progress(done, count,
+/// seconds)` after each sample.
 ///
 /// Errors: the first sampler error, with the sample's index.
 pub fn sample_core(
@@ -39,7 +74,7 @@ pub fn sample_core(
     threads: usize,
     progress: &(dyn Fn(usize, usize, f64) + Sync),
 ) -> Result<CoreSamples, String> {
-    sample_core_inpainted(view, settings, None, seed, count, threads, progress)
+    sample_core_with(view, &CoreSampler::Langevin(*settings), None, seed, count, threads, progress)
 }
 
 /// [`sample_core`] holding the `known` entries in every sample (inpainting,
@@ -53,6 +88,23 @@ pub fn sample_core_inpainted(
     threads: usize,
     progress: &(dyn Fn(usize, usize, f64) + Sync),
 ) -> Result<CoreSamples, String> {
+    sample_core_with(view, &CoreSampler::Langevin(*settings), known, seed, count, threads, progress)
+}
+
+/// [`sample_core`] with any of traj-core's samplers; `known` entries are held by Langevin
+/// only (the ODE sampler refuses them).
+pub fn sample_core_with(
+    view: &WeightsView<'_>,
+    sampler: &CoreSampler,
+    known: Option<Known<'_>>,
+    seed: u64,
+    count: usize,
+    threads: usize,
+    progress: &(dyn Fn(usize, usize, f64) + Sync),
+) -> Result<CoreSamples, String> {
+    if known.is_some() && matches!(sampler, CoreSampler::Ode { .. }) {
+        return Err("the probability-flow ODE sampler does not inpaint; use Langevin".into());
+    }
     let h = view.header();
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
     let net = Ncsnv2::from_tensors(ngf, nodes, |name| view.get(name)).map_err(|e| format!("the weights do not make a network: {e:?}"))?;
@@ -74,9 +126,16 @@ pub fn sample_core_inpainted(
                         return;
                     }
                     let mut stream = NoiseStream::new(seed, j as u64);
-                    let drawn = match known {
-                        Some(k) => langevin::sample_inpainted(&net, &h.schedule, settings, k, &mut stream, &mut scratch, &mut image),
-                        None => langevin::sample(&net, &h.schedule, settings, &mut stream, &mut scratch, &mut image),
+                    let drawn = match (sampler, known) {
+                        (CoreSampler::Langevin(settings), Some(k)) => {
+                            langevin::sample_inpainted(&net, &h.schedule, settings, k, &mut stream, &mut scratch, &mut image)
+                        }
+                        (CoreSampler::Langevin(settings), None) => {
+                            langevin::sample(&net, &h.schedule, settings, &mut stream, &mut scratch, &mut image)
+                        }
+                        (CoreSampler::Ode { level_every, method }, _) => {
+                            langevin::sample_ode(&net, &h.schedule, *level_every, *method, &mut stream, &mut scratch, &mut image)
+                        }
                     };
                     let result = drawn
                         .and_then(|s| {
@@ -108,8 +167,11 @@ pub fn sample_core_inpainted(
     Ok(CoreSamples {
         trajectories,
         nodes,
-        evaluations: known.map_or(settings.evaluations(levels), |k| k.evaluations(settings, levels)),
-        levels: settings.visited_levels(levels),
+        evaluations: match (sampler, known) {
+            (CoreSampler::Langevin(settings), Some(k)) => k.evaluations(settings, levels),
+            _ => sampler.evaluations(levels),
+        },
+        levels: sampler.visited_levels(levels),
         seconds: started.elapsed().as_secs_f64(),
     })
 }

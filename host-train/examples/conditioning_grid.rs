@@ -1,0 +1,181 @@
+//! Conditioned guesses over a grid of (departure date, time of flight) pairs, inside the
+//! dataset's 2005 window and outside it (the 2007 and 2009 windows, where Mars stands
+//! elsewhere), for several inpainting modes and schedules of the shipped model: the endpoint
+//! misses, DRN, dv against the requested Lambert arc, and how often the corrector then
+//! converges to that Lambert arc. Prints a markdown table and writes
+//! `runs/conditioning-grid/grid.json`.
+//!
+//! ```text
+//! cargo run --release -p traj-host --example conditioning_grid [-- --per-pair 3 --threads 2 --modes 0,1 --out grid.json]
+//! ```
+//!
+//! Dates are the 15th of each month (2005) or of every other month (2007, 2009), times of
+//! flight 135, 175, 215 and 255 days (odd, so none is a dataset time of flight); pairs whose
+//! prograde transfer angle lies in [175, 185] deg are skipped, as in the dataset.
+
+use std::path::Path;
+
+use serde_json::{Value, json};
+use traj_core::conditioning::{Condition, Ends};
+use traj_core::constants::DAY_S;
+use traj_core::corrector::{Boundary, Settings};
+use traj_core::langevin::{Known, SamplerSettings};
+use traj_core::time::CalendarDate;
+use traj_core::weights::WeightsView;
+use traj_host::generate::{self, GuessCheck, Request, Target};
+use traj_host::refine::refine_all;
+
+struct Mode {
+    name: &'static str,
+    ends: Ends,
+    guidance: f32,
+    /// Every k-th level, T steps (`SamplerSettings::subsampled`; (1, 5) is the paper's).
+    levels: (u32, u32),
+}
+
+const W: f32 = Known::DEFAULT_GUIDANCE;
+
+/// The modes, selectable by index with `--modes 0,4`.
+const MODES: [Mode; 6] = [
+    Mode { name: "both ends, guided (w 32), paper schedule", ends: Ends::Both, guidance: W, levels: (1, 5) },
+    Mode { name: "both ends, replacement only (w 0), paper schedule", ends: Ends::Both, guidance: 0.0, levels: (1, 5) },
+    Mode { name: "departure only, guided (w 32), paper schedule", ends: Ends::Departure, guidance: W, levels: (1, 5) },
+    Mode { name: "both ends, guided (w 32), onboard schedule (every 10th level, T 1)", ends: Ends::Both, guidance: W, levels: (10, 1) },
+    Mode { name: "both ends, guided (w 32), every 26th level, T 5", ends: Ends::Both, guidance: W, levels: (26, 5) },
+    Mode { name: "both ends, guided (w 32), every 4th level, T 5", ends: Ends::Both, guidance: W, levels: (4, 5) },
+];
+
+#[derive(Default)]
+struct Tally {
+    checks: Vec<GuessCheck>,
+    converged: usize,
+    on_lambert: usize,
+    iterations: Vec<f64>,
+    evaluations: u64,
+    seconds: f64,
+}
+
+fn mean(v: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    s / n.max(1) as f64
+}
+
+fn main() -> Result<(), String> {
+    let args: Vec<String> = std::env::args().collect();
+    let flag = |name: &str, default: usize| -> usize {
+        args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(default)
+    };
+    let per_pair = flag("--per-pair", 3);
+    let modes: Vec<usize> = args
+        .iter()
+        .position(|a| a == "--modes")
+        .and_then(|i| args.get(i + 1))
+        .map(|v| v.split(',').filter_map(|m| m.parse().ok()).filter(|&m| m < MODES.len()).collect())
+        .unwrap_or_else(|| (0..MODES.len()).collect());
+    let out_name = args.iter().position(|a| a == "--out").and_then(|i| args.get(i + 1)).cloned().unwrap_or_else(|| "grid.json".into());
+    let threads = flag("--threads", std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/run-ngf8-n64-20k/ncsnv2-ngf8-n64-f32.trajw");
+    let raw = std::fs::read(&weights).map_err(|e| format!("{}: {e}", weights.display()))?;
+    let bytes = traj_export::flat::AlignedBytes::copy_from(&raw);
+    let view = WeightsView::from_bytes(bytes.as_slice()).map_err(|e| e.to_string())?;
+    let h = *view.header();
+    let n = h.nodes as usize;
+
+    let regions: [(&str, i32, &[u8]); 3] = [
+        ("2005 (inside the dataset window)", 2005, &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]),
+        ("2007 (outside)", 2007, &[1, 3, 5, 7, 9, 11]),
+        ("2009 (outside)", 2009, &[1, 3, 5, 7, 9, 11]),
+    ];
+    let tofs_days = [135.0, 175.0, 215.0, 255.0];
+    let mut rows = Vec::new();
+    let mut table = String::from(
+        "| region | mode | pairs | guesses | evaluations | Earth miss km | Mars miss km | DRN | dv1 / dv2 vs Lambert (scaled) | refined converged | on the Lambert arc | iterations |\n| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n",
+    );
+    for (region, year, months) in regions {
+        let mut pairs = Vec::new();
+        let mut skipped = 0;
+        for &m in months {
+            let depart = CalendarDate::ymd(year, m, 15).map_err(|e| format!("{e:?}"))?.to_mjd2000();
+            for tof in tofs_days {
+                let target = Target::of(depart, tof * DAY_S)?;
+                if (175.0..=185.0).contains(&target.angle_deg) {
+                    skipped += 1;
+                } else {
+                    pairs.push((depart, tof, target));
+                }
+            }
+        }
+        for mode in modes.iter().map(|&m| &MODES[m]) {
+            let mut t = Tally::default();
+            for (p, (depart, tof, target)) in pairs.iter().enumerate() {
+                let settings = SamplerSettings::subsampled(&h.schedule, mode.levels.0, mode.levels.1);
+                let tof_s = tof * DAY_S;
+                let request = Request {
+                    condition: Condition { depart_mjd2000: *depart, tof_s, ends: mode.ends },
+                    count: per_pair,
+                    seed: 1000 + p as u64,
+                    settings,
+                    guidance: mode.guidance,
+                    threads,
+                };
+                let drawn = generate::generate(&view, &request, &|_, _, _| {})?;
+                t.evaluations = drawn.evaluations;
+                t.seconds += drawn.seconds;
+                for g in drawn.trajectories.chunks_exact(5 * n) {
+                    t.checks.push(generate::check(g, n, target, tof_s)?);
+                }
+                let mut data = drawn.trajectories.clone();
+                let refined = refine_all(&mut data, n, Boundary::Ephemeris { depart_mjd2000: *depart, tof_s }, &Settings::default(), threads, &|_, _| {});
+                for r in &refined {
+                    if r.converged {
+                        t.converged += 1;
+                        t.iterations.push(f64::from(r.iterations));
+                        if r.lambert_dv_scaled.is_some_and(|d| d <= 1e-6) {
+                            t.on_lambert += 1;
+                        }
+                    }
+                }
+            }
+            let g = t.checks.len();
+            let c = &t.checks;
+            let row = json!({
+                "region": region, "mode": mode.name, "pairs": pairs.len(), "skipped_pairs": skipped, "guesses": g,
+                "evaluations_per_guess": t.evaluations, "sampling_seconds": t.seconds,
+                "earth_miss_km_mean": mean(c.iter().map(|x| x.earth_miss_km)),
+                "mars_miss_km_mean": mean(c.iter().map(|x| x.mars_miss_km)),
+                "drn_mean": mean(c.iter().map(|x| x.drn)),
+                "target_dv1_scaled_mean": mean(c.iter().map(|x| x.target_dv1_scaled)),
+                "target_dv2_scaled_mean": mean(c.iter().map(|x| x.target_dv2_scaled)),
+                "converged_fraction": t.converged as f64 / g.max(1) as f64,
+                "lambert_fraction": t.on_lambert as f64 / g.max(1) as f64,
+                "iterations_mean": mean(t.iterations.iter().copied()),
+            });
+            let f = |k: &str| row[k].as_f64().unwrap_or(f64::NAN);
+            let line = format!(
+                "| {region} | {} | {} | {g} | {} | {:.0} | {:.3e} | {:.2e} | {:.2e} / {:.2e} | {:.1} % | {:.1} % | {:.2} |\n",
+                mode.name,
+                pairs.len(),
+                t.evaluations,
+                f("earth_miss_km_mean"),
+                f("mars_miss_km_mean"),
+                f("drn_mean"),
+                f("target_dv1_scaled_mean"),
+                f("target_dv2_scaled_mean"),
+                100.0 * f("converged_fraction"),
+                100.0 * f("lambert_fraction"),
+                f("iterations_mean"),
+            );
+            eprint!("{line}");
+            table += &line;
+            rows.push(row);
+        }
+    }
+    println!("{table}");
+    let out = Path::new("runs/conditioning-grid");
+    std::fs::create_dir_all(out).map_err(|e| e.to_string())?;
+    let report: Value = json!({ "weights": weights, "per_pair": per_pair, "threads": threads, "tofs_days": tofs_days, "rows": rows, "table_md": table });
+    let path = out.join(out_name);
+    traj_host::atomic::write_atomic(&path, &serde_json::to_vec_pretty(&report).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}

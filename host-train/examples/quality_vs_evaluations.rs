@@ -1,0 +1,109 @@
+//! Sample quality against score evaluations for the shipped model, in one run: annealed
+//! Langevin on the paper's schedule and on subsampled ones (eps scaled by the work removed,
+//! `SamplerSettings::subsampled`), and the deterministic probability-flow ODE (Euler and Heun)
+//! at several budgets. For each: mean DRN, mean Earth and Mars misses, and the corrector's
+//! convergence rate and iterations from those guesses (boundary (a), node times made uniform
+//! as `traj refine` does). Writes `docs/quality-vs-evaluations.png` and
+//! `runs/quality-vs-evaluations.json`, prints a markdown table.
+//!
+//! ```text
+//! cargo run --release -p traj-host --example quality_vs_evaluations [-- --count 200]
+//! ```
+
+use std::path::Path;
+
+use serde_json::json;
+use traj_core::corrector::{Boundary, Settings};
+use traj_core::langevin::{OdeMethod, SamplerSettings};
+use traj_core::metrics::{self, DATASET_DEPARTURE_WINDOW_MJD2000, Propagator, TrajectoryView};
+use traj_core::weights::WeightsView;
+use traj_host::plot::{self, PALETTE};
+use traj_host::refine::refine_all;
+use traj_host::sample::core_engine::{CoreSampler, sample_core_with};
+
+fn main() -> Result<(), String> {
+    let args: Vec<String> = std::env::args().collect();
+    let count = args.iter().position(|a| a == "--count").and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(200usize);
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let weights = root.join("models/run-ngf8-n64-20k/ncsnv2-ngf8-n64-f32.trajw");
+    let raw = std::fs::read(&weights).map_err(|e| format!("{}: {e}", weights.display()))?;
+    let bytes = traj_export::flat::AlignedBytes::copy_from(&raw);
+    let view = WeightsView::from_bytes(bytes.as_slice()).map_err(|e| e.to_string())?;
+    let schedule = view.header().schedule;
+
+    let langevin = |k: u32, t: u32| CoreSampler::Langevin(SamplerSettings::subsampled(&schedule, k, t));
+    let runs: Vec<(&str, String, CoreSampler)> = [(1, 5), (4, 5), (10, 5), (26, 5), (52, 5)]
+        .into_iter()
+        .map(|(k, t)| ("Langevin, T = 5", format!("every {k}, T 5"), langevin(k, t)))
+        .chain([(10, 1), (26, 2), (26, 1)].into_iter().map(|(k, t)| ("Langevin, T = 1-2", format!("every {k}, T {t}"), langevin(k, t))))
+        .chain([1, 5, 26].into_iter().map(|k| ("ODE Euler", format!("ODE Euler, every {k}"), CoreSampler::Ode { level_every: k, method: OdeMethod::Euler })))
+        .chain([2, 10, 26].into_iter().map(|k| ("ODE Heun", format!("ODE Heun, every {k}"), CoreSampler::Ode { level_every: k, method: OdeMethod::Heun })))
+        .collect();
+
+    let mut table = String::from("| sampler | evaluations | mean DRN | Earth / Mars miss (km) | corrector converged | iterations |\n| --- | ---: | ---: | ---: | ---: | ---: |\n");
+    let mut rows = Vec::new();
+    let mut series: Vec<(&str, plot::RGBColor, Vec<(f64, f64)>)> = Vec::new();
+    for (family, name, sampler) in &runs {
+        let drawn = sample_core_with(&view, sampler, None, 7, count, threads, &|_, _, _| {});
+        let (evals, drn, earth, mars, conv, iters) = match drawn {
+            Ok(d) => {
+                let n = d.nodes;
+                let (mut drns, mut misses) = (Vec::new(), Vec::new());
+                for t in d.trajectories.chunks_exact(5 * n) {
+                    let v = TrajectoryView::new(t, n).map_err(|e| format!("{e:?}"))?;
+                    drns.push(metrics::drn(&v, &Propagator::Kepler).unwrap_or(f64::NAN));
+                    if let Ok(m) = metrics::endpoint_miss(&v, DATASET_DEPARTURE_WINDOW_MJD2000) {
+                        misses.push((m.earth_miss_km, m.mars_miss_km));
+                    }
+                }
+                let mut guesses = d.trajectories.clone();
+                for g in guesses.chunks_exact_mut(5 * n) {
+                    let (t0, t1) = (g[0], g[n - 1]);
+                    if t1 > t0 {
+                        for (k, t) in g[..n].iter_mut().enumerate() {
+                            *t = t0 + (t1 - t0) * k as f64 / (n - 1) as f64;
+                        }
+                    }
+                }
+                let refined = refine_all(&mut guesses, n, Boundary::KeepEndpoints, &Settings::default(), threads, &|_, _| {});
+                let conv: Vec<f64> = refined.iter().filter(|r| r.converged).map(|r| f64::from(r.iterations)).collect();
+                let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+                (
+                    d.evaluations,
+                    mean(&drns),
+                    mean(&misses.iter().map(|m| m.0).collect::<Vec<_>>()),
+                    mean(&misses.iter().map(|m| m.1).collect::<Vec<_>>()),
+                    conv.len() as f64 / count as f64,
+                    mean(&conv),
+                )
+            }
+            Err(e) => {
+                eprintln!("{name}: {e}");
+                (sampler.evaluations(schedule.levels), f64::NAN, f64::NAN, f64::NAN, 0.0, f64::NAN)
+            }
+        };
+        let line = format!("| {name} | {evals} | {drn:.2e} | {earth:.2e} / {mars:.2e} | {:.1} % | {iters:.2} |\n", 100.0 * conv);
+        eprint!("{line}");
+        table += &line;
+        rows.push(json!({ "sampler": name, "family": family, "evaluations": evals, "drn_mean": drn, "earth_miss_km_mean": earth,
+                          "mars_miss_km_mean": mars, "converged_fraction": conv, "iterations_mean": iters }));
+        match series.iter_mut().find(|s| s.0 == *family) {
+            Some(s) => s.2.push((evals as f64, drn)),
+            None => {
+                let color = PALETTE[series.len() % PALETTE.len()];
+                series.push((family, color, vec![(evals as f64, drn)]));
+            }
+        }
+    }
+    println!("{table}");
+    let png = root.join("docs/quality-vs-evaluations.png");
+    let title = format!("Mean DRN of {count} samples against score evaluations (shipped model)");
+    plot::draw_log_log_series(&png, &title, "score evaluations per sample", "mean DRN", &series, (1100, 750)).map_err(|e| e.to_string())?;
+    let json_path = root.join("runs/quality-vs-evaluations.json");
+    std::fs::create_dir_all(root.join("runs")).map_err(|e| e.to_string())?;
+    let report = json!({ "count": count, "seed": 7, "threads": threads, "rows": rows, "table_md": table });
+    traj_host::atomic::write_atomic(&json_path, &serde_json::to_vec_pretty(&report).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
+    eprintln!("wrote {} and {}", png.display(), json_path.display());
+    Ok(())
+}
