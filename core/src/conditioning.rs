@@ -6,7 +6,7 @@
 //!
 //! ```text
 //! row 0, every node k:    t_k / t_max,  t_k = tof_s k / (n - 1)   (the dataset's node times)
-//! rows 1-2, node 0:       Earth at d, planar (z dropped), min-max scaled
+//! rows 1-2, node 0:       Earth at d, planar (z dropped), min-max scaled  (not for Neither)
 //! rows 1-2, node n - 1:   Mars at d + tof_s / 86,400, planar, scaled   (ends = Both only)
 //! row 5, every node:      0                                          (the padding row)
 //! ```
@@ -23,6 +23,9 @@ use crate::weights::Scaling;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum Ends {
+    /// Neither position: only the time row and the padding (a chosen time of flight, the
+    /// departure left to the model).
+    Neither,
     /// The first node's position (Earth at departure).
     Departure,
     /// The first node's position and the last node's (Mars at arrival).
@@ -71,7 +74,7 @@ impl core::fmt::Display for ConditionError {
             ConditionError::Length { values, known } => {
                 write!(f, "known-entry buffers hold {values} and {known} values; both must be 6 n with n >= 2")
             }
-            ConditionError::Ephemeris(e) => write!(f, "ephemeris: {e}"),
+            ConditionError::Ephemeris(e) => write!(f, "{e}"),
         }
     }
 }
@@ -104,7 +107,7 @@ pub fn known_entries(scaling: &Scaling, condition: &Condition, values: &mut [f32
     let earth = ephemeris::position_planar_km(Body::Earth, condition.depart_mjd2000)?;
     let mars = match condition.ends {
         Ends::Both => Some(ephemeris::position_planar_km(Body::Mars, condition.depart_mjd2000 + tof_s / DAY_S)?),
-        Ends::Departure => None,
+        Ends::Departure | Ends::Neither => None,
     };
     values.fill(0.0);
     known.fill(false);
@@ -119,8 +122,10 @@ pub fn known_entries(scaling: &Scaling, condition: &Condition, values: &mut [f32
         values[row * n + k] = scale_value(scaling, row, v);
         known[row * n + k] = true;
     };
-    fix(Scaling::X, 0, earth.x);
-    fix(Scaling::Y, 0, earth.y);
+    if condition.ends != Ends::Neither {
+        fix(Scaling::X, 0, earth.x);
+        fix(Scaling::Y, 0, earth.y);
+    }
     if let Some(m) = mars {
         fix(Scaling::X, n - 1, m.x);
         fix(Scaling::Y, n - 1, m.y);
@@ -176,6 +181,10 @@ mod tests {
         known_entries(&scaling(), &c, &mut values, &mut known).unwrap();
         assert_eq!(known.iter().filter(|&&k| k).count(), 18);
         assert!(!known[8 + 7] && !known[16 + 7]);
+        let c = Condition { ends: Ends::Neither, ..c };
+        known_entries(&scaling(), &c, &mut values, &mut known).unwrap();
+        assert_eq!(known.iter().filter(|&&k| k).count(), 16);
+        assert!(!known[8] && !known[16]);
     }
 
     #[test]

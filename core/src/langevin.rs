@@ -253,9 +253,9 @@ pub struct Known<'a> {
 
 impl Known<'_> {
     /// `w = 32`: with both ends and the time row held, 8 guesses for 2005-08-15 + 200 d on the
-    /// paper's schedule have mean DRN 8.3e-2 at w = 0 (replacement alone), 5.8e-2 at 1,
-    /// 7.0e-3 at 4, 2.2e-3 at 8 and 1.6e-3 at 32 (README, "Guesses for a date and time of
-    /// flight").
+    /// paper's schedule have mean DRN 7.3e-2 at w = 0 (replacement alone), 3.9e-2 at 1,
+    /// 1.1e-2 at 4, 2.9e-3 at 8, 2.1e-3 at 16, 1.7e-3 at 32 and 1.6e-3 at 64 (README,
+    /// "Guesses for a date and time of flight").
     pub const DEFAULT_GUIDANCE: f32 = 32.0;
 
     /// Score evaluations per sample with these settings: [`SamplerSettings::evaluations`]

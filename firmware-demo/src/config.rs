@@ -5,9 +5,14 @@
 //! (`tests/tests/firmware_qemu.rs`) includes it with `#[path]` and samples exactly what the
 //! firmware samples: one definition, no copy to drift.
 
+use traj_core::conditioning::{Condition, Ends};
+use traj_core::constants::DAY_S;
 use traj_core::corrector::{CorrectorError, Outcome};
+use traj_core::ephemeris::{self, Body, EphemerisError};
 use traj_core::langevin::SamplerSettings;
+use traj_core::time::{CalendarDate, TimeError};
 use traj_core::weights::Schedule;
+use traj_core::Vec2;
 
 /// The seed of every trajectory's noise stream (`NoiseStream::new(SEED, j)` for trajectory
 /// `j`), the same convention as the host's `--noise portable`.
@@ -42,6 +47,73 @@ pub const NODES: usize = 64;
 /// to converged transfers (README, "Fewer score evaluations").
 pub fn settings(schedule: &Schedule, full: bool) -> SamplerSettings {
     if full { SamplerSettings::from_schedule(schedule) } else { SamplerSettings::onboard(schedule) }
+}
+
+/// The departure date of the conditioned mode, `YYYY-MM-DD` (or `YYYY-MM-DDTHH:MM:SS`), from
+/// the environment at build time (`TRAJ_DEPART=2005-08-15 cargo build --release`; cargo
+/// rebuilds when it changes). Parsed at run time by [`condition`].
+pub const DEPART: Option<&str> = option_env!("TRAJ_DEPART");
+
+/// The time of flight of the conditioned mode in days (`TRAJ_TOF_DAYS=200`), from the
+/// environment at build time, parsed at run time by [`condition`].
+pub const TOF_DAYS: Option<&str> = option_env!("TRAJ_TOF_DAYS");
+
+/// Whether this build runs the conditioned mode (either variable set: a build with only one
+/// of them exits with the bad-condition code). Sizes the static buffers: the guided scratch
+/// and the known-entry buffers exist only in such a build.
+pub const CONDITIONED: bool = DEPART.is_some() || TOF_DAYS.is_some();
+
+/// Why the build-time condition (`TRAJ_DEPART`, `TRAJ_TOF_DAYS`) is unusable.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(target_os = "none", derive(defmt::Format))]
+pub enum ConditionInputError {
+    /// `TRAJ_TOF_DAYS` is set but `TRAJ_DEPART` is not.
+    MissingDepart,
+    /// `TRAJ_DEPART` is set but `TRAJ_TOF_DAYS` is not.
+    MissingTofDays,
+    /// `TRAJ_DEPART` is not a date `CalendarDate::parse` accepts.
+    Date(TimeError),
+    /// `TRAJ_TOF_DAYS` is not a number (`str::parse::<f64>`).
+    TofDaysSyntax,
+    /// `TRAJ_TOF_DAYS` is not finite and positive (days).
+    TofDays(f64),
+}
+
+/// The condition (both ends fixed) given by `depart` and `tof_days` ([`DEPART`], [`TOF_DAYS`]
+/// in the firmware): `None` when neither is set (the unconditioned demo), the departure as
+/// MJD2000 (`CalendarDate::to_mjd2000`) and the time of flight `days x 86,400` s as the host's
+/// `traj generate --depart --tof-days` computes them. Dates outside the ephemeris (1800-2050)
+/// pass here and are refused by `conditioning::known_entries`.
+pub fn condition(depart: Option<&str>, tof_days: Option<&str>) -> Result<Option<Condition>, ConditionInputError> {
+    let (depart, tof_days) = match (depart, tof_days) {
+        (None, None) => return Ok(None),
+        (None, Some(_)) => return Err(ConditionInputError::MissingDepart),
+        (Some(_), None) => return Err(ConditionInputError::MissingTofDays),
+        (Some(d), Some(t)) => (d, t),
+    };
+    let date = CalendarDate::parse(depart).map_err(ConditionInputError::Date)?;
+    let days = tof_days.trim().parse::<f64>().map_err(|_| ConditionInputError::TofDaysSyntax)?;
+    if !(days.is_finite() && days > 0.0) {
+        return Err(ConditionInputError::TofDays(days));
+    }
+    Ok(Some(Condition {
+        depart_mjd2000: date.to_mjd2000(),
+        tof_s: days * DAY_S,
+        ends: Ends::Both,
+    }))
+}
+
+/// How far the `[5, n]` trajectory's ends are from the planets: `|r_0 - r_Earth(d)|` and
+/// `|r_{n-1} - r_Mars(d + T)|` in km (planar ephemeris, as `traj generate` checks its
+/// guesses).
+pub fn misses_km(traj: &[f64], n: usize, condition: &Condition) -> Result<(f64, f64), EphemerisError> {
+    let earth = ephemeris::position_planar_km(Body::Earth, condition.depart_mjd2000)?;
+    let mars = ephemeris::position_planar_km(Body::Mars, condition.depart_mjd2000 + condition.tof_s / DAY_S)?;
+    let at = |k: usize| {
+        let v = |row: usize| traj.get(row * n + k).copied().unwrap_or(f64::NAN);
+        Vec2::new(v(1), v(2))
+    };
+    Ok(((at(0) - earth).norm(), (at(n.wrapping_sub(1)) - mars).norm()))
 }
 
 /// Sets the node times of the `[5, n]` trajectory `traj` uniform over its time of flight,

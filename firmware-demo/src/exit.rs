@@ -4,10 +4,13 @@
 //! 1 is left out on purpose: QEMU itself exits 1 when it fails to start, and a timeout
 //! (`timeout`) gives 124; neither may be mistaken for a firmware verdict.
 
+use traj_core::conditioning::ConditionError;
 use traj_core::langevin::SampleError;
 use traj_core::metrics::MetricError;
 use traj_core::nn::NnError;
 use traj_core::weights::FormatError;
+
+use crate::config::ConditionInputError;
 
 /// The process exit code of a run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, defmt::Format)]
@@ -27,6 +30,10 @@ pub enum ExitCode {
     Other = 5,
     /// A panic (a bug: no input should cause one).
     Panic = 6,
+    /// The build-time condition of the conditioned mode (`TRAJ_DEPART`, `TRAJ_TOF_DAYS`) is
+    /// unusable: only one of them set, a date or number that does not parse, a time of flight
+    /// that is not positive, or a date outside the ephemeris.
+    BadCondition = 7,
 }
 
 /// Why a run failed; each variant carries the typed error from `traj-core` for the log.
@@ -49,6 +56,10 @@ pub enum Failure {
     Sample(SampleError),
     /// The DRN could not be computed.
     Metric(MetricError),
+    /// `TRAJ_DEPART` / `TRAJ_TOF_DAYS` could not be turned into a condition.
+    Condition(ConditionInputError),
+    /// `conditioning::known_entries` (or the misses' ephemeris) refused the condition.
+    Known(ConditionError),
 }
 
 impl Failure {
@@ -67,6 +78,9 @@ impl Failure {
             Failure::Sample(_) => ExitCode::Other,
             Failure::Metric(MetricError::NonFinite) => ExitCode::NonFinite,
             Failure::Metric(_) => ExitCode::Other,
+            Failure::Condition(_) => ExitCode::BadCondition,
+            Failure::Known(ConditionError::Length { .. }) => ExitCode::BufferTooSmall,
+            Failure::Known(_) => ExitCode::BadCondition,
         }
     }
 }

@@ -4,7 +4,8 @@
 //! (semihosting). See `README.md` beside `Cargo.toml` for what it logs, the exit codes, the
 //! footprint and the instruction counts.
 //!
-//! - [`config`]: seed, trajectory count, the reduced CI schedule (shared with the host test).
+//! - [`config`]: seed, trajectory count, the reduced CI schedule, the build-time condition
+//!   (`TRAJ_DEPART`, `TRAJ_TOF_DAYS`: the conditioned mode) (shared with the host test).
 //! - [`run`]: the run itself. [`exit`]: exit codes. [`stack`]: the stack high-water mark.
 //! - [`marks`]: phase marks for the instruction-counting QEMU plugin.
 #![no_std]
@@ -22,7 +23,7 @@ use cortex_m_rt::entry;
 use defmt_semihosting as _;
 
 use exit::{ExitCode, exit};
-use run::{Buffers, IMAGE_LEN, SCRATCH_LEN, TRAJ_LEN, WORK_LEN};
+use run::{Buffers, IMAGE_LEN, KNOWN_LEN, SCRATCH_LEN, TRAJ_LEN, WORK_LEN};
 
 /// The embedded weight file, 16-byte aligned in flash. `build.rs` copies the shipped
 /// `models/run-ngf8-n64-20k/ncsnv2-ngf8-n64-f16.trajw` to OUT_DIR (with one byte flipped under
@@ -42,6 +43,9 @@ fn main() -> ! {
     static mut IMAGE: [f32; IMAGE_LEN] = [0.0; IMAGE_LEN];
     static mut TRAJ: [f64; TRAJ_LEN] = [0.0; TRAJ_LEN];
     static mut WORK: [f64; WORK_LEN] = [0.0; WORK_LEN];
+    // Conditioned mode only (TRAJ_DEPART / TRAJ_TOF_DAYS at build time); 0 bytes otherwise.
+    static mut KNOWN_VALUES: [f32; KNOWN_LEN] = [0.0; KNOWN_LEN];
+    static mut KNOWN: [bool; KNOWN_LEN] = [false; KNOWN_LEN];
 
     stack::paint();
     let result = run::run(
@@ -51,6 +55,8 @@ fn main() -> ! {
             image: IMAGE,
             traj: TRAJ,
             work: WORK,
+            known_values: KNOWN_VALUES,
+            known: KNOWN,
         },
     );
     defmt::info!(

@@ -3,6 +3,15 @@
 //! (boundary (a): the guess's end positions and time of flight, node times made uniform first,
 //! as `traj refine` does), and log everything the host test compares.
 //!
+//! **Conditioned mode** (a build with `TRAJ_DEPART` and `TRAJ_TOF_DAYS` set, [`config::condition`]):
+//! the known entries of that departure and time of flight (time row, padding row, Earth at
+//! node 0, Mars at node n - 1: `conditioning::known_entries`, `Ends::Both`) go into two more
+//! static buffers, each trajectory is sampled by inpainting (`langevin::sample_inpainted`,
+//! guidance `Known::DEFAULT_GUIDANCE`, in the guided scratch), its Earth and Mars misses are
+//! logged after its DRN, and it is refined with boundary (b), `Boundary::Ephemeris` (the
+//! corrector rescales its node times to `0 ..= tof_s` and puts its ends on the planets, as
+//! `traj generate --refine` does; no uniform-times step).
+//!
 //! Log records (defmt, INFO). The host test parses the `traj` lines; floating-point values
 //! are logged both as numbers (for people) and as their IEEE 754 bit patterns in hex (for the
 //! bit-for-bit comparison, since a decimal rendering may round):
@@ -20,6 +29,8 @@
 //! traj <j> last: ... / traj <j> last bits: ...
 //! refine <j>: <status> iterations <i> initial_drn <f64> bits <hex> drn <f64> bits <hex> node <k> checksum <hex> times <uniform|kept>
 //! refine <j> error: <CorrectorError>          (only when it did not converge)
+//! condition: depart <date> mjd2000 <f64> bits <hex> tof_s <f64> bits <hex> ends <Ends> guidance <f32> known <k> of <6n>   (conditioned mode, before `schedule`)
+//! guess <j>: earth_miss_km <f64> bits <hex> mars_miss_km <f64> bits <hex> tof_error_s <f64> bits <hex>            (conditioned mode, after `traj <j> last bits`)
 //! stack: high-water <bytes> bytes of <bytes> (the deepest of the whole run)
 //! done: <k> trajectories, <m> marks
 //! ```
@@ -30,23 +41,34 @@
 //! or the guess with uniform times when the corrector refused it). A refinement that does not
 //! converge is a result, not a failure of the run: the reduced schedule's samples are not
 //! transfers (their time of flight is not even positive), so the corrector refuses them.
+//! In conditioned mode `times` is `ephemeris` (the boundary rescaled them).
 
+use traj_core::conditioning::{self, Condition, ConditionError};
 use traj_core::constants::MU_SUN_KM3_S2;
 use traj_core::corrector::{self, Boundary, TwoBody};
-use traj_core::langevin::{self, SamplerSettings};
+use traj_core::langevin::{self, Known, SamplerSettings};
 use traj_core::metrics::{self, DEFAULT_RK, TrajectoryView};
 use traj_core::nn::Ncsnv2;
 use traj_core::rng::NoiseStream;
 use traj_core::weights::WeightsView;
 
-use crate::config::{self, NODES, PROBE_STREAM, SEED};
+use crate::config::{self, CONDITIONED, NODES, PROBE_STREAM, SEED};
 use crate::exit::Failure;
 use crate::marks::traj_fw_mark;
 use crate::stack;
 
 /// f32 values of sampling scratch for the network the buffers are sized for (14,208 for
-/// ngf 8, 64 nodes: 56,832 bytes).
-pub const SCRATCH_LEN: usize = langevin::scratch_len(config::NGF, NODES);
+/// ngf 8, 64 nodes: 56,832 bytes); in conditioned mode the guided sampler's
+/// `langevin::guided_scratch_len` (14,976: 59,904 bytes).
+pub const SCRATCH_LEN: usize = if CONDITIONED {
+    langevin::guided_scratch_len(config::NGF, NODES)
+} else {
+    langevin::scratch_len(config::NGF, NODES)
+};
+
+/// The known-entry buffers (values f32, mask bool) of the conditioned mode, `[6, n]` each
+/// (1,536 + 384 bytes); empty in the unconditioned build.
+pub const KNOWN_LEN: usize = if CONDITIONED { 6 * NODES } else { 0 };
 
 /// The scaled image `[6, n]`, f32 values.
 pub const IMAGE_LEN: usize = 6 * NODES;
@@ -67,6 +89,10 @@ pub struct Buffers<'a> {
     pub traj: &'a mut [f64],
     /// The corrector's workspace, at least [`WORK_LEN`] values.
     pub work: &'a mut [f64],
+    /// Conditioned mode: the known values of the scaled image ([`KNOWN_LEN`]).
+    pub known_values: &'a mut [f32],
+    /// Conditioned mode: where they are known ([`KNOWN_LEN`]).
+    pub known: &'a mut [bool],
 }
 
 /// Whether this build samples with the weights' own schedule (`full-schedule` feature).
@@ -88,9 +114,15 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
     );
     let net = Ncsnv2::new(&view).map_err(Failure::Network)?;
     let (ngf, n) = (net.ngf(), net.nodes());
+    // `None` in a build without TRAJ_DEPART / TRAJ_TOF_DAYS (a constant there).
+    let condition = config::condition(config::DEPART, config::TOF_DAYS).map_err(Failure::Condition)?;
     // The statics are sized for the shipped model; a file for a bigger network is refused
     // here with its real needs rather than deep inside the sampler.
-    let needed = langevin::scratch_len(ngf, n);
+    let needed = if condition.is_some() {
+        langevin::guided_scratch_len(ngf, n)
+    } else {
+        langevin::scratch_len(ngf, n)
+    };
     if buf.scratch.len() < needed {
         return Err(Failure::Buffers {
             what: "scratch",
@@ -142,13 +174,42 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
         // SampleError::NonFinite (exit 3).
         settings.eps = f64::MAX;
     }
+    if let Some(c) = &condition {
+        conditioning::known_entries(&h.scaling, c, buf.known_values, buf.known).map_err(Failure::Known)?;
+        defmt::info!(
+            "condition: depart {=str} mjd2000 {=f64} bits {=u64:#018x} tof_s {=f64} bits {=u64:#018x} ends {} guidance {=f32} known {=usize} of {=usize}",
+            config::DEPART.unwrap_or(""),
+            c.depart_mjd2000,
+            c.depart_mjd2000.to_bits(),
+            c.tof_s,
+            c.tof_s.to_bits(),
+            c.ends,
+            Known::DEFAULT_GUIDANCE,
+            buf.known.iter().filter(|&&k| k).count(),
+            buf.known.len()
+        );
+    }
+    let known = condition.map(|_| Known {
+        values: &*buf.known_values,
+        known: &*buf.known,
+        guidance: Known::DEFAULT_GUIDANCE,
+    });
+    let evaluations = match &known {
+        Some(k) => k.evaluations(&settings, h.schedule.levels),
+        None => settings.evaluations(h.schedule.levels),
+    };
     defmt::info!(
         "schedule: {}; settings {}; {=u32} levels, {=u64} evaluations per trajectory ({=str})",
         h.schedule,
         settings,
         settings.visited_levels(h.schedule.levels),
-        settings.evaluations(h.schedule.levels),
-        if FULL_SCHEDULE { "full" } else { "reduced CI" }
+        evaluations,
+        match (FULL_SCHEDULE, known.is_some()) {
+            (true, false) => "full",
+            (false, false) => "reduced CI",
+            (true, true) => "full, inpainted",
+            (false, true) => "reduced CI, inpainted",
+        }
     );
     traj_fw_mark(0);
     probe(&net, &h.schedule, buf.scratch)?;
@@ -159,8 +220,11 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
     for j in 0..count {
         let mut stream = NoiseStream::new(SEED, u64::from(j));
         traj_fw_mark(2);
-        let stats = langevin::sample(&net, &h.schedule, &settings, &mut stream, buf.scratch, buf.image)
-            .map_err(Failure::Sample)?;
+        let stats = match known {
+            Some(k) => langevin::sample_inpainted(&net, &h.schedule, &settings, k, &mut stream, buf.scratch, buf.image),
+            None => langevin::sample(&net, &h.schedule, &settings, &mut stream, buf.scratch, buf.image),
+        }
+        .map_err(Failure::Sample)?;
         traj_fw_mark(3);
         langevin::unscale(&h.scaling, buf.image, buf.traj).map_err(Failure::Sample)?;
         let view = TrajectoryView::new(buf.traj, n).map_err(Failure::Metric)?;
@@ -177,24 +241,64 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
         );
         log_node(j, "first", buf.traj, n, 0);
         log_node(j, "last", buf.traj, n, n - 1);
-        refine(j, buf.traj, n, buf.work);
-        stack::end_phase("refine (uniform times, multiple shooting)");
+        if let Some(c) = &condition {
+            log_misses(j, buf.traj, n, c)?;
+        }
+        refine(j, buf.traj, n, condition.as_ref(), buf.work);
+        stack::end_phase(if condition.is_some() {
+            "refine (ephemeris boundary, multiple shooting)"
+        } else {
+            "refine (uniform times, multiple shooting)"
+        });
     }
     traj_fw_mark(5);
     defmt::info!("done: {=u32} trajectories, {=u32} marks", count, crate::marks::passed());
     Ok(())
 }
 
-/// Refines trajectory `j` in `traj` (boundary (a), `corrector::Settings::default()`) and logs
-/// the outcome. Not converging is logged, not returned: it says how good the guess was.
-fn refine(j: u32, traj: &mut [f64], n: usize, work: &mut [f64]) {
+/// Logs how far trajectory `j`'s ends are from Earth at departure and Mars at arrival, and
+/// its time-of-flight error `t_{n-1} - t_0 - tof_s` (conditioned mode).
+fn log_misses(j: u32, traj: &[f64], n: usize, c: &Condition) -> Result<(), Failure> {
+    let (earth, mars) = config::misses_km(traj, n, c).map_err(|e| Failure::Known(ConditionError::Ephemeris(e)))?;
+    let t = |k: usize| traj.get(k).copied().unwrap_or(f64::NAN);
+    let tof_error = t(n - 1) - t(0) - c.tof_s;
+    defmt::info!(
+        "guess {=u32}: earth_miss_km {=f64} bits {=u64:#018x} mars_miss_km {=f64} bits {=u64:#018x} tof_error_s {=f64} bits {=u64:#018x}",
+        j,
+        earth,
+        earth.to_bits(),
+        mars,
+        mars.to_bits(),
+        tof_error,
+        tof_error.to_bits()
+    );
+    Ok(())
+}
+
+/// Refines trajectory `j` in `traj` (`corrector::Settings::default()`) and logs the outcome:
+/// boundary (a) after uniform times, or in conditioned mode boundary (b),
+/// `Boundary::Ephemeris` of the condition. Not converging is logged, not returned: it says how
+/// good the guess was.
+fn refine(j: u32, traj: &mut [f64], n: usize, condition: Option<&Condition>, work: &mut [f64]) {
     traj_fw_mark(6);
-    let uniform = config::uniform_times(traj, n);
+    let (boundary, times) = match condition {
+        Some(c) => (
+            Boundary::Ephemeris {
+                depart_mjd2000: c.depart_mjd2000,
+                tof_s: c.tof_s,
+            },
+            "ephemeris",
+        ),
+        None => {
+            let uniform = config::uniform_times(traj, n);
+            (Boundary::KeepEndpoints, if uniform { "uniform" } else { "kept" })
+        }
+    };
     let result = corrector::refine(
         &TwoBody { mu: MU_SUN_KM3_S2 },
         traj,
         n,
-        Boundary::KeepEndpoints,
+        boundary,
         &corrector::Settings::default(),
         work,
     );
@@ -211,7 +315,7 @@ fn refine(j: u32, traj: &mut [f64], n: usize, work: &mut [f64]) {
         s.drn.to_bits(),
         s.node,
         config::checksum(traj),
-        if uniform { "uniform" } else { "kept" }
+        times
     );
     if let Err(e) = result {
         defmt::info!("refine {=u32} error: {}", j, e);

@@ -12,7 +12,9 @@
 # traj_fw_mark>`. The firmware passes its marks in a fixed order (src/run.rs): before the score
 # probe, after it, then per trajectory before sampling, after sampling, after the DRN, before
 # the refinement and after it, and once at the end. The evaluations per trajectory follow src/config.rs's schedule: 28
-# (reduced) or 1,301 (full) for the shipped weights; pass EVALS=N to override.
+# (reduced) or 1,301 (full) for the shipped weights, and 55 or 2,601 in the conditioned mode
+# (TRAJ_DEPART and TRAJ_TOF_DAYS set: `cargo xtask fw --count --depart D --tof-days T`; the
+# guidance adds one evaluation per Langevin step); pass EVALS=N to override.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 fw="$(dirname "$here")"
@@ -25,7 +27,11 @@ if [[ -z "$elf" ]]; then
     (cd "$fw" && cargo build --release "${features[@]}")
     elf="$fw/target/thumbv7em-none-eabihf/release/firmware-demo"
 fi
-evals="${EVALS:-$([[ $full == 1 ]] && echo 1301 || echo 28)}"
+if [[ -n "${TRAJ_DEPART:-}${TRAJ_TOF_DAYS:-}" ]]; then
+    evals="${EVALS:-$([[ $full == 1 ]] && echo 2601 || echo 55)}"
+else
+    evals="${EVALS:-$([[ $full == 1 ]] && echo 1301 || echo 28)}"
+fi
 flops=29073408 # Ncsnv2::dense_flops(8, 64): one forward, dense multiply-adds x 2
 mhz=168
 

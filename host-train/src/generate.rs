@@ -129,6 +129,7 @@ pub fn check(traj: &[f64], n: usize, target: &Target, tof_s: f64) -> Result<Gues
 /// The name of `ends` in tables and JSON.
 pub fn ends_name(ends: Ends) -> &'static str {
     match ends {
+        Ends::Neither => "neither",
         Ends::Departure => "departure",
         Ends::Both => "both",
     }

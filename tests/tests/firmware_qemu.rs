@@ -25,9 +25,10 @@ use std::process::{Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+use traj_core::conditioning;
 use traj_core::constants::MU_SUN_KM3_S2;
 use traj_core::corrector::{self, Boundary, TwoBody};
-use traj_core::langevin::{self, SamplerSettings};
+use traj_core::langevin::{self, Known, SamplerSettings};
 use traj_core::metrics::{self, DEFAULT_RK, TrajectoryView};
 use traj_core::nn::Ncsnv2;
 use traj_core::rng::NoiseStream;
@@ -78,8 +79,18 @@ fn have_qemu() -> bool {
         .is_ok_and(|o| o.status.success())
 }
 
-/// Builds the firmware with `features` and returns a copy of its ELF named `name`.
+/// The build-time variables of the firmware's conditioned mode (`firmware-demo/src/config.rs`).
+const CONDITION_VARS: [&str; 2] = ["TRAJ_DEPART", "TRAJ_TOF_DAYS"];
+
+/// Builds the firmware with `features` (and without the conditioned mode's variables, even
+/// when this test's environment has them) and returns a copy of its ELF named `name`.
 fn build_firmware(features: &[&str], name: &str) -> PathBuf {
+    build_firmware_with(features, &[], name)
+}
+
+/// [`build_firmware`] with the environment variables `vars` set for the build (the
+/// conditioned mode's `TRAJ_DEPART` / `TRAJ_TOF_DAYS`; unset when not given).
+fn build_firmware_with(features: &[&str], vars: &[(&str, &str)], name: &str) -> PathBuf {
     let _guard = BUILD.lock().unwrap_or_else(|e| e.into_inner());
     let dir = repo_root().join("firmware-demo");
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
@@ -99,6 +110,10 @@ fn build_firmware(features: &[&str], name: &str) -> PathBuf {
     ] {
         cmd.env_remove(name);
     }
+    for name in CONDITION_VARS {
+        cmd.env_remove(name);
+    }
+    cmd.envs(vars.iter().copied());
     let status = cmd.status().expect("run cargo build for firmware-demo");
     assert!(
         status.success(),
@@ -477,4 +492,184 @@ fn injected_faults_exit_with_their_codes() {
         assert_eq!(run.code, Some(code), "{feature}: log: {:#?}", run.lines);
         assert!(run.lines.iter().any(|l| l.starts_with(logged)), "{feature}: {logged:?} in {:#?}", run.lines);
     }
+}
+
+/// The conditioned mode's departure and time of flight in the test build (the transfer the
+/// host's `traj generate` README example uses).
+const COND_DEPART: &str = "2005-08-15";
+const COND_TOF_DAYS: &str = "200";
+
+/// The host's run of the conditioned firmware's computation: the known entries of
+/// [`COND_DEPART`] + [`COND_TOF_DAYS`] (both ends), `sample_inpainted` with the onboard settings
+/// and `Known::DEFAULT_GUIDANCE`, the same noise streams; per trajectory its record, its
+/// `guess` line and its `refine` line (boundary `Ephemeris`).
+fn host_conditioned_run(count: u32) -> (conditioning::Condition, usize, Vec<Record>, Vec<String>, Vec<String>) {
+    let view = WeightsView::from_bytes(WEIGHTS).expect("the shipped weights are valid");
+    let h = *view.header();
+    let net = Ncsnv2::new(&view).expect("build the network");
+    let n = net.nodes();
+    let c = fw_config::condition(Some(COND_DEPART), Some(COND_TOF_DAYS))
+        .expect("valid condition")
+        .expect("both set");
+    let mut values = vec![0f32; 6 * n];
+    let mut mask = vec![false; 6 * n];
+    conditioning::known_entries(&h.scaling, &c, &mut values, &mut mask).expect("known entries");
+    let known = Known { values: &values, known: &mask, guidance: Known::DEFAULT_GUIDANCE };
+    let settings = fw_config::settings(&h.schedule, false);
+    let mut scratch = vec![0f32; langevin::guided_scratch_len(net.ngf(), n)];
+    let mut image = vec![0f32; 6 * n];
+    let mut traj = vec![0f64; 5 * n];
+    let mut work = vec![0f64; corrector::workspace_len(n)];
+    let (mut records, mut guesses, mut refined) = (Vec::new(), Vec::new(), Vec::new());
+    for j in 0..count {
+        let mut stream = NoiseStream::new(fw_config::SEED, u64::from(j));
+        let stats = langevin::sample_inpainted(&net, &h.schedule, &settings, known, &mut stream, &mut scratch, &mut image)
+            .expect("sample_inpainted");
+        langevin::unscale(&h.scaling, &image, &mut traj).expect("unscale");
+        let drn = metrics::drn(&TrajectoryView::new(&traj, n).expect("finite"), &DEFAULT_RK).expect("drn");
+        let node = |k: usize| std::array::from_fn(|row| traj[row * n + k].to_bits());
+        records.push(Record {
+            drn_bits: drn.to_bits(),
+            checksum: fw_config::checksum(&traj),
+            evaluations: stats.evaluations,
+            first: node(0),
+            last: node(n - 1),
+        });
+        let (earth, mars) = fw_config::misses_km(&traj, n, &c).expect("misses");
+        let tof_error = traj[n - 1] - traj[0] - c.tof_s;
+        guesses.push(format!(
+            "guess {j}: earth_miss_km {earth:?} bits {:#018x} mars_miss_km {mars:?} bits {:#018x} tof_error_s {tof_error:?} bits {:#018x}",
+            earth.to_bits(),
+            mars.to_bits(),
+            tof_error.to_bits()
+        ));
+        // The refinement, as `refine` in firmware-demo/src/run.rs (conditioned mode).
+        let result = corrector::refine(
+            &TwoBody { mu: MU_SUN_KM3_S2 },
+            &mut traj,
+            n,
+            Boundary::Ephemeris { depart_mjd2000: c.depart_mjd2000, tof_s: c.tof_s },
+            &corrector::Settings::default(),
+            &mut work,
+        );
+        let s = fw_config::summarize(&result);
+        refined.push(format!(
+            "refine {j}: {} iterations {} initial_drn {:?} bits {:#018x} drn {:?} bits {:#018x} node {} checksum {:#018x} times ephemeris",
+            s.status,
+            s.iterations,
+            s.initial_drn,
+            s.initial_drn.to_bits(),
+            s.drn,
+            s.drn.to_bits(),
+            s.node,
+            fw_config::checksum(&traj),
+        ));
+    }
+    let known_count = mask.iter().filter(|&&k| k).count();
+    (c, known_count, records, guesses, refined)
+}
+
+/// The conditioned mode: a build with `TRAJ_DEPART=2005-08-15 TRAJ_TOF_DAYS=200` samples its
+/// guesses by inpainting; they must equal host `sample_inpainted` bit for bit, end within
+/// 100 km of Earth and Mars, and refine (boundary `Ephemeris`) to converged transfers equal
+/// to the host's refinements.
+#[test]
+fn conditioned_firmware_matches_host_bit_for_bit() {
+    if !have_qemu() {
+        println!("SKIPPED conditioned_firmware_matches_host_bit_for_bit: qemu-system-arm is not on PATH");
+        return;
+    }
+    let elf = build_firmware_with(
+        &[],
+        &[("TRAJ_DEPART", COND_DEPART), ("TRAJ_TOF_DAYS", COND_TOF_DAYS)],
+        "conditioned",
+    );
+    let run = run_qemu(&elf, QEMU_TIMEOUT);
+    println!("firmware (conditioned) ran {:.2} s under QEMU; log:", run.seconds);
+    for line in &run.lines {
+        println!("  {line}");
+    }
+    assert_eq!(run.code, Some(0), "the firmware must exit 0; log: {:#?}", run.lines);
+
+    let view = WeightsView::from_bytes(WEIGHTS).expect("valid weights");
+    let h = *view.header();
+    let (ngf, n) = (h.ngf as usize, h.nodes as usize);
+    let has = |prefix: &str, part: &str| run.lines.iter().any(|l| l.starts_with(prefix) && l.contains(part));
+    assert!(has("weights:", &format!("crc32 {:#010x},", view.crc32())), "weights line");
+    let scratch = langevin::guided_scratch_len(ngf, n);
+    assert!(has("scratch:", &format!("scratch: {scratch} f32 ")), "guided scratch line ({scratch} f32)");
+    let settings = fw_config::settings(&h.schedule, false);
+    let count = fw_config::trajectories(false);
+    let (c, known_count, host, host_guesses, host_refined) = host_conditioned_run(count);
+
+    // condition: depart D mjd2000 M bits B tof_s T bits B ends Both guidance W known K of N
+    let cond = run.lines.iter().find(|l| l.starts_with("condition:")).expect("condition line");
+    let w: Vec<&str> = cond.split_whitespace().collect();
+    assert_eq!(w.len(), 19, "condition line format: {cond:?}");
+    assert_eq!(w[2], COND_DEPART, "{cond}");
+    assert_eq!(hex(w[6]), c.depart_mjd2000.to_bits(), "departure MJD2000: {cond}");
+    assert_eq!(hex(w[10]), c.tof_s.to_bits(), "time of flight: {cond}");
+    assert_eq!((w[12], w[16], w[18]), ("Both", known_count.to_string().as_str(), (6 * n).to_string().as_str()), "{cond}");
+
+    let known = Known { values: &[], known: &[], guidance: Known::DEFAULT_GUIDANCE };
+    let evals = known.evaluations(&settings, h.schedule.levels);
+    assert!(has("schedule:", &format!("{evals} evaluations per trajectory (reduced CI, inpainted)")), "schedule line with {evals} evaluations");
+    assert!(has(&format!("done: {count} trajectories"), ""), "the run finished");
+
+    let device = parse_records(&run.lines, count as usize);
+    for (j, (d, h)) in device.iter().zip(&host).enumerate() {
+        assert_eq!(d, h, "conditioned guess {j}: firmware (left) and host (right) differ");
+        assert_eq!(d.evaluations, evals);
+    }
+    // The guess lines without their decimal renderings (words 3, 7 and 11).
+    let guess_bits = |l: &str| {
+        let words: Vec<String> = l.split_whitespace().map(str::to_owned).collect();
+        assert_eq!(words.len(), 14, "guess line format: {l:?}");
+        words.into_iter().enumerate().filter(|(i, _)| ![3, 7, 11].contains(i)).map(|(_, w)| w).collect::<Vec<_>>()
+    };
+    for (j, h) in host_guesses.iter().enumerate() {
+        let prefix = format!("guess {j}: ");
+        let found: Vec<&String> = run.lines.iter().filter(|l| l.starts_with(&prefix)).collect();
+        assert_eq!(found.len(), 1, "one {prefix:?} line expected");
+        let d = found[0];
+        println!("host: {h}");
+        assert_eq!(guess_bits(d), guess_bits(h), "misses of guess {j}: firmware (left) and host (right) differ");
+        let w: Vec<&str> = d.split_whitespace().collect();
+        let (earth, mars) = (f64::from_bits(hex(w[5])), f64::from_bits(hex(w[9])));
+        assert!(earth < 100.0 && mars < 100.0, "guess {j} misses Earth by {earth} km and Mars by {mars} km: {d}");
+    }
+    let device_refined = refine_lines(&run.lines, count as usize);
+    for (j, (d, h)) in device_refined.iter().zip(&host_refined).enumerate() {
+        println!("host: {h}");
+        assert_eq!(refine_bits(d), refine_bits(h), "refinement of conditioned guess {j}: firmware (left) and host (right) differ");
+        assert!(d.starts_with(&format!("refine {j}: converged ")), "{d}");
+    }
+}
+
+/// `ExitCode::BadCondition`.
+const EXIT_BAD_CONDITION: i32 = 7;
+
+/// A conditioned build with a date that does not parse exits with the bad-condition code
+/// (a typed error, not a panic), logging the parse error.
+#[test]
+fn bad_condition_exits_with_its_code() {
+    if !have_qemu() {
+        println!("SKIPPED bad_condition_exits_with_its_code: qemu-system-arm is not on PATH");
+        return;
+    }
+    let elf = build_firmware_with(
+        &[],
+        &[("TRAJ_DEPART", "2005-13-45"), ("TRAJ_TOF_DAYS", COND_TOF_DAYS)],
+        "bad-condition",
+    );
+    let run = run_qemu(&elf, QEMU_TIMEOUT);
+    for line in &run.lines {
+        println!("  bad-condition: {line}");
+    }
+    assert_eq!(run.code, Some(EXIT_BAD_CONDITION), "log: {:#?}", run.lines);
+    assert!(
+        run.lines.iter().any(|l| l.starts_with("failed: Condition(Date(")),
+        "the failure is logged: {:#?}",
+        run.lines
+    );
 }

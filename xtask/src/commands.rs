@@ -58,21 +58,28 @@ pub fn bench(args: &[String]) -> Result<ExitCode, String> {
 /// `cargo xtask fw [ARGS]`: build firmware-demo for thumb and run it under QEMU, its defmt
 /// log decoded when `defmt-print` is on PATH (ARGS go to `cargo run`, e.g. `--features
 /// full-schedule`). `cargo xtask fw --count [--full]`: count the instructions per phase with
-/// the QEMU plugin (`firmware-demo/tools/count-insns.sh`).
+/// the QEMU plugin (`firmware-demo/tools/count-insns.sh`). `--depart YYYY-MM-DD --tof-days D`
+/// (anywhere in ARGS, also with `--count`) builds the conditioned mode: they set
+/// `TRAJ_DEPART` / `TRAJ_TOF_DAYS` for the build, which `firmware-demo/src/config.rs` reads
+/// with `option_env!` (cargo rebuilds when they change).
 pub fn fw(args: &[String]) -> Result<ExitCode, String> {
+    let (condition, args) = fw_condition_args(args)?;
+    let args = args.as_slice();
     setup::run()?;
     if args.first().map(String::as_str) == Some("--count") {
         let script = paths::firmware().join("tools").join("count-insns.sh");
-        let status = proc::status(env::apply(&mut Command::new(script)).args(&args[1..]))?;
-        return Ok(exit_code(status));
+        let mut cmd = Command::new(script);
+        // The script builds the firmware itself, with these variables in its environment.
+        env::apply(&mut cmd).envs(condition.iter().cloned()).args(&args[1..]);
+        return Ok(exit_code(proc::status(&mut cmd)?));
     }
     let mut steps = Steps::default();
     steps.run(
         "firmware-demo: build (thumbv7em-none-eabihf, release)",
-        firmware_build,
+        || firmware_build_with(&condition),
     );
     if !steps.any_failed() {
-        steps.run("firmware-demo: run under QEMU", || firmware_run(args));
+        steps.run("firmware-demo: run under QEMU", || firmware_run_with(args, &condition));
     }
     eprintln!("{}", steps.summary("cargo xtask fw"));
     Ok(if steps.any_failed() {
@@ -137,7 +144,16 @@ pub fn test(args: &[String]) -> Result<ExitCode, String> {
 /// Builds the firmware workspace. Cargo runs in `firmware-demo/` so that its own
 /// `.cargo/config.toml` (target, QEMU runner) applies.
 fn firmware_build() -> Result<Outcome, String> {
-    proc::run(env::apply(&mut cargo_in_firmware()).args(["build", "--release"]))?;
+    firmware_build_with(&[])
+}
+
+/// [`firmware_build`] with the conditioned mode's variables `condition` set for the build.
+fn firmware_build_with(condition: &[(String, String)]) -> Result<Outcome, String> {
+    proc::run(
+        env::apply(&mut cargo_in_firmware())
+            .envs(condition.iter().cloned())
+            .args(["build", "--release"]),
+    )?;
     Ok(Outcome::Ok)
 }
 
@@ -146,6 +162,12 @@ fn firmware_build() -> Result<Outcome, String> {
 /// stream: it goes to `firmware-demo/target/defmt.bin`, decoded with `defmt-print` when that
 /// is installed (`cargo install defmt-print --locked`); the QEMU test decodes it in-process.
 fn firmware_run(args: &[String]) -> Result<Outcome, String> {
+    firmware_run_with(args, &[])
+}
+
+/// [`firmware_run`] with the conditioned mode's variables `condition` set (`cargo run`
+/// rebuilds the firmware first, so it must see the same ones as the build).
+fn firmware_run_with(args: &[String], condition: &[(String, String)]) -> Result<Outcome, String> {
     if !setup::have_qemu() {
         return Ok(Outcome::Skipped(
             "qemu-system-arm is not on PATH (see the set-up output)".to_owned(),
@@ -154,7 +176,11 @@ fn firmware_run(args: &[String]) -> Result<Outcome, String> {
     let log = paths::firmware().join("target").join("defmt.bin");
     let file = std::fs::File::create(&log).map_err(|e| format!("create {}: {e}", log.display()))?;
     let mut cmd = cargo_in_firmware();
-    env::apply(&mut cmd).args(["run", "--release"]).args(args).stdout(file);
+    env::apply(&mut cmd)
+        .envs(condition.iter().cloned())
+        .args(["run", "--release"])
+        .args(args)
+        .stdout(file);
     let result = proc::run_with_timeout(&mut cmd, FIRMWARE_RUN_TIMEOUT);
     let elf = paths::firmware().join("target/thumbv7em-none-eabihf/release/firmware-demo");
     let decoded = std::fs::File::open(&log).ok().and_then(|input| {
@@ -169,6 +195,39 @@ fn firmware_run(args: &[String]) -> Result<Outcome, String> {
         );
     }
     result.map(|()| Outcome::Ok)
+}
+
+/// Takes `--depart DATE` and `--tof-days D` (or `--depart=DATE`, `--tof-days=D`) out of the
+/// `fw` arguments: the `TRAJ_DEPART` / `TRAJ_TOF_DAYS` variables they set for the firmware
+/// build, and the other arguments. Both or neither must be given; the values are checked by
+/// the firmware at run time (exit code 7 when bad).
+fn fw_condition_args(args: &[String]) -> Result<(Vec<(String, String)>, Vec<String>), String> {
+    let (mut depart, mut tof, mut rest) = (None, None, Vec::new());
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let (flag, inline) = match a.split_once('=') {
+            Some((f, v)) if f == "--depart" || f == "--tof-days" => (f, Some(v.to_owned())),
+            _ => (a.as_str(), None),
+        };
+        let slot = match flag {
+            "--depart" => &mut depart,
+            "--tof-days" => &mut tof,
+            _ => {
+                rest.push(a.clone());
+                continue;
+            }
+        };
+        let value = match inline {
+            Some(v) => v,
+            None => it.next().cloned().ok_or_else(|| format!("fw: {flag} needs a value"))?,
+        };
+        *slot = Some(value);
+    }
+    match (depart, tof) {
+        (None, None) => Ok((Vec::new(), rest)),
+        (Some(d), Some(t)) => Ok((vec![("TRAJ_DEPART".to_owned(), d), ("TRAJ_TOF_DAYS".to_owned(), t)], rest)),
+        _ => Err("fw: --depart and --tof-days go together (the conditioned mode needs both)".to_owned()),
+    }
 }
 
 /// `cargo FIXED EXTRA` (a `cargo test`) as a step, adding its test counts to `counts`.
@@ -213,6 +272,25 @@ fn exit_code(status: ExitStatus) -> ExitCode {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fw_condition_flags_become_build_variables() {
+        let args: Vec<String> = ["--depart", "2005-08-15", "--features", "full-schedule", "--tof-days=200"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let (vars, rest) = fw_condition_args(&args).unwrap();
+        assert_eq!(
+            vars,
+            vec![
+                ("TRAJ_DEPART".to_owned(), "2005-08-15".to_owned()),
+                ("TRAJ_TOF_DAYS".to_owned(), "200".to_owned())
+            ]
+        );
+        assert_eq!(rest, vec!["--features".to_owned(), "full-schedule".to_owned()]);
+        assert!(fw_condition_args(&args[..2]).is_err());
+        assert!(fw_condition_args(&["--depart".to_owned()]).is_err());
+    }
 
     #[test]
     fn main_job_is_train_and_export() {

@@ -50,6 +50,13 @@ COMMANDS:
                    its defmt log is decoded when `defmt-print` is on PATH.
     fw --count [--full]
                    instructions per phase under QEMU (firmware-demo/tools/count-insns.sh).
+    fw --depart YYYY-MM-DD --tof-days D [ARGS]
+                   the conditioned mode (also with --count): guesses for that departure
+                   and time of flight, sampled by inpainting (both ends held, guidance 32)
+                   and refined with the ephemeris boundary. The flags set TRAJ_DEPART and
+                   TRAJ_TOF_DAYS for the build (read with option_env! in
+                   firmware-demo/src/config.rs; cargo rebuilds when they change); a bad
+                   value makes the firmware exit with code 7.
     help           This text (also -h, --help).
 
 Every cargo command is run with the project environment: VIRTUAL_ENV=<repo>/.venv,

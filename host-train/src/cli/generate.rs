@@ -23,6 +23,9 @@ use crate::{atomic, npy};
 /// Which ends the sampler holds besides the time row.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum EndsArg {
+    /// Neither end: only the time of flight (the time row); the departure is the model's
+    /// (the misses are then measured against the requested date all the same).
+    Neither,
     /// Earth at departure only; the model chooses where the transfer arrives.
     Departure,
     /// Earth at departure and Mars at arrival.
@@ -132,6 +135,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     }
     let depart_mjd2000 = date.to_mjd2000();
     let ends = match args.ends {
+        EndsArg::Neither => Ends::Neither,
         EndsArg::Departure => Ends::Departure,
         EndsArg::Both => Ends::Both,
     };
