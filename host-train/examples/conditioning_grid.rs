@@ -29,20 +29,22 @@ struct Mode {
     name: &'static str,
     ends: Ends,
     guidance: f32,
-    /// Every k-th level, T steps (`SamplerSettings::subsampled`; (1, 5) is the paper's).
+    /// Every k-th level, T steps (`SamplerSettings::subsampled`; (1, 5) is the paper's);
+    /// (0, 0): no sampling, the polar-interpolation baseline of the requested ends instead.
     levels: (u32, u32),
 }
 
 const W: f32 = Known::DEFAULT_GUIDANCE;
 
 /// The modes, selectable by index with `--modes 0,4`.
-const MODES: [Mode; 6] = [
+const MODES: [Mode; 7] = [
     Mode { name: "both ends, guided (w 32), paper schedule", ends: Ends::Both, guidance: W, levels: (1, 5) },
     Mode { name: "both ends, replacement only (w 0), paper schedule", ends: Ends::Both, guidance: 0.0, levels: (1, 5) },
     Mode { name: "departure only, guided (w 32), paper schedule", ends: Ends::Departure, guidance: W, levels: (1, 5) },
     Mode { name: "both ends, guided (w 32), onboard schedule (every 10th level, T 1)", ends: Ends::Both, guidance: W, levels: (10, 1) },
     Mode { name: "both ends, guided (w 32), every 26th level, T 5", ends: Ends::Both, guidance: W, levels: (26, 5) },
     Mode { name: "both ends, guided (w 32), every 4th level, T 5", ends: Ends::Both, guidance: W, levels: (4, 5) },
+    Mode { name: "baseline: polar interpolation (no network)", ends: Ends::Both, guidance: 0.0, levels: (0, 0) },
 ];
 
 #[derive(Default)]
@@ -108,24 +110,31 @@ fn main() -> Result<(), String> {
         for mode in modes.iter().map(|&m| &MODES[m]) {
             let mut t = Tally::default();
             for (p, (depart, tof, target)) in pairs.iter().enumerate() {
-                let settings = SamplerSettings::subsampled(&h.schedule, mode.levels.0, mode.levels.1);
                 let tof_s = tof * DAY_S;
-                let request = Request {
-                    condition: Condition { depart_mjd2000: *depart, tof_s, ends: mode.ends },
-                    count: per_pair,
-                    seed: 1000 + p as u64,
-                    settings,
-                    guidance: mode.guidance,
-                    threads,
+                let boundary = Boundary::Ephemeris { depart_mjd2000: *depart, tof_s };
+                let trajectories = if mode.levels.0 == 0 {
+                    let ends = traj_host::refine::Ends::of(&vec![0.0; 5 * n], n, boundary)?;
+                    traj_host::refine::polar(&ends)
+                } else {
+                    let settings = SamplerSettings::subsampled(&h.schedule, mode.levels.0, mode.levels.1);
+                    let request = Request {
+                        condition: Condition { depart_mjd2000: *depart, tof_s, ends: mode.ends },
+                        count: per_pair,
+                        seed: 1000 + p as u64,
+                        settings,
+                        guidance: mode.guidance,
+                        threads,
+                    };
+                    let drawn = generate::generate(&view, &request, &|_, _, _| {})?;
+                    t.evaluations = drawn.evaluations;
+                    t.seconds += drawn.seconds;
+                    drawn.trajectories
                 };
-                let drawn = generate::generate(&view, &request, &|_, _, _| {})?;
-                t.evaluations = drawn.evaluations;
-                t.seconds += drawn.seconds;
-                for g in drawn.trajectories.chunks_exact(5 * n) {
+                for g in trajectories.chunks_exact(5 * n) {
                     t.checks.push(generate::check(g, n, target, tof_s)?);
                 }
-                let mut data = drawn.trajectories.clone();
-                let refined = refine_all(&mut data, n, Boundary::Ephemeris { depart_mjd2000: *depart, tof_s }, &Settings::default(), threads, &|_, _| {});
+                let mut data = trajectories;
+                let refined = refine_all(&mut data, n, boundary, &Settings::default(), threads, &|_, _| {});
                 for r in &refined {
                     if r.converged {
                         t.converged += 1;

@@ -10,6 +10,10 @@
 //!    subsampled one. The two differ only by the network's rounding (about 1e-6 relative per
 //!    evaluation, `core_forward.rs`), which the Langevin chain does not amplify: the score
 //!    pulls nearby states together.
+//!    The same with inpainting (`sample_inpainted` against the host's `SamplerConfig::known`),
+//!    both ends held and reconstruction guidance on: the guidance's finite difference divides
+//!    the score difference by `d ~ 0.1 sigma / max|r|`, so the rounding grows to ~2.5e-5, still
+//!    within the same 1e-4.
 //! 2. fp16 against fp32: 200 samples with the same seeds from the shipped
 //!    `models/run-ngf8-n64-20k` files; the mean DRN (Kepler) must agree within 5 %. CI uses
 //!    every 4th noise level (66 levels, 331 evaluations; mean DRN about 2.7e-2, real if rough
@@ -70,7 +74,7 @@ fn chain_distance(run: &LoadedRun, view: &WeightsView<'_>, level_every: u32, cou
     let settings = SamplerSettings { level_every, ..SamplerSettings::from_schedule(&h.schedule) };
     assert_eq!(settings.evaluations(h.schedule.levels) as usize, cfg.evaluations().expect("host evaluations"));
     let net = Ncsnv2::new(view).expect("network from the file");
-    let mut scratch = vec![0f32; langevin::scratch_len(net.ngf(), net.nodes())];
+    let mut scratch = vec![0f32; langevin::guided_scratch_len(net.ngf(), net.nodes())];
     let mut image = vec![0f32; 6 * nodes];
     let mut worst = 0f32;
     let mut previous: Option<Vec<f32>> = None;
@@ -144,7 +148,7 @@ fn mean_drn(path: &Path, settings_every: u32, count: usize, seed: u64) -> f64 {
     let view = WeightsView::from_bytes(aligned.as_slice()).expect("valid weights");
     let settings = SamplerSettings { level_every: settings_every, ..SamplerSettings::from_schedule(&view.header().schedule) };
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let out = sample_core(&view, &CoreSampler::Langevin(settings), seed, count, threads, &|_, _, _| {}).expect("sampling");
+    let out = sample_core(&view, &settings, seed, count, threads, &|_, _, _| {}).expect("sampling");
     let n = out.nodes;
     let drns: Vec<f64> = out
         .trajectories
@@ -175,7 +179,7 @@ fn anneal_from_level_zero_with_a_uniform_start_is_sample() {
     let h = view.header();
     let net = Ncsnv2::new(&view).expect("network");
     let settings = SamplerSettings { level_every: 52, steps_per_level: 1, ..SamplerSettings::from_schedule(&h.schedule) };
-    let mut scratch = vec![0f32; langevin::scratch_len(net.ngf(), net.nodes())];
+    let mut scratch = vec![0f32; langevin::guided_scratch_len(net.ngf(), net.nodes())];
     let (mut a, mut b) = (vec![0f32; 6 * 64], vec![0f32; 6 * 64]);
     langevin::sample(&net, &h.schedule, &settings, &mut NoiseStream::new(3, 1), &mut scratch, &mut a).expect("sample");
     let mut stream = NoiseStream::new(3, 1);
