@@ -116,26 +116,6 @@ pub fn misses_km(traj: &[f64], n: usize, condition: &Condition) -> Result<(f64, 
     Ok(((at(0) - earth).norm(), (at(n.wrapping_sub(1)) - mars).norm()))
 }
 
-/// Sets the node times of the `[5, n]` trajectory `traj` uniform over its time of flight,
-/// `t_k = t_0 + (t_{n-1} - t_0) k / (n - 1)`, when `t_{n-1} > t_0`, exactly as `traj refine`
-/// does before refining (generated time rows are close to uniform but not always monotone, and
-/// boundary (a) keeps the time of flight, not every node time). Returns whether it did; a
-/// guess whose last time is not after its first keeps its times, and the corrector refuses it
-/// with a typed error.
-pub fn uniform_times(traj: &mut [f64], n: usize) -> bool {
-    let (Some(&t0), Some(&t1)) = (traj.first(), traj.get(n.wrapping_sub(1))) else {
-        return false;
-    };
-    if n >= 2 && t1 > t0 {
-        for (k, t) in traj.iter_mut().take(n).enumerate() {
-            *t = t0 + (t1 - t0) * k as f64 / (n - 1) as f64;
-        }
-        true
-    } else {
-        false
-    }
-}
-
 /// What a refinement gave, in the fields the firmware logs and the host test compares.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RefineSummary {

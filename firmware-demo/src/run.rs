@@ -290,7 +290,7 @@ fn refine(j: u32, traj: &mut [f64], n: usize, condition: Option<&Condition>, wor
             "ephemeris",
         ),
         None => {
-            let uniform = config::uniform_times(traj, n);
+            let uniform = traj_core::corrector::uniform_node_times(traj, n);
             (Boundary::KeepEndpoints, if uniform { "uniform" } else { "kept" })
         }
     };

@@ -59,12 +59,7 @@ fn main() -> Result<(), String> {
                 }
                 let mut guesses = d.trajectories.clone();
                 for g in guesses.chunks_exact_mut(5 * n) {
-                    let (t0, t1) = (g[0], g[n - 1]);
-                    if t1 > t0 {
-                        for (k, t) in g[..n].iter_mut().enumerate() {
-                            *t = t0 + (t1 - t0) * k as f64 / (n - 1) as f64;
-                        }
-                    }
+                    traj_core::corrector::uniform_node_times(g, n);
                 }
                 let refined = refine_all(&mut guesses, n, Boundary::KeepEndpoints, &Settings::default(), threads, &|_, _| {});
                 let conv: Vec<f64> = refined.iter().filter(|r| r.converged).map(|r| f64::from(r.iterations)).collect();

@@ -325,7 +325,7 @@ fn host_run(settings: &SamplerSettings, count: u32) -> (String, Vec<Record>, Vec
                 last: node(n - 1),
             };
             // The refinement, as `refine` in firmware-demo/src/run.rs.
-            let uniform = fw_config::uniform_times(&mut traj, n);
+            let uniform = traj_core::corrector::uniform_node_times(&mut traj, n);
             let result = corrector::refine(
                 &TwoBody { mu: MU_SUN_KM3_S2 },
                 &mut traj,

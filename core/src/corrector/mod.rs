@@ -304,6 +304,26 @@ fn apply_boundary(traj: &mut [f64], n: usize, boundary: Boundary) -> Result<(), 
     Ok(())
 }
 
+/// Sets the node times of the `[5, n]` trajectory `traj` (row 0, s) uniform over its time of
+/// flight, `t_k = t_0 + (t_{n-1} - t_0) k / (n - 1)`, when `t_{n-1} > t_0` (the dataset's
+/// spacing), and returns whether it did. Generated time rows are close to uniform but not
+/// always monotone, and boundary (a) keeps the time of flight, not every node time, so
+/// `traj refine` and the firmware call this before refining; a guess whose last time is not
+/// after its first keeps its times, and [`refine`] refuses it with a typed error.
+pub fn uniform_node_times(traj: &mut [f64], n: usize) -> bool {
+    let (Some(&t0), Some(&t1)) = (traj.first(), traj.get(n.wrapping_sub(1))) else {
+        return false;
+    };
+    if n >= 2 && t1 > t0 {
+        for (k, t) in traj.iter_mut().take(n).enumerate() {
+            *t = t0 + (t1 - t0) * k as f64 / (n - 1) as f64;
+        }
+        true
+    } else {
+        false
+    }
+}
+
 /// Refines the guess in `traj` (`[5, nodes]`, t s, x y km, vx vy km/s, as written by
 /// [`crate::langevin::unscale`]) in place under `dynamics` and `boundary`, using `workspace`
 /// (at least [`workspace_len`]`(nodes)` values).

@@ -191,3 +191,17 @@ proptest! {
         prop_assert!(scaled_dv(v0, v1) <= 1e-6, "dv1 {}", scaled_dv(v0, v1));
     }
 }
+
+#[test]
+fn node_times_become_uniform_over_the_time_of_flight() {
+    let n = 4;
+    let mut traj = [10.0, 35.0, 30.0, 40.0, 1.0, 2.0, 3.0, 4.0];
+    assert!(uniform_node_times(&mut traj, n));
+    assert_eq!(traj[..4], [10.0, 20.0, 30.0, 40.0]);
+    assert_eq!(traj[4..], [1.0, 2.0, 3.0, 4.0], "only the time row changes");
+    // A last time that is not after the first is left for the corrector to refuse.
+    let mut backwards = [5.0, 4.0, 3.0, 2.0];
+    assert!(!uniform_node_times(&mut backwards, n));
+    assert_eq!(backwards, [5.0, 4.0, 3.0, 2.0]);
+    assert!(!uniform_node_times(&mut [], 4));
+}

@@ -108,18 +108,10 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let settings = Settings { max_iterations: args.max_iterations, tolerance_drn: args.tolerance, ..Settings::default() };
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |t| t.get()));
     let per = 5 * n;
-    // Node times uniform over each guess's time of flight (the dataset's spacing): generated
-    // time rows are close to uniform but not always monotone, and (a) keeps the time of
-    // flight, not every node time. A guess whose last time is not after its first keeps
-    // its times and fails in the corrector with a typed error.
+    // Node times uniform over each guess's time of flight (`uniform_node_times` says why).
     let mut uniform = arr.data[..count * per].to_vec();
     for g in uniform.chunks_exact_mut(per) {
-        let (t0, t1) = (g[0], g[n - 1]);
-        if t1 > t0 {
-            for (k, t) in g[..n].iter_mut().enumerate() {
-                *t = t0 + (t1 - t0) * k as f64 / (n - 1) as f64;
-            }
-        }
+        traj_core::corrector::uniform_node_times(g, n);
     }
     let guesses = uniform.as_slice();
 
