@@ -279,6 +279,39 @@ fn load_run_gives_the_ema_weights() {
 }
 
 #[test]
+fn init_from_starts_at_the_source_runs_ema_weights() {
+    let (src, _) = reference();
+    let read = |dir: &Path| -> std::collections::HashMap<String, tch::Tensor> {
+        tch::Tensor::read_safetensors(dir.join("checkpoint.safetensors")).unwrap().into_iter().collect()
+    };
+    // One step at a negligible learning rate: the weights stay the source's EMA weights.
+    let dir = temp_dir("init-from");
+    let mut args = tiny(1, &dir);
+    args.extend(["--init-from", src.to_str().unwrap(), "--lr", "1e-12", "--focus-min-level", "200", "--focus-fraction", "0.5"].map(String::from));
+    ok(run(&args));
+    let (before, after) = (read(src), read(&dir));
+    let mut compared = 0;
+    for (name, t) in &after {
+        if let Some(param) = name.strip_prefix("model.") {
+            let source = &before[&format!("ema.{param}")];
+            let d = f64::try_from((t - source).abs().max()).unwrap();
+            assert!(d < 1e-6, "{name} moved {d} from the source's EMA");
+            compared += 1;
+        }
+    }
+    assert!(compared > 10, "compared {compared} tensors");
+    let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(cfg.contains("init_from") && cfg.contains("[level_focus]"), "{cfg}");
+    // The focus must lie inside the schedule.
+    let bad = temp_dir("init-from-bad");
+    let mut args = tiny(1, &bad);
+    args.extend(["--focus-min-level", "999", "--focus-fraction", "0.5"].map(String::from));
+    let out = run(&args);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("level_focus"));
+}
+
+#[test]
 fn sigmas_auto_finds_the_largest_pairwise_distance() {
     let dir = temp_dir("auto");
     let mut args = tiny(1, &dir);

@@ -68,6 +68,16 @@ pub struct Args {
     /// A metrics row every N steps.
     #[arg(long, conflicts_with = "resume")]
     pub log_every: Option<u64>,
+    /// Fine-tune: start from this run's EMA weights (fresh Adam and step count).
+    #[arg(long, conflicts_with = "resume")]
+    pub init_from: Option<PathBuf>,
+    /// Draw --focus-fraction of each batch's noise levels from this level on (0-based; the
+    /// small sigmas are the high levels), the rest from all levels.
+    #[arg(long, conflicts_with = "resume", requires = "focus_fraction")]
+    pub focus_min_level: Option<usize>,
+    /// The fraction of each batch in the level focus, in [0, 1].
+    #[arg(long, conflicts_with = "resume", requires = "focus_min_level")]
+    pub focus_fraction: Option<f64>,
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
@@ -138,6 +148,12 @@ fn apply(a: &Args, cfg: &mut TrainConfig, spec: &mut ScheduleSpec) {
     }
     if let Some(v) = a.log_every {
         cfg.log_every = v;
+    }
+    if let Some(v) = &a.init_from {
+        cfg.init_from = Some(v.clone());
+    }
+    if let (Some(m), Some(f)) = (a.focus_min_level, a.focus_fraction) {
+        cfg.level_focus = crate::train::config::LevelFocus { min_level: m, fraction: f };
     }
 }
 

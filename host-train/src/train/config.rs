@@ -116,6 +116,32 @@ pub struct TrainConfig {
     pub langevin: LangevinConfig,
     /// Adam.
     pub optimizer: OptimConfig,
+    /// Start from another run's EMA weights (fine-tuning): the model and its EMA both start
+    /// from them, Adam and the step count start fresh. Absent: PyTorch's random init.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<PathBuf>,
+    /// Draw some training noise levels from the small-sigma end only (absent: uniform over
+    /// all levels, the paper's).
+    #[serde(default, skip_serializing_if = "LevelFocus::is_off")]
+    pub level_focus: LevelFocus,
+}
+
+/// A fraction `fraction` of each batch's noise levels drawn uniformly from
+/// `min_level..L` (the small sigmas; level 0 is sigma_max), the rest from all L levels.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LevelFocus {
+    /// First focused level (0-based index into the schedule).
+    pub min_level: usize,
+    /// Fraction of the batch in the focus, in [0, 1] (0: off).
+    pub fraction: f64,
+}
+
+impl LevelFocus {
+    /// Whether the focus is off (`fraction == 0`).
+    pub fn is_off(&self) -> bool {
+        self.fraction == 0.0
+    }
 }
 
 impl Default for TrainConfig {
@@ -136,6 +162,8 @@ impl Default for TrainConfig {
             schedule: NoiseSchedule::paper(64),
             langevin: LangevinConfig::default(),
             optimizer: OptimConfig::default(),
+            init_from: None,
+            level_focus: LevelFocus::default(),
         }
     }
 }
@@ -227,7 +255,12 @@ pub fn parse_toml(text: &str, origin: &Path) -> Result<(TrainConfig, ScheduleSpe
         }
     };
     let mut base = toml::Table::try_from(TrainConfig::default()).expect("the default configuration serialises");
-    unknown_keys(&base, &user, "").map_err(bad)?;
+    // The optional keys are left out of the serialised defaults: add them to the known ones.
+    let mut known = base.clone();
+    known.insert("init_from".into(), toml::Value::String(String::new()));
+    let focus = toml::Table::try_from(LevelFocus::default()).expect("a level focus serialises");
+    known.insert("level_focus".into(), toml::Value::Table(focus));
+    unknown_keys(&known, &user, "").map_err(bad)?;
     merge(&mut base, user);
     let cfg: TrainConfig = toml::Value::Table(base)
         .try_into()
@@ -277,6 +310,13 @@ impl TrainConfig {
         }
         if self.eval_every > 0 && self.eval_batch == 0 {
             return bad("eval_batch must be at least 1 when eval_every > 0".into());
+        }
+        let f = self.level_focus;
+        if !(0.0..=1.0).contains(&f.fraction) {
+            return bad(format!("level_focus.fraction must be in [0, 1], got {}", f.fraction));
+        }
+        if f.fraction > 0.0 && f.min_level >= self.schedule.levels {
+            return bad(format!("level_focus.min_level {} is not below the {} levels", f.min_level, self.schedule.levels));
         }
         if self.threads == 0 || self.threads > 1024 {
             return bad(format!("threads must be in 1..=1024, got {}", self.threads));
@@ -401,6 +441,22 @@ mod tests {
             },
             c
         );
+    }
+
+    #[test]
+    fn fine_tuning_keys_round_trip() {
+        let c = TrainConfig {
+            init_from: Some(PathBuf::from("models/run")),
+            level_focus: LevelFocus { min_level: 173, fraction: 0.5 },
+            ..TrainConfig::default()
+        };
+        let (back, _) = parse_toml(&c.to_toml(), Path::new("config.toml")).unwrap();
+        assert_eq!(TrainConfig { schedule: c.schedule, ..back }, c);
+        let bad = TrainConfig { level_focus: LevelFocus { min_level: 260, fraction: 0.5 }, ..TrainConfig::default() };
+        assert!(bad.validate().is_err(), "a focus past the last level is refused");
+        let bad = TrainConfig { level_focus: LevelFocus { min_level: 10, fraction: 1.5 }, ..TrainConfig::default() };
+        assert!(bad.validate().is_err(), "a fraction above 1 is refused");
+        assert!(parse_toml("[level_focus]\nmin_level = 3\nfraction = 0.5\nwidth = 2\n", Path::new("x.toml")).is_err());
     }
 
     #[test]

@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
 
 use super::TrainError;
+use super::config::LevelFocus;
 use crate::dataset::{Scaling, SplitMix64};
 
 /// Domain tags of the streams.
@@ -62,20 +63,32 @@ pub struct Draw {
 }
 
 /// The draws of one batch from a stream.
-pub fn draw(r: &mut SplitMix64, batch: usize, levels: usize, per_sample: usize) -> Draw {
-    let labels = (0..batch).map(|_| r.below(levels as u64) as i64).collect();
+pub fn draw(r: &mut SplitMix64, batch: usize, levels: usize, per_sample: usize, focus: LevelFocus) -> Draw {
+    let labels = (0..batch)
+        .map(|_| {
+            // Without a focus the stream is exactly the plain uniform draw (older runs resume
+            // unchanged); with one, each label first draws whether it is focused.
+            if focus.fraction > 0.0 && uniform(r) < focus.fraction {
+                let first = focus.min_level.min(levels - 1);
+                (first as u64 + r.below((levels - first) as u64)) as i64
+            } else {
+                r.below(levels as u64) as i64
+            }
+        })
+        .collect();
     let noise = normals(r, batch * per_sample);
     Draw { labels, noise }
 }
 
-/// The level/noise draw of step `step` (1-based).
-pub fn step_draw(seed: u64, step: u64, batch: usize, levels: usize, per_sample: usize) -> Draw {
-    draw(&mut stream(seed, TAG_STEP, step), batch, levels, per_sample)
+/// The level/noise draw of step `step` (1-based), levels drawn as `focus` says.
+pub fn step_draw(seed: u64, step: u64, batch: usize, levels: usize, per_sample: usize, focus: LevelFocus) -> Draw {
+    draw(&mut stream(seed, TAG_STEP, step), batch, levels, per_sample, focus)
 }
 
-/// The fixed draw of the held-out batch.
+/// The fixed draw of the held-out batch (levels uniform over all `levels`, whatever the
+/// training focus, so that test losses stay comparable across runs).
 pub fn eval_draw(seed: u64, batch: usize, levels: usize, per_sample: usize) -> Draw {
-    draw(&mut stream(seed, TAG_EVAL, 0), batch, levels, per_sample)
+    draw(&mut stream(seed, TAG_EVAL, 0), batch, levels, per_sample, LevelFocus::default())
 }
 
 /// Batch indices into the training split from the endless stream of epoch permutations.
@@ -239,7 +252,23 @@ mod tests {
         let m: f64 = z.iter().map(|&v| f64::from(v)).sum::<f64>() / z.len() as f64;
         let v: f64 = z.iter().map(|&v| (f64::from(v) - m).powi(2)).sum::<f64>() / z.len() as f64;
         assert!(m.abs() < 0.01 && (v - 1.0).abs() < 0.02, "{m} {v}");
-        assert_eq!(step_draw(5, 9, 4, 10, 3).noise, step_draw(5, 9, 4, 10, 3).noise);
-        assert_ne!(step_draw(5, 9, 4, 10, 3).noise, step_draw(5, 10, 4, 10, 3).noise);
+        let off = LevelFocus::default();
+        assert_eq!(step_draw(5, 9, 4, 10, 3, off).noise, step_draw(5, 9, 4, 10, 3, off).noise);
+        assert_ne!(step_draw(5, 9, 4, 10, 3, off).noise, step_draw(5, 10, 4, 10, 3, off).noise);
+    }
+
+    #[test]
+    fn a_level_focus_draws_that_fraction_from_the_small_sigmas() {
+        let focus = LevelFocus { min_level: 75, fraction: 0.5 };
+        let d = step_draw(3, 1, 20_000, 100, 1, focus);
+        // Half the batch from 75..100, half uniform over 0..100: P(label >= 75) = 0.5 + 0.5/4.
+        let high = d.labels.iter().filter(|&&l| l >= 75).count() as f64 / 20_000.0;
+        assert!((high - 0.625).abs() < 0.015, "{high}");
+        assert!(d.labels.iter().all(|&l| (0..100).contains(&l)));
+        // Off, the draw is the plain uniform one, so older runs resume unchanged.
+        let plain = draw(&mut stream(3, TAG_STEP, 1), 64, 100, 1, LevelFocus::default());
+        let mut r = stream(3, TAG_STEP, 1);
+        let uniform: Vec<i64> = (0..64).map(|_| r.below(100) as i64).collect();
+        assert_eq!(plain.labels, uniform);
     }
 }

@@ -404,6 +404,13 @@ pub fn train(out: &Path, start: Start, quiet: bool) -> Result<TrainSummary, Trai
             .and_then(|v| v["wall_s"].as_f64())
             .unwrap_or(0.0);
     }
+    if let (None, Some(src)) = (&ckpt, &cfg.init_from) {
+        // Fine-tuning: both the model and its EMA start from the source run's EMA weights.
+        let source = checkpoint::load(src)?;
+        let path = src.join(checkpoint::WEIGHTS);
+        copy_into(&names, &mut params, &source, "ema", &path)?;
+        copy_into(&names, &mut ema.shadow, &source, "ema", &path)?;
+    }
     let start_step = step;
 
     // Run files.
@@ -519,7 +526,7 @@ pub fn train(out: &Path, start: Start, quiet: bool) -> Result<TrainSummary, Trai
         let k = step + 1;
         let idx = batcher.indices(k, cfg.batch);
         let x = data.train.index_select(0, &Tensor::from_slice(&idx).to_device(device));
-        let d = data::step_draw(cfg.seed, k, cfg.batch, levels, per_sample);
+        let d = data::step_draw(cfg.seed, k, cfg.batch, levels, per_sample, cfg.level_focus);
         let z = data::to_image(&d.noise, cfg.batch, nodes, device);
         let sig = sigmas_t.index_select(0, &Tensor::from_slice(&d.labels).to_device(device));
         let loss = dsm_loss(&model, &x, &z, &sig);
