@@ -20,7 +20,7 @@ use traj_core::metrics::{self, Propagator, TrajectoryView};
 use traj_core::state::Vec2;
 use traj_core::weights::WeightsView;
 
-use crate::sample::core_engine::{CoreSamples, sample_core_inpainted};
+use crate::sample::core_engine::{CoreSampler, CoreSamples, sample_core_with};
 
 /// What to generate.
 #[derive(Clone, Copy, Debug)]
@@ -56,7 +56,7 @@ pub fn generate(view: &WeightsView<'_>, request: &Request, progress: &(dyn Fn(us
     }
     let (values, known) = known_entries(view, &request.condition)?;
     let known = Known { values: &values, known: &known, guidance: request.guidance };
-    sample_core_inpainted(view, &request.settings, Some(known), request.seed, request.count, request.threads, progress)
+    sample_core_with(view, &CoreSampler::Langevin(request.settings), Some(known), request.seed, request.count, request.threads, progress)
 }
 
 /// How one guess meets the boundary conditions asked for (module docs).

@@ -108,14 +108,19 @@ fn chain_distance(run: &LoadedRun, view: &WeightsView<'_>, level_every: u32, cou
     worst
 }
 
+/// The partial run in tch and its EMA weights as an in-memory f32 flat file.
+fn partial_run() -> (LoadedRun, flat::AlignedBytes) {
+    let run = load_run(&models().join("run-ngf8-n64-partial"), Device::Cpu).expect("the partial run loads");
+    let tensors = named_tensors(&run.vs).expect("the run's variables");
+    let bytes = flat::write(&flat_header(&run).expect("header"), &tensors, Dtype::F32).expect("flat file");
+    (run, flat::AlignedBytes::copy_from(&bytes))
+}
+
 #[test]
 fn core_sampler_follows_the_host_sampler_with_the_same_noise() {
     // One libtorch thread: the f16 test beside this one keeps both cores busy already.
     tch::set_num_threads(1);
-    let run = load_run(&models().join("run-ngf8-n64-partial"), Device::Cpu).expect("the partial run loads");
-    let tensors = named_tensors(&run.vs).expect("the run's variables");
-    let bytes = flat::write(&flat_header(&run).expect("header"), &tensors, Dtype::F32).expect("flat file");
-    let aligned = flat::AlignedBytes::copy_from(&bytes);
+    let (run, aligned) = partial_run();
     let view = WeightsView::from_bytes(aligned.as_slice()).expect("valid weights");
     assert_eq!(view.header().schedule.levels, 260);
     for (level_every, count, seed) in [(1, 2, 11), (13, 4, 12)] {
@@ -127,10 +132,7 @@ fn core_sampler_follows_the_host_sampler_with_the_same_noise() {
 #[test]
 fn core_inpainting_follows_the_host_inpainting_with_the_same_noise() {
     tch::set_num_threads(1);
-    let run = load_run(&models().join("run-ngf8-n64-partial"), Device::Cpu).expect("the partial run loads");
-    let tensors = named_tensors(&run.vs).expect("the run's variables");
-    let bytes = flat::write(&flat_header(&run).expect("header"), &tensors, Dtype::F32).expect("flat file");
-    let aligned = flat::AlignedBytes::copy_from(&bytes);
+    let (run, aligned) = partial_run();
     let view = WeightsView::from_bytes(aligned.as_slice()).expect("valid weights");
     // 2005-08-15 + 200 days, both ends fixed.
     let nodes = view.header().nodes as usize;

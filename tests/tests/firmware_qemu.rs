@@ -283,6 +283,24 @@ fn refine_bits(line: &str) -> Vec<String> {
 
 /// The host's run of the firmware's computation, on x86-64: the score probe's log line, the
 /// per-trajectory records and the per-trajectory `refine` lines.
+/// The firmware's `refine` log line for trajectory `j` (firmware-demo/src/run.rs formats the
+/// same with defmt, which cannot share a format string with std), `times` saying how the
+/// node times were set.
+fn refine_line(j: impl std::fmt::Display, result: &Result<corrector::Outcome, corrector::CorrectorError>, traj: &[f64], times: &str) -> String {
+    let s = fw_config::summarize(result);
+    format!(
+        "refine {j}: {} iterations {} initial_drn {:?} bits {:#018x} drn {:?} bits {:#018x} node {} checksum {:#018x} times {times}",
+        s.status,
+        s.iterations,
+        s.initial_drn,
+        s.initial_drn.to_bits(),
+        s.drn,
+        s.drn.to_bits(),
+        s.node,
+        fw_config::checksum(traj),
+    )
+}
+
 fn host_run(settings: &SamplerSettings, count: u32) -> (String, Vec<Record>, Vec<String>) {
     let view = WeightsView::from_bytes(WEIGHTS).expect("the shipped weights are valid");
     let h = *view.header();
@@ -334,19 +352,7 @@ fn host_run(settings: &SamplerSettings, count: u32) -> (String, Vec<Record>, Vec
                 &corrector::Settings::default(),
                 &mut work,
             );
-            let s = fw_config::summarize(&result);
-            refined.push(format!(
-                "refine {j}: {} iterations {} initial_drn {:?} bits {:#018x} drn {:?} bits {:#018x} node {} checksum {:#018x} times {}",
-                s.status,
-                s.iterations,
-                s.initial_drn,
-                s.initial_drn.to_bits(),
-                s.drn,
-                s.drn.to_bits(),
-                s.node,
-                fw_config::checksum(&traj),
-                if uniform { "uniform" } else { "kept" }
-            ));
+            refined.push(refine_line(j, &result, &traj, if uniform { "uniform" } else { "kept" }));
             record
         })
         .collect();
@@ -552,18 +558,7 @@ fn host_conditioned_run(count: u32) -> (conditioning::Condition, usize, Vec<Reco
             &corrector::Settings::default(),
             &mut work,
         );
-        let s = fw_config::summarize(&result);
-        refined.push(format!(
-            "refine {j}: {} iterations {} initial_drn {:?} bits {:#018x} drn {:?} bits {:#018x} node {} checksum {:#018x} times ephemeris",
-            s.status,
-            s.iterations,
-            s.initial_drn,
-            s.initial_drn.to_bits(),
-            s.drn,
-            s.drn.to_bits(),
-            s.node,
-            fw_config::checksum(&traj),
-        ));
+        refined.push(refine_line(j, &result, &traj, "ephemeris"));
     }
     let known_count = mask.iter().filter(|&&k| k).count();
     (c, known_count, records, guesses, refined)

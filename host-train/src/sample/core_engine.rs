@@ -77,22 +77,9 @@ pub fn sample_core(
     sample_core_with(view, &CoreSampler::Langevin(*settings), None, seed, count, threads, progress)
 }
 
-/// [`sample_core`] holding the `known` entries in every sample (inpainting,
-/// `traj_core::langevin::sample_inpainted`), or none.
-pub fn sample_core_inpainted(
-    view: &WeightsView<'_>,
-    settings: &SamplerSettings,
-    known: Option<Known<'_>>,
-    seed: u64,
-    count: usize,
-    threads: usize,
-    progress: &(dyn Fn(usize, usize, f64) + Sync),
-) -> Result<CoreSamples, String> {
-    sample_core_with(view, &CoreSampler::Langevin(*settings), known, seed, count, threads, progress)
-}
-
-/// [`sample_core`] with any of traj-core's samplers; `known` entries are held by Langevin
-/// only (the ODE sampler refuses them).
+/// [`sample_core`] with any of traj-core's samplers, holding the `known` entries in every
+/// sample if given (inpainting, `traj_core::langevin::sample_inpainted`; Langevin only, the
+/// ODE sampler refuses them).
 pub fn sample_core_with(
     view: &WeightsView<'_>,
     sampler: &CoreSampler,
