@@ -1,7 +1,9 @@
 //! Sample quality against score evaluations for the shipped model, in one run: annealed
 //! Langevin on the paper's schedule and on subsampled ones (eps scaled by the work removed,
 //! `SamplerSettings::subsampled`), and the deterministic probability-flow ODE (Euler and Heun)
-//! at several budgets. For each: mean DRN, mean Earth and Mars misses, and the corrector's
+//! at several budgets. For each: mean DRN, the mean scaled 1-D Wasserstein distance per row to
+//! the held-out 10 % (`traj evaluate`'s, from `runs/dataset-64`), mean Earth and Mars misses,
+//! and the corrector's
 //! convergence rate and iterations from those guesses (boundary (a), node times made uniform
 //! as `traj refine` does). Writes `docs/quality-vs-evaluations.png` and
 //! `runs/quality-vs-evaluations.json`, prints a markdown table.
@@ -31,6 +33,9 @@ fn main() -> Result<(), String> {
     let bytes = traj_export::flat::AlignedBytes::copy_from(&raw);
     let view = WeightsView::from_bytes(bytes.as_slice()).map_err(|e| e.to_string())?;
     let schedule = view.header().schedule;
+    let dataset = root.join("runs/dataset-64");
+    let reference = traj_host::evaluate::Reference::load(&dataset)
+        .map_err(|e| format!("{}: {e} (make it with `traj dataset --nodes 64 --out runs/dataset-64`)", dataset.display()))?;
 
     let langevin = |k: u32, t: u32| CoreSampler::Langevin(SamplerSettings::subsampled(&schedule, k, t));
     let runs: Vec<(&str, String, CoreSampler)> = [(1, 5), (4, 5), (10, 5), (26, 5), (52, 5)]
@@ -41,14 +46,18 @@ fn main() -> Result<(), String> {
         .chain([2, 10, 26].into_iter().map(|k| ("ODE Heun", format!("ODE Heun, every {k}"), CoreSampler::Ode { level_every: k, method: OdeMethod::Heun })))
         .collect();
 
-    let mut table = String::from("| sampler | evaluations | mean DRN | Earth / Mars miss (km) | corrector converged | iterations |\n| --- | ---: | ---: | ---: | ---: | ---: |\n");
+    let mut table = String::from(
+        "| sampler | evaluations | mean DRN | Wasserstein (scaled) | Earth / Mars miss (km) | corrector converged | iterations |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: |\n",
+    );
     let mut rows = Vec::new();
     let mut series: Vec<(&str, plot::RGBColor, Vec<(f64, f64)>)> = Vec::new();
     for (family, name, sampler) in &runs {
         let drawn = sample_core_with(&view, sampler, None, 7, count, threads, &|_, _, _| {});
-        let (evals, drn, earth, mars, conv, iters) = match drawn {
+        let (evals, drn, wasserstein, earth, mars, conv, iters) = match drawn {
             Ok(d) => {
                 let n = d.nodes;
+                let ev = traj_host::evaluate::evaluate(&d.trajectories, &reference, &Default::default());
+                let wasserstein = ev.wasserstein.mean_scaled.unwrap_or(f64::NAN);
                 let (mut drns, mut misses) = (Vec::new(), Vec::new());
                 for t in d.trajectories.chunks_exact(5 * n) {
                     let v = TrajectoryView::new(t, n).map_err(|e| format!("{e:?}"))?;
@@ -67,6 +76,7 @@ fn main() -> Result<(), String> {
                 (
                     d.evaluations,
                     mean(&drns),
+                    wasserstein,
                     mean(&misses.iter().map(|m| m.0).collect::<Vec<_>>()),
                     mean(&misses.iter().map(|m| m.1).collect::<Vec<_>>()),
                     conv.len() as f64 / count as f64,
@@ -75,13 +85,13 @@ fn main() -> Result<(), String> {
             }
             Err(e) => {
                 eprintln!("{name}: {e}");
-                (sampler.evaluations(schedule.levels), f64::NAN, f64::NAN, f64::NAN, 0.0, f64::NAN)
+                (sampler.evaluations(schedule.levels), f64::NAN, f64::NAN, f64::NAN, f64::NAN, 0.0, f64::NAN)
             }
         };
-        let line = format!("| {name} | {evals} | {drn:.2e} | {earth:.2e} / {mars:.2e} | {:.1} % | {iters:.2} |\n", 100.0 * conv);
+        let line = format!("| {name} | {evals} | {drn:.2e} | {wasserstein:.2e} | {earth:.2e} / {mars:.2e} | {:.1} % | {iters:.2} |\n", 100.0 * conv);
         eprint!("{line}");
         table += &line;
-        rows.push(json!({ "sampler": name, "family": family, "evaluations": evals, "drn_mean": drn, "earth_miss_km_mean": earth,
+        rows.push(json!({ "sampler": name, "family": family, "evaluations": evals, "drn_mean": drn, "wasserstein_scaled_mean": wasserstein, "earth_miss_km_mean": earth,
                           "mars_miss_km_mean": mars, "converged_fraction": conv, "iterations_mean": iters }));
         match series.iter_mut().find(|s| s.0 == *family) {
             Some(s) => s.2.push((evals as f64, drn)),

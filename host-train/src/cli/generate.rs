@@ -37,7 +37,8 @@ pub enum EndsArg {
 pub enum ScheduleArg {
     /// The weights' own schedule (the paper's: 1,301 evaluations for 64 nodes).
     Paper,
-    /// traj-core's onboard default: every 10th level, T = 1, eps scaled (28 evaluations).
+    /// traj-core's onboard default: every 10th level, T = 1, eps scaled (28 evaluations, 55
+    /// with guidance).
     Onboard,
 }
 
@@ -70,7 +71,8 @@ pub struct Args {
     #[arg(long, requires = "levels_every")]
     pub steps_per_level: Option<u32>,
     /// Reconstruction-guidance weight: 0 is replacement alone (which ignores the known
-    /// positions with this model), 16 the measured default (twice the evaluations).
+    /// positions with this model); the default 32 is the measured one (one more evaluation
+    /// per Langevin step).
     #[arg(long, default_value_t = traj_core::langevin::Known::DEFAULT_GUIDANCE)]
     pub guidance: f32,
     /// Seed of the noise (guess j uses stream j).
