@@ -111,6 +111,13 @@ impl SamplerSettings {
         if (levels - 1).is_multiple_of(self.level_every) { strided } else { strided + 1 }
     }
 
+    /// Score evaluations per sample of [`sample_inpainted`] with guidance weight `guidance`:
+    /// [`SamplerSettings::evaluations`] plus one per Langevin step when `guidance > 0`.
+    pub const fn inpainted_evaluations(&self, levels: u32, guidance: f32) -> u64 {
+        let steps = self.visited_levels(levels) as u64 * self.steps_per_level as u64;
+        self.evaluations(levels) + if guidance > 0.0 { steps } else { 0 }
+    }
+
     /// Score evaluations per sample: visited levels times T, plus one for denoising.
     pub const fn evaluations(&self, levels: u32) -> u64 {
         self.visited_levels(levels) as u64 * self.steps_per_level as u64 + self.denoise as u64
@@ -258,11 +265,10 @@ impl Known<'_> {
     /// "Guesses for a date and time of flight").
     pub const DEFAULT_GUIDANCE: f32 = 32.0;
 
-    /// Score evaluations per sample with these settings: [`SamplerSettings::evaluations`]
-    /// plus one per Langevin step with guidance.
+    /// Score evaluations per sample with these settings:
+    /// [`SamplerSettings::inpainted_evaluations`] at this guidance weight.
     pub fn evaluations(&self, settings: &SamplerSettings, levels: u32) -> u64 {
-        let steps = settings.visited_levels(levels) as u64 * settings.steps_per_level as u64;
-        settings.evaluations(levels) + if self.guidance > 0.0 { steps } else { 0 }
+        settings.inpainted_evaluations(levels, self.guidance)
     }
 }
 

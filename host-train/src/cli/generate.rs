@@ -147,7 +147,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         return Err(CliError::Usage(format!("--guidance must be finite and at least 0, got {}", args.guidance)));
     }
     let request = Request { condition: Condition { depart_mjd2000, tof_s, ends }, count: args.count, seed: args.seed, settings, guidance: args.guidance, threads };
-    let evaluations = traj_core::langevin::Known { values: &[], known: &[], guidance: args.guidance }.evaluations(&settings, h.schedule.levels);
+    let evaluations = settings.inpainted_evaluations(h.schedule.levels, args.guidance);
     eprintln!(
         "generating {} guesses for {} + {tof_days} d ({} ends held, transfer angle {:.1} deg) from {}: {evaluations} evaluations each, {threads} threads",
         args.count,
