@@ -50,7 +50,7 @@ fn main() -> Result<(), String> {
         "| sampler | evaluations | mean DRN | Wasserstein (scaled) | Earth / Mars miss (km) | corrector converged | iterations |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: |\n",
     );
     let mut rows = Vec::new();
-    let mut series: Vec<(&str, plot::RGBColor, Vec<(f64, f64)>)> = Vec::new();
+    let mut series: Vec<plot::Series<'_>> = Vec::new();
     for (family, name, sampler) in &runs {
         let drawn = sample_core_with(&view, sampler, None, 7, count, threads, &|_, _, _| {});
         let (evals, drn, wasserstein, earth, mars, conv, iters) = match drawn {

@@ -197,11 +197,14 @@ fn firmware_run_with(args: &[String], condition: &[(String, String)]) -> Result<
     result.map(|()| Outcome::Ok)
 }
 
+/// Environment variables for a build, (name, value).
+type BuildVars = Vec<(String, String)>;
+
 /// Takes `--depart DATE` and `--tof-days D` (or `--depart=DATE`, `--tof-days=D`) out of the
 /// `fw` arguments: the `TRAJ_DEPART` / `TRAJ_TOF_DAYS` variables they set for the firmware
 /// build, and the other arguments. Both or neither must be given; the values are checked by
 /// the firmware at run time (exit code 7 when bad).
-fn fw_condition_args(args: &[String]) -> Result<(Vec<(String, String)>, Vec<String>), String> {
+fn fw_condition_args(args: &[String]) -> Result<(BuildVars, Vec<String>), String> {
     let (mut depart, mut tof, mut rest) = (None, None, Vec::new());
     let mut it = args.iter();
     while let Some(a) = it.next() {

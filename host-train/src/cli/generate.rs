@@ -158,7 +158,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     );
     let every = (args.count / 10).max(1);
     let progress = |done: usize, count: usize, seconds: f64| {
-        if done % every == 0 || done == count {
+        if done.is_multiple_of(every) || done == count {
             eprintln!("  {done}/{count} guesses, {seconds:.1} s");
         }
     };

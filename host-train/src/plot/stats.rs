@@ -232,6 +232,9 @@ pub fn draw_line_with_band(
     })
 }
 
+/// One series of [`draw_log_log_series`]: label, colour, (x, y) points.
+pub type Series<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
+
 /// Lines with dot markers on log-log axes, e.g. sample quality against score evaluations,
 /// one series per (label, colour, points); points that are not finite and positive in both
 /// coordinates are left out; legend in the upper right.
@@ -240,11 +243,11 @@ pub fn draw_log_log_series(
     title: &str,
     x_label: &str,
     y_label: &str,
-    series: &[(&str, RGBColor, Vec<(f64, f64)>)],
+    series: &[Series<'_>],
     size_px: (u32, u32),
 ) -> Result<(), PlotError> {
     let ok = |&(x, y): &(f64, f64)| x.is_finite() && y.is_finite() && x > 0.0 && y > 0.0;
-    let kept: Vec<(&str, RGBColor, Vec<(f64, f64)>)> =
+    let kept: Vec<Series<'_>> =
         series.iter().map(|(l, c, p)| (*l, *c, p.iter().copied().filter(ok).collect::<Vec<_>>())).filter(|s| !s.2.is_empty()).collect();
     let all = || kept.iter().flat_map(|s| s.2.iter().copied());
     let (Some((x0, x1)), Some((y0, y1))) = (finite_range(all().map(|p| p.0)), finite_range(all().map(|p| p.1))) else {
