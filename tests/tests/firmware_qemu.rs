@@ -468,16 +468,18 @@ fn corrupted_weights_exit_with_the_bad_weights_code() {
         return;
     }
     let elf = build_firmware(&["corrupt-weights"], "corrupt-weights");
-    let run = run_qemu(&elf, QEMU_TIMEOUT);
+    assert_fails_with(&elf, "corrupt-weights", EXIT_BAD_WEIGHTS, "failed: Weights(");
+}
+
+/// Runs `elf` under QEMU and checks that it exits with `code` and logs a line starting with
+/// `logged` (the typed failure), printing the log under `name`.
+fn assert_fails_with(elf: &Path, name: &str, code: i32, logged: &str) {
+    let run = run_qemu(elf, QEMU_TIMEOUT);
     for line in &run.lines {
-        println!("  {line}");
+        println!("  {name}: {line}");
     }
-    assert_eq!(run.code, Some(EXIT_BAD_WEIGHTS), "log: {:#?}", run.lines);
-    assert!(
-        run.lines.iter().any(|l| l.starts_with("failed: Weights(")),
-        "the failure is logged: {:#?}",
-        run.lines
-    );
+    assert_eq!(run.code, Some(code), "{name}: log: {:#?}", run.lines);
+    assert!(run.lines.iter().any(|l| l.starts_with(logged)), "{name}: {logged:?} in {:#?}", run.lines);
 }
 
 #[test]
@@ -491,12 +493,7 @@ fn injected_faults_exit_with_their_codes() {
         ("test-nonfinite", EXIT_NON_FINITE, "failed: Sample(NonFinite {"),
     ] {
         let elf = build_firmware(&[feature], feature);
-        let run = run_qemu(&elf, QEMU_TIMEOUT);
-        for line in &run.lines {
-            println!("  {feature}: {line}");
-        }
-        assert_eq!(run.code, Some(code), "{feature}: log: {:#?}", run.lines);
-        assert!(run.lines.iter().any(|l| l.starts_with(logged)), "{feature}: {logged:?} in {:#?}", run.lines);
+        assert_fails_with(&elf, feature, code, logged);
     }
 }
 
@@ -657,14 +654,5 @@ fn bad_condition_exits_with_its_code() {
         &[("TRAJ_DEPART", "2005-13-45"), ("TRAJ_TOF_DAYS", COND_TOF_DAYS)],
         "bad-condition",
     );
-    let run = run_qemu(&elf, QEMU_TIMEOUT);
-    for line in &run.lines {
-        println!("  bad-condition: {line}");
-    }
-    assert_eq!(run.code, Some(EXIT_BAD_CONDITION), "log: {:#?}", run.lines);
-    assert!(
-        run.lines.iter().any(|l| l.starts_with("failed: Condition(Date(")),
-        "the failure is logged: {:#?}",
-        run.lines
-    );
+    assert_fails_with(&elf, "bad-condition", EXIT_BAD_CONDITION, "failed: Condition(Date(");
 }
