@@ -10,6 +10,13 @@
 //! samples', the small-noise score is the limit, not the number of training steps spent on
 //! the large levels.
 //!
+//! A second table takes one denoising step, `D(x) = x + sigma^2 s(x, sigma)` (Tweedie's
+//! estimate of the clean image), from `x = x_data + sigma z` at levels on and below the
+//! schedule: if the DRN of `D(x)` shrinks with sigma, a smaller sigma_L (trained) lowers the
+//! floor; if it stays flat, the network's precision is the limit. The columns split the error
+//! by row: the DRN with the time row put back to the data's, and the RMS residual per row
+//! in scaled units.
+//!
 //! `cargo run --release -p traj-host --example denoise_floor -- WEIGHTS.trajw DATASET_DIR [COUNT]`
 
 use std::path::PathBuf;
@@ -54,6 +61,10 @@ fn main() -> Result<(), String> {
     println!("{count} held-out transfers; their own DRN: mean {:.2e}", mean_std(&data_drn).0);
     println!("\n| start level i | sigma_i | evaluations | DRN perturbed (mean) | DRN after the chain (mean +- std) |");
     println!("| ---: | ---: | ---: | ---: | ---: |");
+    tweedie_table(&net, &h.scaling, &test, n, count, &drn_of)?;
+    if args.iter().any(|a| a == "--tweedie-only") {
+        return Ok(());
+    }
     let levels = h.schedule.levels;
     for first in [levels - 1, 218, 173, 131, 86, 45] {
         let sigma = h.schedule.sigma(first).ok_or("level outside the schedule")?;
@@ -86,6 +97,61 @@ fn main() -> Result<(), String> {
         let after: Vec<f64> = r.iter().map(|t| t.1).collect();
         let (m, sd) = mean_std(&after);
         println!("| {first} | {sigma:.4} | {} | {:.2e} | {m:.2e} +- {sd:.1e} |", r[0].2, mean_std(&before).0);
+    }
+    Ok(())
+}
+
+/// One denoising step `D(x) = x + sigma^2 s(x, sigma)` from `x = x_data + sigma z`.
+fn tweedie_table(
+    net: &Ncsnv2<'_>,
+    scaling: &traj_core::weights::Scaling,
+    test: &[f32],
+    n: usize,
+    count: usize,
+    drn_of: &(dyn Fn(&[f32]) -> f64 + Sync),
+) -> Result<(), String> {
+    println!("\n| sigma | DRN of D(x) | DRN, data's time row | dv1 / dv2 scaled | RMS residual t, x, y, vx, vy (scaled) |");
+    println!("| ---: | ---: | ---: | ---: | ---: |");
+    let _ = scaling;
+    for sigma in [0.002f32, 0.005, 0.01, 0.015, 0.02, 0.03, 0.05, 0.1] {
+        let mut scratch = vec![0f32; Ncsnv2::scratch_len(net.ngf(), n)];
+        let (mut drn, mut drn_t, mut dv1, mut dv2) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut sq = [0f64; 5];
+        for j in 0..count {
+            let clean = &test[j * 6 * n..][..6 * n];
+            let mut z = vec![0f32; 6 * n];
+            NoiseStream::new(13, j as u64).fill_gaussian(&mut z);
+            let x: Vec<f32> = clean.iter().zip(&z).map(|(d, z)| d + sigma * z).collect();
+            let mut s = vec![0f32; 6 * n];
+            net.forward(&x, sigma, &mut scratch, &mut s).map_err(|e| format!("{e:?}"))?;
+            let mut d: Vec<f32> = x.iter().zip(&s).map(|(x, s)| x + sigma * sigma * s).collect();
+            for r in 0..5 {
+                for k in 0..n {
+                    let e = f64::from(d[r * n + k] - clean[r * n + k]);
+                    sq[r] += e * e;
+                }
+            }
+            drn.push(drn_of(&d));
+            let mut traj = vec![0f64; 5 * n];
+            let clamped: Vec<f32> = d.iter().map(|v| v.clamp(0.0, 1.0)).collect();
+            if langevin::unscale(scaling, &clamped, &mut traj).is_ok() {
+                if let Ok(c) = TrajectoryView::new(&traj, n).and_then(|t| metrics::lambert_comparison(&t)) {
+                    dv1.push(c.dv1_scaled);
+                    dv2.push(c.dv2_scaled);
+                }
+            }
+            d[..n].copy_from_slice(&clean[..n]);
+            drn_t.push(drn_of(&d));
+        }
+        let rms: Vec<String> = sq.iter().map(|s| format!("{:.1e}", (s / (count * n) as f64).sqrt())).collect();
+        println!(
+            "| {sigma} | {:.2e} | {:.2e} | {:.2e} / {:.2e} | {} |",
+            mean_std(&drn).0,
+            mean_std(&drn_t).0,
+            mean_std(&dv1).0,
+            mean_std(&dv2).0,
+            rms.join(", ")
+        );
     }
     Ok(())
 }
