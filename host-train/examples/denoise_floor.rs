@@ -17,7 +17,7 @@
 //! by row: the DRN with the time row put back to the data's, and the RMS residual per row
 //! in scaled units.
 //!
-//! `cargo run --release -p traj-host --example denoise_floor -- WEIGHTS.trajw DATASET_DIR [COUNT]`
+//! `cargo run --release -p traj-host --example denoise_floor -- WEIGHTS.trajw DATASET_DIR [COUNT] [--tweedie-only]`
 
 use std::path::PathBuf;
 
@@ -59,12 +59,12 @@ fn main() -> Result<(), String> {
     };
     let data_drn: Vec<f64> = test.chunks_exact(6 * n).take(count).map(drn_of).collect();
     println!("{count} held-out transfers; their own DRN: mean {:.2e}", mean_std(&data_drn).0);
-    println!("\n| start level i | sigma_i | evaluations | DRN perturbed (mean) | DRN after the chain (mean +- std) |");
-    println!("| ---: | ---: | ---: | ---: | ---: |");
     tweedie_table(&net, &h.scaling, &test, n, count, &drn_of)?;
     if args.iter().any(|a| a == "--tweedie-only") {
         return Ok(());
     }
+    println!("\n| start level i | sigma_i | evaluations | DRN perturbed (mean) | DRN after the chain (mean +- std) |");
+    println!("| ---: | ---: | ---: | ---: | ---: |");
     let levels = h.schedule.levels;
     for first in [levels - 1, 218, 173, 131, 86, 45] {
         let sigma = h.schedule.sigma(first).ok_or("level outside the schedule")?;
@@ -112,7 +112,6 @@ fn tweedie_table(
 ) -> Result<(), String> {
     println!("\n| sigma | DRN of D(x) | DRN, data's time row | dv1 / dv2 scaled | RMS residual t, x, y, vx, vy (scaled) |");
     println!("| ---: | ---: | ---: | ---: | ---: |");
-    let _ = scaling;
     for sigma in [0.002f32, 0.005, 0.01, 0.015, 0.02, 0.03, 0.05, 0.1] {
         let mut scratch = vec![0f32; Ncsnv2::scratch_len(net.ngf(), n)];
         let (mut drn, mut drn_t, mut dv1, mut dv2) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
