@@ -52,9 +52,7 @@ fn main() -> Result<(), String> {
     let count = count.min(test.len() / (6 * n));
     let settings = SamplerSettings::from_schedule(&h.schedule);
     let drn_of = |image: &[f32]| -> f64 {
-        let mut traj = vec![0f64; 5 * n];
-        let clamped: Vec<f32> = image.iter().map(|v| v.clamp(0.0, 1.0)).collect();
-        langevin::unscale(&h.scaling, &clamped, &mut traj).expect("unscale");
+        let traj = unscaled(&h.scaling, image);
         TrajectoryView::new(&traj, n).and_then(|t| metrics::drn(&t, &Propagator::Kepler)).unwrap_or(f64::NAN)
     };
     let data_drn: Vec<f64> = test.chunks_exact(6 * n).take(count).map(drn_of).collect();
@@ -101,6 +99,14 @@ fn main() -> Result<(), String> {
     Ok(())
 }
 
+/// The clamped scaled image `[6, n]` in the dataset's units `[5, n]`.
+fn unscaled(scaling: &traj_core::weights::Scaling, image: &[f32]) -> Vec<f64> {
+    let mut traj = vec![0f64; 5 * (image.len() / 6)];
+    let clamped: Vec<f32> = image.iter().map(|v| v.clamp(0.0, 1.0)).collect();
+    langevin::unscale(scaling, &clamped, &mut traj).expect("unscale");
+    traj
+}
+
 /// One denoising step `D(x) = x + sigma^2 s(x, sigma)` from `x = x_data + sigma z`.
 fn tweedie_table(
     net: &Ncsnv2<'_>,
@@ -131,13 +137,10 @@ fn tweedie_table(
                 }
             }
             drn.push(drn_of(&d));
-            let mut traj = vec![0f64; 5 * n];
-            let clamped: Vec<f32> = d.iter().map(|v| v.clamp(0.0, 1.0)).collect();
-            if langevin::unscale(scaling, &clamped, &mut traj).is_ok() {
-                if let Ok(c) = TrajectoryView::new(&traj, n).and_then(|t| metrics::lambert_comparison(&t)) {
-                    dv1.push(c.dv1_scaled);
-                    dv2.push(c.dv2_scaled);
-                }
+            let traj = unscaled(scaling, &d);
+            if let Ok(c) = TrajectoryView::new(&traj, n).and_then(|t| metrics::lambert_comparison(&t)) {
+                dv1.push(c.dv1_scaled);
+                dv2.push(c.dv2_scaled);
             }
             d[..n].copy_from_slice(&clean[..n]);
             drn_t.push(drn_of(&d));
