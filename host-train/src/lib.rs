@@ -20,3 +20,13 @@ pub mod schedule;
 pub mod stats;
 pub mod torch_info;
 pub mod train;
+
+/// Serialises the unit tests that draw from libtorch's process-wide generator (model
+/// initialisation, `Tensor::rand`): `cargo test` runs tests on parallel threads, and a test
+/// that seeds the generator and compares two draws must see no other test's draws between.
+#[cfg(test)]
+pub(crate) fn torch_rng_lock() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    // A test that panicked while holding the lock leaves nothing to repair.
+    LOCK.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}

@@ -53,6 +53,7 @@ mod tests {
 
     #[test]
     fn parameter_count_is_1811_f2_plus_141_f_plus_1() {
+        let _rng = crate::torch_rng_lock();
         for (f, want) in [(8, 117_033), (16, 465_873), (32, 1_858_977)] {
             let (vs, _) = build(f, 64);
             assert_eq!(parameter_count(&vs), want, "ngf {f}");
@@ -65,6 +66,7 @@ mod tests {
 
     #[test]
     fn variables_have_the_pytorch_state_dict_names() {
+        let _rng = crate::torch_rng_lock();
         let (vs, _) = build(8, 64);
         let vars = vs.variables();
         let shape = |name: &str| -> Vec<i64> {
@@ -113,6 +115,7 @@ mod tests {
 
     #[test]
     fn forward_shapes_and_every_parameter_gets_a_gradient() {
+        let _rng = crate::torch_rng_lock();
         tch::manual_seed(1);
         for nodes in [16, 64] {
             let (vs, net) = build(4, nodes);
@@ -133,6 +136,7 @@ mod tests {
 
     #[test]
     fn output_scales_as_one_over_sigma() {
+        let _rng = crate::torch_rng_lock();
         tch::manual_seed(2);
         let (_vs, net) = build(4, 16);
         let x = Tensor::rand([1, 1, 6, 16], (Kind::Float, Device::Cpu));
@@ -144,6 +148,7 @@ mod tests {
 
     #[test]
     fn same_seed_same_weights() {
+        let _rng = crate::torch_rng_lock();
         let weights = || {
             tch::manual_seed(7);
             let (vs, _) = build(4, 16);
@@ -156,6 +161,7 @@ mod tests {
     /// (loosely: cuDNN may use TF32 convolutions).
     #[test]
     fn cuda_forward_matches_cpu_when_available() {
+        let _rng = crate::torch_rng_lock();
         if !tch::Cuda::is_available() {
             println!("skipped: no CUDA device");
             return;

@@ -102,6 +102,7 @@ mod tests {
 
     #[test]
     fn instance_norm_plus_matches_the_formula_by_hand() {
+        let _rng = crate::torch_rng_lock();
         // B = 2, C = 3, H = 2, W = 2.
         let x: Vec<Vec<Vec<f64>>> = vec![
             vec![
@@ -157,6 +158,7 @@ mod tests {
 
     #[test]
     fn init_is_n1_002_for_scales_and_zero_for_beta() {
+        let _rng = crate::torch_rng_lock();
         tch::manual_seed(0);
         let vs = nn::VarStore::new(Device::Cpu);
         let norm = InstanceNorm2dPlus::new(&vs.root(), 4096);

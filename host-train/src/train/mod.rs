@@ -605,6 +605,7 @@ mod tests {
     /// The loss equals the ncsnv2 formula written out on a tiny model.
     #[test]
     fn dsm_loss_matches_the_formula() {
+        let _rng = crate::torch_rng_lock();
         let vs = nn::VarStore::new(Device::Cpu);
         let m = Ncsnv2::new(&vs.root(), &crate::model::ModelConfig { ngf: 2, nodes: 8 });
         let x = Tensor::rand([3, 1, 6, 8], (Kind::Float, Device::Cpu));

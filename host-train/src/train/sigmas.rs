@@ -212,6 +212,7 @@ mod tests {
 
     #[test]
     fn max_pairwise_distance_is_exact_on_a_small_set() {
+        let _rng = crate::torch_rng_lock();
         let x = Tensor::randn([300, 7], (Kind::Float, Device::Cpu));
         let (d, i, j) = max_pairwise_distance(&x);
         let mut best = 0.0f64;
