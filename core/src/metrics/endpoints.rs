@@ -1,9 +1,13 @@
 //! Endpoint consistency: does a trajectory leave from Earth and arrive at Mars?
 //!
 //! The paper reports no such check: a sample can obey two-body dynamics and still start and
-//! end in the wrong places. The departure epoch is the one in a search window whose planar
-//! Earth position is nearest the first node (a 1-day scan, then golden-section refinement
-//! to 1e-7 day); the arrival epoch is that plus the trajectory's time of flight.
+//! end in the wrong places. The departure epoch is searched in a window: a 1-day scan of the
+//! planar Earth distance from the first node, golden-section refinement to 1e-7 day of each
+//! local minimum (the window's ends included), and the candidate whose Earth miss plus Mars
+//! miss (at departure plus the time of flight) is smallest. Earth returns to the same place
+//! after 365.256 days, so a first node near Earth just before a year-long window opens is
+//! also near Earth just after it closes: both ends are candidates, and only the arrival at
+//! Mars tells the two years apart.
 
 use super::{MetricError, TrajectoryView};
 use crate::constants::DAY_S;
@@ -25,30 +29,90 @@ pub struct EndpointMiss {
 }
 
 /// Endpoint misses with the departure searched in `window_mjd2000 = (first, last)` days.
-/// The window should be at most about a year long: Earth returns to the same place yearly.
+/// The window should be at most about a year long: Earth returns to the same place yearly,
+/// and only the best [`MAX_CANDIDATES`] local minima of the Earth miss are weighed.
 pub fn endpoint_miss(view: &TrajectoryView<'_>, window_mjd2000: (f64, f64)) -> Result<EndpointMiss, MetricError> {
     let (lo, hi) = window_mjd2000;
     if !(lo.is_finite() && hi.is_finite()) || hi < lo {
         return Err(MetricError::NonFinite);
     }
     let r1 = view.first().state.r;
-    let miss = |t: f64| -> Result<f64, MetricError> { Ok((ephemeris::position_planar_km(Body::Earth, t)? - r1).norm()) };
+    let miss =
+        |t: f64| -> Result<f64, MetricError> { Ok((ephemeris::position_planar_km(Body::Earth, t)? - r1).norm()) };
 
-    // Coarse scan at 1-day steps.
+    // Coarse scan at 1-day steps, keeping the local minima (an end counts when its one
+    // neighbour is no nearer).
     let steps = libm::ceil(hi - lo) as u32;
-    let mut best_t = lo;
-    let mut best = miss(lo)?;
-    for k in 1..=steps {
-        let t = libm::fmin(lo + f64::from(k), hi);
-        let m = miss(t)?;
-        if m < best {
-            best = m;
-            best_t = t;
+    let day = |k: u32| libm::fmin(lo + f64::from(k), hi);
+    let mut minima = Candidates::default();
+    let (mut prev, mut here) = (f64::INFINITY, miss(lo)?);
+    for k in 0..=steps {
+        let next = if k < steps { miss(day(k + 1))? } else { f64::INFINITY };
+        if here <= prev && here <= next {
+            minima.offer(day(k), here);
+        }
+        (prev, here) = (here, next);
+    }
+
+    let tof_days = view.tof_s() / DAY_S;
+    let mut best: Option<(f64, EndpointMiss)> = None;
+    for &(t, _) in minima.as_slice() {
+        let (departure, earth_miss_km) = refine_minimum(&miss, t, (lo, hi))?;
+        let mars: Vec2 = ephemeris::position_planar_km(Body::Mars, departure + tof_days)?;
+        let mars_miss_km = (mars - view.last().state.r).norm();
+        let total = earth_miss_km + mars_miss_km;
+        if best.map_or(true, |(b, _)| total < b) {
+            best = Some((total, EndpointMiss { departure_mjd2000: departure, earth_miss_km, mars_miss_km }));
         }
     }
-    // Golden-section search on the bracketing two days.
+    // The scan always keeps the global minimum of its samples, so `best` is set.
+    best.map(|(_, m)| m).ok_or(MetricError::NonFinite)
+}
+
+/// How many local minima of the Earth miss [`endpoint_miss`] refines and weighs: a window
+/// of about a year has at most one inside and one at each end.
+pub const MAX_CANDIDATES: usize = 4;
+
+/// The [`MAX_CANDIDATES`] smallest `(epoch, miss)` pairs offered, in no particular order.
+#[derive(Default)]
+struct Candidates {
+    items: [(f64, f64); MAX_CANDIDATES],
+    len: usize,
+}
+
+impl Candidates {
+    fn offer(&mut self, t: f64, m: f64) {
+        if self.len < MAX_CANDIDATES {
+            self.items[self.len] = (t, m);
+            self.len += 1;
+            return;
+        }
+        let mut worst = 0;
+        for k in 1..MAX_CANDIDATES {
+            if self.items[k].1 > self.items[worst].1 {
+                worst = k;
+            }
+        }
+        if m < self.items[worst].1 {
+            self.items[worst] = (t, m);
+        }
+    }
+
+    fn as_slice(&self) -> &[(f64, f64)] {
+        &self.items[..self.len]
+    }
+}
+
+/// Golden-section search for the minimum of `miss` on `[t - 1, t + 1]` days clipped to
+/// `window`, to 1e-7 day. Returns `(epoch, miss)`, never worse than `(t, miss(t))`.
+fn refine_minimum(
+    miss: &impl Fn(f64) -> Result<f64, MetricError>,
+    t: f64,
+    (lo, hi): (f64, f64),
+) -> Result<(f64, f64), MetricError> {
     const INV_PHI: f64 = 0.618_033_988_749_894_9;
-    let (mut a, mut b) = (libm::fmax(lo, best_t - 1.0), libm::fmin(hi, best_t + 1.0));
+    let at_t = miss(t)?;
+    let (mut a, mut b) = (libm::fmax(lo, t - 1.0), libm::fmin(hi, t + 1.0));
     let mut c = b - INV_PHI * (b - a);
     let mut d = a + INV_PHI * (b - a);
     let (mut fc, mut fd) = (miss(c)?, miss(d)?);
@@ -67,8 +131,70 @@ pub fn endpoint_miss(view: &TrajectoryView<'_>, window_mjd2000: (f64, f64)) -> R
             fd = miss(d)?;
         }
     }
-    let (departure, earth_miss_km) = if fc < best { (c, fc) } else { (best_t, best) };
-    let arrival = departure + view.tof_s() / DAY_S;
-    let mars: Vec2 = ephemeris::position_planar_km(Body::Mars, arrival)?;
-    Ok(EndpointMiss { departure_mjd2000: departure, earth_miss_km, mars_miss_km: (mars - view.last().state.r).norm() })
+    Ok(if fc < at_t { (c, fc) } else { (t, at_t) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metrics::trajectory::ROWS;
+
+    /// A two-node trajectory from Earth at `depart` to Mars `tof_days` later (velocities 0:
+    /// only the positions and the time of flight matter here).
+    fn earth_to_mars(depart: f64, tof_days: f64) -> [f64; ROWS * 2] {
+        let e = ephemeris::position_planar_km(Body::Earth, depart).unwrap();
+        let m = ephemeris::position_planar_km(Body::Mars, depart + tof_days).unwrap();
+        [0.0, tof_days * DAY_S, e.x, m.x, e.y, m.y, 0.0, 0.0, 0.0, 0.0]
+    }
+
+    #[test]
+    fn a_departure_inside_the_window_is_found_to_a_kilometre() {
+        for depart in [1830.4, 1960.25, 2100.0, 2191.5] {
+            let data = earth_to_mars(depart, 200.0);
+            let view = TrajectoryView::new(&data, 2).unwrap();
+            let m = endpoint_miss(&view, DATASET_DEPARTURE_WINDOW_MJD2000).unwrap();
+            assert!((m.departure_mjd2000 - depart).abs() < 1e-5, "{depart}: {m:?}");
+            assert!(m.earth_miss_km < 1.0 && m.mars_miss_km < 10.0, "{depart}: {m:?}");
+        }
+    }
+
+    /// Leaving 0.2 day before the window opens puts the first node nearer Earth at the
+    /// window's other end (0.06 day past it, a year later) than at its start; the Mars miss
+    /// picks the right year.
+    #[test]
+    fn a_departure_just_before_the_window_is_dated_to_its_start_not_a_year_later() {
+        let (lo, hi) = DATASET_DEPARTURE_WINDOW_MJD2000;
+        let data = earth_to_mars(lo - 0.2, 250.0);
+        let view = TrajectoryView::new(&data, 2).unwrap();
+        let near_end = (ephemeris::position_planar_km(Body::Earth, hi).unwrap() - view.first().state.r).norm();
+        let near_start = (ephemeris::position_planar_km(Body::Earth, lo).unwrap() - view.first().state.r).norm();
+        assert!(near_end < near_start, "the case needs the far end nearer: {near_end} vs {near_start}");
+
+        let m = endpoint_miss(&view, DATASET_DEPARTURE_WINDOW_MJD2000).unwrap();
+        assert!((m.departure_mjd2000 - lo).abs() < 1e-3, "{m:?}");
+        // 0.2 day of Earth's and Mars's motion: about 5e5 and 4e5 km.
+        assert!(m.earth_miss_km < 1e6 && m.mars_miss_km < 1e6, "{m:?}");
+    }
+
+    #[test]
+    fn a_reversed_or_non_finite_window_is_an_error() {
+        let data = earth_to_mars(1900.0, 200.0);
+        let view = TrajectoryView::new(&data, 2).unwrap();
+        assert_eq!(endpoint_miss(&view, (2000.0, 1900.0)), Err(MetricError::NonFinite));
+        assert_eq!(endpoint_miss(&view, (f64::NAN, 1900.0)), Err(MetricError::NonFinite));
+    }
+
+    #[test]
+    fn keeps_the_smallest_candidates() {
+        let mut c = Candidates::default();
+        for (t, m) in [(0.0, 5.0), (1.0, 1.0), (2.0, 9.0), (3.0, 2.0), (4.0, 0.5), (5.0, 7.0)] {
+            c.offer(t, m);
+        }
+        let mut kept: [f64; MAX_CANDIDATES] = [0.0; MAX_CANDIDATES];
+        for (k, &(t, _)) in c.as_slice().iter().enumerate() {
+            kept[k] = t;
+        }
+        kept.sort_unstable_by(f64::total_cmp);
+        assert_eq!(kept, [0.0, 1.0, 3.0, 4.0]);
+    }
 }
