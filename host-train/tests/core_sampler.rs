@@ -15,7 +15,7 @@
 //!    the score difference by `d ~ 0.1 sigma / max|r|`, so the rounding grows to ~2.5e-5, still
 //!    within the same 1e-4.
 //! 2. fp16 against fp32: 200 samples with the same seeds from the best shipped model's files
-//!    (`models/run-ngf8-n64-ft-sigma-0.002`); the mean DRN (Kepler) must agree within 5 %.
+//!    (`models/run-ngf8-n64-ft-sigma-0.002-stage3`); the mean DRN (Kepler) must agree within 5 %.
 //!    CI uses every 4th noise level (81 of its 321 levels, 406 evaluations; mean DRN 5.7e-3,
 //!    real if rough transfers) to stay fast; the full-schedule figures are in the README
 //!    ("No_std inference") and the model card.
@@ -162,7 +162,7 @@ fn mean_drn(path: &Path, settings_every: u32, count: usize, seed: u64) -> f64 {
 
 #[test]
 fn f16_weights_give_the_same_mean_drn_as_f32_weights() {
-    let dir = models().join("run-ngf8-n64-ft-sigma-0.002");
+    let dir = models().join("run-ngf8-n64-ft-sigma-0.002-stage3");
     let (count, every, seed) = (200, 4, 7);
     let drn32 = mean_drn(&dir.join("ncsnv2-ngf8-n64-f32.trajw"), every, count, seed);
     let drn16 = mean_drn(&dir.join("ncsnv2-ngf8-n64-f16.trajw"), every, count, seed);
