@@ -16,7 +16,7 @@
 //!    within the same 1e-4.
 //! 2. fp16 against fp32: 200 samples with the same seeds from the best shipped model's files
 //!    (`models/run-ngf8-n64-ft-sigma-0.002-stage3`); the mean DRN (Kepler) must agree within 5 %.
-//!    CI uses every 4th noise level (81 of its 321 levels, 406 evaluations; mean DRN 5.7e-3,
+//!    CI uses every 4th noise level (81 of its 321 levels, 406 evaluations; mean DRN 5.6e-3,
 //!    real if rough transfers) to stay fast; the full-schedule figures are in the README
 //!    ("No_std inference") and the model card.
 //!
