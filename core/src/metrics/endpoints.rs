@@ -56,8 +56,8 @@ pub fn endpoint_miss(view: &TrajectoryView<'_>, window_mjd2000: (f64, f64)) -> R
 
     let tof_days = view.tof_s() / DAY_S;
     let mut best: Option<(f64, EndpointMiss)> = None;
-    for &(t, _) in minima.as_slice() {
-        let (departure, earth_miss_km) = refine_minimum(&miss, t, (lo, hi))?;
+    for &(t, at_t) in minima.as_slice() {
+        let (departure, earth_miss_km) = refine_minimum(&miss, (t, at_t), (lo, hi))?;
         let mars: Vec2 = ephemeris::position_planar_km(Body::Mars, departure + tof_days)?;
         let mars_miss_km = (mars - view.last().state.r).norm();
         let total = earth_miss_km + mars_miss_km;
@@ -104,14 +104,14 @@ impl Candidates {
 }
 
 /// Golden-section search for the minimum of `miss` on `[t - 1, t + 1]` days clipped to
-/// `window`, to 1e-7 day. Returns `(epoch, miss)`, never worse than `(t, miss(t))`.
+/// `window`, to 1e-7 day, given `at_t = miss(t)` from the scan. Returns `(epoch, miss)`,
+/// never worse than `(t, at_t)`.
 fn refine_minimum(
     miss: &impl Fn(f64) -> Result<f64, MetricError>,
-    t: f64,
+    (t, at_t): (f64, f64),
     (lo, hi): (f64, f64),
 ) -> Result<(f64, f64), MetricError> {
     const INV_PHI: f64 = 0.618_033_988_749_894_9;
-    let at_t = miss(t)?;
     let (mut a, mut b) = (libm::fmax(lo, t - 1.0), libm::fmin(hi, t + 1.0));
     let mut c = b - INV_PHI * (b - a);
     let mut d = a + INV_PHI * (b - a);
