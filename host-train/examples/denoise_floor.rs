@@ -17,7 +17,7 @@
 //! by row: the DRN with the time row put back to the data's, and the RMS residual per row
 //! in scaled units.
 //!
-//! `cargo run --release -p traj-host --example denoise_floor -- WEIGHTS.trajw DATASET_DIR [COUNT] [--tweedie-only]`
+//! `cargo run --release -p traj-host --example denoise_floor -- WEIGHTS.trajw DATASET_DIR [COUNT] [--tweedie-only] [--chain-levels 320,300,...]`
 
 use std::path::PathBuf;
 
@@ -61,10 +61,19 @@ fn main() -> Result<(), String> {
     if args.iter().any(|a| a == "--tweedie-only") {
         return Ok(());
     }
-    println!("\n| start level i | sigma_i | evaluations | DRN perturbed (mean) | DRN after the chain (mean +- std) |");
-    println!("| ---: | ---: | ---: | ---: | ---: |");
+    println!("\n| start level i | sigma_i | evaluations | DRN perturbed (mean) | DRN after the chain (mean +- std) | dv1 / dv2 scaled after |");
+    println!("| ---: | ---: | ---: | ---: | ---: | ---: |");
     let levels = h.schedule.levels;
-    for first in [levels - 1, 218, 173, 131, 86, 45] {
+    let starts: Vec<u32> = match args.iter().position(|a| a == "--chain-levels") {
+        Some(i) => args
+            .get(i + 1)
+            .ok_or("--chain-levels needs a list such as 320,300,280")?
+            .split(',')
+            .map(|v| v.trim().parse::<u32>().map_err(|_| format!("--chain-levels: not a level: {v:?}")))
+            .collect::<Result<_, _>>()?,
+        None => vec![levels - 1, 218, 173, 131, 86, 45],
+    };
+    for first in starts {
         let sigma = h.schedule.sigma(first).ok_or("level outside the schedule")?;
         let results = std::sync::Mutex::new(Vec::new());
         let next = std::sync::atomic::AtomicUsize::new(0);
@@ -85,7 +94,12 @@ fn main() -> Result<(), String> {
                         let before = drn_of(&x);
                         let stats = langevin::anneal_from(&net, &h.schedule, &settings, first, &mut stream, &mut scratch, &mut x)
                             .expect("chain");
-                        results.lock().expect("results").push((before, drn_of(&x), stats.evaluations));
+                        let traj = unscaled(&h.scaling, &x);
+                        let dv = TrajectoryView::new(&traj, n)
+                            .and_then(|t| metrics::lambert_comparison(&t))
+                            .map(|c| (c.dv1_scaled, c.dv2_scaled))
+                            .unwrap_or((f64::NAN, f64::NAN));
+                        results.lock().expect("results").push((before, drn_of(&x), stats.evaluations, dv));
                     }
                 });
             }
@@ -94,7 +108,15 @@ fn main() -> Result<(), String> {
         let before: Vec<f64> = r.iter().map(|t| t.0).collect();
         let after: Vec<f64> = r.iter().map(|t| t.1).collect();
         let (m, sd) = mean_std(&after);
-        println!("| {first} | {sigma:.4} | {} | {:.2e} | {m:.2e} +- {sd:.1e} |", r[0].2, mean_std(&before).0);
+        let dv1: Vec<f64> = r.iter().map(|t| t.3 .0).collect();
+        let dv2: Vec<f64> = r.iter().map(|t| t.3 .1).collect();
+        println!(
+            "| {first} | {sigma:.4} | {} | {:.2e} | {m:.2e} +- {sd:.1e} | {:.2e} / {:.2e} |",
+            r[0].2,
+            mean_std(&before).0,
+            mean_std(&dv1).0,
+            mean_std(&dv2).0
+        );
     }
     Ok(())
 }
@@ -118,7 +140,7 @@ fn tweedie_table(
 ) -> Result<(), String> {
     println!("\n| sigma | DRN of D(x) | DRN, data's time row | dv1 / dv2 scaled | RMS residual t, x, y, vx, vy (scaled) |");
     println!("| ---: | ---: | ---: | ---: | ---: |");
-    for sigma in [0.002f32, 0.005, 0.01, 0.015, 0.02, 0.03, 0.05, 0.1] {
+    for sigma in [0.001f32, 0.0015, 0.002, 0.003, 0.005, 0.01, 0.015, 0.02, 0.03, 0.05, 0.1] {
         let mut scratch = vec![0f32; Ncsnv2::scratch_len(net.ngf(), n)];
         let (mut drn, mut drn_t, mut dv1, mut dv2) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut sq = [0f64; 5];

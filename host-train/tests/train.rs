@@ -163,8 +163,8 @@ fn a_run_writes_its_files() {
     let vars = count("model.");
     assert!(vars > 50);
     assert_eq!(
-        (count("ema."), count("adam_m."), count("adam_v."), count("meta.step")),
-        (vars, vars, vars, 1)
+        (count("ema."), count("adam_m."), count("adam_v."), count("meta.step"), count("meta.adam_t")),
+        (vars, vars, vars, 1, 1)
     );
     // The loss falls from its start on this tiny run.
     let loss = |i: usize| c[i].split(',').nth(1).unwrap().parse::<f64>().unwrap();
@@ -302,6 +302,32 @@ fn init_from_starts_at_the_source_runs_ema_weights() {
     assert!(compared > 10, "compared {compared} tensors");
     let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
     assert!(cfg.contains("init_from") && cfg.contains("[level_focus]"), "{cfg}");
+    let step_of = |t: &std::collections::HashMap<String, tch::Tensor>, k: &str| t[k].int64_value(&[0]);
+    assert_eq!((step_of(&after, "meta.step"), step_of(&after, "meta.adam_t")), (1, 1), "fresh Adam");
+
+    // --init-adam carries the source's moments and Adam step: after one step v is
+    // beta2 v_source + (1 - beta2) g^2 >= beta2 v_source everywhere, and t goes on from 40.
+    let carried = temp_dir("init-from-adam");
+    let mut args = tiny(1, &carried);
+    args.extend(["--init-from", src.to_str().unwrap(), "--init-adam", "--lr", "1e-12"].map(String::from));
+    ok(run(&args));
+    let with = read(&carried);
+    assert_eq!((step_of(&with, "meta.step"), step_of(&with, "meta.adam_t")), (1, 41));
+    let mut checked = 0;
+    for (name, v) in &with {
+        if let Some(param) = name.strip_prefix("adam_v.") {
+            let floor = &before[&format!("adam_v.{param}")] * (0.999 * (1.0 - 1e-6));
+            assert!(bool::try_from(v.ge_tensor(&floor).all()).unwrap(), "{name} lost the source's second moment");
+            let fresh = &after[name];
+            assert!(f64::try_from((v - fresh).abs().max()).unwrap() > 0.0, "{name} equals the fresh run's");
+            checked += 1;
+        }
+    }
+    assert!(checked > 10, "checked {checked} tensors");
+    assert!(std::fs::read_to_string(carried.join("config.toml")).unwrap().contains("init_adam = true"));
+    // Resuming the carried run keeps its Adam step.
+    ok(resume(&carried, 2));
+    assert_eq!(step_of(&read(&carried), "meta.adam_t"), 42);
     // The focus must lie inside the schedule.
     let bad = temp_dir("init-from-bad");
     let mut args = tiny(1, &bad);

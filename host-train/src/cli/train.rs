@@ -71,6 +71,10 @@ pub struct Args {
     /// Fine-tune: start from this run's EMA weights (fresh Adam and step count).
     #[arg(long, conflicts_with = "resume")]
     pub init_from: Option<PathBuf>,
+    /// With --init-from: also carry that run's Adam moments and Adam step count (no
+    /// fresh-optimiser transient); the step count and learning-rate schedule still start at 0.
+    #[arg(long, conflicts_with = "resume", requires = "init_from")]
+    pub init_adam: bool,
     /// Draw --focus-fraction of each batch's noise levels from this level on (0-based; the
     /// small sigmas are the high levels), the rest from all levels.
     #[arg(long, conflicts_with = "resume", requires = "focus_fraction")]
@@ -151,6 +155,9 @@ fn apply(a: &Args, cfg: &mut TrainConfig, spec: &mut ScheduleSpec) {
     }
     if let Some(v) = &a.init_from {
         cfg.init_from = Some(v.clone());
+    }
+    if a.init_adam {
+        cfg.init_adam = true;
     }
     if let (Some(m), Some(f)) = (a.focus_min_level, a.focus_fraction) {
         cfg.level_focus = crate::train::config::LevelFocus { min_level: m, fraction: f };

@@ -2,7 +2,9 @@
 //!
 //! The safetensors file holds, for every model variable `<name>` (the PyTorch state_dict
 //! keys), `model.<name>`, `ema.<name>`, `adam_m.<name>` and `adam_v.<name>` (f32), plus
-//! `meta.step` (int64 scalar-vector [1]: optimiser steps taken, Adam's t). It is written to a
+//! `meta.step` (int64 [1]: optimiser steps taken) and `meta.adam_t` (int64 [1]: Adam's t, the
+//! step count of its bias correction; larger than `meta.step` when a fine-tune carried a
+//! source run's moments; older checkpoints lack it and mean t = step). It is written to a
 //! temporary file in the run folder, synced and renamed over the old one. `checkpoint.json`
 //! (`{format, step, wall_s, saved_at_unix, reason}`) follows, also atomically; the step inside
 //! the safetensors file is the authoritative one. No RNG state is needed: every draw of step
@@ -27,6 +29,8 @@ pub const FORMAT: u32 = 1;
 pub struct Checkpoint {
     /// Steps taken.
     pub step: u64,
+    /// Adam's t (bias correction), `step` where the checkpoint predates `meta.adam_t`.
+    pub adam_t: u64,
     /// `model.*`, `ema.*`, `adam_m.*`, `adam_v.*` without the prefix, by name.
     pub groups: HashMap<String, HashMap<String, Tensor>>,
 }
@@ -52,10 +56,11 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
 }
 
 /// Writes the checkpoint of `step`: `groups` maps a prefix to (names, tensors) in the same
-/// order. `extra` is merged into checkpoint.json.
+/// order; `adam_t` is Adam's step count. `extra` is merged into checkpoint.json.
 pub fn save(
     run_dir: &Path,
     step: u64,
+    adam_t: u64,
     groups: &[(&str, &[String], &[Tensor])],
     extra: serde_json::Value,
 ) -> Result<(), TrainError> {
@@ -67,6 +72,7 @@ pub fn save(
         }
     }
     named.push(("meta.step".into(), Tensor::from_slice(&[step as i64])));
+    named.push(("meta.adam_t".into(), Tensor::from_slice(&[adam_t as i64])));
     let path = run_dir.join(WEIGHTS);
     let tmp: PathBuf = run_dir.join(format!(".{WEIGHTS}.tmp-{}", std::process::id()));
     let result = Tensor::write_safetensors(&named, &tmp)
@@ -110,9 +116,14 @@ pub fn load(run_dir: &Path) -> Result<Checkpoint, TrainError> {
     })?;
     let mut groups: HashMap<String, HashMap<String, Tensor>> = HashMap::new();
     let mut step = None;
+    let mut adam_t = None;
     for (name, t) in tensors {
         if name == "meta.step" {
             step = Some(t.int64_value(&[0]) as u64);
+            continue;
+        }
+        if name == "meta.adam_t" {
+            adam_t = Some(t.int64_value(&[0]) as u64);
             continue;
         }
         let Some((group, rest)) = name.split_once('.') else {
@@ -127,5 +138,5 @@ pub fn load(run_dir: &Path) -> Result<Checkpoint, TrainError> {
         path: path.clone(),
         message: "no meta.step".into(),
     })?;
-    Ok(Checkpoint { step, groups })
+    Ok(Checkpoint { step, adam_t: adam_t.unwrap_or(step), groups })
 }

@@ -120,6 +120,12 @@ pub struct TrainConfig {
     /// from them, Adam and the step count start fresh. Absent: PyTorch's random init.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub init_from: Option<PathBuf>,
+    /// With `init_from`: also carry that run's Adam moments and Adam step count (its bias
+    /// correction goes on from there), so a fine-tune with a changed schedule or loss starts
+    /// without the fresh-optimiser transient. The step count and learning-rate schedule still
+    /// start at 0.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub init_adam: bool,
     /// Draw some training noise levels from the small-sigma end only (absent: uniform over
     /// all levels, the paper's).
     #[serde(default, skip_serializing_if = "LevelFocus::is_off")]
@@ -163,6 +169,7 @@ impl Default for TrainConfig {
             langevin: LangevinConfig::default(),
             optimizer: OptimConfig::default(),
             init_from: None,
+            init_adam: false,
             level_focus: LevelFocus::default(),
         }
     }
@@ -258,6 +265,7 @@ pub fn parse_toml(text: &str, origin: &Path) -> Result<(TrainConfig, ScheduleSpe
     // The optional keys are left out of the serialised defaults: add them to the known ones.
     let mut known = base.clone();
     known.insert("init_from".into(), toml::Value::String(String::new()));
+    known.insert("init_adam".into(), toml::Value::Boolean(false));
     let focus = toml::Table::try_from(LevelFocus::default()).expect("a level focus serialises");
     known.insert("level_focus".into(), toml::Value::Table(focus));
     unknown_keys(&known, &user, "").map_err(bad)?;
@@ -310,6 +318,9 @@ impl TrainConfig {
         }
         if self.eval_every > 0 && self.eval_batch == 0 {
             return bad("eval_batch must be at least 1 when eval_every > 0".into());
+        }
+        if self.init_adam && self.init_from.is_none() {
+            return bad("init_adam needs init_from (the run whose Adam moments to carry)".into());
         }
         let f = self.level_focus;
         if !(0.0..=1.0).contains(&f.fraction) {
@@ -447,9 +458,13 @@ mod tests {
     fn fine_tuning_keys_round_trip() {
         let c = TrainConfig {
             init_from: Some(PathBuf::from("models/run")),
+            init_adam: true,
             level_focus: LevelFocus { min_level: 173, fraction: 0.5 },
             ..TrainConfig::default()
         };
+        assert!(c.to_toml().contains("init_adam = true"));
+        let lone = TrainConfig { init_adam: true, ..TrainConfig::default() };
+        assert!(lone.validate().is_err(), "init_adam without init_from is refused");
         let (back, _) = parse_toml(&c.to_toml(), Path::new("config.toml")).unwrap();
         assert_eq!(TrainConfig { schedule: c.schedule, ..back }, c);
         let bad = TrainConfig { level_focus: LevelFocus { min_level: 260, fraction: 0.5 }, ..TrainConfig::default() };

@@ -347,7 +347,18 @@ pub fn train(out: &Path, start: Start, quiet: bool) -> Result<TrainSummary, Trai
             (c, ScheduleSpec::Explicit(s))
         }
     };
-    cfg.validate()?;
+    // Checked before the data load; the focus is checked against the levels only once they
+    // are known (`--sigmas auto` derives L from the data below).
+    match spec {
+        ScheduleSpec::Paper => cfg.schedule = crate::schedule::NoiseSchedule::paper(cfg.model.nodes as usize),
+        ScheduleSpec::Explicit(s) => cfg.schedule = s,
+        ScheduleSpec::Auto => {}
+    }
+    if matches!(spec, ScheduleSpec::Auto) {
+        TrainConfig { level_focus: config::LevelFocus::default(), ..cfg.clone() }.validate()?;
+    } else {
+        cfg.validate()?;
+    }
     let device = config::parse_device(&cfg.device)?;
     tch::set_num_threads(cfg.threads as i32);
     let ckpt = if resuming { Some(checkpoint::load(out)?) } else { None };
@@ -396,7 +407,7 @@ pub fn train(out: &Path, start: Start, quiet: bool) -> Result<TrainSummary, Trai
         copy_into(&names, &mut ema.shadow, ck, "ema", &path)?;
         copy_into(&names, &mut adam.m, ck, "adam_m", &path)?;
         copy_into(&names, &mut adam.v, ck, "adam_v", &path)?;
-        adam.t = ck.step;
+        adam.t = ck.adam_t;
         step = ck.step;
         wall_before = std::fs::read_to_string(out.join(checkpoint::SUMMARY))
             .ok()
@@ -410,6 +421,11 @@ pub fn train(out: &Path, start: Start, quiet: bool) -> Result<TrainSummary, Trai
         let path = src.join(checkpoint::WEIGHTS);
         copy_into(&names, &mut params, &source, "ema", &path)?;
         copy_into(&names, &mut ema.shadow, &source, "ema", &path)?;
+        if cfg.init_adam {
+            copy_into(&names, &mut adam.m, &source, "adam_m", &path)?;
+            copy_into(&names, &mut adam.v, &source, "adam_v", &path)?;
+            adam.t = source.adam_t;
+        }
     }
     let start_step = step;
 
@@ -508,6 +524,7 @@ pub fn train(out: &Path, start: Start, quiet: bool) -> Result<TrainSummary, Trai
         checkpoint::save(
             out,
             step,
+            adam.t,
             &[
                 ("model", &names, params),
                 ("ema", &names, &ema.shadow),
