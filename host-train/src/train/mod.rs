@@ -446,13 +446,12 @@ pub fn train(out: &Path, start: Start, quiet: bool) -> Result<TrainSummary, Trai
             a.push(entry);
         }
         write_json(&run_json, &v)?;
-        let cfg_path = out.join("config.toml");
-        crate::atomic::write_atomic(&cfg_path, cfg.to_toml().as_bytes()).map_err(io(&cfg_path))?;
-    } else {
-        let cfg_path = out.join("config.toml");
-        let header = "# Resolved training configuration written by `traj train` (noise levels explicit).\n";
-        crate::atomic::write_atomic(&cfg_path, format!("{header}{}", cfg.to_toml()).as_bytes())
-            .map_err(io(&cfg_path))?;
+    }
+    // Rewritten on resume too: `--steps` may have changed the total.
+    let cfg_path = out.join("config.toml");
+    let header = "# Resolved training configuration written by `traj train` (noise levels explicit).\n";
+    crate::atomic::write_atomic(&cfg_path, format!("{header}{}", cfg.to_toml()).as_bytes()).map_err(io(&cfg_path))?;
+    if !resuming {
         let v = json!({
             "seed": cfg.seed,
             "git_commit": git_commit(),
