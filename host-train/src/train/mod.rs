@@ -365,17 +365,13 @@ pub fn train(out: &Path, start: Start, quiet: bool) -> Result<TrainSummary, Trai
 
     let data = data::load(&cfg.dataset, cfg.model.nodes, device)?;
     let mut auto = None;
-    cfg.schedule = match spec {
-        ScheduleSpec::Paper => crate::schedule::NoiseSchedule::paper(cfg.model.nodes as usize),
-        ScheduleSpec::Explicit(s) => s,
-        ScheduleSpec::Auto => {
-            let a = sigmas::auto_schedule(&data.train, 0.01, cfg.langevin.steps_per_level);
-            cfg.langevin.eps = a.eps;
-            auto = Some(a);
-            a.schedule
-        }
-    };
-    cfg.validate()?;
+    if matches!(spec, ScheduleSpec::Auto) {
+        let a = sigmas::auto_schedule(&data.train, 0.01, cfg.langevin.steps_per_level);
+        cfg.langevin.eps = a.eps;
+        cfg.schedule = a.schedule;
+        auto = Some(a);
+        cfg.validate()?;
+    }
 
     if !resuming {
         std::fs::create_dir_all(out).map_err(io(out))?;
