@@ -176,6 +176,32 @@ impl Weight for half::f16 {
     }
 }
 
+/// The exact f32 value of IEEE binary16 `bits`.
+///
+/// On 32-bit Arm (the firmware's scalar core) a normal half, the common case, takes a
+/// branch to its own few instructions; every other class, and every value on other targets,
+/// goes through [`f16_bits_to_f32_branch_free`]. Both give the same bits.
+#[inline(always)]
+pub(crate) fn f16_bits_to_f32(bits: u16) -> f32 {
+    if cfg!(target_arch = "arm") {
+        if let Some(v) = f16_normal_bits_to_f32(bits) {
+            return v;
+        }
+    }
+    f16_bits_to_f32_branch_free(bits)
+}
+
+/// The f32 value of binary16 `bits` if it is a normal number (exponent field 1 to 30):
+/// exponent and mantissa moved into f32 position and rebiased by `127 - 15 = 112`.
+#[inline(always)]
+fn f16_normal_bits_to_f32(bits: u16) -> Option<f32> {
+    let h = u32::from(bits);
+    let em = h & 0x7fff;
+    (0x0400..0x7c00)
+        .contains(&em)
+        .then(|| f32::from_bits(((em << 13) + (112 << 23)) | ((h & 0x8000) << 16)))
+}
+
 /// The exact f32 value of IEEE binary16 `bits`, without branches (so loops of it vectorise;
 /// `half`'s portable conversion branches on the exponent class).
 ///
@@ -185,7 +211,7 @@ impl Weight for half::f16 {
 /// change it); infinities and NaNs keep their mantissa under an all-ones exponent, NaNs made
 /// quiet. The sign is OR-ed back last. Checked against `half` for all 65,536 values.
 #[inline(always)]
-pub(crate) fn f16_bits_to_f32(bits: u16) -> f32 {
+fn f16_bits_to_f32_branch_free(bits: u16) -> f32 {
     let h = u32::from(bits);
     let sign = (h & 0x8000) << 16;
     let em = h & 0x7fff;
@@ -267,13 +293,23 @@ pub(crate) fn check_scratch(got: usize, needed: usize) -> Result<(), NnError> {
 mod tests {
     use super::*;
 
-    /// Every one of the 65,536 binary16 values widens to what `half` says (NaNs bit for bit).
+    /// Every one of the 65,536 binary16 values widens to what `half` says (NaNs bit for bit),
+    /// by the branch-free form and, where it applies, by the normal-number path of Arm.
     #[test]
     fn f16_widening_is_exact_for_every_value() {
+        let mut normal = 0;
         for bits in 0..=u16::MAX {
             let want = half::f16::from_bits(bits).to_f32();
             let got = f16_bits_to_f32(bits);
             assert_eq!(got.to_bits(), want.to_bits(), "bits {bits:#06x}");
+            let got = f16_bits_to_f32_branch_free(bits);
+            assert_eq!(got.to_bits(), want.to_bits(), "branch-free, bits {bits:#06x}");
+            if let Some(got) = f16_normal_bits_to_f32(bits) {
+                assert_eq!(got.to_bits(), want.to_bits(), "normal path, bits {bits:#06x}");
+                normal += 1;
+            }
         }
+        // 30 exponents x 1,024 mantissas x 2 signs.
+        assert_eq!(normal, 30 * 1024 * 2);
     }
 }

@@ -54,6 +54,11 @@ fn expm1_nonpositive(x: f32) -> f32 {
 /// ELU of one value.
 #[inline(always)]
 pub fn elu(x: f32) -> f32 {
+    if cfg!(target_arch = "arm") {
+        // A scalar core pays for what it computes: skip the exponential of the positive
+        // half of the inputs (the same result as the select below).
+        return if x > 0.0 { x } else { expm1_nonpositive(x) };
+    }
     // Both sides computed, then selected: no branch, so loops over slices vectorise.
     let e = expm1_nonpositive(x);
     if x > 0.0 { x } else { e }

@@ -7,33 +7,45 @@
 //!
 //! with out-of-image inputs zero; the sum runs over `i`, then `ky`, then `kx`.
 //!
-//! The micro-kernel keeps a block of [`OC_BLOCK`] output channels x [`COLS`] columns of one
-//! output row in registers and accumulates over input channels and taps, each tap a
-//! contiguous [`COLS`]-wide load from the padded input (see [`pad`](super::pad)), so the
-//! inner loops have fixed trip counts and no border tests and vectorise on any target.
-//! Weights are widened to f32 once per output-channel block into a small scratch area
-//! (laid out `[c_in][k][k][OC_BLOCK]` so a tap's weights are adjacent), so f16 weights
-//! cost the same as f32 in the inner loop.
+//! A convolution runs in blocks of [`OC_BLOCK`] output channels. Each block's weights are
+//! widened to f32 once into a small scratch area (laid out `[c_in][k][k][OC_BLOCK]` so a tap's
+//! weights are adjacent), so f16 weights cost the same as f32 in the inner loop. A
+//! micro-kernel then computes the block one tile of one output row at a time, accumulating
+//! over input channels and taps from the padded input (see [`pad`](super::pad)): fixed trip
+//! counts, no border tests. There are two micro-kernels, for two kinds of machine:
+//!
+//! - [`vector`]: a tile of [`vector::COLS`] columns per output channel, the column loop
+//!   innermost so that it vectorises (SSE2, AVX2, AVX-512, NEON): the host's.
+//! - [`scalar`]: 4 output channels x 4 columns held in 16 registers, one multiply-accumulate
+//!   instruction per term: for single-issue cores without f32 vectors and with 32 f32
+//!   registers, the Cortex-M4F's FPv4-SP. The firmware's.
+//!
+//! Both add every output's terms in the definition's order and multiply and add separately
+//! (the M4F's `VMLA.F32` rounds the product before the add; no fused multiply-add), so they
+//! give the same bits on every target, and the firmware's numbers equal the host's.
 //!
 //! The crate's `conv_padded` also fuses what follows a convolution in NCSNv2: adding into the output
 //! (residual and multi-scale sums) and the 2 x 2 mean pool of `ConvMeanPool`.
 
+mod scalar;
+mod vector;
+
 use super::super::{NnError, Params, Shape, Weight, check_len, check_scratch};
 use super::Store;
-use super::pad::{Map, PadLayout, TILE, pad_map};
+use super::pad::{Map, PadLayout, pad_map};
 
-/// Columns per micro-kernel tile of this build (divides [`TILE`], the padded rows'
-/// rounding): 16 where 256-bit vectors exist (4 x 16 accumulators fit AVX2's 16 and
-/// AVX-512's 32 registers), 8 elsewhere (SSE2's 16 registers hold 4 x 8; 4 x 16 spills and
-/// measured 10-20 % slower). The host fast path ([`host_simd`](crate::nn::host_simd)) uses
-/// 16 with AVX2 picked at run time. The tiling never changes a result: every output sums the
-/// same terms in the same order.
-#[cfg(any(target_feature = "avx2", target_feature = "avx512f"))]
-pub const COLS: usize = 16;
-/// Columns per micro-kernel tile (see the AVX2 variant).
-#[cfg(not(any(target_feature = "avx2", target_feature = "avx512f")))]
-pub const COLS: usize = 8;
-const _: () = assert!(TILE.is_multiple_of(COLS) && TILE.is_multiple_of(16));
+/// A micro-kernel (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Micro {
+    /// Column vectors: the host's.
+    Vector,
+    /// Register-blocked scalar: the Cortex-M4F's.
+    Scalar,
+}
+
+/// This build's micro-kernel: [`Micro::Scalar`] on 32-bit Arm (the M-profile cores the
+/// firmware targets have no f32 vectors), [`Micro::Vector`] elsewhere.
+const MICRO: Micro = if cfg!(target_arch = "arm") { Micro::Scalar } else { Micro::Vector };
 
 /// Output channels per micro-kernel block.
 pub const OC_BLOCK: usize = 4;
@@ -177,6 +189,26 @@ pub(crate) fn conv_padded<T: Weight, V: Params>(
     wbuf: &mut [f32],
     out: &mut [f32],
 ) -> Result<(), NnError> {
+    conv_padded_with(
+        MICRO, p, layout, taps, weight, bias, c_out, pool, store, wbuf, out,
+    )
+}
+
+/// [`conv_padded`] with the micro-kernel `micro` (the tests run both on every target).
+#[allow(clippy::too_many_arguments)] // as conv_padded, plus the kernel
+fn conv_padded_with<T: Weight, V: Params>(
+    micro: Micro,
+    p: &[f32],
+    layout: PadLayout,
+    taps: Taps,
+    weight: &[T],
+    bias: Option<V>,
+    c_out: usize,
+    pool: Pool,
+    store: Store,
+    wbuf: &mut [f32],
+    out: &mut [f32],
+) -> Result<(), NnError> {
     taps.check()?;
     let Shape { c: c_in, h, w } = layout.shape();
     if layout.halo() < taps.reach() {
@@ -232,10 +264,9 @@ pub(crate) fn conv_padded<T: Weight, V: Params>(
     };
     let mut oc0 = 0;
     while oc0 < c_out {
-        let args = BlockArgs {
+        let a = BlockArgs {
             p,
             geo,
-            weight,
             oc0,
             pool,
             store,
@@ -243,15 +274,15 @@ pub(crate) fn conv_padded<T: Weight, V: Params>(
         if c_out - oc0 >= OC_BLOCK {
             let b = block_bias::<V, OC_BLOCK>(bias, oc0);
             match taps {
-                Taps::One => run_block::<T, OC_BLOCK, 1>(args, b, wbuf, out),
-                Taps::Three { .. } => run_block::<T, OC_BLOCK, 3>(args, b, wbuf, out),
+                Taps::One => run_block::<T, OC_BLOCK, 1>(micro, a, weight, b, wbuf, out),
+                Taps::Three { .. } => run_block::<T, OC_BLOCK, 3>(micro, a, weight, b, wbuf, out),
             }
             oc0 += OC_BLOCK;
         } else {
             let b = block_bias::<V, 1>(bias, oc0);
             match taps {
-                Taps::One => run_block::<T, 1, 1>(args, b, wbuf, out),
-                Taps::Three { .. } => run_block::<T, 1, 3>(args, b, wbuf, out),
+                Taps::One => run_block::<T, 1, 1>(micro, a, weight, b, wbuf, out),
+                Taps::Three { .. } => run_block::<T, 1, 3>(micro, a, weight, b, wbuf, out),
             }
             oc0 += 1;
         }
@@ -282,93 +313,114 @@ fn block_bias<V: Params, const B: usize>(bias: Option<V>, oc0: usize) -> [f32; B
     out
 }
 
+/// What a micro-kernel needs besides the weights and the output.
 #[derive(Clone, Copy)]
-struct BlockArgs<'a, T> {
+struct BlockArgs<'a> {
+    /// The padded input.
     p: &'a [f32],
     geo: Geometry,
-    weight: &'a [T],
+    /// The block's first output channel.
     oc0: usize,
     pool: Pool,
     store: Store,
 }
 
-/// [`block`] with this build's [`COLS`], or, with the `host-simd` feature on an x86-64
-/// CPU that has AVX2 (checked at run time), the same code compiled for AVX2 with 16 columns.
+/// Output channels `oc0 .. oc0 + B` (lengths validated by the caller): widens their weights
+/// once into `wbuf`, then runs this build's micro-kernel.
 #[inline(always)]
 fn run_block<T: Weight, const B: usize, const K: usize>(
-    a: BlockArgs<'_, T>,
+    micro: Micro,
+    a: BlockArgs<'_>,
+    weight: &[T],
     bias: [f32; B],
     wbuf: &mut [f32],
     out: &mut [f32],
 ) {
-    #[cfg(all(feature = "host-simd", target_arch = "x86_64", not(target_feature = "avx2")))]
-    #[allow(unsafe_code)] // the crate's only `unsafe`: host builds with `host-simd`, see below
-    if crate::nn::host_simd::avx2_enabled() {
-        // SAFETY: `block_avx2` is `block` compiled with `#[target_feature(enable = "avx2")]`,
-        // which is sound to call exactly when the CPU supports AVX2; `avx2_enabled` has just
-        // checked that at run time (std's `is_x86_feature_detected!`). The `peers` benchmark
-        // shows the gain (about 1.7x per forward pass on this machine's cores).
-        unsafe { block_avx2::<T, B, K>(a, bias, wbuf, out) };
-        return;
+    let wb = widen::<T, B, K>(weight, a.oc0, a.geo.c_in, wbuf);
+    match micro {
+        Micro::Vector => vector::block::<B, K>(a, bias, wb, out),
+        Micro::Scalar => scalar::block::<B, K>(a, bias, wb, out),
     }
-    block::<T, B, K, COLS>(a, bias, wbuf, out)
 }
 
-/// [`block`] for AVX2 (16 columns, 256-bit vectors): `block` is inlined here, so it is
-/// compiled with the feature; it still multiplies and adds separately (no FMA), so every
-/// result is bit-identical to the portable code's.
-#[cfg(all(feature = "host-simd", target_arch = "x86_64", not(target_feature = "avx2")))]
-#[target_feature(enable = "avx2")]
-fn block_avx2<T: Weight, const B: usize, const K: usize>(
-    a: BlockArgs<'_, T>,
-    bias: [f32; B],
-    wbuf: &mut [f32],
-    out: &mut [f32],
-) {
-    block::<T, B, K, 16>(a, bias, wbuf, out)
-}
-
-/// Output channels `oc0 .. oc0 + B` of the convolution (lengths validated by the caller),
-/// in tiles of `C` columns.
-// Inlined into `block_avx2` with the host fast path so that it is compiled for AVX2 there;
-// without the feature the portable build is unchanged.
-#[cfg_attr(feature = "host-simd", inline(always))]
-fn block<T: Weight, const B: usize, const K: usize, const C: usize>(
-    a: BlockArgs<'_, T>,
-    bias: [f32; B],
-    wbuf: &mut [f32],
-    out: &mut [f32],
-) {
-    let g = a.geo;
-    let kk = K * K;
-    // Widen this block's weights once: wbuf[(i * kk + tap) * B + o] = w[oc0 + o][i][tap].
-    let wb = &mut wbuf[..B * g.c_in * kk];
-    for o in 0..B {
-        let src = &a.weight[(a.oc0 + o) * g.c_in * kk..][..g.c_in * kk];
-        for (t, &v) in src.iter().enumerate() {
-            wb[t * B + o] = v.widen();
+/// Widens the weights of output channels `oc0 .. oc0 + B` into `wbuf`, laid out
+/// `wb[(i * k * k + tap) * B + o] = w[oc0 + o][i][tap]` so that one tap's `B` weights are
+/// adjacent, and returns the `B * c_in * k * k` values written.
+fn widen<'w, T: Weight, const B: usize, const K: usize>(
+    weight: &[T],
+    oc0: usize,
+    c_in: usize,
+    wbuf: &'w mut [f32],
+) -> &'w [f32] {
+    let per_out = c_in * K * K;
+    let wb = &mut wbuf[..B * per_out];
+    let (taps, _) = wb.as_chunks_mut::<B>();
+    for (o, src) in weight[oc0 * per_out..]
+        .chunks_exact(per_out)
+        .take(B)
+        .enumerate()
+    {
+        for (dst, &v) in taps.iter_mut().zip(src) {
+            dst[o] = v.widen();
         }
     }
-    let wb = &*wb;
+    wb
+}
+
+/// The taps `ky_lo .. ky_hi` whose input row `y + (ky - k/2) d` is in the image for output
+/// row `y` (rows off it are the zero padding, which the kernels skip): the same for every
+/// input channel and column.
+#[inline(always)]
+fn rows_in_image<const K: usize>(y: usize, d: usize, h: usize) -> (usize, usize) {
+    let reach = (K / 2) * d;
+    let lo = (0..K).find(|&ky| y + ky * d >= reach).unwrap_or(K);
+    let hi = (0..K)
+        .rev()
+        .find(|&ky| y + ky * d < h + reach)
+        .map_or(0, |k| k + 1);
+    (lo, hi)
+}
+
+/// A micro-kernel's tile: the convolution sums (without bias) of the block's output channels
+/// `0..B` at row `y`, columns `x0 .. x0 + C`.
+trait Tile<const B: usize, const C: usize> {
+    /// The sums of the tile at (`y`, `x0`).
+    fn at(&self, y: usize, x0: usize) -> [[f32; C]; B];
+}
+
+/// Writes (or adds, or mean-pools then writes or adds) the bias plus the tiles of `tile`
+/// into output channels `oc0 .. oc0 + B` of `out`: the part of a block both micro-kernels
+/// share. (A trait rather than a closure so that `#[inline(always)]` on its method keeps the
+/// accumulators in registers up to the stores.)
+#[inline(always)]
+fn store_tiles<const B: usize, const C: usize>(
+    a: BlockArgs<'_>,
+    bias: [f32; B],
+    out: &mut [f32],
+    tile: impl Tile<B, C>,
+) {
+    let g = a.geo;
     match a.pool {
         Pool::None => {
             let plane = g.h * g.w;
             for y in 0..g.h {
                 for x0 in (0..g.w).step_by(C) {
-                    let acc = tile::<B, K, C>(a.p, g, y, x0, wb);
+                    let acc = tile.at(y, x0);
                     let n = C.min(g.w - x0);
                     for (o, acc_o) in acc.iter().enumerate() {
                         let dst = &mut out[(a.oc0 + o) * plane + y * g.w + x0..][..n];
                         let b = bias[o];
-                        match a.store {
-                            Store::Write => {
-                                for (d, &v) in dst.iter_mut().zip(acc_o) {
-                                    *d = v + b;
-                                }
+                        // Constant indices into the tile only (a whole tile as a fixed-size
+                        // view, the last one of a row column by column), so that the
+                        // accumulators can live in registers up to here.
+                        if let Some(dst) = dst.first_chunk_mut::<C>() {
+                            for (d, &v) in dst.iter_mut().zip(acc_o) {
+                                a.store.put(d, v + b);
                             }
-                            Store::Add => {
-                                for (d, &v) in dst.iter_mut().zip(acc_o) {
-                                    *d += v + b;
+                        } else {
+                            for (c, &v) in acc_o.iter().enumerate() {
+                                if let Some(d) = dst.get_mut(c) {
+                                    a.store.put(d, v + b);
                                 }
                             }
                         }
@@ -380,8 +432,8 @@ fn block<T: Weight, const B: usize, const K: usize, const C: usize>(
             let (ho, wo) = (g.h / 2, g.w / 2);
             for yo in 0..ho {
                 for x0 in (0..g.w).step_by(C) {
-                    let top = tile::<B, K, C>(a.p, g, 2 * yo, x0, wb);
-                    let bottom = tile::<B, K, C>(a.p, g, 2 * yo + 1, x0, wb);
+                    let top = tile.at(2 * yo, x0);
+                    let bottom = tile.at(2 * yo + 1, x0);
                     let n = C.min(g.w - x0) / 2;
                     for o in 0..B {
                         let dst = &mut out[((a.oc0 + o) * ho + yo) * wo + x0 / 2..][..n];
@@ -395,68 +447,6 @@ fn block<T: Weight, const B: usize, const K: usize, const C: usize>(
                 }
             }
         }
-    }
-}
-
-/// The convolution sums (without bias) of output channels `0..B` of the block at row `y`,
-/// columns `x0 .. x0 + C` (columns past `w` read the zero tail of the padded rows).
-#[inline(always)]
-fn tile<const B: usize, const K: usize, const C: usize>(
-    p: &[f32],
-    g: Geometry,
-    y: usize,
-    x0: usize,
-    wb: &[f32],
-) -> [[f32; C]; B] {
-    let mut acc = [[0.0f32; C]; B];
-    let span = C + (K - 1) * g.d;
-    let reach = (K / 2) * g.d;
-    // The taps whose input row y + (ky - K/2) d is in the image (rows off it are the zero
-    // padding): the same for every input channel, so found once.
-    let ky_lo = (0..K).find(|&ky| y + ky * g.d >= reach).unwrap_or(K);
-    let ky_hi = (0..K)
-        .rev()
-        .find(|&ky| y + ky * g.d < g.h + reach)
-        .map_or(0, |k| k + 1);
-    let first = g.col0 + x0;
-    for i in 0..g.c_in {
-        // A constant trip count (skipping the off-image taps inside) keeps the loop nest
-        // fully unrolled. LLVM's AVX-512 code went scalar (5x slower) with a loop over
-        // ky_lo..ky_hi, and again with chunks_exact over the planes: check the `nn` bench
-        // with `-C target-cpu=native` after touching this loop.
-        for ky in 0..K {
-            if ky < ky_lo || ky >= ky_hi {
-                continue;
-            }
-            let start = i * g.plane + (y + ky * g.d - reach) * g.stride + first;
-            let r = &p[start..start + span];
-            let wk_row = &wb[(i * K + ky) * K * B..][..K * B];
-            for kx in 0..K {
-                // Fixed-size views: the loops below have constant trip counts, and the one
-                // over columns is the innermost, so it is the one that vectorises (with
-                // slices, LLVM's AVX-512 cost model preferred gathers across channels).
-                let Some(seg) = r[kx * g.d..].first_chunk::<C>() else {
-                    continue; // unreachable: r holds span = C + (K - 1) d values
-                };
-                let Some(wk) = wk_row[kx * B..].first_chunk::<B>() else {
-                    continue; // unreachable: wk_row holds K * B values
-                };
-                #[allow(clippy::needless_range_loop)] // as in fma_row
-                for o in 0..B {
-                    fma_row(&mut acc[o], wk[o], seg);
-                }
-            }
-        }
-    }
-    acc
-}
-
-/// `acc += w * seg`, column by column.
-#[inline(always)]
-#[allow(clippy::needless_range_loop)] // index loops: with zip() LLVM vectorises the wrong loop
-fn fma_row<const C: usize>(acc: &mut [f32; C], w: f32, seg: &[f32; C]) {
-    for i in 0..C {
-        acc[i] += w * seg[i];
     }
 }
 

@@ -1,0 +1,116 @@
+//! The register-blocked scalar micro-kernel, for single-issue cores with 32 f32 registers and
+//! no f32 vectors (the Cortex-M4F's FPv4-SP).
+//!
+//! A tile is `B` output channels (4, or 1 for the last channels of a layer) x [`COLS`] = 4
+//! columns of one output row: 16 accumulators, which stay in registers for the whole sum over
+//! input channels and taps. Each tap loads its 4 weights and 4 inputs and issues 16
+//! multiply-accumulates (`VMLA.F32`): 24 instructions for 16 terms, where a column vector of
+//! accumulators in memory costs about 9 instructions per term on such a core.
+//!
+//! The dilation is made a constant for the three values NCSNv2 uses (1, 2, 4), so that every
+//! tap's offset is a constant and the compiler proves each inner index in bounds (and loads
+//! an input shared by two taps once); other dilations run the same code with the dilation
+//! as a variable. Only the rows of taps inside the image are visited (found once per tile).
+//!
+//! Pure Rust, no `asm!`: the crate has no `unsafe` on the firmware's path, and the compiler's
+//! code for this loop nest is what `cargo xtask fw --count` measures.
+
+use super::{BlockArgs, Geometry, Tile, rows_in_image, store_tiles};
+
+/// Columns per tile.
+pub(super) const COLS: usize = 4;
+
+/// The block, with the dilation specialised (the `match` is resolved for each `K` at compile
+/// time; the arms inline [`columns`]).
+// Not inlined into `conv_padded`: one copy serves both weight types (the weights are
+// already widened), which keeps the firmware's flash down.
+#[inline(never)]
+pub(super) fn block<const B: usize, const K: usize>(
+    a: BlockArgs<'_>,
+    bias: [f32; B],
+    wb: &[f32],
+    out: &mut [f32],
+) {
+    match (K, a.geo.d) {
+        (1, _) => columns::<B, K, 1>(a, bias, wb, out),
+        (3, 1) => columns::<B, K, 1>(a, bias, wb, out),
+        (3, 2) => columns::<B, K, 2>(a, bias, wb, out),
+        (3, 4) => columns::<B, K, 4>(a, bias, wb, out),
+        _ => columns::<B, K, 0>(a, bias, wb, out),
+    }
+}
+
+/// The block in tiles of [`COLS`] columns, with dilation `D`, or the layer's own (`a.geo.d`)
+/// for `D = 0`. (For 1 x 1 the dilation is not used.)
+#[inline(always)]
+fn columns<const B: usize, const K: usize, const D: usize>(
+    a: BlockArgs<'_>,
+    bias: [f32; B],
+    wb: &[f32],
+    out: &mut [f32],
+) {
+    store_tiles::<B, COLS>(a, bias, out, Sums::<B, K, D> { p: a.p, g: a.geo, wb });
+}
+
+/// The convolution sums (without bias) of output channels `0..B` of the block at row `y`,
+/// columns `x0 .. x0 + COLS` (columns past `w` read the zero tail of the padded rows), in the
+/// definition's order: input channel, then tap row, then tap column. `D` as in [`columns`].
+#[inline(always)]
+fn tile<const B: usize, const K: usize, const D: usize>(
+    p: &[f32],
+    g: Geometry,
+    y: usize,
+    x0: usize,
+    wb: &[f32],
+) -> [[f32; COLS]; B] {
+    let d = if D == 0 { g.d } else { D };
+    let mut acc = [[0.0f32; COLS]; B];
+    let span = COLS + (K - 1) * d;
+    let reach = (K / 2) * d;
+    let (ky_lo, ky_hi) = rows_in_image::<K>(y, d, g.h);
+    // wb as one [f32; B] per (input channel, tap), [c_in][K][K], and the weights of the
+    // in-image tap rows of channel i as [f32; B] triples: one check per channel.
+    let (taps, _) = wb.as_chunks::<B>();
+    let mut row0 = g.col0 + x0 + (y + ky_lo * d - reach) * g.stride;
+    for wi in taps.chunks_exact(K * K).take(g.c_in) {
+        let Some(wrows) = wi.get(ky_lo * K..ky_hi * K) else {
+            break; // unreachable: ky_lo <= ky_hi <= K
+        };
+        let mut start = row0;
+        for w in wrows.chunks_exact(K) {
+            // One check for the row's inputs; inside, every offset is a constant (for
+            // constant D) into slices of constant length.
+            let Some(r) = p.get(start..start + span) else {
+                break; // unreachable: the caller validated the padded layout
+            };
+            for (kx, w) in w.iter().enumerate() {
+                let Some(s) = r.get(kx * d..).and_then(<[f32]>::first_chunk::<COLS>) else {
+                    break; // unreachable: r holds COLS + (K - 1) d values
+                };
+                #[allow(clippy::needless_range_loop)] // both indices are the point here
+                for o in 0..B {
+                    for c in 0..COLS {
+                        acc[o][c] += w[o] * s[c];
+                    }
+                }
+            }
+            start += d * g.stride;
+        }
+        row0 += g.plane;
+    }
+    acc
+}
+
+/// [`tile`] as a [`Tile`].
+struct Sums<'a, const B: usize, const K: usize, const D: usize> {
+    p: &'a [f32],
+    g: Geometry,
+    wb: &'a [f32],
+}
+
+impl<const B: usize, const K: usize, const D: usize> Tile<B, COLS> for Sums<'_, B, K, D> {
+    #[inline(always)]
+    fn at(&self, y: usize, x0: usize) -> [[f32; COLS]; B] {
+        tile::<B, K, D>(self.p, self.g, y, x0, self.wb)
+    }
+}
