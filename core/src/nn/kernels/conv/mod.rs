@@ -407,20 +407,22 @@ fn store_tiles<const B: usize, const C: usize>(
                 for x0 in (0..g.w).step_by(C) {
                     let acc = tile.at(y, x0);
                     let n = C.min(g.w - x0);
-                    for (o, acc_o) in acc.iter().enumerate() {
+                    // Index loops over the tile with constant bounds (no iterators over it),
+                    // so that the accumulators can live in registers up to the stores.
+                    #[allow(clippy::needless_range_loop)]
+                    for o in 0..B {
                         let dst = &mut out[(a.oc0 + o) * plane + y * g.w + x0..][..n];
                         let b = bias[o];
-                        // Constant indices into the tile only (a whole tile as a fixed-size
-                        // view, the last one of a row column by column), so that the
-                        // accumulators can live in registers up to here.
                         if let Some(dst) = dst.first_chunk_mut::<C>() {
-                            for (d, &v) in dst.iter_mut().zip(acc_o) {
-                                a.store.put(d, v + b);
+                            // A whole tile.
+                            for c in 0..C {
+                                a.store.put(&mut dst[c], acc[o][c] + b);
                             }
                         } else {
-                            for (c, &v) in acc_o.iter().enumerate() {
+                            // The last tile of a row, narrower.
+                            for c in 0..C {
                                 if let Some(d) = dst.get_mut(c) {
-                                    a.store.put(d, v + b);
+                                    a.store.put(d, acc[o][c] + b);
                                 }
                             }
                         }
@@ -438,10 +440,13 @@ fn store_tiles<const B: usize, const C: usize>(
                     for o in 0..B {
                         let dst = &mut out[((a.oc0 + o) * ho + yo) * wo + x0 / 2..][..n];
                         let (t, bt, b) = (&top[o], &bottom[o], bias[o]);
-                        for (j, d) in dst.iter_mut().enumerate() {
-                            let s = (t[2 * j] + b) + (t[2 * j + 1] + b);
-                            let s = (s + (bt[2 * j] + b)) + (bt[2 * j + 1] + b);
-                            a.store.put(d, s / 4.0);
+                        // j runs over the whole tile (constant indices into it, as above).
+                        for j in 0..C / 2 {
+                            if let Some(d) = dst.get_mut(j) {
+                                let s = (t[2 * j] + b) + (t[2 * j + 1] + b);
+                                let s = (s + (bt[2 * j] + b)) + (bt[2 * j + 1] + b);
+                                a.store.put(d, s / 4.0);
+                            }
                         }
                     }
                 }

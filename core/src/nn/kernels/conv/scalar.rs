@@ -31,32 +31,36 @@ pub(super) fn block<const B: usize, const K: usize>(
     wb: &[f32],
     out: &mut [f32],
 ) {
+    // SPAN = COLS + (K - 1) D, the inputs one tap row reads (0: not a constant).
     match (K, a.geo.d) {
-        (1, _) => columns::<B, K, 1>(a, bias, wb, out),
-        (3, 1) => columns::<B, K, 1>(a, bias, wb, out),
-        (3, 2) => columns::<B, K, 2>(a, bias, wb, out),
-        (3, 4) => columns::<B, K, 4>(a, bias, wb, out),
-        _ => columns::<B, K, 0>(a, bias, wb, out),
+        (1, _) => columns::<B, K, 1, 4>(a, bias, wb, out),
+        (3, 1) => columns::<B, K, 1, 6>(a, bias, wb, out),
+        (3, 2) => columns::<B, K, 2, 8>(a, bias, wb, out),
+        (3, 4) => columns::<B, K, 4, 12>(a, bias, wb, out),
+        _ => columns::<B, K, 0, 0>(a, bias, wb, out),
     }
 }
 
-/// The block in tiles of [`COLS`] columns, with dilation `D`, or the layer's own (`a.geo.d`)
-/// for `D = 0`. (For 1 x 1 the dilation is not used.)
+/// The block in tiles of [`COLS`] columns, with dilation `D` and `SPAN = COLS + (K - 1) D`
+/// inputs per tap row, or the layer's own dilation (`a.geo.d`) for `D = 0`. (For 1 x 1 the
+/// dilation is not used; a `SPAN` other than that sum, as in the arms of [`block`] that a
+/// `K` never takes, is not used either.)
 #[inline(always)]
-fn columns<const B: usize, const K: usize, const D: usize>(
+fn columns<const B: usize, const K: usize, const D: usize, const SPAN: usize>(
     a: BlockArgs<'_>,
     bias: [f32; B],
     wb: &[f32],
     out: &mut [f32],
 ) {
-    store_tiles::<B, COLS>(a, bias, out, Sums::<B, K, D> { p: a.p, g: a.geo, wb });
+    store_tiles::<B, COLS>(a, bias, out, Sums::<B, K, D, SPAN> { p: a.p, g: a.geo, wb });
 }
 
 /// The convolution sums (without bias) of output channels `0..B` of the block at row `y`,
 /// columns `x0 .. x0 + COLS` (columns past `w` read the zero tail of the padded rows), in the
-/// definition's order: input channel, then tap row, then tap column. `D` as in [`columns`].
+/// definition's order: input channel, then tap row, then tap column. `D`, `SPAN` as in
+/// [`columns`].
 #[inline(always)]
-fn tile<const B: usize, const K: usize, const D: usize>(
+fn tile<const B: usize, const K: usize, const D: usize, const SPAN: usize>(
     p: &[f32],
     g: Geometry,
     y: usize,
@@ -80,7 +84,7 @@ fn tile<const B: usize, const K: usize, const D: usize>(
         for w in wrows.chunks_exact(K) {
             // One check for the row's inputs; inside, every offset is a constant (for
             // constant D) into slices of constant length.
-            let Some(r) = p.get(start..start + span) else {
+            let Some(r) = tap_row::<SPAN>(p, start, span) else {
                 break; // unreachable: the caller validated the padded layout
             };
             for (kx, w) in w.iter().enumerate() {
@@ -101,16 +105,30 @@ fn tile<const B: usize, const K: usize, const D: usize>(
     acc
 }
 
+/// The `span` inputs of `p` from `start` (a constant number where `SPAN` equals `span`, a
+/// comparison the compiler resolves when the dilation is a constant).
+#[inline(always)]
+fn tap_row<const SPAN: usize>(p: &[f32], start: usize, span: usize) -> Option<&[f32]> {
+    if SPAN != span {
+        p.get(start..start.checked_add(span)?)
+    } else {
+        // Two comparisons, and the slice's length is a constant for what follows.
+        p.get(start..)?.first_chunk::<SPAN>().map(|r| r.as_slice())
+    }
+}
+
 /// [`tile`] as a [`Tile`].
-struct Sums<'a, const B: usize, const K: usize, const D: usize> {
+struct Sums<'a, const B: usize, const K: usize, const D: usize, const SPAN: usize> {
     p: &'a [f32],
     g: Geometry,
     wb: &'a [f32],
 }
 
-impl<const B: usize, const K: usize, const D: usize> Tile<B, COLS> for Sums<'_, B, K, D> {
+impl<const B: usize, const K: usize, const D: usize, const SPAN: usize> Tile<B, COLS>
+    for Sums<'_, B, K, D, SPAN>
+{
     #[inline(always)]
     fn at(&self, y: usize, x0: usize) -> [[f32; COLS]; B] {
-        tile::<B, K, D>(self.p, self.g, y, x0, self.wb)
+        tile::<B, K, D, SPAN>(self.p, self.g, y, x0, self.wb)
     }
 }
