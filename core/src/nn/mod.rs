@@ -195,11 +195,11 @@ pub(crate) fn f16_bits_to_f32(bits: u16) -> f32 {
 /// exponent and mantissa moved into f32 position and rebiased by `127 - 15 = 112`.
 #[inline(always)]
 fn f16_normal_bits_to_f32(bits: u16) -> Option<f32> {
-    let h = u32::from(bits);
-    let em = h & 0x7fff;
-    (0x0400..0x7c00)
-        .contains(&em)
-        .then(|| f32::from_bits(((em << 13) + (112 << 23)) | ((h & 0x8000) << 16)))
+    // Sign-extended, so that shifted left by 13 the sign lands in bit 31 (bits 28 to 30,
+    // copies of it, are cleared before the rebias is added to the exponent field).
+    let h = bits as i16 as i32 as u32;
+    let e = (h >> 10) & 0x1f;
+    (e.wrapping_sub(1) < 30).then(|| f32::from_bits(((h << 13) & 0x8fff_ffff) + (112 << 23)))
 }
 
 /// The exact f32 value of IEEE binary16 `bits`, without branches (so loops of it vectorise;

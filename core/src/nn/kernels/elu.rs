@@ -33,7 +33,12 @@ const ROUND: f32 = 12_582_912.0;
 fn expm1_nonpositive(x: f32) -> f32 {
     // Clamped to [-30, 0] (the positive side is computed, then discarded, by `elu`); a NaN
     // fails both comparisons and passes through.
-    let xc = x.clamp(-30.0, 0.0);
+    expm1_clamped(x.clamp(-30.0, 0.0))
+}
+
+/// [`expm1_nonpositive`] of `xc` in [-30, 0] (or NaN), clamped by the caller.
+#[inline(always)]
+fn expm1_clamped(xc: f32) -> f32 {
     // t holds k in its low mantissa bits (its ulp is 1): kf = k as a float, and the bits
     // give 2^k with integer operations only (a float-to-int `as` cast would not vectorise:
     // its saturation is scalar code).
@@ -51,17 +56,26 @@ fn expm1_nonpositive(x: f32) -> f32 {
     two_k * p + (two_k - 1.0)
 }
 
-/// ELU of one value.
+/// ELU of one value: [`elu_branching`] on 32-bit Arm, [`elu_select`] elsewhere (the same
+/// result).
 #[inline(always)]
 pub fn elu(x: f32) -> f32 {
-    if cfg!(target_arch = "arm") {
-        // A scalar core pays for what it computes: skip the exponential of the positive
-        // half of the inputs (the same result as the select below).
-        return if x > 0.0 { x } else { expm1_nonpositive(x) };
-    }
-    // Both sides computed, then selected: no branch, so loops over slices vectorise.
+    if cfg!(target_arch = "arm") { elu_branching(x) } else { elu_select(x) }
+}
+
+/// ELU with both sides computed, then selected: no branch, so loops over slices vectorise.
+#[inline(always)]
+fn elu_select(x: f32) -> f32 {
     let e = expm1_nonpositive(x);
     if x > 0.0 { x } else { e }
+}
+
+/// ELU with a branch: a scalar core pays for what it computes, so the positive half of the
+/// inputs skips the exponential. On that branch `x <= 0` or NaN, so the clamp is only its
+/// lower bound (a NaN fails the comparison and passes through, as through `clamp`).
+#[inline(always)]
+fn elu_branching(x: f32) -> f32 {
+    if x > 0.0 { x } else { expm1_clamped(if x < -30.0 { -30.0 } else { x }) }
 }
 
 /// ELU of every value of `x`, in place.
@@ -74,6 +88,16 @@ pub fn elu_in_place(x: &mut [f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The two forms of ELU give the same bits (a stride through all f32 values, NaNs
+    /// and infinities included).
+    #[test]
+    fn branching_and_select_forms_agree() {
+        for bits in (0..=u32::MAX).step_by(4099) {
+            let x = f32::from_bits(bits);
+            assert_eq!(elu_branching(x).to_bits(), elu_select(x).to_bits(), "{x:e}");
+        }
+    }
     use proptest::prelude::*;
 
     /// The error of `got` against `want` in units of the last place of `want` rounded to f32.

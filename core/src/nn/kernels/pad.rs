@@ -158,8 +158,8 @@ pub fn pad_map(x: &[f32], layout: PadLayout, dst: &mut [f32], map: Map<'_>) -> R
             // stride = round_up(w) + 2 halo >= halo + w: the splits are in bounds.
             let (left, rest) = dst_row.split_at_mut(halo);
             let (mid, right) = rest.split_at_mut(w);
-            left.fill(0.0);
-            right.fill(0.0);
+            zero_halo(left);
+            zero_halo(right);
             match (map, elu) {
                 (Map::Identity, _) => mid.copy_from_slice(src_row),
                 (Map::Elu, _) => {
@@ -181,6 +181,17 @@ pub fn pad_map(x: &[f32], layout: PadLayout, dst: &mut [f32], map: Map<'_>) -> R
         }
     }
     Ok(())
+}
+
+/// Zeroes a row's padding: a few values (the halo, up to the tile rounding), too few for a
+/// call to `memset` to pay for itself on a small core. The zero passes through `black_box`
+/// so that the compiler keeps this a plain loop instead of turning it back into that call.
+#[inline(always)]
+pub(crate) fn zero_halo(dst: &mut [f32]) {
+    let zero = core::hint::black_box(0.0f32);
+    for v in dst {
+        *v = zero;
+    }
 }
 
 #[cfg(test)]

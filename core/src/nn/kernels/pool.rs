@@ -8,7 +8,7 @@
 //! anywhere in the window gives NaN, as in PyTorch.
 
 use super::super::{NnError, Shape, check_len, check_scratch};
-use super::pad::PadLayout;
+use super::pad::{PadLayout, zero_halo};
 
 /// Mean of each 2 x 2 block: `x` (`shape`, h and w even) -> `out` (`[c, h/2, w/2]`).
 pub fn mean_pool2x2(x: &[f32], shape: Shape, out: &mut [f32]) -> Result<(), NnError> {
@@ -97,15 +97,16 @@ fn max_pool5x5_rows(
             // Column maxima over the in-image rows y-2 ..= y+2.
             let (lo, hi) = (y.saturating_sub(2), (y + 2).min(h - 1));
             colmax.copy_from_slice(&src[y * w..][..w]);
-            for r in lo..=hi {
+            // Row y itself is already in (max_nan(m, m) is m, NaN or not).
+            for r in (lo..=hi).filter(|&r| r != y) {
                 for (m, &v) in colmax.iter_mut().zip(&src[r * w..][..w]) {
                     *m = max_nan(*m, v);
                 }
             }
             let (left, rest) = dst_row.split_at_mut(halo);
             let (mid, right) = rest.split_at_mut(w);
-            left.fill(0.0);
-            right.fill(0.0);
+            zero_halo(left);
+            zero_halo(right);
             row_max5(colmax, mid);
         }
     }

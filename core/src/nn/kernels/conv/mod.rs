@@ -513,6 +513,33 @@ pub(crate) mod tests {
         out
     }
 
+    /// The convolution by micro-kernel `micro` (pad, then `conv_padded_with`), pooled and
+    /// stored as asked, into a copy of `base`.
+    #[allow(clippy::too_many_arguments)]
+    fn run_with(
+        micro: Micro,
+        x: &[f32],
+        s: Shape,
+        taps: Taps,
+        w: &[f32],
+        b: Option<&[f32]>,
+        c_out: usize,
+        pool: Pool,
+        store: Store,
+        base: &[f32],
+    ) -> Vec<f32> {
+        let layout = PadLayout::new(s, taps.reach()).unwrap();
+        let mut p = vec![0.0; layout.len()];
+        pad_map(x, layout, &mut p, Map::Identity).unwrap();
+        let mut wbuf = vec![0.0; weight_scratch_len(s.c, taps)];
+        let mut out = base.to_vec();
+        conv_padded_with(micro, &p, layout, taps, w, b, c_out, pool, store, &mut wbuf, &mut out)
+            .unwrap();
+        out
+    }
+
+    const MICROS: [Micro; 2] = [Micro::Vector, Micro::Scalar];
+
     #[test]
     fn three_by_three_by_hand() {
         // One 3 x 3 channel 1..9, the kernel picks the centre plus twice the right neighbour.
@@ -718,7 +745,8 @@ pub(crate) mod tests {
         #![proptest_config(ProptestConfig::with_cases(200))]
 
         /// Any shape, dilation, channel counts (blocks of 4 and the remainder), bias or not:
-        /// identical to the naive sum (same order of additions, so bit for bit).
+        /// identical to the naive sum (same order of additions, so bit for bit), by this
+        /// build's kernel and by each micro-kernel (the scalar one is the firmware's).
         #[test]
         fn conv2d_matches_the_naive_sum(
             c_in in 1usize..6, c_out in 1usize..10, h in 1usize..8, w in 1usize..40,
@@ -730,9 +758,13 @@ pub(crate) mod tests {
             let wt: Vec<f32> = (0..c_out * c_in * taps.per_pair()).map(|_| r.next()).collect();
             let b: Vec<f32> = (0..c_out).map(|_| r.next()).collect();
             let bias = with_bias.then_some(b.as_slice());
-            let got = run(&x, s, taps, &wt, bias, c_out);
             let want = naive(&x, s, taps, &wt, bias, c_out);
-            prop_assert_eq!(got, want);
+            prop_assert_eq!(&run(&x, s, taps, &wt, bias, c_out), &want);
+            let base = vec![f32::NAN; want.len()];
+            for micro in MICROS {
+                let got = run_with(micro, &x, s, taps, &wt, bias, c_out, Pool::None, Store::Write, &base);
+                prop_assert_eq!(&got, &want, "{:?}", micro);
+            }
         }
 
         /// The fused pool and add equal the separate operations.
@@ -748,16 +780,20 @@ pub(crate) mod tests {
             let b: Vec<f32> = (0..c_out).map(|_| r.next()).collect();
             let base: Vec<f32> = (0..c_out * h2 * w2).map(|_| r.next()).collect();
 
-            let layout = PadLayout::new(s, taps.reach()).unwrap();
-            let mut p = vec![0.0; layout.len()];
-            pad_map(&x, layout, &mut p, Map::Identity).unwrap();
-            let mut wbuf = vec![0.0; weight_scratch_len(c_in, taps)];
-            let mut out = base.clone();
-            conv_padded(&p, layout, taps, &wt, Some(b.as_slice()), c_out, Pool::Mean2x2, Store::Add, &mut wbuf, &mut out)
-                .unwrap();
             let pooled = pool_ref(&naive(&x, s, taps, &wt, Some(&b), c_out), c_out, s.h, s.w);
             let want: Vec<f32> = base.iter().zip(&pooled).map(|(a, p)| a + p).collect();
-            prop_assert_eq!(out, want);
+            for micro in MICROS {
+                let got = run_with(micro, &x, s, taps, &wt, Some(&b), c_out, Pool::Mean2x2, Store::Add, &base);
+                prop_assert_eq!(&got, &want, "{:?}", micro);
+            }
+            // Adding without pooling, too.
+            let full = naive(&x, s, taps, &wt, Some(&b), c_out);
+            let base2: Vec<f32> = (0..full.len()).map(|_| r.next()).collect();
+            let want2: Vec<f32> = base2.iter().zip(&full).map(|(a, v)| a + v).collect();
+            for micro in MICROS {
+                let got = run_with(micro, &x, s, taps, &wt, Some(&b), c_out, Pool::None, Store::Add, &base2);
+                prop_assert_eq!(&got, &want2, "{:?}", micro);
+            }
         }
     }
 }

@@ -74,33 +74,53 @@ fn tile<const B: usize, const K: usize, const D: usize, const SPAN: usize>(
     let (ky_lo, ky_hi) = rows_in_image::<K>(y, d, g.h);
     // wb as one [f32; B] per (input channel, tap), [c_in][K][K], and the weights of the
     // in-image tap rows of channel i as [f32; B] triples: one check per channel.
-    let (taps, _) = wb.as_chunks::<B>();
+    let (mut taps, _) = wb.as_chunks::<B>();
     let mut row0 = g.col0 + x0 + (y + ky_lo * d - reach) * g.stride;
-    for wi in taps.chunks_exact(K * K).take(g.c_in) {
+    for _ in 0..g.c_in {
+        let Some((wi, rest)) = taps.split_at_checked(K * K) else {
+            break; // unreachable: wb holds c_in K K taps
+        };
+        taps = rest;
         let Some(wrows) = wi.get(ky_lo * K..ky_hi * K) else {
             break; // unreachable: ky_lo <= ky_hi <= K
         };
-        let mut start = row0;
-        for w in wrows.chunks_exact(K) {
-            // One check for the row's inputs; inside, every offset is a constant (for
-            // constant D) into slices of constant length.
-            let Some(r) = tap_row::<SPAN>(p, start, span) else {
-                break; // unreachable: the caller validated the padded layout
+        acc = channel::<B, K, SPAN>(acc, p, row0, d * g.stride, span, d, wrows);
+        row0 += g.plane;
+    }
+    acc
+}
+
+/// `acc` plus the terms of one input channel: tap rows `wrows` (`K` taps of `B` weights
+/// each), the first one's inputs at `p[row0..]`, the next ones `row_step` further each.
+#[inline(always)]
+fn channel<const B: usize, const K: usize, const SPAN: usize>(
+    mut acc: [[f32; COLS]; B],
+    p: &[f32],
+    row0: usize,
+    row_step: usize,
+    span: usize,
+    d: usize,
+    wrows: &[[f32; B]],
+) -> [[f32; COLS]; B] {
+    let mut start = row0;
+    for w in wrows.chunks_exact(K) {
+        // One check for the row's inputs; inside, every offset is a constant (for
+        // constant D) into slices of constant length.
+        let Some(r) = tap_row::<SPAN>(p, start, span) else {
+            break; // unreachable: the caller validated the padded layout
+        };
+        for (kx, w) in w.iter().enumerate() {
+            let Some(s) = r.get(kx * d..).and_then(<[f32]>::first_chunk::<COLS>) else {
+                break; // unreachable: r holds COLS + (K - 1) d values
             };
-            for (kx, w) in w.iter().enumerate() {
-                let Some(s) = r.get(kx * d..).and_then(<[f32]>::first_chunk::<COLS>) else {
-                    break; // unreachable: r holds COLS + (K - 1) d values
-                };
-                #[allow(clippy::needless_range_loop)] // both indices are the point here
-                for o in 0..B {
-                    for c in 0..COLS {
-                        acc[o][c] += w[o] * s[c];
-                    }
+            #[allow(clippy::needless_range_loop)] // both indices are the point here
+            for o in 0..B {
+                for c in 0..COLS {
+                    acc[o][c] += w[o] * s[c];
                 }
             }
-            start += d * g.stride;
         }
-        row0 += g.plane;
+        start += row_step;
     }
     acc
 }
