@@ -70,7 +70,7 @@ awk -v evals="$evals" -v flops="$flops" -v mhz="$mhz" '
         }
         printf "%-44s %15.0f\n", "total", total
         f = m[1] - m[0]
-        printf "instructions per FLOP (forward): %.2f  (%d dense FLOP per forward)\n", f / flops, flops
+        printf "instructions per FLOP (forward): %.4f  (%d dense FLOP per forward)\n", f / flops, flops
         printf "at %d MHz, 1 instruction/cycle (estimate): forward %.3f s, sample of %d evaluations %.1f s\n", mhz, f / (mhz * 1e6), evals, (m[3] - m[2]) / (mhz * 1e6)
         printf "full sample of the shipped schedule (1,736 evaluations) at that rate: %.0f s (from the per-evaluation count of trajectory 0)\n", (m[3] - m[2]) / evals * 1736 / (mhz * 1e6)
     }' "$log"
