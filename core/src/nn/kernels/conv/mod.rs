@@ -434,17 +434,25 @@ fn store_tiles<const B: usize, const C: usize>(
             let (ho, wo) = (g.h / 2, g.w / 2);
             for yo in 0..ho {
                 for x0 in (0..g.w).step_by(C) {
+                    // The top row's pair sums first, so that only one tile of
+                    // accumulators is live at a time.
                     let top = tile.at(2 * yo, x0);
+                    let mut pairs = [[0.0f32; C]; B];
+                    #[allow(clippy::needless_range_loop)]
+                    for o in 0..B {
+                        for j in 0..C / 2 {
+                            pairs[o][j] = (top[o][2 * j] + bias[o]) + (top[o][2 * j + 1] + bias[o]);
+                        }
+                    }
                     let bottom = tile.at(2 * yo + 1, x0);
                     let n = C.min(g.w - x0) / 2;
                     for o in 0..B {
                         let dst = &mut out[((a.oc0 + o) * ho + yo) * wo + x0 / 2..][..n];
-                        let (t, bt, b) = (&top[o], &bottom[o], bias[o]);
+                        let (bt, b) = (&bottom[o], bias[o]);
                         // j runs over the whole tile (constant indices into it, as above).
                         for j in 0..C / 2 {
                             if let Some(d) = dst.get_mut(j) {
-                                let s = (t[2 * j] + b) + (t[2 * j + 1] + b);
-                                let s = (s + (bt[2 * j] + b)) + (bt[2 * j + 1] + b);
+                                let s = (pairs[o][j] + (bt[2 * j] + b)) + (bt[2 * j + 1] + b);
                                 a.store.put(d, s / 4.0);
                             }
                         }
