@@ -408,21 +408,25 @@ fn store_tiles<const B: usize, const C: usize>(
                     let acc = tile.at(y, x0);
                     let n = C.min(g.w - x0);
                     // Index loops over the tile with constant bounds (no iterators over it),
-                    // so that the accumulators can live in registers up to the stores.
-                    #[allow(clippy::needless_range_loop)]
-                    for o in 0..B {
-                        let dst = &mut out[(a.oc0 + o) * plane + y * g.w + x0..][..n];
-                        let b = bias[o];
-                        if let Some(dst) = dst.first_chunk_mut::<C>() {
-                            // A whole tile.
-                            for c in 0..C {
-                                a.store.put(&mut dst[c], acc[o][c] + b);
+                    // a whole tile apart from the narrower last one of a row, so that the
+                    // loops unroll and the accumulators stay in registers up to the stores.
+                    let at = |o: usize| (a.oc0 + o) * plane + y * g.w + x0;
+                    if x0 + C <= g.w {
+                        #[allow(clippy::needless_range_loop)]
+                        for o in 0..B {
+                            if let Some(dst) = out.get_mut(at(o)..).and_then(<[f32]>::first_chunk_mut::<C>) {
+                                for c in 0..C {
+                                    a.store.put(&mut dst[c], acc[o][c] + bias[o]);
+                                }
                             }
-                        } else {
-                            // The last tile of a row, narrower.
+                        }
+                    } else {
+                        #[allow(clippy::needless_range_loop)]
+                        for o in 0..B {
+                            let dst = &mut out[at(o)..][..n];
                             for c in 0..C {
                                 if let Some(d) = dst.get_mut(c) {
-                                    a.store.put(d, acc[o][c] + b);
+                                    a.store.put(d, acc[o][c] + bias[o]);
                                 }
                             }
                         }
