@@ -45,7 +45,11 @@ enum Micro {
 
 /// This build's micro-kernel: [`Micro::Scalar`] on 32-bit Arm (the M-profile cores the
 /// firmware targets have no f32 vectors), [`Micro::Vector`] elsewhere.
-const MICRO: Micro = if cfg!(target_arch = "arm") { Micro::Scalar } else { Micro::Vector };
+const MICRO: Micro = if cfg!(target_arch = "arm") {
+    Micro::Scalar
+} else {
+    Micro::Vector
+};
 
 /// Output channels per micro-kernel block.
 pub const OC_BLOCK: usize = 4;
@@ -414,7 +418,9 @@ fn store_tiles<const B: usize, const C: usize>(
                     if x0 + C <= g.w {
                         #[allow(clippy::needless_range_loop)]
                         for o in 0..B {
-                            if let Some(dst) = out.get_mut(at(o)..).and_then(<[f32]>::first_chunk_mut::<C>) {
+                            if let Some(dst) =
+                                out.get_mut(at(o)..).and_then(<[f32]>::first_chunk_mut::<C>)
+                            {
                                 for c in 0..C {
                                     a.store.put(&mut dst[c], acc[o][c] + bias[o]);
                                 }
@@ -545,8 +551,10 @@ pub(crate) mod tests {
         pad_map(x, layout, &mut p, Map::Identity).unwrap();
         let mut wbuf = vec![0.0; weight_scratch_len(s.c, taps)];
         let mut out = base.to_vec();
-        conv_padded_with(micro, &p, layout, taps, w, b, c_out, pool, store, &mut wbuf, &mut out)
-            .unwrap();
+        conv_padded_with(
+            micro, &p, layout, taps, w, b, c_out, pool, store, &mut wbuf, &mut out,
+        )
+        .unwrap();
         out
     }
 

@@ -52,7 +52,16 @@ fn columns<const B: usize, const K: usize, const D: usize, const SPAN: usize>(
     wb: &[f32],
     out: &mut [f32],
 ) {
-    store_tiles::<B, COLS>(a, bias, out, Sums::<B, K, D, SPAN> { p: a.p, g: a.geo, wb });
+    store_tiles::<B, COLS>(
+        a,
+        bias,
+        out,
+        Sums::<B, K, D, SPAN> {
+            p: a.p,
+            g: a.geo,
+            wb,
+        },
+    );
 }
 
 /// The convolution sums (without bias) of output channels `0..B` of the block at row `y`,

@@ -27,7 +27,11 @@ pub(super) fn block<const B: usize, const K: usize>(
     wb: &[f32],
     out: &mut [f32],
 ) {
-    #[cfg(all(feature = "host-simd", target_arch = "x86_64", not(target_feature = "avx2")))]
+    #[cfg(all(
+        feature = "host-simd",
+        target_arch = "x86_64",
+        not(target_feature = "avx2")
+    ))]
     #[allow(unsafe_code)] // the crate's only `unsafe`: host builds with `host-simd`, see below
     if crate::nn::host_simd::avx2_enabled() {
         // SAFETY: `block_avx2` is `columns` compiled with `#[target_feature(enable = "avx2")]`,
@@ -43,7 +47,11 @@ pub(super) fn block<const B: usize, const K: usize>(
 /// [`columns`] for AVX2 (16 columns, 256-bit vectors): `columns` is inlined here, so it is
 /// compiled with the feature; it still multiplies and adds separately (no FMA), so every
 /// result is bit-identical to the portable code's.
-#[cfg(all(feature = "host-simd", target_arch = "x86_64", not(target_feature = "avx2")))]
+#[cfg(all(
+    feature = "host-simd",
+    target_arch = "x86_64",
+    not(target_feature = "avx2")
+))]
 #[target_feature(enable = "avx2")]
 fn block_avx2<const B: usize, const K: usize>(
     a: BlockArgs<'_>,
@@ -64,7 +72,16 @@ fn columns<const B: usize, const K: usize, const C: usize>(
     wb: &[f32],
     out: &mut [f32],
 ) {
-    store_tiles::<B, C>(a, bias, out, Sums::<B, K, C> { p: a.p, g: a.geo, wb });
+    store_tiles::<B, C>(
+        a,
+        bias,
+        out,
+        Sums::<B, K, C> {
+            p: a.p,
+            g: a.geo,
+            wb,
+        },
+    );
 }
 
 /// The convolution sums (without bias) of output channels `0..B` of the block at row `y`,
