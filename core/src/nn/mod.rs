@@ -183,10 +183,10 @@ impl Weight for half::f16 {
 /// goes through [`f16_bits_to_f32_branch_free`]. Both give the same bits.
 #[inline(always)]
 pub(crate) fn f16_bits_to_f32(bits: u16) -> f32 {
-    if cfg!(target_arch = "arm") {
-        if let Some(v) = f16_normal_bits_to_f32(bits) {
-            return v;
-        }
+    if cfg!(target_arch = "arm")
+        && let Some(v) = f16_normal_bits_to_f32(bits)
+    {
+        return v;
     }
     f16_bits_to_f32_branch_free(bits)
 }
