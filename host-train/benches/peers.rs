@@ -1,7 +1,7 @@
 //! The peer benchmarks of the core-inference and training issues, each section in one run,
 //! printed as tables with ratios.
 //!
-//! `cargo bench -p traj-host --bench peers [-- forward|train] [--json FILE]`
+//! `cargo bench -p traj-host --bench peers [-- forward|batch|train] [--json FILE]`
 //! (`cargo xtask bench --peers` sets the environment up). Build with
 //! `RUSTFLAGS="-C target-cpu=native"` for this machine's AVX-512 (the fast host path); the
 //! default build is the portable x86-64 code (SSE2), the same source the M4F compiles.
@@ -19,6 +19,16 @@
 //! add), and the time relative to onnxruntime. It ends with one full 64-node sample (the
 //! model's own schedule from the weights header) on traj-core with f32 and with f16 weights. Every engine's output is first
 //! checked against traj-core's on the same input (relative error printed).
+//!
+//! **batch** (batches of 1, 32 and 100 samples, one and two threads, the shipped model):
+//! the cost of a score evaluation when a sampler evaluates many samples per call, as a
+//! designer asking for a launch window's worth of guesses does. traj-core's per-sample path
+//! runs the batch's forward passes one after the other, split over the threads (each with
+//! its own scratch); tch gets the batch as one tensor (`tch::set_num_threads`), onnxruntime
+//! too (`intra_op_num_threads`, in the child). Same interleaved rounds as **forward**; the
+//! table gives the time per call, per sample, the implied time of a full sample of the
+//! shipped schedule (1,736 evaluations), the achieved GFLOP/s and its fraction of the
+//! two-core AVX-512 FMA peak (both cores running the FMA loop, measured in the same run).
 //!
 //! **train** (two threads, as the paper's peer figures): `traj train` for ngf 8, batch 128
 //! against PyTorch's DSM + Adam step (`pytorch_reference.py --bench`), and `traj sample
@@ -45,6 +55,13 @@ const NODES: usize = 64;
 const ROUNDS: usize = 7;
 /// Calls per round (about 0.2 to 1 s per round and engine).
 const REPS: usize = 200;
+/// The batch table's batch sizes and thread counts.
+const BATCHES: [usize; 3] = [1, 32, 100];
+const THREADS: [usize; 2] = [1, 2];
+/// Interleaved timing rounds of the batch table.
+const BATCH_ROUNDS: usize = 5;
+/// Score evaluations of a full sample of the shipped schedule (347 levels x 5 + denoising).
+const FULL_EVALUATIONS: f64 = 1736.0;
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -126,11 +143,133 @@ fn peaks_gflops() -> Vec<(&'static str, f64)> {
     v
 }
 
+/// Both cores' AVX-512 FMA peak in GFLOP/s: the FMA loop on two threads at once (0 when the
+/// CPU has no AVX-512).
+fn two_core_peak_avx512() -> f64 {
+    if !(std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma")) {
+        return 0.0;
+    }
+    std::thread::scope(|s| {
+        // SAFETY: the CPU has AVX-512F and FMA (checked above).
+        let a = s.spawn(|| unsafe { peak_avx512_fma() });
+        let b = s.spawn(|| unsafe { peak_avx512_fma() });
+        a.join().expect("peak thread") + b.join().expect("peak thread")
+    })
+}
+
 type Engine<'a> = (&'static str, Box<dyn FnMut(&[f32], f32) -> Vec<f32> + 'a>);
+/// A batch engine: `(x [batch, 6, n], sigma)` to nothing (the output is kept inside).
+type BatchEngine<'a> = (String, Box<dyn FnMut(&[f32], f32) + 'a>);
+
+fn batch_section() -> Value {
+    let dir = model_dir();
+    let f32_file = read_aligned(&dir.join("ncsnv2-ngf8-n64-f32.trajw"));
+    let v32 = WeightsView::from_bytes(f32_file.as_slice()).expect("f32 weights");
+    let net = Ncsnv2::new(&v32).expect("f32 network");
+    let onnx_path = dir.join("ncsnv2-ngf8-n64-f32.onnx");
+    let run = load_run(&dir, Device::Cpu).expect("the run's checkpoint");
+    let flops = Ncsnv2::dense_flops(8, NODES as u64) as f64;
+    let max_batch = BATCHES.iter().copied().max().unwrap_or(1);
+    // 4 inputs of the largest batch, x = u + sigma z with one sigma per call (a sampler's
+    // batch shares its noise level).
+    let mut stream = NoiseStream::new(5, 0);
+    let inputs: Vec<(Vec<f32>, f32)> = (0..4)
+        .map(|_| {
+            let sigma = (0.01f64.ln() + f64::from(stream.uniform()) * (10f64.ln() - 0.01f64.ln())).exp() as f32;
+            let mut u = vec![0f32; max_batch * 6 * NODES];
+            let mut z = u.clone();
+            stream.fill_uniform(&mut u);
+            stream.fill_gaussian(&mut z);
+            (u.iter().zip(&z).map(|(a, b)| a + sigma * b).collect(), sigma)
+        })
+        .collect();
+    let ort_script = repo().join("host-train/benches/ort_forward.py");
+    let peak2 = two_core_peak_avx512();
+    let mut rows = Vec::new();
+    for &threads in &THREADS {
+        tch::set_num_threads(threads as i32);
+        for &batch in &BATCHES {
+            let len = batch * 6 * NODES;
+            let reps = (400 / batch).max(2);
+            let mut scratch: Vec<Vec<f32>> = (0..threads).map(|_| vec![0f32; Ncsnv2::scratch_len(8, NODES)]).collect();
+            let mut outs: Vec<Vec<f32>> = (0..threads).map(|_| vec![0f32; len]).collect();
+            let net = &net;
+            let model = &run.model;
+            let mut engines: Vec<BatchEngine<'_>> = vec![
+                ("traj-core per sample (f32, host fast path)".to_owned(), Box::new(move |x: &[f32], s: f32| {
+                    // Sample j on thread j % threads.
+                    std::thread::scope(|sc| {
+                        for (t, (scr, out)) in scratch.iter_mut().zip(outs.iter_mut()).enumerate() {
+                            sc.spawn(move || {
+                                for j in (t..batch).step_by(threads) {
+                                    let r = j * 6 * NODES..(j + 1) * 6 * NODES;
+                                    net.forward(&x[r.clone()], s, scr, &mut out[r]).expect("forward");
+                                }
+                            });
+                        }
+                    });
+                })),
+                ("tch (libtorch)".to_owned(), Box::new(move |x: &[f32], s: f32| {
+                    std::hint::black_box(tch_forward_f32(model, x, &vec![s; batch], batch, NODES).expect("tch"));
+                })),
+            ];
+            let mut rounds: Vec<Vec<f64>> = vec![Vec::new(); engines.len()];
+            let mut ort_rounds = Vec::new();
+            let mut ort_version = String::new();
+            for r in 0..BATCH_ROUNDS {
+                for (k, (_, f)) in engines.iter_mut().enumerate() {
+                    let start = Instant::now();
+                    for i in 0..reps {
+                        let (x, s) = &inputs[(i + r) % inputs.len()];
+                        f(std::hint::black_box(&x[..len]), *s);
+                    }
+                    rounds[k].push(1e3 * start.elapsed().as_secs_f64() / reps as f64);
+                }
+                let ort = json_of(Command::new(python()).arg(&ort_script).arg(&onnx_path).args([
+                    NODES.to_string(),
+                    "1".to_owned(),
+                    reps.to_string(),
+                    batch.to_string(),
+                    threads.to_string(),
+                ]));
+                ort_rounds.push(ort["round_ms"][0].as_f64().expect("round_ms"));
+                ort_version = ort["onnxruntime"].as_str().unwrap_or("?").to_owned();
+            }
+            eprintln!("batch {batch}, {threads} thread(s) done");
+            let ort_ms = median(&ort_rounds);
+            let mut measured: Vec<(String, f64)> =
+                engines.iter().map(|(n, _)| n.clone()).zip(rounds.iter().map(|r| median(r))).collect();
+            measured.push((format!("onnxruntime {ort_version}"), ort_ms));
+            for (name, ms) in measured {
+                let per_sample = ms / batch as f64;
+                let gflops = flops * batch as f64 / (ms * 1e-3) / 1e9;
+                rows.push(json!({
+                    "engine": name, "threads": threads, "batch": batch, "ms_per_call": ms,
+                    "ms_per_sample": per_sample, "s_per_trajectory": per_sample * 1e-3 * FULL_EVALUATIONS,
+                    "gflops": gflops, "two_core_peak_fraction": if peak2 > 0.0 { gflops / peak2 } else { 0.0 },
+                    "ratio_to_onnxruntime": ms / ort_ms,
+                }));
+            }
+        }
+    }
+    println!("\nscore evaluations in batches, ngf 8, 64 nodes, the shipped model, f32");
+    println!("two-core AVX-512 FMA peak (both cores running the FMA loop): {peak2:.1} GFLOP/s; median of {BATCH_ROUNDS} rounds\n");
+    println!("| engine | threads | batch | ms per call | ms per sample | s per full sample (1,736 evaluations) | GFLOP/s | of the 2-core peak | time / onnxruntime |");
+    println!("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
+    for r in &rows {
+        println!(
+            "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.1} | {:.0} % | {:.2} |",
+            r["engine"].as_str().unwrap_or("?"), r["threads"], r["batch"], r["ms_per_call"].as_f64().unwrap_or(0.0),
+            r["ms_per_sample"].as_f64().unwrap_or(0.0), r["s_per_trajectory"].as_f64().unwrap_or(0.0),
+            r["gflops"].as_f64().unwrap_or(0.0), 100.0 * r["two_core_peak_fraction"].as_f64().unwrap_or(0.0),
+            r["ratio_to_onnxruntime"].as_f64().unwrap_or(0.0)
+        );
+    }
+    json!({ "two_core_peak_gflops": peak2, "rounds": BATCH_ROUNDS, "table": rows })
+}
 
 fn forward_section() -> Value {
     tch::set_num_threads(1);
-    tch::set_num_interop_threads(1);
     let dir = model_dir();
     let f32_file = read_aligned(&dir.join("ncsnv2-ngf8-n64-f32.trajw"));
     let f16_file = read_aligned(&dir.join("ncsnv2-ngf8-n64-f16.trajw"));
@@ -338,12 +477,17 @@ fn main() {
         smoke();
         return;
     }
-    let section = args.iter().find(|a| matches!(a.as_str(), "forward" | "train" | "all")).map_or("all", String::as_str);
+    let section = args.iter().find(|a| matches!(a.as_str(), "forward" | "batch" | "train" | "all")).map_or("all", String::as_str);
     // Relative to the repository root (cargo runs benches in the package folder).
     let json_path = args.iter().position(|a| a == "--json").and_then(|i| args.get(i + 1)).map(|p| repo().join(p));
     let mut report = serde_json::Map::new();
+    // Once per process, before any tch work (libtorch refuses a second call).
+    tch::set_num_interop_threads(1);
     if matches!(section, "forward" | "all") {
         report.insert("forward".into(), forward_section());
+    }
+    if matches!(section, "batch" | "all") {
+        report.insert("batch".into(), batch_section());
     }
     if matches!(section, "train" | "all") {
         report.insert("train".into(), train_section());

@@ -42,7 +42,7 @@ pub fn traj(args: &[String]) -> Result<ExitCode, String> {
 }
 
 /// `cargo xtask bench [ARGS]`: `cargo bench -p traj-core ARGS` (criterion);
-/// `cargo xtask bench --peers [forward|train] [--json FILE]`: the one-run peer tables,
+/// `cargo xtask bench --peers [forward|batch|train] [--json FILE]`: the one-run peer tables,
 /// `cargo bench -p traj-host --bench peers -- ...`.
 pub fn bench(args: &[String]) -> Result<ExitCode, String> {
     setup::run()?;

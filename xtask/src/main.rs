@@ -43,7 +43,7 @@ COMMANDS:
     traj [ARGS]    setup, then build and run the release `traj` binary with ARGS
                    (e.g. `cargo xtask traj --help`). No environment variables needed.
     bench [ARGS]   setup, then `cargo bench -p traj-core [ARGS]` (criterion);
-    bench --peers [forward|train] [--json FILE]
+    bench --peers [forward|batch|train] [--json FILE]
                    the one-run peer tables (`cargo bench -p traj-host --bench peers`).
     fw [ARGS]      setup, then build firmware-demo (thumbv7em-none-eabihf, release) and run it
                    under QEMU (mps2-an386, Cortex-M4F) with `cargo run --release [ARGS]`;
