@@ -1,8 +1,9 @@
 //! The host-only fast path (feature `host-simd`, which needs `std`): on an x86-64 CPU with
 //! AVX2, detected at run time, the convolution micro-kernel runs compiled for AVX2 with 16
-//! columns per tile instead of the portable build's SSE2 code with 8. Same source, same
-//! operations in the same order (multiplies and adds stay separate), so every output is
-//! bit-identical to the portable path's; the tests compare the two.
+//! columns per tile instead of the portable build's SSE2 code with 8, and the padded copy in
+//! front of each convolution (ELU, InstanceNorm++) with 8 lanes instead of 4. Same source,
+//! same operations in the same order (multiplies and adds stay separate), so every output
+//! is bit-identical to the portable path's; the tests compare the two.
 //!
 //! The firmware never enables this feature: its code is the portable path, unchanged.
 

@@ -11,13 +11,14 @@
 //! - [`ncsnv2`]: the NCSNv2 score network (ermongroup/ncsnv2) built from those kernels,
 //!   reading its tensors once from a [`WeightsView`](crate::weights::WeightsView) and running
 //!   in a caller-supplied scratch buffer of exactly [`Ncsnv2::scratch_len`] f32 values.
-//! - `host_simd` (feature `host-simd`, host builds only): the convolution kernel compiled for
-//!   AVX2 and picked at run time, bit-identical to the portable code.
+//! - `host_simd` (feature `host-simd`, host builds only): the convolution kernel and the
+//!   padded copy in front of it (ELU, InstanceNorm++) compiled for AVX2 and picked at run
+//!   time, bit-identical to the portable code.
 //!
 //! Nothing here allocates or panics: every public function checks its buffer lengths and
-//! shapes first and returns an [`NnError`]. The only `unsafe` is the call of the AVX2 kernel
-//! behind `host-simd` (after the run-time check that makes it sound); the firmware's build
-//! has none.
+//! shapes first and returns an [`NnError`]. The only `unsafe` is the two calls of AVX2 code
+//! behind `host-simd` (each after the run-time check that makes it sound); the firmware's
+//! build has none.
 
 #[cfg(feature = "host-simd")]
 pub mod host_simd;
