@@ -126,7 +126,11 @@ pub enum Map<'c> {
 /// same code runs compiled for AVX2 (8 lanes instead of SSE2's 4; the ELU is a quarter of a
 /// host forward pass). Element-wise, multiplies and adds separate: the same bits.
 pub fn pad_map(x: &[f32], layout: PadLayout, dst: &mut [f32], map: Map<'_>) -> Result<(), NnError> {
-    #[cfg(all(feature = "host-simd", target_arch = "x86_64", not(target_feature = "avx2")))]
+    #[cfg(all(
+        feature = "host-simd",
+        target_arch = "x86_64",
+        not(target_feature = "avx2")
+    ))]
     #[allow(unsafe_code)] // host builds with `host-simd` only, as the convolution's fast path
     if crate::nn::host_simd::avx2_enabled() {
         // SAFETY: `pad_map_avx2` is `pad_map_lanes` compiled with
@@ -134,20 +138,46 @@ pub fn pad_map(x: &[f32], layout: PadLayout, dst: &mut [f32], map: Map<'_>) -> R
         // AVX2, which `avx2_enabled` has just checked at run time.
         return unsafe { pad_map_avx2(x, layout, dst, map) };
     }
+    pad_map_portable(x, layout, dst, map)
+}
+
+/// [`pad_map_lanes`] for this build's vectors: with the fast path compiled in, a function of
+/// its own beside the AVX2 one rather than inlined into the dispatch.
+#[cfg_attr(feature = "host-simd", inline(never))]
+fn pad_map_portable(
+    x: &[f32],
+    layout: PadLayout,
+    dst: &mut [f32],
+    map: Map<'_>,
+) -> Result<(), NnError> {
     pad_map_lanes(x, layout, dst, map)
 }
 
 /// [`pad_map_lanes`] for AVX2 (inlined here, so compiled with the feature).
-#[cfg(all(feature = "host-simd", target_arch = "x86_64", not(target_feature = "avx2")))]
+#[cfg(all(
+    feature = "host-simd",
+    target_arch = "x86_64",
+    not(target_feature = "avx2")
+))]
 #[target_feature(enable = "avx2")]
-fn pad_map_avx2(x: &[f32], layout: PadLayout, dst: &mut [f32], map: Map<'_>) -> Result<(), NnError> {
+fn pad_map_avx2(
+    x: &[f32],
+    layout: PadLayout,
+    dst: &mut [f32],
+    map: Map<'_>,
+) -> Result<(), NnError> {
     pad_map_lanes(x, layout, dst, map)
 }
 
 /// [`pad_map`]'s body, for whatever vector width the build or the caller's target feature
 /// gives.
 #[cfg_attr(feature = "host-simd", inline(always))]
-fn pad_map_lanes(x: &[f32], layout: PadLayout, dst: &mut [f32], map: Map<'_>) -> Result<(), NnError> {
+fn pad_map_lanes(
+    x: &[f32],
+    layout: PadLayout,
+    dst: &mut [f32],
+    map: Map<'_>,
+) -> Result<(), NnError> {
     let Shape { c, h, w } = layout.shape;
     check_len("padded input", x.len(), c * h * w)?;
     let got = dst.len();

@@ -396,8 +396,13 @@ trait Tile<const B: usize, const C: usize> {
 /// into output channels `oc0 .. oc0 + B` of `out`: the part of a block both micro-kernels
 /// share. (A trait rather than a closure so that `#[inline(always)]` on its method keeps the
 /// accumulators in registers up to the stores.)
+///
+/// `UNROLL`: store whole tiles with loops of constant bounds, so that they unroll and the
+/// tile never goes through memory (the scalar kernel: 2.7 % fewer M4F instructions per
+/// forward pass); otherwise one slice loop per output channel and store mode, which the
+/// vector kernel needs (unrolled, its SSE2 build was 45 % slower).
 #[inline(always)]
-fn store_tiles<const B: usize, const C: usize>(
+fn store_tiles<const B: usize, const C: usize, const UNROLL: bool>(
     a: BlockArgs<'_>,
     bias: [f32; B],
     out: &mut [f32],
@@ -405,6 +410,34 @@ fn store_tiles<const B: usize, const C: usize>(
 ) {
     let g = a.geo;
     match a.pool {
+        Pool::None if !UNROLL => {
+            let plane = g.h * g.w;
+            for y in 0..g.h {
+                for x0 in (0..g.w).step_by(C) {
+                    let acc = tile.at(y, x0);
+                    let n = C.min(g.w - x0);
+                    // One loop per output channel, a whole tile through a fixed-size view.
+                    #[allow(clippy::needless_range_loop)]
+                    for o in 0..B {
+                        let dst = &mut out[(a.oc0 + o) * plane + y * g.w + x0..][..n];
+                        let b = bias[o];
+                        if let Some(dst) = dst.first_chunk_mut::<C>() {
+                            // A whole tile.
+                            for c in 0..C {
+                                a.store.put(&mut dst[c], acc[o][c] + b);
+                            }
+                        } else {
+                            // The last tile of a row, narrower.
+                            for c in 0..C {
+                                if let Some(d) = dst.get_mut(c) {
+                                    a.store.put(d, acc[o][c] + b);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
         Pool::None => {
             let plane = g.h * g.w;
             for y in 0..g.h {

@@ -52,7 +52,7 @@ fn columns<const B: usize, const K: usize, const D: usize, const SPAN: usize>(
     wb: &[f32],
     out: &mut [f32],
 ) {
-    store_tiles::<B, COLS>(
+    store_tiles::<B, COLS, true>(
         a,
         bias,
         out,

@@ -32,7 +32,8 @@ pub(super) fn block<const B: usize, const K: usize>(
         target_arch = "x86_64",
         not(target_feature = "avx2")
     ))]
-    #[allow(unsafe_code)] // host builds with `host-simd` only (with the padded copy's), see below
+    #[allow(unsafe_code)]
+    // host builds with `host-simd` only (with the padded copy's), see below
     if crate::nn::host_simd::avx2_enabled() {
         // SAFETY: `block_avx2` is `columns` compiled with `#[target_feature(enable = "avx2")]`,
         // which is sound to call exactly when the CPU supports AVX2; `avx2_enabled` has just
@@ -72,7 +73,7 @@ fn columns<const B: usize, const K: usize, const C: usize>(
     wb: &[f32],
     out: &mut [f32],
 ) {
-    store_tiles::<B, C>(
+    store_tiles::<B, C, false>(
         a,
         bias,
         out,
