@@ -123,8 +123,8 @@ pub enum Map<'c> {
 /// `x` must hold `layout.shape()` values and `dst` at least `layout.len()`.
 ///
 /// With the `host-simd` feature on an x86-64 CPU that has AVX2 (checked at run time) the
-/// same code runs compiled for AVX2 (8 lanes instead of SSE2's 4; the ELU is a quarter of a
-/// host forward pass). Element-wise, multiplies and adds separate: the same bits.
+/// same code runs compiled for AVX2 (8 lanes instead of SSE2's 4: the ELU is a large part of
+/// a host forward pass). Element-wise, multiplies and adds separate: the same bits.
 pub fn pad_map(x: &[f32], layout: PadLayout, dst: &mut [f32], map: Map<'_>) -> Result<(), NnError> {
     #[cfg(all(
         feature = "host-simd",

@@ -398,9 +398,9 @@ trait Tile<const B: usize, const C: usize> {
 /// accumulators in registers up to the stores.)
 ///
 /// `UNROLL`: store whole tiles with loops of constant bounds, so that they unroll and the
-/// tile never goes through memory (the scalar kernel: 2.7 % fewer M4F instructions per
-/// forward pass); otherwise one slice loop per output channel and store mode, which the
-/// vector kernel needs (unrolled, its SSE2 build was 45 % slower).
+/// tile never goes through memory (what the scalar kernel wants); otherwise one slice loop
+/// per output channel, which the vector kernel needs (unrolled, its stores stopped
+/// vectorising).
 #[inline(always)]
 fn store_tiles<const B: usize, const C: usize, const UNROLL: bool>(
     a: BlockArgs<'_>,

@@ -3,9 +3,10 @@
 //!
 //! A tile is `B` output channels (4, or 1 for the last channels of a layer) x [`COLS`] = 4
 //! columns of one output row: 16 accumulators, which stay in registers for the whole sum over
-//! input channels and taps. Each tap loads its 4 weights and 4 inputs and issues 16
-//! multiply-accumulates (`VMLA.F32`): 24 instructions for 16 terms, where a column vector of
-//! accumulators in memory costs about 9 instructions per term on such a core.
+//! input channels and taps. Each tap loads its 4 weights and its 4 inputs (once for the taps
+//! of a row that share them) and issues 16 multiply-accumulates (`VMLA.F32`): at most 24
+//! instructions for 16 terms, where a column vector of accumulators kept in memory needs a
+//! load and a store of the accumulator for every term on such a core.
 //!
 //! The dilation is made a constant for the three values NCSNv2 uses (1, 2, 4), so that every
 //! tap's offset is a constant and the compiler proves each inner index in bounds (and loads
