@@ -56,8 +56,9 @@ fn expm1_clamped(xc: f32) -> f32 {
     two_k * p + (two_k - 1.0)
 }
 
-/// ELU of one value: [`elu_branching`] on 32-bit Arm, [`elu_select`] elsewhere (the same
-/// result).
+/// ELU of one value: with a branch on 32-bit Arm (a scalar core pays for what it computes,
+/// so the positive half skips the exponential), both sides computed and selected elsewhere
+/// (so that loops vectorise); the same result.
 #[inline(always)]
 pub fn elu(x: f32) -> f32 {
     if cfg!(target_arch = "arm") { elu_branching(x) } else { elu_select(x) }

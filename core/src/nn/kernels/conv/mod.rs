@@ -14,9 +14,9 @@
 //! over input channels and taps from the padded input (see [`pad`](super::pad)): fixed trip
 //! counts, no border tests. There are two micro-kernels, for two kinds of machine:
 //!
-//! - [`vector`]: a tile of [`vector::COLS`] columns per output channel, the column loop
+//! - `vector`: a tile of `vector::COLS` columns per output channel, the column loop
 //!   innermost so that it vectorises (SSE2, AVX2, AVX-512, NEON): the host's.
-//! - [`scalar`]: 4 output channels x 4 columns held in 16 registers, one multiply-accumulate
+//! - `scalar`: 4 output channels x 4 columns held in 16 registers, one multiply-accumulate
 //!   instruction per term: for single-issue cores without f32 vectors and with 32 f32
 //!   registers, the Cortex-M4F's FPv4-SP. The firmware's.
 //!
