@@ -157,6 +157,37 @@ fn two_core_peak_avx512() -> f64 {
     })
 }
 
+/// `count` inputs `x = u + sigma z` of `len` values each from noise stream `(seed, 0)`,
+/// sigma log-uniform over [0.01, 10] (the schedule's range) and shared by the whole input.
+fn noisy_inputs(seed: u64, count: usize, len: usize) -> Vec<(Vec<f32>, f32)> {
+    let mut stream = NoiseStream::new(seed, 0);
+    (0..count)
+        .map(|_| {
+            let sigma = (0.01f64.ln() + f64::from(stream.uniform()) * (10f64.ln() - 0.01f64.ln())).exp() as f32;
+            let mut u = vec![0f32; len];
+            let mut z = vec![0f32; len];
+            stream.fill_uniform(&mut u);
+            stream.fill_gaussian(&mut z);
+            (u.iter().zip(&z).map(|(a, b)| a + sigma * b).collect(), sigma)
+        })
+        .collect()
+}
+
+/// One round of onnxruntime in a child (`ort_forward.py`, its start-up not timed): `reps`
+/// calls at batch `batch` on `threads` intra-op threads; the mean ms per call and
+/// onnxruntime's version.
+fn ort_round(script: &Path, onnx: &Path, reps: usize, batch: usize, threads: usize) -> (f64, String) {
+    let ort = json_of(Command::new(python()).arg(script).arg(onnx).args([
+        NODES.to_string(),
+        "1".to_owned(),
+        reps.to_string(),
+        batch.to_string(),
+        threads.to_string(),
+    ]));
+    let ms = ort["round_ms"][0].as_f64().expect("round_ms");
+    (ms, ort["onnxruntime"].as_str().unwrap_or("?").to_owned())
+}
+
 type Engine<'a> = (&'static str, Box<dyn FnMut(&[f32], f32) -> Vec<f32> + 'a>);
 /// A batch engine: `(x [batch, 6, n], sigma)` to nothing (the output is kept inside).
 type BatchEngine<'a> = (String, Box<dyn FnMut(&[f32], f32) + 'a>);
@@ -172,17 +203,7 @@ fn batch_section() -> Value {
     let max_batch = BATCHES.iter().copied().max().unwrap_or(1);
     // 4 inputs of the largest batch, x = u + sigma z with one sigma per call (a sampler's
     // batch shares its noise level).
-    let mut stream = NoiseStream::new(5, 0);
-    let inputs: Vec<(Vec<f32>, f32)> = (0..4)
-        .map(|_| {
-            let sigma = (0.01f64.ln() + f64::from(stream.uniform()) * (10f64.ln() - 0.01f64.ln())).exp() as f32;
-            let mut u = vec![0f32; max_batch * 6 * NODES];
-            let mut z = u.clone();
-            stream.fill_uniform(&mut u);
-            stream.fill_gaussian(&mut z);
-            (u.iter().zip(&z).map(|(a, b)| a + sigma * b).collect(), sigma)
-        })
-        .collect();
+    let inputs = noisy_inputs(5, 4, max_batch * 6 * NODES);
     let ort_script = repo().join("host-train/benches/ort_forward.py");
     let peak2 = two_core_peak_avx512();
     let mut rows = Vec::new();
@@ -225,15 +246,9 @@ fn batch_section() -> Value {
                     }
                     rounds[k].push(1e3 * start.elapsed().as_secs_f64() / reps as f64);
                 }
-                let ort = json_of(Command::new(python()).arg(&ort_script).arg(&onnx_path).args([
-                    NODES.to_string(),
-                    "1".to_owned(),
-                    reps.to_string(),
-                    batch.to_string(),
-                    threads.to_string(),
-                ]));
-                ort_rounds.push(ort["round_ms"][0].as_f64().expect("round_ms"));
-                ort_version = ort["onnxruntime"].as_str().unwrap_or("?").to_owned();
+                let (ms, version) = ort_round(&ort_script, &onnx_path, reps, batch, threads);
+                ort_rounds.push(ms);
+                ort_version = version;
             }
             eprintln!("batch {batch}, {threads} thread(s) done");
             let ort_ms = median(&ort_rounds);
@@ -284,17 +299,7 @@ fn forward_section() -> Value {
     let flops = Ncsnv2::dense_flops(8, NODES as u64);
 
     // 16 fixed inputs x = u + sigma z, sigma log-uniform over the schedule.
-    let mut stream = NoiseStream::new(3, 0);
-    let inputs: Vec<(Vec<f32>, f32)> = (0..16)
-        .map(|_| {
-            let sigma = (0.01f64.ln() + f64::from(stream.uniform()) * (10f64.ln() - 0.01f64.ln())).exp() as f32;
-            let mut u = vec![0f32; 6 * NODES];
-            let mut z = vec![0f32; 6 * NODES];
-            stream.fill_uniform(&mut u);
-            stream.fill_gaussian(&mut z);
-            (u.iter().zip(&z).map(|(a, b)| a + sigma * b).collect(), sigma)
-        })
-        .collect();
+    let inputs = noisy_inputs(3, 16, 6 * NODES);
 
     let mut scratch32 = vec![0f32; Ncsnv2::scratch_len(8, NODES)];
     let mut scratch16 = scratch32.clone();
@@ -352,13 +357,9 @@ fn forward_section() -> Value {
             }
             rounds[k].push(1e3 * start.elapsed().as_secs_f64() / REPS as f64);
         }
-        let ort = json_of(Command::new(python()).arg(&ort_script).arg(&onnx_path).args([
-            NODES.to_string(),
-            "1".to_owned(),
-            REPS.to_string(),
-        ]));
-        ort_rounds.push(ort["round_ms"][0].as_f64().expect("round_ms"));
-        ort_version = ort["onnxruntime"].as_str().unwrap_or("?").to_owned();
+        let (ms, version) = ort_round(&ort_script, &onnx_path, REPS, 1, 1);
+        ort_rounds.push(ms);
+        ort_version = version;
         eprintln!("round {} of {ROUNDS} done", r + 1);
     }
     let peaks = peaks_gflops();

@@ -138,18 +138,6 @@ pub fn pad_map(x: &[f32], layout: PadLayout, dst: &mut [f32], map: Map<'_>) -> R
         // AVX2, which `avx2_enabled` has just checked at run time.
         return unsafe { pad_map_avx2(x, layout, dst, map) };
     }
-    pad_map_portable(x, layout, dst, map)
-}
-
-/// [`pad_map_lanes`] for this build's vectors: with the fast path compiled in, a function of
-/// its own beside the AVX2 one rather than inlined into the dispatch.
-#[cfg_attr(feature = "host-simd", inline(never))]
-fn pad_map_portable(
-    x: &[f32],
-    layout: PadLayout,
-    dst: &mut [f32],
-    map: Map<'_>,
-) -> Result<(), NnError> {
     pad_map_lanes(x, layout, dst, map)
 }
 
