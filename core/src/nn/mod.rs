@@ -22,6 +22,7 @@
 
 #[cfg(feature = "host-simd")]
 pub mod host_simd;
+mod engine;
 pub mod kernels;
 pub mod ncsnv2;
 

@@ -59,6 +59,7 @@ use super::kernels::conv::{OC_BLOCK, Pool, conv_padded, weight_scratch_len};
 use super::kernels::norm::coefficients;
 use super::kernels::pad::{Map, PadLayout, pad_map, row_stride};
 use super::kernels::pool::max_pool5x5_padded;
+use super::engine::{Engine, Pre};
 use super::kernels::upsample::upsample_bilinear;
 use super::kernels::{Store, Taps, elu_in_place};
 use super::{NnError, Shape, check_len, check_scratch};
@@ -69,48 +70,48 @@ pub const ROWS: usize = 6;
 
 /// A resolved convolution: its weights in place and its geometry.
 #[derive(Clone, Copy, Debug)]
-struct Conv<'a> {
-    weight: TensorData<'a>,
-    bias: Option<TensorData<'a>>,
-    c_in: usize,
-    c_out: usize,
-    taps: Taps,
+pub(crate) struct Conv<'a> {
+    pub(crate) weight: TensorData<'a>,
+    pub(crate) bias: Option<TensorData<'a>>,
+    pub(crate) c_in: usize,
+    pub(crate) c_out: usize,
+    pub(crate) taps: Taps,
 }
 
 /// A resolved InstanceNorm++.
 #[derive(Clone, Copy, Debug)]
-struct Norm<'a> {
-    alpha: TensorData<'a>,
-    gamma: TensorData<'a>,
-    beta: TensorData<'a>,
+pub(crate) struct Norm<'a> {
+    pub(crate) alpha: TensorData<'a>,
+    pub(crate) gamma: TensorData<'a>,
+    pub(crate) beta: TensorData<'a>,
 }
 
 /// A residual block: `IN++ -> ELU -> conv1 -> IN++ -> ELU -> conv2`, plus the shortcut.
 #[derive(Clone, Copy, Debug)]
-struct ResBlock<'a> {
-    norm1: Norm<'a>,
-    conv1: Conv<'a>,
-    norm2: Norm<'a>,
-    conv2: Conv<'a>,
+pub(crate) struct ResBlock<'a> {
+    pub(crate) norm1: Norm<'a>,
+    pub(crate) conv1: Conv<'a>,
+    pub(crate) norm2: Norm<'a>,
+    pub(crate) conv2: Conv<'a>,
     /// `None`: identity. Else the shortcut convolution of a 'down' block.
-    shortcut: Option<Conv<'a>>,
+    pub(crate) shortcut: Option<Conv<'a>>,
     /// Whether conv2 and the shortcut are followed by a 2 x 2 mean pool (`ConvMeanPool`).
-    pool: bool,
+    pub(crate) pool: bool,
 }
 
 /// Residual conv units: up to 3 blocks of 2 convolutions (3 x 3, no bias).
 #[derive(Clone, Copy, Debug)]
-struct Rcu<'a> {
-    blocks: [Option<[Conv<'a>; 2]>; 3],
+pub(crate) struct Rcu<'a> {
+    pub(crate) blocks: [Option<[Conv<'a>; 2]>; 3],
 }
 
 /// A RefineNet block: an RCU per input, MSF when there are two inputs, CRP, output RCU.
 #[derive(Clone, Copy, Debug)]
-struct Refine<'a> {
-    adapt: [Option<Rcu<'a>>; 2],
-    msf: Option<[Conv<'a>; 2]>,
-    crp: [Conv<'a>; 2],
-    output: Rcu<'a>,
+pub(crate) struct Refine<'a> {
+    pub(crate) adapt: [Option<Rcu<'a>>; 2],
+    pub(crate) msf: Option<[Conv<'a>; 2]>,
+    pub(crate) crp: [Conv<'a>; 2],
+    pub(crate) output: Rcu<'a>,
 }
 
 /// NCSNv2 with its tensors resolved once from a weights file.
@@ -532,20 +533,39 @@ impl<'a> Ncsnv2<'a> {
         if !(sigma.is_finite() && sigma > 0.0) {
             return Err(NnError::BadSigma);
         }
-        let full = Shape::new(f, ROWS, n);
-        let half = Shape::new(2 * f, ROWS / 2, n / 2);
-        let quarter = Shape::new(f, ROWS / 2, n / 2);
-        let (q, hl) = (f * (ROWS / 2) * (n / 2), regions.half);
-
-        let (r1, rest) = scratch.split_at_mut(regions.full);
-        let (r2, rest) = rest.split_at_mut(hl);
-        let (r34, rest) = rest.split_at_mut(2 * hl);
-        let (r5, rest) = rest.split_at_mut(hl);
+        let (tensors, rest) = scratch.split_at_mut(regions.tensors);
         let (p, rest) = rest.split_at_mut(regions.pad);
         let (w, rest) = rest.split_at_mut(regions.weights);
         let (row, rest) = rest.split_at_mut(n);
         let norm = &mut rest[..regions.norm];
         let mut k = Kit { p, w, row, norm };
+        self.run(&mut k, x, sigma, tensors, out)
+    }
+
+    /// The forward pass on any [`Engine`] (module docs): `x` and `out` hold `6 n` engine
+    /// values, `tensors` at least `F + 4 (F / 2)` (R1 to R5 of the plan); checked here.
+    pub(crate) fn run<K: Engine>(
+        &self,
+        k: &mut K,
+        x: &[K::E],
+        sigma: f32,
+        tensors: &mut [K::E],
+        out: &mut [K::E],
+    ) -> Result<(), NnError> {
+        let (f, n) = (self.ngf, self.nodes);
+        let regions = Regions::new(f, n).ok_or(NnError::UnsupportedNetwork { ngf: f, nodes: n })?;
+        check_len("network input", x.len(), ROWS * n)?;
+        check_len("network output", out.len(), ROWS * n)?;
+        check_scratch(tensors.len(), regions.tensors)?;
+        let full = Shape::new(f, ROWS, n);
+        let half = Shape::new(2 * f, ROWS / 2, n / 2);
+        let quarter = Shape::new(f, ROWS / 2, n / 2);
+        let (q, hl) = (f * (ROWS / 2) * (n / 2), regions.half);
+
+        let (r1, rest) = tensors.split_at_mut(regions.full);
+        let (r2, rest) = rest.split_at_mut(hl);
+        let (r34, rest) = rest.split_at_mut(2 * hl);
+        let r5 = &mut rest[..hl];
 
         // h = 2x - 1 (tch: x * 2 - 1), begin_conv -> R1.
         let l = k.pad_for(
@@ -616,15 +636,13 @@ impl<'a> Ncsnv2<'a> {
         let l = k.pad_for(m0, r1, full, Pre::Identity)?;
         k.conv(m0, l, Pool::None, Store::Write, r1)?;
         // tch: h0 + upsample(h1), the resize fused into the sum.
-        upsample_bilinear(ref3, quarter, ROWS, n, Store::Add, r1)?;
+        k.upsample_add(ref3, quarter, ROWS, n, r1)?;
         k.crp_and_output(rf, r1, full, r34)?;
 
         // normalizer -> ELU -> end_conv, then / sigma.
         let l = k.pad_for(&self.end_conv, r1, full, Pre::NormElu(&self.normalizer))?;
         k.conv(&self.end_conv, l, Pool::None, Store::Write, out)?;
-        for v in out.iter_mut() {
-            *v /= sigma;
-        }
+        k.divide(out, sigma);
         Ok(())
     }
 }
@@ -642,6 +660,8 @@ struct Regions {
     weights: usize,
     /// InstanceNorm++ coefficients for the widest layer (2f channels).
     norm: usize,
+    /// R1 to R5: `full + 4 half`.
+    tensors: usize,
     /// Everything: `full + 4 half + pad + weights + n + norm`.
     total: usize,
 }
@@ -695,9 +715,10 @@ impl Regions {
             return None;
         };
         let norm = 2 * f2;
-        let Some(t) = mul_add(4, half, full) else {
+        let Some(tensors) = mul_add(4, half, full) else {
             return None;
         };
+        let t = tensors;
         let Some(t) = t.checked_add(pad) else {
             return None;
         };
@@ -713,6 +734,7 @@ impl Regions {
         Some(Regions {
             full,
             half,
+            tensors,
             pad,
             weights,
             norm,
@@ -721,20 +743,8 @@ impl Regions {
     }
 }
 
-/// What runs on a convolution's input while it is copied into the padded buffer.
-#[derive(Clone, Copy)]
-enum Pre<'n, 'a> {
-    /// Nothing.
-    Identity,
-    /// ELU.
-    Elu,
-    /// `v * a + b`.
-    Affine { a: f32, b: f32 },
-    /// InstanceNorm++ then ELU.
-    NormElu(&'n Norm<'a>),
-}
-
-/// The working buffers of one forward pass (the regions P, W, ROW, NORM of the plan).
+/// The working buffers of one single-sample forward pass (the regions P, W, ROW, NORM of
+/// the plan): the [`Engine`] of [`Ncsnv2::forward`], on the bit-exact kernels.
 struct Kit<'s> {
     p: &'s mut [f32],
     w: &'s mut [f32],
@@ -742,8 +752,22 @@ struct Kit<'s> {
     norm: &'s mut [f32],
 }
 
-impl Kit<'_> {
-    /// Copies `pre(x)` (`shape`) into P, padded for `conv`.
+/// The padded layout for a convolution's input of `shape`, after checking its channels.
+fn layout_for(conv: &Conv<'_>, shape: Shape) -> Result<PadLayout, NnError> {
+    if shape.c != conv.c_in {
+        return Err(NnError::BadShape {
+            what: "convolution input channels",
+        });
+    }
+    PadLayout::new(shape, conv.taps.reach()).ok_or(NnError::BadShape {
+        what: "convolution input",
+    })
+}
+
+impl Engine for Kit<'_> {
+    type E = f32;
+    type Layout = PadLayout;
+
     fn pad_for(
         &mut self,
         conv: &Conv<'_>,
@@ -751,14 +775,7 @@ impl Kit<'_> {
         shape: Shape,
         pre: Pre<'_, '_>,
     ) -> Result<PadLayout, NnError> {
-        if shape.c != conv.c_in {
-            return Err(NnError::BadShape {
-                what: "convolution input channels",
-            });
-        }
-        let layout = PadLayout::new(shape, conv.taps.reach()).ok_or(NnError::BadShape {
-            what: "convolution input",
-        })?;
+        let layout = layout_for(conv, shape)?;
         let map = match pre {
             Pre::Identity => Map::Identity,
             Pre::Elu => Map::Elu,
@@ -772,26 +789,18 @@ impl Kit<'_> {
         Ok(layout)
     }
 
-    /// The 5 x 5 max pool of `x` (`shape`) into P, padded for `conv`.
     fn max_pool_for(
         &mut self,
         conv: &Conv<'_>,
         x: &[f32],
         shape: Shape,
     ) -> Result<PadLayout, NnError> {
-        if shape.c != conv.c_in {
-            return Err(NnError::BadShape {
-                what: "convolution input channels",
-            });
-        }
-        let layout = PadLayout::new(shape, conv.taps.reach()).ok_or(NnError::BadShape {
-            what: "convolution input",
-        })?;
+        let layout = layout_for(conv, shape)?;
         max_pool5x5_padded(x, layout, self.row, self.p)?;
         Ok(layout)
     }
 
-    /// Runs `conv` on P (`layout`) into `out`; one dispatch on the weights' dtype.
+    /// One dispatch on the weights' dtype.
     fn conv(
         &mut self,
         conv: &Conv<'_>,
@@ -811,119 +820,32 @@ impl Kit<'_> {
         }
     }
 
-    /// A residual block with the identity shortcut, in place on `x` (`shape`); `t` is a
-    /// temporary of at least `x.len()` values.
-    fn res_plain(
-        &mut self,
-        b: &ResBlock<'_>,
-        x: &mut [f32],
-        shape: Shape,
-        t: &mut [f32],
-    ) -> Result<(), NnError> {
-        let t = prefix(t, x.len())?;
-        let l = self.pad_for(&b.conv1, x, shape, Pre::NormElu(&b.norm1))?;
-        self.conv(&b.conv1, l, Pool::None, Store::Write, t)?;
-        let mid = Shape::new(b.conv1.c_out, shape.h, shape.w);
-        let l = self.pad_for(&b.conv2, t, mid, Pre::NormElu(&b.norm2))?;
-        // tch: x + h.
-        self.conv(&b.conv2, l, Pool::None, Store::Add, x)
-    }
-
-    /// A 'down' block from `x` (`shape`, left intact) into `out`. conv1's output goes to
-    /// `temp` when given (it is larger than `out` when pooling follows), else into `out`.
-    fn res_down(
-        &mut self,
-        b: &ResBlock<'_>,
-        x: &[f32],
-        shape: Shape,
-        out: &mut [f32],
-        temp: Option<&mut [f32]>,
-    ) -> Result<(), NnError> {
-        let mid = Shape::new(b.conv1.c_out, shape.h, shape.w);
-        let mid_len = mid.valid_len("residual block")?;
-        let pool = if b.pool { Pool::Mean2x2 } else { Pool::None };
-        let l = self.pad_for(&b.conv1, x, shape, Pre::NormElu(&b.norm1))?;
-        let l2 = match temp {
-            Some(t) => {
-                let t = prefix(t, mid_len)?;
-                self.conv(&b.conv1, l, Pool::None, Store::Write, t)?;
-                self.pad_for(&b.conv2, t, mid, Pre::NormElu(&b.norm2))?
-            }
-            None => {
-                self.conv(&b.conv1, l, Pool::None, Store::Write, out)?;
-                self.pad_for(&b.conv2, out, mid, Pre::NormElu(&b.norm2))?
-            }
-        };
-        self.conv(&b.conv2, l2, pool, Store::Write, out)?;
-        let sc = b.shortcut.as_ref().ok_or(NnError::BadShape {
-            what: "down block without shortcut",
-        })?;
-        // tch: shortcut(x) + h.
-        let l = self.pad_for(sc, x, shape, Pre::Identity)?;
-        self.conv(sc, l, pool, Store::Add, out)
-    }
-
-    /// The RCU, if there is one, in place on `x`; `t` is a temporary of `x.len()` values.
-    fn rcu_opt(
-        &mut self,
-        rcu: &Option<Rcu<'_>>,
-        x: &mut [f32],
-        shape: Shape,
-        t: &mut [f32],
-    ) -> Result<(), NnError> {
-        match rcu {
-            Some(r) => self.rcu(r, x, shape, t),
-            None => Ok(()),
-        }
-    }
-
-    /// `x = x + conv2(elu(conv1(elu(x))))` per unit, in place.
-    fn rcu(
-        &mut self,
-        rcu: &Rcu<'_>,
-        x: &mut [f32],
-        shape: Shape,
-        t: &mut [f32],
-    ) -> Result<(), NnError> {
-        let t = prefix(t, x.len())?;
-        for [c1, c2] in rcu.blocks.iter().flatten() {
-            let l = self.pad_for(c1, x, shape, Pre::Elu)?;
-            self.conv(c1, l, Pool::None, Store::Write, t)?;
-            let l = self.pad_for(c2, t, shape, Pre::Elu)?;
-            self.conv(c2, l, Pool::None, Store::Add, x)?;
-        }
-        Ok(())
-    }
-
-    /// CRP then the output RCU of a RefineBlock, in place on `x`.
-    ///
-    /// CRP (tch): `x = elu(x); path = x; twice { path = conv(maxpool(path)); x = path + x }`.
-    fn crp_and_output(
-        &mut self,
-        rf: &Refine<'_>,
-        x: &mut [f32],
-        shape: Shape,
-        t: &mut [f32],
-    ) -> Result<(), NnError> {
-        let t = prefix(t, x.len())?;
+    fn elu_in_place(&mut self, x: &mut [f32]) {
         elu_in_place(x);
-        let [c0, c1] = &rf.crp;
-        let l = self.max_pool_for(c0, x, shape)?;
-        self.conv(c0, l, Pool::None, Store::Write, t)?;
+    }
+
+    fn add_assign(&mut self, x: &mut [f32], t: &[f32]) {
         for (a, &b) in x.iter_mut().zip(t.iter()) {
             *a += b;
         }
-        let l = self.max_pool_for(c1, t, shape)?;
-        self.conv(c1, l, Pool::None, Store::Add, x)?;
-        self.rcu(&rf.output, x, shape, t)
     }
-}
 
-/// The first `len` values of `t`, or [`NnError::ScratchTooSmall`].
-fn prefix(t: &mut [f32], len: usize) -> Result<&mut [f32], NnError> {
-    let got = t.len();
-    t.get_mut(..len)
-        .ok_or(NnError::ScratchTooSmall { needed: len, got })
+    fn upsample_add(
+        &mut self,
+        src: &[f32],
+        shape: Shape,
+        h_out: usize,
+        w_out: usize,
+        dst: &mut [f32],
+    ) -> Result<(), NnError> {
+        upsample_bilinear(src, shape, h_out, w_out, Store::Add, dst)
+    }
+
+    fn divide(&mut self, out: &mut [f32], sigma: f32) {
+        for v in out.iter_mut() {
+            *v /= sigma;
+        }
+    }
 }
 
 #[cfg(test)]
