@@ -22,6 +22,8 @@
 
 #[cfg(feature = "host-simd")]
 pub mod host_simd;
+#[cfg(feature = "host-simd")]
+pub mod batch;
 mod engine;
 pub mod kernels;
 pub mod ncsnv2;

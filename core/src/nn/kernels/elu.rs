@@ -39,21 +39,49 @@ fn expm1_nonpositive(x: f32) -> f32 {
 /// [`expm1_nonpositive`] of `xc` in [-30, 0] (or NaN), clamped by the caller.
 #[inline(always)]
 fn expm1_clamped(xc: f32) -> f32 {
+    expm1_clamped_with::<false>(xc)
+}
+
+/// `a * b + c`, rounded once (`FUSED`, for code compiled with an FMA instruction) or twice
+/// (the bit-exact path: every target computes the same bits).
+#[inline(always)]
+fn madd<const FUSED: bool>(a: f32, b: f32, c: f32) -> f32 {
+    #[cfg(feature = "std")]
+    if FUSED {
+        return a.mul_add(b, c);
+    }
+    a * b + c
+}
+
+/// [`expm1_clamped`], its multiply-adds fused when `FUSED` (then not bit-exact, and only
+/// fast where the FMA instruction is enabled).
+#[inline(always)]
+fn expm1_clamped_with<const FUSED: bool>(xc: f32) -> f32 {
     // t holds k in its low mantissa bits (its ulp is 1): kf = k as a float, and the bits
     // give 2^k with integer operations only (a float-to-int `as` cast would not vectorise:
     // its saturation is scalar code).
-    let t = xc * LOG2E + ROUND;
+    let t = madd::<FUSED>(xc, LOG2E, ROUND);
     let kf = t - ROUND;
     let r = (xc - kf * LN2_HI) - kf * LN2_LO;
-    let q = 1.0 / 2.0
-        + r * (1.0 / 6.0
-            + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))));
-    let p = r + (r * r) * q;
+    let q = madd::<FUSED>(r, 1.0 / 5040.0, 1.0 / 720.0);
+    let q = madd::<FUSED>(r, q, 1.0 / 120.0);
+    let q = madd::<FUSED>(r, q, 1.0 / 24.0);
+    let q = madd::<FUSED>(r, q, 1.0 / 6.0);
+    let q = madd::<FUSED>(r, q, 1.0 / 2.0);
+    let p = madd::<FUSED>(r * r, q, r);
     // k in [-44, 0]: the biased exponent k + 127 in [83, 127]. (For a NaN input the bits are
     // arbitrary, but p is NaN and so is the result.)
     let biased = t.to_bits().wrapping_sub(ROUND.to_bits()).wrapping_add(127);
     let two_k = f32::from_bits(biased << 23);
-    two_k * p + (two_k - 1.0)
+    madd::<FUSED>(two_k, p, two_k - 1.0)
+}
+
+/// ELU with both sides computed and selected, the exponential's multiply-adds fused when
+/// `FUSED` (for the batched host engine; `false` is [`elu`] off 32-bit Arm).
+#[inline(always)]
+pub(crate) fn elu_with<const FUSED: bool>(x: f32) -> f32 {
+    let e = expm1_clamped_with::<FUSED>(x.clamp(-30.0, 0.0));
+    if x > 0.0 { x } else { e }
 }
 
 /// ELU of one value: with a branch on 32-bit Arm (a scalar core pays for what it computes,

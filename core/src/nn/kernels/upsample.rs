@@ -52,7 +52,7 @@ pub fn upsample_bilinear(
 }
 
 /// `(n_in - 1) / (n_out - 1)` in f32, or 0 for a single output.
-fn scale(n_in: usize, n_out: usize) -> f32 {
+pub(crate) fn scale(n_in: usize, n_out: usize) -> f32 {
     if n_out > 1 {
         (n_in - 1) as f32 / (n_out - 1) as f32
     } else {
@@ -62,7 +62,7 @@ fn scale(n_in: usize, n_out: usize) -> f32 {
 
 /// `(i0, i1, l1)` for output index `i` (PyTorch's `guard_index_and_lambda`).
 #[inline]
-fn source(scale: f32, i: usize, n_in: usize) -> (usize, usize, f32) {
+pub(crate) fn source(scale: f32, i: usize, n_in: usize) -> (usize, usize, f32) {
     let s = scale * i as f32;
     // s >= 0, so truncation is floor; the cast saturates and the min keeps the index in
     // the image.

@@ -1,0 +1,488 @@
+//! The batched kernels: every value is a [`Lanes`] of 16 samples, so each operation is one
+//! vector operation across the batch.
+//!
+//! Each kernel is a generic body (`#[inline(always)]`, `FUSED` = multiply-adds fused) that
+//! [`simd_fn!`] compiles three times: for AVX-512F with FMA, for AVX2 with FMA (both with
+//! `FUSED`, picked at run time) and for the baseline target without (a fused multiply-add
+//! without the FMA instruction is a slow library call). No intrinsics: the `[f32; 16]`
+//! loops vectorise to one zmm (or two ymm) operation, and `f32::mul_add` becomes `vfmadd`.
+
+use super::super::kernels::Store;
+use super::super::kernels::conv::Taps;
+use super::super::kernels::elu::elu_with;
+use super::super::Shape;
+use super::{LANES, Lanes};
+
+/// The instruction sets the kernels are compiled for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    /// AVX-512F with FMA: one zmm register per [`Lanes`].
+    Avx512,
+    /// AVX2 with FMA: two ymm registers per [`Lanes`].
+    Avx2,
+    /// The build's baseline (SSE2 on x86-64), multiplies and adds separate.
+    Portable,
+}
+
+impl Isa {
+    /// The widest set this CPU has (checked at run time).
+    pub fn detect() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma") {
+                return Isa::Avx512;
+            }
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Portable
+    }
+
+    /// `"avx512"`, `"avx2"` or `"portable"`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Isa::Avx512 => "avx512",
+            Isa::Avx2 => "avx2",
+            Isa::Portable => "portable",
+        }
+    }
+}
+
+/// Defines `fn $name(isa, args..)` running the generic body `$body::<FUSED>` compiled for
+/// `isa` (module docs).
+macro_rules! simd_fn {
+    ($(#[$doc:meta])* fn $name:ident($($a:ident: $t:ty),* $(,)?) $(-> $r:ty)? = $body:ident;) => {
+        $(#[$doc])*
+        #[allow(clippy::too_many_arguments)]
+        pub(super) fn $name(isa: Isa, $($a: $t),*) $(-> $r)? {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,fma")]
+                #[allow(clippy::too_many_arguments)]
+                fn avx512($($a: $t),*) $(-> $r)? { $body::<true>($($a),*) }
+                #[target_feature(enable = "avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
+                fn avx2($($a: $t),*) $(-> $r)? { $body::<true>($($a),*) }
+                match isa {
+                    // SAFETY: calling code compiled for a target feature is sound exactly
+                    // when the CPU has it; `Isa::detect` checked that at run time, and an
+                    // `Isa` other than `Portable` is only ever made by `detect`.
+                    #[allow(unsafe_code)]
+                    Isa::Avx512 => return unsafe { avx512($($a),*) },
+                    // SAFETY: as above.
+                    #[allow(unsafe_code)]
+                    Isa::Avx2 => return unsafe { avx2($($a),*) },
+                    Isa::Portable => {}
+                }
+            }
+            let _ = isa;
+            $body::<false>($($a),*)
+        }
+    };
+}
+
+/// `acc + a * b` lane by lane, fused or not.
+#[inline(always)]
+fn madd<const FUSED: bool>(acc: &mut Lanes, a: &Lanes, b: f32) {
+    for (s, &x) in acc.0.iter_mut().zip(&a.0) {
+        *s = if FUSED { x.mul_add(b, *s) } else { *s + x * b };
+    }
+}
+
+/// `a * b + c` for one lane, fused or not.
+#[inline(always)]
+fn madd1<const FUSED: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FUSED { a.mul_add(b, c) } else { a * b + c }
+}
+
+/// The geometry of a padded batched convolution input: `shape`, `halo` zero columns each
+/// side of each row (rows above and below are not stored).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct LaneLayout {
+    /// The logical shape.
+    pub(crate) shape: Shape,
+    /// Zero columns each side.
+    pub(crate) halo: usize,
+}
+
+impl LaneLayout {
+    /// Values per padded row: `w + 2 halo`.
+    pub(crate) const fn stride(&self) -> usize {
+        self.shape.w + 2 * self.halo
+    }
+
+    /// Values of the whole padded tensor, `c h (w + 2 halo)`.
+    pub(crate) const fn len(&self) -> usize {
+        self.shape.c * self.shape.h * self.stride()
+    }
+}
+
+/// The element-wise map of a padded copy.
+#[derive(Clone, Copy)]
+pub(crate) enum LaneMap<'c> {
+    Identity,
+    Elu,
+    Affine { a: f32, b: f32 },
+    /// `elu(v * coeffs[c] + coeffs[C + c])`, coefficients per sample.
+    NormElu { coeffs: &'c [Lanes] },
+}
+
+simd_fn! {
+    /// `dst = pad(map(x))` for `layout` (`x` holds `layout.shape` values, `dst` at least
+    /// `layout.len()`; checked by the caller).
+    fn pad_map(x: &[Lanes], layout: LaneLayout, dst: &mut [Lanes], map: LaneMap<'_>) = pad_map_body;
+}
+
+#[inline(always)]
+fn pad_map_body<const FUSED: bool>(x: &[Lanes], layout: LaneLayout, dst: &mut [Lanes], map: LaneMap<'_>) {
+    let Shape { c, h, w } = layout.shape;
+    let (halo, stride) = (layout.halo, layout.stride());
+    for ch in 0..c {
+        let (a, b) = match map {
+            LaneMap::NormElu { coeffs } => (coeffs[ch], coeffs[c + ch]),
+            _ => (Lanes::ZERO, Lanes::ZERO),
+        };
+        for y in 0..h {
+            let src = &x[(ch * h + y) * w..][..w];
+            let row = &mut dst[(ch * h + y) * stride..][..stride];
+            row[..halo].fill(Lanes::ZERO);
+            row[halo + w..].fill(Lanes::ZERO);
+            for (d, s) in row[halo..halo + w].iter_mut().zip(src) {
+                for l in 0..LANES {
+                    let v = s.0[l];
+                    d.0[l] = match map {
+                        LaneMap::Identity => v,
+                        LaneMap::Elu => elu_with::<FUSED>(v),
+                        LaneMap::Affine { a, b } => madd1::<FUSED>(v, a, b),
+                        LaneMap::NormElu { .. } => elu_with::<FUSED>(madd1::<FUSED>(v, a.0[l], b.0[l])),
+                    };
+                }
+            }
+        }
+    }
+}
+
+simd_fn! {
+    /// The 5 x 5 max pool (stride 1, padding 2 as -inf) of `x` (`layout.shape`) into `dst`
+    /// padded by `layout`; `row` holds at least `w` values.
+    fn max_pool5x5_padded(x: &[Lanes], layout: LaneLayout, row: &mut [Lanes], dst: &mut [Lanes]) = max_pool_body;
+}
+
+#[inline(always)]
+fn max_pool_body<const FUSED: bool>(x: &[Lanes], layout: LaneLayout, row: &mut [Lanes], dst: &mut [Lanes]) {
+    let Shape { c, h, w } = layout.shape;
+    let (halo, stride) = (layout.halo, layout.stride());
+    let row = &mut row[..w];
+    for ch in 0..c {
+        let plane = &x[ch * h * w..][..h * w];
+        for y in 0..h {
+            // Column maxima over rows y - 2 ..= y + 2 inside the image.
+            let (y0, y1) = (y.saturating_sub(2), (y + 3).min(h));
+            row.copy_from_slice(&plane[y0 * w..][..w]);
+            for yy in y0 + 1..y1 {
+                for (m, v) in row.iter_mut().zip(&plane[yy * w..][..w]) {
+                    for l in 0..LANES {
+                        m.0[l] = m.0[l].max(v.0[l]);
+                    }
+                }
+            }
+            let out = &mut dst[(ch * h + y) * stride..][..stride];
+            out[..halo].fill(Lanes::ZERO);
+            out[halo + w..].fill(Lanes::ZERO);
+            for (j, o) in out[halo..halo + w].iter_mut().enumerate() {
+                let (x0, x1) = (j.saturating_sub(2), (j + 3).min(w));
+                let mut m = row[x0];
+                for v in &row[x0 + 1..x1] {
+                    for l in 0..LANES {
+                        m.0[l] = m.0[l].max(v.0[l]);
+                    }
+                }
+                *o = m;
+            }
+        }
+    }
+}
+
+simd_fn! {
+    /// InstanceNorm++ coefficients per sample (`nn::kernels::norm`'s formula): `coeffs[c] =
+    /// a_c`, `coeffs[C + c] = b_c`; `alpha`, `gamma`, `beta` widened, `C` long.
+    fn norm_coefficients(x: &[Lanes], shape: Shape, alpha: &[f32], gamma: &[f32], beta: &[f32], coeffs: &mut [Lanes]) = norm_body;
+}
+
+#[inline(always)]
+fn norm_body<const FUSED: bool>(x: &[Lanes], shape: Shape, alpha: &[f32], gamma: &[f32], beta: &[f32], coeffs: &mut [Lanes]) {
+    let c = shape.c;
+    let n = shape.h * shape.w;
+    let inv_n = 1.0 / n as f32;
+    let (mean, var) = coeffs[..2 * c].split_at_mut(c);
+    for ((plane, m), v) in x.chunks_exact(n).zip(mean.iter_mut()).zip(var.iter_mut()) {
+        let mut s = Lanes::ZERO;
+        for p in plane {
+            s = s.add(p);
+        }
+        let mu0 = s.scale(inv_n);
+        // The sum's rounding error, removed by a second pass over the deviations.
+        let mut s = Lanes::ZERO;
+        let mut q = Lanes::ZERO;
+        for p in plane {
+            let d = p.sub(&mu0);
+            s = s.add(&d);
+            q = q.add(&d.mul(&d));
+        }
+        let shift = s.scale(inv_n);
+        *m = mu0.add(&shift);
+        // sum (p - mu)^2 = sum (p - mu0)^2 - n shift^2.
+        *v = q.scale(inv_n).sub(&shift.mul(&shift));
+    }
+    let mut s = Lanes::ZERO;
+    for m in mean.iter() {
+        s = s.add(m);
+    }
+    let mm = s.scale(1.0 / c as f32);
+    let mut q = Lanes::ZERO;
+    for m in mean.iter() {
+        let d = m.sub(&mm);
+        q = q.add(&d.mul(&d));
+    }
+    let vm = q.scale(1.0 / (c as f32 - 1.0));
+    for (k, (m_k, v_k)) in mean.iter_mut().zip(var.iter_mut()).enumerate() {
+        let (g, al, be) = (gamma[k], alpha[k], beta[k]);
+        for l in 0..LANES {
+            let mu = m_k.0[l];
+            let a = g / (v_k.0[l] + super::super::kernels::EPS).sqrt();
+            let standardised = (mu - mm.0[l]) / (vm.0[l] + super::super::kernels::EPS).sqrt();
+            m_k.0[l] = a;
+            v_k.0[l] = (be - mu * a) + standardised * (g * al);
+        }
+    }
+}
+
+simd_fn! {
+    /// `x = elu(x)`.
+    fn elu_in_place(x: &mut [Lanes]) = elu_body;
+}
+
+#[inline(always)]
+fn elu_body<const FUSED: bool>(x: &mut [Lanes]) {
+    for v in x {
+        for l in 0..LANES {
+            v.0[l] = elu_with::<FUSED>(v.0[l]);
+        }
+    }
+}
+
+simd_fn! {
+    /// `x = (x + t) * scale`.
+    fn add_scaled(x: &mut [Lanes], t: &[Lanes], scale: f32) = add_scaled_body;
+}
+
+#[inline(always)]
+fn add_scaled_body<const FUSED: bool>(x: &mut [Lanes], t: &[Lanes], scale: f32) {
+    for (a, b) in x.iter_mut().zip(t) {
+        for l in 0..LANES {
+            a.0[l] = (a.0[l] + b.0[l]) * scale;
+        }
+    }
+}
+
+simd_fn! {
+    /// `x = x / sigma`.
+    fn divide(x: &mut [Lanes], sigma: f32) = divide_body;
+}
+
+#[inline(always)]
+fn divide_body<const FUSED: bool>(x: &mut [Lanes], sigma: f32) {
+    for v in x {
+        for l in 0..LANES {
+            v.0[l] /= sigma;
+        }
+    }
+}
+
+simd_fn! {
+    /// `dst += upsample_bilinear(src)` from `shape` to `[c, h_out, w_out]`, aligned corners
+    /// (`nn::kernels::upsample`'s source positions).
+    fn upsample_add(src: &[Lanes], shape: Shape, h_out: usize, w_out: usize, dst: &mut [Lanes]) = upsample_body;
+}
+
+#[inline(always)]
+fn upsample_body<const FUSED: bool>(src: &[Lanes], shape: Shape, h_out: usize, w_out: usize, dst: &mut [Lanes]) {
+    let Shape { h, w, .. } = shape;
+    let (sy, sx) = (
+        super::super::kernels::upsample::scale(h, h_out),
+        super::super::kernels::upsample::scale(w, w_out),
+    );
+    for (plane, out_plane) in src.chunks_exact(h * w).zip(dst.chunks_exact_mut(h_out * w_out)) {
+        for (oy, out_row) in out_plane.chunks_exact_mut(w_out).enumerate() {
+            let (y0, y1, ly1) = super::super::kernels::upsample::source(sy, oy, h);
+            let ly0 = 1.0 - ly1;
+            let (r0, r1) = (&plane[y0 * w..][..w], &plane[y1 * w..][..w]);
+            for (ox, d) in out_row.iter_mut().enumerate() {
+                let (x0, x1, lx1) = super::super::kernels::upsample::source(sx, ox, w);
+                let lx0 = 1.0 - lx1;
+                for l in 0..LANES {
+                    let top = r0[x0].0[l] * lx0 + r0[x1].0[l] * lx1;
+                    let bottom = r1[x0].0[l] * lx0 + r1[x1].0[l] * lx1;
+                    d.0[l] += top * ly0 + bottom * ly1;
+                }
+            }
+        }
+    }
+}
+
+simd_fn! {
+    /// The 2 x 2 mean pool of `x` (`shape`, h and w even) stored into `out` by `store`.
+    fn mean_pool2x2(x: &[Lanes], shape: Shape, store: Store, out: &mut [Lanes]) = mean_pool_body;
+}
+
+#[inline(always)]
+fn mean_pool_body<const FUSED: bool>(x: &[Lanes], shape: Shape, store: Store, out: &mut [Lanes]) {
+    let Shape { c, h, w } = shape;
+    let (ho, wo) = (h / 2, w / 2);
+    for ch in 0..c {
+        for i in 0..ho {
+            let r0 = &x[(ch * h + 2 * i) * w..][..w];
+            let r1 = &x[(ch * h + 2 * i + 1) * w..][..w];
+            let o = &mut out[(ch * ho + i) * wo..][..wo];
+            for (j, d) in o.iter_mut().enumerate() {
+                for l in 0..LANES {
+                    let v = (r0[2 * j].0[l] + r0[2 * j + 1].0[l] + r1[2 * j].0[l] + r1[2 * j + 1].0[l]) * 0.25;
+                    match store {
+                        Store::Write => d.0[l] = v,
+                        Store::Add => d.0[l] += v,
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Output channels per block of the convolution.
+const OB: usize = 4;
+/// Output columns per block of the convolution.
+const CB: usize = 4;
+
+/// The geometry of one batched convolution.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct ConvGeometry {
+    /// The padded input.
+    pub(crate) layout: LaneLayout,
+    /// Kernel size and dilation.
+    pub(crate) taps: Taps,
+    /// Output channels.
+    pub(crate) c_out: usize,
+}
+
+simd_fn! {
+    /// `out[o][y][x] (+)= bias[o] + sum_{i, ky, kx} w[o][i][ky][kx] p[i][y + ..][x + ..]`:
+    /// the convolution of the padded input `p` (`g.layout`), weights `[c_out, c_in, k, k]`
+    /// widened, `bias` empty or `c_out` long; sizes checked by the caller.
+    fn conv(p: &[Lanes], g: ConvGeometry, weight: &[f32], bias: &[f32], store: Store, out: &mut [Lanes]) = conv_body;
+}
+
+#[inline(always)]
+fn conv_body<const FUSED: bool>(p: &[Lanes], g: ConvGeometry, weight: &[f32], bias: &[f32], store: Store, out: &mut [Lanes]) {
+    let mut oc = 0;
+    while oc + OB <= g.c_out {
+        conv_block::<FUSED, OB>(p, g, weight, bias, store, out, oc);
+        oc += OB;
+    }
+    while oc < g.c_out {
+        conv_block::<FUSED, 1>(p, g, weight, bias, store, out, oc);
+        oc += 1;
+    }
+}
+
+/// Output channels `oc0 .. oc0 + O` of [`conv`], every row, in column blocks of [`CB`]
+/// (then single columns).
+#[inline(always)]
+fn conv_block<const FUSED: bool, const O: usize>(
+    p: &[Lanes],
+    g: ConvGeometry,
+    weight: &[f32],
+    bias: &[f32],
+    store: Store,
+    out: &mut [Lanes],
+    oc0: usize,
+) {
+    let Shape { h, w, .. } = g.layout.shape;
+    for y in 0..h {
+        let mut x0 = 0;
+        while x0 + CB <= w {
+            let acc = tile::<FUSED, O, CB>(p, g, weight, bias, oc0, y, x0);
+            put(&acc, store, out, g, oc0, y, x0);
+            x0 += CB;
+        }
+        while x0 < w {
+            let acc = tile::<FUSED, O, 1>(p, g, weight, bias, oc0, y, x0);
+            put(&acc, store, out, g, oc0, y, x0);
+            x0 += 1;
+        }
+    }
+}
+
+/// Stores a tile of `O` channels x `C` columns at row `y`, column `x0`.
+#[inline(always)]
+fn put<const O: usize, const C: usize>(acc: &[[Lanes; C]; O], store: Store, out: &mut [Lanes], g: ConvGeometry, oc0: usize, y: usize, x0: usize) {
+    let Shape { h, w, .. } = g.layout.shape;
+    for (o, a) in acc.iter().enumerate() {
+        let dst = &mut out[((oc0 + o) * h + y) * w + x0..][..C];
+        for (dv, av) in dst.iter_mut().zip(a) {
+            match store {
+                Store::Write => *dv = *av,
+                Store::Add => *dv = dv.add(av),
+            }
+        }
+    }
+}
+
+/// The accumulators of `O` output channels from `oc0` x `C` columns from `x0` at row `y`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn tile<const FUSED: bool, const O: usize, const C: usize>(
+    p: &[Lanes],
+    g: ConvGeometry,
+    weight: &[f32],
+    bias: &[f32],
+    oc0: usize,
+    y: usize,
+    x0: usize,
+) -> [[Lanes; C]; O] {
+    let Shape { c: c_in, h, .. } = g.layout.shape;
+    let (k, reach) = (g.taps.k(), g.taps.reach());
+    let d = reach.max(1);
+    let stride = g.layout.stride();
+    // Column of the padded row read by output column x and tap kx: x + off + kx d.
+    let off = g.layout.halo - reach;
+    let per_oc = c_in * k * k;
+    let mut acc = [[Lanes::ZERO; C]; O];
+    for (o, a) in acc.iter_mut().enumerate() {
+        let b = bias.get(oc0 + o).copied().unwrap_or(0.0);
+        *a = [Lanes([b; LANES]); C];
+    }
+    let wt = &weight[oc0 * per_oc..][..O * per_oc];
+    for ic in 0..c_in {
+        for ky in 0..k {
+            // The input row, skipped when it lies above or below the image (zeros).
+            let iy = (y + ky * d).wrapping_sub(reach);
+            if iy >= h {
+                continue;
+            }
+            let row = &p[(ic * h + iy) * stride..][..stride];
+            for kx in 0..k {
+                let wi = (ic * k + ky) * k + kx;
+                let base = x0 + off + kx * d;
+                let mut v = [Lanes::ZERO; C];
+                v.copy_from_slice(&row[base..base + C]);
+                for (o, a) in acc.iter_mut().enumerate() {
+                    let wv = wt[o * per_oc + wi];
+                    for (ac, vc) in a.iter_mut().zip(&v) {
+                        madd::<FUSED>(ac, vc, wv);
+                    }
+                }
+            }
+        }
+    }
+    acc
+}
