@@ -242,7 +242,7 @@ pub fn sample(
     scratch: &mut [f32],
     image: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
-    anneal(net, schedule, settings, Start::Uniform, None, stream, scratch, image)
+    anneal_one(net, schedule, settings, Start::Uniform, None, stream, scratch, image)
 }
 
 /// Known entries of the scaled image for [`sample_inpainted`]: both `6 n` long, `values[i]`
@@ -285,7 +285,7 @@ pub fn sample_inpainted(
     scratch: &mut [f32],
     image: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
-    anneal(net, schedule, settings, Start::Uniform, Some(known), stream, scratch, image)
+    anneal_one(net, schedule, settings, Start::Uniform, Some(known), stream, scratch, image)
 }
 
 /// Continues annealed Langevin from the caller's image instead of `x0 ~ U[0, 1)`: `image`
@@ -305,7 +305,7 @@ pub fn anneal_from(
     scratch: &mut [f32],
     image: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
-    anneal(net, schedule, settings, Start::Given { first_level }, None, stream, scratch, image)
+    anneal_one(net, schedule, settings, Start::Given { first_level }, None, stream, scratch, image)
 }
 
 /// [`anneal_from`] with the entries of `known` held (module docs, "Inpainting"): for
@@ -325,7 +325,7 @@ pub fn anneal_from_inpainted(
     scratch: &mut [f32],
     image: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
-    anneal(net, schedule, settings, Start::Given { first_level }, Some(known), stream, scratch, image)
+    anneal_one(net, schedule, settings, Start::Given { first_level }, Some(known), stream, scratch, image)
 }
 
 /// Where a run starts.
@@ -337,8 +337,78 @@ enum Start {
     Given { first_level: u32 },
 }
 
+/// A score model for a stack of images, the network call of the samplers: `s(x_b, sigma)`
+/// for every image `x_b` in a buffer of `k` images `[k, 6, n]` (k = the number of samples
+/// drawn together). [`Ncsnv2`] with its scratch is one, one image at a time; the host's
+/// batched engine (`nn::batch`, feature `host-simd`) is another.
+pub trait Score {
+    /// Image columns n (trajectory nodes).
+    fn nodes(&self) -> usize;
+
+    /// `out = s(xs, sigma)` image by image; `xs` and `out` hold `k * 6 n` values.
+    fn score(&mut self, xs: &[f32], sigma: f32, out: &mut [f32]) -> Result<(), NnError>;
+}
+
+/// [`Ncsnv2::forward`] image by image in `scratch` ([`Ncsnv2::scratch_len`] values).
+struct NetScore<'n, 'a, 's> {
+    net: &'n Ncsnv2<'a>,
+    scratch: &'s mut [f32],
+}
+
+impl Score for NetScore<'_, '_, '_> {
+    fn nodes(&self) -> usize {
+        self.net.nodes()
+    }
+
+    fn score(&mut self, xs: &[f32], sigma: f32, out: &mut [f32]) -> Result<(), NnError> {
+        let len = 6 * self.net.nodes();
+        for (x, o) in xs.chunks(len).zip(out.chunks_mut(len)) {
+            self.net.forward(x, sigma, self.scratch, o)?;
+        }
+        Ok(())
+    }
+}
+
+/// The f32 values [`sample_batch`] needs besides the images for `count` samples of `nodes`
+/// columns: the score and the noise of each image, and with guidance (`guided`) the shifted
+/// input and its score. `usize::MAX` on overflow.
+pub const fn batch_buffers_len(nodes: usize, count: usize, guided: bool) -> usize {
+    let per = if guided { 4 } else { 2 };
+    match (6 * per as usize).checked_mul(nodes) {
+        Some(v) => match v.checked_mul(count) {
+            Some(t) => t,
+            None => usize::MAX,
+        },
+        None => usize::MAX,
+    }
+}
+
+/// Draws `streams.len()` samples together, sample `b` from `streams[b]`, each exactly as
+/// [`sample`] (or [`sample_inpainted`] with `known`) draws it from the same stream, except
+/// that the network calls are `score`'s: every score evaluation is one call on all images.
+/// With [`Ncsnv2`]'s own forward as `score`, the images are [`sample`]'s bit for bit.
+///
+/// - `buffers`: at least [`batch_buffers_len`]`(nodes, count, guided)` values; overwritten.
+/// - `images`: `count * 6 n` values, receives the clamped images `[count, 6, n]`.
+///
+/// Errors: as [`sample_inpainted`]; [`SampleError::NonFinite`] when any sample's value is
+/// NaN or infinite after a step.
+pub fn sample_batch<S: Score>(
+    score: &mut S,
+    schedule: &Schedule,
+    settings: &SamplerSettings,
+    known: Option<Known<'_>>,
+    streams: &mut [NoiseStream],
+    buffers: &mut [f32],
+    images: &mut [f32],
+) -> Result<SampleStats, SampleError> {
+    anneal(score, schedule, settings, Start::Uniform, known, streams, buffers, images)
+}
+
+/// Splits the sampler's `scratch` into the network's part and the buffers of one image, and
+/// runs [`anneal`] with [`NetScore`].
 #[allow(clippy::too_many_arguments)]
-fn anneal(
+fn anneal_one(
     net: &Ncsnv2<'_>,
     schedule: &Schedule,
     settings: &SamplerSettings,
@@ -348,12 +418,35 @@ fn anneal(
     scratch: &mut [f32],
     image: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
+    let guided = known.is_some_and(|k| k.guidance > 0.0);
+    let needed = if guided { guided_scratch_len(net.ngf(), net.nodes()) } else { scratch_len(net.ngf(), net.nodes()) };
+    if scratch.len() < needed {
+        return Err(SampleError::Length { what: "sampler scratch", expected: needed, got: scratch.len() });
+    }
+    let (net_scratch, buffers) = scratch.split_at_mut(Ncsnv2::scratch_len(net.ngf(), net.nodes()));
+    let mut score = NetScore { net, scratch: net_scratch };
+    anneal(&mut score, schedule, settings, start, known, core::slice::from_mut(stream), buffers, image)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn anneal<S: Score>(
+    net: &mut S,
+    schedule: &Schedule,
+    settings: &SamplerSettings,
+    start: Start,
+    known: Option<Known<'_>>,
+    streams: &mut [NoiseStream],
+    buffers: &mut [f32],
+    images: &mut [f32],
+) -> Result<SampleStats, SampleError> {
     settings.check()?;
     let levels = schedule.levels;
     let sigma_l = schedule.sigma(levels.wrapping_sub(1)).ok_or(SampleError::Settings("the schedule needs at least 2 levels"))?;
     let len = 6 * net.nodes();
-    if image.len() != len {
-        return Err(SampleError::Length { what: "image", expected: len, got: image.len() });
+    let count = streams.len();
+    let total = len * count;
+    if count == 0 || images.len() != total {
+        return Err(SampleError::Length { what: "image", expected: total.max(len), got: images.len() });
     }
     let guided = known.filter(|k| k.guidance > 0.0);
     if let Some(k) = known {
@@ -366,21 +459,21 @@ fn anneal(
             return Err(SampleError::Settings("guidance must be finite and at least 0"));
         }
     }
-    let needed = if guided.is_some() { guided_scratch_len(net.ngf(), net.nodes()) } else { scratch_len(net.ngf(), net.nodes()) };
-    if scratch.len() < needed {
-        return Err(SampleError::Length { what: "sampler scratch", expected: needed, got: scratch.len() });
+    let needed = batch_buffers_len(net.nodes(), count, guided.is_some());
+    if buffers.len() < needed {
+        return Err(SampleError::Length { what: "sampler scratch", expected: needed, got: buffers.len() });
     }
-    let (net_scratch, rest) = scratch.split_at_mut(Ncsnv2::scratch_len(net.ngf(), net.nodes()));
-    let (score, rest) = rest.split_at_mut(len);
-    let (z, rest) = rest.split_at_mut(len);
-    let (shifted, rest) = rest.split_at_mut(if guided.is_some() { len } else { 0 });
+    let (score, rest) = buffers.split_at_mut(total);
+    let (z, rest) = rest.split_at_mut(total);
+    let (shifted, rest) = rest.split_at_mut(if guided.is_some() { total } else { 0 });
     let shifted_score = &mut rest[..shifted.len()];
-    let x = image;
+    let x = images;
+    let is_known = |i: usize| known.is_some_and(|k| k.known[i]);
     let mut score_of = |x: &[f32], sigma: f64, score: &mut [f32], stats: &mut SampleStats| -> Result<(), SampleError> {
-        net.forward(x, sigma as f32, net_scratch, score)?;
+        net.score(x, sigma as f32, score)?;
         stats.evaluations += 1;
         if let Some(k) = guided {
-            guide(net, k, x, sigma, score, net_scratch, shifted, shifted_score)?;
+            guide(net, k, x, sigma, score, shifted, shifted_score)?;
             stats.evaluations += 1;
         }
         Ok(())
@@ -388,7 +481,9 @@ fn anneal(
 
     let mut level = match start {
         Start::Uniform => {
-            stream.fill_uniform(x);
+            for (stream, xb) in streams.iter_mut().zip(x.chunks_mut(len)) {
+                stream.fill_uniform(xb);
+            }
             0
         }
         Start::Given { first_level } if first_level < levels => first_level,
@@ -401,22 +496,28 @@ fn anneal(
         let (alpha32, noise32) = (alpha as f32, libm::sqrt(2.0 * alpha) as f32);
         let sigma32 = sigma as f32;
         for step in 0..settings.steps_per_level {
-            stream.fill_gaussian(z);
+            for (stream, zb) in streams.iter_mut().zip(z.chunks_mut(len)) {
+                stream.fill_gaussian(zb);
+            }
             if let Some(k) = known {
-                for (((xi, &yi), &m), &zi) in x.iter_mut().zip(k.values).zip(k.known).zip(z.iter()) {
-                    if m {
-                        *xi = yi + zi * sigma32;
+                for (xb, zb) in x.chunks_mut(len).zip(z.chunks(len)) {
+                    for (((xi, &yi), &m), &zi) in xb.iter_mut().zip(k.values).zip(k.known).zip(zb) {
+                        if m {
+                            *xi = yi + zi * sigma32;
+                        }
                     }
                 }
             }
             score_of(x, sigma, score, &mut stats)?;
             let mut finite = true;
-            for (i, ((xi, &si), &zi)) in x.iter_mut().zip(score.iter()).zip(z.iter()).enumerate() {
-                if known.is_some_and(|k| k.known[i]) {
-                    continue;
+            for ((xb, sb), zb) in x.chunks_mut(len).zip(score.chunks(len)).zip(z.chunks(len)) {
+                for (i, ((xi, &si), &zi)) in xb.iter_mut().zip(sb).zip(zb).enumerate() {
+                    if is_known(i) {
+                        continue;
+                    }
+                    *xi = (*xi + si * alpha32) + zi * noise32;
+                    finite &= xi.is_finite();
                 }
-                *xi = (*xi + si * alpha32) + zi * noise32;
-                finite &= xi.is_finite();
             }
             if !finite {
                 return Err(SampleError::NonFinite { level, step: Some(step) });
@@ -432,16 +533,18 @@ fn anneal(
     if settings.denoise {
         // Unguided: the denoising step moves by sigma_L^2 s, ten times the last Langevin
         // step at the paper's eps, and the guidance term would overshoot by as much.
-        net.forward(x, sigma_l as f32, net_scratch, score)?;
+        net.score(x, sigma_l as f32, score)?;
         stats.evaluations += 1;
         let step32 = (sigma_l * sigma_l) as f32;
         let mut finite = true;
-        for (i, (xi, &si)) in x.iter_mut().zip(score.iter()).enumerate() {
-            if known.is_some_and(|k| k.known[i]) {
-                continue;
+        for (xb, sb) in x.chunks_mut(len).zip(score.chunks(len)) {
+            for (i, (xi, &si)) in xb.iter_mut().zip(sb).enumerate() {
+                if is_known(i) {
+                    continue;
+                }
+                *xi += si * step32;
+                finite &= xi.is_finite();
             }
-            *xi += si * step32;
-            finite &= xi.is_finite();
         }
         if !finite {
             return Err(SampleError::NonFinite { level: levels - 1, step: None });
@@ -451,54 +554,63 @@ fn anneal(
         *xi = xi.clamp(0.0, 1.0);
     }
     if let Some(k) = known {
-        for ((xi, &yi), &m) in x.iter_mut().zip(k.values).zip(k.known) {
-            if m {
-                *xi = yi;
+        for xb in x.chunks_mut(len) {
+            for ((xi, &yi), &m) in xb.iter_mut().zip(k.values).zip(k.known) {
+                if m {
+                    *xi = yi;
+                }
             }
         }
     }
     Ok(stats)
 }
 
-/// Adds reconstruction guidance to `score` = s(x) at `sigma` (module docs): one more forward
-/// pass at `x + d r` into `shifted_score`, then `s += w (r / sigma^2 + (s(x + d r) - s(x)) / d)`
-/// (the second term alone off the mask, where `r = 0`).
-#[allow(clippy::too_many_arguments)]
-fn guide(
-    net: &Ncsnv2<'_>,
+/// Adds reconstruction guidance to `score` = s(x) at `sigma` (module docs) for every image
+/// of `x`: one more evaluation at `x + d r` (`d` per image) into `shifted_score`, then
+/// `s += w (r / sigma^2 + (s(x + d r) - s(x)) / d)` (the second term alone off the mask,
+/// where `r = 0`).
+fn guide<S: Score>(
+    net: &mut S,
     known: Known<'_>,
     x: &[f32],
     sigma: f64,
     score: &mut [f32],
-    net_scratch: &mut [f32],
     shifted: &mut [f32],
     shifted_score: &mut [f32],
 ) -> Result<(), SampleError> {
+    let len = known.values.len();
     let s2 = (sigma * sigma) as f32;
-    // r = m (y - x0), kept in `shifted` until the shifted input is formed.
-    let mut r_max = 0f32;
-    for i in 0..x.len() {
-        let r = if known.known[i] { known.values[i] - (x[i] + s2 * score[i]) } else { 0.0 };
-        shifted[i] = r;
-        r_max = r_max.max(libm::fabsf(r));
+    // r = m (y - x0) of one image into `r`, and the step d: `None` when there is nothing to
+    // pull towards (or a non-finite state, which the caller reports).
+    let residual = |xb: &[f32], sb: &[f32], r: &mut [f32]| -> Option<f32> {
+        let mut r_max = 0f32;
+        for i in 0..len {
+            let ri = if known.known[i] { known.values[i] - (xb[i] + s2 * sb[i]) } else { 0.0 };
+            r[i] = ri;
+            r_max = r_max.max(libm::fabsf(ri));
+        }
+        (r_max > 0.0 && r_max.is_finite()).then(|| 0.1 * sigma as f32 / r_max)
+    };
+    for ((xb, sb), shb) in x.chunks(len).zip(score.chunks(len)).zip(shifted.chunks_mut(len)) {
+        match residual(xb, sb, shb) {
+            // `shb` holds r until here.
+            Some(d) => {
+                for (sh, &xi) in shb.iter_mut().zip(xb) {
+                    *sh = xi + d * *sh;
+                }
+            }
+            // The evaluation is spent anyway, so that the count does not depend on the values.
+            None => shb.copy_from_slice(xb),
+        }
     }
-    if !(r_max > 0.0 && r_max.is_finite()) {
-        // Nothing to pull towards (or a non-finite state, which the caller reports): spend the
-        // evaluation anyway so that the count does not depend on the values.
-        shifted.copy_from_slice(x);
-        net.forward(shifted, sigma as f32, net_scratch, shifted_score)?;
-        return Ok(());
-    }
-    let d = 0.1 * sigma as f32 / r_max;
+    net.score(shifted, sigma as f32, shifted_score)?;
     let w = known.guidance;
-    // `shifted` holds r until here.
-    for (sh, &xi) in shifted.iter_mut().zip(x) {
-        *sh = xi + d * *sh;
-    }
-    net.forward(shifted, sigma as f32, net_scratch, shifted_score)?;
-    for i in 0..x.len() {
-        let r = if known.known[i] { known.values[i] - (x[i] + s2 * score[i]) } else { 0.0 };
-        score[i] += w * (r / s2 + (shifted_score[i] - score[i]) / d);
+    for ((xb, sb), (shb, ssb)) in x.chunks(len).zip(score.chunks_mut(len)).zip(shifted.chunks_mut(len).zip(shifted_score.chunks(len))) {
+        // r again (into `shifted`, no longer needed), from the same x and s.
+        let Some(d) = residual(xb, sb, shb) else { continue };
+        for i in 0..len {
+            sb[i] += w * (shb[i] / s2 + (ssb[i] - sb[i]) / d);
+        }
     }
     Ok(())
 }
@@ -683,6 +795,45 @@ mod tests {
             let known = Known { values: &[0.25; 48], known: &[false; 48], guidance: 0.0 };
             sample_inpainted(net, schedule, &settings, known, &mut NoiseStream::new(3, 1), scratch, &mut painted).unwrap();
             assert_eq!(plain.map(f32::to_bits), painted.map(f32::to_bits));
+        });
+    }
+
+    /// Three samples drawn together equal each drawn alone from its stream, bit for bit:
+    /// plain, and inpainted with guidance. The batch shares the network calls only.
+    #[test]
+    fn a_batch_of_samples_equals_the_samples_drawn_one_by_one() {
+        with_small_net(|net, schedule, scratch| {
+            let settings = SamplerSettings::from_schedule(schedule);
+            let mut values = [0f32; 48];
+            let mut mask = [false; 48];
+            for i in [0, 7, 8, 15] {
+                values[i] = 0.25;
+                mask[i] = true;
+            }
+            for known in [None, Some(Known { values: &values, known: &mask, guidance: 4.0 })] {
+                let mut alone = [0f32; 3 * 48];
+                for (b, image) in alone.chunks_mut(48).enumerate() {
+                    let mut stream = NoiseStream::new(5, b as u64);
+                    match known {
+                        Some(k) => sample_inpainted(net, schedule, &settings, k, &mut stream, scratch, image).unwrap(),
+                        None => sample(net, schedule, &settings, &mut stream, scratch, image).unwrap(),
+                    };
+                }
+                let mut streams: std::vec::Vec<NoiseStream> = (0..3).map(|b| NoiseStream::new(5, b)).collect();
+                let mut buffers = std::vec![0f32; batch_buffers_len(8, 3, known.is_some())];
+                let mut together = [0f32; 3 * 48];
+                let mut net_scratch = std::vec![0f32; Ncsnv2::scratch_len(4, 8)];
+                let mut score = NetScore { net, scratch: &mut net_scratch };
+                let stats = sample_batch(&mut score, schedule, &settings, known, &mut streams, &mut buffers, &mut together).unwrap();
+                assert_eq!(stats.evaluations, if known.is_some() { 25 } else { 13 });
+                assert!(alone.iter().zip(&together).all(|(a, b)| a.to_bits() == b.to_bits()), "guided {}", known.is_some());
+                assert_ne!(together[..48], together[48..96]);
+                // Too few buffers and a stream count that does not match the images are errors.
+                let short = sample_batch(&mut score, schedule, &settings, known, &mut streams, &mut buffers[..10], &mut together);
+                assert!(matches!(short, Err(SampleError::Length { .. })));
+                let wrong = sample_batch(&mut score, schedule, &settings, known, &mut streams[..2], &mut buffers, &mut together);
+                assert!(matches!(wrong, Err(SampleError::Length { .. })));
+            }
         });
     }
 

@@ -293,6 +293,33 @@ impl Ncsnv2<'_> {
     }
 }
 
+/// The batched engine as the samplers' network call ([`crate::langevin::Score`]): any
+/// number of images, [`LANES`] per forward pass.
+#[derive(Debug)]
+pub struct BatchScore<'n, 'a, 's> {
+    /// The network.
+    pub net: &'n Ncsnv2<'a>,
+    /// The kernels' instruction set ([`Isa::detect`]).
+    pub isa: Isa,
+    /// The engine's memory.
+    pub scratch: BatchScratch<'s>,
+}
+
+impl crate::langevin::Score for BatchScore<'_, '_, '_> {
+    fn nodes(&self) -> usize {
+        self.net.nodes()
+    }
+
+    fn score(&mut self, xs: &[f32], sigma: f32, out: &mut [f32]) -> Result<(), NnError> {
+        let chunk = LANES * ROWS * self.net.nodes();
+        check_len("batch of network outputs", out.len(), xs.len())?;
+        for (x, o) in xs.chunks(chunk).zip(out.chunks_mut(chunk)) {
+            self.net.forward_batch(self.isa, x, sigma, &mut self.scratch, o)?;
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

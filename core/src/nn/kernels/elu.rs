@@ -79,6 +79,7 @@ fn expm1_clamped_with<const FUSED: bool>(xc: f32) -> f32 {
 /// ELU with both sides computed and selected, the exponential's multiply-adds fused when
 /// `FUSED` (for the batched host engine; `false` is [`elu`] off 32-bit Arm).
 #[inline(always)]
+#[cfg_attr(not(feature = "host-simd"), allow(dead_code))]
 pub(crate) fn elu_with<const FUSED: bool>(x: f32) -> f32 {
     let e = expm1_clamped_with::<FUSED>(x.clamp(-30.0, 0.0));
     if x > 0.0 { x } else { e }
