@@ -124,6 +124,7 @@ fn main() -> Result<(), String> {
                         settings,
                         guidance: mode.guidance,
                         threads,
+                        kernels: traj_host::sample::core_engine::Kernels::Exact,
                     };
                     let drawn = generate::generate(&view, &request, &|_, _, _| {})?;
                     t.evaluations = drawn.evaluations;

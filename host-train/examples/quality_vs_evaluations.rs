@@ -21,7 +21,7 @@ use traj_core::metrics::{self, DATASET_DEPARTURE_WINDOW_MJD2000, Propagator, Tra
 use traj_core::weights::WeightsView;
 use traj_host::plot::{self, PALETTE};
 use traj_host::refine::refine_all;
-use traj_host::sample::core_engine::{CoreSampler, sample_core_with};
+use traj_host::sample::core_engine::{CoreSampler, Kernels, sample_core_with};
 
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().collect();
@@ -52,7 +52,7 @@ fn main() -> Result<(), String> {
     let mut rows = Vec::new();
     let mut series: Vec<plot::Series<'_>> = Vec::new();
     for (family, name, sampler) in &runs {
-        let drawn = sample_core_with(&view, sampler, None, 7, count, threads, &|_, _, _| {});
+        let drawn = sample_core_with(&view, sampler, None, 7, count, threads, Kernels::Exact, &|_, _, _| {});
         let (evals, drn, wasserstein, earth, mars, conv, iters) = match drawn {
             Ok(d) => {
                 let n = d.nodes;

@@ -20,7 +20,7 @@ use traj_core::metrics::{self, Propagator, TrajectoryView};
 use traj_core::state::Vec2;
 use traj_core::weights::WeightsView;
 
-use crate::sample::core_engine::{CoreSampler, CoreSamples, sample_core_with};
+use crate::sample::core_engine::{CoreSampler, CoreSamples, Kernels, sample_core_with};
 
 /// What to generate.
 #[derive(Clone, Copy, Debug)]
@@ -38,6 +38,8 @@ pub struct Request {
     pub guidance: f32,
     /// Worker threads.
     pub threads: usize,
+    /// The network code: batched (fast) or exact (the firmware's, bit for bit).
+    pub kernels: Kernels,
 }
 
 /// The known entries of `condition` for the weights' scaling and node count.
@@ -56,7 +58,7 @@ pub fn generate(view: &WeightsView<'_>, request: &Request, progress: &(dyn Fn(us
     }
     let (values, known) = known_entries(view, &request.condition)?;
     let known = Known { values: &values, known: &known, guidance: request.guidance };
-    sample_core_with(view, &CoreSampler::Langevin(request.settings), Some(known), request.seed, request.count, request.threads, progress)
+    sample_core_with(view, &CoreSampler::Langevin(request.settings), Some(known), request.seed, request.count, request.threads, request.kernels, progress)
 }
 
 /// How one guess meets the boundary conditions asked for (module docs).

@@ -32,6 +32,7 @@ fn guesses(view: &WeightsView<'_>, guidance: f32) -> (f64, f64) {
         settings: SamplerSettings::subsampled(&view.header().schedule, 4, 5),
         guidance,
         threads: 2,
+        kernels: traj_host::sample::core_engine::Kernels::Batched,
     };
     let drawn = generate::generate(view, &request, &|_, _, _| {}).expect("sampling");
     let n = drawn.nodes;

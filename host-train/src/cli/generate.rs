@@ -17,6 +17,7 @@ use crate::figures::{EARTH, MARS, orbit_polyline};
 use crate::generate::{self, GuessCheck, Request, Target, ends_name};
 use crate::plot::{self, OrbitFigure, RGBColor};
 use crate::refine::{Refined, refine_all};
+use crate::sample::core_engine::Kernels;
 use crate::stats::Summary;
 use crate::{atomic, npy};
 
@@ -90,6 +91,11 @@ pub struct Args {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Run the network one guess at a time on the exact kernels, the firmware's code bit for
+    /// bit (default: 16 guesses per network call on the batched kernels, several times
+    /// faster, equal to rounding).
+    #[arg(long)]
+    pub exact: bool,
     /// Skip the figure.
     #[arg(long)]
     pub no_plot: bool,
@@ -148,7 +154,8 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     if !(args.guidance.is_finite() && args.guidance >= 0.0) {
         return Err(CliError::Usage(format!("--guidance must be finite and at least 0, got {}", args.guidance)));
     }
-    let request = Request { condition: Condition { depart_mjd2000, tof_s, ends }, count: args.count, seed: args.seed, settings, guidance: args.guidance, threads };
+    let kernels = if args.exact { Kernels::Exact } else { Kernels::Batched };
+    let request = Request { condition: Condition { depart_mjd2000, tof_s, ends }, count: args.count, seed: args.seed, settings, guidance: args.guidance, threads, kernels };
     let evaluations = settings.inpainted_evaluations(h.schedule.levels, args.guidance);
     eprintln!(
         "generating {} guesses for {} + {tof_days} d ({} ends held, transfer angle {:.1} deg) from {}: {evaluations} evaluations each, {threads} threads",
@@ -222,7 +229,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         "transfer_angle_deg": target.angle_deg, "count": args.count, "nodes": n, "weights": weights,
         "seed": args.seed, "sampler": { "level_every": settings.level_every, "steps_per_level": settings.steps_per_level,
         "eps": settings.eps, "denoise": settings.denoise, "guidance": args.guidance, "evaluations": evaluations },
-        "seconds": drawn.seconds, "threads": threads, "summary": summary,
+        "seconds": drawn.seconds, "threads": threads, "kernels": kernels_name(drawn.kernels), "isa": drawn.kernels.isa_name(), "summary": summary,
         "guesses": guesses_path, "refined": refined_data.as_ref().map(|(_, p)| p), "figure": figure,
         "generate_json": json_path, "per_guess": per_guess,
     });
@@ -347,4 +354,12 @@ fn draw(path: &Path, guesses: &[f64], refined: Option<&[f64]>, n: usize, target:
         _ => plot::draw_line_with_band(tile, &right, "time since departure (days)", "distance at the node (km)", &days, &band, true, size),
     })
     .map_err(err)
+}
+
+/// The JSON name of the network code that ran.
+pub(crate) fn kernels_name(k: Kernels) -> &'static str {
+    match k {
+        Kernels::Batched => "batched",
+        Kernels::Exact => "exact",
+    }
 }

@@ -10,6 +10,7 @@ use super::{CliError, Report};
 use crate::sample::{
     self, GenerateOptions, Levels, NoiseKind, SampleError, SamplerConfig, SnapshotConfig,
 };
+use crate::sample::core_engine::Kernels;
 use crate::{npy, train};
 
 /// The sampler of `--engine core`.
@@ -28,9 +29,13 @@ pub enum SamplerArg {
 pub enum Engine {
     /// libtorch (this crate's model).
     Tch,
-    /// traj-core's no_std engine (the firmware's code) on the flat weights, portable noise,
-    /// one sample per thread.
+    /// traj-core's no_std engine exactly as the firmware runs it (bit for bit) on the flat
+    /// weights, portable noise, one sample per thread.
     Core,
+    /// traj-core's sampler on the batched kernels: 16 samples per network call (AVX-512 or
+    /// AVX2 with FMA where the CPU has them), the same noise as `core`, equal to it to
+    /// rounding and several times faster. The ODE samplers run as `core`.
+    Batch,
 }
 
 /// The noise generator.
@@ -104,7 +109,7 @@ pub struct Args {
     /// probability-flow ODE (Euler = DDIM-style, or Heun) over every `--levels-every`-th level.
     #[arg(long, value_enum, default_value_t = SamplerArg::Langevin)]
     pub sampler: SamplerArg,
-    /// Sampling engine (default: tch, or core with `--weights`).
+    /// Sampling engine (default: tch with `--run`, else batch).
     #[arg(long, value_enum)]
     pub engine: Option<Engine>,
 }
@@ -119,9 +124,9 @@ fn sample_error(e: SampleError) -> CliError {
 /// Runs `traj sample`; progress goes to stderr (one line per batch), also with `--json`.
 pub fn run(args: &Args) -> Result<Report, CliError> {
     let quiet = false;
-    let engine = args.engine.unwrap_or(if args.run.is_none() { Engine::Core } else { Engine::Tch });
+    let engine = args.engine.unwrap_or(if args.run.is_none() { Engine::Batch } else { Engine::Tch });
     if engine == Engine::Tch && args.sampler != SamplerArg::Langevin {
-        return Err(CliError::Usage("--sampler ode-euler/ode-heun needs --engine core".into()));
+        return Err(CliError::Usage("--sampler ode-euler/ode-heun needs --engine core or batch".into()));
     }
     if args.count == 0 || args.batch == 0 {
         return Err(CliError::Usage(
@@ -141,11 +146,13 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
             args.snapshot_sample, args.count
         )));
     }
-    if engine == Engine::Core {
-        return run_core(args);
+    match engine {
+        Engine::Core => return run_core(args, Kernels::Exact),
+        Engine::Batch => return run_core(args, Kernels::Batched),
+        Engine::Tch => {}
     }
     let Some(run_dir) = &args.run else {
-        return Err(CliError::Usage("--engine tch needs --run (a flat file is read by --engine core)".into()));
+        return Err(CliError::Usage("--engine tch needs --run (a flat file is read by --engine batch or core)".into()));
     };
     let noise_arg = args.noise.unwrap_or(NoiseArg::Tch);
     let device =
@@ -287,14 +294,14 @@ pub fn snapshot_labels_path(snapshots: &std::path::Path) -> PathBuf {
     snapshots.with_extension("labels.json")
 }
 
-/// `--engine core`: traj-core's sampler on a flat file (or on the run's weights, converted to
-/// an in-memory f32 flat file), portable noise, one sample per thread.
-fn run_core(args: &Args) -> Result<Report, CliError> {
+/// `--engine core` and `--engine batch`: traj-core's sampler on a flat file (or on the run's
+/// weights, converted to an in-memory f32 flat file), portable noise, on `kernels`.
+fn run_core(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
     if args.noise == Some(NoiseArg::Tch) {
-        return Err(CliError::Usage("--engine core draws the portable stream only (--noise portable)".into()));
+        return Err(CliError::Usage("--engine core and batch draw the portable stream only (--noise portable)".into()));
     }
     if args.snapshots.is_some() {
-        return Err(CliError::Usage("--snapshots needs --engine tch (the core engine keeps no history)".into()));
+        return Err(CliError::Usage("--snapshots needs --engine tch (traj-core's sampler keeps no history)".into()));
     }
     let weights = args.weights.clone().or_else(|| args.run.is_none().then(|| PathBuf::from(traj_models::F32_TRAJW)));
     let (bytes, source) = match (&weights, &args.run) {
@@ -356,7 +363,7 @@ fn run_core(args: &Args) -> Result<Report, CliError> {
             eprintln!("  {done}/{count} samples, {seconds:.1} s, {per:.3} s per sample, ETA {:.0} s", per * (count - done) as f64);
         }
     };
-    let drawn = crate::sample::core_engine::sample_core_with(&view, &sampler, None, args.seed, args.count, threads, &progress)
+    let drawn = crate::sample::core_engine::sample_core_with(&view, &sampler, None, args.seed, args.count, threads, kernels, &progress)
         .map_err(CliError::Compute)?;
     let n = drawn.nodes;
     npy::write_f64(&args.out, &[args.count, 5, n], &drawn.trajectories)
@@ -371,9 +378,10 @@ fn run_core(args: &Args) -> Result<Report, CliError> {
         "dtype": if view.dtype() == traj_core::weights::Dtype::F16 { "f16" } else { "f32" },
         "seed": args.seed,
         "noise": "portable",
-        "engine": "core",
+        "engine": if drawn.kernels == Kernels::Batched { "batch" } else { "core" },
         "sampler": format!("{:?}", args.sampler).to_lowercase(),
-        "kernel": traj_core::nn::host_simd::active(),
+        "kernels": super::generate::kernels_name(drawn.kernels),
+        "kernel": drawn.kernels.isa_name(),
         "threads": threads,
         "levels": drawn.levels,
         "steps_per_level": settings.steps_per_level,
@@ -385,8 +393,8 @@ fn run_core(args: &Args) -> Result<Report, CliError> {
         "cpu_seconds_per_trajectory": per * threads as f64,
     });
     let text = format!(
-        "wrote {} samples [{}, 5, {n}] to {} (traj-core engine)\n{} evaluations per sample, {:.1} s ({:.3} s per trajectory on {threads} threads)",
-        args.count, args.count, args.out.display(), drawn.evaluations, drawn.seconds, per
+        "wrote {} samples [{}, 5, {n}] to {} (traj-core, {} kernels, {})\n{} evaluations per sample, {:.1} s ({:.3} s per trajectory on {threads} threads)",
+        args.count, args.count, args.out.display(), super::generate::kernels_name(drawn.kernels), drawn.kernels.isa_name(), drawn.evaluations, drawn.seconds, per
     );
     Ok(Report { json, text })
 }

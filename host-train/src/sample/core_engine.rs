@@ -1,7 +1,13 @@
-//! Sampling with traj-core's no_std engine on the host: the flat weight file, the network of
-//! `traj_core::nn` and the sampler of `traj_core::langevin`, exactly the code the firmware
-//! runs, over several threads (one sample per task; sample `j` always uses noise stream `j`,
-//! so the result does not depend on the thread count).
+//! Sampling with traj-core on the host: the flat weight file, the network of `traj_core::nn`
+//! and the sampler of `traj_core::langevin`, over several threads. Sample `j` always uses
+//! noise stream `j`, so the result does not depend on the thread count. Two kernels:
+//!
+//! - [`Kernels::Batched`] (the default): the annealed Langevin sampler on groups of 16
+//!   samples, each network call one pass of the batched engine (`traj_core::nn::batch`:
+//!   AVX-512 or AVX2 with FMA where the CPU has them), a group per task. It agrees with the
+//!   exact path to rounding (the tests bound the difference), not bit for bit.
+//! - [`Kernels::Exact`]: one sample per task on the single-sample engine, exactly the code
+//!   the firmware runs (bit for bit); the probability-flow ODE always runs here.
 
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -9,6 +15,7 @@ use std::time::Instant;
 
 use traj_core::langevin::{self, Known, OdeMethod, SamplerSettings};
 use traj_core::nn::Ncsnv2;
+use traj_core::nn::batch::{self, BatchScore, BatchScratch, Isa, LANES, Lanes};
 use traj_core::rng::NoiseStream;
 use traj_core::weights::WeightsView;
 
@@ -46,6 +53,34 @@ impl CoreSampler {
     }
 }
 
+/// Which network code runs the samples (module docs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernels {
+    /// Groups of 16 samples per network call (Langevin only; the ODE runs [`Kernels::Exact`]).
+    Batched,
+    /// One sample per call, the firmware's code, bit for bit.
+    Exact,
+}
+
+impl Kernels {
+    /// The kernels that run `sampler`: the ODE always runs exact.
+    pub fn for_sampler(self, sampler: &CoreSampler) -> Kernels {
+        match sampler {
+            CoreSampler::Ode { .. } => Kernels::Exact,
+            CoreSampler::Langevin(_) => self,
+        }
+    }
+
+    /// The instruction set the network's kernels use: the batched engine's
+    /// (`"avx512"`, `"avx2"`, `"portable"`) or the exact engine's (`"avx2"`, `"portable"`).
+    pub fn isa_name(self) -> &'static str {
+        match self {
+            Kernels::Batched => traj_core::nn::batch::Isa::detect().name(),
+            Kernels::Exact => traj_core::nn::host_simd::active(),
+        }
+    }
+}
+
 /// What [`sample_core`] produced.
 #[derive(Debug)]
 pub struct CoreSamples {
@@ -59,6 +94,8 @@ pub struct CoreSamples {
     pub levels: u32,
     /// Wall time, s.
     pub seconds: f64,
+    /// The kernels that ran.
+    pub kernels: Kernels,
 }
 
 /// Draws `count` samples (global indices `0..count`, noise streams of `seed`) from the flat
@@ -74,12 +111,13 @@ pub fn sample_core(
     threads: usize,
     progress: &(dyn Fn(usize, usize, f64) + Sync),
 ) -> Result<CoreSamples, String> {
-    sample_core_with(view, &CoreSampler::Langevin(*settings), None, seed, count, threads, progress)
+    sample_core_with(view, &CoreSampler::Langevin(*settings), None, seed, count, threads, Kernels::Batched, progress)
 }
 
-/// [`sample_core`] with any of traj-core's samplers, holding the `known` entries in every
-/// sample if given (inpainting, `traj_core::langevin::sample_inpainted`; Langevin only, the
-/// ODE sampler refuses them).
+/// [`sample_core`] with any of traj-core's samplers and either kernels, holding the `known`
+/// entries in every sample if given (inpainting, `traj_core::langevin::sample_inpainted`;
+/// Langevin only, the ODE sampler refuses them).
+#[allow(clippy::too_many_arguments)]
 pub fn sample_core_with(
     view: &WeightsView<'_>,
     sampler: &CoreSampler,
@@ -87,6 +125,7 @@ pub fn sample_core_with(
     seed: u64,
     count: usize,
     threads: usize,
+    kernels: Kernels,
     progress: &(dyn Fn(usize, usize, f64) + Sync),
 ) -> Result<CoreSamples, String> {
     if known.is_some() && matches!(sampler, CoreSampler::Ode { .. }) {
@@ -94,7 +133,42 @@ pub fn sample_core_with(
     }
     let h = view.header();
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
-    let net = Ncsnv2::from_tensors(ngf, nodes, |name| view.get(name)).map_err(|e| format!("the weights do not make a network: {e:?}"))?;
+    let net = Ncsnv2::from_tensors(ngf, nodes, |name| view.get(name)).map_err(|e| format!("the weights do not make a network: {e}"))?;
+    let kernels = kernels.for_sampler(sampler);
+    let started = Instant::now();
+    let trajectories = match (kernels, sampler) {
+        (Kernels::Batched, CoreSampler::Langevin(settings)) => sample_batched(&net, view, settings, known, seed, count, threads, progress)?,
+        _ => sample_exact(&net, view, sampler, known, seed, count, threads, progress)?,
+    };
+    // Every sample visits the same levels: the counts follow from the settings.
+    let levels = h.schedule.levels;
+    Ok(CoreSamples {
+        trajectories,
+        nodes,
+        evaluations: match (sampler, known) {
+            (CoreSampler::Langevin(settings), Some(k)) => k.evaluations(settings, levels),
+            _ => sampler.evaluations(levels),
+        },
+        levels: sampler.visited_levels(levels),
+        seconds: started.elapsed().as_secs_f64(),
+        kernels,
+    })
+}
+
+/// The exact path: one sample per task on the single-sample engine.
+#[allow(clippy::too_many_arguments)]
+fn sample_exact(
+    net: &Ncsnv2<'_>,
+    view: &WeightsView<'_>,
+    sampler: &CoreSampler,
+    known: Option<Known<'_>>,
+    seed: u64,
+    count: usize,
+    threads: usize,
+    progress: &(dyn Fn(usize, usize, f64) + Sync),
+) -> Result<Vec<f64>, String> {
+    let h = view.header();
+    let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
     let mut trajectories = vec![0.0f64; count * 5 * nodes];
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
@@ -149,16 +223,77 @@ pub fn sample_core_with(
     if let Some(f) = failure.into_inner().ok().flatten() {
         return Err(f);
     }
-    // Every sample visits the same levels: the counts follow from the settings.
-    let levels = h.schedule.levels;
-    Ok(CoreSamples {
-        trajectories,
-        nodes,
-        evaluations: match (sampler, known) {
-            (CoreSampler::Langevin(settings), Some(k)) => k.evaluations(settings, levels),
-            _ => sampler.evaluations(levels),
-        },
-        levels: sampler.visited_levels(levels),
-        seconds: started.elapsed().as_secs_f64(),
-    })
+    Ok(trajectories)
+}
+
+/// The batched path: groups of [`LANES`] consecutive samples per task, each group one
+/// `langevin::sample_batch` on the batched engine.
+#[allow(clippy::too_many_arguments)]
+fn sample_batched(
+    net: &Ncsnv2<'_>,
+    view: &WeightsView<'_>,
+    settings: &SamplerSettings,
+    known: Option<Known<'_>>,
+    seed: u64,
+    count: usize,
+    threads: usize,
+    progress: &(dyn Fn(usize, usize, f64) + Sync),
+) -> Result<Vec<f64>, String> {
+    let h = view.header();
+    let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
+    let (image, traj) = (6 * nodes, 5 * nodes);
+    let isa = Isa::detect();
+    let guided = known.is_some_and(|k| k.guidance > 0.0);
+    let mut trajectories = vec![0.0f64; count * traj];
+    let groups: Vec<Mutex<&mut [f64]>> = trajectories.chunks_mut(LANES * traj).map(Mutex::new).collect();
+    let (next, done) = (AtomicUsize::new(0), AtomicUsize::new(0));
+    let failure: Mutex<Option<String>> = Mutex::new(None);
+    let started = Instant::now();
+    std::thread::scope(|scope| {
+        for _ in 0..threads.max(1).min(groups.len().max(1)) {
+            scope.spawn(|| {
+                let mut lanes = vec![Lanes::ZERO; batch::lanes_len(ngf, nodes)];
+                let mut weights = vec![0f32; batch::weights_len(ngf)];
+                let mut buffers = vec![0f32; langevin::batch_buffers_len(nodes, LANES, guided)];
+                let mut images = vec![0f32; LANES * image];
+                loop {
+                    let g = next.fetch_add(1, Ordering::Relaxed);
+                    if g >= groups.len() || failure.lock().map(|f| f.is_some()).unwrap_or(true) {
+                        return;
+                    }
+                    let first = g * LANES;
+                    let size = LANES.min(count - first);
+                    let mut streams: Vec<NoiseStream> = (first..first + size).map(|j| NoiseStream::new(seed, j as u64)).collect();
+                    let mut score = BatchScore { net, isa, scratch: BatchScratch { lanes: &mut lanes, weights: &mut weights } };
+                    let images = &mut images[..size * image];
+                    let result = langevin::sample_batch(&mut score, &h.schedule, settings, known, &mut streams, &mut buffers, images)
+                        .map_err(|e| format!("samples {first}..{}: {e}", first + size))
+                        .and_then(|_| {
+                            let mut slot = groups[g].lock().map_err(|_| "a sample group's slot was poisoned".to_string())?;
+                            for (im, tr) in images.chunks(image).zip(slot.chunks_mut(traj)) {
+                                langevin::unscale(&h.scaling, im, tr).map_err(|e| format!("samples {first}..: {e}"))?;
+                            }
+                            Ok(())
+                        });
+                    match result {
+                        Ok(()) => {
+                            let d = done.fetch_add(size, Ordering::Relaxed) + size;
+                            progress(d, count, started.elapsed().as_secs_f64());
+                        }
+                        Err(e) => {
+                            if let Ok(mut f) = failure.lock() {
+                                f.get_or_insert(e);
+                            }
+                            return;
+                        }
+                    }
+                }
+            });
+        }
+    });
+    drop(groups);
+    if let Some(f) = failure.into_inner().ok().flatten() {
+        return Err(f);
+    }
+    Ok(trajectories)
 }
