@@ -136,30 +136,80 @@ simd_fn! {
 
 #[inline(always)]
 fn pad_map_body<const FUSED: bool>(x: &[Lanes], layout: LaneLayout, dst: &mut [Lanes], map: LaneMap<'_>) {
+    // One loop per map, so that each inner loop is straight vector code.
+    match map {
+        LaneMap::Identity => pad_rows(x, layout, dst, |_, v| v),
+        LaneMap::Elu => pad_rows(x, layout, dst, |_, v| v.map(elu_with::<FUSED>)),
+        LaneMap::Affine { a, b } => pad_rows(x, layout, dst, |_, v| v.map(|u| madd1::<FUSED>(u, a, b))),
+        LaneMap::NormElu { coeffs } => {
+            let c = layout.shape.c;
+            pad_rows(x, layout, dst, |ch, v| {
+                let (a, b) = (&coeffs[ch], &coeffs[c + ch]);
+                let mut r = Lanes::ZERO;
+                for l in 0..LANES {
+                    r.0[l] = elu_with::<FUSED>(madd1::<FUSED>(v.0[l], a.0[l], b.0[l]));
+                }
+                r
+            })
+        }
+    }
+}
+
+/// `dst = pad(f(channel, x))` row by row for `layout`.
+#[inline(always)]
+fn pad_rows(x: &[Lanes], layout: LaneLayout, dst: &mut [Lanes], f: impl Fn(usize, Lanes) -> Lanes) {
     let Shape { c, h, w } = layout.shape;
     let (halo, stride) = (layout.halo, layout.stride());
     for ch in 0..c {
-        let (a, b) = match map {
-            LaneMap::NormElu { coeffs } => (coeffs[ch], coeffs[c + ch]),
-            _ => (Lanes::ZERO, Lanes::ZERO),
-        };
         for y in 0..h {
             let src = &x[(ch * h + y) * w..][..w];
             let row = &mut dst[(ch * h + y) * stride..][..stride];
-            row[..halo].fill(Lanes::ZERO);
-            row[halo + w..].fill(Lanes::ZERO);
+            zero_halos(row, halo, w);
             for (d, s) in row[halo..halo + w].iter_mut().zip(src) {
-                for l in 0..LANES {
-                    let v = s.0[l];
-                    d.0[l] = match map {
-                        LaneMap::Identity => v,
-                        LaneMap::Elu => elu_with::<FUSED>(v),
-                        LaneMap::Affine { a, b } => madd1::<FUSED>(v, a, b),
-                        LaneMap::NormElu { .. } => elu_with::<FUSED>(madd1::<FUSED>(v, a.0[l], b.0[l])),
-                    };
-                }
+                *d = f(ch, *s);
             }
         }
+    }
+}
+
+/// Zeros the `halo` values each side of a padded row of `w` values. A copy, not `fill`:
+/// LLVM vectorises a fill of 16-float values across values, with scatter stores.
+#[inline(always)]
+fn zero_halos(row: &mut [Lanes], halo: usize, w: usize) {
+    const ZEROS: [Lanes; MAX_HALO] = [Lanes::ZERO; MAX_HALO];
+    let halo = halo.min(MAX_HALO);
+    row[..halo].copy_from_slice(&ZEROS[..halo]);
+    row[halo + w..][..halo].copy_from_slice(&ZEROS[..halo]);
+}
+
+/// The widest halo (the largest dilation) the batched kernels take.
+pub(crate) const MAX_HALO: usize = 8;
+
+/// `max(a, b)` lane by lane (the other operand where one is NaN: the batched engine does not
+/// promise PyTorch's NaN propagation).
+///
+/// With `FUSED` (the AVX2 and AVX-512 builds) as two AVX `vmaxps`: written as a loop, LLVM
+/// vectorises the pooling loops across values with gathers and scatters (3x slower).
+#[inline(always)]
+fn max_assign<const FUSED: bool>(a: &mut Lanes, b: &Lanes) {
+    #[cfg(target_arch = "x86_64")]
+    if FUSED {
+        use core::arch::x86_64::{_mm256_loadu_ps, _mm256_max_ps, _mm256_storeu_ps};
+        let (pa, pb) = (a.0.as_mut_ptr(), b.0.as_ptr());
+        // SAFETY: `FUSED` code is only compiled into the AVX2 and AVX-512 builds of a kernel
+        // (`simd_fn!`), which run only after `Isa::detect` found AVX2 (AVX-512F implies it);
+        // each pointer is to 16 f32 values, read and written as two unaligned groups of 8.
+        #[allow(unsafe_code)]
+        unsafe {
+            for half in [0, 8] {
+                let m = _mm256_max_ps(_mm256_loadu_ps(pa.add(half)), _mm256_loadu_ps(pb.add(half)));
+                _mm256_storeu_ps(pa.add(half), m);
+            }
+        }
+        return;
+    }
+    for (x, &y) in a.0.iter_mut().zip(&b.0) {
+        *x = x.max(y);
     }
 }
 
@@ -173,36 +223,39 @@ simd_fn! {
 fn max_pool_body<const FUSED: bool>(x: &[Lanes], layout: LaneLayout, row: &mut [Lanes], dst: &mut [Lanes]) {
     let Shape { c, h, w } = layout.shape;
     let (halo, stride) = (layout.halo, layout.stride());
-    let row = &mut row[..w];
+    // Column maxima with two -inf columns each side, so the row pass has a fixed window.
+    let row = &mut row[..w + 4];
+    let low = Lanes([f32::NEG_INFINITY; LANES]);
+    row[..2].copy_from_slice(&[low; 2]);
+    row[w + 2..].copy_from_slice(&[low; 2]);
     for ch in 0..c {
         let plane = &x[ch * h * w..][..h * w];
         for y in 0..h {
-            // Column maxima over rows y - 2 ..= y + 2 inside the image.
+            // Rows y - 2 ..= y + 2 inside the image.
             let (y0, y1) = (y.saturating_sub(2), (y + 3).min(h));
-            row.copy_from_slice(&plane[y0 * w..][..w]);
+            let cols = &mut row[2..w + 2];
+            cols.copy_from_slice(&plane[y0 * w..][..w]);
             for yy in y0 + 1..y1 {
-                for (m, v) in row.iter_mut().zip(&plane[yy * w..][..w]) {
-                    for l in 0..LANES {
-                        m.0[l] = m.0[l].max(v.0[l]);
-                    }
+                for (m, v) in cols.iter_mut().zip(&plane[yy * w..][..w]) {
+                    max_assign::<FUSED>(m, v);
                 }
             }
             let out = &mut dst[(ch * h + y) * stride..][..stride];
-            out[..halo].fill(Lanes::ZERO);
-            out[halo + w..].fill(Lanes::ZERO);
-            for (j, o) in out[halo..halo + w].iter_mut().enumerate() {
-                let (x0, x1) = (j.saturating_sub(2), (j + 3).min(w));
-                let mut m = row[x0];
-                for v in &row[x0 + 1..x1] {
-                    for l in 0..LANES {
-                        m.0[l] = m.0[l].max(v.0[l]);
-                    }
+            zero_halos(out, halo, w);
+            // Five passes of whole rows (contiguous, so they vectorise along the row).
+            let inner = &mut out[halo..halo + w];
+            inner.copy_from_slice(&row[..w]);
+            for k in 1..5 {
+                for (o, v) in inner.iter_mut().zip(&row[k..k + w]) {
+                    max_assign::<FUSED>(o, v);
                 }
-                *o = m;
             }
         }
     }
 }
+
+/// The most channels [`norm_coefficients`] takes (`2 ngf` for ngf up to 64).
+pub(crate) const MAX_NORM_CHANNELS: usize = 128;
 
 simd_fn! {
     /// InstanceNorm++ coefficients per sample (`nn::kernels::norm`'s formula): `coeffs[c] =
@@ -212,48 +265,56 @@ simd_fn! {
 
 #[inline(always)]
 fn norm_body<const FUSED: bool>(x: &[Lanes], shape: Shape, alpha: &[f32], gamma: &[f32], beta: &[f32], coeffs: &mut [Lanes]) {
+    // The statistics in f64 (a few hundred values per channel: f32 sums would carry errors of
+    // 1e-6 relative into every later layer), rounded to f32 once as coefficients.
     let c = shape.c;
     let n = shape.h * shape.w;
-    let inv_n = 1.0 / n as f32;
+    let inv_n = 1.0 / n as f64;
     let (mean, var) = coeffs[..2 * c].split_at_mut(c);
-    for ((plane, m), v) in x.chunks_exact(n).zip(mean.iter_mut()).zip(var.iter_mut()) {
-        let mut s = Lanes::ZERO;
+    let mut means = [[0f64; LANES]; MAX_NORM_CHANNELS];
+    let mut vars = [[0f64; LANES]; MAX_NORM_CHANNELS];
+    for (ch, plane) in x.chunks_exact(n).take(c).enumerate() {
+        let mut s = [0f64; LANES];
         for p in plane {
-            s = s.add(p);
+            for l in 0..LANES {
+                s[l] += f64::from(p.0[l]);
+            }
         }
-        let mu0 = s.scale(inv_n);
-        // The sum's rounding error, removed by a second pass over the deviations.
-        let mut s = Lanes::ZERO;
-        let mut q = Lanes::ZERO;
+        let mu = s.map(|v| v * inv_n);
+        let mut q = [0f64; LANES];
         for p in plane {
-            let d = p.sub(&mu0);
-            s = s.add(&d);
-            q = q.add(&d.mul(&d));
+            for l in 0..LANES {
+                let d = f64::from(p.0[l]) - mu[l];
+                q[l] = if FUSED { d.mul_add(d, q[l]) } else { q[l] + d * d };
+            }
         }
-        let shift = s.scale(inv_n);
-        *m = mu0.add(&shift);
-        // sum (p - mu)^2 = sum (p - mu0)^2 - n shift^2.
-        *v = q.scale(inv_n).sub(&shift.mul(&shift));
+        means[ch] = mu;
+        vars[ch] = q.map(|v| v * inv_n);
     }
-    let mut s = Lanes::ZERO;
-    for m in mean.iter() {
-        s = s.add(m);
-    }
-    let mm = s.scale(1.0 / c as f32);
-    let mut q = Lanes::ZERO;
-    for m in mean.iter() {
-        let d = m.sub(&mm);
-        q = q.add(&d.mul(&d));
-    }
-    let vm = q.scale(1.0 / (c as f32 - 1.0));
-    for (k, (m_k, v_k)) in mean.iter_mut().zip(var.iter_mut()).enumerate() {
-        let (g, al, be) = (gamma[k], alpha[k], beta[k]);
+    let mut mm = [0f64; LANES];
+    for m in &means[..c] {
         for l in 0..LANES {
-            let mu = m_k.0[l];
-            let a = g / (v_k.0[l] + super::super::kernels::EPS).sqrt();
-            let standardised = (mu - mm.0[l]) / (vm.0[l] + super::super::kernels::EPS).sqrt();
-            m_k.0[l] = a;
-            v_k.0[l] = (be - mu * a) + standardised * (g * al);
+            mm[l] += m[l];
+        }
+    }
+    let mm = mm.map(|v| v / c as f64);
+    let mut vm = [0f64; LANES];
+    for m in &means[..c] {
+        for l in 0..LANES {
+            let d = m[l] - mm[l];
+            vm[l] += d * d;
+        }
+    }
+    let vm = vm.map(|v| v / (c as f64 - 1.0));
+    let eps = f64::from(super::super::kernels::EPS);
+    for k in 0..c {
+        let (g, al, be) = (f64::from(gamma[k]), f64::from(alpha[k]), f64::from(beta[k]));
+        for l in 0..LANES {
+            let mu = means[k][l];
+            let a = g / (vars[k][l] + eps).sqrt();
+            let standardised = (mu - mm[l]) / (vm[l] + eps).sqrt();
+            mean[k].0[l] = a as f32;
+            var[k].0[l] = ((be - mu * a) + standardised * (g * al)) as f32;
         }
     }
 }
@@ -359,7 +420,7 @@ fn mean_pool_body<const FUSED: bool>(x: &[Lanes], shape: Shape, store: Store, ou
 }
 
 /// Output channels per block of the convolution.
-const OB: usize = 4;
+pub(crate) const OB: usize = 4;
 /// Output columns per block of the convolution.
 const CB: usize = 4;
 
@@ -374,33 +435,59 @@ pub(crate) struct ConvGeometry {
     pub(crate) c_out: usize,
 }
 
+/// Writes PyTorch-layout weights `[c_out, c_in, k, k]` into the layout [`conv`] reads:
+/// blocks of [`OB`] output channels `[c_out / OB][c_in][k k][OB]` (a tap's weights for the
+/// block adjacent), then the remaining channels as they are. `dst` holds `weight.len()`.
+pub(crate) fn pack_weights(weight: impl Fn(usize) -> f32, c_out: usize, per_oc: usize, dst: &mut [f32]) {
+    let blocks = c_out / OB;
+    for b in 0..blocks {
+        for t in 0..per_oc {
+            for o in 0..OB {
+                dst[(b * per_oc + t) * OB + o] = weight((b * OB + o) * per_oc + t);
+            }
+        }
+    }
+    for i in blocks * OB * per_oc..c_out * per_oc {
+        dst[i] = weight(i);
+    }
+}
+
 simd_fn! {
     /// `out[o][y][x] (+)= bias[o] + sum_{i, ky, kx} w[o][i][ky][kx] p[i][y + ..][x + ..]`:
-    /// the convolution of the padded input `p` (`g.layout`), weights `[c_out, c_in, k, k]`
-    /// widened, `bias` empty or `c_out` long; sizes checked by the caller.
+    /// the convolution of the padded input `p` (`g.layout`), weights packed by
+    /// [`pack_weights`], `bias` empty or `c_out` long; sizes checked by the caller.
     fn conv(p: &[Lanes], g: ConvGeometry, weight: &[f32], bias: &[f32], store: Store, out: &mut [Lanes]) = conv_body;
 }
 
 #[inline(always)]
 fn conv_body<const FUSED: bool>(p: &[Lanes], g: ConvGeometry, weight: &[f32], bias: &[f32], store: Store, out: &mut [Lanes]) {
+    match g.taps {
+        Taps::One => conv_taps::<FUSED, 1>(p, g, weight, bias, store, out),
+        Taps::Three { .. } => conv_taps::<FUSED, 3>(p, g, weight, bias, store, out),
+    }
+}
+
+#[inline(always)]
+fn conv_taps<const FUSED: bool, const K: usize>(p: &[Lanes], g: ConvGeometry, weight: &[f32], bias: &[f32], store: Store, out: &mut [Lanes]) {
+    let per_oc = g.layout.shape.c * K * K;
     let mut oc = 0;
     while oc + OB <= g.c_out {
-        conv_block::<FUSED, OB>(p, g, weight, bias, store, out, oc);
+        conv_block::<FUSED, OB, K>(p, g, &weight[oc * per_oc..][..OB * per_oc], bias, store, out, oc);
         oc += OB;
     }
     while oc < g.c_out {
-        conv_block::<FUSED, 1>(p, g, weight, bias, store, out, oc);
+        conv_block::<FUSED, 1, K>(p, g, &weight[oc * per_oc..][..per_oc], bias, store, out, oc);
         oc += 1;
     }
 }
 
-/// Output channels `oc0 .. oc0 + O` of [`conv`], every row, in column blocks of [`CB`]
-/// (then single columns).
+/// Output channels `oc0 .. oc0 + O` of [`conv`] (their packed weights `wt`), every row, in
+/// column blocks of [`CB`] (then single columns).
 #[inline(always)]
-fn conv_block<const FUSED: bool, const O: usize>(
+fn conv_block<const FUSED: bool, const O: usize, const K: usize>(
     p: &[Lanes],
     g: ConvGeometry,
-    weight: &[f32],
+    wt: &[f32],
     bias: &[f32],
     store: Store,
     out: &mut [Lanes],
@@ -410,12 +497,12 @@ fn conv_block<const FUSED: bool, const O: usize>(
     for y in 0..h {
         let mut x0 = 0;
         while x0 + CB <= w {
-            let acc = tile::<FUSED, O, CB>(p, g, weight, bias, oc0, y, x0);
+            let acc = tile::<FUSED, O, CB, K>(p, g, wt, bias, oc0, y, x0);
             put(&acc, store, out, g, oc0, y, x0);
             x0 += CB;
         }
         while x0 < w {
-            let acc = tile::<FUSED, O, 1>(p, g, weight, bias, oc0, y, x0);
+            let acc = tile::<FUSED, O, 1, K>(p, g, wt, bias, oc0, y, x0);
             put(&acc, store, out, g, oc0, y, x0);
             x0 += 1;
         }
@@ -440,43 +527,40 @@ fn put<const O: usize, const C: usize>(acc: &[[Lanes; C]; O], store: Store, out:
 /// The accumulators of `O` output channels from `oc0` x `C` columns from `x0` at row `y`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn tile<const FUSED: bool, const O: usize, const C: usize>(
+fn tile<const FUSED: bool, const O: usize, const C: usize, const K: usize>(
     p: &[Lanes],
     g: ConvGeometry,
-    weight: &[f32],
+    wt: &[f32],
     bias: &[f32],
     oc0: usize,
     y: usize,
     x0: usize,
 ) -> [[Lanes; C]; O] {
     let Shape { c: c_in, h, .. } = g.layout.shape;
-    let (k, reach) = (g.taps.k(), g.taps.reach());
+    let reach = g.taps.reach();
     let d = reach.max(1);
     let stride = g.layout.stride();
     // Column of the padded row read by output column x and tap kx: x + off + kx d.
     let off = g.layout.halo - reach;
-    let per_oc = c_in * k * k;
+    let span = C + (K - 1) * d;
     let mut acc = [[Lanes::ZERO; C]; O];
     for (o, a) in acc.iter_mut().enumerate() {
         let b = bias.get(oc0 + o).copied().unwrap_or(0.0);
         *a = [Lanes([b; LANES]); C];
     }
-    let wt = &weight[oc0 * per_oc..][..O * per_oc];
-    for ic in 0..c_in {
-        for ky in 0..k {
+    for (ic, w_ic) in wt.chunks_exact(K * K * O).enumerate().take(c_in) {
+        for ky in 0..K {
             // The input row, skipped when it lies above or below the image (zeros).
             let iy = (y + ky * d).wrapping_sub(reach);
             if iy >= h {
                 continue;
             }
-            let row = &p[(ic * h + iy) * stride..][..stride];
-            for kx in 0..k {
-                let wi = (ic * k + ky) * k + kx;
-                let base = x0 + off + kx * d;
+            let win = &p[(ic * h + iy) * stride + x0 + off..][..span];
+            for kx in 0..K {
                 let mut v = [Lanes::ZERO; C];
-                v.copy_from_slice(&row[base..base + C]);
-                for (o, a) in acc.iter_mut().enumerate() {
-                    let wv = wt[o * per_oc + wi];
+                v.copy_from_slice(&win[kx * d..kx * d + C]);
+                let w_tap = &w_ic[(ky * K + kx) * O..][..O];
+                for (a, &wv) in acc.iter_mut().zip(w_tap) {
                     for (ac, vc) in a.iter_mut().zip(&v) {
                         madd::<FUSED>(ac, vc, wv);
                     }

@@ -39,10 +39,21 @@ impl Lanes {
     pub const ZERO: Lanes = Lanes([0.0; LANES]);
 
     #[inline(always)]
-    fn zip(&self, o: &Lanes, f: impl Fn(f32, f32) -> f32) -> Lanes {
+    pub(crate) fn zip(&self, o: &Lanes, f: impl Fn(f32, f32) -> f32) -> Lanes {
         let mut r = Lanes::ZERO;
         for ((r, &a), &b) in r.0.iter_mut().zip(&self.0).zip(&o.0) {
             *r = f(a, b);
+        }
+        r
+    }
+
+    #[inline(always)]
+    pub(crate) fn map(self, f: impl Fn(f32) -> f32) -> Lanes {
+        // A plain loop, not `array::map`: that one is not inlined into the kernels compiled
+        // for AVX-512, and its multiply-adds become library calls.
+        let mut r = self;
+        for v in r.0.iter_mut() {
+            *v = f(*v);
         }
         r
     }
@@ -52,20 +63,8 @@ impl Lanes {
         self.zip(o, |a, b| a + b)
     }
 
-    #[inline(always)]
-    fn sub(&self, o: &Lanes) -> Lanes {
-        self.zip(o, |a, b| a - b)
-    }
 
-    #[inline(always)]
-    fn mul(&self, o: &Lanes) -> Lanes {
-        self.zip(o, |a, b| a * b)
-    }
 
-    #[inline(always)]
-    fn scale(&self, s: f32) -> Lanes {
-        self.zip(self, |a, _| a * s)
-    }
 }
 
 /// `F + 4 (F / 2)` (R1 to R5 of the single-sample plan), `F = 6 f n`; `None` on overflow.
@@ -86,7 +85,7 @@ const fn pad_len(ngf: usize, nodes: usize) -> usize {
 
 /// The lanes [`BatchScratch::lanes`] needs for `ngf` filters and `nodes` columns: the
 /// tensors, the padded input, the full-resolution output of res2.0's pooled convolutions
-/// (`2f x 6 x n`), a row, the norm coefficients (`4f`) and the packed input and output
+/// (`2f x 6 x n`), a padded row (`n + 4`), the norm coefficients (`4f`) and the packed input and output
 /// (`6 n` each). `usize::MAX` when the size overflows.
 pub const fn lanes_len(ngf: usize, nodes: usize) -> usize {
     let Some(t) = tensors_len(ngf, nodes) else {
@@ -95,7 +94,7 @@ pub const fn lanes_len(ngf: usize, nodes: usize) -> usize {
     if ngf > usize::MAX / 64 || nodes > usize::MAX / 64 {
         return usize::MAX;
     }
-    t + pad_len(ngf, nodes) + 2 * ngf * ROWS * nodes + nodes + 4 * ngf + 2 * ROWS * nodes
+    t + pad_len(ngf, nodes) + 2 * ngf * ROWS * nodes + nodes + 4 + 4 * ngf + 2 * ROWS * nodes
 }
 
 /// The f32 values [`BatchScratch::weights`] needs: the largest convolution's weights and
@@ -140,7 +139,11 @@ impl LaneKit<'_> {
         if shape.c != conv.c_in || shape.is_empty() {
             return Err(NnError::BadShape { what: "convolution input channels" });
         }
-        let layout = LaneLayout { shape, halo: conv.taps.reach() };
+        let halo = conv.taps.reach();
+        if halo > kernels::MAX_HALO {
+            return Err(NnError::BadShape { what: "dilation above 8" });
+        }
+        let layout = LaneLayout { shape, halo };
         Ok(layout)
     }
 }
@@ -159,6 +162,9 @@ impl Engine for LaneKit<'_> {
             Pre::Affine { a, b } => LaneMap::Affine { a, b },
             Pre::NormElu(nm) => {
                 let c = shape.c;
+                if c > kernels::MAX_NORM_CHANNELS || c < 2 {
+                    return Err(NnError::BadShape { what: "instance norm channels" });
+                }
                 check_scratch(self.norm.len(), 2 * c)?;
                 check_scratch(self.w.len(), 3 * c)?;
                 let (alpha, rest) = self.w.split_at_mut(c);
@@ -181,7 +187,7 @@ impl Engine for LaneKit<'_> {
         let layout = Self::layout_for(conv, shape)?;
         check_len("max pool input", x.len(), shape.valid_len("max pool input")?)?;
         check_scratch(self.p.len(), layout.len())?;
-        check_scratch(self.row.len(), shape.w)?;
+        check_scratch(self.row.len(), shape.w + 4)?;
         kernels::max_pool5x5_padded(self.isa, x, layout, self.row, self.p);
         Ok(layout)
     }
@@ -191,8 +197,11 @@ impl Engine for LaneKit<'_> {
         let k = conv.taps.k();
         let n_weights = conv.c_out * c_in * k * k;
         check_len("conv weight", conv.weight.count(), n_weights)?;
-        let (wbuf, bbuf) = self.w.split_at_mut(n_weights.min(self.w.len()));
-        let weight = widen_into(conv.weight, wbuf)?;
+        check_scratch(self.w.len(), n_weights)?;
+        let (wbuf, bbuf) = self.w.split_at_mut(n_weights);
+        let src = conv.weight;
+        kernels::pack_weights(|i| src.at(i), conv.c_out, c_in * k * k, wbuf);
+        let weight = &*wbuf;
         let bias = match conv.bias {
             Some(b) => {
                 check_len("conv bias", b.count(), conv.c_out)?;
@@ -253,7 +262,8 @@ impl Ncsnv2<'_> {
     /// - `out`: `[count, 6, n]`, the scores.
     ///
     /// Agrees with [`Ncsnv2::forward`] to rounding (module docs). Errors: as
-    /// [`Ncsnv2::forward`], and [`NnError::Length`] when `xs` is not 1 to 16 images.
+    /// [`Ncsnv2::forward`], [`NnError::Length`] when `xs` is not 1 to 16 images, and
+    /// [`NnError::UnsupportedNetwork`] for ngf above 64.
     pub fn forward_batch(&self, isa: Isa, xs: &[f32], sigma: f32, scratch: &mut BatchScratch<'_>, out: &mut [f32]) -> Result<(), NnError> {
         let (f, n) = (self.ngf(), self.nodes());
         let image = ROWS * n;
@@ -265,6 +275,9 @@ impl Ncsnv2<'_> {
         if !(sigma.is_finite() && sigma > 0.0) {
             return Err(NnError::BadSigma);
         }
+        if 2 * f > kernels::MAX_NORM_CHANNELS {
+            return Err(NnError::UnsupportedNetwork { ngf: f, nodes: n });
+        }
         let need = lanes_len(f, n);
         check_scratch(scratch.lanes.len(), need)?;
         check_scratch(scratch.weights.len(), weights_len(f))?;
@@ -272,7 +285,7 @@ impl Ncsnv2<'_> {
         let (tensors, rest) = scratch.lanes.split_at_mut(t_len);
         let (p, rest) = rest.split_at_mut(pad_len(f, n));
         let (pooled, rest) = rest.split_at_mut(2 * f * ROWS * n);
-        let (row, rest) = rest.split_at_mut(n);
+        let (row, rest) = rest.split_at_mut(n + 4);
         let (norm, rest) = rest.split_at_mut(4 * f);
         let (x_in, rest) = rest.split_at_mut(image);
         let y_out = &mut rest[..image];
