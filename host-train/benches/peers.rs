@@ -22,13 +22,17 @@
 //!
 //! **batch** (batches of 1, 32 and 100 samples, one and two threads, the shipped model):
 //! the cost of a score evaluation when a sampler evaluates many samples per call, as a
-//! designer asking for a launch window's worth of guesses does. traj-core's per-sample path
-//! runs the batch's forward passes one after the other, split over the threads (each with
-//! its own scratch); tch gets the batch as one tensor (`tch::set_num_threads`), onnxruntime
+//! designer asking for a launch window's worth of guesses does. traj-core's batched kernels
+//! (`traj_core::nn::batch`, the default of `traj sample`) take 16 samples per pass, the
+//! groups split over the threads; its per-sample path (the firmware's code) runs the batch's
+//! forward passes one after the other, split over the threads (each with its own scratch);
+//! tch gets the batch as one tensor (`tch::set_num_threads`), onnxruntime
 //! too (`intra_op_num_threads`, in the child). Same interleaved rounds as **forward**; the
 //! table gives the time per call, per sample, the implied time of a full sample of the
 //! shipped schedule (1,736 evaluations), the achieved GFLOP/s and its fraction of the
 //! two-core AVX-512 FMA peak (both cores running the FMA loop, measured in the same run).
+//! It ends with whole samples as `traj sample` draws them (noise and Langevin updates
+//! included): 32 and 100 trajectories on the batched kernels, 32 on the exact path.
 //!
 //! **train** (two threads, as the paper's peer figures): `traj train` for ngf 8, batch 128
 //! against PyTorch's DSM + Adam step (`pytorch_reference.py --bench`), and `traj sample
@@ -42,6 +46,7 @@ use std::time::Instant;
 use serde_json::{Value, json};
 use tch::Device;
 use traj_core::langevin::{self, SamplerSettings};
+use traj_core::nn::batch::{self, BatchScratch, Isa, LANES, Lanes};
 use traj_core::nn::{Ncsnv2, host_simd};
 use traj_core::rng::NoiseStream;
 use traj_core::weights::WeightsView;
@@ -216,7 +221,26 @@ fn batch_section() -> Value {
             let mut outs: Vec<Vec<f32>> = (0..threads).map(|_| vec![0f32; len]).collect();
             let net = &net;
             let model = &run.model;
+            let isa = Isa::detect();
+            // Groups of 16 samples, group g on thread g % threads.
+            let mut lane_scratch: Vec<(Vec<Lanes>, Vec<f32>, Vec<f32>)> = (0..threads)
+                .map(|_| (vec![Lanes::ZERO; batch::lanes_len(8, NODES)], vec![0f32; batch::weights_len(8)], vec![0f32; len]))
+                .collect();
             let mut engines: Vec<BatchEngine<'_>> = vec![
+                (format!("traj-core batched (16 samples per pass, f32, {})", isa.name()), Box::new(move |x: &[f32], s: f32| {
+                    let group = LANES * 6 * NODES;
+                    std::thread::scope(|sc| {
+                        for (t, (lanes, w, out)) in lane_scratch.iter_mut().enumerate() {
+                            sc.spawn(move || {
+                                let mut scratch = BatchScratch { lanes, weights: w };
+                                for (g, xg) in x.chunks(group).enumerate().skip(t).step_by(threads) {
+                                    let o = &mut out[g * group..g * group + xg.len()];
+                                    net.forward_batch(isa, xg, s, &mut scratch, o).expect("batched forward");
+                                }
+                            });
+                        }
+                    });
+                })),
                 ("traj-core per sample (f32, host fast path)".to_owned(), Box::new(move |x: &[f32], s: f32| {
                     // Sample j on thread j % threads.
                     std::thread::scope(|sc| {
@@ -280,7 +304,29 @@ fn batch_section() -> Value {
             r["ratio_to_onnxruntime"].as_f64().unwrap_or(0.0)
         );
     }
-    json!({ "two_core_peak_gflops": peak2, "rounds": BATCH_ROUNDS, "table": rows })
+    let sampler = whole_sampler(&v32, flops, peak2);
+    json!({ "two_core_peak_gflops": peak2, "rounds": BATCH_ROUNDS, "table": rows, "sampler": sampler })
+}
+
+/// Whole samples on two threads, the shipped model's full schedule, as `traj sample` draws
+/// them: the batched kernels for 32 and 100 trajectories, the exact path for 32.
+fn whole_sampler(view: &WeightsView<'_>, flops: f64, peak2: f64) -> Value {
+    use traj_host::sample::core_engine::{CoreSampler, Kernels, sample_core_with};
+    let sampler = CoreSampler::Langevin(SamplerSettings::from_schedule(&view.header().schedule));
+    let mut rows = Vec::new();
+    println!("\nwhole samples, full schedule (1,736 evaluations), 2 threads, noise and Langevin updates included\n");
+    println!("| kernels | trajectories | s | s per trajectory | GFLOP/s (network) | of the 2-core peak |");
+    println!("| --- | ---: | ---: | ---: | ---: | ---: |");
+    for (kernels, count) in [(Kernels::Batched, 32), (Kernels::Batched, 100), (Kernels::Exact, 32)] {
+        let drawn = sample_core_with(view, &sampler, None, 7, count, 2, kernels, &|_, _, _| {}).expect("sampling");
+        let per = drawn.seconds / count as f64;
+        let gflops = flops * FULL_EVALUATIONS / per / 1e9;
+        let name = format!("{kernels:?} ({})", kernels.isa_name()).to_lowercase();
+        println!("| {name} | {count} | {:.1} | {per:.3} | {gflops:.1} | {:.0} % |", drawn.seconds, 100.0 * gflops / peak2);
+        rows.push(json!({ "kernels": name, "count": count, "seconds": drawn.seconds, "s_per_trajectory": per,
+            "gflops": gflops, "two_core_peak_fraction": gflops / peak2 }));
+    }
+    Value::Array(rows)
 }
 
 fn forward_section() -> Value {
