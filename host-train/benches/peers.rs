@@ -211,6 +211,8 @@ fn batch_section() -> Value {
     let inputs = noisy_inputs(5, 4, max_batch * 6 * NODES);
     let ort_script = repo().join("host-train/benches/ort_forward.py");
     let peak2 = two_core_peak_avx512();
+    let mut packed_buf = vec![0f32; net.batch_weights_len()];
+    let packed = net.pack_batch_weights(&mut packed_buf).expect("packed weights");
     let mut rows = Vec::new();
     for &threads in &THREADS {
         tch::set_num_threads(threads as i32);
@@ -222,20 +224,21 @@ fn batch_section() -> Value {
             let net = &net;
             let model = &run.model;
             let isa = Isa::detect();
+            let packed = &packed;
             // Groups of 16 samples, group g on thread g % threads.
             let mut lane_scratch: Vec<(Vec<Lanes>, Vec<f32>, Vec<f32>)> = (0..threads)
-                .map(|_| (vec![Lanes::ZERO; batch::lanes_len(8, NODES)], vec![0f32; batch::weights_len(8)], vec![0f32; len]))
+                .map(|_| (vec![Lanes::ZERO; batch::lanes_len(8, NODES)], vec![0f32; len]))
                 .collect();
             let mut engines: Vec<BatchEngine<'_>> = vec![
                 (format!("traj-core batched (16 samples per pass, f32, {})", isa.name()), Box::new(move |x: &[f32], s: f32| {
                     let group = LANES * 6 * NODES;
                     std::thread::scope(|sc| {
-                        for (t, (lanes, w, out)) in lane_scratch.iter_mut().enumerate() {
+                        for (t, (lanes, out)) in lane_scratch.iter_mut().enumerate() {
                             sc.spawn(move || {
-                                let mut scratch = BatchScratch { lanes, weights: w };
+                                let mut scratch = BatchScratch { lanes };
                                 for (g, xg) in x.chunks(group).enumerate().skip(t).step_by(threads) {
                                     let o = &mut out[g * group..g * group + xg.len()];
-                                    net.forward_batch(isa, xg, s, &mut scratch, o).expect("batched forward");
+                                    net.forward_batch(isa, packed, xg, s, &mut scratch, o).expect("batched forward");
                                 }
                             });
                         }

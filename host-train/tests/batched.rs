@@ -76,7 +76,8 @@ fn batched_forward_matches_the_exact_forward_on_the_shipped_model() {
         let (f, n) = (net.ngf(), net.nodes());
         let image = 6 * n;
         let mut lanes = vec![Lanes::ZERO; batch::lanes_len(f, n)];
-        let mut w = vec![0f32; batch::weights_len(f)];
+        let mut buf = vec![0f32; net.batch_weights_len()];
+        let packed = net.pack_batch_weights(&mut buf).expect("packed weights");
         let mut single = vec![0f32; Ncsnv2::scratch_len(f, n)];
         for sigma in [10.0f32, 1.0, 0.1, 0.01, 0.001] {
             let x = Tensor::rand([LANES as i64, 1, 6, n as i64], (Kind::Float, Device::Cpu))
@@ -87,7 +88,7 @@ fn batched_forward_matches_the_exact_forward_on_the_shipped_model() {
                 net.forward(x, sigma, &mut single, o).expect("exact forward");
             }
             let mut got = vec![0f32; xs.len()];
-            net.forward_batch(isa, &xs, sigma, &mut BatchScratch { lanes: &mut lanes, weights: &mut w }, &mut got).expect("batched forward");
+            net.forward_batch(isa, &packed, &xs, sigma, &mut BatchScratch { lanes: &mut lanes }, &mut got).expect("batched forward");
             let exact64: Vec<f64> = exact.iter().map(|&v| f64::from(v)).collect();
             let err = relative(&got, &exact64);
             let mut line = format!("{path}, sigma {sigma}: batched vs exact {err:.2e}");

@@ -467,6 +467,30 @@ impl<'a> Ncsnv2<'a> {
         })
     }
 
+    /// Calls `f` on every convolution of the network, each once.
+    #[cfg(feature = "host-simd")]
+    pub(crate) fn for_each_conv(&self, mut f: impl FnMut(&Conv<'a>)) {
+        f(&self.begin_conv);
+        for b in &self.res {
+            f(&b.conv1);
+            f(&b.conv2);
+            if let Some(sc) = &b.shortcut {
+                f(sc);
+            }
+        }
+        for rf in &self.refine {
+            let rcus = rf.adapt.iter().flatten().chain(core::iter::once(&rf.output));
+            for [c1, c2] in rcus.flat_map(|r| r.blocks.iter().flatten()) {
+                f(c1);
+                f(c2);
+            }
+            for c in rf.msf.iter().flatten().chain(&rf.crp) {
+                f(c);
+            }
+        }
+        f(&self.end_conv);
+    }
+
     /// The filter count f.
     pub const fn ngf(&self) -> usize {
         self.ngf

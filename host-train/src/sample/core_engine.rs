@@ -243,6 +243,8 @@ fn sample_batched(
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
     let (image, traj) = (6 * nodes, 5 * nodes);
     let isa = Isa::detect();
+    let mut packed_buf = vec![0f32; net.batch_weights_len()];
+    let packed = &net.pack_batch_weights(&mut packed_buf).map_err(|e| format!("packing the weights: {e}"))?;
     let guided = known.is_some_and(|k| k.guidance > 0.0);
     let mut trajectories = vec![0.0f64; count * traj];
     let groups: Vec<Mutex<&mut [f64]>> = trajectories.chunks_mut(LANES * traj).map(Mutex::new).collect();
@@ -253,7 +255,6 @@ fn sample_batched(
         for _ in 0..threads.max(1).min(groups.len().max(1)) {
             scope.spawn(|| {
                 let mut lanes = vec![Lanes::ZERO; batch::lanes_len(ngf, nodes)];
-                let mut weights = vec![0f32; batch::weights_len(ngf)];
                 let mut buffers = vec![0f32; langevin::batch_buffers_len(nodes, LANES, guided)];
                 let mut images = vec![0f32; LANES * image];
                 loop {
@@ -264,7 +265,7 @@ fn sample_batched(
                     let first = g * LANES;
                     let size = LANES.min(count - first);
                     let mut streams: Vec<NoiseStream> = (first..first + size).map(|j| NoiseStream::new(seed, j as u64)).collect();
-                    let mut score = BatchScore { net, isa, scratch: BatchScratch { lanes: &mut lanes, weights: &mut weights } };
+                    let mut score = BatchScore { net, isa, packed, scratch: BatchScratch { lanes: &mut lanes } };
                     let images = &mut images[..size * image];
                     let result = langevin::sample_batch(&mut score, &h.schedule, settings, known, &mut streams, &mut buffers, images)
                         .map_err(|e| format!("samples {first}..{}: {e}", first + size))

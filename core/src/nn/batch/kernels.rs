@@ -6,12 +6,17 @@
 //! `FUSED`, picked at run time) and for the baseline target without (a fused multiply-add
 //! without the FMA instruction is a slow library call). No intrinsics: the `[f32; 16]`
 //! loops vectorise to one zmm (or two ymm) operation, and `f32::mul_add` becomes `vfmadd`.
+//! (The exception is the max pool's `vmaxps`, written as AVX intrinsics: see
+//! `max_assign`.)
+
+// Lane loops index several arrays by the same lane; iterator chains of four slices say less.
+#![allow(clippy::needless_range_loop)]
 
 use super::super::kernels::Store;
 use super::super::kernels::conv::Taps;
 use super::super::kernels::elu::elu_with;
 use super::super::Shape;
-use super::{LANES, Lanes};
+use super::{LANES, Lanes, winograd};
 
 /// The instruction sets the kernels are compiled for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -84,7 +89,7 @@ macro_rules! simd_fn {
 
 /// `acc + a * b` lane by lane, fused or not.
 #[inline(always)]
-fn madd<const FUSED: bool>(acc: &mut Lanes, a: &Lanes, b: f32) {
+pub(crate) fn madd<const FUSED: bool>(acc: &mut Lanes, a: &Lanes, b: f32) {
     for (s, &x) in acc.0.iter_mut().zip(&a.0) {
         *s = if FUSED { x.mul_add(b, *s) } else { *s + x * b };
     }
@@ -92,7 +97,7 @@ fn madd<const FUSED: bool>(acc: &mut Lanes, a: &Lanes, b: f32) {
 
 /// `a * b + c` for one lane, fused or not.
 #[inline(always)]
-fn madd1<const FUSED: bool>(a: f32, b: f32, c: f32) -> f32 {
+pub(crate) fn madd1<const FUSED: bool>(a: f32, b: f32, c: f32) -> f32 {
     if FUSED { a.mul_add(b, c) } else { a * b + c }
 }
 
@@ -136,14 +141,67 @@ simd_fn! {
 
 #[inline(always)]
 fn pad_map_body<const FUSED: bool>(x: &[Lanes], layout: LaneLayout, dst: &mut [Lanes], map: LaneMap<'_>) {
+    map_rows::<FUSED>(x, layout, map, PaddedSink { dst, stride: layout.stride() });
+}
+
+/// Where [`map_rows`] puts each padded row: a trait with `#[inline(always)]` methods rather
+/// than a closure, which LLVM may leave out of line and so compile without AVX.
+trait RowSink {
+    /// Takes padded row `r`.
+    fn put(&mut self, r: usize, row: &[Lanes]);
+}
+
+/// Rows stored as they are: the padded input.
+struct PaddedSink<'d> {
+    dst: &'d mut [Lanes],
+    stride: usize,
+}
+
+impl RowSink for PaddedSink<'_> {
+    #[inline(always)]
+    fn put(&mut self, r: usize, row: &[Lanes]) {
+        self.dst[r * self.stride..][..self.stride].copy_from_slice(row);
+    }
+}
+
+/// Rows transformed: Winograd's input.
+struct WinogradSink<'u, const FUSED: bool> {
+    u: &'u mut [Lanes],
+    rows: usize,
+}
+
+impl<const FUSED: bool> RowSink for WinogradSink<'_, FUSED> {
+    #[inline(always)]
+    fn put(&mut self, r: usize, row: &[Lanes]) {
+        winograd::transform_row::<FUSED>(row, r, self.rows, self.u);
+    }
+}
+
+simd_fn! {
+    /// [`pad_map`] then Winograd step 1 ([`winograd`]) row by row, for a convolution by
+    /// Winograd (halo 1): `u` receives the transformed input; the padded input itself is
+    /// never stored.
+    fn pad_map_winograd(x: &[Lanes], layout: LaneLayout, u: &mut [Lanes], map: LaneMap<'_>) = pad_map_winograd_body;
+}
+
+#[inline(always)]
+fn pad_map_winograd_body<const FUSED: bool>(x: &[Lanes], layout: LaneLayout, u: &mut [Lanes], map: LaneMap<'_>) {
+    let rows = layout.shape.c * layout.shape.h;
+    map_rows::<FUSED>(x, layout, map, WinogradSink::<FUSED> { u, rows });
+}
+
+/// Calls `sink(r, padded)` with each padded row `r` of `pad(map(x))` in turn (built in a
+/// small buffer on the stack, `w + 2 halo` up to [`MAX_ROW`] values, else in pieces).
+#[inline(always)]
+fn map_rows<const FUSED: bool>(x: &[Lanes], layout: LaneLayout, map: LaneMap<'_>, sink: impl RowSink) {
     // One loop per map, so that each inner loop is straight vector code.
     match map {
-        LaneMap::Identity => pad_rows(x, layout, dst, |_, v| v),
-        LaneMap::Elu => pad_rows(x, layout, dst, |_, v| v.map(elu_with::<FUSED>)),
-        LaneMap::Affine { a, b } => pad_rows(x, layout, dst, |_, v| v.map(|u| madd1::<FUSED>(u, a, b))),
+        LaneMap::Identity => pad_rows(x, layout, sink, |_, v| v),
+        LaneMap::Elu => pad_rows(x, layout, sink, |_, v| v.map(elu_with::<FUSED>)),
+        LaneMap::Affine { a, b } => pad_rows(x, layout, sink, |_, v| v.map(|u| madd1::<FUSED>(u, a, b))),
         LaneMap::NormElu { coeffs } => {
             let c = layout.shape.c;
-            pad_rows(x, layout, dst, |ch, v| {
+            pad_rows(x, layout, sink, |ch, v| {
                 let (a, b) = (&coeffs[ch], &coeffs[c + ch]);
                 let mut r = Lanes::ZERO;
                 for l in 0..LANES {
@@ -155,19 +213,29 @@ fn pad_map_body<const FUSED: bool>(x: &[Lanes], layout: LaneLayout, dst: &mut [L
     }
 }
 
-/// `dst = pad(f(channel, x))` row by row for `layout`.
+/// The most columns the batched kernels take.
+pub(crate) const MAX_NODES: usize = 256;
+
+/// The longest padded row [`map_rows`] builds: [`MAX_NODES`] plus twice the widest halo.
+const MAX_ROW: usize = MAX_NODES + 2 * MAX_HALO;
+
+/// `sink(r, pad(f(channel, x_r)))` row by row for `layout` (rows of at most [`MAX_ROW`]
+/// values; the caller checks).
 #[inline(always)]
-fn pad_rows(x: &[Lanes], layout: LaneLayout, dst: &mut [Lanes], f: impl Fn(usize, Lanes) -> Lanes) {
+fn pad_rows(x: &[Lanes], layout: LaneLayout, mut sink: impl RowSink, f: impl Fn(usize, Lanes) -> Lanes) {
     let Shape { c, h, w } = layout.shape;
     let (halo, stride) = (layout.halo, layout.stride());
+    let mut buf = [Lanes::ZERO; MAX_ROW];
+    let row = &mut buf[..stride.min(MAX_ROW)];
+    let w = w.min(row.len().saturating_sub(2 * halo));
+    zero_halos(row, halo, w);
     for ch in 0..c {
         for y in 0..h {
-            let src = &x[(ch * h + y) * w..][..w];
-            let row = &mut dst[(ch * h + y) * stride..][..stride];
-            zero_halos(row, halo, w);
+            let src = &x[(ch * h + y) * layout.shape.w..][..w];
             for (d, s) in row[halo..halo + w].iter_mut().zip(src) {
                 *d = f(ch, *s);
             }
+            sink.put(ch * h + y, row);
         }
     }
 }
@@ -215,7 +283,7 @@ fn max_assign<const FUSED: bool>(a: &mut Lanes, b: &Lanes) {
 
 simd_fn! {
     /// The 5 x 5 max pool (stride 1, padding 2 as -inf) of `x` (`layout.shape`) into `dst`
-    /// padded by `layout`; `row` holds at least `w` values.
+    /// padded by `layout`; `row` holds at least `w + 4` values.
     fn max_pool5x5_padded(x: &[Lanes], layout: LaneLayout, row: &mut [Lanes], dst: &mut [Lanes]) = max_pool_body;
 }
 
@@ -317,6 +385,27 @@ fn norm_body<const FUSED: bool>(x: &[Lanes], shape: Shape, alpha: &[f32], gamma:
             var[k].0[l] = ((be - mu * a) + standardised * (g * al)) as f32;
         }
     }
+}
+
+simd_fn! {
+    /// Winograd step 1 ([`winograd`]): the transformed input `u` of the padded input `p`.
+    fn winograd_input(p: &[Lanes], layout: LaneLayout, u: &mut [Lanes]) = winograd_input_body;
+}
+
+#[inline(always)]
+fn winograd_input_body<const FUSED: bool>(p: &[Lanes], layout: LaneLayout, u: &mut [Lanes]) {
+    winograd::transform_input::<FUSED>(p, layout, u);
+}
+
+simd_fn! {
+    /// Winograd steps 2 and 3 ([`winograd`]): `out (+)= conv(p)` from the transformed input.
+    fn winograd_conv(u: &[Lanes], shape: Shape, wt: &[f32], bias: &[f32], c_out: usize, store: Store, m: &mut [Lanes], out: &mut [Lanes]) = winograd_conv_body;
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn winograd_conv_body<const FUSED: bool>(u: &[Lanes], shape: Shape, wt: &[f32], bias: &[f32], c_out: usize, store: Store, m: &mut [Lanes], out: &mut [Lanes]) {
+    winograd::convolve::<FUSED>(u, shape, wt, bias, c_out, store, m, out);
 }
 
 simd_fn! {
@@ -447,8 +536,9 @@ pub(crate) fn pack_weights(weight: impl Fn(usize) -> f32, c_out: usize, per_oc: 
             }
         }
     }
-    for i in blocks * OB * per_oc..c_out * per_oc {
-        dst[i] = weight(i);
+    let rest = blocks * OB * per_oc;
+    for (i, v) in dst[rest..c_out * per_oc].iter_mut().enumerate() {
+        *v = weight(rest + i);
     }
 }
 

@@ -10,11 +10,19 @@
 //! bound the difference). The firmware never builds this module; bit-exact comparisons with
 //! it use [`Ncsnv2::forward`].
 //!
-//! Memory is the caller's: [`BatchScratch`] holds [`lanes_len`] lanes (3 F + a padded input
-//! + one pre-pool output, as for one sample but 16 values wide: 1.3 MB for ngf 8 and 64
-//! nodes) and [`weights_len`] f32 values for one convolution's widened weights.
+//! Memory is the caller's: [`BatchScratch`] holds [`lanes_len`] lanes per thread (the
+//! single-sample plan's tensors, a padded input, a pre-pool output and Winograd's
+//! transformed input, each value 16 samples wide: 1.6 MB for ngf 8 and 64 nodes), and one
+//! [`PackedWeights`] ([`Ncsnv2::batch_weights_len`] f32 values, built once by
+//! [`Ncsnv2::pack_batch_weights`]) serves every thread.
+//!
+//! The 3 x 3 convolutions with dilation 1 run by Winograd's F(4, 3) along the rows
+//! (`winograd`): half the multiply-adds of the direct form. The rest (the dilated ones of
+//! res3 and res4, the 1 x 1 shortcut, the end convolution's single output channel) run the
+//! direct kernel: 4 output channels x 4 columns of 16-sample accumulators.
 
 mod kernels;
+mod winograd;
 
 pub use kernels::Isa;
 
@@ -94,14 +102,132 @@ pub const fn lanes_len(ngf: usize, nodes: usize) -> usize {
     if ngf > usize::MAX / 64 || nodes > usize::MAX / 64 {
         return usize::MAX;
     }
-    t + pad_len(ngf, nodes) + 2 * ngf * ROWS * nodes + nodes + 4 + 4 * ngf + 2 * ROWS * nodes
+    t + pad_len(ngf, nodes) + 2 * ngf * ROWS * nodes + nodes + 4 + 4 * ngf + 2 * ROWS * nodes + wino_input_len(ngf, nodes) + wino_row_len(ngf, nodes)
 }
 
-/// The f32 values [`BatchScratch::weights`] needs: the largest convolution's weights and
-/// bias (`2f x 2f x 3 x 3 + 2f`).
-pub const fn weights_len(ngf: usize) -> usize {
-    let f2 = ngf.saturating_mul(2);
-    f2.saturating_mul(f2).saturating_mul(9).saturating_add(f2)
+/// The largest Winograd-transformed input: `T / M` times the largest convolution input
+/// (`f x 6 x n`).
+const fn wino_input_len(ngf: usize, nodes: usize) -> usize {
+    winograd::T * ngf * ROWS * nodes.div_ceil(winograd::M)
+}
+
+/// The largest Winograd row buffer: `T c_out (w / M)` for `2f` channels of `n` columns.
+const fn wino_row_len(ngf: usize, nodes: usize) -> usize {
+    winograd::T * 2 * ngf * nodes.div_ceil(winograd::M)
+}
+
+
+/// The most convolutions a network may have for [`PackedWeights`] (NCSNv2 has 75).
+const MAX_CONVS: usize = 96;
+
+/// Where one convolution's packed weights lie in [`PackedWeights`].
+#[derive(Clone, Copy, Debug, Default)]
+struct Entry {
+    /// Address and length of the convolution's weight tensor: its identity.
+    key: (usize, usize),
+    /// Offset and length of the packed weights.
+    weights: (usize, usize),
+    /// Offset of the widened bias (`c_out` values), if the convolution has one.
+    bias: Option<usize>,
+    /// Whether the packing is Winograd's (`winograd::pack_weights`).
+    winograd: bool,
+}
+
+/// Every convolution's weights widened to f32 and packed once for the batched kernels
+/// (blocks of 4 output channels; Winograd's transformed taps where it applies), in the
+/// caller's buffer. Build with [`Ncsnv2::pack_batch_weights`]; read-only afterwards, so one
+/// value serves every thread.
+#[derive(Debug)]
+pub struct PackedWeights<'p> {
+    data: &'p [f32],
+    entries: [Entry; MAX_CONVS],
+    count: usize,
+}
+
+/// The identity of a convolution's weight tensor.
+fn key_of(conv: &Conv<'_>) -> (usize, usize) {
+    match conv.weight {
+        TensorData::F32(w) => (w.as_ptr() as usize, w.len()),
+        TensorData::F16(w) => (w.as_ptr() as usize, w.len()),
+    }
+}
+
+/// Whether `conv` runs by Winograd in a network of `nodes` columns: 3 x 3 with dilation 1,
+/// whole blocks of output channels, and whole row tiles at both widths (`n`, `n / 2`).
+fn winograd_for(conv: &Conv<'_>, nodes: usize) -> bool {
+    conv.taps == (Taps::Three { dilation: 1 }) && winograd::applies(true, nodes / 2, conv.c_out) && winograd::applies(true, nodes, conv.c_out)
+}
+
+/// f32 values of `conv`'s packed weights (without the bias).
+fn packed_weights_len(conv: &Conv<'_>, nodes: usize) -> usize {
+    if winograd_for(conv, nodes) { winograd::weights_len(conv.c_out, conv.c_in) } else { conv.c_out * conv.c_in * conv.taps.k() * conv.taps.k() }
+}
+
+impl PackedWeights<'_> {
+    /// The packed weights and bias of `conv`, and whether they are Winograd's.
+    fn get(&self, conv: &Conv<'_>) -> Result<(&[f32], &[f32], bool), NnError> {
+        let key = key_of(conv);
+        let e = self.entries[..self.count].iter().find(|e| e.key == key).ok_or(NnError::BadShape { what: "a convolution outside the packed weights" })?;
+        let weights = self.data.get(e.weights.0..e.weights.0 + e.weights.1).ok_or(NnError::BadShape { what: "packed weights" })?;
+        let bias = match e.bias {
+            Some(b) => self.data.get(b..b + conv.c_out).ok_or(NnError::BadShape { what: "packed bias" })?,
+            None => &[],
+        };
+        Ok((weights, bias, e.winograd))
+    }
+}
+
+impl<'a> Ncsnv2<'a> {
+    /// The f32 values [`Ncsnv2::pack_batch_weights`] needs for this network (about twice its
+    /// parameter count: Winograd's packing has 6 values per kernel row of 3).
+    pub fn batch_weights_len(&self) -> usize {
+        let mut total = 0;
+        self.for_each_conv(|c| total += packed_weights_len(c, self.nodes()) + if c.bias.is_some() { c.c_out } else { 0 });
+        total
+    }
+
+    /// Packs every convolution's weights into `buf` (at least
+    /// [`batch_weights_len`](Ncsnv2::batch_weights_len) values) for
+    /// [`Ncsnv2::forward_batch`].
+    ///
+    /// Errors: [`NnError::ScratchTooSmall`] for a short `buf`.
+    pub fn pack_batch_weights<'p>(&self, buf: &'p mut [f32]) -> Result<PackedWeights<'p>, NnError> {
+        let need = self.batch_weights_len();
+        check_scratch(buf.len(), need)?;
+        let mut entries = [Entry::default(); MAX_CONVS];
+        let (mut count, mut at, mut failed) = (0usize, 0usize, false);
+        let nodes = self.nodes();
+        self.for_each_conv(|conv| {
+            if count == MAX_CONVS {
+                failed = true;
+                return;
+            }
+            let winograd = winograd_for(conv, nodes);
+            let n = packed_weights_len(conv, nodes);
+            let src = conv.weight;
+            let dst = &mut buf[at..at + n];
+            if winograd {
+                winograd::pack_weights(|i| src.at(i), conv.c_out, conv.c_in, dst);
+            } else {
+                kernels::pack_weights(|i| src.at(i), conv.c_out, conv.c_in * conv.taps.k() * conv.taps.k(), dst);
+            }
+            let mut e = Entry { key: key_of(conv), weights: (at, n), bias: None, winograd };
+            at += n;
+            if let Some(b) = conv.bias {
+                for (i, v) in buf[at..at + conv.c_out].iter_mut().enumerate() {
+                    *v = b.at(i);
+                }
+                e.bias = Some(at);
+                at += conv.c_out;
+            }
+            entries[count] = e;
+            count += 1;
+        });
+        if failed {
+            return Err(NnError::UnsupportedNetwork { ngf: self.ngf(), nodes });
+        }
+        Ok(PackedWeights { data: &buf[..need], entries, count })
+    }
 }
 
 /// The caller's memory for [`Ncsnv2::forward_batch`].
@@ -109,18 +235,21 @@ pub const fn weights_len(ngf: usize) -> usize {
 pub struct BatchScratch<'s> {
     /// At least [`lanes_len`] values; overwritten.
     pub lanes: &'s mut [Lanes],
-    /// At least [`weights_len`] values; overwritten.
-    pub weights: &'s mut [f32],
 }
 
 /// The batched engine's buffers and instruction set.
 struct LaneKit<'s> {
     isa: Isa,
     p: &'s mut [Lanes],
+    wino_input: &'s mut [Lanes],
+    wino_row: &'s mut [Lanes],
     pooled: &'s mut [Lanes],
     row: &'s mut [Lanes],
     norm: &'s mut [Lanes],
-    w: &'s mut [f32],
+    packed: &'s PackedWeights<'s>,
+    /// Whether `wino_input` holds the transformed input of the convolution about to run
+    /// (written by `pad_for` for a convolution by Winograd), rather than `p` its padded one.
+    u_ready: bool,
 }
 
 /// `params` widened into the front of `dst`; returns that part.
@@ -135,6 +264,31 @@ fn widen_into<'d>(params: TensorData<'_>, dst: &'d mut [f32]) -> Result<&'d [f32
 }
 
 impl LaneKit<'_> {
+    /// `conv` of the padded input into `out` (its full-resolution output), stored by
+    /// `store`: by Winograd F(4, 3) where it was packed so, else directly.
+    fn conv_into(&mut self, conv: &Conv<'_>, layout: LaneLayout, store: Store, out: &mut [Lanes]) -> Result<(), NnError> {
+        let (weights, bias, wino) = self.packed.get(conv)?;
+        let w = layout.shape.w;
+        if wino {
+            if !winograd::applies(true, w, conv.c_out) {
+                return Err(NnError::BadShape { what: "Winograd tiles on this width" });
+            }
+            let u_len = winograd::input_len(layout.shape);
+            check_scratch(self.wino_input.len(), u_len)?;
+            check_scratch(self.wino_row.len(), winograd::row_len(conv.c_out, w))?;
+            let u = &mut self.wino_input[..u_len];
+            if !self.u_ready {
+                kernels::winograd_input(self.isa, self.p, layout, u);
+            }
+            self.u_ready = false;
+            kernels::winograd_conv(self.isa, u, layout.shape, weights, bias, conv.c_out, store, self.wino_row, out);
+        } else {
+            let g = ConvGeometry { layout, taps: conv.taps, c_out: conv.c_out };
+            kernels::conv(self.isa, self.p, g, weights, bias, store, out);
+        }
+        Ok(())
+    }
+
     fn layout_for(conv: &Conv<'_>, shape: Shape) -> Result<LaneLayout, NnError> {
         if shape.c != conv.c_in || shape.is_empty() {
             return Err(NnError::BadShape { what: "convolution input channels" });
@@ -162,16 +316,16 @@ impl Engine for LaneKit<'_> {
             Pre::Affine { a, b } => LaneMap::Affine { a, b },
             Pre::NormElu(nm) => {
                 let c = shape.c;
-                if c > kernels::MAX_NORM_CHANNELS || c < 2 {
+                if !(2..=kernels::MAX_NORM_CHANNELS).contains(&c) {
                     return Err(NnError::BadShape { what: "instance norm channels" });
                 }
                 check_scratch(self.norm.len(), 2 * c)?;
-                check_scratch(self.w.len(), 3 * c)?;
-                let (alpha, rest) = self.w.split_at_mut(c);
+                let mut params = [0f32; 3 * kernels::MAX_NORM_CHANNELS];
+                let (alpha, rest) = params.split_at_mut(c);
                 let (gamma, rest) = rest.split_at_mut(c);
                 let alpha = widen_into(nm.alpha, alpha)?;
                 let gamma = widen_into(nm.gamma, gamma)?;
-                let beta = widen_into(nm.beta, rest)?;
+                let beta = widen_into(nm.beta, &mut rest[..c])?;
                 if alpha.len() != c || gamma.len() != c || beta.len() != c {
                     return Err(NnError::BadShape { what: "instance norm parameters" });
                 }
@@ -179,7 +333,15 @@ impl Engine for LaneKit<'_> {
                 LaneMap::NormElu { coeffs: self.norm }
             }
         };
-        kernels::pad_map(self.isa, x, layout, self.p, map);
+        let (_, _, wino) = self.packed.get(conv)?;
+        self.u_ready = wino && winograd::applies(true, shape.w, conv.c_out);
+        if self.u_ready {
+            let u_len = winograd::input_len(shape);
+            check_scratch(self.wino_input.len(), u_len)?;
+            kernels::pad_map_winograd(self.isa, x, layout, &mut self.wino_input[..u_len], map);
+        } else {
+            kernels::pad_map(self.isa, x, layout, self.p, map);
+        }
         Ok(layout)
     }
 
@@ -189,27 +351,14 @@ impl Engine for LaneKit<'_> {
         check_scratch(self.p.len(), layout.len())?;
         check_scratch(self.row.len(), shape.w + 4)?;
         kernels::max_pool5x5_padded(self.isa, x, layout, self.row, self.p);
+        self.u_ready = false;
         Ok(layout)
     }
 
     fn conv(&mut self, conv: &Conv<'_>, layout: LaneLayout, pool: Pool, store: Store, out: &mut [Lanes]) -> Result<(), NnError> {
         let Shape { c: c_in, h, w } = layout.shape;
         let k = conv.taps.k();
-        let n_weights = conv.c_out * c_in * k * k;
-        check_len("conv weight", conv.weight.count(), n_weights)?;
-        check_scratch(self.w.len(), n_weights)?;
-        let (wbuf, bbuf) = self.w.split_at_mut(n_weights);
-        let src = conv.weight;
-        kernels::pack_weights(|i| src.at(i), conv.c_out, c_in * k * k, wbuf);
-        let weight = &*wbuf;
-        let bias = match conv.bias {
-            Some(b) => {
-                check_len("conv bias", b.count(), conv.c_out)?;
-                widen_into(b, bbuf)?
-            }
-            None => &[],
-        };
-        let g = ConvGeometry { layout, taps: conv.taps, c_out: conv.c_out };
+        check_len("conv weight", conv.weight.count(), conv.c_out * c_in * k * k)?;
         if let Taps::Three { dilation: 0 } = conv.taps {
             return Err(NnError::BadShape { what: "dilation 0" });
         }
@@ -217,7 +366,7 @@ impl Engine for LaneKit<'_> {
         match pool {
             Pool::None => {
                 check_len("conv output", out.len(), full)?;
-                kernels::conv(self.isa, self.p, g, weight, bias, store, out);
+                self.conv_into(conv, layout, store, out)
             }
             Pool::Mean2x2 => {
                 if h % 2 != 0 || w % 2 != 0 {
@@ -225,12 +374,13 @@ impl Engine for LaneKit<'_> {
                 }
                 check_len("conv output", out.len(), full / 4)?;
                 check_scratch(self.pooled.len(), full)?;
-                let t = &mut self.pooled[..full];
-                kernels::conv(self.isa, self.p, g, weight, bias, Store::Write, t);
-                kernels::mean_pool2x2(self.isa, t, Shape::new(conv.c_out, h, w), store, out);
+                let t = core::mem::take(&mut self.pooled);
+                let r = self.conv_into(conv, layout, Store::Write, &mut t[..full]);
+                kernels::mean_pool2x2(self.isa, &t[..full], Shape::new(conv.c_out, h, w), store, out);
+                self.pooled = t;
+                r
             }
         }
-        Ok(())
     }
 
     fn elu_in_place(&mut self, x: &mut [Lanes]) {
@@ -263,24 +413,24 @@ impl Ncsnv2<'_> {
     ///
     /// Agrees with [`Ncsnv2::forward`] to rounding (module docs). Errors: as
     /// [`Ncsnv2::forward`], [`NnError::Length`] when `xs` is not 1 to 16 images, and
-    /// [`NnError::UnsupportedNetwork`] for ngf above 64.
-    pub fn forward_batch(&self, isa: Isa, xs: &[f32], sigma: f32, scratch: &mut BatchScratch<'_>, out: &mut [f32]) -> Result<(), NnError> {
+    /// [`NnError::UnsupportedNetwork`] for ngf above 64 or more than 256 nodes.
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward_batch(&self, isa: Isa, packed: &PackedWeights<'_>, xs: &[f32], sigma: f32, scratch: &mut BatchScratch<'_>, out: &mut [f32]) -> Result<(), NnError> {
         let (f, n) = (self.ngf(), self.nodes());
         let image = ROWS * n;
         let count = xs.len() / image;
-        if count == 0 || count > LANES || xs.len() % image != 0 {
+        if count == 0 || count > LANES || !xs.len().is_multiple_of(image) {
             return Err(NnError::Length { what: "batch of network inputs", expected: LANES * image, got: xs.len() });
         }
         check_len("batch of network outputs", out.len(), xs.len())?;
         if !(sigma.is_finite() && sigma > 0.0) {
             return Err(NnError::BadSigma);
         }
-        if 2 * f > kernels::MAX_NORM_CHANNELS {
+        if 2 * f > kernels::MAX_NORM_CHANNELS || n > kernels::MAX_NODES {
             return Err(NnError::UnsupportedNetwork { ngf: f, nodes: n });
         }
         let need = lanes_len(f, n);
         check_scratch(scratch.lanes.len(), need)?;
-        check_scratch(scratch.weights.len(), weights_len(f))?;
         let t_len = tensors_len(f, n).ok_or(NnError::UnsupportedNetwork { ngf: f, nodes: n })?;
         let (tensors, rest) = scratch.lanes.split_at_mut(t_len);
         let (p, rest) = rest.split_at_mut(pad_len(f, n));
@@ -288,14 +438,16 @@ impl Ncsnv2<'_> {
         let (row, rest) = rest.split_at_mut(n + 4);
         let (norm, rest) = rest.split_at_mut(4 * f);
         let (x_in, rest) = rest.split_at_mut(image);
-        let y_out = &mut rest[..image];
+        let (y_out, rest) = rest.split_at_mut(image);
+        let (wino_input, rest) = rest.split_at_mut(wino_input_len(f, n));
+        let wino_row = &mut rest[..wino_row_len(f, n)];
         // Unused lanes hold a mid-range image, so that they stay finite.
         for (i, v) in x_in.iter_mut().enumerate() {
             for (b, l) in v.0.iter_mut().enumerate() {
                 *l = if b < count { xs[b * image + i] } else { 0.5 };
             }
         }
-        let mut k = LaneKit { isa, p, pooled, row, norm, w: &mut *scratch.weights };
+        let mut k = LaneKit { isa, p, wino_input, wino_row, pooled, row, norm, packed, u_ready: false };
         self.run(&mut k, x_in, sigma, tensors, y_out)?;
         for (i, v) in y_out.iter().enumerate() {
             for b in 0..count {
@@ -314,6 +466,8 @@ pub struct BatchScore<'n, 'a, 's> {
     pub net: &'n Ncsnv2<'a>,
     /// The kernels' instruction set ([`Isa::detect`]).
     pub isa: Isa,
+    /// The network's packed weights ([`Ncsnv2::pack_batch_weights`]).
+    pub packed: &'n PackedWeights<'n>,
     /// The engine's memory.
     pub scratch: BatchScratch<'s>,
 }
@@ -327,7 +481,7 @@ impl crate::langevin::Score for BatchScore<'_, '_, '_> {
         let chunk = LANES * ROWS * self.net.nodes();
         check_len("batch of network outputs", out.len(), xs.len())?;
         for (x, o) in xs.chunks(chunk).zip(out.chunks_mut(chunk)) {
-            self.net.forward_batch(self.isa, x, sigma, &mut self.scratch, o)?;
+            self.net.forward_batch(self.isa, self.packed, x, sigma, &mut self.scratch, o)?;
         }
         Ok(())
     }
@@ -377,9 +531,20 @@ mod tests {
         let mut rng = Lcg(11);
         let xs: Vec<f32> = (0..LANES * image).map(|_| 0.5 + 0.5 * rng.next()).collect();
         let mut lanes = vec![Lanes::ZERO; lanes_len(ngf, nodes)];
-        let mut weights = vec![0f32; weights_len(ngf)];
+        let mut buf32 = vec![0f32; net32.batch_weights_len()];
+        let packed32 = net32.pack_batch_weights(&mut buf32).unwrap();
+        let mut buf16 = vec![0f32; net16.batch_weights_len()];
+        let packed16 = net16.pack_batch_weights(&mut buf16).unwrap();
+        assert_eq!(packed32.count, 75, "every convolution of NCSNv2 packed");
+        // Weights packed for another network are refused, not misused.
+        let mut lanes0 = vec![Lanes::ZERO; lanes_len(ngf, nodes)];
+        let mut out0 = vec![0f32; 6 * nodes];
+        let wrong = net32.forward_batch(Isa::Portable, &packed16, &vec![0.5; 6 * nodes], 1.0, &mut BatchScratch { lanes: &mut lanes0 }, &mut out0);
+        assert!(matches!(wrong, Err(NnError::BadShape { .. })), "{wrong:?}");
+        let mut tiny = vec![0f32; 10];
+        assert!(matches!(net32.pack_batch_weights(&mut tiny), Err(NnError::ScratchTooSmall { .. })));
         let mut single = vec![0f32; Ncsnv2::scratch_len(ngf, nodes)];
-        for net in [&net32, &net16] {
+        for (net, packed) in [(&net32, &packed32), (&net16, &packed16)] {
             for sigma in [10.0f32, 0.3, 0.001] {
                 let mut want = vec![0f32; xs.len()];
                 for (x, o) in xs.chunks(image).zip(want.chunks_mut(image)) {
@@ -388,8 +553,8 @@ mod tests {
                 for isa in isas() {
                     for count in [LANES, 5, 1] {
                         let mut got = vec![0f32; count * image];
-                        let mut s = BatchScratch { lanes: &mut lanes, weights: &mut weights };
-                        net.forward_batch(isa, &xs[..count * image], sigma, &mut s, &mut got).unwrap();
+                        let mut s = BatchScratch { lanes: &mut lanes };
+                        net.forward_batch(isa, packed, &xs[..count * image], sigma, &mut s, &mut got).unwrap();
                         let err = relative_error(&got, &want[..count * image]);
                         assert!(err < 1e-6, "{isa:?}, {count} images, sigma {sigma}: relative error {err:e}");
                     }
