@@ -1,7 +1,7 @@
 //! The batched host engine (feature `host-simd`): NCSNv2 on up to [`LANES`] samples per
 //! forward pass, each tensor value a [`Lanes`] of one value per sample, so every kernel is a
-//! vector operation across the batch and the convolution keeps 4 output channels x 4
-//! columns of 16-sample accumulators in registers with fused multiply-adds.
+//! vector operation across the batch and the convolutions keep 16 accumulators of 16
+//! samples each in registers, with fused multiply-adds.
 //!
 //! The network's structure is the single-sample engine's (both run
 //! `Ncsnv2::run` over their own [`Engine`](super::engine)); the kernels
