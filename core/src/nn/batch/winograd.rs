@@ -161,22 +161,24 @@ pub(crate) fn convolve<const FUSED: bool>(
     let plane = c_in * h * tiles;
     let per_block = T * c_in * 3 * OB;
     for y in 0..h {
-        for b in 0..c_out / OB {
-            let wb = &wt[b * per_block..][..per_block];
-            for j in 0..T {
-                let wj = &wb[j * c_in * 3 * OB..][..c_in * 3 * OB];
-                let uj = &u[j * plane..][..plane];
-                let mut t0 = 0;
-                while t0 + PT <= tiles {
-                    let acc = component_tile::<FUSED, PT>(uj, wj, c_in, h, tiles, y, t0);
-                    store_component(&acc, m, j, b, c_out, tiles, t0);
-                    t0 += PT;
+        // Output-channel blocks innermost: the input rows of a component's tiles (for 16
+        // channels, 12 KB) are read from L1 by every block.
+        for j in 0..T {
+            let uj = &u[j * plane..][..plane];
+            let mut t0 = 0;
+            while t0 < tiles {
+                let wide = t0 + PT <= tiles;
+                for b in 0..c_out / OB {
+                    let wj = &wt[b * per_block + j * c_in * 3 * OB..][..c_in * 3 * OB];
+                    if wide {
+                        let acc = component_tile::<FUSED, PT>(uj, wj, c_in, h, tiles, y, t0);
+                        store_component(&acc, m, j, b, c_out, tiles, t0);
+                    } else {
+                        let acc = component_tile::<FUSED, 1>(uj, wj, c_in, h, tiles, y, t0);
+                        store_component(&acc, m, j, b, c_out, tiles, t0);
+                    }
                 }
-                while t0 < tiles {
-                    let acc = component_tile::<FUSED, 1>(uj, wj, c_in, h, tiles, y, t0);
-                    store_component(&acc, m, j, b, c_out, tiles, t0);
-                    t0 += 1;
-                }
+                t0 += if wide { PT } else { 1 };
             }
         }
         // Step 3 for row y.
