@@ -226,7 +226,7 @@ fn batch_section() -> Value {
             let isa = Isa::detect();
             let packed = &packed;
             // Groups of 16 samples, group g on thread g % threads.
-            let mut lane_scratch: Vec<(Vec<Lanes>, Vec<f32>, Vec<f32>)> = (0..threads)
+            let mut lane_scratch: Vec<(Vec<Lanes>, Vec<f32>)> = (0..threads)
                 .map(|_| (vec![Lanes::ZERO; batch::lanes_len(8, NODES)], vec![0f32; len]))
                 .collect();
             let mut engines: Vec<BatchEngine<'_>> = vec![
