@@ -20,6 +20,14 @@
 //! by the network's own rounding. The noise comes from a [`NoiseStream`], the same stream as
 //! the host's `--noise portable`.
 //!
+//! ## Several samples at once
+//!
+//! [`sample_batch`] runs the same chain for any number of samples together, sample `b` with
+//! its own stream, over a [`Score`]: every score evaluation is one call for all of them
+//! (the host's batched engine evaluates 16 per network pass). Per sample the arithmetic and
+//! the noise are those written above, so with the single-sample network as the score the
+//! images are [`sample`]'s bit for bit; [`sample`] itself is this code with one image.
+//!
 //! ## Inpainting (conditioning on known entries)
 //!
 //! [`sample_inpainted`] holds some entries `m` at known values `y`. Replacement alone (Song

@@ -93,7 +93,7 @@ fn batched_forward_matches_the_exact_forward_on_the_shipped_model() {
             let err = relative(&got, &exact64);
             let mut line = format!("{path}, sigma {sigma}: batched vs exact {err:.2e}");
             if f32_weights {
-                let sig = Tensor::from_slice(&vec![f64::from(sigma); LANES]);
+                let sig = Tensor::from_slice(&[f64::from(sigma); LANES]);
                 let want = tch::no_grad(|| run.model.forward(&x.to_kind(Kind::Double), &sig));
                 let want = Vec::<f64>::try_from(want.reshape([-1])).expect("tch output");
                 let (e_exact, e_batched) = (relative(&exact, &want), relative(&got, &want));

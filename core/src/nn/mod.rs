@@ -14,11 +14,18 @@
 //! - `host_simd` (feature `host-simd`, host builds only): the convolution kernel and the
 //!   padded copy in front of it (ELU, InstanceNorm++) compiled for AVX2 and picked at run
 //!   time, bit-identical to the portable code.
+//! - `batch` (feature `host-simd`): the same network on 16 samples per pass, every value a
+//!   vector across the batch, Winograd's F(4, 3) for the 3 x 3 convolutions; equal to the
+//!   single-sample path to rounding, not bit for bit.
+//! - The forward pass is written once, over the engine trait of `engine.rs`, which both the
+//!   single-sample and the batched kernels implement.
 //!
 //! Nothing here allocates or panics: every public function checks its buffer lengths and
-//! shapes first and returns an [`NnError`]. The only `unsafe` is the two calls of AVX2 code
-//! behind `host-simd` (each after the run-time check that makes it sound); the firmware's
-//! build has none.
+//! shapes first and returns an [`NnError`]. The only `unsafe` is behind `host-simd`: the two
+//! calls of AVX2 code of the single-sample path and the batched kernels' calls of their
+//! AVX-512 and AVX2 builds (each after the run-time check that makes it sound), and the
+//! batched max pool's AVX loads and stores (of 16 values it owns). The firmware's build has
+//! none.
 
 #[cfg(feature = "host-simd")]
 pub mod host_simd;

@@ -99,8 +99,8 @@ pub struct CoreSamples {
 }
 
 /// Draws `count` samples (global indices `0..count`, noise streams of `seed`) from the flat
-/// weights `view` on `threads` threads with annealed Langevin; `progress(done, count,
-/// seconds)` after each sample.
+/// weights `view` on `threads` threads with annealed Langevin on the batched kernels;
+/// `progress(done, count, seconds)` after each sample (each group of 16 on that path).
 ///
 /// Errors: the first sampler error, with the sample's index.
 pub fn sample_core(
@@ -170,47 +170,76 @@ fn sample_exact(
     let h = view.header();
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
     let mut trajectories = vec![0.0f64; count * 5 * nodes];
-    let next = AtomicUsize::new(0);
-    let done = AtomicUsize::new(0);
+    let init = || (vec![0f32; langevin::guided_scratch_len(ngf, nodes)], vec![0f32; 6 * nodes]);
+    run_tasks(&mut trajectories, 5 * nodes, threads, init, progress, |(scratch, image), j, slot| {
+        let mut stream = NoiseStream::new(seed, j as u64);
+        let drawn = match (sampler, known) {
+            (CoreSampler::Langevin(settings), Some(k)) => langevin::sample_inpainted(net, &h.schedule, settings, k, &mut stream, scratch, image),
+            (CoreSampler::Langevin(settings), None) => langevin::sample(net, &h.schedule, settings, &mut stream, scratch, image),
+            (CoreSampler::Ode { level_every, method }, _) => langevin::sample_ode(net, &h.schedule, *level_every, *method, &mut stream, scratch, image),
+        };
+        drawn.and_then(|_| langevin::unscale(&h.scaling, image, slot)).map_err(|e| format!("sample {j}: {e}"))
+    })?;
+    Ok(trajectories)
+}
+
+/// Runs one task per `per_task` values of `out` (the last may be shorter) on up to
+/// `threads` threads, tasks handed out in order; each thread makes its own state with
+/// `init`, and `task(state, first_sample, slot)` fills its slot, `first_sample` counting in
+/// `sample_len` values. `progress(done, count, seconds)` after each task, in samples. Stops
+/// at the first error and returns it.
+fn run_tasks<S>(
+    out: &mut [f64],
+    sample_len: usize,
+    threads: usize,
+    init: impl Fn() -> S + Sync,
+    progress: &(dyn Fn(usize, usize, f64) + Sync),
+    task: impl Fn(&mut S, usize, &mut [f64]) -> Result<(), String> + Sync,
+) -> Result<(), String> {
+    run_tasks_of(out, sample_len, sample_len, threads, init, progress, task)
+}
+
+/// [`run_tasks`] with tasks of `per_task` values (a multiple of `sample_len`).
+#[allow(clippy::too_many_arguments)]
+fn run_tasks_of<S>(
+    out: &mut [f64],
+    sample_len: usize,
+    per_task: usize,
+    threads: usize,
+    init: impl Fn() -> S + Sync,
+    progress: &(dyn Fn(usize, usize, f64) + Sync),
+    task: impl Fn(&mut S, usize, &mut [f64]) -> Result<(), String> + Sync,
+) -> Result<(), String> {
+    let count = out.len() / sample_len.max(1);
+    // Each task writes only its own slot: disjoint chunks handed out up front.
+    let slots: Vec<Mutex<&mut [f64]>> = out.chunks_mut(per_task.max(1)).map(Mutex::new).collect();
+    let (next, done) = (AtomicUsize::new(0), AtomicUsize::new(0));
     let failure: Mutex<Option<String>> = Mutex::new(None);
     let started = Instant::now();
-    // Each task writes only its own sample's rows: hand out disjoint chunks up front.
-    let slots: Vec<Mutex<&mut [f64]>> = trajectories.chunks_mut(5 * nodes).map(Mutex::new).collect();
     std::thread::scope(|scope| {
-        for _ in 0..threads.max(1).min(count.max(1)) {
+        for _ in 0..threads.max(1).min(slots.len().max(1)) {
             scope.spawn(|| {
-                let mut scratch = vec![0f32; langevin::guided_scratch_len(ngf, nodes)];
-                let mut image = vec![0f32; 6 * nodes];
+                let mut state = init();
                 loop {
-                    let j = next.fetch_add(1, Ordering::Relaxed);
-                    if j >= count || failure.lock().map(|f| f.is_some()).unwrap_or(true) {
+                    let t = next.fetch_add(1, Ordering::Relaxed);
+                    if t >= slots.len() || failure.lock().map(|f| f.is_some()).unwrap_or(true) {
                         return;
                     }
-                    let mut stream = NoiseStream::new(seed, j as u64);
-                    let drawn = match (sampler, known) {
-                        (CoreSampler::Langevin(settings), Some(k)) => {
-                            langevin::sample_inpainted(&net, &h.schedule, settings, k, &mut stream, &mut scratch, &mut image)
+                    let result = match slots[t].lock() {
+                        Ok(mut slot) => {
+                            let samples = slot.len() / sample_len.max(1);
+                            task(&mut state, t * per_task / sample_len.max(1), &mut slot).map(|()| samples)
                         }
-                        (CoreSampler::Langevin(settings), None) => {
-                            langevin::sample(&net, &h.schedule, settings, &mut stream, &mut scratch, &mut image)
-                        }
-                        (CoreSampler::Ode { level_every, method }, _) => {
-                            langevin::sample_ode(&net, &h.schedule, *level_every, *method, &mut stream, &mut scratch, &mut image)
-                        }
+                        Err(_) => Err(format!("task {t}: its output slot was poisoned")),
                     };
-                    let result = drawn
-                        .and_then(|s| {
-                            let mut slot = slots[j].lock().expect("a sample's slot is used by one task");
-                            langevin::unscale(&h.scaling, &image, &mut slot).map(|()| s)
-                        });
                     match result {
-                        Ok(_) => {
-                            let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+                        Ok(samples) => {
+                            let d = done.fetch_add(samples, Ordering::Relaxed) + samples;
                             progress(d, count, started.elapsed().as_secs_f64());
                         }
                         Err(e) => {
                             if let Ok(mut f) = failure.lock() {
-                                f.get_or_insert(format!("sample {j}: {e}"));
+                                f.get_or_insert(e);
                             }
                             return;
                         }
@@ -219,11 +248,11 @@ fn sample_exact(
             });
         }
     });
-    drop(slots);
-    if let Some(f) = failure.into_inner().ok().flatten() {
-        return Err(f);
+    match failure.into_inner() {
+        Ok(None) => Ok(()),
+        Ok(Some(e)) => Err(e),
+        Err(_) => Err("a sampling thread failed".into()),
     }
-    Ok(trajectories)
 }
 
 /// The batched path: groups of [`LANES`] consecutive samples per task, each group one
@@ -247,54 +276,21 @@ fn sample_batched(
     let packed = &net.pack_batch_weights(&mut packed_buf).map_err(|e| format!("packing the weights: {e}"))?;
     let guided = known.is_some_and(|k| k.guidance > 0.0);
     let mut trajectories = vec![0.0f64; count * traj];
-    let groups: Vec<Mutex<&mut [f64]>> = trajectories.chunks_mut(LANES * traj).map(Mutex::new).collect();
-    let (next, done) = (AtomicUsize::new(0), AtomicUsize::new(0));
-    let failure: Mutex<Option<String>> = Mutex::new(None);
-    let started = Instant::now();
-    std::thread::scope(|scope| {
-        for _ in 0..threads.max(1).min(groups.len().max(1)) {
-            scope.spawn(|| {
-                let mut lanes = vec![Lanes::ZERO; batch::lanes_len(ngf, nodes)];
-                let mut buffers = vec![0f32; langevin::batch_buffers_len(nodes, LANES, guided)];
-                let mut images = vec![0f32; LANES * image];
-                loop {
-                    let g = next.fetch_add(1, Ordering::Relaxed);
-                    if g >= groups.len() || failure.lock().map(|f| f.is_some()).unwrap_or(true) {
-                        return;
-                    }
-                    let first = g * LANES;
-                    let size = LANES.min(count - first);
-                    let mut streams: Vec<NoiseStream> = (first..first + size).map(|j| NoiseStream::new(seed, j as u64)).collect();
-                    let mut score = BatchScore { net, isa, packed, scratch: BatchScratch { lanes: &mut lanes } };
-                    let images = &mut images[..size * image];
-                    let result = langevin::sample_batch(&mut score, &h.schedule, settings, known, &mut streams, &mut buffers, images)
-                        .map_err(|e| format!("samples {first}..{}: {e}", first + size))
-                        .and_then(|_| {
-                            let mut slot = groups[g].lock().map_err(|_| "a sample group's slot was poisoned".to_string())?;
-                            for (im, tr) in images.chunks(image).zip(slot.chunks_mut(traj)) {
-                                langevin::unscale(&h.scaling, im, tr).map_err(|e| format!("samples {first}..: {e}"))?;
-                            }
-                            Ok(())
-                        });
-                    match result {
-                        Ok(()) => {
-                            let d = done.fetch_add(size, Ordering::Relaxed) + size;
-                            progress(d, count, started.elapsed().as_secs_f64());
-                        }
-                        Err(e) => {
-                            if let Ok(mut f) = failure.lock() {
-                                f.get_or_insert(e);
-                            }
-                            return;
-                        }
-                    }
-                }
-            });
+    let init = || {
+        let lanes = vec![Lanes::ZERO; batch::lanes_len(ngf, nodes)];
+        (lanes, vec![0f32; langevin::batch_buffers_len(nodes, LANES, guided)], vec![0f32; LANES * image])
+    };
+    run_tasks_of(&mut trajectories, traj, LANES * traj, threads, init, progress, |(lanes, buffers, images), first, slot| {
+        let size = slot.len() / traj;
+        let mut streams: Vec<NoiseStream> = (first..first + size).map(|j| NoiseStream::new(seed, j as u64)).collect();
+        let mut score = BatchScore { net, isa, packed, scratch: BatchScratch { lanes } };
+        let images = &mut images[..size * image];
+        let what = |e: &dyn std::fmt::Display| format!("samples {first}..{}: {e}", first + size);
+        langevin::sample_batch(&mut score, &h.schedule, settings, known, &mut streams, buffers, images).map_err(|e| what(&e))?;
+        for (im, tr) in images.chunks(image).zip(slot.chunks_mut(traj)) {
+            langevin::unscale(&h.scaling, im, tr).map_err(|e| what(&e))?;
         }
-    });
-    drop(groups);
-    if let Some(f) = failure.into_inner().ok().flatten() {
-        return Err(f);
-    }
+        Ok(())
+    })?;
     Ok(trajectories)
 }

@@ -18,9 +18,15 @@ use super::super::kernels::elu::elu_with;
 use super::super::Shape;
 use super::{LANES, Lanes, winograd};
 
-/// The instruction sets the kernels are compiled for.
+/// An instruction set the kernels are compiled for, known to be present on this CPU: made
+/// only by [`Isa::detect`], [`Isa::avx2`] (after their run-time checks) or as
+/// [`Isa::PORTABLE`], so that safe code cannot select instructions the CPU lacks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Isa {
+pub struct Isa(Level);
+
+/// The sets themselves.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Level {
     /// AVX-512F with FMA: one zmm register per [`Lanes`].
     Avx512,
     /// AVX2 with FMA: two ymm registers per [`Lanes`].
@@ -30,26 +36,38 @@ pub enum Isa {
 }
 
 impl Isa {
-    /// The widest set this CPU has (checked at run time).
+    /// The build's baseline, on every CPU.
+    pub const PORTABLE: Isa = Isa(Level::Portable);
+
+    /// The widest set this CPU has (checked at run time): AVX-512F with FMA, AVX2 with FMA,
+    /// or the baseline.
     pub fn detect() -> Isa {
         #[cfg(target_arch = "x86_64")]
         {
             if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma") {
-                return Isa::Avx512;
-            }
-            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-                return Isa::Avx2;
+                return Isa(Level::Avx512);
             }
         }
-        Isa::Portable
+        Isa::avx2().unwrap_or(Isa::PORTABLE)
+    }
+
+    /// AVX2 with FMA, if this CPU has them (for comparisons between the builds).
+    pub fn avx2() -> Option<Isa> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                return Some(Isa(Level::Avx2));
+            }
+        }
+        None
     }
 
     /// `"avx512"`, `"avx2"` or `"portable"`.
     pub const fn name(self) -> &'static str {
-        match self {
-            Isa::Avx512 => "avx512",
-            Isa::Avx2 => "avx2",
-            Isa::Portable => "portable",
+        match self.0 {
+            Level::Avx512 => "avx512",
+            Level::Avx2 => "avx2",
+            Level::Portable => "portable",
         }
     }
 }
@@ -69,16 +87,17 @@ macro_rules! simd_fn {
                 #[target_feature(enable = "avx2,fma")]
                 #[allow(clippy::too_many_arguments)]
                 fn avx2($($a: $t),*) $(-> $r)? { $body::<true>($($a),*) }
-                match isa {
+                match isa.0 {
                     // SAFETY: calling code compiled for a target feature is sound exactly
-                    // when the CPU has it; `Isa::detect` checked that at run time, and an
-                    // `Isa` other than `Portable` is only ever made by `detect`.
+                    // when the CPU has it. An `Isa` holding `Avx512` or `Avx2` is only made
+                    // by `Isa::detect` and `Isa::avx2`, after `is_x86_feature_detected!`
+                    // found those features (its field is private).
                     #[allow(unsafe_code)]
-                    Isa::Avx512 => return unsafe { avx512($($a),*) },
+                    Level::Avx512 => return unsafe { avx512($($a),*) },
                     // SAFETY: as above.
                     #[allow(unsafe_code)]
-                    Isa::Avx2 => return unsafe { avx2($($a),*) },
-                    Isa::Portable => {}
+                    Level::Avx2 => return unsafe { avx2($($a),*) },
+                    Level::Portable => {}
                 }
             }
             let _ = isa;

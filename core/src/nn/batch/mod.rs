@@ -506,11 +506,10 @@ mod tests {
 
     /// Every instruction set this CPU has, and a count of images that leaves lanes unused.
     fn isas() -> Vec<Isa> {
-        let mut v = vec![Isa::Portable];
-        for isa in [Isa::Avx2, Isa::Avx512] {
-            if Isa::detect() == isa || (isa == Isa::Avx2 && Isa::detect() == Isa::Avx512) {
-                v.push(isa);
-            }
+        let mut v = vec![Isa::PORTABLE];
+        v.extend(Isa::avx2());
+        if !v.contains(&Isa::detect()) {
+            v.push(Isa::detect());
         }
         v
     }
@@ -539,7 +538,7 @@ mod tests {
         // Weights packed for another network are refused, not misused.
         let mut lanes0 = vec![Lanes::ZERO; lanes_len(ngf, nodes)];
         let mut out0 = vec![0f32; 6 * nodes];
-        let wrong = net32.forward_batch(Isa::Portable, &packed16, &vec![0.5; 6 * nodes], 1.0, &mut BatchScratch { lanes: &mut lanes0 }, &mut out0);
+        let wrong = net32.forward_batch(Isa::PORTABLE, &packed16, &vec![0.5; 6 * nodes], 1.0, &mut BatchScratch { lanes: &mut lanes0 }, &mut out0);
         assert!(matches!(wrong, Err(NnError::BadShape { .. })), "{wrong:?}");
         let mut tiny = vec![0f32; 10];
         assert!(matches!(net32.pack_batch_weights(&mut tiny), Err(NnError::ScratchTooSmall { .. })));
