@@ -55,7 +55,8 @@ pub struct Args {
     /// its EMA weights are converted to an in-memory f32 flat file.
     #[arg(long)]
     pub run: Option<PathBuf>,
-    /// A flat weight file (`traj export --format flat`); implies `--engine core`. Without
+    /// A flat weight file (`traj export --format flat`), for `--engine batch` (the default
+    /// with it) or `--engine core`. Without
     /// --run or --weights: the shipped model's f32 weights
     /// (models/ncsnv2-ngf8-n64/ncsnv2-ngf8-n64-f32.trajw).
     #[arg(long, conflicts_with = "run")]
