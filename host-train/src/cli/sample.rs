@@ -51,7 +51,8 @@ pub enum NoiseArg {
 /// Arguments of `traj sample`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The training run folder (config.toml, checkpoint, scaling.json). With `--engine core`
+    /// The training run folder (config.toml, checkpoint, scaling.json). With `--engine batch`
+    /// or `core`
     /// its EMA weights are converted to an in-memory f32 flat file.
     #[arg(long)]
     pub run: Option<PathBuf>,
