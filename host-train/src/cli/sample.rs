@@ -52,8 +52,7 @@ pub enum NoiseArg {
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// The training run folder (config.toml, checkpoint, scaling.json). With `--engine batch`
-    /// or `core`
-    /// its EMA weights are converted to an in-memory f32 flat file.
+    /// or `core` its EMA weights are converted to an in-memory f32 flat file.
     #[arg(long)]
     pub run: Option<PathBuf>,
     /// A flat weight file (`traj export --format flat`), for `--engine batch` (the default
