@@ -171,7 +171,7 @@ fn sample_exact(
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
     let mut trajectories = vec![0.0f64; count * 5 * nodes];
     let init = || (vec![0f32; langevin::guided_scratch_len(ngf, nodes)], vec![0f32; 6 * nodes]);
-    run_tasks(&mut trajectories, 5 * nodes, threads, init, progress, |(scratch, image), j, slot| {
+    run_tasks(&mut trajectories, 5 * nodes, 5 * nodes, threads, init, progress, |(scratch, image), j, slot| {
         let mut stream = NoiseStream::new(seed, j as u64);
         let drawn = match (sampler, known) {
             (CoreSampler::Langevin(settings), Some(k)) => langevin::sample_inpainted(net, &h.schedule, settings, k, &mut stream, scratch, image),
@@ -183,25 +183,13 @@ fn sample_exact(
     Ok(trajectories)
 }
 
-/// Runs one task per `per_task` values of `out` (the last may be shorter) on up to
-/// `threads` threads, tasks handed out in order; each thread makes its own state with
-/// `init`, and `task(state, first_sample, slot)` fills its slot, `first_sample` counting in
-/// `sample_len` values. `progress(done, count, seconds)` after each task, in samples. Stops
-/// at the first error and returns it.
-fn run_tasks<S>(
-    out: &mut [f64],
-    sample_len: usize,
-    threads: usize,
-    init: impl Fn() -> S + Sync,
-    progress: &(dyn Fn(usize, usize, f64) + Sync),
-    task: impl Fn(&mut S, usize, &mut [f64]) -> Result<(), String> + Sync,
-) -> Result<(), String> {
-    run_tasks_of(out, sample_len, sample_len, threads, init, progress, task)
-}
-
-/// [`run_tasks`] with tasks of `per_task` values (a multiple of `sample_len`).
+/// Runs one task per `per_task` values of `out` (a multiple of `sample_len`, the values of
+/// one sample; the last task may be shorter) on up to `threads` threads, tasks handed out
+/// in order. Each thread makes its own state with `init`, and `task(state, first_sample,
+/// slot)` fills its slot. `progress(done, count, seconds)` after each task, in samples.
+/// Stops at the first error and returns it.
 #[allow(clippy::too_many_arguments)]
-fn run_tasks_of<S>(
+fn run_tasks<S>(
     out: &mut [f64],
     sample_len: usize,
     per_task: usize,
@@ -280,7 +268,7 @@ fn sample_batched(
         let lanes = vec![Lanes::ZERO; batch::lanes_len(ngf, nodes)];
         (lanes, vec![0f32; langevin::batch_buffers_len(nodes, LANES, guided)], vec![0f32; LANES * image])
     };
-    run_tasks_of(&mut trajectories, traj, LANES * traj, threads, init, progress, |(lanes, buffers, images), first, slot| {
+    run_tasks(&mut trajectories, traj, LANES * traj, threads, init, progress, |(lanes, buffers, images), first, slot| {
         let size = slot.len() / traj;
         let mut streams: Vec<NoiseStream> = (first..first + size).map(|j| NoiseStream::new(seed, j as u64)).collect();
         let mut score = BatchScore { net, isa, packed, scratch: BatchScratch { lanes } };

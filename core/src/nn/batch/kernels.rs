@@ -12,7 +12,7 @@
 // Lane loops index several arrays by the same lane; iterator chains of four slices say less.
 #![allow(clippy::needless_range_loop)]
 
-use super::super::kernels::Store;
+use super::super::kernels::{Store, mul_add};
 use super::super::kernels::conv::Taps;
 use super::super::kernels::elu::elu_with;
 use super::super::Shape;
@@ -110,14 +110,8 @@ macro_rules! simd_fn {
 #[inline(always)]
 pub(crate) fn madd<const FUSED: bool>(acc: &mut Lanes, a: &Lanes, b: f32) {
     for (s, &x) in acc.0.iter_mut().zip(&a.0) {
-        *s = if FUSED { x.mul_add(b, *s) } else { *s + x * b };
+        *s = mul_add::<FUSED>(x, b, *s);
     }
-}
-
-/// `a * b + c` for one lane, fused or not.
-#[inline(always)]
-pub(crate) fn madd1<const FUSED: bool>(a: f32, b: f32, c: f32) -> f32 {
-    if FUSED { a.mul_add(b, c) } else { a * b + c }
 }
 
 /// The geometry of a padded batched convolution input: `shape`, `halo` zero columns each
@@ -209,22 +203,22 @@ fn pad_map_winograd_body<const FUSED: bool>(x: &[Lanes], layout: LaneLayout, u: 
     map_rows::<FUSED>(x, layout, map, WinogradSink::<FUSED> { u, rows });
 }
 
-/// Calls `sink(r, padded)` with each padded row `r` of `pad(map(x))` in turn (built in a
-/// small buffer on the stack, `w + 2 halo` up to [`MAX_ROW`] values, else in pieces).
+/// Calls `sink.put(r, padded)` with each padded row `r` of `pad(map(x))` in turn, built in a
+/// buffer on the stack of [`MAX_ROW`] values (`forward_batch` refuses wider networks).
 #[inline(always)]
 fn map_rows<const FUSED: bool>(x: &[Lanes], layout: LaneLayout, map: LaneMap<'_>, sink: impl RowSink) {
     // One loop per map, so that each inner loop is straight vector code.
     match map {
         LaneMap::Identity => pad_rows(x, layout, sink, |_, v| v),
         LaneMap::Elu => pad_rows(x, layout, sink, |_, v| v.map(elu_with::<FUSED>)),
-        LaneMap::Affine { a, b } => pad_rows(x, layout, sink, |_, v| v.map(|u| madd1::<FUSED>(u, a, b))),
+        LaneMap::Affine { a, b } => pad_rows(x, layout, sink, |_, v| v.map(|u| mul_add::<FUSED>(u, a, b))),
         LaneMap::NormElu { coeffs } => {
             let c = layout.shape.c;
             pad_rows(x, layout, sink, |ch, v| {
                 let (a, b) = (&coeffs[ch], &coeffs[c + ch]);
                 let mut r = Lanes::ZERO;
                 for l in 0..LANES {
-                    r.0[l] = elu_with::<FUSED>(madd1::<FUSED>(v.0[l], a.0[l], b.0[l]));
+                    r.0[l] = elu_with::<FUSED>(mul_add::<FUSED>(v.0[l], a.0[l], b.0[l]));
                 }
                 r
             })
@@ -442,15 +436,15 @@ fn elu_body<const FUSED: bool>(x: &mut [Lanes]) {
 }
 
 simd_fn! {
-    /// `x = (x + t) * scale`.
-    fn add_scaled(x: &mut [Lanes], t: &[Lanes], scale: f32) = add_scaled_body;
+    /// `x += t`.
+    fn add(x: &mut [Lanes], t: &[Lanes]) = add_body;
 }
 
 #[inline(always)]
-fn add_scaled_body<const FUSED: bool>(x: &mut [Lanes], t: &[Lanes], scale: f32) {
+fn add_body<const FUSED: bool>(x: &mut [Lanes], t: &[Lanes]) {
     for (a, b) in x.iter_mut().zip(t) {
         for l in 0..LANES {
-            a.0[l] = (a.0[l] + b.0[l]) * scale;
+            a.0[l] += b.0[l];
         }
     }
 }
@@ -545,7 +539,8 @@ pub(crate) struct ConvGeometry {
 
 /// Writes PyTorch-layout weights `[c_out, c_in, k, k]` into the layout [`conv`] reads:
 /// blocks of [`OB`] output channels `[c_out / OB][c_in][k k][OB]` (a tap's weights for the
-/// block adjacent), then the remaining channels as they are. `dst` holds `weight.len()`.
+/// block adjacent), then the remaining channels as they are. `dst` holds `c_out per_oc`
+/// values, `per_oc = c_in k k`.
 pub(crate) fn pack_weights(weight: impl Fn(usize) -> f32, c_out: usize, per_oc: usize, dst: &mut [f32]) {
     let blocks = c_out / OB;
     for b in 0..blocks {

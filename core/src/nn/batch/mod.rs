@@ -70,9 +70,6 @@ impl Lanes {
     fn add(&self, o: &Lanes) -> Lanes {
         self.zip(o, |a, b| a + b)
     }
-
-
-
 }
 
 /// `F + 4 (F / 2)` (R1 to R5 of the single-sample plan), `F = 6 f n`; `None` on overflow.
@@ -116,7 +113,6 @@ const fn wino_row_len(ngf: usize, nodes: usize) -> usize {
     winograd::T * 2 * ngf * nodes.div_ceil(winograd::M)
 }
 
-
 /// The most convolutions a network may have for [`PackedWeights`] (NCSNv2 has 75).
 const MAX_CONVS: usize = 96;
 
@@ -155,7 +151,7 @@ fn key_of(conv: &Conv<'_>) -> (usize, usize) {
 /// Whether `conv` runs by Winograd in a network of `nodes` columns: 3 x 3 with dilation 1,
 /// whole blocks of output channels, and whole row tiles at both widths (`n`, `n / 2`).
 fn winograd_for(conv: &Conv<'_>, nodes: usize) -> bool {
-    conv.taps == (Taps::Three { dilation: 1 }) && winograd::applies(true, nodes / 2, conv.c_out) && winograd::applies(true, nodes, conv.c_out)
+    conv.taps == (Taps::Three { dilation: 1 }) && winograd::applies(nodes / 2, conv.c_out) && winograd::applies(nodes, conv.c_out)
 }
 
 /// f32 values of `conv`'s packed weights (without the bias).
@@ -270,7 +266,7 @@ impl LaneKit<'_> {
         let (weights, bias, wino) = self.packed.get(conv)?;
         let w = layout.shape.w;
         if wino {
-            if !winograd::applies(true, w, conv.c_out) {
+            if !winograd::applies(w, conv.c_out) {
                 return Err(NnError::BadShape { what: "Winograd tiles on this width" });
             }
             let u_len = winograd::input_len(layout.shape);
@@ -334,7 +330,7 @@ impl Engine for LaneKit<'_> {
             }
         };
         let (_, _, wino) = self.packed.get(conv)?;
-        self.u_ready = wino && winograd::applies(true, shape.w, conv.c_out);
+        self.u_ready = wino && winograd::applies(shape.w, conv.c_out);
         if self.u_ready {
             let u_len = winograd::input_len(shape);
             check_scratch(self.wino_input.len(), u_len)?;
@@ -388,7 +384,7 @@ impl Engine for LaneKit<'_> {
     }
 
     fn add_assign(&mut self, x: &mut [Lanes], t: &[Lanes]) {
-        kernels::add_scaled(self.isa, x, t, 1.0);
+        kernels::add(self.isa, x, t);
     }
 
     fn upsample_add(&mut self, src: &[Lanes], shape: Shape, h_out: usize, w_out: usize, dst: &mut [Lanes]) -> Result<(), NnError> {

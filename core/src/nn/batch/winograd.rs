@@ -23,7 +23,7 @@
 //! the tests against the exact path and an f64 evaluation.
 
 use super::super::Shape;
-use super::super::kernels::Store;
+use super::super::kernels::{Store, mul_add};
 use super::kernels::{LaneLayout, OB};
 use super::{LANES, Lanes};
 
@@ -63,9 +63,10 @@ const AT: [[f32; T]; M] = [
     [0.0, 1.0, -1.0, 8.0, -8.0, 1.0],
 ];
 
-/// Whether a convolution runs here: 3 x 3 with dilation 1, whole tiles, whole channel blocks.
-pub(crate) const fn applies(dilation_one: bool, w: usize, c_out: usize) -> bool {
-    dilation_one && w.is_multiple_of(M) && c_out.is_multiple_of(OB) && c_out > 0
+/// Whether a 3 x 3 convolution with dilation 1 on rows of `w` columns to `c_out` channels
+/// runs here: whole tiles, whole channel blocks.
+pub(crate) const fn applies(w: usize, c_out: usize) -> bool {
+    w.is_multiple_of(M) && c_out.is_multiple_of(OB) && c_out > 0
 }
 
 /// The transformed-input lanes for an input of `shape`: `T c h (w / M)`.
@@ -120,7 +121,6 @@ pub(crate) fn transform_input<const FUSED: bool>(p: &[Lanes], layout: LaneLayout
 /// Step 1 for one padded row `row` (`w + 2` values, halo 1) of index `r` among `rows`.
 #[inline(always)]
 pub(crate) fn transform_row<const FUSED: bool>(row: &[Lanes], r: usize, rows: usize, u: &mut [Lanes]) {
-    use super::kernels::madd1;
     let tiles = (row.len() - 2) / M;
     let plane = rows * tiles;
     for t in 0..tiles {
@@ -129,12 +129,12 @@ pub(crate) fn transform_row<const FUSED: bool>(row: &[Lanes], r: usize, rows: us
         for l in 0..LANES {
             let [d0, d1, d2, d3, d4, d5] = [d[0].0[l], d[1].0[l], d[2].0[l], d[3].0[l], d[4].0[l], d[5].0[l]];
             let (s12, s34, m12, m43, m42, m31) = (d1 + d2, d3 + d4, d1 - d2, d4 - d3, d4 - d2, d3 - d1);
-            out[0].0[l] = madd1::<FUSED>(d2, -5.0, madd1::<FUSED>(d0, 4.0, d4));
-            out[1].0[l] = madd1::<FUSED>(s12, -4.0, s34);
-            out[2].0[l] = madd1::<FUSED>(m12, 4.0, m43);
-            out[3].0[l] = madd1::<FUSED>(m31, 2.0, m42);
-            out[4].0[l] = madd1::<FUSED>(m31, -2.0, m42);
-            out[5].0[l] = madd1::<FUSED>(d3, -5.0, madd1::<FUSED>(d1, 4.0, d5));
+            out[0].0[l] = mul_add::<FUSED>(d2, -5.0, mul_add::<FUSED>(d0, 4.0, d4));
+            out[1].0[l] = mul_add::<FUSED>(s12, -4.0, s34);
+            out[2].0[l] = mul_add::<FUSED>(m12, 4.0, m43);
+            out[3].0[l] = mul_add::<FUSED>(m31, 2.0, m42);
+            out[4].0[l] = mul_add::<FUSED>(m31, -2.0, m42);
+            out[5].0[l] = mul_add::<FUSED>(d3, -5.0, mul_add::<FUSED>(d1, 4.0, d5));
         }
         for (j, o) in out.iter().enumerate() {
             u[j * plane + r * tiles + t] = *o;
@@ -195,7 +195,7 @@ pub(crate) fn convolve<const FUSED: bool>(
                     for (j, &a) in ak.iter().enumerate() {
                         if a != 0.0 {
                             for l in 0..LANES {
-                                v.0[l] = super::kernels::madd1::<FUSED>(comp[j].0[l], a, v.0[l]);
+                                v.0[l] = mul_add::<FUSED>(comp[j].0[l], a, v.0[l]);
                             }
                         }
                     }

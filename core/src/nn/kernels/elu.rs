@@ -9,6 +9,8 @@
 //!
 //! Like PyTorch, a NaN input stays NaN and the branch is `x <= 0 ? expm1(x) : x`.
 
+use super::mul_add;
+
 /// log2(e).
 const LOG2E: f32 = core::f32::consts::LOG2_E;
 /// ln 2 split for Cody-Waite reduction: `LN2_HI` has 9 trailing zero bits, so `k * LN2_HI`
@@ -42,17 +44,6 @@ fn expm1_clamped(xc: f32) -> f32 {
     expm1_clamped_with::<false>(xc)
 }
 
-/// `a * b + c`, rounded once (`FUSED`, for code compiled with an FMA instruction) or twice
-/// (the bit-exact path: every target computes the same bits).
-#[inline(always)]
-fn madd<const FUSED: bool>(a: f32, b: f32, c: f32) -> f32 {
-    #[cfg(feature = "std")]
-    if FUSED {
-        return a.mul_add(b, c);
-    }
-    a * b + c
-}
-
 /// [`expm1_clamped`], its multiply-adds fused when `FUSED` (then not bit-exact, and only
 /// fast where the FMA instruction is enabled).
 #[inline(always)]
@@ -60,20 +51,20 @@ fn expm1_clamped_with<const FUSED: bool>(xc: f32) -> f32 {
     // t holds k in its low mantissa bits (its ulp is 1): kf = k as a float, and the bits
     // give 2^k with integer operations only (a float-to-int `as` cast would not vectorise:
     // its saturation is scalar code).
-    let t = madd::<FUSED>(xc, LOG2E, ROUND);
+    let t = mul_add::<FUSED>(xc, LOG2E, ROUND);
     let kf = t - ROUND;
     let r = (xc - kf * LN2_HI) - kf * LN2_LO;
-    let q = madd::<FUSED>(r, 1.0 / 5040.0, 1.0 / 720.0);
-    let q = madd::<FUSED>(r, q, 1.0 / 120.0);
-    let q = madd::<FUSED>(r, q, 1.0 / 24.0);
-    let q = madd::<FUSED>(r, q, 1.0 / 6.0);
-    let q = madd::<FUSED>(r, q, 1.0 / 2.0);
-    let p = madd::<FUSED>(r * r, q, r);
+    let q = mul_add::<FUSED>(r, 1.0 / 5040.0, 1.0 / 720.0);
+    let q = mul_add::<FUSED>(r, q, 1.0 / 120.0);
+    let q = mul_add::<FUSED>(r, q, 1.0 / 24.0);
+    let q = mul_add::<FUSED>(r, q, 1.0 / 6.0);
+    let q = mul_add::<FUSED>(r, q, 1.0 / 2.0);
+    let p = mul_add::<FUSED>(r * r, q, r);
     // k in [-44, 0]: the biased exponent k + 127 in [83, 127]. (For a NaN input the bits are
     // arbitrary, but p is NaN and so is the result.)
     let biased = t.to_bits().wrapping_sub(ROUND.to_bits()).wrapping_add(127);
     let two_k = f32::from_bits(biased << 23);
-    madd::<FUSED>(two_k, p, two_k - 1.0)
+    mul_add::<FUSED>(two_k, p, two_k - 1.0)
 }
 
 /// ELU with both sides computed and selected, the exponential's multiply-adds fused when

@@ -26,6 +26,18 @@ pub use pad::{Map, PadLayout};
 pub use pool::{max_pool5x5, mean_pool2x2};
 pub use upsample::upsample_bilinear;
 
+/// `a * b + c`, rounded once (`FUSED`, for code compiled with an FMA instruction: the
+/// batched host kernels) or twice (the bit-exact path: every target computes the same
+/// bits).
+#[inline(always)]
+pub(crate) fn mul_add<const FUSED: bool>(a: f32, b: f32, c: f32) -> f32 {
+    #[cfg(feature = "std")]
+    if FUSED {
+        return a.mul_add(b, c);
+    }
+    a * b + c
+}
+
 /// How a kernel stores its result.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
