@@ -357,10 +357,13 @@ pub trait Score {
     fn score(&mut self, xs: &[f32], sigma: f32, out: &mut [f32]) -> Result<(), NnError>;
 }
 
-/// [`Ncsnv2::forward`] image by image in `scratch` ([`Ncsnv2::scratch_len`] values).
-struct NetScore<'n, 'a, 's> {
-    net: &'n Ncsnv2<'a>,
-    scratch: &'s mut [f32],
+/// [`Ncsnv2::forward`] image by image in `scratch` ([`Ncsnv2::scratch_len`] values): the
+/// single-sample network as a [`Score`].
+pub struct NetScore<'n, 'a, 's> {
+    /// The network.
+    pub net: &'n Ncsnv2<'a>,
+    /// Its memory, at least [`Ncsnv2::scratch_len`] values.
+    pub scratch: &'s mut [f32],
 }
 
 impl Score for NetScore<'_, '_, '_> {

@@ -55,6 +55,7 @@
 pub mod conditioning;
 pub mod constants;
 pub mod corrector;
+pub mod edm;
 pub mod ephemeris;
 pub mod kepler;
 pub mod lambert;

@@ -13,6 +13,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
+use traj_core::edm::{self, EdmSettings};
 use traj_core::langevin::{self, Known, OdeMethod, SamplerSettings};
 use traj_core::nn::Ncsnv2;
 use traj_core::nn::batch::{self, BatchScore, BatchScratch, Isa, LANES, Lanes};
@@ -31,6 +32,8 @@ pub enum CoreSampler {
         /// Euler or Heun.
         method: OdeMethod,
     },
+    /// A few-step sampler along a chosen noise path (`traj_core::edm`).
+    Edm(EdmSettings),
 }
 
 impl CoreSampler {
@@ -39,6 +42,7 @@ impl CoreSampler {
         match *self {
             CoreSampler::Langevin(s) => s.evaluations(levels),
             CoreSampler::Ode { level_every, method } => langevin::ode_evaluations(levels, level_every, method),
+            CoreSampler::Edm(e) => e.evaluations(),
         }
     }
 
@@ -49,6 +53,7 @@ impl CoreSampler {
             CoreSampler::Ode { level_every, .. } => {
                 SamplerSettings { level_every, steps_per_level: 1, eps: 1.0, denoise: false }.visited_levels(levels)
             }
+            CoreSampler::Edm(e) => e.steps,
         }
     }
 }
@@ -67,7 +72,7 @@ impl Kernels {
     pub fn for_sampler(self, sampler: &CoreSampler) -> Kernels {
         match sampler {
             CoreSampler::Ode { .. } => Kernels::Exact,
-            CoreSampler::Langevin(_) => self,
+            CoreSampler::Langevin(_) | CoreSampler::Edm(_) => self,
         }
     }
 
@@ -128,8 +133,8 @@ pub fn sample_core_with(
     kernels: Kernels,
     progress: &(dyn Fn(usize, usize, f64) + Sync),
 ) -> Result<CoreSamples, String> {
-    if known.is_some() && matches!(sampler, CoreSampler::Ode { .. }) {
-        return Err("the probability-flow ODE sampler does not inpaint; use Langevin".into());
+    if known.is_some() && matches!(sampler, CoreSampler::Ode { .. } | CoreSampler::Edm(_)) {
+        return Err("only the Langevin sampler inpaints".into());
     }
     let h = view.header();
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
@@ -137,7 +142,7 @@ pub fn sample_core_with(
     let kernels = kernels.for_sampler(sampler);
     let started = Instant::now();
     let trajectories = match (kernels, sampler) {
-        (Kernels::Batched, CoreSampler::Langevin(settings)) => sample_batched(&net, view, settings, known, seed, count, threads, progress)?,
+        (Kernels::Batched, CoreSampler::Langevin(_) | CoreSampler::Edm(_)) => sample_batched(&net, view, sampler, known, seed, count, threads, progress)?,
         _ => sample_exact(&net, view, sampler, known, seed, count, threads, progress)?,
     };
     // Every sample visits the same levels: the counts follow from the settings.
@@ -170,13 +175,18 @@ fn sample_exact(
     let h = view.header();
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
     let mut trajectories = vec![0.0f64; count * 5 * nodes];
-    let init = || (vec![0f32; langevin::guided_scratch_len(ngf, nodes)], vec![0f32; 6 * nodes]);
+    let init = || (vec![0f32; langevin::guided_scratch_len(ngf, nodes).max(Ncsnv2::scratch_len(ngf, nodes) + edm::buffers_len(nodes, 1))], vec![0f32; 6 * nodes]);
     run_tasks(&mut trajectories, 5 * nodes, 5 * nodes, threads, init, progress, |(scratch, image), j, slot| {
         let mut stream = NoiseStream::new(seed, j as u64);
         let drawn = match (sampler, known) {
             (CoreSampler::Langevin(settings), Some(k)) => langevin::sample_inpainted(net, &h.schedule, settings, k, &mut stream, scratch, image),
             (CoreSampler::Langevin(settings), None) => langevin::sample(net, &h.schedule, settings, &mut stream, scratch, image),
             (CoreSampler::Ode { level_every, method }, _) => langevin::sample_ode(net, &h.schedule, *level_every, *method, &mut stream, scratch, image),
+            (CoreSampler::Edm(settings), _) => {
+                let (net_scratch, buffers) = scratch.split_at_mut(Ncsnv2::scratch_len(ngf, nodes));
+                let mut score = langevin::NetScore { net, scratch: net_scratch };
+                edm::sample_batch(&mut score, settings, std::slice::from_mut(&mut stream), buffers, image)
+            }
         };
         drawn.and_then(|_| langevin::unscale(&h.scaling, image, slot)).map_err(|e| format!("sample {j}: {e}"))
     })?;
@@ -249,7 +259,7 @@ fn run_tasks<S>(
 fn sample_batched(
     net: &Ncsnv2<'_>,
     view: &WeightsView<'_>,
-    settings: &SamplerSettings,
+    sampler: &CoreSampler,
     known: Option<Known<'_>>,
     seed: u64,
     count: usize,
@@ -259,14 +269,14 @@ fn sample_batched(
     let h = view.header();
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
     let (image, traj) = (6 * nodes, 5 * nodes);
+    let buffers_len = langevin::batch_buffers_len(nodes, LANES, known.is_some_and(|k| k.guidance > 0.0)).max(edm::buffers_len(nodes, LANES));
     let isa = Isa::detect();
     let mut packed_buf = vec![0f32; net.batch_weights_len()];
     let packed = &net.pack_batch_weights(&mut packed_buf).map_err(|e| format!("packing the weights: {e}"))?;
-    let guided = known.is_some_and(|k| k.guidance > 0.0);
     let mut trajectories = vec![0.0f64; count * traj];
     let init = || {
         let lanes = vec![Lanes::ZERO; batch::lanes_len(ngf, nodes)];
-        (lanes, vec![0f32; langevin::batch_buffers_len(nodes, LANES, guided)], vec![0f32; LANES * image])
+        (lanes, vec![0f32; buffers_len], vec![0f32; LANES * image])
     };
     run_tasks(&mut trajectories, traj, LANES * traj, threads, init, progress, |(lanes, buffers, images), first, slot| {
         let size = slot.len() / traj;
@@ -274,7 +284,12 @@ fn sample_batched(
         let mut score = BatchScore { net, isa, packed, scratch: BatchScratch { lanes } };
         let images = &mut images[..size * image];
         let what = |e: &dyn std::fmt::Display| format!("samples {first}..{}: {e}", first + size);
-        langevin::sample_batch(&mut score, &h.schedule, settings, known, &mut streams, buffers, images).map_err(|e| what(&e))?;
+        match sampler {
+            CoreSampler::Langevin(settings) => langevin::sample_batch(&mut score, &h.schedule, settings, known, &mut streams, buffers, images),
+            CoreSampler::Edm(settings) => edm::sample_batch(&mut score, settings, &mut streams, buffers, images),
+            CoreSampler::Ode { .. } => Err(langevin::SampleError::Settings("the probability-flow ODE runs on the exact kernels")),
+        }
+        .map_err(|e| what(&e))?;
         for (im, tr) in images.chunks(image).zip(slot.chunks_mut(traj)) {
             langevin::unscale(&h.scaling, im, tr).map_err(|e| what(&e))?;
         }
