@@ -1,47 +1,81 @@
-//! Few-step sampling along a chosen noise path (Karras et al. 2022, "Elucidating the design
-//! space of diffusion-based generative models", Algorithm 2), on the same [`Score`] as the
-//! Langevin sampler.
+//! Few-step sampling along a chosen noise path (after Karras et al. 2022, "Elucidating the
+//! design space of diffusion-based generative models", Algorithm 2), on the same [`Score`] as
+//! the Langevin sampler, with the step measured on each image's own noise.
 //!
-//! With the denoiser `D(x; sigma) = x + sigma^2 s(x, sigma)` (Tweedie) and the path
-//! `sigma_0 > sigma_1 > ... > sigma_{N-1} > sigma_N = 0`, for one scaled image `x` (`[6, n]`):
+//! ## Why the noise is measured
+//!
+//! NCSNv2 has no noise-level input: its output is `e(x) = sigma s(x, sigma)`, the same for
+//! every sigma, the network's estimate of minus the unit noise in `x`. Only the sampler's step
+//! uses sigma: the denoiser is `D(x) = x + sigma e(x)`. Stepping with the schedule's nominal
+//! sigma (the probability-flow ODE) lets about half of the chains fall behind: their actual
+//! noise stays far above the nominal sigma, the steps remove too little, and they end as
+//! noise (`docs/sampling.md`, "Why the ODE fails"). Row 5 of every image is padding, 0 in the
+//! data, so in a noisy image it holds noise alone: its root mean square measures the image's
+//! actual noise level ([`padding_noise`]), and [`NoiseLevel::Measured`] steps from it.
+//!
+//! ## The sampler
+//!
+//! For one scaled image `x` (`[6, n]`), with `g(x)` the step's noise level (the nominal
+//! `sigma_i`, or measured), the path `sigma_0 > ... > sigma_{N-1} > sigma_N = 0`:
 //!
 //! ```text
 //! x = 0.5 + sigma_0 z                                     z ~ N(0, 1) from the sample's stream
 //! for i in 0..N:
-//!     gamma = churn / N (at most sqrt 2 - 1) if churn_min <= sigma_i <= churn_max, else 0
-//!     s_hat = sigma_i (1 + gamma);  x = x + sqrt(s_hat^2 - sigma_i^2) z      (only if gamma > 0)
-//!     d = -s_hat s(x, s_hat)                              = (x - D(x; s_hat)) / s_hat
-//!     x' = x + (sigma_{i+1} - s_hat) d                    Euler
-//!     Heun, sigma_{i+1} > 0:  d' = -sigma_{i+1} s(x', sigma_{i+1});  x' = x + (sigma_{i+1} - s_hat) (d + d') / 2
-//!     Ancestral (instead): x' = x + s_hat (s_hat - s_down) s(x, s_hat) + s_up z,
-//!         s_up^2 = sigma_{i+1}^2 (s_hat^2 - sigma_{i+1}^2) / s_hat^2,  s_down^2 = sigma_{i+1}^2 - s_up^2
+//!     phase = high if sigma_i >= split, else low          (its update and churn)
+//!     if churn > 0:  x = x + g(x) sqrt((1 + churn)^2 - 1) z
+//!     h = g(x) - sigma_{i+1};  e = e(x)
+//!     Euler:  x = x + h e
+//!     Heun (not on the step to 0):  x' = x + h e;  x = x + h (e + e(x')) / 2
 //! x = clamp(x, 0, 1)
 //! ```
 //!
+//! With the nominal level and no churn this is the probability-flow ODE; with the nominal level
+//! and churn, Karras's stochastic sampler (the churn raises the level to `sigma_i (1 + churn)`).
+//! The last step, to 0, is the Langevin sampler's denoising step (`x + sigma^2 s`).
 //! The path is Karras's `sigma_i = (sigma_max^(1/rho) + i / (N - 1) (sigma_min^(1/rho) -
-//! sigma_max^(1/rho)))^rho`. The last step, from `sigma_min` to 0, is the Langevin sampler's
-//! denoising step. NCSNv2 divides its output by sigma and has no other noise-level input, so
-//! any sigma in the trained range can be asked for, not only the schedule's levels.
-//!
-//! Coefficients are computed in f64 and rounded to f32; the images are f32.
+//! sigma_max^(1/rho)))^rho`. Coefficients are computed in f64 and rounded to f32.
 
-use crate::langevin::{SampleError, SampleStats, Score};
+use crate::langevin::{Known, NetScore, SampleError, SampleStats, Score};
+use crate::nn::Ncsnv2;
 use crate::rng::NoiseStream;
+
+/// Image rows: t, x, y, vx, vy and the padding row.
+const ROWS: usize = 6;
+/// The padding row, 0 in every data image.
+const PADDING_ROW: usize = 5;
 
 /// The update between two noise levels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum Step {
-    /// Euler on the probability-flow ODE: one evaluation per step.
+    /// Euler: one evaluation per step.
     Euler,
     /// Heun (second order): two evaluations per step, one on the step to sigma = 0.
     Heun,
-    /// The reverse-diffusion (ancestral) step of the variance-exploding SDE: one evaluation
-    /// and fresh noise per step.
-    Ancestral,
 }
 
-/// A path and an update rule (module docs).
+/// Where a step's noise level comes from (module docs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum NoiseLevel {
+    /// The path's sigma_i (times `1 + churn` after churn).
+    Nominal,
+    /// Each image's own, measured on its padding row ([`padding_noise`]).
+    Measured,
+}
+
+/// The update and churn of one part of the path.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Phase {
+    /// The update.
+    pub step: Step,
+    /// The noise added back before each step, as a fraction gamma of the level (>= 0).
+    pub churn: f64,
+}
+
+/// A path and its updates (module docs): levels `sigma_i >= split` take `high`, the others
+/// `low`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct EdmSettings {
@@ -53,27 +87,35 @@ pub struct EdmSettings {
     pub sigma_min: f64,
     /// The path's exponent rho (> 0; 7 in Karras et al.).
     pub rho: f64,
-    /// The update.
-    pub step: Step,
-    /// S_churn (>= 0): the noise added back per step is `churn / N` of sigma.
-    pub churn: f64,
-    /// Churn only where `churn_min <= sigma_i <= churn_max` (scaled units).
-    pub churn_min: f64,
-    /// See `churn_min`.
-    pub churn_max: f64,
+    /// Where the step's noise level comes from.
+    pub level: NoiseLevel,
+    /// The updates at `sigma_i >= split`.
+    pub high: Phase,
+    /// The updates at `sigma_i < split`.
+    pub low: Phase,
+    /// The level between the phases, scaled units (0: `high` everywhere).
+    pub split: f64,
 }
 
 impl EdmSettings {
-    /// Score evaluations per sample.
-    pub const fn evaluations(&self) -> u64 {
-        let n = self.steps as u64;
-        match self.step {
-            Step::Euler | Step::Ancestral => n,
-            Step::Heun => 2 * n - if n > 0 { 1 } else { 0 },
-        }
+    /// The phase of step `i` (from `sigma_i`).
+    fn phase(&self, i: u32) -> Phase {
+        if self.sigma(i) >= self.split { self.high } else { self.low }
     }
 
-    /// sigma_i of the path for `i` in `0..=steps` (`steps` gives 0).
+    /// Score evaluations per sample: one per step, and one more for each Heun step that does
+    /// not end at sigma = 0.
+    pub fn evaluations(&self) -> u64 {
+        (0..self.steps).map(|i| 1 + u64::from(self.phase(i).step == Step::Heun && i + 1 < self.steps)).sum()
+    }
+
+    /// Score evaluations per sample of [`sample_batch`] holding known entries with guidance
+    /// weight `guidance`: twice [`EdmSettings::evaluations`] when `guidance > 0`.
+    pub fn inpainted_evaluations(&self, guidance: f32) -> u64 {
+        self.evaluations() * if guidance > 0.0 { 2 } else { 1 }
+    }
+
+    /// sigma_i of the path for `i` in `0..=steps` (`steps` and beyond give 0), scaled units.
     pub fn sigma(&self, i: u32) -> f64 {
         if i >= self.steps {
             return 0.0;
@@ -96,115 +138,208 @@ impl EdmSettings {
         if !(self.rho > 0.0 && self.rho.is_finite()) {
             return Err(SampleError::Settings("rho must be finite and positive"));
         }
-        if !(self.churn >= 0.0 && self.churn.is_finite()) {
+        if [self.high.churn, self.low.churn].iter().any(|c| !(*c >= 0.0 && c.is_finite())) {
             return Err(SampleError::Settings("churn must be finite and at least 0"));
+        }
+        if self.split.is_nan() {
+            return Err(SampleError::Settings("split must be a number"));
         }
         Ok(())
     }
 }
 
-/// The f32 values [`sample_batch`] needs besides the images: the score, the noise and the
-/// Heun trial state and score of each of `count` images of `nodes` columns.
-pub const fn buffers_len(nodes: usize, count: usize) -> usize {
-    24 * nodes * count
+/// The noise level of one image `[6, n]` measured on its padding row: `sqrt(mean(x_5k^2))`,
+/// scaled units. The row is 0 in the data, so this is the realised noise of its n values
+/// (relative spread about `1 / sqrt(2 n)` around the level: 9 % for 64 nodes).
+pub fn padding_noise(image: &[f32]) -> f64 {
+    let n = image.len() / ROWS;
+    let row = &image[PADDING_ROW * n..(PADDING_ROW + 1) * n];
+    let sum: f64 = row.iter().map(|&v| f64::from(v) * f64::from(v)).sum();
+    libm::sqrt(sum / n.max(1) as f64)
+}
+
+/// The f32 values [`sample_batch`] needs besides the images for `count` images of `nodes`
+/// columns: the network output, the noise, the Heun trial state and its output, and with
+/// guidance (`guided`) the shifted input and its output. `usize::MAX` on overflow.
+pub const fn buffers_len(nodes: usize, count: usize, guided: bool) -> usize {
+    let per = if guided { 6 } else { 4 };
+    match (per * ROWS).checked_mul(nodes) {
+        Some(v) => match v.checked_mul(count) {
+            Some(t) => t,
+            None => usize::MAX,
+        },
+        None => usize::MAX,
+    }
+}
+
+/// The f32 scratch of [`sample`]: the network's and [`buffers_len`] for one image.
+pub const fn scratch_len(ngf: usize, nodes: usize, guided: bool) -> usize {
+    Ncsnv2::scratch_len(ngf, nodes).saturating_add(buffers_len(nodes, 1, guided))
+}
+
+/// One sample along the path of `settings` (module docs) on the single-sample network, in
+/// caller memory: [`sample_batch`] with one image. `known` holds entries as
+/// [`sample_batch`] does; `scratch` holds at least [`scratch_len`] values.
+///
+/// Errors: as [`sample_batch`].
+pub fn sample(
+    net: &Ncsnv2<'_>,
+    settings: &EdmSettings,
+    start: Option<&[f32]>,
+    known: Option<Known<'_>>,
+    stream: &mut NoiseStream,
+    scratch: &mut [f32],
+    image: &mut [f32],
+) -> Result<SampleStats, SampleError> {
+    let guided = known.is_some_and(|k| k.guidance > 0.0);
+    let needed = scratch_len(net.ngf(), net.nodes(), guided);
+    if scratch.len() < needed {
+        return Err(SampleError::Length { what: "sampler scratch", expected: needed, got: scratch.len() });
+    }
+    let (net_scratch, buffers) = scratch.split_at_mut(Ncsnv2::scratch_len(net.ngf(), net.nodes()));
+    let mut score = NetScore { net, scratch: net_scratch };
+    sample_batch(&mut score, settings, start, known, core::slice::from_mut(stream), buffers, image)
 }
 
 /// Draws `streams.len()` samples together (sample `b` from `streams[b]`) along the path of
-/// `settings` (module docs); `images` receives the clamped images `[count, 6, n]`.
+/// `settings` (module docs), from noise (`x = 0.5 + sigma_0 z`) or, with `start` (a scaled
+/// image `[6, n]`, e.g. a cheap guess), from `x = start + sigma_0 z` (SDEdit, Meng et al.
+/// 2022).
 ///
-/// Errors: [`SampleError::Settings`], [`SampleError::Length`] for buffers of the wrong size,
-/// [`SampleError::NonFinite`] when a value is NaN or infinite after a step (`level` is the
-/// step index), and the network's errors.
+/// With `known`, the known entries `m` are held at `y` as the Langevin sampler holds them
+/// (`langevin` module docs), except the padding row, which measures the level and is set to
+/// its value only at the end: before every evaluation `x[m] = y[m] + g z[m]` with fresh noise
+/// at the image's level `g`, only `x[!m]` is updated, and after the clamp `x[m] = y[m]`.
+/// Reconstruction guidance `w > 0` adds, on the network's sigma-free output,
+/// `e += w (r / g + (e(x + d r) - e(x)) / d)` with `r = m (y - (x + g e))` and
+/// `d = 0.1 g / max|r|`: the Langevin sampler's guided score times g, one more evaluation per
+/// evaluation.
+///
+/// - `buffers`: at least [`buffers_len`]`(nodes, count, guided)` values; overwritten.
+/// - `images`: `count * 6 n` values, receives the clamped images `[count, 6, n]`.
+///
+/// Errors: [`SampleError::Settings`], [`SampleError::Length`] for buffers or known entries of
+/// the wrong size, [`SampleError::NonFinite`] when a value is NaN or infinite after a step
+/// (`level` is the step's index), and the network's errors.
 pub fn sample_batch<S: Score>(
     score: &mut S,
     settings: &EdmSettings,
+    start: Option<&[f32]>,
+    known: Option<Known<'_>>,
     streams: &mut [NoiseStream],
     buffers: &mut [f32],
     images: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
     settings.check()?;
-    let len = 6 * score.nodes();
+    let len = ROWS * score.nodes();
     let count = streams.len();
     let total = len * count;
     if count == 0 || images.len() != total {
         return Err(SampleError::Length { what: "image", expected: total.max(len), got: images.len() });
     }
-    let needed = buffers_len(score.nodes(), count);
+    if let Some(k) = known {
+        for (what, got) in [("known values", k.values.len()), ("known mask", k.known.len())] {
+            if got != len {
+                return Err(SampleError::Length { what, expected: len, got });
+            }
+        }
+        if !k.guidance.is_finite() || k.guidance < 0.0 {
+            return Err(SampleError::Settings("guidance must be finite and at least 0"));
+        }
+    }
+    let guided = known.filter(|k| k.guidance > 0.0);
+    let needed = buffers_len(score.nodes(), count, guided.is_some());
     if buffers.len() < needed {
         return Err(SampleError::Length { what: "sampler scratch", expected: needed, got: buffers.len() });
     }
-    let (s1, rest) = buffers.split_at_mut(total);
+    let (e1, rest) = buffers.split_at_mut(total);
     let (z, rest) = rest.split_at_mut(total);
     let (trial, rest) = rest.split_at_mut(total);
-    let s2 = &mut rest[..total];
+    let (e2, rest) = rest.split_at_mut(total);
+    let (shifted, rest) = rest.split_at_mut(if guided.is_some() { total } else { 0 });
+    let shifted_e = &mut rest[..shifted.len()];
     let x = images;
-    let fill_noise = |streams: &mut [NoiseStream], z: &mut [f32]| {
-        for (stream, zb) in streams.iter_mut().zip(z.chunks_mut(len)) {
-            stream.fill_gaussian(zb);
-        }
-    };
+    // The padding row is the gauge of the measured level: it is never held while sampling.
+    let gauge = PADDING_ROW * score.nodes()..len;
+    let is_known = |i: usize| known.is_some_and(|k| k.known[i]) && !gauge.contains(&i);
     let finite = |v: &[f32], i: u32| if v.iter().all(|x| x.is_finite()) { Ok(()) } else { Err(SampleError::NonFinite { level: i, step: None }) };
-
-    fill_noise(streams, x);
-    let s0 = settings.sigma(0) as f32;
-    for xi in x.iter_mut() {
-        *xi = 0.5 + s0 * *xi;
-    }
     let mut stats = SampleStats { evaluations: 0, levels: 0 };
-    let n = settings.steps;
-    let gamma_max = core::f64::consts::SQRT_2 - 1.0;
-    for i in 0..n {
+
+    if let Some(st) = start {
+        if st.len() != len {
+            return Err(SampleError::Length { what: "start image", expected: len, got: st.len() });
+        }
+    }
+    fill_noise(streams, x, len);
+    let s0 = settings.sigma(0) as f32;
+    for xb in x.chunks_mut(len) {
+        for (i, xi) in xb.iter_mut().enumerate() {
+            *xi = start.map_or(0.5, |st| st[i]) + s0 * *xi;
+        }
+    }
+    for i in 0..settings.steps {
         let (sc, sn) = (settings.sigma(i), settings.sigma(i + 1));
-        let gamma = if settings.churn > 0.0 && settings.churn_min <= sc && sc <= settings.churn_max {
-            (settings.churn / f64::from(n)).min(gamma_max)
-        } else {
-            0.0
+        let phase = settings.phase(i);
+        let churn = phase.churn;
+        let nominal = sc * (1.0 + churn);
+        let level = |xb: &[f32], nominal: f64| match settings.level {
+            NoiseLevel::Nominal => nominal,
+            NoiseLevel::Measured => padding_noise(xb),
         };
-        let s_hat = sc * (1.0 + gamma);
-        if gamma > 0.0 {
-            fill_noise(streams, z);
-            let a = libm::sqrt(s_hat * s_hat - sc * sc) as f32;
-            for (xi, &zi) in x.iter_mut().zip(z.iter()) {
-                *xi += a * zi;
+        if churn > 0.0 {
+            fill_noise(streams, z, len);
+            let grow = libm::sqrt((1.0 + churn) * (1.0 + churn) - 1.0);
+            for (xb, zb) in x.chunks_mut(len).zip(z.chunks(len)) {
+                let a = (grow * level(xb, sc)) as f32;
+                for (xi, &zi) in xb.iter_mut().zip(zb) {
+                    *xi += a * zi;
+                }
             }
         }
-        score.score(x, s_hat as f32, s1)?;
-        stats.evaluations += 1;
-        match settings.step {
-            Step::Ancestral => {
-                // To sigma_down by Euler, then fresh noise sigma_up, with sigma_down^2 +
-                // sigma_up^2 = sigma_{i+1}^2 and sigma_up^2 the DDPM posterior's variance
-                // sigma_{i+1}^2 (s_hat^2 - sigma_{i+1}^2) / s_hat^2.
-                let up = libm::sqrt(sn * sn * (s_hat * s_hat - sn * sn) / (s_hat * s_hat)).min(sn);
-                let down = libm::sqrt(sn * sn - up * up);
-                let (a, b) = ((s_hat * (s_hat - down)) as f32, up as f32);
-                if up > 0.0 {
-                    fill_noise(streams, z);
-                } else {
-                    z.fill(0.0);
-                }
-                for ((xi, &si), &zi) in x.iter_mut().zip(s1.iter()).zip(z.iter()) {
-                    *xi = (*xi + a * si) + b * zi;
+        // The (guided) output; on the known entries, the output that makes the denoised
+        // image hold their values: e[m] = (y[m] - x[m]) / g, so that their noise shrinks with
+        // the level, as the rest of the image's does.
+        let mut output = |xs: &mut [f32], nominal: f64, out: &mut [f32], stats: &mut SampleStats| -> Result<(), SampleError> {
+            // The network's sigma-free output e = sigma s(x, sigma), evaluated at sigma = 1.
+            score.score(xs, 1.0, out)?;
+            stats.evaluations += 1;
+            if let Some(k) = guided {
+                guide(score, k, &is_known, xs, |xb| level(xb, nominal), out, shifted, shifted_e)?;
+                stats.evaluations += 1;
+            }
+            if let Some(k) = known {
+                for (xb, eb) in xs.chunks(len).zip(out.chunks_mut(len)) {
+                    let g = level(xb, nominal) as f32;
+                    for (i, ((ei, &xi), &yi)) in eb.iter_mut().zip(xb).zip(k.values).enumerate() {
+                        if is_known(i) {
+                            *ei = (yi - xi) / g;
+                        }
+                    }
                 }
             }
-            Step::Euler | Step::Heun => {
-                // x + (sn - s_hat) (-s_hat s) = x + s_hat (s_hat - sn) s
-                let ca = (s_hat * (s_hat - sn)) as f32;
-                if settings.step == Step::Heun && sn > 0.0 {
-                    for ((t, &xi), &si) in trial.iter_mut().zip(x.iter()).zip(s1.iter()) {
-                        *t = xi + ca * si;
-                    }
-                    finite(trial, i)?;
-                    score.score(trial, sn as f32, s2)?;
-                    stats.evaluations += 1;
-                    let (ha, hb) = ((0.5 * s_hat * (s_hat - sn)) as f32, (0.5 * sn * (s_hat - sn)) as f32);
-                    for ((xi, &a), &b) in x.iter_mut().zip(s1.iter()).zip(s2.iter()) {
-                        *xi = (*xi + ha * a) + hb * b;
-                    }
-                } else {
-                    for (xi, &si) in x.iter_mut().zip(s1.iter()) {
-                        *xi += ca * si;
-                    }
+            Ok(())
+        };
+        output(x, nominal, e1, &mut stats)?;
+        if phase.step == Step::Heun && sn > 0.0 {
+            for ((tb, xb), eb) in trial.chunks_mut(len).zip(x.chunks(len)).zip(e1.chunks(len)) {
+                let h = (level(xb, nominal) - sn) as f32;
+                for ((t, &xi), &ei) in tb.iter_mut().zip(xb).zip(eb) {
+                    *t = xi + h * ei;
+                }
+            }
+            finite(trial, i)?;
+            output(trial, sn, e2, &mut stats)?;
+            for ((xb, ab), bb) in x.chunks_mut(len).zip(e1.chunks(len)).zip(e2.chunks(len)) {
+                let h = (0.5 * (level(xb, nominal) - sn)) as f32;
+                for ((xi, &a), &b) in xb.iter_mut().zip(ab).zip(bb) {
+                    *xi += h * (a + b);
+                }
+            }
+        } else {
+            for (xb, eb) in x.chunks_mut(len).zip(e1.chunks(len)) {
+                let h = (level(xb, nominal) - sn) as f32;
+                for (xi, &ei) in xb.iter_mut().zip(eb) {
+                    *xi += h * ei;
                 }
             }
         }
@@ -214,5 +349,69 @@ pub fn sample_batch<S: Score>(
     for xi in x.iter_mut() {
         *xi = xi.clamp(0.0, 1.0);
     }
+    if let Some(k) = known {
+        for xb in x.chunks_mut(len) {
+            for ((xi, &yi), &m) in xb.iter_mut().zip(k.values).zip(k.known) {
+                if m {
+                    *xi = yi;
+                }
+            }
+        }
+    }
     Ok(stats)
+}
+
+fn fill_noise(streams: &mut [NoiseStream], z: &mut [f32], len: usize) {
+    for (stream, zb) in streams.iter_mut().zip(z.chunks_mut(len)) {
+        stream.fill_gaussian(zb);
+    }
+}
+
+/// Reconstruction guidance on the sigma-free output `e` of every image of `x` at its level
+/// `level(x_b)` ([`sample_batch`]): one more evaluation at `x + d r` into `shifted_e`.
+fn guide<S: Score>(
+    net: &mut S,
+    known: Known<'_>,
+    held: impl Fn(usize) -> bool,
+    x: &[f32],
+    level: impl Fn(&[f32]) -> f64,
+    e: &mut [f32],
+    shifted: &mut [f32],
+    shifted_e: &mut [f32],
+) -> Result<(), SampleError> {
+    let len = known.values.len();
+    // r = m (y - x0) of one image into `r`, and the step d: `None` when there is nothing to
+    // pull towards (or a non-finite state, which the caller reports).
+    let residual = |xb: &[f32], eb: &[f32], g: f32, r: &mut [f32]| -> Option<f32> {
+        let mut r_max = 0f32;
+        for i in 0..len {
+            let ri = if held(i) { known.values[i] - (xb[i] + g * eb[i]) } else { 0.0 };
+            r[i] = ri;
+            r_max = r_max.max(libm::fabsf(ri));
+        }
+        (r_max > 0.0 && r_max.is_finite()).then(|| 0.1 * g / r_max)
+    };
+    for ((xb, eb), shb) in x.chunks(len).zip(e.chunks(len)).zip(shifted.chunks_mut(len)) {
+        match residual(xb, eb, level(xb) as f32, shb) {
+            // `shb` holds r until here.
+            Some(d) => {
+                for (sh, &xi) in shb.iter_mut().zip(xb) {
+                    *sh = xi + d * *sh;
+                }
+            }
+            // The evaluation is spent anyway, so that the count does not depend on the values.
+            None => shb.copy_from_slice(xb),
+        }
+    }
+    net.score(shifted, 1.0, shifted_e)?;
+    let w = known.guidance;
+    for ((xb, eb), (shb, seb)) in x.chunks(len).zip(e.chunks_mut(len)).zip(shifted.chunks_mut(len).zip(shifted_e.chunks(len))) {
+        let g = level(xb) as f32;
+        // r again (into `shifted`, no longer needed), from the same x and e.
+        let Some(d) = residual(xb, eb, g, shb) else { continue };
+        for i in 0..len {
+            eb[i] += w * (shb[i] / g + (seb[i] - eb[i]) / d);
+        }
+    }
+    Ok(())
 }

@@ -321,7 +321,7 @@ fn whole_sampler(view: &WeightsView<'_>, flops: f64, peak2: f64) -> Value {
     println!("| kernels | trajectories | s | s per trajectory | GFLOP/s (network) | of the 2-core peak |");
     println!("| --- | ---: | ---: | ---: | ---: | ---: |");
     for (kernels, count) in [(Kernels::Batched, 32), (Kernels::Batched, 100), (Kernels::Exact, 32)] {
-        let drawn = sample_core_with(view, &sampler, None, 7, count, 2, kernels, &|_, _, _| {}).expect("sampling");
+        let drawn = sample_core_with(view, &sampler, None, None, 7, count, 2, kernels, &|_, _, _| {}).expect("sampling");
         let per = drawn.seconds / count as f64;
         let gflops = flops * FULL_EVALUATIONS / per / 1e9;
         let name = format!("{kernels:?} ({})", kernels.isa_name()).to_lowercase();

@@ -19,7 +19,9 @@ use serde_json::{Value, json};
 use traj_core::conditioning::{Condition, Ends};
 use traj_core::constants::DAY_S;
 use traj_core::corrector::{Boundary, Settings};
+use traj_core::edm::{EdmSettings, NoiseLevel, Phase, Step};
 use traj_core::langevin::{Known, SamplerSettings};
+use traj_host::sample::core_engine::CoreSampler;
 use traj_core::time::CalendarDate;
 use traj_core::weights::WeightsView;
 use traj_host::generate::{self, GuessCheck, Request, Target};
@@ -29,22 +31,63 @@ struct Mode {
     name: &'static str,
     ends: Ends,
     guidance: f32,
-    /// Every k-th level, T steps (`SamplerSettings::subsampled`; (1, 5) is the paper's);
-    /// (0, 0): no sampling, the polar-interpolation baseline of the requested ends instead.
-    levels: (u32, u32),
+    sampler: Sampler,
+}
+
+enum Sampler {
+    /// Every k-th level, T steps (`SamplerSettings::subsampled`; (1, 5) is the paper's).
+    Langevin(u32, u32),
+    /// A few-step path (`traj_core::edm`).
+    Edm(EdmSettings),
+    /// No sampling: the polar-interpolation baseline of the requested ends.
+    Polar,
+}
+
+impl Mode {
+    fn sampler(&self, schedule: &traj_core::weights::Schedule) -> CoreSampler {
+        match self.sampler {
+            Sampler::Langevin(k, t) => CoreSampler::Langevin(SamplerSettings::subsampled(schedule, k, t)),
+            Sampler::Edm(e) => CoreSampler::Edm(e),
+            Sampler::Polar => unreachable!("the baseline does not sample"),
+        }
+    }
 }
 
 const W: f32 = Known::DEFAULT_GUIDANCE;
+const POLAR_START: bool = option_env!("POLAR_START").is_some();
+
+const fn edm(steps: u32, step: Step, churn: f64) -> Sampler {
+    Sampler::Edm(EdmSettings {
+        steps,
+        sigma_max: if POLAR_START { 0.3 } else { 5.0 },
+        sigma_min: 3e-4,
+        rho: 5.0,
+        level: NoiseLevel::Measured,
+        high: Phase { step, churn },
+        low: Phase { step, churn: 0.0 },
+        split: 0.002,
+    })
+}
 
 /// The modes, selectable by index with `--modes 0,4`.
-const MODES: [Mode; 7] = [
-    Mode { name: "both ends, guided (w 32), paper schedule", ends: Ends::Both, guidance: W, levels: (1, 5) },
-    Mode { name: "both ends, replacement only (w 0), paper schedule", ends: Ends::Both, guidance: 0.0, levels: (1, 5) },
-    Mode { name: "departure only, guided (w 32), paper schedule", ends: Ends::Departure, guidance: W, levels: (1, 5) },
-    Mode { name: "both ends, guided (w 32), onboard schedule (every 10th level, T 1)", ends: Ends::Both, guidance: W, levels: (10, 1) },
-    Mode { name: "both ends, guided (w 32), every 26th level, T 5", ends: Ends::Both, guidance: W, levels: (26, 5) },
-    Mode { name: "both ends, guided (w 32), every 4th level, T 5", ends: Ends::Both, guidance: W, levels: (4, 5) },
-    Mode { name: "baseline: polar interpolation (no network)", ends: Ends::Both, guidance: 0.0, levels: (0, 0) },
+const MODES: [Mode; 17] = [
+    Mode { name: "both ends, guided (w 32), paper schedule", ends: Ends::Both, guidance: W, sampler: Sampler::Langevin(1, 5) },
+    Mode { name: "both ends, replacement only (w 0), paper schedule", ends: Ends::Both, guidance: 0.0, sampler: Sampler::Langevin(1, 5) },
+    Mode { name: "departure only, guided (w 32), paper schedule", ends: Ends::Departure, guidance: W, sampler: Sampler::Langevin(1, 5) },
+    Mode { name: "both ends, guided (w 32), onboard schedule (every 10th level, T 1)", ends: Ends::Both, guidance: W, sampler: Sampler::Langevin(10, 1) },
+    Mode { name: "both ends, guided (w 32), every 26th level, T 5", ends: Ends::Both, guidance: W, sampler: Sampler::Langevin(26, 5) },
+    Mode { name: "both ends, guided (w 32), every 4th level, T 5", ends: Ends::Both, guidance: W, sampler: Sampler::Langevin(4, 5) },
+    Mode { name: "baseline: polar interpolation (no network)", ends: Ends::Both, guidance: 0.0, sampler: Sampler::Polar },
+    Mode { name: "both ends, guided (w 1), measured-level Euler, 20 steps, churn 0.6", ends: Ends::Both, guidance: 1.0, sampler: edm(20, Step::Euler, 0.6) },
+    Mode { name: "both ends, guided (w 2), measured-level Euler, 20 steps, churn 0.6", ends: Ends::Both, guidance: 2.0, sampler: edm(20, Step::Euler, 0.6) },
+    Mode { name: "both ends, guided (w 4), measured-level Euler, 20 steps, churn 0.6", ends: Ends::Both, guidance: 4.0, sampler: edm(20, Step::Euler, 0.6) },
+    Mode { name: "both ends, guided (w 1), measured-level Heun, 10 steps, churn 0.6", ends: Ends::Both, guidance: 1.0, sampler: edm(10, Step::Heun, 0.6) },
+    Mode { name: "both ends, guided (w 2), measured-level Heun, 10 steps, churn 0.6", ends: Ends::Both, guidance: 2.0, sampler: edm(10, Step::Heun, 0.6) },
+    Mode { name: "both ends, guided (w 0.5), measured-level Euler, 20 steps, churn 0.6", ends: Ends::Both, guidance: 0.5, sampler: edm(20, Step::Euler, 0.6) },
+    Mode { name: "both ends, guided (w 8), measured-level Euler, 20 steps, churn 0.6", ends: Ends::Both, guidance: 8.0, sampler: edm(20, Step::Euler, 0.6) },
+    Mode { name: "both ends, guided (w 4), measured-level Heun, 10 steps, churn 0.6", ends: Ends::Both, guidance: 4.0, sampler: edm(10, Step::Heun, 0.6) },
+    Mode { name: "both ends, guided (w 16), measured-level Euler, 20 steps, churn 0.6", ends: Ends::Both, guidance: 16.0, sampler: edm(20, Step::Euler, 0.6) },
+    Mode { name: "both ends, guided (w 32), measured-level Euler, 20 steps, churn 0.6", ends: Ends::Both, guidance: 32.0, sampler: edm(20, Step::Euler, 0.6) },
 ];
 
 #[derive(Default)]
@@ -53,6 +96,7 @@ struct Tally {
     converged: usize,
     on_lambert: usize,
     iterations: Vec<f64>,
+    distance_km: Vec<f64>,
     evaluations: u64,
     seconds: f64,
 }
@@ -91,7 +135,7 @@ fn main() -> Result<(), String> {
     let tofs_days = [135.0, 175.0, 215.0, 255.0];
     let mut rows = Vec::new();
     let mut table = String::from(
-        "| region | mode | pairs | guesses | evaluations | Earth miss km | Mars miss km | DRN | dv1 / dv2 vs Lambert (scaled) | refined converged | on the Lambert arc | iterations |\n| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n",
+        "| region | mode | pairs | guesses | evaluations | Earth miss km | Mars miss km | DRN | dv1 / dv2 vs Lambert (scaled) | refined converged | on the Lambert arc | iterations | distance to the converged transfer (km, rms) |\n| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n",
     );
     for (region, year, months) in regions {
         let mut pairs = Vec::new();
@@ -112,16 +156,16 @@ fn main() -> Result<(), String> {
             for (p, (depart, tof, target)) in pairs.iter().enumerate() {
                 let tof_s = tof * DAY_S;
                 let boundary = Boundary::Ephemeris { depart_mjd2000: *depart, tof_s };
-                let trajectories = if mode.levels.0 == 0 {
+                let trajectories = if matches!(mode.sampler, Sampler::Polar) {
                     let ends = traj_host::refine::Ends::of(&vec![0.0; 5 * n], n, boundary)?;
                     traj_host::refine::polar(&ends)
                 } else {
-                    let settings = SamplerSettings::subsampled(&h.schedule, mode.levels.0, mode.levels.1);
                     let request = Request {
                         condition: Condition { depart_mjd2000: *depart, tof_s, ends: mode.ends },
                         count: per_pair,
                         seed: 1000 + p as u64,
-                        settings,
+                        sampler: mode.sampler(&h.schedule),
+                        start: if matches!(mode.sampler, Sampler::Edm(_)) && std::env::var("POLAR").is_ok() { traj_host::generate::Start::Polar } else { traj_host::generate::Start::Noise },
                         guidance: mode.guidance,
                         threads,
                         kernels: traj_host::sample::core_engine::Kernels::Exact,
@@ -134,10 +178,13 @@ fn main() -> Result<(), String> {
                 for g in trajectories.chunks_exact(5 * n) {
                     t.checks.push(generate::check(g, n, target, tof_s)?);
                 }
-                let mut data = trajectories;
+                let mut data = trajectories.clone();
                 let refined = refine_all(&mut data, n, boundary, &Settings::default(), threads, &|_, _| {});
-                for r in &refined {
+                for (j, r) in refined.iter().enumerate() {
                     if r.converged {
+                        let (g, c) = (&trajectories[j * 5 * n..(j + 1) * 5 * n], &data[j * 5 * n..(j + 1) * 5 * n]);
+                        let d2: f64 = (0..n).map(|k| (g[n + k] - c[n + k]).powi(2) + (g[2 * n + k] - c[2 * n + k]).powi(2)).sum();
+                        t.distance_km.push((d2 / n as f64).sqrt());
                         t.converged += 1;
                         t.iterations.push(f64::from(r.iterations));
                         if r.lambert_dv_scaled.is_some_and(|d| d <= 1e-6) {
@@ -159,10 +206,11 @@ fn main() -> Result<(), String> {
                 "converged_fraction": t.converged as f64 / g.max(1) as f64,
                 "lambert_fraction": t.on_lambert as f64 / g.max(1) as f64,
                 "iterations_mean": mean(t.iterations.iter().copied()),
+                "distance_to_converged_km_rms": mean(t.distance_km.iter().copied()),
             });
             let f = |k: &str| row[k].as_f64().unwrap_or(f64::NAN);
             let line = format!(
-                "| {region} | {} | {} | {g} | {} | {:.0} | {:.3e} | {:.2e} | {:.2e} / {:.2e} | {:.1} % | {:.1} % | {:.2} |\n",
+                "| {region} | {} | {} | {g} | {} | {:.0} | {:.3e} | {:.2e} | {:.2e} / {:.2e} | {:.1} % | {:.1} % | {:.2} | {:.3e} |\n",
                 mode.name,
                 pairs.len(),
                 t.evaluations,
@@ -174,6 +222,7 @@ fn main() -> Result<(), String> {
                 100.0 * f("converged_fraction"),
                 100.0 * f("lambert_fraction"),
                 f("iterations_mean"),
+                f("distance_to_converged_km_rms"),
             );
             eprint!("{line}");
             table += &line;

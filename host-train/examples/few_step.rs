@@ -1,7 +1,7 @@
 //! Scratch harness: quality of few-step samplers.
 use std::path::{Path, PathBuf};
 use traj_core::corrector::{Boundary, Settings};
-use traj_core::edm::{EdmSettings, Step};
+use traj_core::edm::{EdmSettings, NoiseLevel, Step};
 use traj_core::langevin::SamplerSettings;
 use traj_core::metrics::{self, Propagator, TrajectoryView};
 use traj_core::weights::WeightsView;
@@ -15,9 +15,13 @@ fn parse(spec: &str, schedule: &traj_core::weights::Schedule) -> CoreSampler {
     match kind {
         "lang" => CoreSampler::Langevin(SamplerSettings::subsampled(schedule, get("every", 10.0) as u32, get("T", 1.0) as u32)),
         "edm" => {
-            let step = match kv.iter().find(|(a, _)| a == "step").map(|(_, v)| v.as_str()).unwrap_or("heun") { "euler" => Step::Euler, "anc" => Step::Ancestral, _ => Step::Heun };
-            CoreSampler::Edm(EdmSettings { steps: get("steps", 20.0) as u32, sigma_max: get("smax", 10.0), sigma_min: get("smin", 1e-3), rho: get("rho", 7.0), step,
-                churn: get("churn", 0.0), churn_min: get("cmin", 0.0), churn_max: get("cmax", 1e9) })
+            let word = |k: &str, d: &str| kv.iter().find(|(a, _)| a == k).map(|(_, v)| v.clone()).unwrap_or(d.into());
+            let st = |w: String| if w == "heun" { Step::Heun } else { Step::Euler };
+            let level = if word("level", "measured") == "nominal" { NoiseLevel::Nominal } else { NoiseLevel::Measured };
+            let high = traj_core::edm::Phase { step: st(word("step", "euler")), churn: get("churn", 0.0) };
+            let low = traj_core::edm::Phase { step: st(word("lstep", &word("step", "euler"))), churn: get("lchurn", get("churn", 0.0)) };
+            CoreSampler::Edm(EdmSettings { steps: get("steps", 10.0) as u32, sigma_max: get("smax", 10.0), sigma_min: get("smin", 1e-3), rho: get("rho", 7.0), level,
+                high, low, split: get("split", 0.0) })
         }
         _ => panic!("{spec}"),
     }
@@ -27,7 +31,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut count = 200usize; let mut seed = 7u64; let mut refine = false; let mut specs = Vec::new();
     let mut it = args.iter();
-    while let Some(a) = it.next() { match a.as_str() { "--count" => count = it.next().unwrap().parse().unwrap(), "--seed" => seed = it.next().unwrap().parse().unwrap(), "--refine" => refine = true, "--diag" => {}, s => specs.push(s.to_string()) } }
+    while let Some(a) = it.next() { match a.as_str() { "--count" => count = it.next().unwrap().parse().unwrap(), "--seed" => seed = it.next().unwrap().parse().unwrap(), "--refine" => refine = true, "--diag" | "--cond" => {}, s => specs.push(s.to_string()) } }
     let threads = 2;
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let raw = std::fs::read(PathBuf::from(traj_models::F32_TRAJW)).unwrap();
@@ -35,6 +39,31 @@ fn main() {
     let view = WeightsView::from_bytes(bytes.as_slice()).unwrap();
     let schedule = view.header().schedule;
     let reference = traj_host::evaluate::Reference::load(&root.join("runs/dataset-64")).unwrap();
+    if args.iter().any(|a| a == "--cond") {
+        use traj_core::conditioning::{Condition, Ends};
+        let depart = traj_core::time::CalendarDate::ymd(2005, 8, 15).unwrap().to_mjd2000();
+        let tof_s = 200.0 * traj_core::constants::DAY_S;
+        let target = traj_host::generate::Target::of(depart, tof_s).unwrap();
+        for spec in &specs {
+            let w: f32 = std::env::var("W").ok().and_then(|v| v.parse().ok()).unwrap_or(1.0);
+            let request = traj_host::generate::Request { condition: Condition { depart_mjd2000: depart, tof_s, ends: Ends::Both }, count, seed, sampler: parse(spec, &schedule), start: if std::env::var("POLAR").is_ok() { traj_host::generate::Start::Polar } else { traj_host::generate::Start::Noise }, guidance: w, threads: 2, kernels: Kernels::Batched };
+            let d = traj_host::generate::generate(&view, &request, &|_, _, _| {}).unwrap();
+            let n = d.nodes;
+            let mut drns = Vec::new();
+            let mut worst = vec![0usize; n];
+            for g in d.trajectories.chunks_exact(5 * n) {
+                let c = traj_host::generate::check(g, n, &target, tof_s).unwrap();
+                drns.push(c.drn);
+                // largest gap between consecutive nodes relative to median
+                let gaps: Vec<f64> = (0..n-1).map(|k| ((g[n+k+1]-g[n+k]).powi(2) + (g[2*n+k+1]-g[2*n+k]).powi(2)).sqrt()).collect();
+                let (ki, _) = gaps.iter().enumerate().fold((0, 0.0), |a, (i, v)| if *v > a.1 { (i, *v) } else { a });
+                worst[ki] += 1;
+            }
+            let m = drns.iter().sum::<f64>() / drns.len() as f64;
+            println!("{spec} w {w}: evals {} mean DRN {m:.3e}; largest-gap segment histogram: {:?}", d.evaluations, worst.iter().enumerate().filter(|(_, c)| **c > 0).collect::<Vec<_>>());
+        }
+        return;
+    }
     if args.iter().any(|a| a == "--diag") {
         run_diag(&view, &reference, count, seed);
         return;
@@ -42,7 +71,7 @@ fn main() {
     for spec in &specs {
         let sampler = parse(spec, &schedule);
         let t0 = std::time::Instant::now();
-        let d = match sample_core_with(&view, &sampler, None, seed, count, threads, Kernels::Batched, &|_, _, _| {}) { Ok(d) => d, Err(e) => { println!("{spec}: {e}"); continue } };
+        let d = match sample_core_with(&view, &sampler, None, None, seed, count, threads, Kernels::Batched, &|_, _, _| {}) { Ok(d) => d, Err(e) => { println!("{spec}: {e}"); continue } };
         let secs = t0.elapsed().as_secs_f64();
         let n = d.nodes;
         let ev = traj_host::evaluate::evaluate(&d.trajectories, &reference, &Default::default());
@@ -233,18 +262,19 @@ fn run_diag(view: &WeightsView<'_>, reference: &traj_host::evaluate::Reference, 
             println!("  self-gauged denoise {it}: bad {:3} mean DRN {:.2e} median {:.2e} rms5 median {:.2e}", bad(&d), mean(&d), sd[count/2], { let mut r = rms5(&x); r.sort_by(|a,b| a.partial_cmp(b).unwrap()); r[count/2] });
         }
     }
-    for &(steps, s0, heun, tail, churn, rho) in &[(20u32, 10.0, true, 0u32, 0.0, 7.0), (20, 10.0, false, 0, 0.0, 7.0), (39, 10.0, false, 0, 0.0, 7.0), (13, 10.0, true, 0, 0.0, 7.0), (10, 10.0, true, 0, 0.0, 7.0), (10, 10.0, false, 0, 0.0, 7.0), (20, 10.0, true, 0, 0.0, 3.0), (20, 3.0, true, 0, 0.0, 7.0), (20, 10.0, true, 0, 0.2, 7.0), (39, 10.0, false, 0, 0.3, 7.0)] {
+    let grid: Vec<(u32, f64, bool, f64, f64, f64)> = std::env::var("GRID").ok().map(|g| g.split(';').map(|e| { let v: Vec<f64> = e.split(',').map(|x| x.parse().unwrap()).collect(); (v[0] as u32, v[1], v[2] > 0.0, v[3], v[4], v[5]) }).collect()).unwrap_or_default();
+    for &(steps, s0, heun, churn, cmin, rho) in &grid {
         let mut x: Vec<f32> = z.iter().map(|b| 0.5 + s0 as f32 * b).collect();
-        let mut sig = karras(steps, s0, 1e-3, rho);
-        for _ in 0..tail { sig.push(0.0); }
+        let sig = karras(steps, s0, 1e-3, rho);
         let mut ctr = 1000u64;
         let mut noise = |buf: &mut [f32]| { for (j, b) in buf.chunks_mut(len).enumerate() { traj_core::rng::NoiseStream::new(seed + ctr, j as u64).fill_gaussian(b); } ctr += 1; };
-        let ev = gauged(&mut net, &mut x, &sig, heun, churn, 0.01, &mut noise);
+        let ev = gauged(&mut net, &mut x, &sig, heun, churn, cmin, &mut noise);
         for xb in x.chunks_mut(len) { for v in xb.iter_mut() { *v = v.clamp(0.0, 1.0); } }
         let d = drn_of_images(view, &x);
         let mut sd = d.clone(); sd.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Greater));
-        println!("  gauged steps {steps} from {s0} heun {heun} churn {churn} rho {rho}: evals {ev} bad {:3} mean DRN {:.2e} median {:.2e} p90 {:.2e} max {:.2e}", bad(&d), mean(&d), sd[count/2], sd[count*9/10], sd[count-1]);
+        println!("  gauged steps {steps:2} from {s0:4} heun {heun:5} churn {churn:4} cmin {cmin:6} rho {rho:3}: evals {ev:2} bad {:3} mean DRN {:.2e} median {:.2e} p90 {:.2e} max {:.2e}", bad(&d), mean(&d), sd[count/2], sd[count*9/10], sd[count-1]);
     }
+    if !grid.is_empty() { return; }
     println!("B. Heun from 0.5 + 10 z (rho 7, 20 steps): per step, good vs bad chains");
     let sig = karras(20, 10.0, 1e-3, 7.0);
     let mut x: Vec<f32> = z.iter().map(|b| 0.5 + 10.0 * b).collect();

@@ -52,7 +52,7 @@ fn main() -> Result<(), String> {
     let mut rows = Vec::new();
     let mut series: Vec<plot::Series<'_>> = Vec::new();
     for (family, name, sampler) in &runs {
-        let drawn = sample_core_with(&view, sampler, None, 7, count, threads, Kernels::Exact, &|_, _, _| {});
+        let drawn = sample_core_with(&view, sampler, None, None, 7, count, threads, Kernels::Exact, &|_, _, _| {});
         let (evals, drn, wasserstein, earth, mars, conv, iters) = match drawn {
             Ok(d) => {
                 let n = d.nodes;

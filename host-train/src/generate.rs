@@ -14,7 +14,7 @@
 use traj_core::conditioning::{self, Condition, Ends};
 use traj_core::constants::{DAY_S, DRN_VELOCITY_SCALE_KM_S, MU_SUN_KM3_S2};
 use traj_core::ephemeris::{self, Body};
-use traj_core::langevin::{Known, SamplerSettings};
+use traj_core::langevin::Known;
 use traj_core::lambert::{self, Direction};
 use traj_core::metrics::{self, Propagator, TrajectoryView};
 use traj_core::state::Vec2;
@@ -31,8 +31,11 @@ pub struct Request {
     pub count: usize,
     /// Seed of the noise streams (guess `j` uses stream `j`).
     pub seed: u64,
-    /// The sampler's schedule.
-    pub settings: SamplerSettings,
+    /// The sampler and its schedule.
+    pub sampler: CoreSampler,
+    /// Where the chains start: noise, or the polar-interpolation guess of the requested ends
+    /// plus noise (the EDM sampler only).
+    pub start: Start,
     /// Reconstruction-guidance weight (`traj_core::langevin::Known::guidance`; 0 =
     /// replacement only).
     pub guidance: f32,
@@ -40,6 +43,36 @@ pub struct Request {
     pub threads: usize,
     /// The network code: batched (fast) or exact (the firmware's, bit for bit).
     pub kernels: Kernels,
+}
+
+/// Where the chains of a [`Request`] start.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Start {
+    /// Noise around the middle of the data's range.
+    Noise,
+    /// The polar-interpolation guess of the requested ends (`refine::polar`) plus noise at
+    /// the path's first level (SDEdit).
+    Polar,
+}
+
+/// The polar-interpolation guess of `condition`'s requested ends (Earth at departure, Mars at
+/// arrival) as a scaled image `[6, n]` of `view`'s scaling.
+pub fn polar_image(view: &WeightsView<'_>, condition: &Condition) -> Result<Vec<f32>, String> {
+    let h = view.header();
+    let n = h.nodes as usize;
+    let boundary = traj_core::corrector::Boundary::Ephemeris { depart_mjd2000: condition.depart_mjd2000, tof_s: condition.tof_s };
+    let ends = crate::refine::Ends::of(&vec![0.0; 5 * n], n, boundary)?;
+    let polar = crate::refine::polar(&ends);
+    let mut image = vec![0f32; 6 * n];
+    for k in 0..n {
+        image[k] = (polar[k] / h.scaling.t_max_s) as f32;
+    }
+    for row in 1..5 {
+        for k in 0..n {
+            image[row * n + k] = conditioning::scale_value(&h.scaling, row, polar[row * n + k]);
+        }
+    }
+    Ok(image)
 }
 
 /// The known entries of `condition` for the weights' scaling and node count.
@@ -58,7 +91,11 @@ pub fn generate(view: &WeightsView<'_>, request: &Request, progress: &(dyn Fn(us
     }
     let (values, known) = known_entries(view, &request.condition)?;
     let known = Known { values: &values, known: &known, guidance: request.guidance };
-    sample_core_with(view, &CoreSampler::Langevin(request.settings), Some(known), request.seed, request.count, request.threads, request.kernels, progress)
+    let start = match request.start {
+        Start::Noise => None,
+        Start::Polar => Some(polar_image(view, &request.condition)?),
+    };
+    sample_core_with(view, &request.sampler, Some(known), start.as_deref(), request.seed, request.count, request.threads, request.kernels, progress)
 }
 
 /// How one guess meets the boundary conditions asked for (module docs).

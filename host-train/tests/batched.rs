@@ -140,7 +140,7 @@ fn batched_chains_and_mean_drn_match_the_exact_path_on_the_full_schedule() {
     let sampler = CoreSampler::Langevin(SamplerSettings::from_schedule(&view.header().schedule));
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let (count, seed) = (200, 41);
-    let run = |k| sample_core_with(&view, &sampler, None, seed, count, threads, k, &|_, _, _| {}).expect("sampling");
+    let run = |k| sample_core_with(&view, &sampler, None, None, seed, count, threads, k, &|_, _, _| {}).expect("sampling");
     let exact = run(Kernels::Exact);
     let batched = run(Kernels::Batched);
     assert_eq!(batched.kernels, Kernels::Batched);
@@ -173,7 +173,8 @@ fn batched_guesses_for_a_date_match_the_exact_guesses() {
         // More than one group of 16, the last one partly filled.
         count: 20,
         seed: 9,
-        settings: SamplerSettings::subsampled(&view.header().schedule, 4, 5),
+        sampler: CoreSampler::Langevin(SamplerSettings::subsampled(&view.header().schedule, 4, 5)),
+        start: traj_host::generate::Start::Noise,
         guidance: traj_core::langevin::Known::DEFAULT_GUIDANCE,
         threads: 2,
         kernels,

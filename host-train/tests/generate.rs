@@ -10,6 +10,7 @@ use serde_json::Value;
 use traj_core::conditioning::{Condition, Ends};
 use traj_core::constants::DAY_S;
 use traj_core::langevin::{Known, SamplerSettings};
+use traj_host::sample::core_engine::CoreSampler;
 use traj_core::time::CalendarDate;
 use traj_core::weights::WeightsView;
 use traj_host::generate::{self, Request, Target};
@@ -29,7 +30,8 @@ fn guesses(view: &WeightsView<'_>, guidance: f32) -> (f64, f64) {
         condition: Condition { depart_mjd2000: depart, tof_s, ends: Ends::Both },
         count: 2,
         seed: 5,
-        settings: SamplerSettings::subsampled(&view.header().schedule, 4, 5),
+        sampler: CoreSampler::Langevin(SamplerSettings::subsampled(&view.header().schedule, 4, 5)),
+        start: traj_host::generate::Start::Noise,
         guidance,
         threads: 2,
         kernels: traj_host::sample::core_engine::Kernels::Batched,

@@ -17,7 +17,7 @@ use crate::figures::{EARTH, MARS, orbit_polyline};
 use crate::generate::{self, GuessCheck, Request, Target, ends_name};
 use crate::plot::{self, OrbitFigure, RGBColor};
 use crate::refine::{Refined, refine_all};
-use crate::sample::core_engine::Kernels;
+use crate::sample::core_engine::{CoreSampler, Kernels};
 use crate::stats::Summary;
 use crate::{atomic, npy};
 
@@ -155,7 +155,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         return Err(CliError::Usage(format!("--guidance must be finite and at least 0, got {}", args.guidance)));
     }
     let kernels = if args.exact { Kernels::Exact } else { Kernels::Batched };
-    let request = Request { condition: Condition { depart_mjd2000, tof_s, ends }, count: args.count, seed: args.seed, settings, guidance: args.guidance, threads, kernels };
+    let request = Request { condition: Condition { depart_mjd2000, tof_s, ends }, count: args.count, seed: args.seed, sampler: CoreSampler::Langevin(settings), start: crate::generate::Start::Noise, guidance: args.guidance, threads, kernels };
     let evaluations = settings.inpainted_evaluations(h.schedule.levels, args.guidance);
     eprintln!(
         "generating {} guesses for {} + {tof_days} d ({} ends held, transfer angle {:.1} deg) from {}: {evaluations} evaluations each, {threads} threads",

@@ -364,7 +364,7 @@ fn run_core(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
             eprintln!("  {done}/{count} samples, {seconds:.1} s, {per:.3} s per sample, ETA {:.0} s", per * (count - done) as f64);
         }
     };
-    let drawn = crate::sample::core_engine::sample_core_with(&view, &sampler, None, args.seed, args.count, threads, kernels, &progress)
+    let drawn = crate::sample::core_engine::sample_core_with(&view, &sampler, None, None, args.seed, args.count, threads, kernels, &progress)
         .map_err(CliError::Compute)?;
     let n = drawn.nodes;
     npy::write_f64(&args.out, &[args.count, 5, n], &drawn.trajectories)

@@ -116,7 +116,7 @@ pub fn sample_core(
     threads: usize,
     progress: &(dyn Fn(usize, usize, f64) + Sync),
 ) -> Result<CoreSamples, String> {
-    sample_core_with(view, &CoreSampler::Langevin(*settings), None, seed, count, threads, Kernels::Batched, progress)
+    sample_core_with(view, &CoreSampler::Langevin(*settings), None, None, seed, count, threads, Kernels::Batched, progress)
 }
 
 /// [`sample_core`] with any of traj-core's samplers and either kernels, holding the `known`
@@ -127,14 +127,18 @@ pub fn sample_core_with(
     view: &WeightsView<'_>,
     sampler: &CoreSampler,
     known: Option<Known<'_>>,
+    start: Option<&[f32]>,
     seed: u64,
     count: usize,
     threads: usize,
     kernels: Kernels,
     progress: &(dyn Fn(usize, usize, f64) + Sync),
 ) -> Result<CoreSamples, String> {
-    if known.is_some() && matches!(sampler, CoreSampler::Ode { .. } | CoreSampler::Edm(_)) {
-        return Err("only the Langevin sampler inpaints".into());
+    if start.is_some() && !matches!(sampler, CoreSampler::Edm(_)) {
+        return Err("only the EDM sampler starts from a given image".into());
+    }
+    if known.is_some() && matches!(sampler, CoreSampler::Ode { .. }) {
+        return Err("the probability-flow ODE sampler does not inpaint; use Langevin or EDM".into());
     }
     let h = view.header();
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
@@ -142,8 +146,8 @@ pub fn sample_core_with(
     let kernels = kernels.for_sampler(sampler);
     let started = Instant::now();
     let trajectories = match (kernels, sampler) {
-        (Kernels::Batched, CoreSampler::Langevin(_) | CoreSampler::Edm(_)) => sample_batched(&net, view, sampler, known, seed, count, threads, progress)?,
-        _ => sample_exact(&net, view, sampler, known, seed, count, threads, progress)?,
+        (Kernels::Batched, CoreSampler::Langevin(_) | CoreSampler::Edm(_)) => sample_batched(&net, view, sampler, known, start, seed, count, threads, progress)?,
+        _ => sample_exact(&net, view, sampler, known, start, seed, count, threads, progress)?,
     };
     // Every sample visits the same levels: the counts follow from the settings.
     let levels = h.schedule.levels;
@@ -152,6 +156,7 @@ pub fn sample_core_with(
         nodes,
         evaluations: match (sampler, known) {
             (CoreSampler::Langevin(settings), Some(k)) => k.evaluations(settings, levels),
+            (CoreSampler::Edm(settings), Some(k)) => settings.inpainted_evaluations(k.guidance),
             _ => sampler.evaluations(levels),
         },
         levels: sampler.visited_levels(levels),
@@ -167,6 +172,7 @@ fn sample_exact(
     view: &WeightsView<'_>,
     sampler: &CoreSampler,
     known: Option<Known<'_>>,
+    start: Option<&[f32]>,
     seed: u64,
     count: usize,
     threads: usize,
@@ -175,18 +181,14 @@ fn sample_exact(
     let h = view.header();
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
     let mut trajectories = vec![0.0f64; count * 5 * nodes];
-    let init = || (vec![0f32; langevin::guided_scratch_len(ngf, nodes).max(Ncsnv2::scratch_len(ngf, nodes) + edm::buffers_len(nodes, 1))], vec![0f32; 6 * nodes]);
+    let init = || (vec![0f32; langevin::guided_scratch_len(ngf, nodes).max(edm::scratch_len(ngf, nodes, true))], vec![0f32; 6 * nodes]);
     run_tasks(&mut trajectories, 5 * nodes, 5 * nodes, threads, init, progress, |(scratch, image), j, slot| {
         let mut stream = NoiseStream::new(seed, j as u64);
         let drawn = match (sampler, known) {
             (CoreSampler::Langevin(settings), Some(k)) => langevin::sample_inpainted(net, &h.schedule, settings, k, &mut stream, scratch, image),
             (CoreSampler::Langevin(settings), None) => langevin::sample(net, &h.schedule, settings, &mut stream, scratch, image),
             (CoreSampler::Ode { level_every, method }, _) => langevin::sample_ode(net, &h.schedule, *level_every, *method, &mut stream, scratch, image),
-            (CoreSampler::Edm(settings), _) => {
-                let (net_scratch, buffers) = scratch.split_at_mut(Ncsnv2::scratch_len(ngf, nodes));
-                let mut score = langevin::NetScore { net, scratch: net_scratch };
-                edm::sample_batch(&mut score, settings, std::slice::from_mut(&mut stream), buffers, image)
-            }
+            (CoreSampler::Edm(settings), known) => edm::sample(net, settings, start, known, &mut stream, scratch, image),
         };
         drawn.and_then(|_| langevin::unscale(&h.scaling, image, slot)).map_err(|e| format!("sample {j}: {e}"))
     })?;
@@ -261,6 +263,7 @@ fn sample_batched(
     view: &WeightsView<'_>,
     sampler: &CoreSampler,
     known: Option<Known<'_>>,
+    start: Option<&[f32]>,
     seed: u64,
     count: usize,
     threads: usize,
@@ -269,7 +272,8 @@ fn sample_batched(
     let h = view.header();
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
     let (image, traj) = (6 * nodes, 5 * nodes);
-    let buffers_len = langevin::batch_buffers_len(nodes, LANES, known.is_some_and(|k| k.guidance > 0.0)).max(edm::buffers_len(nodes, LANES));
+    let guided = known.is_some_and(|k| k.guidance > 0.0);
+    let buffers_len = langevin::batch_buffers_len(nodes, LANES, guided).max(edm::buffers_len(nodes, LANES, guided));
     let isa = Isa::detect();
     let mut packed_buf = vec![0f32; net.batch_weights_len()];
     let packed = &net.pack_batch_weights(&mut packed_buf).map_err(|e| format!("packing the weights: {e}"))?;
@@ -286,7 +290,7 @@ fn sample_batched(
         let what = |e: &dyn std::fmt::Display| format!("samples {first}..{}: {e}", first + size);
         match sampler {
             CoreSampler::Langevin(settings) => langevin::sample_batch(&mut score, &h.schedule, settings, known, &mut streams, buffers, images),
-            CoreSampler::Edm(settings) => edm::sample_batch(&mut score, settings, &mut streams, buffers, images),
+            CoreSampler::Edm(settings) => edm::sample_batch(&mut score, settings, start, known, &mut streams, buffers, images),
             CoreSampler::Ode { .. } => Err(langevin::SampleError::Settings("the probability-flow ODE runs on the exact kernels")),
         }
         .map_err(|e| what(&e))?;
