@@ -196,10 +196,11 @@ pub fn padding_noise(image: &[f32]) -> f64 {
 }
 
 /// The f32 values [`sample_batch`] needs besides the images for `count` images of `nodes`
-/// columns: the network output, the noise, the Heun trial state and its output, and with
-/// guidance (`guided`) the shifted input and its output. `usize::MAX` on overflow.
+/// columns: the network output, the churn's noise (which also holds the Heun trial state),
+/// the trial's output, and with guidance (`guided`) the shifted input and its output.
+/// `usize::MAX` on overflow.
 pub const fn buffers_len(nodes: usize, count: usize, guided: bool) -> usize {
-    let per = if guided { 6 } else { 4 };
+    let per = if guided { 5 } else { 3 };
     match (per * ROWS).checked_mul(nodes) {
         Some(v) => match v.checked_mul(count) {
             Some(t) => t,
@@ -290,7 +291,7 @@ pub fn sample_batch<S: Score>(
         return Err(SampleError::Length { what: "sampler scratch", expected: needed, got: buffers.len() });
     }
     let (e1, rest) = buffers.split_at_mut(total);
-    let (z, rest) = rest.split_at_mut(total);
+    // The churn's noise and the Heun trial state are never needed at once.
     let (trial, rest) = rest.split_at_mut(total);
     let (e2, rest) = rest.split_at_mut(total);
     let (shifted, rest) = rest.split_at_mut(if guided.is_some() { total } else { 0 });
@@ -324,6 +325,7 @@ pub fn sample_batch<S: Score>(
             NoiseLevel::Measured => padding_noise(xb),
         };
         if churn > 0.0 {
+            let z = &mut *trial;
             fill_noise(streams, z, len);
             let grow = libm::sqrt((1.0 + churn) * (1.0 + churn) - 1.0);
             for (xb, zb) in x.chunks_mut(len).zip(z.chunks(len)) {

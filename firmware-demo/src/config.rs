@@ -1,5 +1,4 @@
-//! What one run of the firmware does: the seed, the number of trajectories, the reduced CI
-//! schedule, the refinement's preparation and summary, and the trajectory checksum.
+//! What one run of the firmware does: the seed, the number of trajectories, the sampler, the refinement's preparation and summary, and the trajectory checksum.
 //!
 //! This file depends on nothing but `traj-core`, so the host test
 //! (`tests/tests/firmware_qemu.rs`) includes it with `#[path]` and samples exactly what the
@@ -9,7 +8,10 @@ use traj_core::conditioning::{Condition, Ends};
 use traj_core::constants::DAY_S;
 use traj_core::corrector::{CorrectorError, Outcome};
 use traj_core::ephemeris::{self, Body, EphemerisError};
-use traj_core::langevin::SamplerSettings;
+use traj_core::edm::{self, EdmSettings};
+use traj_core::langevin::{self, Known, SampleError, SampleStats, SamplerSettings};
+use traj_core::nn::Ncsnv2;
+use traj_core::rng::NoiseStream;
 use traj_core::time::{CalendarDate, TimeError};
 use traj_core::weights::Schedule;
 use traj_core::Vec2;
@@ -38,14 +40,87 @@ pub const NGF: usize = 8;
 /// The node count the static buffers are sized for (the shipped model, 64 nodes).
 pub const NODES: usize = 64;
 
-/// The sampler settings of a run: the weights' own schedule when `full` (every level, the
-/// header's T, eps and denoising step), otherwise traj-core's onboard default,
-/// [`SamplerSettings::onboard`] (the reduced CI schedule): every 10th level and the last one,
-/// one Langevin step each, plus the denoising step, with the header's eps times the work
-/// removed per level (`10 x 5 / 1 = 50`). The evaluation counts and the quality of these
-/// guesses are in `docs/sampling.md` ("Fewer score evaluations").
-pub fn settings(schedule: &Schedule, full: bool) -> SamplerSettings {
-    if full { SamplerSettings::from_schedule(schedule) } else { SamplerSettings::onboard(schedule) }
+/// The sampler of a run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(target_os = "none", derive(defmt::Format))]
+pub enum Sampler {
+    /// Annealed Langevin (`langevin::sample`, `langevin::sample_inpainted`).
+    Langevin(SamplerSettings),
+    /// The few-step sampler (`edm::sample`).
+    FewStep(EdmSettings),
+}
+
+/// The sampler of a run: the weights' own schedule when `full` (annealed Langevin over every
+/// level, the header's T, eps and denoising step); otherwise, unconditioned, traj-core's
+/// few-step default [`EdmSettings::FEW_STEP`] (39 evaluations), and conditioned (`known`
+/// entries held) the Langevin onboard schedule [`SamplerSettings::onboard`] (every 10th level
+/// and the last one, one step each, plus the denoising step, eps times `10 x 5 / 1 = 50`).
+/// The conditioned few-step sampler starts from the polar guess, which traj-core does not
+/// compute yet. The evaluation counts and the quality of these guesses are in
+/// `docs/sampling.md`.
+pub fn sampler(schedule: &Schedule, full: bool, conditioned: bool) -> Sampler {
+    match (full, conditioned) {
+        (true, _) => Sampler::Langevin(SamplerSettings::from_schedule(schedule)),
+        (false, true) => Sampler::Langevin(SamplerSettings::onboard(schedule)),
+        (false, false) => Sampler::FewStep(EdmSettings::FEW_STEP),
+    }
+}
+
+impl Sampler {
+    /// Score evaluations per trajectory, holding `known` if given.
+    pub fn evaluations(&self, schedule: &Schedule, known: Option<&Known<'_>>) -> u64 {
+        match (self, known) {
+            (Sampler::Langevin(s), Some(k)) => k.evaluations(s, schedule.levels),
+            (Sampler::Langevin(s), None) => s.evaluations(schedule.levels),
+            (Sampler::FewStep(e), Some(k)) => e.inpainted_evaluations(k.guidance),
+            (Sampler::FewStep(e), None) => e.evaluations(),
+        }
+    }
+
+    /// Noise levels visited per trajectory.
+    pub fn visited_levels(&self, schedule: &Schedule) -> u32 {
+        match self {
+            Sampler::Langevin(s) => s.visited_levels(schedule.levels),
+            Sampler::FewStep(e) => e.steps,
+        }
+    }
+
+    /// The f32 scratch [`Sampler::sample`] needs for a network of `ngf` filters and `nodes`
+    /// nodes, `guided` with reconstruction guidance.
+    pub const fn scratch_len(&self, ngf: usize, nodes: usize, guided: bool) -> usize {
+        match (self, guided) {
+            (Sampler::Langevin(_), true) => langevin::guided_scratch_len(ngf, nodes),
+            (Sampler::Langevin(_), false) => langevin::scratch_len(ngf, nodes),
+            (Sampler::FewStep(_), g) => edm::scratch_len(ngf, nodes, g),
+        }
+    }
+
+    /// Settings that pass their checks but overflow on the first step, for the firmware's
+    /// `test-nonfinite` build: Langevin's step `eps sigma_max^2 / sigma_min^2` is infinite,
+    /// the few-step sampler's start `sigma_0 z` is infinite in f32.
+    pub fn overflowing(self) -> Sampler {
+        match self {
+            Sampler::Langevin(s) => Sampler::Langevin(SamplerSettings { eps: f64::MAX, ..s }),
+            Sampler::FewStep(e) => Sampler::FewStep(EdmSettings { sigma_max: f64::MAX, ..e }),
+        }
+    }
+
+    /// One trajectory's scaled image `[6, n]` from `stream`, holding `known` if given.
+    pub fn sample(
+        &self,
+        net: &Ncsnv2<'_>,
+        schedule: &Schedule,
+        known: Option<Known<'_>>,
+        stream: &mut NoiseStream,
+        scratch: &mut [f32],
+        image: &mut [f32],
+    ) -> Result<SampleStats, SampleError> {
+        match (self, known) {
+            (Sampler::Langevin(s), Some(k)) => langevin::sample_inpainted(net, schedule, s, k, stream, scratch, image),
+            (Sampler::Langevin(s), None) => langevin::sample(net, schedule, s, stream, scratch, image),
+            (Sampler::FewStep(e), known) => edm::sample(net, e, None, known, stream, scratch, image),
+        }
+    }
 }
 
 /// The departure date of the conditioned mode, `YYYY-MM-DD` (or `YYYY-MM-DDTHH:MM:SS`), from

@@ -46,7 +46,8 @@
 use traj_core::conditioning::{self, Condition, ConditionError};
 use traj_core::constants::MU_SUN_KM3_S2;
 use traj_core::corrector::{self, Boundary, TwoBody};
-use traj_core::langevin::{self, Known, SamplerSettings};
+use traj_core::edm;
+use traj_core::langevin::{self, Known};
 use traj_core::metrics::{self, DEFAULT_RK, TrajectoryView};
 use traj_core::nn::Ncsnv2;
 use traj_core::rng::NoiseStream;
@@ -57,13 +58,17 @@ use crate::exit::Failure;
 use crate::marks::traj_fw_mark;
 use crate::stack;
 
-/// f32 values of sampling scratch for the network the buffers are sized for (14,208 for
-/// ngf 8, 64 nodes: 56,832 bytes); in conditioned mode the guided sampler's
-/// `langevin::guided_scratch_len` (14,976: 59,904 bytes).
-pub const SCRATCH_LEN: usize = if CONDITIONED {
-    langevin::guided_scratch_len(config::NGF, NODES)
-} else {
-    langevin::scratch_len(config::NGF, NODES)
+/// f32 values of sampling scratch for the network the buffers are sized for: the largest of
+/// the samplers a build can run (the few-step sampler's, or in conditioned mode the guided
+/// Langevin sampler's `langevin::guided_scratch_len`).
+pub const SCRATCH_LEN: usize = {
+    let few_step = edm::scratch_len(config::NGF, NODES, false);
+    let langevin = if CONDITIONED {
+        langevin::guided_scratch_len(config::NGF, NODES)
+    } else {
+        langevin::scratch_len(config::NGF, NODES)
+    };
+    if few_step > langevin && !CONDITIONED { few_step } else { langevin }
 };
 
 /// The known-entry buffers (values f32, mask bool) of the conditioned mode, `[6, n]` each
@@ -116,13 +121,15 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
     let (ngf, n) = (net.ngf(), net.nodes());
     // `None` in a build without TRAJ_DEPART / TRAJ_TOF_DAYS (a constant there).
     let condition = config::condition(config::DEPART, config::TOF_DAYS).map_err(Failure::Condition)?;
+    let mut sampler = config::sampler(&h.schedule, FULL_SCHEDULE, condition.is_some());
+    if cfg!(feature = "test-nonfinite") {
+        // Finite settings that overflow on the first step: sampling must stop with
+        // SampleError::NonFinite (exit 3).
+        sampler = sampler.overflowing();
+    }
     // The statics are sized for the shipped model; a file for a bigger network is refused
     // here with its real needs rather than deep inside the sampler.
-    let needed = if condition.is_some() {
-        langevin::guided_scratch_len(ngf, n)
-    } else {
-        langevin::scratch_len(ngf, n)
-    };
+    let needed = sampler.scratch_len(ngf, n, condition.is_some());
     if buf.scratch.len() < needed {
         return Err(Failure::Buffers {
             what: "scratch",
@@ -167,13 +174,6 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
         core::mem::size_of::<WeightsView<'static>>()
     );
 
-    let mut settings: SamplerSettings = config::settings(&h.schedule, FULL_SCHEDULE);
-    if cfg!(feature = "test-nonfinite") {
-        // Finite, so the settings pass their checks, but the first step size
-        // eps sigma_max^2 / sigma_min^2 overflows to infinity: sampling must stop with
-        // SampleError::NonFinite (exit 3).
-        settings.eps = f64::MAX;
-    }
     if let Some(c) = &condition {
         conditioning::known_entries(&h.scaling, c, buf.known_values, buf.known).map_err(Failure::Known)?;
         defmt::info!(
@@ -194,19 +194,16 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
         known: &*buf.known,
         guidance: Known::DEFAULT_GUIDANCE,
     });
-    let evaluations = match &known {
-        Some(k) => k.evaluations(&settings, h.schedule.levels),
-        None => settings.evaluations(h.schedule.levels),
-    };
+    let evaluations = sampler.evaluations(&h.schedule, known.as_ref());
     defmt::info!(
         "schedule: {}; settings {}; {=u32} levels, {=u64} evaluations per trajectory ({=str})",
         h.schedule,
-        settings,
-        settings.visited_levels(h.schedule.levels),
+        sampler,
+        sampler.visited_levels(&h.schedule),
         evaluations,
         match (FULL_SCHEDULE, known.is_some()) {
             (true, false) => "full",
-            (false, false) => "reduced CI",
+            (false, false) => "few-step",
             (true, true) => "full, inpainted",
             (false, true) => "reduced CI, inpainted",
         }
@@ -220,17 +217,13 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
     for j in 0..count {
         let mut stream = NoiseStream::new(SEED, u64::from(j));
         traj_fw_mark(2);
-        let stats = match known {
-            Some(k) => langevin::sample_inpainted(&net, &h.schedule, &settings, k, &mut stream, buf.scratch, buf.image),
-            None => langevin::sample(&net, &h.schedule, &settings, &mut stream, buf.scratch, buf.image),
-        }
-        .map_err(Failure::Sample)?;
+        let stats = sampler.sample(&net, &h.schedule, known, &mut stream, buf.scratch, buf.image).map_err(Failure::Sample)?;
         traj_fw_mark(3);
         langevin::unscale(&h.scaling, buf.image, buf.traj).map_err(Failure::Sample)?;
         let view = TrajectoryView::new(buf.traj, n).map_err(Failure::Metric)?;
         let drn = metrics::drn(&view, &DEFAULT_RK).map_err(Failure::Metric)?;
         traj_fw_mark(4);
-        stack::end_phase("sample (annealed Langevin), unscale and RK8 DRN");
+        stack::end_phase("sample, unscale and RK8 DRN");
         defmt::info!(
             "traj {=u32}: drn {=f64} bits {=u64:#018x} checksum {=u64:#018x} evaluations {=u64}",
             j,

@@ -11,9 +11,9 @@
 //! Each trajectory is then refined onboard by `traj-core`'s multiple-shooting corrector
 //! (boundary (a), node times made uniform first, as `traj refine` does); the `refine` line
 //! (outcome, iterations, DRN bits, checksum of the refined trajectory) must equal the host's
-//! refinement of the host's trajectory, and every refinement must converge: the reduced
-//! schedule (`SamplerSettings::onboard`, eps scaled with the removed work) and the full schedule (the
-//! ignored test) both give usable guesses, so each CI run checks real Newton solves.
+//! refinement of the host's trajectory, and every refinement must converge: the few-step
+//! sampler (`EdmSettings::FEW_STEP`, the default build) and the full schedule (the ignored test)
+//! both give usable guesses, so each CI run checks real Newton solves.
 //!
 //! A second build with the `corrupt-weights` feature must exit with the bad-weights code.
 //! Without `qemu-system-arm` on PATH both tests print a SKIPPED line and pass (`cargo xtask
@@ -28,13 +28,13 @@ use std::time::{Duration, Instant};
 use traj_core::conditioning;
 use traj_core::constants::MU_SUN_KM3_S2;
 use traj_core::corrector::{self, Boundary, TwoBody};
-use traj_core::langevin::{self, Known, SamplerSettings};
+use traj_core::langevin::{self, Known};
 use traj_core::metrics::{self, DEFAULT_RK, TrajectoryView};
 use traj_core::nn::Ncsnv2;
 use traj_core::rng::NoiseStream;
 use traj_core::weights::WeightsView;
 
-/// The firmware's run configuration (seed, trajectory count, reduced schedule, checksum),
+/// The firmware's run configuration (seed, trajectory count, sampler, checksum),
 /// compiled here from the firmware's own source.
 #[path = "../../firmware-demo/src/config.rs"]
 #[allow(dead_code)]
@@ -299,12 +299,12 @@ fn refine_line(j: impl std::fmt::Display, result: &Result<corrector::Outcome, co
     )
 }
 
-fn host_run(settings: &SamplerSettings, count: u32) -> (String, Vec<Record>, Vec<String>) {
+fn host_run(sampler: &fw_config::Sampler, count: u32) -> (String, Vec<Record>, Vec<String>) {
     let view = WeightsView::from_bytes(traj_models::f16_bytes()).expect("the shipped weights are valid");
     let h = *view.header();
     let net = Ncsnv2::new(&view).expect("build the network");
     let n = net.nodes();
-    let mut scratch = vec![0f32; langevin::scratch_len(net.ngf(), n)];
+    let mut scratch = vec![0f32; sampler.scratch_len(net.ngf(), n, false)];
     let mut image = vec![0f32; 6 * n];
     let mut traj = vec![0f64; 5 * n];
 
@@ -328,8 +328,7 @@ fn host_run(settings: &SamplerSettings, count: u32) -> (String, Vec<Record>, Vec
     let records = (0..count)
         .map(|j| {
             let mut stream = NoiseStream::new(fw_config::SEED, u64::from(j));
-            let stats =
-                langevin::sample(&net, &h.schedule, settings, &mut stream, &mut scratch, &mut image).expect("sample");
+            let stats = sampler.sample(&net, &h.schedule, None, &mut stream, &mut scratch, &mut image).expect("sample");
             langevin::unscale(&h.scaling, &image, &mut traj).expect("unscale");
             let drn = metrics::drn(&TrajectoryView::new(&traj, n).expect("finite"), &DEFAULT_RK).expect("drn");
             let node = |k: usize| std::array::from_fn(|row| traj[row * n + k].to_bits());
@@ -376,15 +375,15 @@ fn check_against_host(features: &[&str], name: &str, full: bool) {
             .any(|l| l.starts_with("weights:") && l.contains(&crc_line)),
         "weights line with {crc_line}"
     );
-    let scratch = langevin::scratch_len(h.ngf as usize, h.nodes as usize);
+    let sampler = fw_config::sampler(&h.schedule, full, false);
+    let scratch = sampler.scratch_len(h.ngf as usize, h.nodes as usize, false);
     assert!(
         run.lines
             .iter()
             .any(|l| l.starts_with(&format!("scratch: {scratch} f32"))),
         "scratch line"
     );
-    let settings = fw_config::settings(&h.schedule, full);
-    let evals = settings.evaluations(h.schedule.levels);
+    let evals = sampler.evaluations(&h.schedule, None);
     assert!(
         run.lines
             .iter()
@@ -399,7 +398,7 @@ fn check_against_host(features: &[&str], name: &str, full: bool) {
         "the run finished"
     );
 
-    let (probe, host, host_refined) = host_run(&settings, count);
+    let (probe, host, host_refined) = host_run(&sampler, count);
     // The bit patterns must agree; the decimal renderings are compared through the bits only
     // (defmt and Rust may print a float differently).
     let bits_only = |l: &str| {
@@ -444,7 +443,7 @@ fn firmware_matches_host_bit_for_bit() {
         );
         return;
     }
-    check_against_host(&[], "reduced", false);
+    check_against_host(&[], "few-step", false);
 }
 
 /// The full schedule (every level at the header's T, one trajectory): minutes under QEMU, so not
@@ -516,16 +515,15 @@ fn host_conditioned_run(count: u32) -> (conditioning::Condition, usize, Vec<Reco
     let mut mask = vec![false; 6 * n];
     conditioning::known_entries(&h.scaling, &c, &mut values, &mut mask).expect("known entries");
     let known = Known { values: &values, known: &mask, guidance: Known::DEFAULT_GUIDANCE };
-    let settings = fw_config::settings(&h.schedule, false);
-    let mut scratch = vec![0f32; langevin::guided_scratch_len(net.ngf(), n)];
+    let sampler = fw_config::sampler(&h.schedule, false, true);
+    let mut scratch = vec![0f32; sampler.scratch_len(net.ngf(), n, true)];
     let mut image = vec![0f32; 6 * n];
     let mut traj = vec![0f64; 5 * n];
     let mut work = vec![0f64; corrector::workspace_len(n)];
     let (mut records, mut guesses, mut refined) = (Vec::new(), Vec::new(), Vec::new());
     for j in 0..count {
         let mut stream = NoiseStream::new(fw_config::SEED, u64::from(j));
-        let stats = langevin::sample_inpainted(&net, &h.schedule, &settings, known, &mut stream, &mut scratch, &mut image)
-            .expect("sample_inpainted");
+        let stats = sampler.sample(&net, &h.schedule, Some(known), &mut stream, &mut scratch, &mut image).expect("sample_inpainted");
         langevin::unscale(&h.scaling, &image, &mut traj).expect("unscale");
         let drn = metrics::drn(&TrajectoryView::new(&traj, n).expect("finite"), &DEFAULT_RK).expect("drn");
         let node = |k: usize| std::array::from_fn(|row| traj[row * n + k].to_bits());
@@ -586,9 +584,9 @@ fn conditioned_firmware_matches_host_bit_for_bit() {
     let (ngf, n) = (h.ngf as usize, h.nodes as usize);
     let has = |prefix: &str, part: &str| run.lines.iter().any(|l| l.starts_with(prefix) && l.contains(part));
     assert!(has("weights:", &format!("crc32 {:#010x},", view.crc32())), "weights line");
-    let scratch = langevin::guided_scratch_len(ngf, n);
+    let sampler = fw_config::sampler(&h.schedule, false, true);
+    let scratch = sampler.scratch_len(ngf, n, true);
     assert!(has("scratch:", &format!("scratch: {scratch} f32 ")), "guided scratch line ({scratch} f32)");
-    let settings = fw_config::settings(&h.schedule, false);
     let count = fw_config::trajectories(false);
     let (c, known_count, host, host_guesses, host_refined) = host_conditioned_run(count);
 
@@ -602,7 +600,7 @@ fn conditioned_firmware_matches_host_bit_for_bit() {
     assert_eq!((w[12], w[16], w[18]), ("Both", known_count.to_string().as_str(), (6 * n).to_string().as_str()), "{cond}");
 
     let known = Known { values: &[], known: &[], guidance: Known::DEFAULT_GUIDANCE };
-    let evals = known.evaluations(&settings, h.schedule.levels);
+    let evals = sampler.evaluations(&h.schedule, Some(&known));
     assert!(has("schedule:", &format!("{evals} evaluations per trajectory (reduced CI, inpainted)")), "schedule line with {evals} evaluations");
     assert!(has(&format!("done: {count} trajectories"), ""), "the run finished");
 

@@ -8,6 +8,7 @@ use serde_json::{Value, json};
 use traj_core::conditioning::{Condition, Ends};
 use traj_core::constants::DAY_S;
 use traj_core::corrector::{Boundary, Settings};
+use traj_core::edm::EdmSettings;
 use traj_core::langevin::SamplerSettings;
 use traj_core::time::CalendarDate;
 use traj_core::weights::WeightsView;
@@ -38,9 +39,13 @@ pub enum EndsArg {
 pub enum ScheduleArg {
     /// The weights' own schedule: the paper's annealed Langevin over every level (T = 5).
     Paper,
-    /// traj-core's onboard default (`SamplerSettings::onboard`): every 10th level, T = 1, eps
-    /// scaled by the work removed; with guidance, two evaluations per step.
+    /// The Langevin onboard schedule (`SamplerSettings::onboard`): every 10th level, T = 1,
+    /// eps scaled by the work removed; with guidance, two evaluations per step (73).
     Onboard,
+    /// The few-step sampler from the polar-interpolation guess of the requested ends
+    /// (`traj_core::edm::EdmSettings::FROM_GUESS`): 20 Euler steps from sigma 0.3, guidance
+    /// w 8 by default, 40 evaluations. Needs both ends held.
+    FewStep,
 }
 
 /// Arguments of `traj generate`.
@@ -73,10 +78,10 @@ pub struct Args {
     #[arg(long, requires = "levels_every")]
     pub steps_per_level: Option<u32>,
     /// Reconstruction-guidance weight: 0 is replacement alone (which ignores the known
-    /// positions with this model); the default 32 is the measured one (one more evaluation
-    /// per Langevin step).
-    #[arg(long, default_value_t = traj_core::langevin::Known::DEFAULT_GUIDANCE)]
-    pub guidance: f32,
+    /// positions with this model); the default is the measured one of the schedule, 32 for
+    /// Langevin, 8 for few-step (one more evaluation per evaluation).
+    #[arg(long)]
+    pub guidance: Option<f32>,
     /// Seed of the noise (guess j uses stream j).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -110,7 +115,7 @@ fn sampler_settings(args: &Args, view: &WeightsView<'_>) -> Result<SamplerSettin
         }
         (Some(k), _) => SamplerSettings::subsampled(&schedule, k, args.steps_per_level.unwrap_or(1)),
         (None, ScheduleArg::Paper) => SamplerSettings::from_schedule(&schedule),
-        (None, ScheduleArg::Onboard) => SamplerSettings::onboard(&schedule),
+        (None, ScheduleArg::Onboard | ScheduleArg::FewStep) => SamplerSettings::onboard(&schedule),
     })
 }
 
@@ -151,12 +156,25 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     };
     let target = Target::of(depart_mjd2000, tof_s).map_err(|e| CliError::Usage(format!("--depart/--tof-days: {e}")))?;
     let settings = sampler_settings(args, &view)?;
-    if !(args.guidance.is_finite() && args.guidance >= 0.0) {
-        return Err(CliError::Usage(format!("--guidance must be finite and at least 0, got {}", args.guidance)));
+    let few_step = args.schedule == ScheduleArg::FewStep && args.levels_every.is_none();
+    let guidance = args.guidance.unwrap_or(if few_step { EdmSettings::FROM_GUESS_GUIDANCE } else { traj_core::langevin::Known::DEFAULT_GUIDANCE });
+    if few_step && ends != Ends::Both {
+        return Err(CliError::Usage("--schedule few-step starts from the polar guess of both ends: use --ends both".into()));
+    }
+    if !(guidance.is_finite() && guidance >= 0.0) {
+        return Err(CliError::Usage(format!("--guidance must be finite and at least 0, got {guidance}")));
     }
     let kernels = if args.exact { Kernels::Exact } else { Kernels::Batched };
-    let request = Request { condition: Condition { depart_mjd2000, tof_s, ends }, count: args.count, seed: args.seed, sampler: CoreSampler::Langevin(settings), start: crate::generate::Start::Noise, guidance: args.guidance, threads, kernels };
-    let evaluations = settings.inpainted_evaluations(h.schedule.levels, args.guidance);
+    let (sampler, start) = if few_step {
+        (CoreSampler::Edm(EdmSettings::FROM_GUESS), crate::generate::Start::Polar)
+    } else {
+        (CoreSampler::Langevin(settings), crate::generate::Start::Noise)
+    };
+    let request = Request { condition: Condition { depart_mjd2000, tof_s, ends }, count: args.count, seed: args.seed, sampler, start, guidance, threads, kernels };
+    let evaluations = match sampler {
+        CoreSampler::Edm(e) => e.inpainted_evaluations(guidance),
+        _ => settings.inpainted_evaluations(h.schedule.levels, guidance),
+    };
     eprintln!(
         "generating {} guesses for {} + {tof_days} d ({} ends held, transfer angle {:.1} deg) from {}: {evaluations} evaluations each, {threads} threads",
         args.count,
@@ -204,7 +222,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         let best = refined.iter().position(|r| r.converged);
         let highlight = refined_data.as_ref().zip(best).map(|((d, _), j)| &d[j * per..(j + 1) * per]);
         let model = weights.file_stem().map_or(String::new(), |s| s.to_string_lossy().into_owned());
-        let method = format!("{} ends held, w {}, {evaluations} evaluations", ends_name(ends), args.guidance);
+        let method = format!("{} ends held, w {guidance}, {evaluations} evaluations", ends_name(ends));
         let labels = FigureLabels { model: &model, method: &method, depart: &args.depart, tof_days };
         draw(&path, &drawn.trajectories, highlight, n, &target, &labels)?;
         Some(path)
@@ -227,8 +245,13 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let report = json!({
         "depart": args.depart, "depart_mjd2000": depart_mjd2000, "tof_days": tof_days, "ends": ends_name(ends),
         "transfer_angle_deg": target.angle_deg, "count": args.count, "nodes": n, "weights": weights,
-        "seed": args.seed, "sampler": { "level_every": settings.level_every, "steps_per_level": settings.steps_per_level,
-        "eps": settings.eps, "denoise": settings.denoise, "guidance": args.guidance, "evaluations": evaluations },
+        "seed": args.seed, "sampler": if few_step {
+            json!({ "kind": "few-step", "start": "polar", "steps": EdmSettings::FROM_GUESS.steps, "sigma_max": EdmSettings::FROM_GUESS.sigma_max,
+                    "guidance": guidance, "evaluations": evaluations })
+        } else {
+            json!({ "kind": "langevin", "level_every": settings.level_every, "steps_per_level": settings.steps_per_level,
+                    "eps": settings.eps, "denoise": settings.denoise, "guidance": guidance, "evaluations": evaluations })
+        },
         "seconds": drawn.seconds, "threads": threads, "kernels": kernels_name(drawn.kernels), "isa": drawn.kernels.isa_name(), "summary": summary,
         "guesses": guesses_path, "refined": refined_data.as_ref().map(|(_, p)| p), "figure": figure,
         "generate_json": json_path, "per_guess": per_guess,

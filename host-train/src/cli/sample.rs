@@ -22,6 +22,10 @@ pub enum SamplerArg {
     OdeEuler,
     /// Probability-flow ODE, Heun steps (two evaluations per visited level).
     OdeHeun,
+    /// The few-step sampler (`traj_core::edm::EdmSettings::FEW_STEP`): Heun with churn along
+    /// 20 levels, each step from the sample's measured noise level, 39 evaluations (or
+    /// `--steps N`: 2 N - 1).
+    FewStep,
 }
 
 /// The sampling engine.
@@ -106,13 +110,17 @@ pub struct Args {
     /// (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Sampler of `--engine core`: the paper's annealed Langevin, or the deterministic
-    /// probability-flow ODE (Euler = DDIM-style, or Heun) over every `--levels-every`-th level.
+    /// Sampler of `--engine core` and `batch`: the paper's annealed Langevin, the
+    /// deterministic probability-flow ODE (Euler = DDIM-style, or Heun) over every
+    /// `--levels-every`-th level, or the few-step sampler (39 evaluations).
     #[arg(long, value_enum, default_value_t = SamplerArg::Langevin)]
     pub sampler: SamplerArg,
     /// Sampling engine (default: tch with `--run`, else batch).
     #[arg(long, value_enum)]
     pub engine: Option<Engine>,
+    /// Levels of `--sampler few-step` (default 20).
+    #[arg(long)]
+    pub steps: Option<u32>,
 }
 
 fn sample_error(e: SampleError) -> CliError {
@@ -127,7 +135,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let quiet = false;
     let engine = args.engine.unwrap_or(if args.run.is_none() { Engine::Batch } else { Engine::Tch });
     if engine == Engine::Tch && args.sampler != SamplerArg::Langevin {
-        return Err(CliError::Usage("--sampler ode-euler/ode-heun needs --engine core or batch".into()));
+        return Err(CliError::Usage("--sampler ode-euler/ode-heun/few-step needs --engine core or batch".into()));
     }
     if args.count == 0 || args.batch == 0 {
         return Err(CliError::Usage(
@@ -351,7 +359,18 @@ fn run_core(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
         SamplerArg::Langevin => CoreSampler::Langevin(settings),
         SamplerArg::OdeEuler => CoreSampler::Ode { level_every: settings.level_every, method: OdeMethod::Euler },
         SamplerArg::OdeHeun => CoreSampler::Ode { level_every: settings.level_every, method: OdeMethod::Heun },
+        SamplerArg::FewStep => CoreSampler::Edm(traj_core::edm::EdmSettings {
+            steps: match args.steps {
+                Some(0) => return Err(CliError::Usage("--steps must be at least 1".into())),
+                Some(s) => s,
+                None => traj_core::edm::EdmSettings::FEW_STEP.steps,
+            },
+            ..traj_core::edm::EdmSettings::FEW_STEP
+        }),
     };
+    if args.steps.is_some() && args.sampler != SamplerArg::FewStep {
+        return Err(CliError::Usage("--steps goes with --sampler few-step".into()));
+    }
     let evaluations = sampler.evaluations(h.schedule.levels);
     eprintln!(
         "sampling {} x {} nodes from {source} (step {}) with traj-core ({:?}) on {threads} threads: {} levels, {evaluations} evaluations per sample",
@@ -380,7 +399,12 @@ fn run_core(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
         "seed": args.seed,
         "noise": "portable",
         "engine": if drawn.kernels == Kernels::Batched { "batch" } else { "core" },
-        "sampler": format!("{:?}", args.sampler).to_lowercase(),
+        "sampler": match args.sampler {
+            SamplerArg::Langevin => "langevin",
+            SamplerArg::OdeEuler => "ode-euler",
+            SamplerArg::OdeHeun => "ode-heun",
+            SamplerArg::FewStep => "few-step",
+        },
         "kernels": super::generate::kernels_name(drawn.kernels),
         "kernel": drawn.kernels.isa_name(),
         "threads": threads,
