@@ -160,9 +160,11 @@ impl EdmSettings {
         if self.steps == 1 {
             return self.sigma_max;
         }
+        // x^p as exp(p ln x): the exp and log the schedule already links, not another pow.
+        let power = |x: f64, p: f64| libm::exp(p * libm::log(x));
         let inv = 1.0 / self.rho;
-        let (a, b) = (libm::pow(self.sigma_max, inv), libm::pow(self.sigma_min, inv));
-        libm::pow(a + f64::from(i) / f64::from(self.steps - 1) * (b - a), self.rho)
+        let (a, b) = (power(self.sigma_max, inv), power(self.sigma_min, inv));
+        power(a + f64::from(i) / f64::from(self.steps - 1) * (b - a), self.rho)
     }
 
     fn check(&self) -> Result<(), SampleError> {

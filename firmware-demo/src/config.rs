@@ -58,6 +58,8 @@ pub enum Sampler {
 /// The conditioned few-step sampler starts from the polar guess, which traj-core does not
 /// compute yet. The evaluation counts and the quality of these guesses are in
 /// `docs/sampling.md`.
+// Inlined so that a build's constants fold the choice and only the sampler it runs is linked.
+#[inline(always)]
 pub fn sampler(schedule: &Schedule, full: bool, conditioned: bool) -> Sampler {
     match (full, conditioned) {
         (true, _) => Sampler::Langevin(SamplerSettings::from_schedule(schedule)),
@@ -98,6 +100,7 @@ impl Sampler {
     /// Settings that pass their checks but overflow on the first step, for the firmware's
     /// `test-nonfinite` build: Langevin's step `eps sigma_max^2 / sigma_min^2` is infinite,
     /// the few-step sampler's start `sigma_0 z` is infinite in f32.
+    #[inline(always)]
     pub fn overflowing(self) -> Sampler {
         match self {
             Sampler::Langevin(s) => Sampler::Langevin(SamplerSettings { eps: f64::MAX, ..s }),
@@ -106,6 +109,7 @@ impl Sampler {
     }
 
     /// One trajectory's scaled image `[6, n]` from `stream`, holding `known` if given.
+    #[inline(always)]
     pub fn sample(
         &self,
         net: &Ncsnv2<'_>,

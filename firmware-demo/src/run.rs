@@ -121,7 +121,9 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
     let (ngf, n) = (net.ngf(), net.nodes());
     // `None` in a build without TRAJ_DEPART / TRAJ_TOF_DAYS (a constant there).
     let condition = config::condition(config::DEPART, config::TOF_DAYS).map_err(Failure::Condition)?;
-    let mut sampler = config::sampler(&h.schedule, FULL_SCHEDULE, condition.is_some());
+    // The build constants (not the parsed condition) pick the sampler, so that each build
+    // links only the sampler it runs.
+    let mut sampler = config::sampler(&h.schedule, FULL_SCHEDULE, CONDITIONED);
     if cfg!(feature = "test-nonfinite") {
         // Finite settings that overflow on the first step: sampling must stop with
         // SampleError::NonFinite (exit 3).

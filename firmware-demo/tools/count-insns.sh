@@ -30,7 +30,7 @@ fi
 if [[ -n "${TRAJ_DEPART:-}${TRAJ_TOF_DAYS:-}" ]]; then
     evals="${EVALS:-$([[ $full == 1 ]] && echo 3471 || echo 73)}"
 else
-    evals="${EVALS:-$([[ $full == 1 ]] && echo 1736 || echo 37)}"
+    evals="${EVALS:-$([[ $full == 1 ]] && echo 1736 || echo 39)}"
 fi
 flops=29073408 # Ncsnv2::dense_flops(8, 64): one forward, dense multiply-adds x 2
 mhz=168
