@@ -1,7 +1,7 @@
 //! Sample quality against score evaluations for the shipped model, in one run: annealed
 //! Langevin on the paper's schedule and on subsampled ones (eps scaled by the work removed,
-//! `SamplerSettings::subsampled`), and the deterministic probability-flow ODE (Euler and Heun)
-//! at several budgets. For each: mean DRN, the mean scaled 1-D Wasserstein distance per row to
+//! `SamplerSettings::subsampled`), the deterministic probability-flow ODE (Euler and Heun)
+//! at several budgets, and the few-step sampler (`traj_core::edm`) at 10-39 evaluations. For each: mean DRN, the mean scaled 1-D Wasserstein distance per row to
 //! the held-out 10 % (`traj evaluate`'s, from `runs/dataset-64`), mean Earth and Mars misses,
 //! and the corrector's
 //! convergence rate and iterations from those guesses (boundary (a), node times made uniform
@@ -16,12 +16,34 @@ use std::path::{Path, PathBuf};
 
 use serde_json::json;
 use traj_core::corrector::{Boundary, Settings};
+use traj_core::edm::{EdmSettings, NoiseLevel, Phase, Step};
 use traj_core::langevin::{OdeMethod, SamplerSettings};
 use traj_core::metrics::{self, DATASET_DEPARTURE_WINDOW_MJD2000, Propagator, TrajectoryView};
 use traj_core::weights::WeightsView;
 use traj_host::plot::{self, PALETTE};
 use traj_host::refine::refine_all;
 use traj_host::sample::core_engine::{CoreSampler, Kernels, sample_core_with};
+
+/// The few-step sampler at 10 to 39 evaluations: the default (`EdmSettings::FEW_STEP`), Euler
+/// variants with more churn, and the same path stepped with the nominal level (the ODE).
+fn few_step() -> Vec<(String, EdmSettings)> {
+    let d = EdmSettings::FEW_STEP;
+    let euler = |steps: u32, sigma_max: f64, churn: f64| EdmSettings {
+        steps,
+        sigma_max,
+        high: Phase { step: Step::Euler, churn },
+        low: Phase { step: Step::Euler, churn: 0.0 },
+        ..d
+    };
+    vec![
+        ("few-step default: Heun, 20 levels, churn 0.6".into(), d),
+        ("few-step Heun, 10 levels, churn 0.6".into(), EdmSettings { steps: 10, ..d }),
+        ("few-step Euler, 39 levels, churn 1.0".into(), euler(39, 5.0, 1.0)),
+        ("few-step Euler, 20 levels, churn 0.6".into(), euler(20, 5.0, 0.6)),
+        ("few-step Euler, 10 levels from sigma 3, churn 0.7".into(), euler(10, 3.0, 0.7)),
+        ("same path, nominal level, no churn (ODE)".into(), EdmSettings { level: NoiseLevel::Nominal, high: Phase { step: Step::Heun, churn: 0.0 }, ..d }),
+    ]
+}
 
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().collect();
@@ -44,20 +66,23 @@ fn main() -> Result<(), String> {
         .chain([(10, 1), (26, 2), (26, 1)].into_iter().map(|(k, t)| ("Langevin, T = 1-2", format!("every {k}, T {t}"), langevin(k, t))))
         .chain([1, 5, 26].into_iter().map(|k| ("ODE Euler", format!("ODE Euler, every {k}"), CoreSampler::Ode { level_every: k, method: OdeMethod::Euler })))
         .chain([2, 10, 26].into_iter().map(|k| ("ODE Heun", format!("ODE Heun, every {k}"), CoreSampler::Ode { level_every: k, method: OdeMethod::Heun })))
+        .chain(few_step().into_iter().map(|(name, e)| ("few-step (measured level)", name, CoreSampler::Edm(e))))
         .collect();
 
     let mut table = String::from(
-        "| sampler | evaluations | mean DRN | Wasserstein (scaled) | Earth / Mars miss (km) | corrector converged | iterations |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: |\n",
+        "| sampler | evaluations | mean DRN | scaled dv1 / dv2 | Wasserstein (scaled) | Earth / Mars miss (km) | corrector converged | iterations |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n",
     );
     let mut rows = Vec::new();
     let mut series: Vec<plot::Series<'_>> = Vec::new();
     for (family, name, sampler) in &runs {
-        let drawn = sample_core_with(&view, sampler, None, None, 7, count, threads, Kernels::Exact, &|_, _, _| {});
-        let (evals, drn, wasserstein, earth, mars, conv, iters) = match drawn {
+        let drawn = sample_core_with(&view, sampler, None, None, 7, count, threads, Kernels::Batched, &|_, _, _| {});
+        let (evals, drn, dv, wasserstein, earth, mars, conv, iters) = match drawn {
             Ok(d) => {
                 let n = d.nodes;
                 let ev = traj_host::evaluate::evaluate(&d.trajectories, &reference, &Default::default());
                 let wasserstein = ev.wasserstein.mean_scaled.unwrap_or(f64::NAN);
+                let dv = |k: &str| ev.summary.get(k).map_or(f64::NAN, |s| s.mean);
+                let dv = (dv("dv1_scaled"), dv("dv2_scaled"));
                 let (mut drns, mut misses) = (Vec::new(), Vec::new());
                 for t in d.trajectories.chunks_exact(5 * n) {
                     let v = TrajectoryView::new(t, n).map_err(|e| format!("{e:?}"))?;
@@ -76,6 +101,7 @@ fn main() -> Result<(), String> {
                 (
                     d.evaluations,
                     mean(&drns),
+                    dv,
                     wasserstein,
                     mean(&misses.iter().map(|m| m.0).collect::<Vec<_>>()),
                     mean(&misses.iter().map(|m| m.1).collect::<Vec<_>>()),
@@ -85,13 +111,13 @@ fn main() -> Result<(), String> {
             }
             Err(e) => {
                 eprintln!("{name}: {e}");
-                (sampler.evaluations(schedule.levels), f64::NAN, f64::NAN, f64::NAN, f64::NAN, 0.0, f64::NAN)
+                (sampler.evaluations(schedule.levels), f64::NAN, (f64::NAN, f64::NAN), f64::NAN, f64::NAN, f64::NAN, 0.0, f64::NAN)
             }
         };
-        let line = format!("| {name} | {evals} | {drn:.2e} | {wasserstein:.2e} | {earth:.2e} / {mars:.2e} | {:.1} % | {iters:.2} |\n", 100.0 * conv);
+        let line = format!("| {name} | {evals} | {drn:.2e} | {:.2e} / {:.2e} | {wasserstein:.2e} | {earth:.2e} / {mars:.2e} | {:.1} % | {iters:.2} |\n", dv.0, dv.1, 100.0 * conv);
         eprint!("{line}");
         table += &line;
-        rows.push(json!({ "sampler": name, "family": family, "evaluations": evals, "drn_mean": drn, "wasserstein_scaled_mean": wasserstein, "earth_miss_km_mean": earth,
+        rows.push(json!({ "sampler": name, "family": family, "evaluations": evals, "drn_mean": drn, "dv1_scaled_mean": dv.0, "dv2_scaled_mean": dv.1, "wasserstein_scaled_mean": wasserstein, "earth_miss_km_mean": earth,
                           "mars_miss_km_mean": mars, "converged_fraction": conv, "iterations_mean": iters }));
         match series.iter_mut().find(|s| s.0 == *family) {
             Some(s) => s.2.push((evals as f64, drn)),
