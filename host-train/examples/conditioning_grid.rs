@@ -1,8 +1,9 @@
 //! Conditioned guesses over a grid of (departure date, time of flight) pairs, inside the
 //! dataset's 2005 window and outside it (the 2007 and 2009 windows, where Mars stands
-//! elsewhere), for several inpainting modes and schedules of the shipped model: the endpoint
-//! misses, DRN, dv against the requested Lambert arc, and how often the corrector then
-//! converges to that Lambert arc. Prints a markdown table and writes
+//! elsewhere), for several inpainting modes and samplers of the shipped model (annealed
+//! Langevin, the few-step sampler from noise or from the polar guess): the endpoint misses,
+//! DRN, dv against the requested Lambert arc, how often the corrector then converges to that
+//! Lambert arc, in how many iterations, and the guesses' rms distance to the converged transfer. Prints a markdown table and writes
 //! `runs/conditioning-grid/grid.json`.
 //!
 //! ```text
@@ -19,8 +20,9 @@ use serde_json::{Value, json};
 use traj_core::conditioning::{Condition, Ends};
 use traj_core::constants::DAY_S;
 use traj_core::corrector::{Boundary, Settings};
-use traj_core::edm::{EdmSettings, NoiseLevel, Phase, Step};
+use traj_core::edm::{EdmSettings, Phase, Step};
 use traj_core::langevin::{Known, SamplerSettings};
+use traj_host::generate::Start;
 use traj_host::sample::core_engine::CoreSampler;
 use traj_core::time::CalendarDate;
 use traj_core::weights::WeightsView;
@@ -37,8 +39,8 @@ struct Mode {
 enum Sampler {
     /// Every k-th level, T steps (`SamplerSettings::subsampled`; (1, 5) is the paper's).
     Langevin(u32, u32),
-    /// A few-step path (`traj_core::edm`).
-    Edm(EdmSettings),
+    /// The few-step sampler (`traj_core::edm`) from noise or from the polar guess.
+    Edm(EdmSettings, Start),
     /// No sampling: the polar-interpolation baseline of the requested ends.
     Polar,
 }
@@ -47,30 +49,30 @@ impl Mode {
     fn sampler(&self, schedule: &traj_core::weights::Schedule) -> CoreSampler {
         match self.sampler {
             Sampler::Langevin(k, t) => CoreSampler::Langevin(SamplerSettings::subsampled(schedule, k, t)),
-            Sampler::Edm(e) => CoreSampler::Edm(e),
+            Sampler::Edm(e, _) => CoreSampler::Edm(e),
             Sampler::Polar => unreachable!("the baseline does not sample"),
+        }
+    }
+
+    fn start(&self) -> Start {
+        match self.sampler {
+            Sampler::Edm(_, start) => start,
+            _ => Start::Noise,
         }
     }
 }
 
 const W: f32 = Known::DEFAULT_GUIDANCE;
-const POLAR_START: bool = option_env!("POLAR_START").is_some();
-
-const fn edm(steps: u32, step: Step, churn: f64) -> Sampler {
-    Sampler::Edm(EdmSettings {
-        steps,
-        sigma_max: if POLAR_START { 0.3 } else { 5.0 },
-        sigma_min: 3e-4,
-        rho: 5.0,
-        level: NoiseLevel::Measured,
-        high: Phase { step, churn },
-        low: Phase { step, churn: 0.0 },
-        split: 0.002,
-    })
-}
+const FROM_GUESS: Sampler = Sampler::Edm(EdmSettings::FROM_GUESS, Start::Polar);
+/// `EdmSettings::FROM_GUESS`'s updates from sigma 5, from noise.
+const FROM_NOISE: Sampler = Sampler::Edm(EdmSettings { sigma_max: 5.0, ..EdmSettings::FROM_GUESS }, Start::Noise);
+const FROM_GUESS_HEUN: Sampler = Sampler::Edm(
+    EdmSettings { steps: 10, high: Phase { step: Step::Heun, churn: 0.6 }, low: Phase { step: Step::Heun, churn: 0.0 }, ..EdmSettings::FROM_GUESS },
+    Start::Polar,
+);
 
 /// The modes, selectable by index with `--modes 0,4`.
-const MODES: [Mode; 17] = [
+const MODES: [Mode; 13] = [
     Mode { name: "both ends, guided (w 32), paper schedule", ends: Ends::Both, guidance: W, sampler: Sampler::Langevin(1, 5) },
     Mode { name: "both ends, replacement only (w 0), paper schedule", ends: Ends::Both, guidance: 0.0, sampler: Sampler::Langevin(1, 5) },
     Mode { name: "departure only, guided (w 32), paper schedule", ends: Ends::Departure, guidance: W, sampler: Sampler::Langevin(1, 5) },
@@ -78,16 +80,12 @@ const MODES: [Mode; 17] = [
     Mode { name: "both ends, guided (w 32), every 26th level, T 5", ends: Ends::Both, guidance: W, sampler: Sampler::Langevin(26, 5) },
     Mode { name: "both ends, guided (w 32), every 4th level, T 5", ends: Ends::Both, guidance: W, sampler: Sampler::Langevin(4, 5) },
     Mode { name: "baseline: polar interpolation (no network)", ends: Ends::Both, guidance: 0.0, sampler: Sampler::Polar },
-    Mode { name: "both ends, guided (w 1), measured-level Euler, 20 steps, churn 0.6", ends: Ends::Both, guidance: 1.0, sampler: edm(20, Step::Euler, 0.6) },
-    Mode { name: "both ends, guided (w 2), measured-level Euler, 20 steps, churn 0.6", ends: Ends::Both, guidance: 2.0, sampler: edm(20, Step::Euler, 0.6) },
-    Mode { name: "both ends, guided (w 4), measured-level Euler, 20 steps, churn 0.6", ends: Ends::Both, guidance: 4.0, sampler: edm(20, Step::Euler, 0.6) },
-    Mode { name: "both ends, guided (w 1), measured-level Heun, 10 steps, churn 0.6", ends: Ends::Both, guidance: 1.0, sampler: edm(10, Step::Heun, 0.6) },
-    Mode { name: "both ends, guided (w 2), measured-level Heun, 10 steps, churn 0.6", ends: Ends::Both, guidance: 2.0, sampler: edm(10, Step::Heun, 0.6) },
-    Mode { name: "both ends, guided (w 0.5), measured-level Euler, 20 steps, churn 0.6", ends: Ends::Both, guidance: 0.5, sampler: edm(20, Step::Euler, 0.6) },
-    Mode { name: "both ends, guided (w 8), measured-level Euler, 20 steps, churn 0.6", ends: Ends::Both, guidance: 8.0, sampler: edm(20, Step::Euler, 0.6) },
-    Mode { name: "both ends, guided (w 4), measured-level Heun, 10 steps, churn 0.6", ends: Ends::Both, guidance: 4.0, sampler: edm(10, Step::Heun, 0.6) },
-    Mode { name: "both ends, guided (w 16), measured-level Euler, 20 steps, churn 0.6", ends: Ends::Both, guidance: 16.0, sampler: edm(20, Step::Euler, 0.6) },
-    Mode { name: "both ends, guided (w 32), measured-level Euler, 20 steps, churn 0.6", ends: Ends::Both, guidance: 32.0, sampler: edm(20, Step::Euler, 0.6) },
+    Mode { name: "few-step from the polar guess, guided (w 8)", ends: Ends::Both, guidance: EdmSettings::FROM_GUESS_GUIDANCE, sampler: FROM_GUESS },
+    Mode { name: "few-step from the polar guess, guided (w 4)", ends: Ends::Both, guidance: 4.0, sampler: FROM_GUESS },
+    Mode { name: "few-step from the polar guess, guided (w 16)", ends: Ends::Both, guidance: 16.0, sampler: FROM_GUESS },
+    Mode { name: "few-step from the polar guess, replacement only (w 0)", ends: Ends::Both, guidance: 0.0, sampler: FROM_GUESS },
+    Mode { name: "few-step Heun (10 levels) from the polar guess, guided (w 4)", ends: Ends::Both, guidance: 4.0, sampler: FROM_GUESS_HEUN },
+    Mode { name: "few-step from noise (sigma 5), guided (w 8)", ends: Ends::Both, guidance: EdmSettings::FROM_GUESS_GUIDANCE, sampler: FROM_NOISE },
 ];
 
 #[derive(Default)]
@@ -165,7 +163,7 @@ fn main() -> Result<(), String> {
                         count: per_pair,
                         seed: 1000 + p as u64,
                         sampler: mode.sampler(&h.schedule),
-                        start: if matches!(mode.sampler, Sampler::Edm(_)) && std::env::var("POLAR").is_ok() { traj_host::generate::Start::Polar } else { traj_host::generate::Start::Noise },
+                        start: mode.start(),
                         guidance: mode.guidance,
                         threads,
                         kernels: traj_host::sample::core_engine::Kernels::Exact,

@@ -1,4 +1,20 @@
-//! Scratch harness: quality of few-step samplers.
+//! Few-step samplers on the shipped model, one line each: evaluations, mean and median DRN,
+//! samples off the data (DRN above 0.05), scaled dv1 / dv2, Wasserstein distance to the
+//! held-out transfers, and with `--refine` the corrector's convergence (boundary (a)).
+//!
+//! ```text
+//! cargo run --release -p traj-host --example few_step -- --count 1000 --seed 7 lang:every=10,T=1 \
+//!     edm:steps=20,step=heun,churn=0.6,split=0.002,lchurn=0,smin=0.0003,rho=5,smax=5
+//! cargo run --release -p traj-host --example few_step -- --diag --count 200    # why the ODE fails
+//! W=8 POLAR=1 cargo run --release -p traj-host --example few_step -- --cond --count 32 edm:steps=20,smax=0.3,...
+//! ```
+//!
+//! A spec is `lang:every=K,T=T` (annealed Langevin, `SamplerSettings::subsampled`) or
+//! `edm:key=value,...` (`traj_core::edm`): `steps`, `smax`, `smin`, `rho`, `step=euler|heun`,
+//! `level=measured|nominal`, `churn`, and below `split` the low phase's `lstep` and `lchurn`.
+//! `--diag` runs the probability-flow ODE diagnostics of `docs/sampling.md` ("Why the ODE
+//! fails"); `--cond` conditioned guesses for 2005-08-15 + 200 d (`W` the guidance weight,
+//! `POLAR` to start from the polar guess).
 use std::path::{Path, PathBuf};
 use traj_core::corrector::{Boundary, Settings};
 use traj_core::edm::{EdmSettings, NoiseLevel, Step};
