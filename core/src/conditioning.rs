@@ -18,6 +18,7 @@
 use crate::constants::DAY_S;
 use crate::ephemeris::{self, Body, EphemerisError};
 use crate::weights::Scaling;
+use crate::{PlanarState, Vec2};
 
 /// Which ends of the transfer are fixed besides the time row.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -133,6 +134,58 @@ pub fn known_entries(scaling: &Scaling, condition: &Condition, values: &mut [f32
     Ok(())
 }
 
+/// The polar interpolation between the positions `r1_km` and `r2_km` (km) over `tof_s` (s)
+/// at the fraction `s` of the time of flight (0 at `r1`): radius and angle linear in time, the
+/// angle sweeping prograde from `theta1` to `theta2` (`0 < dtheta <= 2 pi`),
+/// `v = (dr/dt) e_r + r (dtheta/dt) e_theta` (km/s). The cheap guess every other one is
+/// compared with, and the start of the few-step conditioned sampler.
+pub fn polar_state(r1_km: Vec2, r2_km: Vec2, tof_s: f64, s: f64) -> PlanarState {
+    let (a1, a2) = (libm::atan2(r1_km.y, r1_km.x), libm::atan2(r2_km.y, r2_km.x));
+    // (a2 - a1) mod 2 pi in (0, 2 pi].
+    let mut sweep = a2 - a1;
+    if sweep < 0.0 {
+        sweep += core::f64::consts::TAU;
+    }
+    if sweep == 0.0 {
+        sweep = core::f64::consts::TAU;
+    }
+    let (m1, m2) = (r1_km.norm(), r2_km.norm());
+    let (rdot, thdot) = ((m2 - m1) / tof_s, sweep / tof_s);
+    let (r, th) = (m1 + (m2 - m1) * s, a1 + sweep * s);
+    let (sin, cos) = (libm::sin(th), libm::cos(th));
+    let (er, et) = (Vec2::new(cos, sin), Vec2::new(-sin, cos));
+    PlanarState { r: er * r, v: er * rdot + et * (r * thdot) }
+}
+
+/// The polar-interpolation guess of `condition`'s requested ends (Earth at departure, Mars at
+/// arrival, [`polar_state`] at the node times of [`known_entries`]) as a scaled image
+/// `[6, n]` under `scaling`, the padding row 0. `n` is `image.len() / 6`.
+///
+/// Errors: [`ConditionError::Length`] (for `image`), [`ConditionError::TimeOfFlight`],
+/// [`ConditionError::Ephemeris`].
+pub fn polar_guess(scaling: &Scaling, condition: &Condition, image: &mut [f32]) -> Result<(), ConditionError> {
+    let n = image.len() / 6;
+    if n < 2 || image.len() != 6 * n {
+        return Err(ConditionError::Length { values: image.len(), known: image.len() });
+    }
+    let tof_s = condition.tof_s;
+    if !(tof_s.is_finite() && tof_s > 0.0) {
+        return Err(ConditionError::TimeOfFlight(tof_s));
+    }
+    let earth = ephemeris::position_planar_km(Body::Earth, condition.depart_mjd2000)?;
+    let mars = ephemeris::position_planar_km(Body::Mars, condition.depart_mjd2000 + tof_s / DAY_S)?;
+    image.fill(0.0);
+    for k in 0..n {
+        let t_s = if k == n - 1 { tof_s } else { tof_s * k as f64 / (n - 1) as f64 };
+        let state = polar_state(earth, mars, tof_s, t_s / tof_s);
+        image[k] = (t_s / scaling.t_max_s) as f32;
+        for (row, v) in [(Scaling::X, state.r.x), (Scaling::Y, state.r.y), (Scaling::VX, state.v.x), (Scaling::VY, state.v.y)] {
+            image[row * n + k] = scale_value(scaling, row, v);
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -150,6 +203,28 @@ mod tests {
                 Range { min: -50.13, max: 33.45 },
             ],
         }
+    }
+
+    #[test]
+    fn the_polar_guess_joins_the_planets_prograde() {
+        let mut image = [9.0f32; 48];
+        let c = Condition { depart_mjd2000: 2053.0, tof_s: 200.0 * DAY_S, ends: Ends::Both };
+        polar_guess(&scaling(), &c, &mut image).unwrap();
+        let (mut values, mut known) = ([0f32; 48], [false; 48]);
+        known_entries(&scaling(), &c, &mut values, &mut known).unwrap();
+        // It passes through the known entries: the time row, both ends, the padding.
+        for i in 0..48 {
+            if known[i] {
+                assert!((image[i] - values[i]).abs() <= 1e-6, "entry {i}: {} vs {}", image[i], values[i]);
+            }
+        }
+        // Radius linear in time, the angle increasing (prograde).
+        let s = |k: usize| polar_state(ephemeris::position_planar_km(Body::Earth, 2053.0).unwrap(), ephemeris::position_planar_km(Body::Mars, 2253.0).unwrap(), c.tof_s, k as f64 / 7.0);
+        let (a, b, m) = (s(0), s(7), s(3));
+        assert!((m.r.norm() - (a.r.norm() + 3.0 / 7.0 * (b.r.norm() - a.r.norm()))).abs() < 1e-3);
+        assert!(a.r.x * m.r.y - a.r.y * m.r.x > 0.0);
+        let mut short = [0f32; 47];
+        assert!(matches!(polar_guess(&scaling(), &c, &mut short), Err(ConditionError::Length { .. })));
     }
 
     #[test]

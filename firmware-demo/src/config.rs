@@ -51,19 +51,17 @@ pub enum Sampler {
 }
 
 /// The sampler of a run: the weights' own schedule when `full` (annealed Langevin over every
-/// level, the header's T, eps and denoising step); otherwise, unconditioned, traj-core's
-/// few-step default [`EdmSettings::FEW_STEP`] (39 evaluations), and conditioned (`known`
-/// entries held) the Langevin onboard schedule [`SamplerSettings::onboard`] (every 10th level
-/// and the last one, one step each, plus the denoising step, eps times `10 x 5 / 1 = 50`).
-/// The conditioned few-step sampler starts from the polar guess, which traj-core does not
-/// compute yet. The evaluation counts and the quality of these guesses are in
-/// `docs/sampling.md`.
+/// level, the header's T, eps and denoising step); otherwise traj-core's few-step sampler,
+/// unconditioned [`EdmSettings::FEW_STEP`] (39 evaluations), conditioned (`known` entries
+/// held) [`EdmSettings::FROM_GUESS`] from the polar guess of the requested ends with guidance
+/// (40 evaluations). The evaluation counts and the quality of these guesses are in
+/// `docs/sampling.md` and `docs/conditioning.md`.
 // Inlined so that a build's constants fold the choice and only the sampler it runs is linked.
 #[inline(always)]
 pub fn sampler(schedule: &Schedule, full: bool, conditioned: bool) -> Sampler {
     match (full, conditioned) {
         (true, _) => Sampler::Langevin(SamplerSettings::from_schedule(schedule)),
-        (false, true) => Sampler::Langevin(SamplerSettings::onboard(schedule)),
+        (false, true) => Sampler::FewStep(EdmSettings::FROM_GUESS),
         (false, false) => Sampler::FewStep(EdmSettings::FEW_STEP),
     }
 }
@@ -76,6 +74,16 @@ impl Sampler {
             (Sampler::Langevin(s), None) => s.evaluations(schedule.levels),
             (Sampler::FewStep(e), Some(k)) => e.inpainted_evaluations(k.guidance),
             (Sampler::FewStep(e), None) => e.evaluations(),
+        }
+    }
+
+    /// The reconstruction-guidance weight this sampler is used with when it holds known
+    /// entries: [`Known::DEFAULT_GUIDANCE`] for Langevin, [`EdmSettings::FROM_GUESS_GUIDANCE`]
+    /// for the few-step sampler.
+    pub const fn guidance(&self) -> f32 {
+        match self {
+            Sampler::Langevin(_) => Known::DEFAULT_GUIDANCE,
+            Sampler::FewStep(_) => EdmSettings::FROM_GUESS_GUIDANCE,
         }
     }
 
@@ -108,12 +116,15 @@ impl Sampler {
         }
     }
 
-    /// One trajectory's scaled image `[6, n]` from `stream`, holding `known` if given.
+    /// One trajectory's scaled image `[6, n]` from `stream`, holding `known` if given; the
+    /// few-step sampler starts from `start` (a scaled image) if given, Langevin from noise.
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     pub fn sample(
         &self,
         net: &Ncsnv2<'_>,
         schedule: &Schedule,
+        start: Option<&[f32]>,
         known: Option<Known<'_>>,
         stream: &mut NoiseStream,
         scratch: &mut [f32],
@@ -122,7 +133,7 @@ impl Sampler {
         match (self, known) {
             (Sampler::Langevin(s), Some(k)) => langevin::sample_inpainted(net, schedule, s, k, stream, scratch, image),
             (Sampler::Langevin(s), None) => langevin::sample(net, schedule, s, stream, scratch, image),
-            (Sampler::FewStep(e), known) => edm::sample(net, e, None, known, stream, scratch, image),
+            (Sampler::FewStep(e), known) => edm::sample(net, e, start, known, stream, scratch, image),
         }
     }
 }

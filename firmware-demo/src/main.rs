@@ -46,6 +46,7 @@ fn main() -> ! {
     // Conditioned mode only (TRAJ_DEPART / TRAJ_TOF_DAYS at build time); 0 bytes otherwise.
     static mut KNOWN_VALUES: [f32; KNOWN_LEN] = [0.0; KNOWN_LEN];
     static mut KNOWN: [bool; KNOWN_LEN] = [false; KNOWN_LEN];
+    static mut START: [f32; KNOWN_LEN] = [0.0; KNOWN_LEN];
 
     stack::paint();
     let result = run::run(
@@ -57,6 +58,7 @@ fn main() -> ! {
             work: WORK,
             known_values: KNOWN_VALUES,
             known: KNOWN,
+            start: START,
         },
     );
     defmt::info!(

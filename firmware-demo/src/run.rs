@@ -5,9 +5,11 @@
 //!
 //! **Conditioned mode** (a build with `TRAJ_DEPART` and `TRAJ_TOF_DAYS` set, [`config::condition`]):
 //! the known entries of that departure and time of flight (time row, padding row, Earth at
-//! node 0, Mars at node n - 1: `conditioning::known_entries`, `Ends::Both`) go into two more
-//! static buffers, each trajectory is sampled by inpainting (`langevin::sample_inpainted`,
-//! guidance `Known::DEFAULT_GUIDANCE`, in the guided scratch), its Earth and Mars misses are
+//! node 0, Mars at node n - 1: `conditioning::known_entries`, `Ends::Both`) and the polar guess
+//! of its ends (`conditioning::polar_guess`) go into three more static buffers, each
+//! trajectory is sampled by inpainting from the polar guess (`edm::sample` with
+//! `EdmSettings::FROM_GUESS`, guidance `EdmSettings::FROM_GUESS_GUIDANCE`, in the guided
+//! scratch; the `full-schedule` build: guided annealed Langevin), its Earth and Mars misses are
 //! logged after its DRN, and it is refined with boundary (b), `Boundary::Ephemeris` (the
 //! corrector rescales its node times to `0 ..= tof_s` and puts its ends on the planets, as
 //! `traj generate --refine` does; no uniform-times step).
@@ -62,13 +64,13 @@ use crate::stack;
 /// the samplers a build can run (the few-step sampler's, or in conditioned mode the guided
 /// Langevin sampler's `langevin::guided_scratch_len`).
 pub const SCRATCH_LEN: usize = {
-    let few_step = edm::scratch_len(config::NGF, NODES, false);
+    let few_step = edm::scratch_len(config::NGF, NODES, CONDITIONED);
     let langevin = if CONDITIONED {
         langevin::guided_scratch_len(config::NGF, NODES)
     } else {
         langevin::scratch_len(config::NGF, NODES)
     };
-    if few_step > langevin && !CONDITIONED { few_step } else { langevin }
+    if few_step > langevin { few_step } else { langevin }
 };
 
 /// The known-entry buffers (values f32, mask bool) of the conditioned mode, `[6, n]` each
@@ -98,6 +100,8 @@ pub struct Buffers<'a> {
     pub known_values: &'a mut [f32],
     /// Conditioned mode: where they are known ([`KNOWN_LEN`]).
     pub known: &'a mut [bool],
+    /// Conditioned mode: the polar guess the few-step sampler starts from ([`KNOWN_LEN`]).
+    pub start: &'a mut [f32],
 }
 
 /// Whether this build samples with the weights' own schedule (`full-schedule` feature).
@@ -186,15 +190,22 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
             c.tof_s,
             c.tof_s.to_bits(),
             c.ends,
-            Known::DEFAULT_GUIDANCE,
+            sampler.guidance(),
             buf.known.iter().filter(|&&k| k).count(),
             buf.known.len()
         );
     }
+    let start = match (&condition, sampler) {
+        (Some(c), config::Sampler::FewStep(_)) => {
+            conditioning::polar_guess(&h.scaling, c, buf.start).map_err(Failure::Known)?;
+            Some(&*buf.start)
+        }
+        _ => None,
+    };
     let known = condition.map(|_| Known {
         values: &*buf.known_values,
         known: &*buf.known,
-        guidance: Known::DEFAULT_GUIDANCE,
+        guidance: sampler.guidance(),
     });
     let evaluations = sampler.evaluations(&h.schedule, known.as_ref());
     defmt::info!(
@@ -207,7 +218,7 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
             (true, false) => "full",
             (false, false) => "few-step",
             (true, true) => "full, inpainted",
-            (false, true) => "reduced CI, inpainted",
+            (false, true) => "few-step from the polar guess, inpainted",
         }
     );
     traj_fw_mark(0);
@@ -219,7 +230,7 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
     for j in 0..count {
         let mut stream = NoiseStream::new(SEED, u64::from(j));
         traj_fw_mark(2);
-        let stats = sampler.sample(&net, &h.schedule, known, &mut stream, buf.scratch, buf.image).map_err(Failure::Sample)?;
+        let stats = sampler.sample(&net, &h.schedule, start, known, &mut stream, buf.scratch, buf.image).map_err(Failure::Sample)?;
         traj_fw_mark(3);
         langevin::unscale(&h.scaling, buf.image, buf.traj).map_err(Failure::Sample)?;
         let view = TrajectoryView::new(buf.traj, n).map_err(Failure::Metric)?;

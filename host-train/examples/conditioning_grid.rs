@@ -66,13 +66,15 @@ const W: f32 = Known::DEFAULT_GUIDANCE;
 const FROM_GUESS: Sampler = Sampler::Edm(EdmSettings::FROM_GUESS, Start::Polar);
 /// `EdmSettings::FROM_GUESS`'s updates from sigma 5, from noise.
 const FROM_NOISE: Sampler = Sampler::Edm(EdmSettings { sigma_max: 5.0, ..EdmSettings::FROM_GUESS }, Start::Noise);
+/// `EdmSettings::FROM_GUESS` with 80 levels (160 evaluations with guidance).
+const FROM_GUESS_80: Sampler = Sampler::Edm(EdmSettings { steps: 80, ..EdmSettings::FROM_GUESS }, Start::Polar);
 const FROM_GUESS_HEUN: Sampler = Sampler::Edm(
     EdmSettings { steps: 10, high: Phase { step: Step::Heun, churn: 0.6 }, low: Phase { step: Step::Heun, churn: 0.0 }, ..EdmSettings::FROM_GUESS },
     Start::Polar,
 );
 
 /// The modes, selectable by index with `--modes 0,4`.
-const MODES: [Mode; 13] = [
+const MODES: [Mode; 14] = [
     Mode { name: "both ends, guided (w 32), paper schedule", ends: Ends::Both, guidance: W, sampler: Sampler::Langevin(1, 5) },
     Mode { name: "both ends, replacement only (w 0), paper schedule", ends: Ends::Both, guidance: 0.0, sampler: Sampler::Langevin(1, 5) },
     Mode { name: "departure only, guided (w 32), paper schedule", ends: Ends::Departure, guidance: W, sampler: Sampler::Langevin(1, 5) },
@@ -86,6 +88,7 @@ const MODES: [Mode; 13] = [
     Mode { name: "few-step from the polar guess, replacement only (w 0)", ends: Ends::Both, guidance: 0.0, sampler: FROM_GUESS },
     Mode { name: "few-step Heun (10 levels) from the polar guess, guided (w 4)", ends: Ends::Both, guidance: 4.0, sampler: FROM_GUESS_HEUN },
     Mode { name: "few-step from noise (sigma 5), guided (w 8)", ends: Ends::Both, guidance: EdmSettings::FROM_GUESS_GUIDANCE, sampler: FROM_NOISE },
+    Mode { name: "80 levels from the polar guess, guided (w 8)", ends: Ends::Both, guidance: EdmSettings::FROM_GUESS_GUIDANCE, sampler: FROM_GUESS_80 },
 ];
 
 #[derive(Default)]

@@ -56,22 +56,10 @@ pub enum Start {
 }
 
 /// The polar-interpolation guess of `condition`'s requested ends (Earth at departure, Mars at
-/// arrival) as a scaled image `[6, n]` of `view`'s scaling.
+/// arrival) as a scaled image `[6, n]` of `view`'s scaling (`conditioning::polar_guess`).
 pub fn polar_image(view: &WeightsView<'_>, condition: &Condition) -> Result<Vec<f32>, String> {
-    let h = view.header();
-    let n = h.nodes as usize;
-    let boundary = traj_core::corrector::Boundary::Ephemeris { depart_mjd2000: condition.depart_mjd2000, tof_s: condition.tof_s };
-    let ends = crate::refine::Ends::of(&vec![0.0; 5 * n], n, boundary)?;
-    let polar = crate::refine::polar(&ends);
-    let mut image = vec![0f32; 6 * n];
-    for k in 0..n {
-        image[k] = (polar[k] / h.scaling.t_max_s) as f32;
-    }
-    for row in 1..5 {
-        for k in 0..n {
-            image[row * n + k] = conditioning::scale_value(&h.scaling, row, polar[row * n + k]);
-        }
-    }
+    let mut image = vec![0f32; 6 * view.header().nodes as usize];
+    conditioning::polar_guess(&view.header().scaling, condition, &mut image).map_err(|e| e.to_string())?;
     Ok(image)
 }
 

@@ -107,23 +107,14 @@ pub fn straight_line(ends: &Ends) -> Vec<f64> {
     traj
 }
 
-/// The polar-interpolation guess `[5, n]` (prograde sweep).
+/// The polar-interpolation guess `[5, n]` (prograde sweep; `traj_core::conditioning::polar_state`).
 pub fn polar(ends: &Ends) -> Vec<f64> {
     let n = ends.times_s.len();
-    let (a1, a2) = (ends.r1.y.atan2(ends.r1.x), ends.r2.y.atan2(ends.r2.x));
-    let mut sweep = (a2 - a1).rem_euclid(std::f64::consts::TAU);
-    if sweep == 0.0 {
-        sweep = std::f64::consts::TAU;
-    }
-    let (m1, m2) = (ends.r1.norm(), ends.r2.norm());
     let tof = ends.tof_s();
-    let (rdot, thdot) = ((m2 - m1) / tof, sweep / tof);
     let mut traj = vec![0.0; 5 * n];
     for k in 0..n {
-        let s = ends.fraction(k);
-        let (r, th) = (m1 + (m2 - m1) * s, a1 + sweep * s);
-        let (er, et) = (Vec2::new(th.cos(), th.sin()), Vec2::new(-th.sin(), th.cos()));
-        write_node(&mut traj, n, k, ends.times_s[k], er * r, er * rdot + et * (r * thdot));
+        let state = traj_core::conditioning::polar_state(ends.r1, ends.r2, tof, ends.fraction(k));
+        write_node(&mut traj, n, k, ends.times_s[k], state.r, state.v);
     }
     traj
 }

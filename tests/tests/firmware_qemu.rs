@@ -328,7 +328,7 @@ fn host_run(sampler: &fw_config::Sampler, count: u32) -> (String, Vec<Record>, V
     let records = (0..count)
         .map(|j| {
             let mut stream = NoiseStream::new(fw_config::SEED, u64::from(j));
-            let stats = sampler.sample(&net, &h.schedule, None, &mut stream, &mut scratch, &mut image).expect("sample");
+            let stats = sampler.sample(&net, &h.schedule, None, None, &mut stream, &mut scratch, &mut image).expect("sample");
             langevin::unscale(&h.scaling, &image, &mut traj).expect("unscale");
             let drn = metrics::drn(&TrajectoryView::new(&traj, n).expect("finite"), &DEFAULT_RK).expect("drn");
             let node = |k: usize| std::array::from_fn(|row| traj[row * n + k].to_bits());
@@ -500,8 +500,8 @@ const COND_DEPART: &str = "2005-08-15";
 const COND_TOF_DAYS: &str = "200";
 
 /// The host's run of the conditioned firmware's computation: the known entries of
-/// [`COND_DEPART`] + [`COND_TOF_DAYS`] (both ends), `sample_inpainted` with the onboard settings
-/// and `Known::DEFAULT_GUIDANCE`, the same noise streams; per trajectory its record, its
+/// [`COND_DEPART`] + [`COND_TOF_DAYS`] (both ends), sampled by inpainting
+/// from the polar guess with the firmware's sampler and guidance, the same noise streams; per trajectory its record, its
 /// `guess` line and its `refine` line (boundary `Ephemeris`).
 fn host_conditioned_run(count: u32) -> (conditioning::Condition, usize, Vec<Record>, Vec<String>, Vec<String>) {
     let view = WeightsView::from_bytes(traj_models::f16_bytes()).expect("the shipped weights are valid");
@@ -514,8 +514,10 @@ fn host_conditioned_run(count: u32) -> (conditioning::Condition, usize, Vec<Reco
     let mut values = vec![0f32; 6 * n];
     let mut mask = vec![false; 6 * n];
     conditioning::known_entries(&h.scaling, &c, &mut values, &mut mask).expect("known entries");
-    let known = Known { values: &values, known: &mask, guidance: Known::DEFAULT_GUIDANCE };
     let sampler = fw_config::sampler(&h.schedule, false, true);
+    let known = Known { values: &values, known: &mask, guidance: sampler.guidance() };
+    let mut start = vec![0f32; 6 * n];
+    conditioning::polar_guess(&h.scaling, &c, &mut start).expect("polar guess");
     let mut scratch = vec![0f32; sampler.scratch_len(net.ngf(), n, true)];
     let mut image = vec![0f32; 6 * n];
     let mut traj = vec![0f64; 5 * n];
@@ -523,7 +525,7 @@ fn host_conditioned_run(count: u32) -> (conditioning::Condition, usize, Vec<Reco
     let (mut records, mut guesses, mut refined) = (Vec::new(), Vec::new(), Vec::new());
     for j in 0..count {
         let mut stream = NoiseStream::new(fw_config::SEED, u64::from(j));
-        let stats = sampler.sample(&net, &h.schedule, Some(known), &mut stream, &mut scratch, &mut image).expect("sample_inpainted");
+        let stats = sampler.sample(&net, &h.schedule, Some(&start), Some(known), &mut stream, &mut scratch, &mut image).expect("sample_inpainted");
         langevin::unscale(&h.scaling, &image, &mut traj).expect("unscale");
         let drn = metrics::drn(&TrajectoryView::new(&traj, n).expect("finite"), &DEFAULT_RK).expect("drn");
         let node = |k: usize| std::array::from_fn(|row| traj[row * n + k].to_bits());
@@ -599,9 +601,9 @@ fn conditioned_firmware_matches_host_bit_for_bit() {
     assert_eq!(hex(w[10]), c.tof_s.to_bits(), "time of flight: {cond}");
     assert_eq!((w[12], w[16], w[18]), ("Both", known_count.to_string().as_str(), (6 * n).to_string().as_str()), "{cond}");
 
-    let known = Known { values: &[], known: &[], guidance: Known::DEFAULT_GUIDANCE };
+    let known = Known { values: &[], known: &[], guidance: sampler.guidance() };
     let evals = sampler.evaluations(&h.schedule, Some(&known));
-    assert!(has("schedule:", &format!("{evals} evaluations per trajectory (reduced CI, inpainted)")), "schedule line with {evals} evaluations");
+    assert!(has("schedule:", &format!("{evals} evaluations per trajectory (few-step from the polar guess, inpainted)")), "schedule line with {evals} evaluations");
     assert!(has(&format!("done: {count} trajectories"), ""), "the run finished");
 
     let device = parse_records(&run.lines, count as usize);
