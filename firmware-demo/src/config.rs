@@ -162,7 +162,7 @@ pub enum ConditionInputError {
     MissingTofDays,
     /// `TRAJ_DEPART` is not a date `CalendarDate::parse` accepts.
     Date(TimeError),
-    /// `TRAJ_TOF_DAYS` is not a number (`str::parse::<f64>`).
+    /// `TRAJ_TOF_DAYS` is not a plain decimal number ([`parse_days`]).
     TofDaysSyntax,
     /// `TRAJ_TOF_DAYS` is not finite and positive (days).
     TofDays(f64),
@@ -181,7 +181,7 @@ pub fn condition(depart: Option<&str>, tof_days: Option<&str>) -> Result<Option<
         (Some(d), Some(t)) => (d, t),
     };
     let date = CalendarDate::parse(depart).map_err(ConditionInputError::Date)?;
-    let days = tof_days.trim().parse::<f64>().map_err(|_| ConditionInputError::TofDaysSyntax)?;
+    let days = parse_days(tof_days).ok_or(ConditionInputError::TofDaysSyntax)?;
     if !(days.is_finite() && days > 0.0) {
         return Err(ConditionInputError::TofDays(days));
     }
@@ -190,6 +190,23 @@ pub fn condition(depart: Option<&str>, tof_days: Option<&str>) -> Result<Option<
         tof_s: days * DAY_S,
         ends: Ends::Both,
     }))
+}
+
+/// A plain decimal number of days, `digits[.digits]` with at most 15 digits in all (spaces
+/// around it allowed), as the f64 nearest to its value: the digits as an exact integer over an
+/// exact power of ten, one correctly rounded division, so the same f64 as `str::parse`. `None`
+/// for anything else (signs, exponents, more digits). Written here because `str::parse::<f64>`
+/// brings 12.6 KB of code and tables into the flash of the conditioned build.
+pub fn parse_days(text: &str) -> Option<f64> {
+    let text = text.trim();
+    let (int, frac) = text.split_once('.').unwrap_or((text, ""));
+    let digits = int.len() + frac.len();
+    if digits == 0 || digits > 15 || !int.bytes().chain(frac.bytes()).all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    let value = int.bytes().chain(frac.bytes()).fold(0u64, |v, b| v * 10 + u64::from(b - b'0'));
+    let scale = (0..frac.len()).fold(1u64, |p, _| p * 10);
+    Some(value as f64 / scale as f64)
 }
 
 /// How far the `[5, n]` trajectory's ends are from the planets: `|r_0 - r_Earth(d)|` and

@@ -641,6 +641,19 @@ const EXIT_BAD_CONDITION: i32 = 7;
 
 /// A conditioned build with a date that does not parse exits with the bad-condition code
 /// (a typed error, not a panic), logging the parse error.
+/// The firmware's own parser of `TRAJ_TOF_DAYS` gives `str::parse`'s f64 and refuses what is
+/// not a plain decimal number.
+#[test]
+fn the_time_of_flight_parser_agrees_with_str_parse() {
+    for text in ["200", " 200 ", "200.5", "135.25", "0.001", "270", "7.", ".5", "123456789012.345"] {
+        let want: f64 = text.trim().parse().expect("a number");
+        assert_eq!(fw_config::parse_days(text).map(f64::to_bits), Some(want.to_bits()), "{text:?}");
+    }
+    for text in ["", ".", "1e2", "-5", "+5", "2x", "1.2.3", "1234567890123456", "inf", "NaN"] {
+        assert_eq!(fw_config::parse_days(text), None, "{text:?}");
+    }
+}
+
 #[test]
 fn bad_condition_exits_with_its_code() {
     if !have_qemu() {
