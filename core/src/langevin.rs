@@ -99,7 +99,8 @@ impl SamplerSettings {
         SamplerSettings { level_every, steps_per_level, eps: own.eps * work, denoise: own.denoise }
     }
 
-    /// The onboard default: [`SamplerSettings::subsampled`] with every
+    /// The Langevin onboard schedule (the firmware's default before the few-step sampler,
+    /// `edm::EdmSettings::FEW_STEP`): [`SamplerSettings::subsampled`] with every
     /// [`ONBOARD_LEVEL_EVERY`]-th level and one step per level, eps times `10 x T / 1` (x 50
     /// for the paper's T = 5). For L levels that is `ceil((L - 1) / 10) + 1` levels plus the
     /// denoising step ([`SamplerSettings::evaluations`]). It trades the guess's own quality
