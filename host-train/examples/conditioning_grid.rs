@@ -8,6 +8,7 @@
 //!
 //! ```text
 //! cargo run --release -p traj-host --example conditioning_grid [-- --per-pair 3 --threads 2 --modes 0,1 --out grid.json]
+//! cargo run --release -p traj-host --example conditioning_grid -- --plot-only runs/conditioning-grid/grid.json
 //! ```
 //!
 //! Dates are the 15th of each month (2005) or of every other month (2007, 2009), times of
@@ -112,6 +113,12 @@ fn main() -> Result<(), String> {
     let flag = |name: &str, default: usize| -> usize {
         args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(default)
     };
+    if let Some(file) = args.iter().position(|a| a == "--plot-only").and_then(|i| args.get(i + 1)) {
+        // The figure from a run's JSON, without sampling again.
+        let text = std::fs::read_to_string(file).map_err(|e| format!("{file}: {e}"))?;
+        let report: Value = serde_json::from_str(&text).map_err(|e| format!("{file}: {e}"))?;
+        return figure(report["rows"].as_array().ok_or("no rows")?);
+    }
     let per_pair = flag("--per-pair", 3);
     let modes: Vec<usize> = args
         .iter()
@@ -231,11 +238,58 @@ fn main() -> Result<(), String> {
         }
     }
     println!("{table}");
+    figure(&rows).map_err(|e| format!("figure: {e}"))?;
     let out = Path::new("runs/conditioning-grid");
     std::fs::create_dir_all(out).map_err(|e| e.to_string())?;
     let report: Value = json!({ "weights": weights, "per_pair": per_pair, "threads": threads, "tofs_days": tofs_days, "rows": rows, "table_md": table });
     let path = out.join(out_name);
     traj_host::atomic::write_atomic(&path, &serde_json::to_vec_pretty(&report).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
     eprintln!("wrote {}", path.display());
+    Ok(())
+}
+
+/// `docs/conditioning-vs-evaluations.png`: mean DRN of the guesses against evaluations per
+/// guess inside the 2005 window, one series per sampler family, the polar guess as the
+/// no-network line (drawn across the evaluation range). Needs the polar mode in the run.
+fn figure(rows: &[Value]) -> Result<(), String> {
+    use traj_host::plot::{self, PALETTE};
+    let inside: Vec<&Value> = rows.iter().filter(|r| r["region"].as_str().is_some_and(|s| s.starts_with("2005"))).collect();
+    let point = |r: &Value| (r["evaluations_per_guess"].as_f64().unwrap_or(f64::NAN), r["drn_mean"].as_f64().unwrap_or(f64::NAN));
+    let family = |name: &str| {
+        if name.starts_with("baseline") {
+            "polar interpolation (no network)"
+        } else if name.contains("polar guess") || name.contains("80 levels") {
+            "few-step from the polar guess"
+        } else if name.contains("few-step") {
+            "few-step from noise"
+        } else {
+            "guided Langevin"
+        }
+    };
+    let mut series: Vec<plot::Series<'_>> = Vec::new();
+    let (lo, hi) = inside.iter().map(|r| point(r).0).filter(|e| *e > 0.0).fold((f64::INFINITY, 0f64), |(a, b), e| (a.min(e), b.max(e)));
+    for r in &inside {
+        let name = r["mode"].as_str().unwrap_or("");
+        let f = family(name);
+        let pts = if f.starts_with("polar") { let y = point(r).1; vec![(lo, y), (hi, y)] } else { vec![point(r)] };
+        match series.iter_mut().find(|s| s.0 == f) {
+            Some(s) => s.2.extend(pts),
+            None => {
+                let color = PALETTE[series.len() % PALETTE.len()];
+                series.push((f, color, pts));
+            }
+        }
+    }
+    for s in &mut series {
+        s.2.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
+    if series.is_empty() {
+        return Ok(());
+    }
+    series.push(("the paper's bar (unconditioned)", plot::RGBColor(0, 0, 0), vec![(lo, 2.83e-3), (hi, 2.83e-3)]));
+    let png = Path::new("docs/conditioning-vs-evaluations.png");
+    let title = format!("{}: mean DRN of guesses for a date (2005 window, both ends held) against evaluations", traj_models::NAME);
+    plot::draw_log_log_series(png, &title, "score evaluations per guess", "mean DRN", &series, (1100, 750)).map_err(|e| e.to_string())?;
+    eprintln!("wrote {}", png.display());
     Ok(())
 }

@@ -10,6 +10,7 @@
 //!
 //! ```text
 //! cargo run --release -p traj-host --example quality_vs_evaluations [-- --count 200]
+//! cargo run --release -p traj-host --example quality_vs_evaluations -- --plot-only   # the figure from the JSON
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -23,6 +24,61 @@ use traj_core::weights::WeightsView;
 use traj_host::plot::{self, PALETTE};
 use traj_host::refine::refine_all;
 use traj_host::sample::core_engine::{CoreSampler, Kernels, sample_core_with};
+
+/// The figure's series of a few-step setting (with the nominal level it is an ODE: the ODE
+/// Heun series).
+fn few_step_family(e: &EdmSettings) -> &'static str {
+    match (e.level, e.high.step) {
+        (NoiseLevel::Nominal, _) => "ODE Heun",
+        (_, Step::Heun) => "few-step Heun (measured level)",
+        (_, Step::Euler) => "few-step Euler (measured level)",
+    }
+}
+
+/// Draws the figure: one series per family, points in order of evaluations, and the paper's
+/// bar as a horizontal line.
+fn draw(root: &Path, count: u64, points: &[(String, f64, f64)]) -> Result<(), String> {
+    let mut series: Vec<plot::Series<'_>> = Vec::new();
+    for (family, evals, drn) in points {
+        match series.iter_mut().find(|s| s.0 == family.as_str()) {
+            Some(s) => s.2.push((*evals, *drn)),
+            None => {
+                let color = PALETTE[series.len() % PALETTE.len()];
+                series.push((family.as_str(), color, vec![(*evals, *drn)]));
+            }
+        }
+    }
+    for s in &mut series {
+        s.2.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
+    let (lo, hi) = points.iter().fold((f64::INFINITY, 0f64), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    series.push(("the paper's bar (mean DRN 2.83e-3, ngf 32, 1,301 evaluations)", plot::RGBColor(0, 0, 0), vec![(lo, 2.83e-3), (hi, 2.83e-3)]));
+    let png = root.join("docs/quality-vs-evaluations.png");
+    let title = format!("{}: mean DRN of {count} samples against score evaluations", traj_models::NAME);
+    plot::draw_log_log_series(&png, &title, "score evaluations per sample", "mean DRN", &series, (1100, 750)).map_err(|e| e.to_string())?;
+    eprintln!("wrote {}", png.display());
+    Ok(())
+}
+
+/// `--plot-only`: the figure from `runs/quality-vs-evaluations.json` (a run's rows), without
+/// sampling again.
+fn plot_only(root: &Path) -> Result<(), String> {
+    let path = root.join("runs/quality-vs-evaluations.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let report: serde_json::Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let few: Vec<(String, EdmSettings)> = few_step();
+    let points: Vec<(String, f64, f64)> = report["rows"]
+        .as_array()
+        .ok_or("no rows")?
+        .iter()
+        .map(|r| {
+            let name = r["sampler"].as_str().unwrap_or("");
+            let family = few.iter().find(|(n, _)| n == name).map_or_else(|| r["family"].as_str().unwrap_or("").to_string(), |(_, e)| few_step_family(e).to_string());
+            (family, r["evaluations"].as_f64().unwrap_or(f64::NAN), r["drn_mean"].as_f64().unwrap_or(f64::NAN))
+        })
+        .collect();
+    draw(root, report["count"].as_u64().unwrap_or(0), &points)
+}
 
 /// The few-step sampler at 10 to 39 evaluations: the default (`EdmSettings::FEW_STEP`), Euler
 /// variants with more churn, and the same path stepped with the nominal level (the ODE).
@@ -66,14 +122,17 @@ fn main() -> Result<(), String> {
         .chain([(10, 1), (26, 2), (26, 1)].into_iter().map(|(k, t)| ("Langevin, T = 1-2", format!("every {k}, T {t}"), langevin(k, t))))
         .chain([1, 5, 26].into_iter().map(|k| ("ODE Euler", format!("ODE Euler, every {k}"), CoreSampler::Ode { level_every: k, method: OdeMethod::Euler })))
         .chain([2, 10, 26].into_iter().map(|k| ("ODE Heun", format!("ODE Heun, every {k}"), CoreSampler::Ode { level_every: k, method: OdeMethod::Heun })))
-        .chain(few_step().into_iter().map(|(name, e)| ("few-step (measured level)", name, CoreSampler::Edm(e))))
+        .chain(few_step().into_iter().map(|(name, e)| (few_step_family(&e), name, CoreSampler::Edm(e))))
         .collect();
+    if args.iter().any(|a| a == "--plot-only") {
+        return plot_only(&root);
+    }
 
     let mut table = String::from(
         "| sampler | evaluations | mean DRN | scaled dv1 / dv2 | Wasserstein (scaled) | Earth / Mars miss (km) | corrector converged | iterations |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n",
     );
     let mut rows = Vec::new();
-    let mut series: Vec<plot::Series<'_>> = Vec::new();
+    let mut points: Vec<(String, f64, f64)> = Vec::new();
     for (family, name, sampler) in &runs {
         let drawn = sample_core_with(&view, sampler, None, None, 7, count, threads, Kernels::Batched, &|_, _, _| {});
         let (evals, drn, dv, wasserstein, earth, mars, conv, iters) = match drawn {
@@ -119,24 +178,14 @@ fn main() -> Result<(), String> {
         table += &line;
         rows.push(json!({ "sampler": name, "family": family, "evaluations": evals, "drn_mean": drn, "dv1_scaled_mean": dv.0, "dv2_scaled_mean": dv.1, "wasserstein_scaled_mean": wasserstein, "earth_miss_km_mean": earth,
                           "mars_miss_km_mean": mars, "converged_fraction": conv, "iterations_mean": iters }));
-        match series.iter_mut().find(|s| s.0 == *family) {
-            Some(s) => s.2.push((evals as f64, drn)),
-            None => {
-                let color = PALETTE[series.len() % PALETTE.len()];
-                series.push((family, color, vec![(evals as f64, drn)]));
-            }
-        }
+        points.push((family.to_string(), evals as f64, drn));
     }
     println!("{table}");
-    let png = root.join("docs/quality-vs-evaluations.png");
-    // The paper's result as a point of reference: its bar at its 1,301 evaluations (ngf 32).
-    series.push(("the paper (ngf 32, 1,301 evaluations)", PALETTE[series.len() % PALETTE.len()], vec![(1301.0, 2.83e-3)]));
-    let title = format!("{}: mean DRN of {count} samples against score evaluations (Langevin, probability-flow ODE)", traj_models::NAME);
-    plot::draw_log_log_series(&png, &title, "score evaluations per sample", "mean DRN", &series, (1100, 750)).map_err(|e| e.to_string())?;
+    draw(&root, count as u64, &points)?;
     let json_path = root.join("runs/quality-vs-evaluations.json");
     std::fs::create_dir_all(root.join("runs")).map_err(|e| e.to_string())?;
     let report = json!({ "count": count, "seed": 7, "threads": threads, "rows": rows, "table_md": table });
     traj_host::atomic::write_atomic(&json_path, &serde_json::to_vec_pretty(&report).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
-    eprintln!("wrote {} and {}", png.display(), json_path.display());
+    eprintln!("wrote {}", json_path.display());
     Ok(())
 }
