@@ -25,21 +25,41 @@ use traj_host::refine::refine_all;
 use traj_host::sample::core_engine::{CoreSampler, Kernels, sample_core_with};
 
 fn parse(spec: &str, schedule: &traj_core::weights::Schedule) -> CoreSampler {
+    match try_parse(spec, schedule) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("few_step: {spec:?}: {e}");
+            std::process::exit(2);
+        }
+    }
+}
+
+fn try_parse(spec: &str, schedule: &traj_core::weights::Schedule) -> Result<CoreSampler, String> {
     let (kind, rest) = spec.split_once(':').unwrap_or((spec, ""));
-    let kv: Vec<(String, String)> = rest.split(',').filter(|s| !s.is_empty()).map(|s| { let (k, v) = s.split_once('=').unwrap(); (k.into(), v.into()) }).collect();
-    let get = |k: &str, d: f64| kv.iter().find(|(a, _)| a == k).map(|(_, v)| v.parse::<f64>().unwrap()).unwrap_or(d);
+    let kv: Vec<(String, String)> = rest
+        .split(',')
+        .filter(|s| !s.is_empty())
+        .map(|s| s.split_once('=').map(|(k, v)| (k.to_string(), v.to_string())).ok_or_else(|| format!("{s:?} is not key=value")))
+        .collect::<Result<_, _>>()?;
+    for (k, v) in &kv {
+        let words = ["step", "lstep", "level"];
+        if !words.contains(&k.as_str()) && v.parse::<f64>().is_err() {
+            return Err(format!("{k}={v}: not a number"));
+        }
+    }
+    let get = |k: &str, d: f64| kv.iter().find(|(a, _)| a == k).and_then(|(_, v)| v.parse::<f64>().ok()).unwrap_or(d);
     match kind {
-        "lang" => CoreSampler::Langevin(SamplerSettings::subsampled(schedule, get("every", 10.0) as u32, get("T", 1.0) as u32)),
+        "lang" => Ok(CoreSampler::Langevin(SamplerSettings::subsampled(schedule, get("every", 10.0) as u32, get("T", 1.0) as u32))),
         "edm" => {
             let word = |k: &str, d: &str| kv.iter().find(|(a, _)| a == k).map(|(_, v)| v.clone()).unwrap_or(d.into());
             let st = |w: String| if w == "heun" { Step::Heun } else { Step::Euler };
             let level = if word("level", "measured") == "nominal" { NoiseLevel::Nominal } else { NoiseLevel::Measured };
             let high = traj_core::edm::Phase { step: st(word("step", "euler")), churn: get("churn", 0.0) };
             let low = traj_core::edm::Phase { step: st(word("lstep", &word("step", "euler"))), churn: get("lchurn", get("churn", 0.0)) };
-            CoreSampler::Edm(EdmSettings { steps: get("steps", 10.0) as u32, sigma_max: get("smax", 10.0), sigma_min: get("smin", 1e-3), rho: get("rho", 7.0), level,
-                high, low, split: get("split", 0.0) })
+            Ok(CoreSampler::Edm(EdmSettings { steps: get("steps", 10.0) as u32, sigma_max: get("smax", 10.0), sigma_min: get("smin", 1e-3), rho: get("rho", 7.0), level,
+                high, low, split: get("split", 0.0) }))
         }
-        _ => panic!("{spec}"),
+        other => Err(format!("unknown sampler {other:?} (lang or edm)")),
     }
 }
 
