@@ -345,6 +345,16 @@ fn run_diag(view: &WeightsView<'_>, reference: &traj_host::evaluate::Reference, 
         let j = (0..count).find(|&j| is_bad[j]).unwrap();
         for row in 0..6 { println!("  bad sample {j} row {row}: {:?}", &x[j*len + row*n..j*len + row*n + 16].iter().map(|v| (v * 1000.0).round() / 1000.0).collect::<Vec<_>>()); }
     }
+    println!("  the measured level (padding-row rms) over the nominal sigma, median of the good and of the failing chains:");
+    for (s, xs, _) in &rec {
+        let g = gauge(xs, n);
+        let median = |bad_ones: bool| {
+            let mut v: Vec<f64> = (0..count).filter(|&j| is_bad[j] == bad_ones).map(|j| g[j] / s).collect();
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        };
+        println!("    sigma {s:9.4}: good {:7.2}  failing {:7.2}", median(false), median(true));
+    }
     for (s, xs, scs) in &rec {
         let (mut g, mut b) = ((0.0, 0.0, 0.0, 0usize), (0.0, 0.0, 0.0, 0usize));
         for j in 0..count {
