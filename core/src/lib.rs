@@ -12,7 +12,7 @@
 //!   kepler (exact, universal variables) ◄── metrics ──┘  (DRN, EDRN, Lambert dv, endpoints)
 //!   rk     (fixed-step RK4 / RK8, any f(t, y))  ◄──┘
 //!
-//!   weights (flat file, in place) ──► nn (NCSNv2 forward) ──► langevin ◄── rng
+//!   weights (flat file, in place) ──► nn (NCSNv2 forward) ──► langevin, edm ◄── rng
 //!   ephemeris ──► conditioning (known entries for a date and TOF) ──┘ (inpainting)
 //!                                                                │
 //!                                       guesses [5, n] (s, km, km/s) ──► metrics
@@ -36,8 +36,12 @@
 //! - [`langevin`]: annealed Langevin sampling on [`nn`] with the schedule of the weights
 //!   header, optionally holding known entries (inpainting), and unscaling to the dataset's
 //!   units.
+//! - [`edm`]: few-step sampling along a chosen noise path (Euler or Heun with churn), each step
+//!   from the image's own noise level measured on its padding row: the paper's quality in 39
+//!   evaluations instead of 1,736, the firmware's default.
 //! - [`conditioning`]: the entries a departure date and time of flight fix (the time row, Earth
-//!   at departure, optionally Mars at arrival), for inpainting.
+//!   at departure, optionally Mars at arrival), for inpainting, and the polar-interpolation
+//!   guess of those ends.
 //! - [`corrector`]: multiple shooting that refines a guess into a converged transfer (damped
 //!   Newton on the DRN's defects, banded Jacobian from RK state transition matrices).
 //!
