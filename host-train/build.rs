@@ -17,6 +17,13 @@ use std::path::Path;
 fn main() {
     println!("cargo:rerun-if-changed=build.rs");
     println!("cargo:rerun-if-env-changed=DEP_TCH_LIBTORCH_LIB");
+    if std::env::var_os("CARGO_FEATURE_TORCH").is_none() {
+        // The inference-only build links no libtorch.
+        println!("cargo:rustc-env=TRAJ_LIBTORCH_LIB=");
+        println!("cargo:rustc-env=TRAJ_TORCH_VERSION=");
+        println!("cargo:rustc-env=TRAJ_TORCH_CUDA_LINKED=false");
+        return;
+    }
     let lib_dir = std::env::var("DEP_TCH_LIBTORCH_LIB").unwrap_or_default();
     if lib_dir.is_empty() {
         println!(

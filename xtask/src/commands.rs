@@ -114,6 +114,7 @@ pub fn test(args: &[String]) -> Result<ExitCode, String> {
             &mut counts,
         )
     });
+    steps.run("traj without libtorch: build, generate and refine", inference_only);
     steps.run("traj-core for thumbv7em-none-eabihf (no_std)", || {
         cargo_step(
             &[
@@ -140,6 +141,32 @@ pub fn test(args: &[String]) -> Result<ExitCode, String> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// The inference-only `traj` (`--no-default-features`: no libtorch) builds, and runs
+/// `traj generate --schedule few-step --refine` with no libtorch on its library path; the
+/// command must succeed and every guess must converge.
+fn inference_only() -> Result<Outcome, String> {
+    // The test profile: its dependencies are the ones `cargo test` just built.
+    proc::run(env::apply(&mut cargo_in_repo()).args(["build", "-p", "traj-host", "--no-default-features", "--bin", "traj", "--profile", "test"]))?;
+    let traj = paths::repo_root().join("target/debug/traj");
+    let out = std::env::temp_dir().join(format!("traj-inference-only-{}", std::process::id()));
+    let output = Command::new(&traj)
+        .env_remove("LD_LIBRARY_PATH")
+        .args(["generate", "--depart", "2005-08-15", "--tof-days", "200", "--schedule", "few-step", "--count", "4", "--refine", "--no-plot", "--out"])
+        .arg(&out)
+        .output()
+        .map_err(|e| format!("{}: {e}", traj.display()))?;
+    let _ = std::fs::remove_dir_all(&out);
+    if !output.status.success() {
+        return Err(format!("the inference-only traj generate failed: {}", String::from_utf8_lossy(&output.stderr)));
+    }
+    let text = String::from_utf8_lossy(&output.stdout);
+    if !text.contains("refined: 4/4 converged") {
+        return Err(format!("the inference-only traj generate did not refine all 4 guesses:\n{text}"));
+    }
+    eprintln!("xtask: the inference-only traj generated and refined 4 guesses with no libtorch");
+    Ok(Outcome::Ok)
 }
 
 /// Builds the firmware workspace. Cargo runs in `firmware-demo/` so that its own

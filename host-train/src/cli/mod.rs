@@ -8,13 +8,16 @@ mod dataset;
 mod drn;
 mod ephem;
 mod evaluate;
+#[cfg(feature = "torch")]
 mod export;
 mod generate;
 mod info;
 mod lambert;
 mod refine;
 mod sample;
+#[cfg(feature = "torch")]
 mod train;
+#[cfg(feature = "torch")]
 mod train_and_export;
 
 use std::fmt;
@@ -99,12 +102,15 @@ pub enum Command {
     /// Refine guesses into converged transfers (traj-core's multiple-shooting corrector),
     /// against baseline guesses for the same boundary conditions; table, refined .npy, figure.
     Refine(refine::Args),
+    #[cfg(feature = "torch")]
     /// Export a training run's EMA weights: the flat format (f16 or f32) that traj-core and
     /// the firmware read in place, or ONNX; each file is reloaded and checked before writing.
     Export(export::Args),
+    #[cfg(feature = "torch")]
     /// Train the NCSNv2 score model (TOML config, command-line overrides, checkpoints,
     /// `--resume RUN_DIR`).
     Train(train::Args),
+    #[cfg(feature = "torch")]
     /// The main job: dataset, the shipped model's chain of training stages (each resumable),
     /// sampling, evaluation, export (flat f16 and f32, ONNX). `--preset smoke` runs the whole
     /// pipeline on a tiny model in under a minute.
@@ -124,8 +130,11 @@ pub fn run(cli: &Cli) -> Result<Report, CliError> {
         Command::Sample(a) => sample::run(a),
         Command::Generate(a) => generate::run(a),
         Command::Refine(a) => refine::run(a),
+        #[cfg(feature = "torch")]
         Command::Export(a) => export::run(a),
+        #[cfg(feature = "torch")]
         Command::Train(a) => train::run(a, cli.json),
+        #[cfg(feature = "torch")]
         Command::TrainAndExport(a) => train_and_export::run(a),
         Command::Info(a) => info::run(a),
     }

@@ -1,17 +1,21 @@
 //! `traj sample`: annealed Langevin samples from a trained run's EMA weights, unscaled to
 //! the dataset's units and written as float64 `[N, 5, n]` .npy.
 
+#[cfg(feature = "torch")]
 use std::io::Write;
 use std::path::PathBuf;
 
 use serde_json::json;
 
 use super::{CliError, Report};
+#[cfg(feature = "torch")]
 use crate::sample::{
     self, GenerateOptions, Levels, NoiseKind, SampleError, SamplerConfig, SnapshotConfig,
 };
 use crate::sample::core_engine::Kernels;
-use crate::{npy, train};
+use crate::npy;
+#[cfg(feature = "torch")]
+use crate::train;
 
 /// The sampler of `--engine core`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -123,6 +127,7 @@ pub struct Args {
     pub steps: Option<u32>,
 }
 
+#[cfg(feature = "torch")]
 fn sample_error(e: SampleError) -> CliError {
     match e {
         SampleError::Config(m) => CliError::Usage(m),
@@ -132,7 +137,6 @@ fn sample_error(e: SampleError) -> CliError {
 
 /// Runs `traj sample`; progress goes to stderr (one line per batch), also with `--json`.
 pub fn run(args: &Args) -> Result<Report, CliError> {
-    let quiet = false;
     let engine = args.engine.unwrap_or(if args.run.is_none() { Engine::Batch } else { Engine::Tch });
     if engine == Engine::Tch && args.sampler != SamplerArg::Langevin {
         return Err(CliError::Usage("--sampler ode-euler/ode-heun/few-step needs --engine core or batch".into()));
@@ -156,10 +160,19 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         )));
     }
     match engine {
-        Engine::Core => return run_core(args, Kernels::Exact),
-        Engine::Batch => return run_core(args, Kernels::Batched),
-        Engine::Tch => {}
+        Engine::Core => run_core(args, Kernels::Exact),
+        Engine::Batch => run_core(args, Kernels::Batched),
+        #[cfg(feature = "torch")]
+        Engine::Tch => run_tch(args),
+        #[cfg(not(feature = "torch"))]
+        Engine::Tch => Err(CliError::Usage("--engine tch and --run need a traj built with libtorch (the `torch` feature)".into())),
     }
+}
+
+/// `--engine tch`: the tch sampler on a training run.
+#[cfg(feature = "torch")]
+fn run_tch(args: &Args) -> Result<Report, CliError> {
+    let quiet = false;
     let Some(run_dir) = &args.run else {
         return Err(CliError::Usage("--engine tch needs --run (a flat file is read by --engine batch or core)".into()));
     };
@@ -318,6 +331,9 @@ fn run_core(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
             let raw = std::fs::read(path).map_err(|e| CliError::Io { path: path.clone(), source: e })?;
             (traj_export::flat::AlignedBytes::copy_from(&raw), path.display().to_string())
         }
+        #[cfg(not(feature = "torch"))]
+        (None, Some(_)) => return Err(CliError::Usage("--run needs a traj built with libtorch (the `torch` feature); give --weights FILE".into())),
+        #[cfg(feature = "torch")]
         (None, Some(run_dir)) => {
             let loaded = train::load_run(run_dir, tch::Device::Cpu)
                 .map_err(|e| CliError::Compute(format!("{}: {e}", run_dir.display())))?;
