@@ -30,15 +30,38 @@ pub fn main_job(extra: &[String]) -> Result<ExitCode, String> {
 }
 
 /// `cargo xtask traj [ARGS]`: build the release `traj` and run it with ARGS, passing its
-/// exit code through.
+/// exit code through. Commands that need libtorch ([`needs_torch`]) get the set-up (the
+/// PyTorch venv) and the full build; the others the inference-only build
+/// (`--no-default-features`) and no PyTorch.
 pub fn traj(args: &[String]) -> Result<ExitCode, String> {
-    setup::run()?;
-    let status = proc::status(
-        env::apply(&mut cargo_in_repo())
-            .args(["run", "--release", "-p", "traj-host", "--bin", "traj", "--"])
-            .args(args),
-    )?;
+    let torch = needs_torch(args);
+    if torch {
+        setup::run()?;
+    }
+    let mut cmd = cargo_in_repo();
+    env::apply(&mut cmd).args(["run", "--release", "-p", "traj-host", "--bin", "traj"]);
+    if !torch {
+        cmd.arg("--no-default-features");
+    }
+    let status = proc::status(cmd.arg("--").args(args))?;
     Ok(exit_code(status))
+}
+
+/// Whether `traj ARGS` needs the libtorch build: `train`, `train-and-export`, `export`,
+/// `info`, `sample` with `--run` or `--engine tch`, and no command at all (`--help` lists
+/// every command).
+pub fn needs_torch(args: &[String]) -> bool {
+    let Some(at) = args.iter().position(|a| !a.starts_with('-')) else { return true };
+    match args[at].as_str() {
+        "train" | "train-and-export" | "export" | "info" | "help" => true,
+        "sample" => {
+            let rest = &args[at + 1..];
+            rest.iter().enumerate().any(|(i, a)| {
+                a == "--run" || a.starts_with("--run=") || a == "--engine=tch" || (a == "--engine" && rest.get(i + 1).is_some_and(|e| e == "tch"))
+            })
+        }
+        _ => false,
+    }
 }
 
 /// `cargo xtask bench [ARGS]`: `cargo bench -p traj-core ARGS` (criterion);
@@ -321,6 +344,21 @@ mod tests {
         assert_eq!(rest, vec!["--features".to_owned(), "full-schedule".to_owned()]);
         assert!(fw_condition_args(&args[..2]).is_err());
         assert!(fw_condition_args(&["--depart".to_owned()]).is_err());
+    }
+
+    #[test]
+    fn only_training_export_info_and_the_tch_engine_need_torch() {
+        let v = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        assert!(needs_torch(&v(&MAIN_JOB_ARGS)));
+        assert!(needs_torch(&v(&["--json", "train", "--config", "c.toml"])));
+        assert!(needs_torch(&v(&["export", "--run", "r"])));
+        assert!(needs_torch(&v(&["sample", "--run", "r", "--count", "2"])));
+        assert!(needs_torch(&v(&["sample", "--engine", "tch"])));
+        assert!(needs_torch(&v(&["--help"])));
+        assert!(!needs_torch(&v(&["generate", "--depart", "2005-08-15", "--tof-days", "200"])));
+        assert!(!needs_torch(&v(&["sample", "--count", "10", "--engine", "batch", "--out", "s.npy"])));
+        assert!(!needs_torch(&v(&["--json", "refine", "--samples", "s.npy"])));
+        assert!(!needs_torch(&v(&["dataset", "--nodes", "64"])));
     }
 
     #[test]
