@@ -35,7 +35,7 @@
 //! The path is Karras's `sigma_i = (sigma_max^(1/rho) + i / (N - 1) (sigma_min^(1/rho) -
 //! sigma_max^(1/rho)))^rho`. Coefficients are computed in f64 and rounded to f32.
 
-use crate::langevin::{Known, NetScore, SampleError, SampleStats, Score};
+use crate::langevin::{Known, NetScore, SampleError, SampleStats, Score, clamp_and_hold};
 use crate::nn::Ncsnv2;
 use crate::rng::NoiseStream;
 
@@ -232,12 +232,7 @@ pub fn sample(
     image: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
     let guided = known.is_some_and(|k| k.guidance > 0.0);
-    let needed = scratch_len(net.ngf(), net.nodes(), guided);
-    if scratch.len() < needed {
-        return Err(SampleError::Length { what: "sampler scratch", expected: needed, got: scratch.len() });
-    }
-    let (net_scratch, buffers) = scratch.split_at_mut(Ncsnv2::scratch_len(net.ngf(), net.nodes()));
-    let mut score = NetScore { net, scratch: net_scratch };
+    let (mut score, buffers) = NetScore::split(net, scratch, scratch_len(net.ngf(), net.nodes(), guided))?;
     sample_batch(&mut score, settings, start, known, core::slice::from_mut(stream), buffers, image)
 }
 
@@ -387,18 +382,7 @@ pub fn sample_batch<S: Score>(
         finite(x, i)?;
         stats.levels += 1;
     }
-    for xi in x.iter_mut() {
-        *xi = xi.clamp(0.0, 1.0);
-    }
-    if let Some(k) = known {
-        for xb in x.chunks_mut(len) {
-            for ((xi, &yi), &m) in xb.iter_mut().zip(k.values).zip(k.known) {
-                if m {
-                    *xi = yi;
-                }
-            }
-        }
-    }
+    clamp_and_hold(x, len, known);
     Ok(stats)
 }
 

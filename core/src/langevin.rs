@@ -432,12 +432,37 @@ fn anneal_one(
 ) -> Result<SampleStats, SampleError> {
     let guided = known.is_some_and(|k| k.guidance > 0.0);
     let needed = if guided { guided_scratch_len(net.ngf(), net.nodes()) } else { scratch_len(net.ngf(), net.nodes()) };
-    if scratch.len() < needed {
-        return Err(SampleError::Length { what: "sampler scratch", expected: needed, got: scratch.len() });
-    }
-    let (net_scratch, buffers) = scratch.split_at_mut(Ncsnv2::scratch_len(net.ngf(), net.nodes()));
-    let mut score = NetScore { net, scratch: net_scratch };
+    let (mut score, buffers) = NetScore::split(net, scratch, needed)?;
     anneal(&mut score, schedule, settings, start, known, core::slice::from_mut(stream), buffers, image)
+}
+
+impl<'n, 'a, 's> NetScore<'n, 'a, 's> {
+    /// Splits a single-sample sampler's `scratch` (at least `needed` values) into the
+    /// network's part ([`Ncsnv2::scratch_len`]) as a score and the sampler's buffers.
+    pub(crate) fn split(net: &'n Ncsnv2<'a>, scratch: &'s mut [f32], needed: usize) -> Result<(Self, &'s mut [f32]), SampleError> {
+        if scratch.len() < needed {
+            return Err(SampleError::Length { what: "sampler scratch", expected: needed, got: scratch.len() });
+        }
+        let (net_scratch, buffers) = scratch.split_at_mut(Ncsnv2::scratch_len(net.ngf(), net.nodes()));
+        Ok((NetScore { net, scratch: net_scratch }, buffers))
+    }
+}
+
+/// The end of every sampler: each value clamped to [0, 1], then the `known` entries of each
+/// image (`len` values) set to their values exactly.
+pub(crate) fn clamp_and_hold(x: &mut [f32], len: usize, known: Option<Known<'_>>) {
+    for xi in x.iter_mut() {
+        *xi = xi.clamp(0.0, 1.0);
+    }
+    if let Some(k) = known {
+        for xb in x.chunks_mut(len) {
+            for ((xi, &yi), &m) in xb.iter_mut().zip(k.values).zip(k.known) {
+                if m {
+                    *xi = yi;
+                }
+            }
+        }
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -562,18 +587,7 @@ fn anneal<S: Score>(
             return Err(SampleError::NonFinite { level: levels - 1, step: None });
         }
     }
-    for xi in x.iter_mut() {
-        *xi = xi.clamp(0.0, 1.0);
-    }
-    if let Some(k) = known {
-        for xb in x.chunks_mut(len) {
-            for ((xi, &yi), &m) in xb.iter_mut().zip(k.values).zip(k.known) {
-                if m {
-                    *xi = yi;
-                }
-            }
-        }
-    }
+    clamp_and_hold(x, len, known);
     Ok(stats)
 }
 

@@ -203,37 +203,9 @@ fn heun_hold(net: &mut diag::Net<'_>, x: &mut [f32], sigmas: &[f64], hold: Optio
     }
 }
 
-/// The noise level of each image measured on its padding row (0 in the data): rms of row 5.
+/// Each image's noise level measured on its padding row (`edm::padding_noise`).
 fn gauge(x: &[f32], n: usize) -> Vec<f64> {
-    x.chunks(6 * n).map(|xb| (xb[5*n..].iter().map(|v| (*v as f64).powi(2)).sum::<f64>() / n as f64).sqrt()).collect()
-}
-
-/// Sampler steps towards the targets `sigmas` (last 0), each image's step taken from its own
-/// gauged noise level. `heun`: second-order correction (not on the last step). `churn`:
-/// gamma added as fresh noise before each step above `cmin`. Returns evaluations.
-fn gauged(net: &mut diag::Net<'_>, x: &mut [f32], sigmas: &[f64], heun: bool, churn: f64, cmin: f64, z: &mut impl FnMut(&mut [f32])) -> usize {
-    let n = 64; let len = 6 * n; let count = x.len() / len;
-    let mut evals = 0;
-    let mut noise = vec![0f32; x.len()];
-    for i in 0..sigmas.len() - 1 {
-        let sn = sigmas[i + 1];
-        if churn > 0.0 && sigmas[i] >= cmin {
-            z(&mut noise);
-            let g = gauge(x, n);
-            for j in 0..count { let a = (g[j] * ((1.0 + churn).powi(2) - 1.0).sqrt()) as f32; for k in 0..len { x[j*len+k] += a * noise[j*len+k]; } }
-        }
-        let g = gauge(x, n);
-        let e1 = net.score(x, 1.0); evals += 1; // = -eps_hat
-        if heun && sn > 0.0 {
-            let mut t = x.to_vec();
-            for j in 0..count { let h = (g[j] - sn) as f32; for k in 0..len { t[j*len+k] += h * e1[j*len+k]; } }
-            let e2 = net.score(&t, 1.0); evals += 1;
-            for j in 0..count { let h = (0.5 * (g[j] - sn)) as f32; for k in 0..len { x[j*len+k] += h * (e1[j*len+k] + e2[j*len+k]); } }
-        } else {
-            for j in 0..count { let h = (g[j] - sn) as f32; for k in 0..len { x[j*len+k] += h * e1[j*len+k]; } }
-        }
-    }
-    evals
+    x.chunks(6 * n).map(traj_core::edm::padding_noise).collect()
 }
 
 fn run_diag(view: &WeightsView<'_>, reference: &traj_host::evaluate::Reference, count: usize, seed: u64) {
@@ -281,7 +253,7 @@ fn run_diag(view: &WeightsView<'_>, reference: &traj_host::evaluate::Reference, 
         let mut x: Vec<f32> = z.iter().map(|b| 0.5 + 10.0 * b).collect();
         heun(&mut net, &mut x, &karras(20, 10.0, 1e-3, 7.0), |_, _, _, _| {});
         let d = drn_of_images(view, &x);
-        let rms5 = |x: &[f32]| -> Vec<f64> { x.chunks(len).map(|xb| (xb[5*n..].iter().map(|v| (*v as f64).powi(2)).sum::<f64>() / n as f64).sqrt()).collect() };
+        let rms5 = |x: &[f32]| gauge(x, n);
         let r = rms5(&x);
         let (mut g, mut b) = (Vec::new(), Vec::new());
         for j in 0..count { if d[j] < 0.05 { g.push(r[j]) } else { b.push(r[j]) } }
@@ -298,19 +270,6 @@ fn run_diag(view: &WeightsView<'_>, reference: &traj_host::evaluate::Reference, 
             println!("  self-gauged denoise {it}: bad {:3} mean DRN {:.2e} median {:.2e} rms5 median {:.2e}", bad(&d), mean(&d), sd[count/2], { let mut r = rms5(&x); r.sort_by(|a,b| a.partial_cmp(b).unwrap()); r[count/2] });
         }
     }
-    let grid: Vec<(u32, f64, bool, f64, f64, f64)> = std::env::var("GRID").ok().map(|g| g.split(';').map(|e| { let v: Vec<f64> = e.split(',').map(|x| x.parse().unwrap()).collect(); (v[0] as u32, v[1], v[2] > 0.0, v[3], v[4], v[5]) }).collect()).unwrap_or_default();
-    for &(steps, s0, heun, churn, cmin, rho) in &grid {
-        let mut x: Vec<f32> = z.iter().map(|b| 0.5 + s0 as f32 * b).collect();
-        let sig = karras(steps, s0, 1e-3, rho);
-        let mut ctr = 1000u64;
-        let mut noise = |buf: &mut [f32]| { for (j, b) in buf.chunks_mut(len).enumerate() { traj_core::rng::NoiseStream::new(seed + ctr, j as u64).fill_gaussian(b); } ctr += 1; };
-        let ev = gauged(&mut net, &mut x, &sig, heun, churn, cmin, &mut noise);
-        for xb in x.chunks_mut(len) { for v in xb.iter_mut() { *v = v.clamp(0.0, 1.0); } }
-        let d = drn_of_images(view, &x);
-        let mut sd = d.clone(); sd.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Greater));
-        println!("  gauged steps {steps:2} from {s0:4} heun {heun:5} churn {churn:4} cmin {cmin:6} rho {rho:3}: evals {ev:2} bad {:3} mean DRN {:.2e} median {:.2e} p90 {:.2e} max {:.2e}", bad(&d), mean(&d), sd[count/2], sd[count*9/10], sd[count-1]);
-    }
-    if !grid.is_empty() { return; }
     println!("B. Heun from 0.5 + 10 z (rho 7, 20 steps): per step, good vs bad chains");
     let sig = karras(20, 10.0, 1e-3, 7.0);
     let mut x: Vec<f32> = z.iter().map(|b| 0.5 + 10.0 * b).collect();
