@@ -48,6 +48,7 @@ pub struct Condition {
 /// Why the known entries could not be built.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
 pub enum ConditionError {
     /// The time of flight is not finite and positive (s).
     TimeOfFlight(f64),
@@ -80,8 +81,7 @@ impl core::fmt::Display for ConditionError {
     }
 }
 
-#[cfg(feature = "std")]
-impl std::error::Error for ConditionError {}
+impl core::error::Error for ConditionError {}
 
 /// Scales a physical value of row `row` (1-4: x, y km, vx, vy km/s) as the dataset does:
 /// `(v - min) / (max - min)`, in f64, rounded to f32.

@@ -51,8 +51,7 @@ impl core::fmt::Display for EphemerisError {
     }
 }
 
-#[cfg(feature = "std")]
-impl std::error::Error for EphemerisError {}
+impl core::error::Error for EphemerisError {}
 
 /// First epoch of the table, MJD2000 days (1800-01-01 00:00).
 pub const FIRST_MJD2000: f64 = -73_048.0;

@@ -60,8 +60,7 @@ impl core::fmt::Display for KeplerError {
     }
 }
 
-#[cfg(feature = "std")]
-impl std::error::Error for KeplerError {}
+impl core::error::Error for KeplerError {}
 
 /// Most Laguerre iterations before [`KeplerError::NoConvergence`]; typical arcs need 3-6.
 const MAX_ITERATIONS: u32 = 60;

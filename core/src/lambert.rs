@@ -137,8 +137,7 @@ impl core::fmt::Display for LambertError {
     }
 }
 
-#[cfg(feature = "std")]
-impl std::error::Error for LambertError {}
+impl core::error::Error for LambertError {}
 
 /// Most Householder iterations before [`LambertError::NoConvergence`]; 2-3 are typical.
 const MAX_ITERATIONS: u32 = 30;

@@ -149,6 +149,7 @@ impl SamplerSettings {
 /// Why sampling stopped.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
 pub enum SampleError {
     /// The settings or the schedule are unusable (the message says which field).
     Settings(&'static str),
@@ -184,7 +185,7 @@ impl core::fmt::Display for SampleError {
         match self {
             SampleError::Settings(m) => write!(f, "sampler settings: {m}"),
             SampleError::Length { what, expected, got } => write!(f, "{what}: {got} values, {expected} needed"),
-            SampleError::Network(e) => write!(f, "network: {e:?}"),
+            SampleError::Network(e) => write!(f, "sampler: {e}"),
             SampleError::NonFinite { level, step: Some(s) } => {
                 write!(f, "a value became NaN or infinite at level {level}, step {s}")
             }
@@ -195,8 +196,7 @@ impl core::fmt::Display for SampleError {
     }
 }
 
-#[cfg(feature = "std")]
-impl std::error::Error for SampleError {}
+impl core::error::Error for SampleError {}
 
 /// The f32 scratch values [`sample_inpainted`] needs with guidance: [`scratch_len`] plus two
 /// more images (the shifted input and its score). 14,976 (59,904 bytes) for ngf 8, 64 nodes.

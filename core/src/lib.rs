@@ -3,6 +3,48 @@
 //! `no_std`, allocation-free building blocks for generating and checking ballistic
 //! Earth->Mars transfer guesses onboard a spacecraft.
 //!
+//! Load the weights, generate a guess for a departure date and time of flight, check it, and
+//! refine it into a converged transfer (here with the shipped model, ngf 8, 64 nodes, in f16;
+//! onboard the weights sit in flash and the buffers are statics):
+//!
+//! ```
+//! use traj_core::conditioning::{Condition, Ends};
+//! use traj_core::corrector::Boundary;
+//! use traj_core::time::CalendarDate;
+//! use traj_core::{Method, Model, Refiner, Sampler, Trajectory};
+//!
+//! const N: usize = 64;
+//! let model = Model::from_bytes(traj_models::f16_bytes())?;
+//!
+//! let mut scratch = vec![0.0f32; Sampler::<N>::scratch_len(Method::FewStep, model.ngf())];
+//! let mut sampler = Sampler::<N>::new(&model, Method::FewStep, &mut scratch)?;
+//! let condition = Condition {
+//!     depart_mjd2000: CalendarDate::parse("2005-08-15")?.to_mjd2000(),
+//!     tof_s: 200.0 * 86_400.0,
+//!     ends: Ends::Both,
+//! };
+//! let mut guess = Trajectory::<N>::zeroed();
+//! let stats = sampler.guess_for(&condition, 20_260_613, 0, &mut guess)?;
+//! assert_eq!(stats.evaluations, 40);
+//! let drn = guess.drn()?; // dimensionless, about 1e-2 for a guess, 1e-10 converged
+//! let misses = guess.misses(&condition)?; // km from Earth and Mars
+//! assert!(drn < 0.1 && misses.earth_km < 1e6);
+//!
+//! let mut work = vec![0.0f64; Refiner::<N>::workspace_len()];
+//! let mut refiner = Refiner::<N>::new(&mut work)?;
+//! let outcome = refiner.refine(&mut guess, Boundary::Ephemeris {
+//!     depart_mjd2000: condition.depart_mjd2000,
+//!     tof_s: condition.tof_s,
+//! })?;
+//! assert!(outcome.drn <= 1e-10 && guess.drn()? <= 1e-10);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! [`Sampler::guess`] makes an unconditioned guess; refine it with
+//! [`Boundary::KeepEndpoints`](corrector::Boundary::KeepEndpoints) after
+//! [`Trajectory::make_node_times_uniform`]. The C interface (crate `traj-ffi`) wraps the same
+//! calls.
+//!
 //! ## Architecture
 //!
 //! ```text
@@ -52,7 +94,7 @@
 //!
 //! Nothing here allocates or panics on bad input: every fallible function returns a typed
 //! error.
-#![cfg_attr(not(any(test, feature = "std")), no_std)]
+#![cfg_attr(not(any(test, feature = "host-simd")), no_std)]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
@@ -61,6 +103,7 @@ pub mod constants;
 pub mod corrector;
 pub mod edm;
 pub mod ephemeris;
+mod facade;
 pub mod kepler;
 pub mod lambert;
 pub mod langevin;
@@ -72,4 +115,10 @@ pub mod state;
 pub mod time;
 pub mod weights;
 
+pub use facade::{Error, Method, Misses, Model, Refiner, Sampler, Trajectory};
 pub use state::{PlanarState, Vec2};
+
+/// The linear-algebra crate of [`Vec2`], [`PlanarState`] and the corrector's
+/// [`Dynamics`](corrector::Dynamics) (`State4`, `Mat4`), re-exported so that a caller can
+/// implement its own dynamics without depending on a matching nalgebra version.
+pub use nalgebra;

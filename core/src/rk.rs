@@ -71,8 +71,7 @@ impl core::fmt::Display for RkError {
     }
 }
 
-#[cfg(feature = "std")]
-impl std::error::Error for RkError {}
+impl core::error::Error for RkError {}
 
 // DOP853 nodes c_i, coupling a_ij (row i, i = 1..11) and 8th-order weights b_i.
 // The published coefficients carry more digits than f64 holds; they are kept as printed.

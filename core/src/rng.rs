@@ -71,8 +71,8 @@ const LN_2: f64 = core::f64::consts::LN_2;
 /// operations so that any implementation reproduces its bits:
 ///
 /// 1. `e = ((bits >> 52) & 0x7FF) - 1023`; `m = from_bits((bits & 0x000F_FFFF_FFFF_FFFF) |
-///    0x3FF0_0000_0000_0000)` in [1, 2); if `m > SQRT_2` (0x3FF6A09E667F3BCD) then
-///    `m = m * 0.5; e = e + 1`, so m is in (0.707, 1.415].
+///    0x3FF0_0000_0000_0000)` in \[1, 2); if `m > SQRT_2` (0x3FF6A09E667F3BCD) then
+///    `m = m * 0.5; e = e + 1`, so m is in (0.707, 1.415\].
 /// 2. `t = (m - 1) / (m + 1)`, `z = t * t`; `p = 1/23`, then for k = 10 down to 0:
 ///    `p = p * z + 1/(2k + 1)` (each `1/(2k+1)` the binary64 constant `1.0 / (2k+1) as f64`).
 /// 3. `ln x = (e as f64) * LN_2 + 2 * t * p`, evaluated as `(e * LN_2) + ((2 * t) * p)`.

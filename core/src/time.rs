@@ -29,8 +29,7 @@ impl fmt::Display for TimeError {
     }
 }
 
-#[cfg(feature = "std")]
-impl std::error::Error for TimeError {}
+impl core::error::Error for TimeError {}
 
 /// A UTC-like calendar date and time of day (no leap seconds), proleptic Gregorian.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -265,6 +265,8 @@ pub fn summarize(result: &Result<Outcome, CorrectorError>) -> RefineSummary {
         Err(CorrectorError::BadBoundary(_)) => s("BadBoundary", 0, f64::NAN, 0),
         Err(CorrectorError::Ephemeris(_)) => s("Ephemeris", 0, f64::NAN, 0),
         Err(CorrectorError::Propagation(_)) => s("Propagation", 0, f64::NAN, 0),
+        // The error enums are non-exhaustive: a variant added later is still summarized.
+        Err(_) => s("Other", 0, f64::NAN, 0),
     }
 }
 

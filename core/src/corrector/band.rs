@@ -7,6 +7,8 @@
 //! extra columns on the right hold the fill that row interchanges create in `U`. Entry
 //! `(i, j)` lives at `data[i * W + (j + kl - i)]`; columns outside the window are zero.
 //! Storage is `N W` values, linear in `N`.
+//!
+//! Internal to the crate: [`super::refine`] is the public way in.
 
 /// Values per stored row for lower bandwidth `kl` and upper `ku`: `2 kl + ku + 1`.
 pub const fn band_width(kl: usize, ku: usize) -> usize {
@@ -44,10 +46,6 @@ impl<'a> BandMatrix<'a> {
         Ok(BandMatrix { data, n, kl, ku })
     }
 
-    /// Order `N`.
-    pub fn order(&self) -> usize {
-        self.n
-    }
 
     fn index(&self, i: usize, j: usize) -> Option<usize> {
         let w = band_width(self.kl, self.ku);

@@ -19,7 +19,7 @@
 //! ## The method
 //! Damped Newton: the Jacobian is block-bidiagonal (segment `k` touches nodes `k` and
 //! `k + 1` only: `S Phi S^-1` blocks from the state transition matrices of [`dynamics`]),
-//! so it is stored and solved as a band matrix ([`band`], bandwidths 5 and 5), memory linear
+//! so it is stored and solved as a band matrix (module `band`, bandwidths 5 and 5), memory linear
 //! in `n` and supplied by the caller ([`workspace_len`]). Each step is shortened by halving
 //! until `DRN^2` falls by the Armijo factor `1 - 2e-4 lambda`; the run stops when the DRN is
 //! at most [`Settings::tolerance_drn`] (1e-10 by default) or after
@@ -28,7 +28,7 @@
 //! DRN's onboard propagator ([`crate::metrics::DEFAULT_RK`]), so the DRN the corrector drives
 //! to zero is the one the metrics report.
 
-pub mod band;
+pub(crate) mod band;
 pub mod dynamics;
 
 pub use dynamics::{Dynamics, Mat4, State4, TwoBody, propagate_with_stm};
@@ -101,6 +101,7 @@ pub struct Outcome {
 /// trajectory buffer holds the best one, whose DRN is given.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
 pub enum CorrectorError {
     /// The buffer is not `[5, n]` with `n >= 2`.
     BadShape,
@@ -154,7 +155,7 @@ impl core::fmt::Display for CorrectorError {
             CorrectorError::NonIncreasingTimes { node } => write!(f, "corrector: node {node}'s time is not after node {}'s", node - 1),
             CorrectorError::WorkspaceTooSmall { needed, got } => write!(f, "corrector: workspace of {got} values, {needed} needed"),
             CorrectorError::BadBoundary(m) => write!(f, "corrector: boundary conditions: {m}"),
-            CorrectorError::Ephemeris(e) => write!(f, "corrector: ephemeris: {e:?}"),
+            CorrectorError::Ephemeris(e) => write!(f, "corrector: {e}"),
             CorrectorError::Propagation(e) => write!(f, "corrector: propagation: {e}"),
             CorrectorError::Singular { iteration, drn } => {
                 write!(f, "corrector: singular Newton system at iteration {iteration} (best DRN {drn:.3e})")
@@ -166,8 +167,7 @@ impl core::fmt::Display for CorrectorError {
     }
 }
 
-#[cfg(feature = "std")]
-impl std::error::Error for CorrectorError {}
+impl core::error::Error for CorrectorError {}
 
 impl From<RkError> for CorrectorError {
     fn from(e: RkError) -> Self {

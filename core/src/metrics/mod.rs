@@ -2,7 +2,7 @@
 //!
 //! A trajectory is `n` nodes of `[t (s), x, y (km), vx, vy (km/s)]`, stored row-major as
 //! `[5, n]` (the dataset's layout; see [`TrajectoryView`]).
-//! - [`drn`]: the paper's dynamics residual norm (DRN) and its 16-node condensed form (EDRN),
+//! - [`drn`](mod@drn): the paper's dynamics residual norm (DRN) and its 16-node condensed form (EDRN),
 //!   with propagation by exact Kepler (reference) or fixed-step RK (onboard).
 //! - [`lambert_check`]: the velocity differences to the Lambert solution of the same
 //!   endpoints and time of flight.
@@ -53,8 +53,7 @@ impl core::fmt::Display for MetricError {
     }
 }
 
-#[cfg(feature = "std")]
-impl std::error::Error for MetricError {}
+impl core::error::Error for MetricError {}
 
 impl From<KeplerError> for MetricError {
     fn from(e: KeplerError) -> Self {

@@ -5,7 +5,7 @@
 //! arithmetic is f32. Weights are any [`Weight`] element type (f32, or IEEE binary16
 //! [`half::f16`] widened to f32 as it is used), so one flat weights file can carry either.
 //!
-//! - [`kernels`]: convolutions (3 x 3 with dilation, 1 x 1), 2 x 2 mean pooling, 5 x 5 max
+//! - `kernels` (internal): convolutions (3 x 3 with dilation, 1 x 1), 2 x 2 mean pooling, 5 x 5 max
 //!   pooling, bilinear upsampling with aligned corners, ELU and InstanceNorm++, each on
 //!   caller-supplied buffers, with the fused forms the network uses.
 //! - [`ncsnv2`]: the NCSNv2 score network (ermongroup/ncsnv2) built from those kernels,
@@ -28,11 +28,13 @@
 //! none.
 
 #[cfg(feature = "host-simd")]
+#[doc(hidden)]
 pub mod host_simd;
 #[cfg(feature = "host-simd")]
+#[doc(hidden)]
 pub mod batch;
 mod engine;
-pub mod kernels;
+pub(crate) mod kernels;
 pub mod ncsnv2;
 
 pub use ncsnv2::Ncsnv2;
@@ -157,8 +159,7 @@ impl core::fmt::Display for NnError {
     }
 }
 
-#[cfg(feature = "std")]
-impl std::error::Error for NnError {}
+impl core::error::Error for NnError {}
 
 mod sealed {
     pub trait Sealed {}

@@ -29,7 +29,7 @@
 //!
 //! - R1 holds layer1, R2 layer2, R3 layer3, R4 layer4: the skips live across the refine path.
 //! - P is the padded input of the convolution running now (see
-//!   [`pad`](super::kernels::pad)): every convolution reads only P, so it may write over the
+//!   `kernels::pad`): every convolution reads only P, so it may write over the
 //!   tensor P was copied from. The element-wise op before a convolution (ELU, IN++ then ELU,
 //!   `2x - 1`) runs during that copy, and the 5 x 5 max pool of CRP writes straight into P.
 //! - Temporaries: a full-resolution temporary is R3 + R4 (adjacent, `F`), used only while

@@ -150,5 +150,4 @@ impl core::fmt::Display for FormatError {
     }
 }
 
-#[cfg(feature = "std")]
-impl std::error::Error for FormatError {}
+impl core::error::Error for FormatError {}

@@ -2,6 +2,9 @@
 //! little-endian encoding of the header and the table entries, shared by the reader here and
 //! the writer in `traj-export` so that the layout is written down in one place.
 //!
+//! Internal (hidden from the docs): the reader ([`super::WeightsView`]) and the writer are the
+//! public ways in; these offsets are not a stable API.
+//!
 //! ```text
 //! 0            header_len            header_len + count * entry_len        file_len - 4
 //! | header      | table (count entries) | pad | payload 0 | pad | payload 1 | ... | CRC-32 |

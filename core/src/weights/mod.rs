@@ -27,6 +27,7 @@ pub mod crc;
 mod error;
 #[doc = include_str!("FORMAT.md")]
 pub mod spec {}
+#[doc(hidden)]
 pub mod format;
 pub mod layout;
 mod view;
@@ -252,8 +253,7 @@ impl core::fmt::Display for LengthError {
     }
 }
 
-#[cfg(feature = "std")]
-impl std::error::Error for LengthError {}
+impl core::error::Error for LengthError {}
 
 impl<'a> Tensor<'a> {
     /// The number of values.

@@ -11,6 +11,11 @@
 //!
 //! Shapes are checked at entry (a few comparisons per call, never per element); an unusable
 //! shape or a buffer of the wrong length returns an [`NnError`](super::NnError).
+//!
+//! Internal to the crate: the network ([`super::Ncsnv2`]) is the public way in. The plain
+//! (unfused) kernels are kept as the references the fused forms are tested against, so
+//! outside the tests some of them are unused.
+#![cfg_attr(not(test), allow(dead_code, unused_imports))]
 
 pub mod conv;
 pub mod elu;
@@ -19,19 +24,17 @@ pub mod pad;
 pub mod pool;
 pub mod upsample;
 
-pub use conv::{Taps, conv2d, conv2d_scratch_len};
+pub use conv::Taps;
 pub use elu::{elu, elu_in_place};
-pub use norm::{EPS, instance_norm_plus, instance_norm_plus_coefficients};
-pub use pad::{Map, PadLayout};
+pub use norm::instance_norm_plus;
 pub use pool::{max_pool5x5, mean_pool2x2};
-pub use upsample::upsample_bilinear;
 
 /// `a * b + c`, rounded once (`FUSED`, for code compiled with an FMA instruction: the
 /// batched host kernels) or twice (the bit-exact path: every target computes the same
 /// bits).
 #[inline(always)]
 pub(crate) fn mul_add<const FUSED: bool>(a: f32, b: f32, c: f32) -> f32 {
-    #[cfg(feature = "std")]
+    #[cfg(feature = "host-simd")]
     if FUSED {
         return a.mul_add(b, c);
     }

@@ -77,6 +77,7 @@ impl PadLayout {
     }
 
     /// Always false: a layout has at least one row of at least [`TILE`] values.
+    #[allow(dead_code)] // the pair of `len`, for clippy's len_without_is_empty
     pub const fn is_empty(&self) -> bool {
         false
     }
