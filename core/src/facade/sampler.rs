@@ -48,8 +48,8 @@ const fn image_len(nodes: usize) -> usize {
 impl<'m, 'w, 's, const N: usize> Sampler<'m, 'w, 's, N> {
     /// f32 values of scratch that `method` needs for a model of `ngf` filters and `N` nodes,
     /// conditioned or not: the sampler's own scratch, then three `[6, N]` images (the sample,
-    /// the known values, the start). 26,944 values (107,776 bytes) for the shipped model
-    /// (ngf 8, 64 nodes) with [`Method::FewStep`]. `usize::MAX` on overflow.
+    /// the known values, the start). 16,128 values (64,512 bytes) for the shipped model
+    /// (ngf 8, 64 nodes) with either method. `usize::MAX` on overflow.
     pub const fn scratch_len(method: Method, ngf: usize) -> usize {
         Self::sampler_len(method, ngf).saturating_add(3 * image_len(N))
     }
