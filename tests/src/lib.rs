@@ -3,6 +3,9 @@
 //! The pykep oracles live in `shared/oracles/` beside the repository (CI lays a copy of
 //! `shared/` next to its clone), described in `shared/oracles/README.md`.
 
+pub mod c_example;
+pub mod qemu;
+
 use std::collections::HashMap;
 use std::path::PathBuf;
 

@@ -19,11 +19,10 @@
 //! Without `qemu-system-arm` on PATH both tests print a SKIPPED line and pass (`cargo xtask
 //! setup` installs it, so CI runs them).
 
-use std::io::Read;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-use std::sync::Mutex;
-use std::time::{Duration, Instant};
+use std::path::Path;
+use std::time::Duration;
+
+use traj_tests::qemu::{CONDITION_VARS, build_firmware, build_firmware_with, have_qemu, hex, repo_root, run_qemu};
 
 use traj_core::conditioning;
 use traj_core::constants::MU_SUN_KM3_S2;
@@ -59,145 +58,6 @@ const QEMU_TIMEOUT: Duration = Duration::from_secs(600);
 /// CPU).
 const QEMU_TIMEOUT_FULL: Duration = Duration::from_secs(1800);
 
-/// Firmware builds share `firmware-demo/target`; one at a time, and each ELF is copied out
-/// before the next build overwrites it.
-static BUILD: Mutex<()> = Mutex::new(());
-
-fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("tests/ has a parent")
-        .to_path_buf()
-}
-
-fn have_qemu() -> bool {
-    Command::new("qemu-system-arm")
-        .arg("--version")
-        .output()
-        .is_ok_and(|o| o.status.success())
-}
-
-/// The build-time variables of the firmware's conditioned mode (`firmware-demo/src/config.rs`).
-const CONDITION_VARS: [&str; 2] = ["TRAJ_DEPART", "TRAJ_TOF_DAYS"];
-
-/// Builds the firmware with `features` (and without the conditioned mode's variables, even
-/// when this test's environment has them) and returns a copy of its ELF named `name`.
-fn build_firmware(features: &[&str], name: &str) -> PathBuf {
-    build_firmware_with(features, &[], name)
-}
-
-/// [`build_firmware`] with the environment variables `vars` set for the build (the
-/// conditioned mode's `TRAJ_DEPART` / `TRAJ_TOF_DAYS`; unset when not given).
-fn build_firmware_with(features: &[&str], vars: &[(&str, &str)], name: &str) -> PathBuf {
-    let _guard = BUILD.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = repo_root().join("firmware-demo");
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let mut cmd = Command::new(cargo);
-    cmd.current_dir(&dir)
-        .args(["build", "--release", "--target-dir", "target"]);
-    if !features.is_empty() {
-        cmd.args(["--features", &features.join(",")]);
-    }
-    // Variables cargo set for this test binary would leak into the nested build.
-    for name in [
-        "CARGO_MANIFEST_DIR",
-        "CARGO_PKG_NAME",
-        "CARGO_PRIMARY_PACKAGE",
-        "CARGO_TARGET_DIR",
-        "RUSTFLAGS",
-    ] {
-        cmd.env_remove(name);
-    }
-    for name in CONDITION_VARS {
-        cmd.env_remove(name);
-    }
-    cmd.envs(vars.iter().copied());
-    let status = cmd.status().expect("run cargo build for firmware-demo");
-    assert!(
-        status.success(),
-        "firmware build with features {features:?} failed: {status}"
-    );
-    let elf = dir.join("target/thumbv7em-none-eabihf/release/firmware-demo");
-    let copy = dir.join("target").join(format!("qemu-test-{name}.elf"));
-    std::fs::copy(&elf, &copy).unwrap_or_else(|e| panic!("copy {} -> {}: {e}", elf.display(), copy.display()));
-    copy
-}
-
-/// What one QEMU run gave: the exit code and the decoded log lines.
-struct Run {
-    code: Option<i32>,
-    lines: Vec<String>,
-    seconds: f64,
-}
-
-/// Runs `elf` under QEMU, capturing stdout (the defmt stream), and decodes it.
-fn run_qemu(elf: &Path, timeout: Duration) -> Run {
-    let start = Instant::now();
-    let mut child = Command::new("qemu-system-arm")
-        .args([
-            "-machine",
-            "mps2-an386",
-            "-cpu",
-            "cortex-m4",
-            "-nographic",
-            "-monitor",
-            "none",
-            "-serial",
-            "none",
-        ])
-        .args(["-semihosting-config", "enable=on,target=native", "-kernel"])
-        .arg(elf)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("start qemu-system-arm");
-    let mut stdout = child.stdout.take().expect("piped stdout");
-    let reader = std::thread::spawn(move || {
-        let mut bytes = Vec::new();
-        let _ = stdout.read_to_end(&mut bytes);
-        bytes
-    });
-    let status = loop {
-        if let Some(status) = child.try_wait().expect("wait for qemu") {
-            break status;
-        }
-        if start.elapsed() > timeout {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("the firmware ran longer than {timeout:?} under QEMU (hung?)");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    let seconds = start.elapsed().as_secs_f64();
-    let bytes = reader.join().expect("stdout reader");
-    Run {
-        code: status.code(),
-        lines: decode(elf, &bytes),
-        seconds,
-    }
-}
-
-/// Decodes a defmt byte stream with the table of `elf`, one string per log frame.
-fn decode(elf: &Path, bytes: &[u8]) -> Vec<String> {
-    let elf_bytes = std::fs::read(elf).expect("read the firmware ELF");
-    let table = defmt_decoder::Table::parse(&elf_bytes)
-        .expect("parse the defmt table")
-        .expect("the ELF has defmt data");
-    let mut decoder = table.new_stream_decoder();
-    decoder.received(bytes);
-    let mut lines = Vec::new();
-    loop {
-        match decoder.decode() {
-            Ok(frame) => lines.push(frame.display_message().to_string()),
-            Err(defmt_decoder::DecodeError::UnexpectedEof) => break,
-            Err(defmt_decoder::DecodeError::Malformed) => {
-                panic!("malformed defmt frame after {} frames: {lines:#?}", lines.len())
-            }
-        }
-    }
-    lines
-}
-
 /// One trajectory as both sides report it: the DRN's bits, the checksum of all 5 x n
 /// values, the evaluations, and the bits of the first and last nodes (t, x, y, vx, vy).
 #[derive(Debug, Default, PartialEq, Eq)]
@@ -207,10 +67,6 @@ struct Record {
     evaluations: u64,
     first: [u64; 5],
     last: [u64; 5],
-}
-
-fn hex(s: &str) -> u64 {
-    u64::from_str_radix(s.trim_start_matches("0x"), 16).unwrap_or_else(|e| panic!("not hex: {s:?}: {e}"))
 }
 
 /// Parses the firmware's `traj` lines (format in `firmware-demo/src/run.rs`).

@@ -37,26 +37,29 @@ static float scratch[TRAJ_SCRATCH_LEN_NGF8];
 static double work[TRAJ_WORKSPACE_LEN];
 static traj_trajectory traj;
 
-static uint64_t bits(double v) {
+/* Printed with %llx: newlib and glibc agree on unsigned long long, not on uint64_t. */
+typedef unsigned long long u64;
+
+static u64 bits(double v) {
   uint64_t b;
   memcpy(&b, &v, sizeof b);
-  return b;
+  return (u64)b;
 }
 
 /* FNV-1a (64-bit) over each value's bits as 8 little-endian bytes, rows t, x, y, vx, vy. */
-static uint64_t checksum(const traj_trajectory *t) {
+static u64 checksum(const traj_trajectory *t) {
   const double *rows[5] = {t->t_s, t->x_km, t->y_km, t->vx_km_s, t->vy_km_s};
   uint64_t h = UINT64_C(0xCBF29CE484222325);
   for (int r = 0; r < 5; r++) {
     for (int k = 0; k < TRAJ_NODES; k++) {
-      uint64_t b = bits(rows[r][k]);
+      u64 b = bits(rows[r][k]);
       for (int i = 0; i < 8; i++) {
         h ^= (b >> (8 * i)) & 0xFF;
         h *= UINT64_C(0x00000100000001B3);
       }
     }
   }
-  return h;
+  return (u64)h;
 }
 
 /* The firmware's name for a refinement status. */
@@ -75,8 +78,8 @@ static int fail(const char *what, traj_status s) {
 }
 
 static void print_refine(int j, traj_status s, const traj_refine_outcome *o, const char *times) {
-  printf("refine %d: %s iterations %" PRIu32 " initial_drn %.17g bits 0x%016" PRIx64
-         " drn %.17g bits 0x%016" PRIx64 " node 0 checksum 0x%016" PRIx64 " times %s\n",
+  printf("refine %d: %s iterations %" PRIu32 " initial_drn %.17g bits 0x%016llx"
+         " drn %.17g bits 0x%016llx node 0 checksum 0x%016llx times %s\n",
          j, status_name(s), o->iterations, o->initial_drn, bits(o->initial_drn), o->drn,
          bits(o->drn), checksum(&traj), times);
 }
@@ -86,9 +89,9 @@ int main(void) {
   size_t len = (size_t)(traj_weights_end - traj_weights);
   traj_status s = traj_model_init(&model, traj_weights, len);
   if (s != TRAJ_OK) return fail("weights", s);
-  printf("weights: %zu bytes, crc32 0x%08" PRIx32 ", ngf %" PRIu32 ", nodes %" PRIu32
-         ", train_steps %" PRIu64 "; traj-ffi 0x%06" PRIx32 "\n",
-         len, model.crc32, model.ngf, model.nodes, model.train_steps, traj_version());
+  printf("weights: %lu bytes, crc32 0x%08" PRIx32 ", ngf %" PRIu32 ", nodes %" PRIu32
+         ", train_steps %llu; traj-ffi 0x%06" PRIx32 "\n",
+         (unsigned long)len, model.crc32, model.ngf, model.nodes, (u64)model.train_steps, traj_version());
   size_t need = traj_sampler_scratch_len(&model, TRAJ_METHOD_FEW_STEP);
   if (need == 0 || need > TRAJ_SCRATCH_LEN_NGF8) return fail("scratch size", TRAJ_ERR_BUFFER_TOO_SMALL);
 
@@ -101,8 +104,8 @@ int main(void) {
     if (s != TRAJ_OK) return fail("sample", s);
     s = traj_drn(&traj, &drn);
     if (s != TRAJ_OK) return fail("drn", s);
-    printf("traj %d: drn %.17g bits 0x%016" PRIx64 " checksum 0x%016" PRIx64 " evaluations %" PRIu64 "\n",
-           j, drn, bits(drn), checksum(&traj), stats.evaluations);
+    printf("traj %d: drn %.17g bits 0x%016llx checksum 0x%016llx evaluations %llu\n",
+           j, drn, bits(drn), checksum(&traj), (u64)stats.evaluations);
     bool uniform;
     traj_make_node_times_uniform(&traj, &uniform);
     s = traj_refine_keep_endpoints(&traj, work, TRAJ_WORKSPACE_LEN, &outcome);
@@ -125,12 +128,12 @@ int main(void) {
     if (s != TRAJ_OK) return fail("sample", s);
     s = traj_drn(&traj, &drn);
     if (s != TRAJ_OK) return fail("drn", s);
-    printf("traj %d: drn %.17g bits 0x%016" PRIx64 " checksum 0x%016" PRIx64 " evaluations %" PRIu64 "\n",
-           j, drn, bits(drn), checksum(&traj), stats.evaluations);
+    printf("traj %d: drn %.17g bits 0x%016llx checksum 0x%016llx evaluations %llu\n",
+           j, drn, bits(drn), checksum(&traj), (u64)stats.evaluations);
     s = traj_miss_distances(&traj, &condition, &misses);
     if (s != TRAJ_OK) return fail("misses", s);
-    printf("guess %d: earth_miss_km %.17g bits 0x%016" PRIx64 " mars_miss_km %.17g bits 0x%016" PRIx64
-           " tof_error_s %.17g bits 0x%016" PRIx64 "\n",
+    printf("guess %d: earth_miss_km %.17g bits 0x%016llx mars_miss_km %.17g bits 0x%016llx"
+           " tof_error_s %.17g bits 0x%016llx\n",
            j, misses.earth_km, bits(misses.earth_km), misses.mars_km, bits(misses.mars_km),
            misses.tof_error_s, bits(misses.tof_error_s));
     s = traj_refine_ephemeris(&traj, condition.depart_mjd2000, condition.tof_s, work, TRAJ_WORKSPACE_LEN,

@@ -1,0 +1,69 @@
+//! The C example through the C interface, bit for bit against the Rust firmware.
+//!
+//! `ffi/examples/c/guess.c` is built against `traj-ffi` for the host (gcc) and for the
+//! Cortex-M4F (`arm-none-eabi-gcc`), run on the host and under QEMU, and its per-guess lines
+//! (sampled guess: DRN, checksum, evaluations; misses; refined transfer: status, iterations,
+//! DRNs, checksum) are compared, as IEEE 754 bit patterns, between the two runs and with the
+//! Rust firmware's lines for the same seed and weights: the default build (three
+//! unconditioned guesses) and the conditioned build for 2005-08-15 + 200 days. Every guess
+//! must refine into a converged transfer. The compilers and QEMU are installed by `cargo xtask
+//! setup`; without them this test fails.
+
+use std::time::Duration;
+
+use traj_tests::c_example::{self, bit_words};
+use traj_tests::qemu::{build_firmware, build_firmware_with, run_qemu};
+
+/// The firmware's lines for guess `j` that the C example prints too, in order.
+fn per_guess(lines: &[String], count: usize) -> Vec<Vec<String>> {
+    let mut out = Vec::new();
+    for j in 0..count {
+        for kind in ["traj", "guess", "refine"] {
+            let prefix = format!("{kind} {j}: ");
+            out.extend(lines.iter().filter(|l| l.starts_with(&prefix)).map(|l| bit_words(l)));
+        }
+    }
+    out
+}
+
+/// The C output's lines of one mode section (after `mode: <name>`, up to the next `mode:` or
+/// `done:`).
+fn section(text: &str, mode: &str) -> Vec<String> {
+    text.lines()
+        .skip_while(|l| !l.starts_with(&format!("mode: {mode}")))
+        .skip(1)
+        .take_while(|l| !l.starts_with("mode:") && !l.starts_with("done:"))
+        .map(str::to_owned)
+        .collect()
+}
+
+#[test]
+fn the_c_example_on_the_m4f_matches_the_host_and_the_rust_firmware_bit_for_bit() {
+    let runs = c_example::build_and_run().unwrap_or_else(|e| panic!("{e}"));
+    let host: Vec<Vec<String>> = runs.host.lines().map(bit_words).collect();
+    let m4f: Vec<Vec<String>> = runs.m4f.lines().map(bit_words).collect();
+    assert_eq!(host, m4f, "host:\n{}\nM4F:\n{}", runs.host, runs.m4f);
+    assert!(runs.m4f.lines().any(|l| l == "done: exit 0"), "{}", runs.m4f);
+    let refines: Vec<&str> = runs.m4f.lines().filter(|l| l.starts_with("refine ")).collect();
+    assert_eq!(refines.len(), 6, "{}", runs.m4f);
+    assert!(refines.iter().all(|l| l.contains(": converged iterations ")), "{}", runs.m4f);
+
+    let timeout = Duration::from_secs(600);
+    let few_step = run_qemu(&build_firmware(&[], "c-compare-few-step"), timeout);
+    assert_eq!(few_step.code, Some(0), "{:#?}", few_step.lines);
+    let conditioned = run_qemu(
+        &build_firmware_with(&[], &[("TRAJ_DEPART", "2005-08-15"), ("TRAJ_TOF_DAYS", "200")], "c-compare-conditioned"),
+        timeout,
+    );
+    assert_eq!(conditioned.code, Some(0), "{:#?}", conditioned.lines);
+    for (mode, firmware) in [("few-step", &few_step.lines), ("conditioned", &conditioned.lines)] {
+        let c: Vec<Vec<String>> = section(&runs.m4f, mode).iter().map(|l| bit_words(l)).collect();
+        let rust = per_guess(firmware, 3);
+        assert!(!c.is_empty(), "no {mode} section in\n{}", runs.m4f);
+        assert_eq!(c, rust, "{mode}: the C example and the Rust firmware differ\nC:\n{}\nfirmware:\n{:#?}", runs.m4f, firmware);
+    }
+    println!(
+        "the C example: host and M4F agree bit for bit with the Rust firmware (6 guesses, 6 converged transfers); QEMU run {:.1} s\n{}",
+        runs.m4f_seconds, runs.m4f_size
+    );
+}
