@@ -62,6 +62,7 @@ fn the_c_example_on_the_m4f_matches_the_host_and_the_rust_firmware_bit_for_bit()
         assert!(!c.is_empty(), "no {mode} section in\n{}", runs.m4f);
         assert_eq!(c, rust, "{mode}: the C example and the Rust firmware differ\nC:\n{}\nfirmware:\n{:#?}", runs.m4f, firmware);
     }
+    println!("the C example on the M4F (QEMU mps2-an386):\n{}", runs.m4f);
     println!(
         "the C example: host and M4F agree bit for bit with the Rust firmware (6 guesses, 6 converged transfers); QEMU run {:.1} s\n{}",
         runs.m4f_seconds, runs.m4f_size

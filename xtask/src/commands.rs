@@ -138,6 +138,9 @@ pub fn test(args: &[String]) -> Result<ExitCode, String> {
         )
     });
     steps.run("traj without libtorch: build, generate and refine", inference_only);
+    steps.run("traj-ffi: cargo test (the header is current; the C interface)", || {
+        cargo_test_step(&["test", "--manifest-path", "ffi/Cargo.toml", "--no-fail-fast"], &[], &mut counts)
+    });
     steps.run("traj-core for thumbv7em-none-eabihf (no_std)", || {
         cargo_step(
             &[
@@ -164,6 +167,23 @@ pub fn test(args: &[String]) -> Result<ExitCode, String> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// `cargo xtask c-example [ARGS]`: builds the C example (`ffi/examples/c`) against `traj-ffi`
+/// with gcc for the host and with arm-none-eabi-gcc for the Cortex-M4F, runs it on the host
+/// and under QEMU, and fails unless both runs and the Rust firmware agree bit for bit
+/// (`tests/tests/c_example.rs`). ARGS go to the test binary.
+pub fn c_example(args: &[String]) -> Result<ExitCode, String> {
+    setup::run()?;
+    let mut steps = Steps::default();
+    let mut counts = TestCounts::default();
+    let mut extra = vec!["--nocapture".to_owned()];
+    extra.extend(args.iter().cloned());
+    steps.run("C example: host and M4F (QEMU) against the Rust firmware", || {
+        cargo_test_step(&["test", "-p", "traj-tests", "--test", "c_example", "--"], &extra, &mut counts)
+    });
+    eprintln!("{}", steps.summary("cargo xtask c-example"));
+    Ok(if steps.any_failed() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
 }
 
 /// The inference-only `traj` (`--no-default-features`: no libtorch) builds, and runs

@@ -9,7 +9,8 @@
 //! - [`env`]: the environment every child build and run gets (venv, libtorch);
 //! - [`proc`]: running child commands (streamed) and timing named steps;
 //! - [`setup`]: the idempotent set-up (`venv` + PyTorch, `rustup` pieces, `apt` packages);
-//! - [`commands`]: the commands themselves (`main`, `test`, `traj`, `bench`, `fw`).
+//! - [`commands`]: the commands themselves (`main`, `test`, `traj`, `bench`, `fw`,
+//!   `c-example`).
 
 mod commands;
 mod env;
@@ -29,15 +30,18 @@ USAGE:
 COMMANDS:
     setup          Install what the project needs, idempotently, and print the time it took:
                    a Python venv at .venv with PyTorch (for tch/libtorch), the Rust target
-                   thumbv7em-none-eabihf and llvm-tools (rustup), and qemu-system-arm (apt,
-                   when root; otherwise the command to run is printed). A second run with
+                   thumbv7em-none-eabihf and llvm-tools (rustup), and qemu-system-arm,
+                   gcc-arm-none-eabi and libnewlib-arm-none-eabi (apt, when root; otherwise
+                   the command to run is printed). A second run with
                    everything present takes well under 5 s.
     main [ARGS]    The main job: setup, then build `traj` in release and run
                    `traj <MAIN_JOB_ARGS> [ARGS]` from the repository root
                    (MAIN_JOB_ARGS is in xtask/src/commands.rs; ARGS are appended).
     test           setup, then every test: `cargo test --workspace --all-targets`,
-                   `cargo test --workspace --doc`, traj-core built for thumbv7em-none-eabihf
+                   `cargo test --workspace --doc`, the inference-only traj, the traj-ffi
+                   tests (C header current), traj-core built for thumbv7em-none-eabihf
                    (no_std), the firmware-demo workspace built for thumb and run under QEMU.
+                   The C example (below) runs inside the workspace tests.
                    Runs all steps, prints a summary with durations, exits non-zero if any
                    step failed.
     traj [ARGS]    setup, then build and run the release `traj` binary with ARGS
@@ -57,6 +61,11 @@ COMMANDS:
                    TRAJ_TOF_DAYS for the build (read with option_env! in
                    firmware-demo/src/config.rs; cargo rebuilds when they change); a bad
                    value makes the firmware exit with code 7.
+    c-example [ARGS]
+                   setup, then build the C example (ffi/examples/c) against the traj-ffi
+                   static library with gcc (host) and arm-none-eabi-gcc (Cortex-M4F), run it
+                   on the host and under QEMU, and exit non-zero unless both agree with the
+                   Rust firmware bit for bit (tests/tests/c_example.rs).
     help           This text (also -h, --help).
 
 Every cargo command is run with the project environment: VIRTUAL_ENV=<repo>/.venv,
@@ -78,6 +87,7 @@ fn main() -> ExitCode {
         Some("traj") => commands::traj(&rest),
         Some("bench") => commands::bench(&rest),
         Some("fw") => commands::fw(&rest),
+        Some("c-example") => commands::c_example(&rest),
         Some("help" | "-h" | "--help") => {
             print!("{HELP}");
             return ExitCode::SUCCESS;

@@ -16,11 +16,12 @@ type Piece = (&'static str, fn() -> Result<String, String>, bool);
 /// Runs every set-up piece, prints what each did and the total set-up time.
 ///
 /// Required pieces (the venv with PyTorch, the thumb target) fail the set-up; optional ones
-/// (llvm-tools, qemu-system-arm) only warn, and the steps that need them say so.
+/// (llvm-tools, qemu-system-arm, the arm cross compiler) only warn, and the steps that need
+/// them fail with the reason.
 pub fn run() -> Result<(), String> {
     let start = Instant::now();
     eprintln!("xtask: set-up (checks first; installs only what is missing)");
-    let pieces: [Piece; 4] = [
+    let pieces: [Piece; 5] = [
         ("python venv + torch", venv::ensure, true),
         (
             "rust target thumbv7em-none-eabihf",
@@ -33,6 +34,7 @@ pub fn run() -> Result<(), String> {
             false,
         ),
         ("debian package qemu-system-arm", apt::ensure_qemu, false),
+        ("debian packages gcc-arm-none-eabi, libnewlib-arm-none-eabi", apt::ensure_arm_gcc, false),
     ];
     let mut errors = Vec::new();
     for (name, ensure, required) in pieces {
