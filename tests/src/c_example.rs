@@ -107,13 +107,17 @@ pub fn build_host(lib: &Path) -> Result<PathBuf, String> {
 }
 
 /// Builds the M4F program with arm-none-eabi-gcc (its start-up and linker script in
-/// `ffi/examples/c/m4f/`) and returns the ELF's path.
-pub fn build_m4f(lib: &Path) -> Result<PathBuf, String> {
+/// `ffi/examples/c/m4f/`) and returns the ELF's path; `measure`: the `TRAJ_MEASURE` variant
+/// that paints the stack and marks each call.
+pub fn build_m4f(lib: &Path, measure: bool) -> Result<PathBuf, String> {
     let m4f = ffi_dir().join("examples").join("c").join("m4f");
-    let elf = out_dir().join("guess-m4f.elf");
+    let elf = out_dir().join(if measure { "guess-m4f-measure.elf" } else { "guess-m4f.elf" });
     std::fs::create_dir_all(out_dir()).map_err(|e| format!("create {}: {e}", out_dir().display()))?;
     let mut cmd = Command::new("arm-none-eabi-gcc");
     cmd.args(M4F_FLAGS).args(["-ffunction-sections", "-fdata-sections"]);
+    if measure {
+        cmd.arg("-DTRAJ_MEASURE");
+    }
     common_args(&mut cmd);
     cmd.arg(m4f.join("startup.c"))
         .arg(lib)
@@ -131,7 +135,7 @@ pub fn build_and_run() -> Result<Runs, String> {
     let host_lib = build_staticlib(None)?;
     let thumb_lib = build_staticlib(Some(THUMB))?;
     let host_exe = build_host(&host_lib)?;
-    let elf = build_m4f(&thumb_lib)?;
+    let elf = build_m4f(&thumb_lib, false)?;
     let host = run(&mut Command::new(&host_exe), "the host C example")?;
     let size = run(Command::new("arm-none-eabi-size").arg(&elf), "arm-none-eabi-size")?;
     if Command::new("qemu-system-arm").arg("--version").output().is_err() {
@@ -158,4 +162,66 @@ pub fn bit_words(line: &str) -> Vec<String> {
         .filter(|w| w.starts_with("0x") || w.parse::<f64>().is_err() || w.parse::<i64>().is_ok())
         .map(str::to_owned)
         .collect()
+}
+
+/// One traj_* call of the measuring run: its name, the instructions between its two marks,
+/// and the stack high-water mark during it (bytes from the top of RAM, the example's own
+/// frame included).
+#[derive(Clone, Debug)]
+pub struct Cost {
+    /// The function called.
+    pub name: String,
+    /// Instructions executed by the call (QEMU TCG plugin count).
+    pub instructions: u64,
+    /// Deepest stack during the call, bytes.
+    pub stack_bytes: u64,
+}
+
+/// Runs the `TRAJ_MEASURE` build of the M4F program under QEMU with the instruction-counting
+/// plugin (`firmware-demo/tools/insn-count.c`, built here with gcc), and returns each call's
+/// cost in order and the program's output.
+pub fn measure_costs() -> Result<(Vec<Cost>, String), String> {
+    let lib = build_staticlib(Some(THUMB))?;
+    let elf = build_m4f(&lib, true)?;
+    let plugin = out_dir().join("insn-count.so");
+    let source = repo_root().join("firmware-demo").join("tools").join("insn-count.c");
+    run(Command::new("gcc").args(["-shared", "-fPIC", "-O2", "-Wall", "-o"]).arg(&plugin).arg(&source), "gcc (QEMU plugin)")?;
+    let nm = run(Command::new("arm-none-eabi-nm").arg(&elf), "arm-none-eabi-nm")?;
+    let nm = String::from_utf8_lossy(&nm.stdout);
+    let mark = nm
+        .lines()
+        .find_map(|l| l.strip_suffix(" T traj_example_mark").map(str::to_owned))
+        .ok_or("no traj_example_mark symbol in the measuring build")?;
+    let output = run(
+        Command::new("qemu-system-arm")
+            .args(["-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none", "-serial", "none"])
+            .args(["-semihosting-config", "enable=on,target=native", "-plugin"])
+            .arg(format!("{},mark=0x{mark}", plugin.display()))
+            .args(["-d", "plugin", "-kernel"])
+            .arg(&elf),
+        "qemu-system-arm (measuring build)",
+    )?;
+    let text = String::from_utf8_lossy(&output.stdout).into_owned();
+    let marks: Vec<u64> = String::from_utf8_lossy(&output.stderr)
+        .lines()
+        .filter_map(|l| l.strip_prefix("mark "))
+        .filter_map(|l| l.split_whitespace().nth(1)?.parse().ok())
+        .collect();
+    let calls: Vec<(String, u64)> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("cost "))
+        .filter_map(|l| {
+            let (name, rest) = l.split_once(": stack ")?;
+            Some((name.to_owned(), rest.strip_suffix(" bytes")?.parse().ok()?))
+        })
+        .collect();
+    if marks.len() != 2 * calls.len() || calls.is_empty() {
+        return Err(format!("{} marks for {} measured calls:\n{text}", marks.len(), calls.len()));
+    }
+    let costs = calls
+        .into_iter()
+        .zip(marks.chunks_exact(2))
+        .map(|((name, stack_bytes), m)| Cost { name, instructions: m[1].saturating_sub(m[0]), stack_bytes })
+        .collect();
+    Ok((costs, text))
 }

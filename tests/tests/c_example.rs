@@ -68,3 +68,40 @@ fn the_c_example_on_the_m4f_matches_the_host_and_the_rust_firmware_bit_for_bit()
         runs.m4f_seconds, runs.m4f_size
     );
 }
+
+/// The instructions and stack of each C call on the M4F (QEMU's instruction count, one
+/// instruction per cycle as the estimate of time), printed as the table of
+/// `docs/c-interface.md`. A measurement, not a check: `cargo xtask c-example --count`.
+#[test]
+#[ignore = "a measurement: run with `cargo xtask c-example --count`"]
+fn per_call_costs_on_the_m4f() {
+    let (costs, text) = c_example::measure_costs().unwrap_or_else(|e| panic!("{e}"));
+    let baseline = costs.iter().find(|c| c.name.starts_with("(none")).map_or(0, |c| c.stack_bytes);
+    let mut names: Vec<&str> = Vec::new();
+    for c in &costs {
+        if !names.contains(&c.name.as_str()) {
+            names.push(&c.name);
+        }
+    }
+    println!("| call | calls | instructions (min) | instructions (max) | stack (bytes, max, beyond the caller's {baseline}) |");
+    println!("|---|---:|---:|---:|---:|");
+    for name in names.iter().filter(|n| !n.starts_with("(none")) {
+        let of: Vec<_> = costs.iter().filter(|c| c.name == *name).collect();
+        let min = of.iter().map(|c| c.instructions).min().unwrap_or(0);
+        let max = of.iter().map(|c| c.instructions).max().unwrap_or(0);
+        let stack = of.iter().map(|c| c.stack_bytes).max().unwrap_or(0).saturating_sub(baseline);
+        println!("| `{name}` | {} | {min} | {max} | {stack} |", of.len());
+    }
+    // Refinement cost against its Newton iterations (from the refine lines, in order).
+    let iterations: Vec<u64> = text
+        .lines()
+        .filter(|l| l.starts_with("refine "))
+        .filter_map(|l| l.split_whitespace().skip_while(|w| *w != "iterations").nth(1)?.parse().ok())
+        .collect();
+    let refines: Vec<&c_example::Cost> = costs.iter().filter(|c| c.name.starts_with("traj_refine")).collect();
+    assert_eq!(iterations.len(), refines.len(), "{text}");
+    for (c, it) in refines.iter().zip(&iterations) {
+        println!("refine: {} iterations {} instructions ({})", it, c.instructions, c.name);
+    }
+    assert!(costs.iter().all(|c| c.instructions > 0), "{costs:?}");
+}

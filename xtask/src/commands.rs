@@ -172,14 +172,20 @@ pub fn test(args: &[String]) -> Result<ExitCode, String> {
 /// `cargo xtask c-example [ARGS]`: builds the C example (`ffi/examples/c`) against `traj-ffi`
 /// with gcc for the host and with arm-none-eabi-gcc for the Cortex-M4F, runs it on the host
 /// and under QEMU, and fails unless both runs and the Rust firmware agree bit for bit
-/// (`tests/tests/c_example.rs`). ARGS go to the test binary.
+/// (`tests/tests/c_example.rs`). `--count`: instead, the instructions and stack of each C
+/// call on the M4F (the table of `docs/c-interface.md`). Other ARGS go to the test binary.
 pub fn c_example(args: &[String]) -> Result<ExitCode, String> {
     setup::run()?;
     let mut steps = Steps::default();
     let mut counts = TestCounts::default();
+    let count = args.iter().any(|a| a == "--count");
     let mut extra = vec!["--nocapture".to_owned()];
-    extra.extend(args.iter().cloned());
-    steps.run("C example: host and M4F (QEMU) against the Rust firmware", || {
+    if count {
+        extra.extend(["--ignored", "--exact", "per_call_costs_on_the_m4f"].map(String::from));
+    }
+    extra.extend(args.iter().filter(|a| *a != "--count").cloned());
+    let name = if count { "C example: instructions and stack per call on the M4F (QEMU)" } else { "C example: host and M4F (QEMU) against the Rust firmware" };
+    steps.run(name, || {
         cargo_test_step(&["test", "-p", "traj-tests", "--test", "c_example", "--"], &extra, &mut counts)
     });
     eprintln!("{}", steps.summary("cargo xtask c-example"));

@@ -66,6 +66,8 @@ COMMANDS:
                    static library with gcc (host) and arm-none-eabi-gcc (Cortex-M4F), run it
                    on the host and under QEMU, and exit non-zero unless both agree with the
                    Rust firmware bit for bit (tests/tests/c_example.rs).
+    c-example --count
+                   instructions and stack of each C call on the M4F under QEMU.
     help           This text (also -h, --help).
 
 Every cargo command is run with the project environment: VIRTUAL_ENV=<repo>/.venv,

@@ -18,12 +18,36 @@
  *   refine J: STATUS iterations I initial_drn D bits B drn D bits B node 0 checksum C times T
  *   done: exit 0
  *
- * Every buffer is static: no heap is used by traj. */
+ * Every buffer is static: no heap is used by traj.
+ *
+ * Built with -DTRAJ_MEASURE (M4F only: `cargo xtask c-example --count`), each traj_* call
+ * is wrapped in MEASURE: the stack is painted before it and its high-water mark printed
+ * after it ("cost NAME: stack N bytes"), and traj_example_mark() is called on both sides,
+ * which the instruction-counting QEMU plugin (firmware-demo/tools/insn-count.c) watches. */
 #include <inttypes.h>
 #include <stdio.h>
 #include <string.h>
 
 #include "traj.h"
+
+/* A phase boundary for the instruction-counting plugin; a few instructions otherwise. */
+__attribute__((noinline, used)) void traj_example_mark(void) { __asm__ volatile("" ::: "memory"); }
+
+#ifdef TRAJ_MEASURE
+/* m4f/startup.c: paint the free stack, and the bytes of it used since. */
+void traj_example_stack_paint(void);
+unsigned long traj_example_stack_used(void);
+#define MEASURE(name, call)                                                                    \
+  do {                                                                                         \
+    traj_example_stack_paint();                                                                \
+    traj_example_mark();                                                                       \
+    s = (call);                                                                                \
+    traj_example_mark();                                                                       \
+    printf("cost %s: stack %lu bytes\n", name, traj_example_stack_used());                     \
+  } while (0)
+#else
+#define MEASURE(name, call) (s = (call))
+#endif
 
 /* The weight file, embedded by weights.S (16-byte aligned). */
 extern const uint8_t traj_weights[];
@@ -87,7 +111,10 @@ static void print_refine(int j, traj_status s, const traj_refine_outcome *o, con
 int main(void) {
   traj_model model;
   size_t len = (size_t)(traj_weights_end - traj_weights);
-  traj_status s = traj_model_init(&model, traj_weights, len);
+  traj_status s;
+  /* The baseline: what the example itself (main's frame, start-up) holds on the stack. */
+  MEASURE("(none: the example's own frame)", TRAJ_OK);
+  MEASURE("traj_model_init", traj_model_init(&model, traj_weights, len));
   if (s != TRAJ_OK) return fail("weights", s);
   printf("weights: %lu bytes, crc32 0x%08" PRIx32 ", ngf %" PRIu32 ", nodes %" PRIu32
          ", train_steps %llu; traj-ffi 0x%06" PRIx32 "\n",
@@ -100,15 +127,15 @@ int main(void) {
     traj_sample_stats stats;
     double drn;
     traj_refine_outcome outcome;
-    s = traj_sample(&model, TRAJ_METHOD_FEW_STEP, SEED, (uint64_t)j, scratch, need, &traj, &stats);
+    MEASURE("traj_sample", traj_sample(&model, TRAJ_METHOD_FEW_STEP, SEED, (uint64_t)j, scratch, need, &traj, &stats));
     if (s != TRAJ_OK) return fail("sample", s);
-    s = traj_drn(&traj, &drn);
+    MEASURE("traj_drn", traj_drn(&traj, &drn));
     if (s != TRAJ_OK) return fail("drn", s);
     printf("traj %d: drn %.17g bits 0x%016llx checksum 0x%016llx evaluations %llu\n",
            j, drn, bits(drn), checksum(&traj), (u64)stats.evaluations);
     bool uniform;
-    traj_make_node_times_uniform(&traj, &uniform);
-    s = traj_refine_keep_endpoints(&traj, work, TRAJ_WORKSPACE_LEN, &outcome);
+    MEASURE("traj_make_node_times_uniform", traj_make_node_times_uniform(&traj, &uniform));
+    MEASURE("traj_refine_keep_endpoints", traj_refine_keep_endpoints(&traj, work, TRAJ_WORKSPACE_LEN, &outcome));
     print_refine(j, s, &outcome, uniform ? "uniform" : "kept");
   }
 
@@ -123,21 +150,21 @@ int main(void) {
     double drn;
     traj_misses misses;
     traj_refine_outcome outcome;
-    s = traj_sample_conditioned(&model, TRAJ_METHOD_FEW_STEP, &condition, SEED, (uint64_t)j, scratch, need,
-                                &traj, &stats);
+    MEASURE("traj_sample_conditioned", traj_sample_conditioned(&model, TRAJ_METHOD_FEW_STEP, &condition, SEED,
+                                                         (uint64_t)j, scratch, need, &traj, &stats));
     if (s != TRAJ_OK) return fail("sample", s);
-    s = traj_drn(&traj, &drn);
+    MEASURE("traj_drn", traj_drn(&traj, &drn));
     if (s != TRAJ_OK) return fail("drn", s);
     printf("traj %d: drn %.17g bits 0x%016llx checksum 0x%016llx evaluations %llu\n",
            j, drn, bits(drn), checksum(&traj), (u64)stats.evaluations);
-    s = traj_miss_distances(&traj, &condition, &misses);
+    MEASURE("traj_miss_distances", traj_miss_distances(&traj, &condition, &misses));
     if (s != TRAJ_OK) return fail("misses", s);
     printf("guess %d: earth_miss_km %.17g bits 0x%016llx mars_miss_km %.17g bits 0x%016llx"
            " tof_error_s %.17g bits 0x%016llx\n",
            j, misses.earth_km, bits(misses.earth_km), misses.mars_km, bits(misses.mars_km),
            misses.tof_error_s, bits(misses.tof_error_s));
-    s = traj_refine_ephemeris(&traj, condition.depart_mjd2000, condition.tof_s, work, TRAJ_WORKSPACE_LEN,
-                              &outcome);
+    MEASURE("traj_refine_ephemeris", traj_refine_ephemeris(&traj, condition.depart_mjd2000, condition.tof_s, work,
+                                                         TRAJ_WORKSPACE_LEN, &outcome));
     print_refine(j, s, &outcome, "ephemeris");
   }
   printf("done: exit 0\n");

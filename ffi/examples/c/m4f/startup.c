@@ -9,6 +9,31 @@ extern int main(void);
 extern void initialise_monitor_handles(void);
 extern uint32_t __bss_start__, __bss_end__, __stack_top;
 
+/* The stack's free part is painted with this word (TRAJ_MEASURE builds of the example). */
+#define PAINT 0x5AFEC0DEu
+
+extern void *sbrk(int increment);
+
+/* The lowest painted word: above newlib's heap (its stdio buffers) as it was when painted. */
+static uint32_t *paint_floor;
+
+/* Paints the free stack: from above the heap up to the current frame, minus a margin for
+ * this call. */
+__attribute__((noinline)) void traj_example_stack_paint(void) {
+  uint32_t sp;
+  __asm__ volatile("mov %0, sp" : "=r"(sp));
+  paint_floor = (uint32_t *)(((uint32_t)sbrk(0) + 4096u) & ~3u);
+  for (uint32_t *p = paint_floor; (uint32_t)p < sp - 256; p++) *p = PAINT;
+}
+
+/* Bytes of stack in use at the deepest point since the last paint (main's frame and the
+ * start-up's included): from the lowest overwritten word to the top. */
+unsigned long traj_example_stack_used(void) {
+  uint32_t *p = paint_floor;
+  while (p < &__stack_top && *p == PAINT) p++;
+  return (unsigned long)((uint8_t *)&__stack_top - (uint8_t *)p);
+}
+
 /* Semihosting call `op` with argument block `arg` (BKPT 0xAB). */
 static uint32_t semihost(uint32_t op, const void *arg) {
   register uint32_t r0 __asm__("r0") = op;
