@@ -47,13 +47,14 @@ pub fn traj(args: &[String]) -> Result<ExitCode, String> {
     Ok(exit_code(status))
 }
 
-/// Whether `traj ARGS` needs the libtorch build: `train`, `train-and-export`, `export`,
+/// Whether `traj ARGS` needs the libtorch build: `train`, `train-and-export`, `export --run`,
 /// `info`, `sample` with `--run` or `--engine tch`, and no command at all (`--help` lists
 /// every command).
 pub fn needs_torch(args: &[String]) -> bool {
     let Some(at) = args.iter().position(|a| !a.starts_with('-')) else { return true };
     match args[at].as_str() {
-        "train" | "train-and-export" | "export" | "info" | "help" => true,
+        "train" | "train-and-export" | "info" | "help" => true,
+        "export" => args[at + 1..].iter().any(|a| a == "--run" || a.starts_with("--run=")),
         "sample" => {
             let rest = &args[at + 1..];
             rest.iter().enumerate().any(|(i, a)| {
@@ -192,9 +193,10 @@ pub fn c_example(args: &[String]) -> Result<ExitCode, String> {
     Ok(if steps.any_failed() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
 }
 
-/// The inference-only `traj` (`--no-default-features`: no libtorch) builds, and runs
-/// `traj generate --schedule few-step --refine` with no libtorch on its library path; the
-/// command must succeed and every guess must converge.
+/// The inference-only `traj` (`--no-default-features`: no libtorch) builds, and runs with no
+/// libtorch on its library path: `traj generate --schedule few-step --refine` must converge
+/// every guess, and `traj export --weights` of the shipped f32 file must reproduce the
+/// shipped ONNX byte for byte.
 fn inference_only() -> Result<Outcome, String> {
     // The test profile: its dependencies are the ones `cargo test` just built.
     proc::run(env::apply(&mut cargo_in_repo()).args(["build", "-p", "traj-host", "--no-default-features", "--bin", "traj", "--profile", "test"]))?;
@@ -214,7 +216,27 @@ fn inference_only() -> Result<Outcome, String> {
     if !text.contains("refined: 4/4 converged") {
         return Err(format!("the inference-only traj generate did not refine all 4 guesses:\n{text}"));
     }
-    eprintln!("xtask: the inference-only traj generated and refined 4 guesses with no libtorch");
+    let onnx = std::env::temp_dir().join(format!("traj-inference-only-{}.onnx", std::process::id()));
+    let f32_trajw = std::path::Path::new(traj_models::F32_TRAJW);
+    let shipped_onnx = std::path::Path::new(traj_models::F32_ONNX);
+    let output = Command::new(&traj)
+        .env_remove("LD_LIBRARY_PATH")
+        .args(["export", "--format", "onnx", "--dtype", "f32", "--weights"])
+        .arg(f32_trajw)
+        .arg("--out")
+        .arg(&onnx)
+        .output()
+        .map_err(|e| format!("{}: {e}", traj.display()))?;
+    let written = std::fs::read(&onnx);
+    let _ = std::fs::remove_file(&onnx);
+    if !output.status.success() {
+        return Err(format!("the inference-only traj export failed: {}", String::from_utf8_lossy(&output.stderr)));
+    }
+    let shipped = std::fs::read(shipped_onnx).map_err(|e| format!("{}: {e}", shipped_onnx.display()))?;
+    if written.ok() != Some(shipped) {
+        return Err("the inference-only traj export of the shipped f32 file differs from the shipped ONNX".to_owned());
+    }
+    eprintln!("xtask: the inference-only traj generated and refined 4 guesses and exported the shipped ONNX with no libtorch");
     Ok(Outcome::Ok)
 }
 
@@ -385,6 +407,7 @@ mod tests {
         assert!(!needs_torch(&v(&["sample", "--count", "10", "--engine", "batch", "--out", "s.npy"])));
         assert!(!needs_torch(&v(&["--json", "refine", "--samples", "s.npy"])));
         assert!(!needs_torch(&v(&["dataset", "--nodes", "64"])));
+        assert!(!needs_torch(&v(&["export", "--weights", "w.trajw", "--format", "onnx", "--dtype", "f32", "--out", "m.onnx"])));
     }
 
     #[test]

@@ -1,4 +1,5 @@
-//! `cargo xtask`: the project's launcher (std only, so it builds in seconds).
+//! `cargo xtask`: the project's launcher (std and `traj-models`' paths only, so it builds in
+//! seconds).
 //!
 //! `cargo xtask main` runs the main job and `cargo xtask test` runs every test; both first
 //! install what they need (see [`setup`]), and a second run spends well under 5 s on that.

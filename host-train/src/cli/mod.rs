@@ -8,7 +8,6 @@ mod dataset;
 mod drn;
 mod ephem;
 mod evaluate;
-#[cfg(feature = "torch")]
 mod export;
 mod generate;
 mod info;
@@ -102,9 +101,9 @@ pub enum Command {
     /// Refine guesses into converged transfers (traj-core's multiple-shooting corrector),
     /// against baseline guesses for the same boundary conditions; table, refined .npy, figure.
     Refine(refine::Args),
-    #[cfg(feature = "torch")]
-    /// Export a training run's EMA weights: the flat format (f16 or f32) that traj-core and
-    /// the firmware read in place, or ONNX; each file is reloaded and checked before writing.
+    /// Export a training run's EMA weights (or convert a flat weight file): the flat format
+    /// (f16 or f32) that traj-core and the firmware read in place, or ONNX; each file is
+    /// reloaded and checked before writing.
     Export(export::Args),
     #[cfg(feature = "torch")]
     /// Train the NCSNv2 score model (TOML config, command-line overrides, checkpoints,
@@ -130,7 +129,6 @@ pub fn run(cli: &Cli) -> Result<Report, CliError> {
         Command::Sample(a) => sample::run(a),
         Command::Generate(a) => generate::run(a),
         Command::Refine(a) => refine::run(a),
-        #[cfg(feature = "torch")]
         Command::Export(a) => export::run(a),
         #[cfg(feature = "torch")]
         Command::Train(a) => train::run(a, cli.json),
