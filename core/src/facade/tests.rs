@@ -80,3 +80,25 @@ fn a_conditioned_guess_starts_at_the_planets_and_a_bad_date_is_a_typed_error() {
     let late = Condition { depart_mjd2000: 20_000.0, ..condition };
     assert!(matches!(sampler.guess_for(&late, 1, 0, &mut guess), Err(Error::Condition(_))));
 }
+
+#[test]
+fn the_full_method_is_annealed_langevin_on_the_weights_schedule_bit_for_bit() {
+    let model = model();
+    let mut scratch = vec![0.0; Sampler::<N>::scratch_len(Method::Full, model.ngf())];
+    let mut sampler = Sampler::<N>::new(&model, Method::Full, &mut scratch).unwrap();
+    let mut guess = Trajectory::<N>::zeroed();
+    let stats = sampler.guess(11, 0, &mut guess).unwrap();
+    assert_eq!(stats.evaluations, sampler.evaluations(false));
+
+    let h = model.header();
+    let settings = langevin::SamplerSettings::from_schedule(&h.schedule);
+    assert_eq!(stats.evaluations, settings.evaluations(h.schedule.levels));
+    let mut raw_scratch = vec![0.0; langevin::scratch_len(8, N)];
+    let mut image = vec![0.0; 6 * N];
+    let mut stream = NoiseStream::new(11, 0);
+    langevin::sample(model.network(), &h.schedule, &settings, &mut stream, &mut raw_scratch, &mut image).unwrap();
+    let mut traj = vec![0.0; 5 * N];
+    langevin::unscale(&h.scaling, &image, &mut traj).unwrap();
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(guess.as_slice()), bits(&traj));
+}
