@@ -22,7 +22,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use traj_tests::qemu::{CONDITION_VARS, build_firmware, build_firmware_with, have_qemu, hex, repo_root, run_qemu};
+use traj_tests::qemu::{build_firmware, build_firmware_with, have_qemu, hex, run_qemu};
 
 use traj_core::conditioning;
 use traj_core::constants::MU_SUN_KM3_S2;
