@@ -300,10 +300,10 @@ pub fn sample_batch<S: Score>(
     let finite = |v: &[f32], i: u32| if v.iter().all(|x| x.is_finite()) { Ok(()) } else { Err(SampleError::NonFinite { level: i, step: None }) };
     let mut stats = SampleStats { evaluations: 0, levels: 0 };
 
-    if let Some(st) = start {
-        if st.len() != len {
-            return Err(SampleError::Length { what: "start image", expected: len, got: st.len() });
-        }
+    if let Some(st) = start
+        && st.len() != len
+    {
+        return Err(SampleError::Length { what: "start image", expected: len, got: st.len() });
     }
     fill_noise(streams, x, len);
     let s0 = settings.sigma(0) as f32;
@@ -340,7 +340,7 @@ pub fn sample_batch<S: Score>(
             score.score(xs, 1.0, out)?;
             stats.evaluations += 1;
             if let Some(k) = guided {
-                guide(score, k, &is_known, xs, |xb| level(xb, nominal), out, shifted, shifted_e)?;
+                guide(score, k, is_known, xs, |xb| level(xb, nominal), out, shifted, shifted_e)?;
                 stats.evaluations += 1;
             }
             if let Some(k) = known {
@@ -394,6 +394,7 @@ fn fill_noise(streams: &mut [NoiseStream], z: &mut [f32], len: usize) {
 
 /// Reconstruction guidance on the sigma-free output `e` of every image of `x` at its level
 /// `level(x_b)` ([`sample_batch`]): one more evaluation at `x + d r` into `shifted_e`.
+#[allow(clippy::too_many_arguments)] // the sampler's buffers, each a distinct role
 fn guide<S: Score>(
     net: &mut S,
     known: Known<'_>,

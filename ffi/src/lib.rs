@@ -31,6 +31,10 @@
 //! after checking them for null, as every C interface must.
 #![cfg_attr(target_os = "none", no_std)]
 #![allow(non_camel_case_types)]
+// The `extern "C"` functions are the C boundary: each pointer is checked for null before it is
+// used, and what a non-null pointer must point to is the C contract in include/traj.h, so the
+// functions are not `unsafe fn` for Rust callers either.
+#![allow(clippy::not_unsafe_ptr_arg_deref)]
 #![warn(missing_docs)]
 
 use core::ffi::c_char;

@@ -61,7 +61,7 @@ pub fn endpoint_miss(view: &TrajectoryView<'_>, window_mjd2000: (f64, f64)) -> R
         let mars: Vec2 = ephemeris::position_planar_km(Body::Mars, departure + tof_days)?;
         let mars_miss_km = (mars - view.last().state.r).norm();
         let total = earth_miss_km + mars_miss_km;
-        if best.map_or(true, |(b, _)| total < b) {
+        if best.is_none_or(|(b, _)| total < b) {
             best = Some((total, EndpointMiss { departure_mjd2000: departure, earth_miss_km, mars_miss_km }));
         }
     }
