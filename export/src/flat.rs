@@ -1,7 +1,7 @@
 //! The flat weight format writer (the format: `core/src/weights/FORMAT.md`; the reader:
 //! `traj_core::weights::WeightsView`).
 //!
-//! [`write`] checks that the tensors are exactly NCSNv2's for the header's `ngf` (any order),
+//! [`write()`] checks that the tensors are exactly NCSNv2's for the header's `ngf` (any order),
 //! rounds to f16 once (nearest, ties to even) when asked, and lays the file out canonically:
 //! header, table, each payload at the next 16-byte boundary in layout order, CRC-32. [`verify`]
 //! reloads the bytes through the `traj-core` reader and compares every value.
@@ -270,7 +270,7 @@ pub struct FlatReport {
 /// Reloads `bytes` through the `traj-core` reader (copied to an aligned buffer if needed) and
 /// checks every value against `tensors`: f32 files bitwise equal, f16 files equal to
 /// `f16::from_f32` of each input. Also checks that the header's `ngf` layout and the tensors
-/// agree (the same checks as [`write`]).
+/// agree (the same checks as [`write()`]).
 pub fn verify(bytes: &[u8], tensors: &[NamedTensor]) -> Result<FlatReport, FlatError> {
     let aligned;
     let bytes = if (bytes.as_ptr() as usize).is_multiple_of(format::ALIGN) {

@@ -14,7 +14,7 @@
 //! - opset 17 (IR version 8), producer `traj`.
 //!
 //! [`ncsnv2_model`] checks the tensors it is given against what the graph needs
-//! ([`tensor_specs`]) and fails with a typed [`OnnxError`]; [`write`] encodes the model;
+//! ([`tensor_specs`]) and fails with a typed [`OnnxError`]; [`write()`] encodes the model;
 //! [`TractModel`] / [`run_tract`] load the bytes back and run them.
 
 mod ncsnv2;

@@ -6,7 +6,7 @@
 //!
 //! - [`config`]: seed, trajectory count, the reduced CI schedule, the build-time condition
 //!   (`TRAJ_DEPART`, `TRAJ_TOF_DAYS`: the conditioned mode) (shared with the host test).
-//! - [`run`]: the run itself. [`exit`]: exit codes. [`stack`]: the stack high-water mark.
+//! - [`run`]: the run itself. [`exit`](mod@exit): exit codes. [`stack`]: the stack high-water mark.
 //! - [`marks`]: phase marks for the instruction-counting QEMU plugin.
 #![no_std]
 #![no_main]

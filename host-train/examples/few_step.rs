@@ -112,7 +112,7 @@ fn main() {
         let n = d.nodes;
         let ev = traj_host::evaluate::evaluate(&d.trajectories, &reference, &Default::default());
         let mut drns: Vec<f64> = d.trajectories.chunks_exact(5 * n).map(|t| TrajectoryView::new(t, n).ok().and_then(|v| metrics::drn(&v, &Propagator::Kepler).ok()).unwrap_or(f64::NAN)).collect();
-        let bad = drns.iter().filter(|d| !(**d < 0.05)).count();
+        let bad = drns.iter().filter(|d| d.is_nan() || **d >= 0.05).count();
         drns.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Greater));
         let med = drns[drns.len() / 2];
         let s = |k: &str| ev.summary.get(k).map_or(f64::NAN, |s| s.mean);
@@ -150,7 +150,6 @@ pub mod diag {
             let mut out = vec![0f32; xs.len()];
             let mut s = BatchScore { net: &self.net, isa: Isa::detect(), packed: &packed, scratch: BatchScratch { lanes: &mut self.lanes } };
             s.score(xs, sigma, &mut out).unwrap();
-            drop(s);
             self.packed_buf = buf;
             out
         }
@@ -224,7 +223,7 @@ fn run_diag(view: &WeightsView<'_>, reference: &traj_host::evaluate::Reference, 
         data.extend(im);
     }
     let count = data.len() / len;
-    let bad = |d: &[f64]| d.iter().filter(|v| !(**v < 0.05)).count();
+    let bad = |d: &[f64]| d.iter().filter(|v| v.is_nan() || **v >= 0.05).count();
     let mean = |d: &[f64]| d.iter().filter(|v| v.is_finite()).sum::<f64>() / d.len() as f64;
     println!("data: {count} held-out images, DRN mean {:.2e}", mean(&drn_of_images(view, &data)));
     let mut z = vec![0f32; data.len()];
@@ -276,7 +275,7 @@ fn run_diag(view: &WeightsView<'_>, reference: &traj_host::evaluate::Reference, 
     let mut rec: Vec<(f64, Vec<f32>, Vec<f32>)> = Vec::new();
     heun(&mut net, &mut x, &sig, |_, s, x, sc| rec.push((s, x.to_vec(), sc.to_vec())));
     let fin = drn_of_images(view, &x);
-    let is_bad: Vec<bool> = fin.iter().map(|v| !(*v < 0.05)).collect();
+    let is_bad: Vec<bool> = fin.iter().map(|v| v.is_nan() || *v >= 0.05).collect();
     println!("  bad {}/{count}", bad(&fin));
     // final image row means good vs bad
     for row in 0..6 {

@@ -272,7 +272,7 @@ impl Scaling {
             };
             *range = Range { min, max };
         }
-        if !(t_max_s > 0.0) || ranges[1..].iter().any(|r| !(r.max > r.min)) {
+        if t_max_s.is_nan() || t_max_s <= 0.0 || ranges[1..].iter().any(|r| r.max.is_nan() || r.min.is_nan() || r.max <= r.min) {
             return Err("meta.json: degenerate scaling ranges".into());
         }
         Ok(Scaling { t_max_s, ranges })

@@ -12,11 +12,11 @@ fn main() {
             let text = if args.json { report.json.to_string() } else { report.text };
             // A closed pipe (`traj ... | head`) is the reader's choice, not an error.
             let mut out = std::io::stdout().lock();
-            if let Err(e) = writeln!(out, "{text}").and_then(|()| out.flush()) {
-                if e.kind() != std::io::ErrorKind::BrokenPipe {
-                    eprintln!("error: writing the report: {e}");
-                    std::process::exit(2);
-                }
+            if let Err(e) = writeln!(out, "{text}").and_then(|()| out.flush())
+                && e.kind() != std::io::ErrorKind::BrokenPipe
+            {
+                eprintln!("error: writing the report: {e}");
+                std::process::exit(2);
             }
         }
         Err(e) => {

@@ -51,7 +51,7 @@ fn few_step_samples_reach_the_paper_bar_where_the_ode_fails() {
     let few = run(EdmSettings::FEW_STEP, Kernels::Batched);
     assert_eq!(few.evaluations, 39);
     let d = drns(&few);
-    let off = d.iter().filter(|&&v| !(v < 0.05)).count();
+    let off = d.iter().filter(|&&v| v.is_nan() || v >= 0.05).count();
     eprintln!("few-step: mean DRN {:.3e}, {off} of 200 above 0.05", mean(&d));
     assert!(mean(&d) <= 2.83e-3, "mean DRN {:e}", mean(&d));
     assert_eq!(off, 0);
@@ -64,7 +64,7 @@ fn few_step_samples_reach_the_paper_bar_where_the_ode_fails() {
         ..EdmSettings::FEW_STEP
     };
     let ode = drns(&run(nominal, Kernels::Batched));
-    let ode_off = ode.iter().filter(|&&v| !(v < 0.05)).count();
+    let ode_off = ode.iter().filter(|&&v| v.is_nan() || v >= 0.05).count();
     eprintln!("nominal-level ODE: {ode_off} of 200 above 0.05");
     assert!(ode_off >= 40, "the ODE left only {ode_off} samples off the data: the contrast is gone");
 

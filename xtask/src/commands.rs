@@ -397,7 +397,7 @@ mod tests {
     #[test]
     fn only_training_export_info_and_the_tch_engine_need_torch() {
         let v = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
-        assert!(needs_torch(&v(&MAIN_JOB_ARGS)));
+        assert!(needs_torch(&v(MAIN_JOB_ARGS)));
         assert!(needs_torch(&v(&["--json", "train", "--config", "c.toml"])));
         assert!(needs_torch(&v(&["export", "--run", "r"])));
         assert!(needs_torch(&v(&["sample", "--run", "r", "--count", "2"])));

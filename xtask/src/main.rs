@@ -7,7 +7,7 @@
 //!
 //! Modules, one concern each:
 //! - [`paths`]: where the repository, the venv and the firmware are;
-//! - [`env`]: the environment every child build and run gets (venv, libtorch);
+//! - [`env`](mod@env): the environment every child build and run gets (venv, libtorch);
 //! - [`proc`]: running child commands (streamed) and timing named steps;
 //! - [`setup`]: the idempotent set-up (`venv` + PyTorch, `rustup` pieces, `apt` packages);
 //! - [`commands`]: the commands themselves (`main`, `test`, `traj`, `bench`, `fw`,

@@ -394,7 +394,7 @@ fn run_core(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
     );
     let every = (args.count / 20).max(1);
     let progress = |done: usize, count: usize, seconds: f64| {
-        if done % every == 0 || done == count {
+        if done.is_multiple_of(every) || done == count {
             let per = seconds / done as f64;
             eprintln!("  {done}/{count} samples, {seconds:.1} s, {per:.3} s per sample, ETA {:.0} s", per * (count - done) as f64);
         }

@@ -2,7 +2,7 @@
 //!
 //! The safetensors file holds, for every model variable `<name>` (the PyTorch state_dict
 //! keys), `model.<name>`, `ema.<name>`, `adam_m.<name>` and `adam_v.<name>` (f32), plus
-//! `meta.step` (int64 [1]: optimiser steps taken) and `meta.adam_t` (int64 [1]: Adam's t, the
+//! `meta.step` (int64 `[1]`: optimiser steps taken) and `meta.adam_t` (int64 `[1]`: Adam's t, the
 //! step count of its bias correction; larger than `meta.step` when a fine-tune carried a
 //! source run's moments; older checkpoints lack it and mean t = step). It is written to a
 //! temporary file in the run folder, synced and renamed over the old one. `checkpoint.json`

@@ -184,7 +184,7 @@ fn copy_into(
 }
 
 /// The DSM loss with anneal power 2 (ncsnv2 `losses/dsm.py`): for images `x` [B, 1, 6, n],
-/// standard normal `z` of the same shape and per-sample levels `sigma` [B],
+/// standard normal `z` of the same shape and per-sample levels `sigma` `[B]`,
 /// `mean_b 1/2 sum((s(x + sigma z, sigma) + z / sigma)^2) sigma^2`.
 pub fn dsm_loss(model: &Ncsnv2, x: &Tensor, z: &Tensor, sigma: &Tensor) -> Tensor {
     let s4 = sigma.view([-1, 1, 1, 1]);

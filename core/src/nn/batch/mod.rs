@@ -4,7 +4,7 @@
 //! samples each in registers, with fused multiply-adds.
 //!
 //! The network's structure is the single-sample engine's (both run
-//! `Ncsnv2::run` over their own [`Engine`](super::engine)); the kernels
+//! `Ncsnv2::run` over their own `Engine` (module `engine`)); the kernels
 //! (`kernels`) compute the same sums, but with fused multiply-adds and in another order,
 //! so results agree with [`Ncsnv2::forward`] to rounding, not bit for bit (the host tests
 //! bound the difference). The firmware never builds this module; bit-exact comparisons with
