@@ -37,8 +37,7 @@ struct Problem {
 
 /// The 27,816 (r1, r2, tof) of the reference grid, read from the pykep oracle CSV.
 fn grid_problems() -> Vec<Problem> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/oracles/pykep_earth_mars_grid.csv");
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/oracles/pykep_earth_mars_grid.csv");
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| {
         panic!(
             "cannot read {} ({e}); `shared/` must sit beside the repository root",
@@ -50,7 +49,11 @@ fn grid_problems() -> Vec<Problem> {
         .filter(|l| !l.trim().is_empty())
         .map(|l| {
             let f: Vec<f64> = l.split(',').map(|v| v.trim().parse().expect("number")).collect();
-            Problem { r1: Vec2::new(f[2], f[3]), r2: Vec2::new(f[4], f[5]), tof_s: f[1] * DAY_S }
+            Problem {
+                r1: Vec2::new(f[2], f[3]),
+                r2: Vec2::new(f[4], f[5]),
+                tof_s: f[1] * DAY_S,
+            }
         })
         .collect()
 }
@@ -148,7 +151,10 @@ fn rk_group(c: &mut Criterion) {
     let states = transfer_states();
     let mut group = c.benchmark_group("rk");
     group.throughput(Throughput::Elements(states.len() as u64));
-    for (name, method, steps) in [("rk8_x2_half_segment_64", Method::Rk8, 2), ("rk4_x16_half_segment_64", Method::Rk4, 16)] {
+    for (name, method, steps) in [
+        ("rk8_x2_half_segment_64", Method::Rk8, 2),
+        ("rk4_x16_half_segment_64", Method::Rk4, 16),
+    ] {
         group.bench_function(name, |b| {
             b.iter(|| {
                 for (s, tof) in &states {
@@ -168,8 +174,12 @@ fn drn_group(c: &mut Criterion) {
     let view = TrajectoryView::new(&rows, n).expect("valid");
     let mut group = c.benchmark_group("drn");
     group.throughput(Throughput::Elements(1));
-    group.bench_function("kepler_64_nodes", |b| b.iter(|| black_box(metrics::drn(black_box(&view), &Propagator::Kepler))));
-    group.bench_function("rk8_x2_64_nodes", |b| b.iter(|| black_box(metrics::drn(black_box(&view), &DEFAULT_RK))));
+    group.bench_function("kepler_64_nodes", |b| {
+        b.iter(|| black_box(metrics::drn(black_box(&view), &Propagator::Kepler)))
+    });
+    group.bench_function("rk8_x2_64_nodes", |b| {
+        b.iter(|| black_box(metrics::drn(black_box(&view), &DEFAULT_RK)))
+    });
     group.finish();
 }
 

@@ -55,8 +55,11 @@ fn weights(ngf: u32) -> Vec<(&'static str, Vec<u32>, Vec<f32>)> {
             } else if name.ends_with(".beta") {
                 vec![0.0; numel]
             } else {
-                let fan_in: u32 =
-                    if dims.len() == 4 { dims[1..].iter().product() } else { dims[0] };
+                let fan_in: u32 = if dims.len() == 4 {
+                    dims[1..].iter().product()
+                } else {
+                    dims[0]
+                };
                 let bound = 1.0 / (fan_in as f32).sqrt();
                 (0..numel).map(|_| bound * next()).collect()
             };
@@ -73,12 +76,18 @@ fn forward_group(c: &mut Criterion) {
         .collect();
     let net32 = Ncsnv2::from_tensors(NGF, NODES, |name| {
         let (_, d, v) = w32.iter().find(|(n, _, _)| *n == name)?;
-        Some(Tensor { shape: Shape::new(d)?, data: TensorData::F32(v) })
+        Some(Tensor {
+            shape: Shape::new(d)?,
+            data: TensorData::F32(v),
+        })
     })
     .expect("f32 network");
     let net16 = Ncsnv2::from_tensors(NGF, NODES, |name| {
         let (_, d, v) = w16.iter().find(|(n, _, _)| *n == name)?;
-        Some(Tensor { shape: Shape::new(d)?, data: TensorData::F16(v) })
+        Some(Tensor {
+            shape: Shape::new(d)?,
+            data: TensorData::F16(v),
+        })
     })
     .expect("f16 network");
 
@@ -99,13 +108,17 @@ fn forward_group(c: &mut Criterion) {
     g.throughput(Throughput::Elements(flops));
     g.bench_function("ncsnv2_forward_ngf8_n64_f32", |b| {
         b.iter(|| {
-            net32.forward(black_box(&x), black_box(0.5), &mut scratch, &mut out).expect("forward");
+            net32
+                .forward(black_box(&x), black_box(0.5), &mut scratch, &mut out)
+                .expect("forward");
             black_box(&out);
         })
     });
     g.bench_function("ncsnv2_forward_ngf8_n64_f16", |b| {
         b.iter(|| {
-            net16.forward(black_box(&x), black_box(0.5), &mut scratch, &mut out).expect("forward");
+            net16
+                .forward(black_box(&x), black_box(0.5), &mut scratch, &mut out)
+                .expect("forward");
             black_box(&out);
         })
     });

@@ -8,11 +8,11 @@
 //! RK DRN is the RK error itself (the Kepler DRN is ~1e-16).
 
 use traj_core::constants::{DAY_S, MU_SUN_KM3_S2, RAD_PER_DEG};
-use traj_core::ephemeris::{position_planar_km, Body};
+use traj_core::ephemeris::{Body, position_planar_km};
 use traj_core::lambert::{self, Direction};
-use traj_core::metrics::{drn, Propagator, TrajectoryView};
+use traj_core::metrics::{Propagator, TrajectoryView, drn};
 use traj_core::rk::Method;
-use traj_core::{kepler, PlanarState};
+use traj_core::{PlanarState, kepler};
 
 fn arcs(n: usize) -> Vec<Vec<f64>> {
     let mut out = Vec::new();
@@ -37,21 +37,46 @@ fn arcs(n: usize) -> Vec<Vec<f64>> {
 }
 
 fn worst(arcs: &[Vec<f64>], n: usize, p: Propagator) -> f64 {
-    arcs.iter().map(|a| drn(&TrajectoryView::new(a, n).unwrap(), &p).unwrap()).fold(0.0, f64::max)
+    arcs.iter()
+        .map(|a| drn(&TrajectoryView::new(a, n).unwrap(), &p).unwrap())
+        .fold(0.0, f64::max)
 }
 
 fn main() {
-    println!("max DRN over {} arcs of the grid, exact arcs (so the value is the propagator's error)", arcs(16).len());
+    println!(
+        "max DRN over {} arcs of the grid, exact arcs (so the value is the propagator's error)",
+        arcs(16).len()
+    );
     println!("| nodes | Kepler | RK8 x1 | RK8 x2 | RK8 x4 | RK8 x8 | RK4 x4 | RK4 x16 | RK4 x64 |");
     println!("|---|---|---|---|---|---|---|---|---|");
     for n in [16, 64, 256, 1024] {
         let a = arcs(n);
         let mut row = format!("| {n} | {:.1e}", worst(&a, n, Propagator::Kepler));
         for s in [1, 2, 4, 8] {
-            row += &format!(" | {:.1e}", worst(&a, n, Propagator::Rk { method: Method::Rk8, steps: s }));
+            row += &format!(
+                " | {:.1e}",
+                worst(
+                    &a,
+                    n,
+                    Propagator::Rk {
+                        method: Method::Rk8,
+                        steps: s
+                    }
+                )
+            );
         }
         for s in [4, 16, 64] {
-            row += &format!(" | {:.1e}", worst(&a, n, Propagator::Rk { method: Method::Rk4, steps: s }));
+            row += &format!(
+                " | {:.1e}",
+                worst(
+                    &a,
+                    n,
+                    Propagator::Rk {
+                        method: Method::Rk4,
+                        steps: s
+                    }
+                )
+            );
         }
         println!("{row} |");
     }

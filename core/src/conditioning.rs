@@ -74,7 +74,10 @@ impl core::fmt::Display for ConditionError {
         match self {
             ConditionError::TimeOfFlight(t) => write!(f, "time of flight {t} s must be finite and positive"),
             ConditionError::Length { values, known } => {
-                write!(f, "known-entry buffers hold {values} and {known} values; both must be 6 n with n >= 2")
+                write!(
+                    f,
+                    "known-entry buffers hold {values} and {known} values; both must be 6 n with n >= 2"
+                )
             }
             ConditionError::Ephemeris(e) => write!(f, "{e}"),
         }
@@ -96,10 +99,18 @@ pub fn scale_value(scaling: &Scaling, row: usize, v: f64) -> f32 {
 ///
 /// Errors: [`ConditionError::Length`], [`ConditionError::TimeOfFlight`], and
 /// [`ConditionError::Ephemeris`] for dates the ephemeris does not cover.
-pub fn known_entries(scaling: &Scaling, condition: &Condition, values: &mut [f32], known: &mut [bool]) -> Result<(), ConditionError> {
+pub fn known_entries(
+    scaling: &Scaling,
+    condition: &Condition,
+    values: &mut [f32],
+    known: &mut [bool],
+) -> Result<(), ConditionError> {
     let n = values.len() / 6;
     if n < 2 || values.len() != 6 * n || known.len() != values.len() {
-        return Err(ConditionError::Length { values: values.len(), known: known.len() });
+        return Err(ConditionError::Length {
+            values: values.len(),
+            known: known.len(),
+        });
     }
     let tof_s = condition.tof_s;
     if !(tof_s.is_finite() && tof_s > 0.0) {
@@ -107,14 +118,21 @@ pub fn known_entries(scaling: &Scaling, condition: &Condition, values: &mut [f32
     }
     let earth = ephemeris::position_planar_km(Body::Earth, condition.depart_mjd2000)?;
     let mars = match condition.ends {
-        Ends::Both => Some(ephemeris::position_planar_km(Body::Mars, condition.depart_mjd2000 + tof_s / DAY_S)?),
+        Ends::Both => Some(ephemeris::position_planar_km(
+            Body::Mars,
+            condition.depart_mjd2000 + tof_s / DAY_S,
+        )?),
         Ends::Departure | Ends::Neither => None,
     };
     values.fill(0.0);
     known.fill(false);
     for k in 0..n {
         // `kepler::sample_arc`'s node times: the last one exactly the time of flight.
-        let t_s = if k == n - 1 { tof_s } else { tof_s * k as f64 / (n - 1) as f64 };
+        let t_s = if k == n - 1 {
+            tof_s
+        } else {
+            tof_s * k as f64 / (n - 1) as f64
+        };
         values[k] = (t_s / scaling.t_max_s) as f32;
         known[k] = true;
         known[5 * n + k] = true;
@@ -154,7 +172,10 @@ pub fn polar_state(r1_km: Vec2, r2_km: Vec2, tof_s: f64, s: f64) -> PlanarState 
     let (r, th) = (m1 + (m2 - m1) * s, a1 + sweep * s);
     let (sin, cos) = (libm::sin(th), libm::cos(th));
     let (er, et) = (Vec2::new(cos, sin), Vec2::new(-sin, cos));
-    PlanarState { r: er * r, v: er * rdot + et * (r * thdot) }
+    PlanarState {
+        r: er * r,
+        v: er * rdot + et * (r * thdot),
+    }
 }
 
 /// The polar-interpolation guess of `condition`'s requested ends (Earth at departure, Mars at
@@ -166,7 +187,10 @@ pub fn polar_state(r1_km: Vec2, r2_km: Vec2, tof_s: f64, s: f64) -> PlanarState 
 pub fn polar_guess(scaling: &Scaling, condition: &Condition, image: &mut [f32]) -> Result<(), ConditionError> {
     let n = image.len() / 6;
     if n < 2 || image.len() != 6 * n {
-        return Err(ConditionError::Length { values: image.len(), known: image.len() });
+        return Err(ConditionError::Length {
+            values: image.len(),
+            known: image.len(),
+        });
     }
     let tof_s = condition.tof_s;
     if !(tof_s.is_finite() && tof_s > 0.0) {
@@ -176,10 +200,19 @@ pub fn polar_guess(scaling: &Scaling, condition: &Condition, image: &mut [f32]) 
     let mars = ephemeris::position_planar_km(Body::Mars, condition.depart_mjd2000 + tof_s / DAY_S)?;
     image.fill(0.0);
     for k in 0..n {
-        let t_s = if k == n - 1 { tof_s } else { tof_s * k as f64 / (n - 1) as f64 };
+        let t_s = if k == n - 1 {
+            tof_s
+        } else {
+            tof_s * k as f64 / (n - 1) as f64
+        };
         let state = polar_state(earth, mars, tof_s, t_s / tof_s);
         image[k] = (t_s / scaling.t_max_s) as f32;
-        for (row, v) in [(Scaling::X, state.r.x), (Scaling::Y, state.r.y), (Scaling::VX, state.v.x), (Scaling::VY, state.v.y)] {
+        for (row, v) in [
+            (Scaling::X, state.r.x),
+            (Scaling::Y, state.r.y),
+            (Scaling::VX, state.v.x),
+            (Scaling::VY, state.v.y),
+        ] {
             image[row * n + k] = scale_value(scaling, row, v);
         }
     }
@@ -196,11 +229,26 @@ mod tests {
         Scaling {
             t_max_s: 270.0 * DAY_S,
             ranges: [
-                Range { min: 0.0, max: 270.0 * DAY_S },
-                Range { min: -2.7294e8, max: 2.0838e8 },
-                Range { min: -2.0241e8, max: 2.3568e8 },
-                Range { min: -29.93, max: 41.65 },
-                Range { min: -50.13, max: 33.45 },
+                Range {
+                    min: 0.0,
+                    max: 270.0 * DAY_S,
+                },
+                Range {
+                    min: -2.7294e8,
+                    max: 2.0838e8,
+                },
+                Range {
+                    min: -2.0241e8,
+                    max: 2.3568e8,
+                },
+                Range {
+                    min: -29.93,
+                    max: 41.65,
+                },
+                Range {
+                    min: -50.13,
+                    max: 33.45,
+                },
             ],
         }
     }
@@ -208,37 +256,68 @@ mod tests {
     #[test]
     fn the_polar_guess_joins_the_planets_prograde() {
         let mut image = [9.0f32; 48];
-        let c = Condition { depart_mjd2000: 2053.0, tof_s: 200.0 * DAY_S, ends: Ends::Both };
+        let c = Condition {
+            depart_mjd2000: 2053.0,
+            tof_s: 200.0 * DAY_S,
+            ends: Ends::Both,
+        };
         polar_guess(&scaling(), &c, &mut image).unwrap();
         let (mut values, mut known) = ([0f32; 48], [false; 48]);
         known_entries(&scaling(), &c, &mut values, &mut known).unwrap();
         // It passes through the known entries: the time row, both ends, the padding.
         for i in 0..48 {
             if known[i] {
-                assert!((image[i] - values[i]).abs() <= 1e-6, "entry {i}: {} vs {}", image[i], values[i]);
+                assert!(
+                    (image[i] - values[i]).abs() <= 1e-6,
+                    "entry {i}: {} vs {}",
+                    image[i],
+                    values[i]
+                );
             }
         }
         // Radius linear in time, the angle increasing (prograde).
-        let s = |k: usize| polar_state(ephemeris::position_planar_km(Body::Earth, 2053.0).unwrap(), ephemeris::position_planar_km(Body::Mars, 2253.0).unwrap(), c.tof_s, k as f64 / 7.0);
+        let s = |k: usize| {
+            polar_state(
+                ephemeris::position_planar_km(Body::Earth, 2053.0).unwrap(),
+                ephemeris::position_planar_km(Body::Mars, 2253.0).unwrap(),
+                c.tof_s,
+                k as f64 / 7.0,
+            )
+        };
         let (a, b, m) = (s(0), s(7), s(3));
         assert!((m.r.norm() - (a.r.norm() + 3.0 / 7.0 * (b.r.norm() - a.r.norm()))).abs() < 1e-3);
         assert!(a.r.x * m.r.y - a.r.y * m.r.x > 0.0);
         let mut short = [0f32; 47];
-        assert!(matches!(polar_guess(&scaling(), &c, &mut short), Err(ConditionError::Length { .. })));
+        assert!(matches!(
+            polar_guess(&scaling(), &c, &mut short),
+            Err(ConditionError::Length { .. })
+        ));
     }
 
     #[test]
     fn fixes_the_time_row_the_padding_and_the_ends() {
         let n = 8;
         let (mut values, mut known) = ([9.0f32; 48], [false; 48]);
-        let c = Condition { depart_mjd2000: 2005.0, tof_s: 135.0 * DAY_S, ends: Ends::Both };
+        let c = Condition {
+            depart_mjd2000: 2005.0,
+            tof_s: 135.0 * DAY_S,
+            ends: Ends::Both,
+        };
         known_entries(&scaling(), &c, &mut values, &mut known).unwrap();
         // Time row 0 .. 135/270 = 0.5, padding row, two positions at each end: 8 + 8 + 4.
         assert_eq!(known.iter().filter(|&&k| k).count(), 20);
         assert_eq!(values[0], 0.0);
         assert_eq!(values[n - 1], 0.5);
-        assert!(known[n..3 * n].iter().enumerate().all(|(i, &k)| k == (i % n == 0 || i % n == n - 1)));
-        assert!(!known[3 * n..5 * n].iter().any(|&k| k), "velocities are left to the model");
+        assert!(
+            known[n..3 * n]
+                .iter()
+                .enumerate()
+                .all(|(i, &k)| k == (i % n == 0 || i % n == n - 1))
+        );
+        assert!(
+            !known[3 * n..5 * n].iter().any(|&k| k),
+            "velocities are left to the model"
+        );
         assert!(values[5 * n..].iter().all(|&v| v == 0.0));
         // Earth is about 1 AU from the Sun: its scaled position maps back to that radius.
         let s = scaling();
@@ -252,11 +331,18 @@ mod tests {
     #[test]
     fn departure_only_leaves_the_arrival_free() {
         let (mut values, mut known) = ([0.0f32; 48], [false; 48]);
-        let c = Condition { depart_mjd2000: 2005.0, tof_s: 200.0 * DAY_S, ends: Ends::Departure };
+        let c = Condition {
+            depart_mjd2000: 2005.0,
+            tof_s: 200.0 * DAY_S,
+            ends: Ends::Departure,
+        };
         known_entries(&scaling(), &c, &mut values, &mut known).unwrap();
         assert_eq!(known.iter().filter(|&&k| k).count(), 18);
         assert!(!known[8 + 7] && !known[16 + 7]);
-        let c = Condition { ends: Ends::Neither, ..c };
+        let c = Condition {
+            ends: Ends::Neither,
+            ..c
+        };
         known_entries(&scaling(), &c, &mut values, &mut known).unwrap();
         assert_eq!(known.iter().filter(|&&k| k).count(), 16);
         assert!(!known[8] && !known[16]);
@@ -265,12 +351,28 @@ mod tests {
     #[test]
     fn bad_input_is_a_typed_error() {
         let (mut values, mut known) = ([0.0f32; 48], [false; 48]);
-        let mut c = Condition { depart_mjd2000: 2005.0, tof_s: -1.0, ends: Ends::Both };
-        assert_eq!(known_entries(&scaling(), &c, &mut values, &mut known), Err(ConditionError::TimeOfFlight(-1.0)));
+        let mut c = Condition {
+            depart_mjd2000: 2005.0,
+            tof_s: -1.0,
+            ends: Ends::Both,
+        };
+        assert_eq!(
+            known_entries(&scaling(), &c, &mut values, &mut known),
+            Err(ConditionError::TimeOfFlight(-1.0))
+        );
         c.tof_s = 100.0 * DAY_S;
-        assert!(matches!(known_entries(&scaling(), &c, &mut values[..47], &mut known[..47]), Err(ConditionError::Length { .. })));
-        assert!(matches!(known_entries(&scaling(), &c, &mut values, &mut known[..42]), Err(ConditionError::Length { .. })));
+        assert!(matches!(
+            known_entries(&scaling(), &c, &mut values[..47], &mut known[..47]),
+            Err(ConditionError::Length { .. })
+        ));
+        assert!(matches!(
+            known_entries(&scaling(), &c, &mut values, &mut known[..42]),
+            Err(ConditionError::Length { .. })
+        ));
         c.depart_mjd2000 = 30_000.0; // 2082, past the table
-        assert!(matches!(known_entries(&scaling(), &c, &mut values, &mut known), Err(ConditionError::Ephemeris(_))));
+        assert!(matches!(
+            known_entries(&scaling(), &c, &mut values, &mut known),
+            Err(ConditionError::Ephemeris(_))
+        ));
     }
 }

@@ -109,8 +109,14 @@ impl EdmSettings {
         sigma_min: 3e-4,
         rho: 5.0,
         level: NoiseLevel::Measured,
-        high: Phase { step: Step::Heun, churn: 0.6 },
-        low: Phase { step: Step::Heun, churn: 0.0 },
+        high: Phase {
+            step: Step::Heun,
+            churn: 0.6,
+        },
+        low: Phase {
+            step: Step::Heun,
+            churn: 0.0,
+        },
         split: 0.002,
     };
 
@@ -125,8 +131,14 @@ impl EdmSettings {
         sigma_min: 3e-4,
         rho: 5.0,
         level: NoiseLevel::Measured,
-        high: Phase { step: Step::Euler, churn: 0.6 },
-        low: Phase { step: Step::Euler, churn: 0.0 },
+        high: Phase {
+            step: Step::Euler,
+            churn: 0.6,
+        },
+        low: Phase {
+            step: Step::Euler,
+            churn: 0.0,
+        },
         split: 0.002,
     };
 
@@ -137,13 +149,19 @@ impl EdmSettings {
 
     /// The phase of step `i` (from `sigma_i`).
     fn phase(&self, i: u32) -> Phase {
-        if self.sigma(i) >= self.split { self.high } else { self.low }
+        if self.sigma(i) >= self.split {
+            self.high
+        } else {
+            self.low
+        }
     }
 
     /// Score evaluations per sample: one per step, and one more for each Heun step that does
     /// not end at sigma = 0.
     pub fn evaluations(&self) -> u64 {
-        (0..self.steps).map(|i| 1 + u64::from(self.phase(i).step == Step::Heun && i + 1 < self.steps)).sum()
+        (0..self.steps)
+            .map(|i| 1 + u64::from(self.phase(i).step == Step::Heun && i + 1 < self.steps))
+            .sum()
     }
 
     /// Score evaluations per sample of [`sample_batch`] holding known entries with guidance
@@ -177,7 +195,10 @@ impl EdmSettings {
         if !(self.rho > 0.0 && self.rho.is_finite()) {
             return Err(SampleError::Settings("rho must be finite and positive"));
         }
-        if [self.high.churn, self.low.churn].iter().any(|c| !(*c >= 0.0 && c.is_finite())) {
+        if [self.high.churn, self.low.churn]
+            .iter()
+            .any(|c| !(*c >= 0.0 && c.is_finite()))
+        {
             return Err(SampleError::Settings("churn must be finite and at least 0"));
         }
         if self.split.is_nan() {
@@ -233,7 +254,15 @@ pub fn sample(
 ) -> Result<SampleStats, SampleError> {
     let guided = known.is_some_and(|k| k.guidance > 0.0);
     let (mut score, buffers) = NetScore::split(net, scratch, scratch_len(net.ngf(), net.nodes(), guided))?;
-    sample_batch(&mut score, settings, start, known, core::slice::from_mut(stream), buffers, image)
+    sample_batch(
+        &mut score,
+        settings,
+        start,
+        known,
+        core::slice::from_mut(stream),
+        buffers,
+        image,
+    )
 }
 
 /// Draws `streams.len()` samples together (sample `b` from `streams[b]`) along the path of
@@ -270,12 +299,20 @@ pub fn sample_batch<S: Score>(
     let count = streams.len();
     let total = len * count;
     if count == 0 || images.len() != total {
-        return Err(SampleError::Length { what: "image", expected: total.max(len), got: images.len() });
+        return Err(SampleError::Length {
+            what: "image",
+            expected: total.max(len),
+            got: images.len(),
+        });
     }
     if let Some(k) = known {
         for (what, got) in [("known values", k.values.len()), ("known mask", k.known.len())] {
             if got != len {
-                return Err(SampleError::Length { what, expected: len, got });
+                return Err(SampleError::Length {
+                    what,
+                    expected: len,
+                    got,
+                });
             }
         }
         if !k.guidance.is_finite() || k.guidance < 0.0 {
@@ -285,7 +322,11 @@ pub fn sample_batch<S: Score>(
     let guided = known.filter(|k| k.guidance > 0.0);
     let needed = buffers_len(score.nodes(), count, guided.is_some());
     if buffers.len() < needed {
-        return Err(SampleError::Length { what: "sampler scratch", expected: needed, got: buffers.len() });
+        return Err(SampleError::Length {
+            what: "sampler scratch",
+            expected: needed,
+            got: buffers.len(),
+        });
     }
     let (e1, rest) = buffers.split_at_mut(total);
     // The churn's noise and the Heun trial state are never needed at once.
@@ -297,13 +338,26 @@ pub fn sample_batch<S: Score>(
     // The padding row is the gauge of the measured level: it is never held while sampling.
     let gauge = PADDING_ROW * score.nodes()..len;
     let is_known = |i: usize| known.is_some_and(|k| k.known[i]) && !gauge.contains(&i);
-    let finite = |v: &[f32], i: u32| if v.iter().all(|x| x.is_finite()) { Ok(()) } else { Err(SampleError::NonFinite { level: i, step: None }) };
-    let mut stats = SampleStats { evaluations: 0, levels: 0 };
+    let finite = |v: &[f32], i: u32| {
+        if v.iter().all(|x| x.is_finite()) {
+            Ok(())
+        } else {
+            Err(SampleError::NonFinite { level: i, step: None })
+        }
+    };
+    let mut stats = SampleStats {
+        evaluations: 0,
+        levels: 0,
+    };
 
     if let Some(st) = start
         && st.len() != len
     {
-        return Err(SampleError::Length { what: "start image", expected: len, got: st.len() });
+        return Err(SampleError::Length {
+            what: "start image",
+            expected: len,
+            got: st.len(),
+        });
     }
     fill_noise(streams, x, len);
     let s0 = settings.sigma(0) as f32;
@@ -335,26 +389,27 @@ pub fn sample_batch<S: Score>(
         // The (guided) output; on the known entries, the output that makes the denoised
         // image hold their values: e[m] = (y[m] - x[m]) / g, so that their noise shrinks with
         // the level, as the rest of the image's does.
-        let mut output = |xs: &mut [f32], nominal: f64, out: &mut [f32], stats: &mut SampleStats| -> Result<(), SampleError> {
-            // The network's sigma-free output e = sigma s(x, sigma), evaluated at sigma = 1.
-            score.score(xs, 1.0, out)?;
-            stats.evaluations += 1;
-            if let Some(k) = guided {
-                guide(score, k, is_known, xs, |xb| level(xb, nominal), out, shifted, shifted_e)?;
+        let mut output =
+            |xs: &mut [f32], nominal: f64, out: &mut [f32], stats: &mut SampleStats| -> Result<(), SampleError> {
+                // The network's sigma-free output e = sigma s(x, sigma), evaluated at sigma = 1.
+                score.score(xs, 1.0, out)?;
                 stats.evaluations += 1;
-            }
-            if let Some(k) = known {
-                for (xb, eb) in xs.chunks(len).zip(out.chunks_mut(len)) {
-                    let g = level(xb, nominal) as f32;
-                    for (i, ((ei, &xi), &yi)) in eb.iter_mut().zip(xb).zip(k.values).enumerate() {
-                        if is_known(i) {
-                            *ei = (yi - xi) / g;
+                if let Some(k) = guided {
+                    guide(score, k, is_known, xs, |xb| level(xb, nominal), out, shifted, shifted_e)?;
+                    stats.evaluations += 1;
+                }
+                if let Some(k) = known {
+                    for (xb, eb) in xs.chunks(len).zip(out.chunks_mut(len)) {
+                        let g = level(xb, nominal) as f32;
+                        for (i, ((ei, &xi), &yi)) in eb.iter_mut().zip(xb).zip(k.values).enumerate() {
+                            if is_known(i) {
+                                *ei = (yi - xi) / g;
+                            }
                         }
                     }
                 }
-            }
-            Ok(())
-        };
+                Ok(())
+            };
         output(x, nominal, e1, &mut stats)?;
         if phase.step == Step::Heun && sn > 0.0 {
             for ((tb, xb), eb) in trial.chunks_mut(len).zip(x.chunks(len)).zip(e1.chunks(len)) {
@@ -411,7 +466,11 @@ fn guide<S: Score>(
     let residual = |xb: &[f32], eb: &[f32], g: f32, r: &mut [f32]| -> Option<f32> {
         let mut r_max = 0f32;
         for i in 0..len {
-            let ri = if held(i) { known.values[i] - (xb[i] + g * eb[i]) } else { 0.0 };
+            let ri = if held(i) {
+                known.values[i] - (xb[i] + g * eb[i])
+            } else {
+                0.0
+            };
             r[i] = ri;
             r_max = r_max.max(libm::fabsf(ri));
         }
@@ -431,7 +490,11 @@ fn guide<S: Score>(
     }
     net.score(shifted, 1.0, shifted_e)?;
     let w = known.guidance;
-    for ((xb, eb), (shb, seb)) in x.chunks(len).zip(e.chunks_mut(len)).zip(shifted.chunks_mut(len).zip(shifted_e.chunks(len))) {
+    for ((xb, eb), (shb, seb)) in x
+        .chunks(len)
+        .zip(e.chunks_mut(len))
+        .zip(shifted.chunks_mut(len).zip(shifted_e.chunks(len)))
+    {
         let g = level(xb) as f32;
         // r again (into `shifted`, no longer needed), from the same x and e.
         let Some(d) = residual(xb, eb, g, shb) else { continue };
@@ -457,7 +520,16 @@ mod tests {
     }
 
     fn small(step: Step, level: NoiseLevel) -> EdmSettings {
-        EdmSettings { steps: 4, sigma_max: 2.0, sigma_min: 0.01, rho: 5.0, level, high: Phase { step, churn: 0.5 }, low: Phase { step, churn: 0.0 }, split: 0.05 }
+        EdmSettings {
+            steps: 4,
+            sigma_max: 2.0,
+            sigma_min: 0.01,
+            rho: 5.0,
+            level,
+            high: Phase { step, churn: 0.5 },
+            low: Phase { step, churn: 0.0 },
+            split: 0.05,
+        }
     }
 
     #[test]
@@ -468,7 +540,10 @@ mod tests {
         // Heun: two evaluations per step but one on the step to 0.
         assert_eq!(s.evaluations(), 39);
         assert_eq!(EdmSettings::FROM_GUESS.evaluations(), 20);
-        assert_eq!(EdmSettings::FROM_GUESS.inpainted_evaluations(EdmSettings::FROM_GUESS_GUIDANCE), 40);
+        assert_eq!(
+            EdmSettings::FROM_GUESS.inpainted_evaluations(EdmSettings::FROM_GUESS_GUIDANCE),
+            40
+        );
         assert_eq!(EdmSettings::FROM_GUESS.inpainted_evaluations(0.0), 20);
     }
 
@@ -490,18 +565,70 @@ mod tests {
                 EdmSettings { sigma_min: 0.0, ..ok },
                 EdmSettings { sigma_max: 0.005, ..ok },
                 EdmSettings { rho: f64::NAN, ..ok },
-                EdmSettings { high: Phase { step: Step::Euler, churn: -1.0 }, ..ok },
+                EdmSettings {
+                    high: Phase {
+                        step: Step::Euler,
+                        churn: -1.0,
+                    },
+                    ..ok
+                },
             ] {
                 let r = sample(net, &bad, None, None, &mut NoiseStream::new(1, 0), scratch, &mut image);
                 assert!(matches!(r, Err(SampleError::Settings(_))), "{bad:?}");
             }
-            let r = sample(net, &ok, None, None, &mut NoiseStream::new(1, 0), &mut scratch[..100], &mut image);
-            assert!(matches!(r, Err(SampleError::Length { what: "sampler scratch", .. })));
-            let r = sample(net, &ok, Some(&[0.5; 47]), None, &mut NoiseStream::new(1, 0), scratch, &mut image);
-            assert!(matches!(r, Err(SampleError::Length { what: "start image", .. })));
-            let known = Known { values: &[0.5; 40], known: &[true; 40], guidance: 1.0 };
-            let r = sample(net, &ok, None, Some(known), &mut NoiseStream::new(1, 0), scratch, &mut image);
-            assert!(matches!(r, Err(SampleError::Length { what: "known values", .. })));
+            let r = sample(
+                net,
+                &ok,
+                None,
+                None,
+                &mut NoiseStream::new(1, 0),
+                &mut scratch[..100],
+                &mut image,
+            );
+            assert!(matches!(
+                r,
+                Err(SampleError::Length {
+                    what: "sampler scratch",
+                    ..
+                })
+            ));
+            let r = sample(
+                net,
+                &ok,
+                Some(&[0.5; 47]),
+                None,
+                &mut NoiseStream::new(1, 0),
+                scratch,
+                &mut image,
+            );
+            assert!(matches!(
+                r,
+                Err(SampleError::Length {
+                    what: "start image",
+                    ..
+                })
+            ));
+            let known = Known {
+                values: &[0.5; 40],
+                known: &[true; 40],
+                guidance: 1.0,
+            };
+            let r = sample(
+                net,
+                &ok,
+                None,
+                Some(known),
+                &mut NoiseStream::new(1, 0),
+                scratch,
+                &mut image,
+            );
+            assert!(matches!(
+                r,
+                Err(SampleError::Length {
+                    what: "known values",
+                    ..
+                })
+            ));
         });
     }
 
@@ -517,21 +644,64 @@ mod tests {
                 mask[i] = true;
             }
             let start: Vec<f32> = (0..48).map(|i| (i % 7) as f32 / 7.0).collect();
-            for settings in [small(Step::Heun, NoiseLevel::Measured), small(Step::Euler, NoiseLevel::Measured), small(Step::Heun, NoiseLevel::Nominal)] {
-                for (known, from) in [(None, None), (Some(Known { values: &values, known: &mask, guidance: 2.0 }), Some(&start[..]))] {
+            for settings in [
+                small(Step::Heun, NoiseLevel::Measured),
+                small(Step::Euler, NoiseLevel::Measured),
+                small(Step::Heun, NoiseLevel::Nominal),
+            ] {
+                for (known, from) in [
+                    (None, None),
+                    (
+                        Some(Known {
+                            values: &values,
+                            known: &mask,
+                            guidance: 2.0,
+                        }),
+                        Some(&start[..]),
+                    ),
+                ] {
                     let mut alone = [0f32; 3 * 48];
                     for (b, image) in alone.chunks_mut(48).enumerate() {
-                        sample(net, &settings, from, known, &mut NoiseStream::new(5, b as u64), scratch, image).unwrap();
+                        sample(
+                            net,
+                            &settings,
+                            from,
+                            known,
+                            &mut NoiseStream::new(5, b as u64),
+                            scratch,
+                            image,
+                        )
+                        .unwrap();
                     }
                     let mut streams: Vec<NoiseStream> = (0..3).map(|b| NoiseStream::new(5, b)).collect();
                     let mut buffers = vec![0f32; buffers_len(8, 3, known.is_some())];
                     let mut together = [0f32; 3 * 48];
                     let mut net_scratch = vec![0f32; Ncsnv2::scratch_len(4, 8)];
-                    let mut score = NetScore { net, scratch: &mut net_scratch };
-                    let stats = sample_batch(&mut score, &settings, from, known, &mut streams, &mut buffers, &mut together).unwrap();
-                    let evals = if known.is_some() { settings.inpainted_evaluations(2.0) } else { settings.evaluations() };
+                    let mut score = NetScore {
+                        net,
+                        scratch: &mut net_scratch,
+                    };
+                    let stats = sample_batch(
+                        &mut score,
+                        &settings,
+                        from,
+                        known,
+                        &mut streams,
+                        &mut buffers,
+                        &mut together,
+                    )
+                    .unwrap();
+                    let evals = if known.is_some() {
+                        settings.inpainted_evaluations(2.0)
+                    } else {
+                        settings.evaluations()
+                    };
                     assert_eq!(stats.evaluations, evals);
-                    assert!(alone.iter().zip(&together).all(|(a, b)| a.to_bits() == b.to_bits()), "{settings:?} guided {}", known.is_some());
+                    assert!(
+                        alone.iter().zip(&together).all(|(a, b)| a.to_bits() == b.to_bits()),
+                        "{settings:?} guided {}",
+                        known.is_some()
+                    );
                     assert_ne!(together[..48], together[48..96]);
                     assert!(together.iter().all(|v| (0.0..=1.0).contains(v)), "clamped");
                     if known.is_some() {
@@ -551,8 +721,26 @@ mod tests {
     #[test]
     fn the_measured_level_follows_the_image() {
         with_small_net(|net, scratch| {
-            let one = EdmSettings { steps: 1, sigma_max: 2.0, sigma_min: 0.01, rho: 5.0, level: NoiseLevel::Measured, high: Phase { step: Step::Euler, churn: 0.0 }, low: Phase { step: Step::Euler, churn: 0.0 }, split: 0.0 };
-            let nominal = EdmSettings { level: NoiseLevel::Nominal, ..one };
+            let one = EdmSettings {
+                steps: 1,
+                sigma_max: 2.0,
+                sigma_min: 0.01,
+                rho: 5.0,
+                level: NoiseLevel::Measured,
+                high: Phase {
+                    step: Step::Euler,
+                    churn: 0.0,
+                },
+                low: Phase {
+                    step: Step::Euler,
+                    churn: 0.0,
+                },
+                split: 0.0,
+            };
+            let nominal = EdmSettings {
+                level: NoiseLevel::Nominal,
+                ..one
+            };
             let (mut a, mut b) = ([0f32; 48], [0f32; 48]);
             sample(net, &one, None, None, &mut NoiseStream::new(2, 0), scratch, &mut a).unwrap();
             sample(net, &nominal, None, None, &mut NoiseStream::new(2, 0), scratch, &mut b).unwrap();

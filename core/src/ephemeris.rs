@@ -80,12 +80,40 @@ pub struct Elements {
 pub const fn table(body: Body) -> (Elements, Elements) {
     match body {
         Body::Earth => (
-            Elements { a_au: 1.000_002_61, e: 0.016_711_23, i_deg: -0.000_015_31, l_deg: 100.464_571_66, long_peri_deg: 102.937_681_93, long_node_deg: 0.0 },
-            Elements { a_au: 0.000_005_62, e: -0.000_043_92, i_deg: -0.012_946_68, l_deg: 35_999.372_449_81, long_peri_deg: 0.323_273_64, long_node_deg: 0.0 },
+            Elements {
+                a_au: 1.000_002_61,
+                e: 0.016_711_23,
+                i_deg: -0.000_015_31,
+                l_deg: 100.464_571_66,
+                long_peri_deg: 102.937_681_93,
+                long_node_deg: 0.0,
+            },
+            Elements {
+                a_au: 0.000_005_62,
+                e: -0.000_043_92,
+                i_deg: -0.012_946_68,
+                l_deg: 35_999.372_449_81,
+                long_peri_deg: 0.323_273_64,
+                long_node_deg: 0.0,
+            },
         ),
         Body::Mars => (
-            Elements { a_au: 1.523_710_34, e: 0.093_394_10, i_deg: 1.849_691_42, l_deg: -4.553_432_05, long_peri_deg: -23.943_629_59, long_node_deg: 49.559_538_91 },
-            Elements { a_au: 0.000_018_47, e: 0.000_078_82, i_deg: -0.008_131_31, l_deg: 19_140.302_684_99, long_peri_deg: 0.444_410_88, long_node_deg: -0.292_573_43 },
+            Elements {
+                a_au: 1.523_710_34,
+                e: 0.093_394_10,
+                i_deg: 1.849_691_42,
+                l_deg: -4.553_432_05,
+                long_peri_deg: -23.943_629_59,
+                long_node_deg: 49.559_538_91,
+            },
+            Elements {
+                a_au: 0.000_018_47,
+                e: 0.000_078_82,
+                i_deg: -0.008_131_31,
+                l_deg: 19_140.302_684_99,
+                long_peri_deg: 0.444_410_88,
+                long_node_deg: -0.292_573_43,
+            },
         ),
     }
 }
@@ -110,7 +138,10 @@ impl State3 {
 
     /// The planar projection (z dropped) in m and m/s.
     pub fn planar_m(&self) -> PlanarState {
-        PlanarState { r: Vec2::new(self.r_m.x, self.r_m.y), v: Vec2::new(self.v_m_s.x, self.v_m_s.y) }
+        PlanarState {
+            r: Vec2::new(self.r_m.x, self.r_m.y),
+            v: Vec2::new(self.v_m_s.x, self.v_m_s.y),
+        }
     }
 }
 
@@ -166,7 +197,10 @@ pub fn state(body: Body, mjd2000: f64) -> Result<State3, EphemerisError> {
     let (si, ci) = libm::sincos(i);
     let p = Vector3::new(co * cw - so * sw * ci, so * cw + co * sw * ci, sw * si);
     let q = Vector3::new(-co * sw - so * cw * ci, -so * sw + co * cw * ci, cw * si);
-    Ok(State3 { r_m: p * xp + q * yp, v_m_s: p * vxp + q * vyp })
+    Ok(State3 {
+        r_m: p * xp + q * yp,
+        v_m_s: p * vxp + q * vyp,
+    })
 }
 
 /// Planar position of `body` at `mjd2000` (days), km (z dropped).

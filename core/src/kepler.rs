@@ -111,7 +111,12 @@ impl Universal {
         let chi2 = chi * chi;
         let z = alpha * chi2;
         let (c, s) = stumpff(z);
-        Universal { u0: 1.0 - z * c, u1: chi * (1.0 - z * s), u2: chi2 * c, u3: chi2 * chi * s }
+        Universal {
+            u0: 1.0 - z * c,
+            u1: chi * (1.0 - z * s),
+            u2: chi2 * c,
+            u3: chi2 * chi * s,
+        }
     }
 }
 
@@ -124,11 +129,7 @@ pub fn propagate(state: &PlanarState, dt_s: f64, mu: f64) -> Result<PlanarState,
 }
 
 /// As [`propagate`], also returning the number of Laguerre iterations taken.
-pub fn propagate_with_iterations(
-    state: &PlanarState,
-    dt_s: f64,
-    mu: f64,
-) -> Result<(PlanarState, u32), KeplerError> {
+pub fn propagate_with_iterations(state: &PlanarState, dt_s: f64, mu: f64) -> Result<(PlanarState, u32), KeplerError> {
     if !state.is_finite() || !dt_s.is_finite() || !mu.is_finite() {
         return Err(KeplerError::NonFinite);
     }
@@ -154,8 +155,7 @@ pub fn propagate_with_iterations(
     if alpha < 0.0 {
         let a = 1.0 / alpha;
         let sign = libm::copysign(1.0, dt_s);
-        let arg = -2.0 * mu * alpha * dt_s
-            / (state.r.dot(&state.v) + sign * libm::sqrt(-mu * a) * (1.0 - r0 * alpha));
+        let arg = -2.0 * mu * alpha * dt_s / (state.r.dot(&state.v) + sign * libm::sqrt(-mu * a) * (1.0 - r0 * alpha));
         let guess = sign * libm::sqrt(-a) * libm::log(arg);
         if guess.is_finite() && libm::fabs(guess) > libm::fabs(chi) * 1e-3 && libm::fabs(guess) < libm::fabs(chi) {
             chi = guess;
@@ -168,7 +168,11 @@ pub fn propagate_with_iterations(
     // `best` is the smallest |f| met. Laguerre alone can overshoot: through a periapsis close
     // to the focus f' = r is tiny and one step lands at chi ~ 100, where the terms are ~1e30
     // and Laguerre crawls back by about one unit of chi per step.
-    let (mut lo, mut hi) = if dt_s > 0.0 { (0.0, f64::INFINITY) } else { (f64::NEG_INFINITY, 0.0) };
+    let (mut lo, mut hi) = if dt_s > 0.0 {
+        (0.0, f64::INFINITY)
+    } else {
+        (f64::NEG_INFINITY, 0.0)
+    };
     let mut best = f64::INFINITY;
     loop {
         iterations += 1;
@@ -188,7 +192,8 @@ pub fn propagate_with_iterations(
         // of the terms `f` was computed from (the current chi): measured after the step
         // instead, a step that overshoots through a near-focus periapsis (f' = r tiny) to a
         // huge chi would count as converged.
-        let noise = 32.0 * f64::EPSILON
+        let noise = 32.0
+            * f64::EPSILON
             * (libm::fabs(r0 * u.u1) + libm::fabs(sigma0 * u.u2) + libm::fabs(u.u3) + libm::fabs(target));
         if libm::fabs(f) <= noise {
             chi -= delta;
@@ -248,7 +253,11 @@ pub fn sample_arc(state: &PlanarState, tof_s: f64, mu: f64, out: &mut [f64]) -> 
         return Err(KeplerError::BadLength);
     }
     for k in 0..n {
-        let t = if k == n - 1 { tof_s } else { tof_s * k as f64 / (n - 1) as f64 };
+        let t = if k == n - 1 {
+            tof_s
+        } else {
+            tof_s * k as f64 / (n - 1) as f64
+        };
         let s = propagate(state, t, mu)?;
         for (row, v) in [t, s.r.x, s.r.y, s.v.x, s.v.y].into_iter().enumerate() {
             out[row * n + k] = v;
@@ -325,7 +334,12 @@ mod tests {
         // Found by the round-trip property test: 1.2x escape speed, periapsis at ~1e-3 of r0.
         // Backward, Laguerre once jumped to chi ~ -87 (terms ~1e30) and, with the rounding
         // noise taken from the new terms, stopped there: r came back as 1.4e29.
-        let s = PlanarState::new(0.8998328617422979, -1.0856173070348196, -0.8971144474068621, 1.132469825199813);
+        let s = PlanarState::new(
+            0.8998328617422979,
+            -1.0856173070348196,
+            -0.8971144474068621,
+            1.132469825199813,
+        );
         let dt = 15.802334438289888;
         let out = propagate(&s, dt, MU).unwrap();
         let (back, iterations) = propagate_with_iterations(&out, -dt, MU).unwrap();

@@ -129,9 +129,7 @@ impl core::fmt::Display for LambertError {
             LambertError::ZeroRadius => "lambert: a position is at the origin",
             LambertError::NonPositiveTimeOfFlight => "lambert: time of flight must be positive",
             LambertError::DegenerateGeometry => "lambert: r1 == r2 (zero chord)",
-            LambertError::NoSolution => {
-                "lambert: time of flight below the minimum for this revolution count"
-            }
+            LambertError::NoSolution => "lambert: time of flight below the minimum for this revolution count",
             LambertError::NoConvergence => "lambert: Householder iteration did not converge",
         })
     }
@@ -190,13 +188,7 @@ pub fn transfer_angle_rad(r1: Vec2, r2: Vec2, direction: Direction) -> f64 {
 /// [`LambertError::NoConvergence`] if the iteration fails (only for absurd times of flight, see
 /// the variant).
 #[inline]
-pub fn solve(
-    r1: Vec2,
-    r2: Vec2,
-    tof_s: f64,
-    mu: f64,
-    direction: Direction,
-) -> Result<LambertSolution, LambertError> {
+pub fn solve(r1: Vec2, r2: Vec2, tof_s: f64, mu: f64, direction: Direction) -> Result<LambertSolution, LambertError> {
     let geometry = Geometry::new(r1, r2, tof_s, mu, direction)?;
     let (x, iterations) = geometry.zero_rev_root()?;
     geometry.velocities(x, iterations)
@@ -267,13 +259,7 @@ struct TofDerivatives {
 
 impl Geometry {
     #[inline(always)]
-    fn new(
-        r1: Vec2,
-        r2: Vec2,
-        tof_s: f64,
-        mu: f64,
-        direction: Direction,
-    ) -> Result<Self, LambertError> {
+    fn new(r1: Vec2, r2: Vec2, tof_s: f64, mu: f64, direction: Direction) -> Result<Self, LambertError> {
         if !(r1.x.is_finite()
             && r1.y.is_finite()
             && r2.x.is_finite()
@@ -390,8 +376,11 @@ impl Geometry {
             } else {
                 // psi = asinh(sqrt(E) (y - lambda x)); for lambda > 0 and large x, y - lambda x
                 // cancels, so form it as (1 - lambda^2) / (y + lambda x).
-                let y_minus_lx =
-                    if lambda > 0.0 { self.om_l2 / (y + lambda * x) } else { y - lambda * x };
+                let y_minus_lx = if lambda > 0.0 {
+                    self.om_l2 / (y + lambda * x)
+                } else {
+                    y - lambda * x
+                };
                 libm::asinh(sqrt_e * y_minus_lx)
             };
             -(x - lambda * y - d * sqrt_e * libm::fabs(inv_umx2)) * inv_umx2
@@ -402,21 +391,13 @@ impl Geometry {
         let l3_om = l3 * self.om_l2;
         let dt = inv_umx2 * (3.0 * t * x - 2.0 + 2.0 * l3 * x * inv_y);
         let ddt = inv_umx2 * (3.0 * t + 5.0 * x * dt + 2.0 * l3_om * inv_y * inv_y2);
-        let dddt = inv_umx2
-            * (7.0 * x * ddt + 8.0 * dt - 6.0 * l3_om * self.l2 * x * inv_y * inv_y2 * inv_y2);
+        let dddt = inv_umx2 * (7.0 * x * ddt + 8.0 * dt - 6.0 * l3_om * self.l2 * x * inv_y * inv_y2 * inv_y2);
         TofDerivatives { t, dt, ddt, dddt }
     }
 
     /// Householder iteration on `T(x) = self.t` from `x`, keeping `x` inside `(lo, hi)`.
     #[inline(always)]
-    fn householder(
-        &self,
-        mut x: f64,
-        n: u32,
-        tol: f64,
-        lo: f64,
-        hi: f64,
-    ) -> Result<(f64, u32), LambertError> {
+    fn householder(&self, mut x: f64, n: u32, tol: f64, lo: f64, hi: f64) -> Result<(f64, u32), LambertError> {
         let mut iterations = 0;
         loop {
             iterations += 1;
@@ -427,8 +408,7 @@ impl Geometry {
             let d = self.tof(x, n);
             let f = d.t - self.t;
             let dt2 = d.dt * d.dt;
-            let step =
-                f * (dt2 - 0.5 * f * d.ddt) / (d.dt * (dt2 - f * d.ddt) + d.dddt * f * f / 6.0);
+            let step = f * (dt2 - 0.5 * f * d.ddt) / (d.dt * (dt2 - f * d.ddt) + d.dddt * f * f / 6.0);
             if !step.is_finite() {
                 return Err(LambertError::NoConvergence);
             }
@@ -654,7 +634,11 @@ mod tests {
                 return (1.0, s, 0.0);
             }
             let z = w * s;
-            if hyp { (z.cosh(), z.sinh() / w, w * w) } else { (z.cos(), z.sin() / w, -w * w) }
+            if hyp {
+                (z.cosh(), z.sinh() / w, w * w)
+            } else {
+                (z.cos(), z.sin() / w, -w * w)
+            }
         };
         let (a2, b2, ab) = (u0.norm_squared(), du0.norm_squared(), u0.dot(&du0));
         let u_at = |s: f64| {
@@ -668,8 +652,11 @@ mod tests {
             let (_, sv, _) = cs(s);
             let z2 = 2.0 * w * s;
             // I_ss = (2ws - sin 2ws) / (4 w^3) (elliptic) or (sinh 2ws - 2ws) / (4 w^3).
-            let i_ss =
-                if w == 0.0 { s * s * s / 3.0 } else { z_minus_sin(z2, hyp) / (4.0 * w * w * w) };
+            let i_ss = if w == 0.0 {
+                s * s * s / 3.0
+            } else {
+                z_minus_sin(z2, hyp) / (4.0 * w * w * w)
+            };
             let i_cc = if hyp { s + w * w * i_ss } else { s - w * w * i_ss };
             let i_cs = 0.5 * sv * sv;
             let (p, q, r) = (a2 * i_cc, b2 * i_ss, 2.0 * ab * i_cs);
@@ -836,8 +823,20 @@ mod tests {
         // an exact-180-degree near-collision hyperbola, an exact-360-degree (rectilinear,
         // through-the-focus) arc and a 1e-8 rad retrograde-sense near-collision hyperbola.
         for (rad1, rad2, theta, log_tof, direction) in [
-            (3.698_876_184_262_340_8, 0.3, PI, -2.856_924_445_449_384_7, Direction::Prograde),
-            (1.208_074_050_130_075_5, 0.3, TAU, -1.856_219_591_679_070_2, Direction::Prograde),
+            (
+                3.698_876_184_262_340_8,
+                0.3,
+                PI,
+                -2.856_924_445_449_384_7,
+                Direction::Prograde,
+            ),
+            (
+                1.208_074_050_130_075_5,
+                0.3,
+                TAU,
+                -1.856_219_591_679_070_2,
+                Direction::Prograde,
+            ),
             (
                 1.000_006_514_031_660_5,
                 1.645_784_398_611_621_6,
@@ -893,9 +892,11 @@ mod tests {
         let p = Direction::Prograde;
         let nan = f64::NAN;
         let inf = f64::INFINITY;
-        for (a, b) in
-            [(Vec2::new(nan, 0.0), r2), (r1, Vec2::new(0.0, inf)), (Vec2::new(-inf, 1.0), r2)]
-        {
+        for (a, b) in [
+            (Vec2::new(nan, 0.0), r2),
+            (r1, Vec2::new(0.0, inf)),
+            (Vec2::new(-inf, 1.0), r2),
+        ] {
             assert_eq!(solve(a, b, 1.0, MU, p), Err(LambertError::NonFinite));
         }
         assert_eq!(solve(r1, r2, nan, MU, p), Err(LambertError::NonFinite));
@@ -924,7 +925,11 @@ mod tests {
             solve_multi_rev(r1, r2, -1.0, MU, p, 2, Branch::Right),
             Err(LambertError::NonPositiveTimeOfFlight)
         );
-        for e in [LambertError::NoSolution, LambertError::NoConvergence, LambertError::ZeroRadius] {
+        for e in [
+            LambertError::NoSolution,
+            LambertError::NoConvergence,
+            LambertError::ZeroRadius,
+        ] {
             assert!(format!("{e}").starts_with("lambert: "));
         }
     }
@@ -948,15 +953,7 @@ mod tests {
                                     assert!(sol.v1.x.is_finite() && sol.v2.y.is_finite());
                                 }
                                 for n in 1..3 {
-                                    let _ = solve_multi_rev(
-                                        a * scale,
-                                        b,
-                                        tof,
-                                        mu,
-                                        direction,
-                                        n,
-                                        Branch::Left,
-                                    );
+                                    let _ = solve_multi_rev(a * scale, b, tof, mu, direction, n, Branch::Left);
                                 }
                             }
                         }
@@ -992,10 +989,8 @@ mod tests {
         let (r1, r2) = (Vec2::new(1.0, 0.0), Vec2::new(0.0, 1.0));
         for n in 1..4u32 {
             let tof = (2.0 * n as f64 + 0.5) * PI;
-            let left =
-                solve_multi_rev(r1, r2, tof, MU, Direction::Prograde, n, Branch::Left).unwrap();
-            let right =
-                solve_multi_rev(r1, r2, tof, MU, Direction::Prograde, n, Branch::Right).unwrap();
+            let left = solve_multi_rev(r1, r2, tof, MU, Direction::Prograde, n, Branch::Left).unwrap();
+            let right = solve_multi_rev(r1, r2, tof, MU, Direction::Prograde, n, Branch::Right).unwrap();
             let circular = Vec2::new(0.0, 1.0);
             assert!(
                 rel(left.v1, circular) < 1e-9 || rel(right.v1, circular) < 1e-9,
@@ -1007,8 +1002,7 @@ mod tests {
                 assert!(dr < 1e-9 && dv < 1e-9, "{n}: {dr:e} {dv:e} {sol:?}");
             }
             // Zero revolutions through the same call.
-            let zero =
-                solve_multi_rev(r1, r2, tof, MU, Direction::Prograde, 0, Branch::Right).unwrap();
+            let zero = solve_multi_rev(r1, r2, tof, MU, Direction::Prograde, 0, Branch::Right).unwrap();
             assert_eq!(zero, solve(r1, r2, tof, MU, Direction::Prograde).unwrap());
             // Too short for N revolutions: below N pi in units of sqrt(s^3 / (2 mu)).
             let s = 0.5 * (2.0 + 2.0_f64.sqrt());
@@ -1038,8 +1032,7 @@ mod tests {
                 .fold(f64::INFINITY, f64::min);
             assert!(t_min < g.t00() + n as f64 * PI && t_min > n as f64 * PI);
             for branch in [Branch::Left, Branch::Right] {
-                let below =
-                    solve_multi_rev(r1, r2, t_min * (1.0 - 1e-6) * scale, MU, direction, n, branch);
+                let below = solve_multi_rev(r1, r2, t_min * (1.0 - 1e-6) * scale, MU, direction, n, branch);
                 assert_eq!(below, Err(LambertError::NoSolution), "{n} {branch:?}");
                 let tof = t_min * (1.0 + 1e-3) * scale;
                 let sol = solve_multi_rev(r1, r2, tof, MU, direction, n, branch).unwrap();
@@ -1061,9 +1054,7 @@ mod tests {
             let end = kepler::propagate(&start, tof, MU).unwrap();
             let hit = [Branch::Left, Branch::Right]
                 .into_iter()
-                .map(|b| {
-                    solve_multi_rev(start.r, end.r, tof, MU, Direction::Prograde, n, b).unwrap()
-                })
+                .map(|b| solve_multi_rev(start.r, end.r, tof, MU, Direction::Prograde, n, b).unwrap())
                 .filter(|s| rel(s.v1, start.v) < 1e-10 && rel(s.v2, end.v) < 1e-10)
                 .count();
             assert_eq!(hit, 1, "{n} revolutions: exactly one branch is the propagated orbit");
@@ -1087,11 +1078,19 @@ mod tests {
             let r1 = polar(0.3 + 4.7 * next(), TAU * next());
             let r2 = polar(0.3 + 4.7 * next(), TAU * next());
             let tof = 10f64.powf(-2.0 + 5.0 * next());
-            let direction = if i % 2 == 0 { Direction::Prograde } else { Direction::Retrograde };
+            let direction = if i % 2 == 0 {
+                Direction::Prograde
+            } else {
+                Direction::Retrograde
+            };
             let sol = solve(r1, r2, tof, MU, direction).unwrap();
             histogram[sol.iterations.min(15) as usize] += 1;
         }
-        let mean = histogram.iter().enumerate().map(|(k, &n)| k as f64 * n as f64).sum::<f64>()
+        let mean = histogram
+            .iter()
+            .enumerate()
+            .map(|(k, &n)| k as f64 * n as f64)
+            .sum::<f64>()
             / total as f64;
         println!("iterations histogram {histogram:?}, mean {mean:.2}");
         assert!(mean < 3.0, "{histogram:?}");

@@ -52,7 +52,7 @@
 //! gradient's `J^T r` and costs one forward pass instead of a backward pass: every step and
 //! the denoising step take two evaluations. The guided score is used for `x[!m]` only.
 
-use crate::nn::{NnError, Ncsnv2};
+use crate::nn::{Ncsnv2, NnError};
 use crate::rng::NoiseStream;
 use crate::weights::{Scaling, Schedule};
 
@@ -96,7 +96,12 @@ impl SamplerSettings {
     pub fn subsampled(schedule: &Schedule, level_every: u32, steps_per_level: u32) -> Self {
         let own = SamplerSettings::from_schedule(schedule);
         let work = f64::from(level_every) * f64::from(own.steps_per_level) / f64::from(steps_per_level.max(1));
-        SamplerSettings { level_every, steps_per_level, eps: own.eps * work, denoise: own.denoise }
+        SamplerSettings {
+            level_every,
+            steps_per_level,
+            eps: own.eps * work,
+            denoise: own.denoise,
+        }
     }
 
     /// The Langevin onboard schedule (the firmware's default before the few-step sampler,
@@ -117,7 +122,11 @@ impl SamplerSettings {
         }
         let strided = (levels - 1) / self.level_every + 1;
         // The last level is added when the stride does not land on it.
-        if (levels - 1).is_multiple_of(self.level_every) { strided } else { strided + 1 }
+        if (levels - 1).is_multiple_of(self.level_every) {
+            strided
+        } else {
+            strided + 1
+        }
     }
 
     /// Score evaluations per sample of [`sample_inpainted`] with guidance weight `guidance`:
@@ -190,7 +199,10 @@ impl core::fmt::Display for SampleError {
                 write!(f, "a value became NaN or infinite at level {level}, step {s}")
             }
             SampleError::NonFinite { level, step: None } => {
-                write!(f, "a value became NaN or infinite in the denoising step (level {level})")
+                write!(
+                    f,
+                    "a value became NaN or infinite in the denoising step (level {level})"
+                )
             }
         }
     }
@@ -294,7 +306,16 @@ pub fn sample_inpainted(
     scratch: &mut [f32],
     image: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
-    anneal_one(net, schedule, settings, Start::Uniform, Some(known), stream, scratch, image)
+    anneal_one(
+        net,
+        schedule,
+        settings,
+        Start::Uniform,
+        Some(known),
+        stream,
+        scratch,
+        image,
+    )
 }
 
 /// Continues annealed Langevin from the caller's image instead of `x0 ~ U[0, 1)`: `image`
@@ -314,7 +335,16 @@ pub fn anneal_from(
     scratch: &mut [f32],
     image: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
-    anneal_one(net, schedule, settings, Start::Given { first_level }, None, stream, scratch, image)
+    anneal_one(
+        net,
+        schedule,
+        settings,
+        Start::Given { first_level },
+        None,
+        stream,
+        scratch,
+        image,
+    )
 }
 
 /// [`anneal_from`] with the entries of `known` held (module docs, "Inpainting"): for
@@ -334,7 +364,16 @@ pub fn anneal_from_inpainted(
     scratch: &mut [f32],
     image: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
-    anneal_one(net, schedule, settings, Start::Given { first_level }, Some(known), stream, scratch, image)
+    anneal_one(
+        net,
+        schedule,
+        settings,
+        Start::Given { first_level },
+        Some(known),
+        stream,
+        scratch,
+        image,
+    )
 }
 
 /// Where a run starts.
@@ -414,7 +453,16 @@ pub fn sample_batch<S: Score>(
     buffers: &mut [f32],
     images: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
-    anneal(score, schedule, settings, Start::Uniform, known, streams, buffers, images)
+    anneal(
+        score,
+        schedule,
+        settings,
+        Start::Uniform,
+        known,
+        streams,
+        buffers,
+        images,
+    )
 }
 
 /// Splits the sampler's `scratch` into the network's part and the buffers of one image, and
@@ -431,20 +479,47 @@ fn anneal_one(
     image: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
     let guided = known.is_some_and(|k| k.guidance > 0.0);
-    let needed = if guided { guided_scratch_len(net.ngf(), net.nodes()) } else { scratch_len(net.ngf(), net.nodes()) };
+    let needed = if guided {
+        guided_scratch_len(net.ngf(), net.nodes())
+    } else {
+        scratch_len(net.ngf(), net.nodes())
+    };
     let (mut score, buffers) = NetScore::split(net, scratch, needed)?;
-    anneal(&mut score, schedule, settings, start, known, core::slice::from_mut(stream), buffers, image)
+    anneal(
+        &mut score,
+        schedule,
+        settings,
+        start,
+        known,
+        core::slice::from_mut(stream),
+        buffers,
+        image,
+    )
 }
 
 impl<'n, 'a, 's> NetScore<'n, 'a, 's> {
     /// Splits a single-sample sampler's `scratch` (at least `needed` values) into the
     /// network's part ([`Ncsnv2::scratch_len`]) as a score and the sampler's buffers.
-    pub(crate) fn split(net: &'n Ncsnv2<'a>, scratch: &'s mut [f32], needed: usize) -> Result<(Self, &'s mut [f32]), SampleError> {
+    pub(crate) fn split(
+        net: &'n Ncsnv2<'a>,
+        scratch: &'s mut [f32],
+        needed: usize,
+    ) -> Result<(Self, &'s mut [f32]), SampleError> {
         if scratch.len() < needed {
-            return Err(SampleError::Length { what: "sampler scratch", expected: needed, got: scratch.len() });
+            return Err(SampleError::Length {
+                what: "sampler scratch",
+                expected: needed,
+                got: scratch.len(),
+            });
         }
         let (net_scratch, buffers) = scratch.split_at_mut(Ncsnv2::scratch_len(net.ngf(), net.nodes()));
-        Ok((NetScore { net, scratch: net_scratch }, buffers))
+        Ok((
+            NetScore {
+                net,
+                scratch: net_scratch,
+            },
+            buffers,
+        ))
     }
 }
 
@@ -478,18 +553,28 @@ fn anneal<S: Score>(
 ) -> Result<SampleStats, SampleError> {
     settings.check()?;
     let levels = schedule.levels;
-    let sigma_l = schedule.sigma(levels.wrapping_sub(1)).ok_or(SampleError::Settings("the schedule needs at least 2 levels"))?;
+    let sigma_l = schedule
+        .sigma(levels.wrapping_sub(1))
+        .ok_or(SampleError::Settings("the schedule needs at least 2 levels"))?;
     let len = 6 * net.nodes();
     let count = streams.len();
     let total = len * count;
     if count == 0 || images.len() != total {
-        return Err(SampleError::Length { what: "image", expected: total.max(len), got: images.len() });
+        return Err(SampleError::Length {
+            what: "image",
+            expected: total.max(len),
+            got: images.len(),
+        });
     }
     let guided = known.filter(|k| k.guidance > 0.0);
     if let Some(k) = known {
         for (what, got) in [("known values", k.values.len()), ("known mask", k.known.len())] {
             if got != len {
-                return Err(SampleError::Length { what, expected: len, got });
+                return Err(SampleError::Length {
+                    what,
+                    expected: len,
+                    got,
+                });
             }
         }
         if !k.guidance.is_finite() || k.guidance < 0.0 {
@@ -498,7 +583,11 @@ fn anneal<S: Score>(
     }
     let needed = batch_buffers_len(net.nodes(), count, guided.is_some());
     if buffers.len() < needed {
-        return Err(SampleError::Length { what: "sampler scratch", expected: needed, got: buffers.len() });
+        return Err(SampleError::Length {
+            what: "sampler scratch",
+            expected: needed,
+            got: buffers.len(),
+        });
     }
     let (score, rest) = buffers.split_at_mut(total);
     let (z, rest) = rest.split_at_mut(total);
@@ -526,9 +615,14 @@ fn anneal<S: Score>(
         Start::Given { first_level } if first_level < levels => first_level,
         Start::Given { .. } => return Err(SampleError::Settings("first level outside the schedule")),
     };
-    let mut stats = SampleStats { evaluations: 0, levels: 0 };
+    let mut stats = SampleStats {
+        evaluations: 0,
+        levels: 0,
+    };
     loop {
-        let sigma = schedule.sigma(level).ok_or(SampleError::Settings("level outside the schedule"))?;
+        let sigma = schedule
+            .sigma(level)
+            .ok_or(SampleError::Settings("level outside the schedule"))?;
         let alpha = settings.eps * sigma * sigma / (sigma_l * sigma_l);
         let (alpha32, noise32) = (alpha as f32, libm::sqrt(2.0 * alpha) as f32);
         let sigma32 = sigma as f32;
@@ -557,7 +651,10 @@ fn anneal<S: Score>(
                 }
             }
             if !finite {
-                return Err(SampleError::NonFinite { level, step: Some(step) });
+                return Err(SampleError::NonFinite {
+                    level,
+                    step: Some(step),
+                });
             }
         }
         stats.levels += 1;
@@ -584,7 +681,10 @@ fn anneal<S: Score>(
             }
         }
         if !finite {
-            return Err(SampleError::NonFinite { level: levels - 1, step: None });
+            return Err(SampleError::NonFinite {
+                level: levels - 1,
+                step: None,
+            });
         }
     }
     clamp_and_hold(x, len, known);
@@ -611,7 +711,11 @@ fn guide<S: Score>(
     let residual = |xb: &[f32], sb: &[f32], r: &mut [f32]| -> Option<f32> {
         let mut r_max = 0f32;
         for i in 0..len {
-            let ri = if known.known[i] { known.values[i] - (xb[i] + s2 * sb[i]) } else { 0.0 };
+            let ri = if known.known[i] {
+                known.values[i] - (xb[i] + s2 * sb[i])
+            } else {
+                0.0
+            };
             r[i] = ri;
             r_max = r_max.max(libm::fabsf(ri));
         }
@@ -631,7 +735,11 @@ fn guide<S: Score>(
     }
     net.score(shifted, sigma as f32, shifted_score)?;
     let w = known.guidance;
-    for ((xb, sb), (shb, ssb)) in x.chunks(len).zip(score.chunks_mut(len)).zip(shifted.chunks_mut(len).zip(shifted_score.chunks(len))) {
+    for ((xb, sb), (shb, ssb)) in x
+        .chunks(len)
+        .zip(score.chunks_mut(len))
+        .zip(shifted.chunks_mut(len).zip(shifted_score.chunks(len)))
+    {
         // r again (into `shifted`, no longer needed), from the same x and s.
         let Some(d) = residual(xb, sb, shb) else { continue };
         for i in 0..len {
@@ -655,7 +763,13 @@ pub enum OdeMethod {
 /// Score evaluations of [`sample_ode`] for `levels` levels visited every `level_every`:
 /// Euler one per step, Heun two per step but one on the last, plus the denoising step.
 pub const fn ode_evaluations(levels: u32, level_every: u32, method: OdeMethod) -> u64 {
-    let visited = SamplerSettings { level_every, steps_per_level: 1, eps: 1.0, denoise: false }.visited_levels(levels) as u64;
+    let visited = SamplerSettings {
+        level_every,
+        steps_per_level: 1,
+        eps: 1.0,
+        denoise: false,
+    }
+    .visited_levels(levels) as u64;
     let steps = visited.saturating_sub(1);
     let stepping = match method {
         OdeMethod::Euler => steps,
@@ -694,23 +808,41 @@ pub fn sample_ode(
         return Err(SampleError::Settings("level_every must be at least 1"));
     }
     let levels = schedule.levels;
-    let sigma_l = schedule.sigma(levels.wrapping_sub(1)).ok_or(SampleError::Settings("the schedule needs at least 2 levels"))?;
+    let sigma_l = schedule
+        .sigma(levels.wrapping_sub(1))
+        .ok_or(SampleError::Settings("the schedule needs at least 2 levels"))?;
     let len = 6 * net.nodes();
     if image.len() != len {
-        return Err(SampleError::Length { what: "image", expected: len, got: image.len() });
+        return Err(SampleError::Length {
+            what: "image",
+            expected: len,
+            got: image.len(),
+        });
     }
     let needed = scratch_len(net.ngf(), net.nodes());
     if scratch.len() < needed {
-        return Err(SampleError::Length { what: "sampler scratch", expected: needed, got: scratch.len() });
+        return Err(SampleError::Length {
+            what: "sampler scratch",
+            expected: needed,
+            got: scratch.len(),
+        });
     }
     let (net_scratch, rest) = scratch.split_at_mut(Ncsnv2::scratch_len(net.ngf(), net.nodes()));
     let (score, rest) = rest.split_at_mut(len);
     let (trial, rest) = rest.split_at_mut(len);
     let score2 = &mut rest[..len];
     let x = image;
-    let sigma = |i: u32| schedule.sigma(i).ok_or(SampleError::Settings("level outside the schedule"));
+    let sigma = |i: u32| {
+        schedule
+            .sigma(i)
+            .ok_or(SampleError::Settings("level outside the schedule"))
+    };
     let finite = |v: &[f32], level: u32, step: Option<u32>| {
-        if v.iter().all(|x| x.is_finite()) { Ok(()) } else { Err(SampleError::NonFinite { level, step }) }
+        if v.iter().all(|x| x.is_finite()) {
+            Ok(())
+        } else {
+            Err(SampleError::NonFinite { level, step })
+        }
     };
 
     stream.fill_gaussian(x);
@@ -718,7 +850,10 @@ pub fn sample_ode(
     for xi in x.iter_mut() {
         *xi = 0.5 + s1 * *xi;
     }
-    let mut stats = SampleStats { evaluations: 0, levels: 1 };
+    let mut stats = SampleStats {
+        evaluations: 0,
+        levels: 1,
+    };
     let mut a = 0u32;
     while a + 1 < levels {
         let b = a.saturating_add(level_every).min(levels - 1);
@@ -766,10 +901,18 @@ pub fn sample_ode(
 pub fn unscale(scaling: &Scaling, image: &[f32], traj: &mut [f64]) -> Result<(), SampleError> {
     let n = image.len() / 6;
     if n == 0 || image.len() != 6 * n {
-        return Err(SampleError::Length { what: "image", expected: 6 * n.max(1), got: image.len() });
+        return Err(SampleError::Length {
+            what: "image",
+            expected: 6 * n.max(1),
+            got: image.len(),
+        });
     }
     if traj.len() != 5 * n {
-        return Err(SampleError::Length { what: "trajectory", expected: 5 * n, got: traj.len() });
+        return Err(SampleError::Length {
+            what: "trajectory",
+            expected: 5 * n,
+            got: traj.len(),
+        });
     }
     for (k, t) in traj[..n].iter_mut().enumerate() {
         *t = f64::from(image[k]) * scaling.t_max_s;
@@ -788,7 +931,12 @@ mod tests {
     use super::*;
 
     fn settings(every: u32) -> SamplerSettings {
-        SamplerSettings { level_every: every, steps_per_level: 5, eps: 1e-5, denoise: true }
+        SamplerSettings {
+            level_every: every,
+            steps_per_level: 5,
+            eps: 1e-5,
+            denoise: true,
+        }
     }
 
     #[test]
@@ -807,7 +955,14 @@ mod tests {
     fn with_small_net(f: impl FnOnce(&Ncsnv2<'_>, &Schedule, &mut [f32])) {
         let w = crate::nn::ncsnv2::tests::random_weights(4, 11);
         let net = crate::nn::ncsnv2::tests::net(4, 8, &w);
-        let schedule = Schedule { sigma_max: 2.0, sigma_min: 0.05, levels: 6, steps_per_level: 2, eps: 1e-3, denoise: true };
+        let schedule = Schedule {
+            sigma_max: 2.0,
+            sigma_min: 0.05,
+            levels: 6,
+            steps_per_level: 2,
+            eps: 1e-3,
+            denoise: true,
+        };
         let mut scratch = std::vec![0f32; guided_scratch_len(4, 8)];
         f(&net, &schedule, &mut scratch);
     }
@@ -817,9 +972,30 @@ mod tests {
         with_small_net(|net, schedule, scratch| {
             let settings = SamplerSettings::from_schedule(schedule);
             let (mut plain, mut painted) = ([0f32; 48], [0f32; 48]);
-            sample(net, schedule, &settings, &mut NoiseStream::new(3, 1), scratch, &mut plain).unwrap();
-            let known = Known { values: &[0.25; 48], known: &[false; 48], guidance: 0.0 };
-            sample_inpainted(net, schedule, &settings, known, &mut NoiseStream::new(3, 1), scratch, &mut painted).unwrap();
+            sample(
+                net,
+                schedule,
+                &settings,
+                &mut NoiseStream::new(3, 1),
+                scratch,
+                &mut plain,
+            )
+            .unwrap();
+            let known = Known {
+                values: &[0.25; 48],
+                known: &[false; 48],
+                guidance: 0.0,
+            };
+            sample_inpainted(
+                net,
+                schedule,
+                &settings,
+                known,
+                &mut NoiseStream::new(3, 1),
+                scratch,
+                &mut painted,
+            )
+            .unwrap();
             assert_eq!(plain.map(f32::to_bits), painted.map(f32::to_bits));
         });
     }
@@ -836,7 +1012,14 @@ mod tests {
                 values[i] = 0.25;
                 mask[i] = true;
             }
-            for known in [None, Some(Known { values: &values, known: &mask, guidance: 4.0 })] {
+            for known in [
+                None,
+                Some(Known {
+                    values: &values,
+                    known: &mask,
+                    guidance: 4.0,
+                }),
+            ] {
                 let mut alone = [0f32; 3 * 48];
                 for (b, image) in alone.chunks_mut(48).enumerate() {
                     let mut stream = NoiseStream::new(5, b as u64);
@@ -849,15 +1032,47 @@ mod tests {
                 let mut buffers = std::vec![0f32; batch_buffers_len(8, 3, known.is_some())];
                 let mut together = [0f32; 3 * 48];
                 let mut net_scratch = std::vec![0f32; Ncsnv2::scratch_len(4, 8)];
-                let mut score = NetScore { net, scratch: &mut net_scratch };
-                let stats = sample_batch(&mut score, schedule, &settings, known, &mut streams, &mut buffers, &mut together).unwrap();
+                let mut score = NetScore {
+                    net,
+                    scratch: &mut net_scratch,
+                };
+                let stats = sample_batch(
+                    &mut score,
+                    schedule,
+                    &settings,
+                    known,
+                    &mut streams,
+                    &mut buffers,
+                    &mut together,
+                )
+                .unwrap();
                 assert_eq!(stats.evaluations, if known.is_some() { 25 } else { 13 });
-                assert!(alone.iter().zip(&together).all(|(a, b)| a.to_bits() == b.to_bits()), "guided {}", known.is_some());
+                assert!(
+                    alone.iter().zip(&together).all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "guided {}",
+                    known.is_some()
+                );
                 assert_ne!(together[..48], together[48..96]);
                 // Too few buffers and a stream count that does not match the images are errors.
-                let short = sample_batch(&mut score, schedule, &settings, known, &mut streams, &mut buffers[..10], &mut together);
+                let short = sample_batch(
+                    &mut score,
+                    schedule,
+                    &settings,
+                    known,
+                    &mut streams,
+                    &mut buffers[..10],
+                    &mut together,
+                );
                 assert!(matches!(short, Err(SampleError::Length { .. })));
-                let wrong = sample_batch(&mut score, schedule, &settings, known, &mut streams[..2], &mut buffers, &mut together);
+                let wrong = sample_batch(
+                    &mut score,
+                    schedule,
+                    &settings,
+                    known,
+                    &mut streams[..2],
+                    &mut buffers,
+                    &mut together,
+                );
                 assert!(matches!(wrong, Err(SampleError::Length { .. })));
             }
         });
@@ -877,13 +1092,43 @@ mod tests {
                 }
             }
             let (mut plain, mut painted) = ([0f32; 48], [0f32; 48]);
-            sample(net, schedule, &settings, &mut NoiseStream::new(3, 1), scratch, &mut plain).unwrap();
-            let known = Known { values: &values, known: &mask, guidance: 0.0 };
-            let stats = sample_inpainted(net, schedule, &settings, known, &mut NoiseStream::new(3, 1), scratch, &mut painted).unwrap();
+            sample(
+                net,
+                schedule,
+                &settings,
+                &mut NoiseStream::new(3, 1),
+                scratch,
+                &mut plain,
+            )
+            .unwrap();
+            let known = Known {
+                values: &values,
+                known: &mask,
+                guidance: 0.0,
+            };
+            let stats = sample_inpainted(
+                net,
+                schedule,
+                &settings,
+                known,
+                &mut NoiseStream::new(3, 1),
+                scratch,
+                &mut painted,
+            )
+            .unwrap();
             assert_eq!(stats.evaluations, 13);
             let mut guided = [0f32; 48];
             let with_guidance = Known { guidance: 4.0, ..known };
-            let stats = sample_inpainted(net, schedule, &settings, with_guidance, &mut NoiseStream::new(3, 1), scratch, &mut guided).unwrap();
+            let stats = sample_inpainted(
+                net,
+                schedule,
+                &settings,
+                with_guidance,
+                &mut NoiseStream::new(3, 1),
+                scratch,
+                &mut guided,
+            )
+            .unwrap();
             assert_eq!(stats.evaluations, 25);
             assert_eq!(with_guidance.evaluations(&settings, schedule.levels), 25);
             for image in [&painted, &guided] {
@@ -906,29 +1151,91 @@ mod tests {
         with_small_net(|net, schedule, scratch| {
             let settings = SamplerSettings::from_schedule(schedule);
             let mut image = [0f32; 48];
-            let known = Known { values: &[0.0; 47], known: &[false; 48], guidance: 0.0 };
-            let r = sample_inpainted(net, schedule, &settings, known, &mut NoiseStream::new(3, 1), scratch, &mut image);
-            assert_eq!(r, Err(SampleError::Length { what: "known values", expected: 48, got: 47 }));
+            let known = Known {
+                values: &[0.0; 47],
+                known: &[false; 48],
+                guidance: 0.0,
+            };
+            let r = sample_inpainted(
+                net,
+                schedule,
+                &settings,
+                known,
+                &mut NoiseStream::new(3, 1),
+                scratch,
+                &mut image,
+            );
+            assert_eq!(
+                r,
+                Err(SampleError::Length {
+                    what: "known values",
+                    expected: 48,
+                    got: 47
+                })
+            );
             // Guidance needs two more images of scratch than plain sampling.
-            let guided = Known { values: &[0.0; 48], known: &[true; 48], guidance: 1.0 };
+            let guided = Known {
+                values: &[0.0; 48],
+                known: &[true; 48],
+                guidance: 1.0,
+            };
             let plain_len = scratch_len(4, 8);
-            let r = sample_inpainted(net, schedule, &settings, guided, &mut NoiseStream::new(3, 1), &mut scratch[..plain_len], &mut image);
+            let r = sample_inpainted(
+                net,
+                schedule,
+                &settings,
+                guided,
+                &mut NoiseStream::new(3, 1),
+                &mut scratch[..plain_len],
+                &mut image,
+            );
             let (needed, got) = (guided_scratch_len(4, 8), scratch_len(4, 8));
-            assert_eq!(r, Err(SampleError::Length { what: "sampler scratch", expected: needed, got }));
-            let nan = Known { guidance: f32::NAN, ..guided };
-            let r = sample_inpainted(net, schedule, &settings, nan, &mut NoiseStream::new(3, 1), scratch, &mut image);
+            assert_eq!(
+                r,
+                Err(SampleError::Length {
+                    what: "sampler scratch",
+                    expected: needed,
+                    got
+                })
+            );
+            let nan = Known {
+                guidance: f32::NAN,
+                ..guided
+            };
+            let r = sample_inpainted(
+                net,
+                schedule,
+                &settings,
+                nan,
+                &mut NoiseStream::new(3, 1),
+                scratch,
+                &mut image,
+            );
             assert!(matches!(r, Err(SampleError::Settings(_))));
         });
     }
 
     #[test]
     fn subsampled_settings_scale_eps_by_the_work_removed() {
-        let schedule = Schedule { sigma_max: 10.0, sigma_min: 0.01, levels: 260, steps_per_level: 5, eps: 1e-5, denoise: true };
+        let schedule = Schedule {
+            sigma_max: 10.0,
+            sigma_min: 0.01,
+            levels: 260,
+            steps_per_level: 5,
+            eps: 1e-5,
+            denoise: true,
+        };
         let onboard = SamplerSettings::onboard(&schedule);
         assert_eq!(onboard.evaluations(260), 28);
-        assert_eq!((onboard.level_every, onboard.steps_per_level, onboard.denoise), (10, 1, true));
+        assert_eq!(
+            (onboard.level_every, onboard.steps_per_level, onboard.denoise),
+            (10, 1, true)
+        );
         assert!((onboard.eps - 5e-4).abs() < 1e-18);
-        assert_eq!(SamplerSettings::subsampled(&schedule, 1, 5), SamplerSettings::from_schedule(&schedule));
+        assert_eq!(
+            SamplerSettings::subsampled(&schedule, 1, 5),
+            SamplerSettings::from_schedule(&schedule)
+        );
         // Every 4th level at T = 5: four times the step.
         assert!((SamplerSettings::subsampled(&schedule, 4, 5).eps - 4e-5).abs() < 1e-18);
     }
@@ -959,7 +1266,13 @@ mod tests {
         let mut traj = [0.0; 10];
         unscale(&scaling, &image, &mut traj).unwrap();
         assert_eq!(traj, [50.0, 100.0, -1.0, 1.0, -4.0, 4.0, 2.0, 2.0, 0.25, 0.75]);
-        assert!(matches!(unscale(&scaling, &image[..11], &mut traj), Err(SampleError::Length { .. })));
-        assert!(matches!(unscale(&scaling, &image, &mut traj[..9]), Err(SampleError::Length { .. })));
+        assert!(matches!(
+            unscale(&scaling, &image[..11], &mut traj),
+            Err(SampleError::Length { .. })
+        ));
+        assert!(matches!(
+            unscale(&scaling, &image, &mut traj[..9]),
+            Err(SampleError::Length { .. })
+        ));
     }
 }

@@ -111,7 +111,9 @@ pub struct NoiseStream {
 impl NoiseStream {
     /// The stream of sample `sample` (index over the whole run) for `seed`.
     pub fn new(seed: u64, sample: u64) -> Self {
-        NoiseStream { rng: SplitMix64::new(stream_state(seed, sample)) }
+        NoiseStream {
+            rng: SplitMix64::new(stream_state(seed, sample)),
+        }
     }
 
     /// The next U[0, 1) value: the top 24 bits of one output, times 2^-24.

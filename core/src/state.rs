@@ -16,7 +16,10 @@ pub struct PlanarState {
 impl PlanarState {
     /// A state from position (L) and velocity (L/s) components.
     pub const fn new(rx: f64, ry: f64, vx: f64, vy: f64) -> Self {
-        Self { r: Vec2::new(rx, ry), v: Vec2::new(vx, vy) }
+        Self {
+            r: Vec2::new(rx, ry),
+            v: Vec2::new(vx, vy),
+        }
     }
 
     /// True when all four components are finite.

@@ -101,7 +101,18 @@ impl CalendarDate {
             && minute < 60
             && second.is_finite()
             && (0.0..60.0).contains(&second);
-        if ok { Ok(CalendarDate { year, month, day, hour, minute, second }) } else { Err(TimeError::FieldOutOfRange) }
+        if ok {
+            Ok(CalendarDate {
+                year,
+                month,
+                day,
+                hour,
+                minute,
+                second,
+            })
+        } else {
+            Err(TimeError::FieldOutOfRange)
+        }
     }
 
     /// Midnight at the start of a date.
@@ -111,8 +122,8 @@ impl CalendarDate {
 
     /// Days since 2000-01-01 00:00 (MJD2000), days.
     pub fn to_mjd2000(&self) -> f64 {
-        let days = days_from_civil(i64::from(self.year), i64::from(self.month), i64::from(self.day))
-            - UNIX_TO_MJD2000_DAYS;
+        let days =
+            days_from_civil(i64::from(self.year), i64::from(self.month), i64::from(self.day)) - UNIX_TO_MJD2000_DAYS;
         let seconds = f64::from(self.hour) * 3600.0 + f64::from(self.minute) * 60.0 + self.second;
         days as f64 + seconds / 86_400.0
     }
@@ -178,7 +189,11 @@ impl CalendarDate {
 impl fmt::Display for CalendarDate {
     /// ISO 8601, `YYYY-MM-DDTHH:MM:SS` (fractional seconds to the microsecond when present).
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{:04}-{:02}-{:02}T{:02}:{:02}:", self.year, self.month, self.day, self.hour, self.minute)?;
+        write!(
+            f,
+            "{:04}-{:02}-{:02}T{:02}:{:02}:",
+            self.year, self.month, self.day, self.hour, self.minute
+        )?;
         if self.second == libm::floor(self.second) {
             write!(f, "{:02}", self.second as u32)
         } else {
@@ -210,7 +225,17 @@ mod tests {
         assert_eq!(std::format!("{d}"), "2005-07-04T06:30:15.250000");
         let m = CalendarDate::parse("2004-02-29").unwrap();
         assert_eq!(std::format!("{m}"), "2004-02-29T00:00:00");
-        for bad in ["", "2005-13-01", "2005-02-29", "2005-1-01", "2005-01-01T24:00:00", "2005-01-01T10:00", "abcd-ef-gh", "2005-01-01T10:00:00.", "2005-01-01X10:00:00"] {
+        for bad in [
+            "",
+            "2005-13-01",
+            "2005-02-29",
+            "2005-1-01",
+            "2005-01-01T24:00:00",
+            "2005-01-01T10:00",
+            "abcd-ef-gh",
+            "2005-01-01T10:00:00.",
+            "2005-01-01X10:00:00",
+        ] {
             assert!(CalendarDate::parse(bad).is_err(), "{bad}");
         }
     }

@@ -102,7 +102,12 @@ impl fmt::Display for FlatError {
             }
             FlatError::TooLarge { bytes } => write!(f, "flat: file would be {bytes} bytes (> 4 GiB)"),
             FlatError::Reload(e) => write!(f, "flat: reader rejected the file: {e}"),
-            FlatError::ValueMismatch { name, index, expected_bits, found_bits } => write!(
+            FlatError::ValueMismatch {
+                name,
+                index,
+                expected_bits,
+                found_bits,
+            } => write!(
                 f,
                 "flat: `{name}`[{index}] read back as bits {found_bits:#x}, expected {expected_bits:#x}"
             ),
@@ -154,10 +159,18 @@ fn in_layout_order(tensors: &[NamedTensor], ngf: u32) -> Result<Vec<&NamedTensor
             .map(|&d| d as usize)
             .collect();
         if t.shape != expected {
-            return Err(FlatError::ShapeMismatch { name: t.name.clone(), expected, found: t.shape.clone() });
+            return Err(FlatError::ShapeMismatch {
+                name: t.name.clone(),
+                expected,
+                found: t.shape.clone(),
+            });
         }
         if t.data.len() != t.numel() {
-            return Err(FlatError::DataLength { name: t.name.clone(), expected: t.numel(), found: t.data.len() });
+            return Err(FlatError::DataLength {
+                name: t.name.clone(),
+                expected: t.numel(),
+                found: t.data.len(),
+            });
         }
         slots[i] = Some(t);
     }
@@ -192,7 +205,11 @@ pub fn write(header: &Header, tensors: &[NamedTensor], dtype: Dtype) -> Result<V
         format::encode_entry(dtype, &shape, start as u32, (end - start) as u32, &mut eb);
         out[HEADER_LEN + i * ENTRY_LEN..][..ENTRY_LEN].copy_from_slice(&eb);
         let payload = &mut out[start as usize..end as usize];
-        let non_finite = |index: usize, value: f32| FlatError::NonFinite { name: t.name.clone(), index, value };
+        let non_finite = |index: usize, value: f32| FlatError::NonFinite {
+            name: t.name.clone(),
+            index,
+            value,
+        };
         match dtype {
             Dtype::F32 => {
                 for (j, (chunk, &v)) in payload.chunks_exact_mut(4).zip(&t.data).enumerate() {
@@ -235,7 +252,11 @@ impl AlignedBytes {
         let mut buf = vec![0u8; bytes.len() + format::ALIGN - 1];
         let start = buf.as_ptr().align_offset(format::ALIGN).min(format::ALIGN - 1);
         buf[start..start + bytes.len()].copy_from_slice(bytes);
-        AlignedBytes { buf, start, len: bytes.len() }
+        AlignedBytes {
+            buf,
+            start,
+            len: bytes.len(),
+        }
     }
 
     /// The bytes (16-byte aligned).
@@ -300,7 +321,11 @@ pub fn verify(bytes: &[u8], tensors: &[NamedTensor]) -> Result<FlatReport, FlatE
             found_bits,
         };
         if read.len() != t.data.len() {
-            return Err(FlatError::DataLength { name: t.name.clone(), expected: t.data.len(), found: read.len() });
+            return Err(FlatError::DataLength {
+                name: t.name.clone(),
+                expected: t.data.len(),
+                found: read.len(),
+            });
         }
         for (j, &want) in t.data.iter().enumerate() {
             let got = match read.data {
@@ -355,7 +380,13 @@ pub fn size_report(ngfs: &[u32]) -> Option<Vec<SizeLine>> {
     for &ngf in ngfs {
         for dtype in [Dtype::F16, Dtype::F32] {
             let params = layout::param_count(ngf)?;
-            lines.push(SizeLine { ngf, dtype, params, payload: params * dtype.size() as u64, file: file_len(ngf, dtype)? });
+            lines.push(SizeLine {
+                ngf,
+                dtype,
+                params,
+                payload: params * dtype.size() as u64,
+                file: file_len(ngf, dtype)?,
+            });
         }
     }
     Some(lines)

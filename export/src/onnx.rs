@@ -178,31 +178,18 @@ impl fmt::Display for OnnxError {
         match self {
             OnnxError::InvalidConfig(m) => write!(f, "invalid ONNX export configuration: {m}"),
             OnnxError::UnsupportedOpset(v) => {
-                write!(
-                    f,
-                    "opset {v} is not supported: the graph is written for opset {OPSET}"
-                )
+                write!(f, "opset {v} is not supported: the graph is written for opset {OPSET}")
             }
             OnnxError::DuplicateTensor { name } => write!(f, "tensor {name} is given twice"),
             OnnxError::MissingTensor { name, shape } => {
                 write!(f, "tensor {name} {shape:?} is missing")
             }
-            OnnxError::WrongShape {
-                name,
-                expected,
-                found,
-            } => write!(
-                f,
-                "tensor {name} has shape {found:?}, the graph needs {expected:?}"
-            ),
-            OnnxError::DataLength {
-                name,
-                expected,
-                found,
-            } => write!(
-                f,
-                "tensor {name} holds {found} values, its shape calls for {expected}"
-            ),
+            OnnxError::WrongShape { name, expected, found } => {
+                write!(f, "tensor {name} has shape {found:?}, the graph needs {expected:?}")
+            }
+            OnnxError::DataLength { name, expected, found } => {
+                write!(f, "tensor {name} holds {found} values, its shape calls for {expected}")
+            }
             OnnxError::NonFinite { name, index } => {
                 write!(f, "tensor {name} has a non-finite value at index {index}")
             }
@@ -214,19 +201,13 @@ impl fmt::Display for OnnxError {
                 f,
                 "{found} tensors given, the graph uses {expected}; {unexpected} is not used"
             ),
-            OnnxError::InputLength {
-                input,
-                expected,
-                found,
-            } => write!(f, "input {input} has {found} values, {expected} expected"),
+            OnnxError::InputLength { input, expected, found } => {
+                write!(f, "input {input} has {found} values, {expected} expected")
+            }
             OnnxError::Decode(m) => write!(f, "not an ONNX model: {m}"),
-            OnnxError::NodesMismatch {
-                exported,
-                requested,
-            } => write!(
-                f,
-                "the model was exported for {exported} nodes, {requested} asked for"
-            ),
+            OnnxError::NodesMismatch { exported, requested } => {
+                write!(f, "the model was exported for {exported} nodes, {requested} asked for")
+            }
             OnnxError::Tract(m) => write!(f, "tract-onnx: {m}"),
         }
     }
@@ -270,11 +251,7 @@ pub fn ncsnv2_model(config: OnnxConfig, tensors: &[NamedTensor]) -> Result<Model
                 &image,
                 "the scaled image: row 0 t / t_max, rows 1-4 the scaled states, row 5 zero; data in [0, 1]",
             ),
-            f32_value_info(
-                INPUT_SIGMA,
-                &[Dim::Symbol("B")],
-                "each sample's noise level (> 0)",
-            ),
+            f32_value_info(INPUT_SIGMA, &[Dim::Symbol("B")], "each sample's noise level (> 0)"),
         ],
         output: vec![f32_value_info(
             OUTPUT,
@@ -322,16 +299,11 @@ pub fn write(model: &ModelProto) -> Result<Vec<u8>, OnnxError> {
 }
 
 /// The initializers for `specs` from `tensors`, in the order of `specs`.
-fn weights(
-    specs: &[TensorSpec],
-    tensors: &[NamedTensor],
-) -> Result<Vec<tract_onnx::pb::TensorProto>, OnnxError> {
+fn weights(specs: &[TensorSpec], tensors: &[NamedTensor]) -> Result<Vec<tract_onnx::pb::TensorProto>, OnnxError> {
     let mut by_name: HashMap<&str, &NamedTensor> = HashMap::with_capacity(tensors.len());
     for t in tensors {
         if by_name.insert(t.name.as_str(), t).is_some() {
-            return Err(OnnxError::DuplicateTensor {
-                name: t.name.clone(),
-            });
+            return Err(OnnxError::DuplicateTensor { name: t.name.clone() });
         }
     }
     let mut out = Vec::with_capacity(specs.len());

@@ -21,7 +21,7 @@ impl SplitMix {
     fn weight(&mut self) -> f32 {
         let u = (self.next() >> 40) as f32 / (1u64 << 24) as f32; // [0, 1)
         match self.next() % 16 {
-            0 => (u - 0.5) * 1e-6,                          // f16 subnormal range
+            0 => (u - 0.5) * 1e-6,                                             // f16 subnormal range
             1 => 1.0 + (2 * (self.next() % 1024) + 1) as f32 * 2f32.powi(-11), // ties at 2^-11
             2 => 0.0,
             _ => (u - 0.5) * 0.4,
@@ -36,13 +36,26 @@ fn header(ngf: u32, nodes: u32) -> Header {
         channels: 1,
         rows: 6,
         nodes,
-        schedule: Schedule { sigma_max: 10.0, sigma_min: 0.01, levels: 232, steps_per_level: 5, eps: 6.2e-6, denoise: true },
+        schedule: Schedule {
+            sigma_max: 10.0,
+            sigma_min: 0.01,
+            levels: 232,
+            steps_per_level: 5,
+            eps: 6.2e-6,
+            denoise: true,
+        },
         scaling: Scaling {
             t_max_s: 4.0e7,
             ranges: [
                 Range { min: 0.0, max: 4.0e7 },
-                Range { min: -2.5e8, max: 2.5e8 },
-                Range { min: -2.4e8, max: 2.6e8 },
+                Range {
+                    min: -2.5e8,
+                    max: 2.5e8,
+                },
+                Range {
+                    min: -2.4e8,
+                    max: 2.6e8,
+                },
                 Range { min: -35.0, max: 35.0 },
                 Range { min: -34.0, max: 36.0 },
             ],
@@ -60,7 +73,11 @@ fn tensors(ngf: u32, seed: u64) -> Vec<NamedTensor> {
         .map(|e| {
             let shape: Vec<usize> = e.shape(ngf).unwrap().dims().iter().map(|&d| d as usize).collect();
             let n = shape.iter().product();
-            NamedTensor { name: e.name().to_string(), shape, data: (0..n).map(|_| rng.weight()).collect() }
+            NamedTensor {
+                name: e.name().to_string(),
+                shape,
+                data: (0..n).map(|_| rng.weight()).collect(),
+            }
         })
         .collect();
     out.reverse();
@@ -137,7 +154,12 @@ fn sizes_for_ngf_8_and_16() {
     for l in &lines {
         println!(
             "ngf {:2} {:?}: {:7} params, payload {:7} B, file {:7} B (overhead {} B)",
-            l.ngf, l.dtype, l.params, l.payload, l.file, l.file - l.payload
+            l.ngf,
+            l.dtype,
+            l.params,
+            l.payload,
+            l.file,
+            l.file - l.payload
         );
         let bytes = flat::write(&header(l.ngf, 64), &tensors(l.ngf, 1), l.dtype).unwrap();
         assert_eq!(bytes.len() as u64, l.file);
@@ -157,48 +179,84 @@ fn writer_refuses_anything_but_the_layout() {
 
     let mut ts = good.clone();
     ts.pop();
-    let missing = LAYOUT.iter().find(|e| !ts.iter().any(|t| t.name == e.name())).unwrap().name();
-    assert_eq!(flat::write(&h, &ts, Dtype::F16), Err(FlatError::MissingTensor { name: missing }));
+    let missing = LAYOUT
+        .iter()
+        .find(|e| !ts.iter().any(|t| t.name == e.name()))
+        .unwrap()
+        .name();
+    assert_eq!(
+        flat::write(&h, &ts, Dtype::F16),
+        Err(FlatError::MissingTensor { name: missing })
+    );
 
     let mut ts = good.clone();
     ts.push(good[5].clone());
-    assert_eq!(flat::write(&h, &ts, Dtype::F16), Err(FlatError::DuplicateTensor { name: good[5].name.clone() }));
+    assert_eq!(
+        flat::write(&h, &ts, Dtype::F16),
+        Err(FlatError::DuplicateTensor {
+            name: good[5].name.clone()
+        })
+    );
 
     let mut ts = good.clone();
     ts[0].name = "res1.0.conv9.weight".into();
-    assert!(matches!(flat::write(&h, &ts, Dtype::F32), Err(FlatError::UnknownTensor { .. })));
+    assert!(matches!(
+        flat::write(&h, &ts, Dtype::F32),
+        Err(FlatError::UnknownTensor { .. })
+    ));
 
     let mut ts = good.clone();
     let conv = ts.iter_mut().find(|t| t.name == "res2.0.conv1.weight").unwrap();
     conv.shape = vec![1, 1, 9, 1];
     assert_eq!(
         flat::write(&h, &ts, Dtype::F32),
-        Err(FlatError::ShapeMismatch { name: "res2.0.conv1.weight".into(), expected: vec![1, 1, 3, 3], found: vec![1, 1, 9, 1] })
+        Err(FlatError::ShapeMismatch {
+            name: "res2.0.conv1.weight".into(),
+            expected: vec![1, 1, 3, 3],
+            found: vec![1, 1, 9, 1]
+        })
     );
     // Tensors for ngf 1 under a header that says ngf 2.
-    assert!(matches!(flat::write(&header(2, 4), &good, Dtype::F32), Err(FlatError::ShapeMismatch { .. })));
+    assert!(matches!(
+        flat::write(&header(2, 4), &good, Dtype::F32),
+        Err(FlatError::ShapeMismatch { .. })
+    ));
 
     let mut ts = good.clone();
     ts[3].data.pop();
-    assert!(matches!(flat::write(&h, &ts, Dtype::F32), Err(FlatError::DataLength { .. })));
+    assert!(matches!(
+        flat::write(&h, &ts, Dtype::F32),
+        Err(FlatError::DataLength { .. })
+    ));
 
     let mut ts = good.clone();
     ts[4].data[0] = f32::NAN;
-    assert!(matches!(flat::write(&h, &ts, Dtype::F32), Err(FlatError::NonFinite { index: 0, .. })));
+    assert!(matches!(
+        flat::write(&h, &ts, Dtype::F32),
+        Err(FlatError::NonFinite { index: 0, .. })
+    ));
     let mut ts = good.clone();
     ts[4].data[1] = 70_000.0; // finite in f32, infinite in f16
     assert!(flat::write(&h, &ts, Dtype::F32).is_ok());
-    assert!(matches!(flat::write(&h, &ts, Dtype::F16), Err(FlatError::NonFinite { index: 1, .. })));
+    assert!(matches!(
+        flat::write(&h, &ts, Dtype::F16),
+        Err(FlatError::NonFinite { index: 1, .. })
+    ));
 
     let mut bad = h;
     bad.schedule.sigma_min = 20.0;
     assert_eq!(
         flat::write(&bad, &good, Dtype::F16),
-        Err(FlatError::Header(traj_core::weights::FormatError::BadHeader { field: "sigma_min" }))
+        Err(FlatError::Header(traj_core::weights::FormatError::BadHeader {
+            field: "sigma_min"
+        }))
     );
     let mut bad = h;
     bad.nodes = 7;
-    assert!(matches!(flat::write(&bad, &good, Dtype::F16), Err(FlatError::Header(_))));
+    assert!(matches!(
+        flat::write(&bad, &good, Dtype::F16),
+        Err(FlatError::Header(_))
+    ));
 }
 
 #[test]
@@ -222,7 +280,10 @@ fn verify_catches_other_weights_and_corruption() {
             Dtype::F16 => assert!(r.is_ok() || matches!(r, Err(FlatError::ValueMismatch { .. }))),
         }
         other[9].data[2] += 0.5;
-        assert!(matches!(flat::verify(&bytes, &other), Err(FlatError::ValueMismatch { index: 2, .. })));
+        assert!(matches!(
+            flat::verify(&bytes, &other),
+            Err(FlatError::ValueMismatch { index: 2, .. })
+        ));
 
         let mut corrupt = bytes.clone();
         corrupt[1000] ^= 0x10;
@@ -271,12 +332,23 @@ fn writer_output_equals_the_committed_test_file() {
         .map(|(i, e)| {
             let shape: Vec<usize> = e.shape(1).unwrap().dims().iter().map(|&d| d as usize).collect();
             let n = shape.iter().product();
-            NamedTensor { name: e.name().to_string(), shape, data: (0..n).map(|j| value(i, j)).collect() }
+            NamedTensor {
+                name: e.name().to_string(),
+                shape,
+                data: (0..n).map(|j| value(i, j)).collect(),
+            }
         })
         .collect();
-    let h = Header { nodes: 4, train_steps: 20_000, ..header(1, 4) };
+    let h = Header {
+        nodes: 4,
+        train_steps: 20_000,
+        ..header(1, 4)
+    };
     let bytes = flat::write(&h, &ts, Dtype::F16).unwrap();
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../core/src/weights/testdata/ngf1-n4-f16.trajw");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../core/src/weights/testdata/ngf1-n4-f16.trajw"
+    );
     let committed = std::fs::read(path).unwrap();
     assert_eq!(bytes.len(), committed.len());
     assert!(bytes == committed, "writer output differs from {path}");

@@ -239,7 +239,9 @@ pub extern "C" fn traj_error_message(status: u32) -> *const c_char {
         9 => c"the trajectory could not be checked (non-finite values or node times not increasing)",
         10 => c"the refinement did not converge; the trajectory holds the best iterate",
         11 => c"the refinement's Newton system was singular; the trajectory holds the best iterate",
-        12 => c"the refinement refused its input (non-finite values, node times not increasing, or a node at the origin)",
+        12 => {
+            c"the refinement refused its input (non-finite values, node times not increasing, or a node at the origin)"
+        }
         13 => c"the date is outside the ephemeris (1800-2050) or not a calendar date",
         14 => c"the Lambert problem has no solution for this time of flight, or did not converge",
         _ => c"unknown status code",
@@ -344,7 +346,11 @@ fn condition(c: &traj_condition) -> Option<Condition> {
         2 => Ends::Both,
         _ => return None,
     };
-    Some(Condition { depart_mjd2000: c.depart_mjd2000, tof_s: c.tof_s, ends })
+    Some(Condition {
+        depart_mjd2000: c.depart_mjd2000,
+        tof_s: c.tof_s,
+        ends,
+    })
 }
 
 impl traj_trajectory {
@@ -354,7 +360,13 @@ impl traj_trajectory {
 
     fn from_core(t: &Trajectory<TRAJ_NODES>) -> Self {
         let [t_s, x_km, y_km, vx_km_s, vy_km_s] = *t.rows();
-        traj_trajectory { t_s, x_km, y_km, vx_km_s, vy_km_s }
+        traj_trajectory {
+            t_s,
+            x_km,
+            y_km,
+            vx_km_s,
+            vy_km_s,
+        }
     }
 }
 
@@ -367,7 +379,14 @@ impl traj_trajectory {
 #[unsafe(no_mangle)]
 pub extern "C" fn traj_model_init(out: *mut traj_model, weights: *const u8, len: usize) -> traj_status {
     let out = reference!(mut out);
-    let candidate = traj_model { weights, weights_len: len, crc32: 0, ngf: 0, nodes: 0, train_steps: 0 };
+    let candidate = traj_model {
+        weights,
+        weights_len: len,
+        crc32: 0,
+        ngf: 0,
+        nodes: 0,
+        train_steps: 0,
+    };
     let model = match load(&candidate) {
         Ok(m) => m,
         Err(s) => return s,
@@ -376,7 +395,13 @@ pub extern "C" fn traj_model_init(out: *mut traj_model, weights: *const u8, len:
         return TRAJ_ERR_NODES;
     }
     let h = model.header();
-    *out = traj_model { crc32: model.crc32(), ngf: h.ngf, nodes: h.nodes, train_steps: h.train_steps, ..candidate };
+    *out = traj_model {
+        crc32: model.crc32(),
+        ngf: h.ngf,
+        nodes: h.nodes,
+        train_steps: h.train_steps,
+        ..candidate
+    };
     TRAJ_OK
 }
 
@@ -441,7 +466,17 @@ pub extern "C" fn traj_sample_conditioned(
     let Some(c) = crate::condition(c) else {
         return TRAJ_ERR_ARGUMENT;
     };
-    sample(model, method_code, Some(c), seed, index, scratch, scratch_len, out, stats)
+    sample(
+        model,
+        method_code,
+        Some(c),
+        seed,
+        index,
+        scratch,
+        scratch_len,
+        out,
+        stats,
+    )
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -475,7 +510,10 @@ fn sample(
     *out = traj_trajectory::from_core(&guess);
     // SAFETY: as in `reference!`; null is allowed here.
     if let Some(stats) = unsafe { stats.as_mut() } {
-        *stats = traj_sample_stats { evaluations: s.evaluations, levels: s.levels };
+        *stats = traj_sample_stats {
+            evaluations: s.evaluations,
+            levels: s.levels,
+        };
     }
     TRAJ_OK
 }
@@ -486,7 +524,12 @@ fn sample(
 /// Errors: `TRAJ_ERR_NULL`, `TRAJ_ERR_WEIGHTS`, `TRAJ_ERR_BUFFER_TOO_SMALL` (`image_len` not
 /// `6 TRAJ_NODES`), `TRAJ_ERR_SAMPLE`.
 #[unsafe(no_mangle)]
-pub extern "C" fn traj_unscale(model: *const traj_model, image: *const f32, image_len: usize, out: *mut traj_trajectory) -> traj_status {
+pub extern "C" fn traj_unscale(
+    model: *const traj_model,
+    image: *const f32,
+    image_len: usize,
+    out: *mut traj_trajectory,
+) -> traj_status {
     let model = reference!(model);
     let out = reference!(mut out);
     let image = slice!(image, image_len);
@@ -521,7 +564,11 @@ pub extern "C" fn traj_drn(traj: *const traj_trajectory, drn: *mut f64) -> traj_
 ///
 /// Errors: `TRAJ_ERR_NULL`, `TRAJ_ERR_ARGUMENT` (ends code), `TRAJ_ERR_DATE`.
 #[unsafe(no_mangle)]
-pub extern "C" fn traj_miss_distances(traj: *const traj_trajectory, condition: *const traj_condition, out: *mut traj_misses) -> traj_status {
+pub extern "C" fn traj_miss_distances(
+    traj: *const traj_trajectory,
+    condition: *const traj_condition,
+    out: *mut traj_misses,
+) -> traj_status {
     let traj = reference!(traj);
     let c = reference!(condition);
     let out = reference!(mut out);
@@ -529,7 +576,11 @@ pub extern "C" fn traj_miss_distances(traj: *const traj_trajectory, condition: *
         return TRAJ_ERR_ARGUMENT;
     };
     let m = tri!(traj.to_core().misses(&c));
-    *out = traj_misses { earth_km: m.earth_km, mars_km: m.mars_km, tof_error_s: m.tof_error_s };
+    *out = traj_misses {
+        earth_km: m.earth_km,
+        mars_km: m.mars_km,
+        tof_error_s: m.tof_error_s,
+    };
     TRAJ_OK
 }
 
@@ -582,10 +633,22 @@ pub extern "C" fn traj_refine_ephemeris(
     work_len: usize,
     outcome: *mut traj_refine_outcome,
 ) -> traj_status {
-    refine(traj, Boundary::Ephemeris { depart_mjd2000, tof_s }, work, work_len, outcome)
+    refine(
+        traj,
+        Boundary::Ephemeris { depart_mjd2000, tof_s },
+        work,
+        work_len,
+        outcome,
+    )
 }
 
-fn refine(traj: *mut traj_trajectory, boundary: Boundary, work: *mut f64, work_len: usize, outcome: *mut traj_refine_outcome) -> traj_status {
+fn refine(
+    traj: *mut traj_trajectory,
+    boundary: Boundary,
+    work: *mut f64,
+    work_len: usize,
+    outcome: *mut traj_refine_outcome,
+) -> traj_status {
     let traj = reference!(mut traj);
     let work = slice!(mut work, work_len);
     let mut refiner = tri!(Refiner::<TRAJ_NODES>::new(work));
@@ -593,16 +656,35 @@ fn refine(traj: *mut traj_trajectory, boundary: Boundary, work: *mut f64, work_l
     let result = refiner.refine(&mut t, boundary);
     *traj = traj_trajectory::from_core(&t);
     let (o, code) = match result {
-        Ok(Outcome { iterations, initial_drn, drn }) => (traj_refine_outcome { iterations, initial_drn, drn }, TRAJ_OK),
+        Ok(Outcome {
+            iterations,
+            initial_drn,
+            drn,
+        }) => (
+            traj_refine_outcome {
+                iterations,
+                initial_drn,
+                drn,
+            },
+            TRAJ_OK,
+        ),
         Err(e) => {
             let o = match e {
-                Error::Refine(CorrectorError::NotConverged { iterations, drn }) => {
-                    traj_refine_outcome { iterations, initial_drn: f64::NAN, drn }
-                }
-                Error::Refine(CorrectorError::Singular { iteration, drn }) => {
-                    traj_refine_outcome { iterations: iteration, initial_drn: f64::NAN, drn }
-                }
-                _ => traj_refine_outcome { iterations: 0, initial_drn: f64::NAN, drn: f64::NAN },
+                Error::Refine(CorrectorError::NotConverged { iterations, drn }) => traj_refine_outcome {
+                    iterations,
+                    initial_drn: f64::NAN,
+                    drn,
+                },
+                Error::Refine(CorrectorError::Singular { iteration, drn }) => traj_refine_outcome {
+                    iterations: iteration,
+                    initial_drn: f64::NAN,
+                    drn,
+                },
+                _ => traj_refine_outcome {
+                    iterations: 0,
+                    initial_drn: f64::NAN,
+                    drn: f64::NAN,
+                },
             };
             (o, status(&e))
         }
@@ -619,7 +701,15 @@ fn refine(traj: *mut traj_trajectory, boundary: Boundary, work: *mut f64, work_l
 ///
 /// Errors: `TRAJ_ERR_NULL`, `TRAJ_ERR_DATE` (a field out of range).
 #[unsafe(no_mangle)]
-pub extern "C" fn traj_mjd2000(year: i32, month: u8, day: u8, hour: u8, minute: u8, second: f64, out: *mut f64) -> traj_status {
+pub extern "C" fn traj_mjd2000(
+    year: i32,
+    month: u8,
+    day: u8,
+    hour: u8,
+    minute: u8,
+    second: f64,
+    out: *mut f64,
+) -> traj_status {
     let out = reference!(mut out);
     match CalendarDate::new(year, month, day, hour, minute, second) {
         Ok(d) => {

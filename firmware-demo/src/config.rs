@@ -4,17 +4,17 @@
 //! (`tests/tests/firmware_qemu.rs`) includes it with `#[path]` and samples exactly what the
 //! firmware samples: one definition, no copy to drift.
 
+use traj_core::Vec2;
 use traj_core::conditioning::{Condition, Ends};
 use traj_core::constants::DAY_S;
 use traj_core::corrector::{CorrectorError, Outcome};
-use traj_core::ephemeris::{self, Body, EphemerisError};
 use traj_core::edm::{self, EdmSettings};
+use traj_core::ephemeris::{self, Body, EphemerisError};
 use traj_core::langevin::{self, Known, SampleError, SampleStats, SamplerSettings};
 use traj_core::nn::Ncsnv2;
 use traj_core::rng::NoiseStream;
 use traj_core::time::{CalendarDate, TimeError};
 use traj_core::weights::Schedule;
-use traj_core::Vec2;
 
 /// The seed of every trajectory's noise stream (`NoiseStream::new(SEED, j)` for trajectory
 /// `j`), the same convention as the host's `--noise portable`.
@@ -112,7 +112,10 @@ impl Sampler {
     pub fn overflowing(self) -> Sampler {
         match self {
             Sampler::Langevin(s) => Sampler::Langevin(SamplerSettings { eps: f64::MAX, ..s }),
-            Sampler::FewStep(e) => Sampler::FewStep(EdmSettings { sigma_max: f64::MAX, ..e }),
+            Sampler::FewStep(e) => Sampler::FewStep(EdmSettings {
+                sigma_max: f64::MAX,
+                ..e
+            }),
         }
     }
 
@@ -204,7 +207,10 @@ pub fn parse_days(text: &str) -> Option<f64> {
     if digits == 0 || digits > 15 || !int.bytes().chain(frac.bytes()).all(|b| b.is_ascii_digit()) {
         return None;
     }
-    let value = int.bytes().chain(frac.bytes()).fold(0u64, |v, b| v * 10 + u64::from(b - b'0'));
+    let value = int
+        .bytes()
+        .chain(frac.bytes())
+        .fold(0u64, |v, b| v * 10 + u64::from(b - b'0'));
     let scale = (0..frac.len()).fold(1u64, |p, _| p * 10);
     Some(value as f64 / scale as f64)
 }

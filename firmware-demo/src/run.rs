@@ -230,7 +230,9 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
     for j in 0..count {
         let mut stream = NoiseStream::new(SEED, u64::from(j));
         traj_fw_mark(2);
-        let stats = sampler.sample(&net, &h.schedule, start, known, &mut stream, buf.scratch, buf.image).map_err(Failure::Sample)?;
+        let stats = sampler
+            .sample(&net, &h.schedule, start, known, &mut stream, buf.scratch, buf.image)
+            .map_err(Failure::Sample)?;
         traj_fw_mark(3);
         langevin::unscale(&h.scaling, buf.image, buf.traj).map_err(Failure::Sample)?;
         let view = TrajectoryView::new(buf.traj, n).map_err(Failure::Metric)?;

@@ -94,9 +94,17 @@ fn read_aligned(path: &Path) -> AlignedBytes {
 /// Runs a child and parses the last line of its stdout as JSON.
 fn json_of(cmd: &mut Command) -> Value {
     let out = cmd.output().unwrap_or_else(|e| panic!("{cmd:?}: {e}"));
-    assert!(out.status.success(), "{cmd:?} failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let stdout = String::from_utf8_lossy(&out.stdout);
-    let line = stdout.lines().rev().find(|l| l.trim_start().starts_with('{')).unwrap_or("");
+    let line = stdout
+        .lines()
+        .rev()
+        .find(|l| l.trim_start().starts_with('{'))
+        .unwrap_or("");
     serde_json::from_str(line).unwrap_or_else(|e| panic!("{cmd:?}: no JSON line ({e}):\n{stdout}"))
 }
 
@@ -219,7 +227,9 @@ fn batch_section() -> Value {
         for &batch in &BATCHES {
             let len = batch * 6 * NODES;
             let reps = (400 / batch).max(2);
-            let mut scratch: Vec<Vec<f32>> = (0..threads).map(|_| vec![0f32; Ncsnv2::scratch_len(8, NODES)]).collect();
+            let mut scratch: Vec<Vec<f32>> = (0..threads)
+                .map(|_| vec![0f32; Ncsnv2::scratch_len(8, NODES)])
+                .collect();
             let mut outs: Vec<Vec<f32>> = (0..threads).map(|_| vec![0f32; len]).collect();
             let net = &net;
             let model = &run.model;
@@ -230,36 +240,46 @@ fn batch_section() -> Value {
                 .map(|_| (vec![Lanes::ZERO; batch::lanes_len(8, NODES)], vec![0f32; len]))
                 .collect();
             let mut engines: Vec<BatchEngine<'_>> = vec![
-                (format!("traj-core batched (16 samples per pass, f32, {})", isa.name()), Box::new(move |x: &[f32], s: f32| {
-                    let group = LANES * 6 * NODES;
-                    std::thread::scope(|sc| {
-                        for (t, (lanes, out)) in lane_scratch.iter_mut().enumerate() {
-                            sc.spawn(move || {
-                                let mut scratch = BatchScratch { lanes };
-                                for (g, xg) in x.chunks(group).enumerate().skip(t).step_by(threads) {
-                                    let o = &mut out[g * group..g * group + xg.len()];
-                                    net.forward_batch(isa, packed, xg, s, &mut scratch, o).expect("batched forward");
-                                }
-                            });
-                        }
-                    });
-                })),
-                ("traj-core per sample (f32, host fast path)".to_owned(), Box::new(move |x: &[f32], s: f32| {
-                    // Sample j on thread j % threads.
-                    std::thread::scope(|sc| {
-                        for (t, (scr, out)) in scratch.iter_mut().zip(outs.iter_mut()).enumerate() {
-                            sc.spawn(move || {
-                                for j in (t..batch).step_by(threads) {
-                                    let r = j * 6 * NODES..(j + 1) * 6 * NODES;
-                                    net.forward(&x[r.clone()], s, scr, &mut out[r]).expect("forward");
-                                }
-                            });
-                        }
-                    });
-                })),
-                ("tch (libtorch)".to_owned(), Box::new(move |x: &[f32], s: f32| {
-                    std::hint::black_box(tch_forward_f32(model, x, &vec![s; batch], batch, NODES).expect("tch"));
-                })),
+                (
+                    format!("traj-core batched (16 samples per pass, f32, {})", isa.name()),
+                    Box::new(move |x: &[f32], s: f32| {
+                        let group = LANES * 6 * NODES;
+                        std::thread::scope(|sc| {
+                            for (t, (lanes, out)) in lane_scratch.iter_mut().enumerate() {
+                                sc.spawn(move || {
+                                    let mut scratch = BatchScratch { lanes };
+                                    for (g, xg) in x.chunks(group).enumerate().skip(t).step_by(threads) {
+                                        let o = &mut out[g * group..g * group + xg.len()];
+                                        net.forward_batch(isa, packed, xg, s, &mut scratch, o)
+                                            .expect("batched forward");
+                                    }
+                                });
+                            }
+                        });
+                    }),
+                ),
+                (
+                    "traj-core per sample (f32, host fast path)".to_owned(),
+                    Box::new(move |x: &[f32], s: f32| {
+                        // Sample j on thread j % threads.
+                        std::thread::scope(|sc| {
+                            for (t, (scr, out)) in scratch.iter_mut().zip(outs.iter_mut()).enumerate() {
+                                sc.spawn(move || {
+                                    for j in (t..batch).step_by(threads) {
+                                        let r = j * 6 * NODES..(j + 1) * 6 * NODES;
+                                        net.forward(&x[r.clone()], s, scr, &mut out[r]).expect("forward");
+                                    }
+                                });
+                            }
+                        });
+                    }),
+                ),
+                (
+                    "tch (libtorch)".to_owned(),
+                    Box::new(move |x: &[f32], s: f32| {
+                        std::hint::black_box(tch_forward_f32(model, x, &vec![s; batch], batch, NODES).expect("tch"));
+                    }),
+                ),
             ];
             let mut rounds: Vec<Vec<f64>> = vec![Vec::new(); engines.len()];
             let mut ort_rounds = Vec::new();
@@ -279,8 +299,11 @@ fn batch_section() -> Value {
             }
             eprintln!("batch {batch}, {threads} thread(s) done");
             let ort_ms = median(&ort_rounds);
-            let mut measured: Vec<(String, f64)> =
-                engines.iter().map(|(n, _)| n.clone()).zip(rounds.iter().map(|r| median(r))).collect();
+            let mut measured: Vec<(String, f64)> = engines
+                .iter()
+                .map(|(n, _)| n.clone())
+                .zip(rounds.iter().map(|r| median(r)))
+                .collect();
             measured.push((format!("onnxruntime {ort_version}"), ort_ms));
             for (name, ms) in measured {
                 let per_sample = ms / batch as f64;
@@ -295,15 +318,24 @@ fn batch_section() -> Value {
         }
     }
     println!("\nscore evaluations in batches, ngf 8, 64 nodes, the shipped model, f32");
-    println!("two-core AVX-512 FMA peak (both cores running the FMA loop): {peak2:.1} GFLOP/s; median of {BATCH_ROUNDS} rounds\n");
-    println!("| engine | threads | batch | ms per call | ms per sample | s per full sample (1,736 evaluations) | GFLOP/s | of the 2-core peak | time / onnxruntime |");
+    println!(
+        "two-core AVX-512 FMA peak (both cores running the FMA loop): {peak2:.1} GFLOP/s; median of {BATCH_ROUNDS} rounds\n"
+    );
+    println!(
+        "| engine | threads | batch | ms per call | ms per sample | s per full sample (1,736 evaluations) | GFLOP/s | of the 2-core peak | time / onnxruntime |"
+    );
     println!("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
     for r in &rows {
         println!(
             "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.1} | {:.0} % | {:.2} |",
-            r["engine"].as_str().unwrap_or("?"), r["threads"], r["batch"], r["ms_per_call"].as_f64().unwrap_or(0.0),
-            r["ms_per_sample"].as_f64().unwrap_or(0.0), r["s_per_trajectory"].as_f64().unwrap_or(0.0),
-            r["gflops"].as_f64().unwrap_or(0.0), 100.0 * r["two_core_peak_fraction"].as_f64().unwrap_or(0.0),
+            r["engine"].as_str().unwrap_or("?"),
+            r["threads"],
+            r["batch"],
+            r["ms_per_call"].as_f64().unwrap_or(0.0),
+            r["ms_per_sample"].as_f64().unwrap_or(0.0),
+            r["s_per_trajectory"].as_f64().unwrap_or(0.0),
+            r["gflops"].as_f64().unwrap_or(0.0),
+            100.0 * r["two_core_peak_fraction"].as_f64().unwrap_or(0.0),
             r["ratio_to_onnxruntime"].as_f64().unwrap_or(0.0)
         );
     }
@@ -321,13 +353,20 @@ fn whole_sampler(view: &WeightsView<'_>, flops: f64, peak2: f64) -> Value {
     println!("| kernels | trajectories | s | s per trajectory | GFLOP/s (network) | of the 2-core peak |");
     println!("| --- | ---: | ---: | ---: | ---: | ---: |");
     for (kernels, count) in [(Kernels::Batched, 32), (Kernels::Batched, 100), (Kernels::Exact, 32)] {
-        let drawn = sample_core_with(view, &sampler, None, None, 7, count, 2, kernels, &|_, _, _| {}).expect("sampling");
+        let drawn =
+            sample_core_with(view, &sampler, None, None, 7, count, 2, kernels, &|_, _, _| {}).expect("sampling");
         let per = drawn.seconds / count as f64;
         let gflops = flops * FULL_EVALUATIONS / per / 1e9;
         let name = format!("{kernels:?} ({})", kernels.isa_name()).to_lowercase();
-        println!("| {name} | {count} | {:.1} | {per:.3} | {gflops:.1} | {:.0} % |", drawn.seconds, 100.0 * gflops / peak2);
-        rows.push(json!({ "kernels": name, "count": count, "seconds": drawn.seconds, "s_per_trajectory": per,
-            "gflops": gflops, "two_core_peak_fraction": gflops / peak2 }));
+        println!(
+            "| {name} | {count} | {:.1} | {per:.3} | {gflops:.1} | {:.0} % |",
+            drawn.seconds,
+            100.0 * gflops / peak2
+        );
+        rows.push(
+            json!({ "kernels": name, "count": count, "seconds": drawn.seconds, "s_per_trajectory": per,
+            "gflops": gflops, "two_core_peak_fraction": gflops / peak2 }),
+        );
     }
     Value::Array(rows)
 }
@@ -355,25 +394,40 @@ fn forward_section() -> Value {
     let mut scratch_portable = scratch32.clone();
     let kernel = host_simd::active();
     let mut engines: Vec<Engine<'_>> = vec![
-        ("traj-core f32", Box::new(|x: &[f32], s: f32| {
-            let mut out = vec![0f32; 6 * NODES];
-            net32.forward(x, s, &mut scratch32, &mut out).expect("forward");
-            out
-        })),
-        ("traj-core f32, portable path (SSE2)", Box::new(|x: &[f32], s: f32| {
-            let mut out = vec![0f32; 6 * NODES];
-            host_simd::set_enabled(false);
-            net32.forward(x, s, &mut scratch_portable, &mut out).expect("forward");
-            host_simd::set_enabled(true);
-            out
-        })),
-        ("traj-core f16", Box::new(|x: &[f32], s: f32| {
-            let mut out = vec![0f32; 6 * NODES];
-            net16.forward(x, s, &mut scratch16, &mut out).expect("forward");
-            out
-        })),
-        ("tract-onnx", Box::new(|x: &[f32], s: f32| tract.run(x, &[s]).expect("tract"))),
-        ("tch (libtorch)", Box::new(|x: &[f32], s: f32| tch_forward_f32(&run.model, x, &[s], 1, NODES).expect("tch"))),
+        (
+            "traj-core f32",
+            Box::new(|x: &[f32], s: f32| {
+                let mut out = vec![0f32; 6 * NODES];
+                net32.forward(x, s, &mut scratch32, &mut out).expect("forward");
+                out
+            }),
+        ),
+        (
+            "traj-core f32, portable path (SSE2)",
+            Box::new(|x: &[f32], s: f32| {
+                let mut out = vec![0f32; 6 * NODES];
+                host_simd::set_enabled(false);
+                net32.forward(x, s, &mut scratch_portable, &mut out).expect("forward");
+                host_simd::set_enabled(true);
+                out
+            }),
+        ),
+        (
+            "traj-core f16",
+            Box::new(|x: &[f32], s: f32| {
+                let mut out = vec![0f32; 6 * NODES];
+                net16.forward(x, s, &mut scratch16, &mut out).expect("forward");
+                out
+            }),
+        ),
+        (
+            "tract-onnx",
+            Box::new(|x: &[f32], s: f32| tract.run(x, &[s]).expect("tract")),
+        ),
+        (
+            "tch (libtorch)",
+            Box::new(|x: &[f32], s: f32| tch_forward_f32(&run.model, x, &[s], 1, NODES).expect("tch")),
+        ),
     ];
 
     // Agreement first: every engine against traj-core f32 on each input.
@@ -384,7 +438,10 @@ fn forward_section() -> Value {
         for ((x, s), want) in inputs.iter().zip(&reference) {
             let got = f(x, *s);
             let scale = want.iter().fold(0f64, |m, v| m.max(f64::from(*v).abs()));
-            let d = want.iter().zip(&got).fold(0f64, |m, (a, b)| m.max(f64::from(a - b).abs()));
+            let d = want
+                .iter()
+                .zip(&got)
+                .fold(0f64, |m, (a, b)| m.max(f64::from(a - b).abs()));
             worst = worst.max(d / scale);
         }
         eprintln!("{name}: max relative difference to traj-core f32 {worst:.2e}");
@@ -414,8 +471,11 @@ fn forward_section() -> Value {
     let peaks = peaks_gflops();
     let peak = peaks.iter().map(|p| p.1).fold(0.0, f64::max);
 
-    let mut rows: Vec<(String, f64)> =
-        engines.iter().zip(&rounds).map(|((name, _), r)| ((*name).to_owned(), median(r))).collect();
+    let mut rows: Vec<(String, f64)> = engines
+        .iter()
+        .zip(&rounds)
+        .map(|((name, _), r)| ((*name).to_owned(), median(r)))
+        .collect();
     let ort_ms = median(&ort_rounds);
     rows.push((format!("onnxruntime {ort_version}"), ort_ms));
 
@@ -427,8 +487,15 @@ fn forward_section() -> Value {
         let mut scratch = vec![0f32; langevin::scratch_len(8, NODES)];
         let mut image = vec![0f32; 6 * NODES];
         let start = Instant::now();
-        let stats = langevin::sample(net, &h.schedule, &settings, &mut NoiseStream::new(7, 0), &mut scratch, &mut image)
-            .expect("full sample");
+        let stats = langevin::sample(
+            net,
+            &h.schedule,
+            &settings,
+            &mut NoiseStream::new(7, 0),
+            &mut scratch,
+            &mut image,
+        )
+        .expect("full sample");
         full.push((name, stats.evaluations, start.elapsed().as_secs_f64()));
     }
 
@@ -441,19 +508,29 @@ fn forward_section() -> Value {
     };
     println!("\nforward pass, batch 1, one thread, ngf 8, 64 nodes; build: {features}; traj-core kernel: {kernel}");
     let peak_text: Vec<String> = peaks.iter().map(|(n, g)| format!("{n} {g:.1}")).collect();
-    println!("{flops} dense FLOP per forward; this core's f32 peaks (GFLOP/s): {}; \"of peak\" uses the highest", peak_text.join(", "));
+    println!(
+        "{flops} dense FLOP per forward; this core's f32 peaks (GFLOP/s): {}; \"of peak\" uses the highest",
+        peak_text.join(", ")
+    );
     println!("median of {ROUNDS} rounds x {REPS} calls\n");
     println!("| engine | ms per forward | GFLOP/s | of peak | time / onnxruntime |");
     println!("| --- | ---: | ---: | ---: | ---: |");
     let mut table = Vec::new();
     for (name, ms) in &rows {
         let gflops = flops as f64 / (ms * 1e-3) / 1e9;
-        println!("| {name} | {ms:.3} | {gflops:.1} | {:.0} % | {:.2} |", 100.0 * gflops / peak, ms / ort_ms);
+        println!(
+            "| {name} | {ms:.3} | {gflops:.1} | {:.0} % | {:.2} |",
+            100.0 * gflops / peak,
+            ms / ort_ms
+        );
         table.push(json!({ "engine": name, "ms": ms, "gflops": gflops, "peak_fraction": gflops / peak, "ratio_to_onnxruntime": ms / ort_ms }));
     }
     println!();
     for (name, evals, s) in &full {
-        println!("one full 64-node sample, traj-core {name}: {evals} evaluations, {s:.2} s ({:.3} ms per evaluation)", 1e3 * s / *evals as f64);
+        println!(
+            "one full 64-node sample, traj-core {name}: {evals} evaluations, {s:.2} s ({:.3} ms per evaluation)",
+            1e3 * s / *evals as f64
+        );
     }
     json!({
         "build": features, "kernel": kernel, "dense_flops": flops, "peak_gflops": peak,
@@ -470,16 +547,25 @@ fn smoke() {
     let file = read_aligned(&dir.join("ncsnv2-ngf8-n64-f32.trajw"));
     let view = WeightsView::from_bytes(file.as_slice()).expect("f32 weights");
     let net = Ncsnv2::new(&view).expect("network");
-    let tract = TractModel::load(&std::fs::read(dir.join("ncsnv2-ngf8-n64-f32.onnx")).expect("ONNX"), 1, NODES).expect("tract");
+    let tract = TractModel::load(
+        &std::fs::read(dir.join("ncsnv2-ngf8-n64-f32.onnx")).expect("ONNX"),
+        1,
+        NODES,
+    )
+    .expect("tract");
     let mut x = vec![0f32; 6 * NODES];
     NoiseStream::new(1, 0).fill_uniform(&mut x);
     let mut ours = vec![0f32; 6 * NODES];
-    net.forward(&x, 0.3, &mut vec![0f32; Ncsnv2::scratch_len(8, NODES)], &mut ours).expect("forward");
+    net.forward(&x, 0.3, &mut vec![0f32; Ncsnv2::scratch_len(8, NODES)], &mut ours)
+        .expect("forward");
     let theirs = tract.run(&x, &[0.3]).expect("tract");
     let scale = theirs.iter().fold(0f32, |m, v| m.max(v.abs()));
     let d = ours.iter().zip(&theirs).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
     assert!(d <= 1e-5 * scale, "traj-core and tract differ by {d} (scale {scale})");
-    eprintln!("peers (test mode, no timing): traj-core and tract agree to {:.1e}; run `cargo bench -p traj-host --bench peers` for the tables", d / scale);
+    eprintln!(
+        "peers (test mode, no timing): traj-core and tract agree to {:.1e}; run `cargo bench -p traj-host --bench peers` for the tables",
+        d / scale
+    );
 }
 
 fn traj() -> Command {
@@ -491,30 +577,92 @@ fn train_section() -> Value {
     let _ = std::fs::remove_dir_all(&tmp);
     let (ds, run, npy) = (tmp.join("dataset"), tmp.join("run"), tmp.join("samples.npy"));
     let p = |p: &Path| p.to_str().expect("utf-8 temp path").to_owned();
-    json_of(traj().args(["dataset", "--nodes", "64", "--out", &p(&ds), "--no-plot", "--no-verify", "--json"]));
+    json_of(traj().args([
+        "dataset",
+        "--nodes",
+        "64",
+        "--out",
+        &p(&ds),
+        "--no-plot",
+        "--no-verify",
+        "--json",
+    ]));
     let steps = 60;
     let ours_train = json_of(traj().args([
-        "train", "--dataset", &p(&ds), "--ngf", "8", "--nodes", "64", "--batch", "128", "--steps", &steps.to_string(),
-        "--eval-every", "0", "--checkpoint-every", "1000", "--device", "cpu", "--threads", "2", "--quiet", "--out", &p(&run),
+        "train",
+        "--dataset",
+        &p(&ds),
+        "--ngf",
+        "8",
+        "--nodes",
+        "64",
+        "--batch",
+        "128",
+        "--steps",
+        &steps.to_string(),
+        "--eval-every",
+        "0",
+        "--checkpoint-every",
+        "1000",
+        "--device",
+        "cpu",
+        "--threads",
+        "2",
+        "--quiet",
+        "--out",
+        &p(&run),
         "--json",
     ]));
     let ours_sample = json_of(traj().args([
-        "sample", "--run", &p(&run), "--engine", "tch", "--count", "32", "--batch", "32", "--threads", "2", "--seed", "1",
-        "--out", &p(&npy), "--json",
+        "sample",
+        "--run",
+        &p(&run),
+        "--engine",
+        "tch",
+        "--count",
+        "32",
+        "--batch",
+        "32",
+        "--threads",
+        "2",
+        "--seed",
+        "1",
+        "--out",
+        &p(&npy),
+        "--json",
     ]));
     let script = repo().join("host-train/tests/pytorch_reference.py");
     let torch_train = json_of(Command::new(python()).arg(&script).args(["--bench", "8", "64"]));
-    let torch_sample = json_of(Command::new(python()).arg(&script).args(["--bench-sample", "8", "64", "32"]));
+    let torch_sample = json_of(
+        Command::new(python())
+            .arg(&script)
+            .args(["--bench-sample", "8", "64", "32"]),
+    );
     let _ = std::fs::remove_dir_all(&tmp);
 
     let num = |v: &Value, k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k} missing in {v}"));
-    let (a, b) = (num(&ours_train, "seconds_per_step"), num(&torch_train, "train_step_s_b128"));
-    let (c, d) = (num(&ours_sample, "seconds_per_trajectory"), num(&torch_sample, "seconds_per_trajectory"));
-    println!("\ntraining and sampling, two threads, ngf 8, 64 nodes (PyTorch {})\n", torch_train["torch"].as_str().unwrap_or("?"));
+    let (a, b) = (
+        num(&ours_train, "seconds_per_step"),
+        num(&torch_train, "train_step_s_b128"),
+    );
+    let (c, d) = (
+        num(&ours_sample, "seconds_per_trajectory"),
+        num(&torch_sample, "seconds_per_trajectory"),
+    );
+    println!(
+        "\ntraining and sampling, two threads, ngf 8, 64 nodes (PyTorch {})\n",
+        torch_train["torch"].as_str().unwrap_or("?")
+    );
     println!("| measure | traj (tch) | PyTorch | traj / PyTorch |");
     println!("| --- | ---: | ---: | ---: |");
-    println!("| training step, batch 128 (s; ours: mean over {steps} steps of `traj train`, PyTorch: best of 5 x 3) | {a:.3} | {b:.3} | {:.2} |", a / b);
-    println!("| sampling, batch 32, 1,301 evaluations (s per trajectory) | {c:.3} | {d:.3} | {:.2} |", c / d);
+    println!(
+        "| training step, batch 128 (s; ours: mean over {steps} steps of `traj train`, PyTorch: best of 5 x 3) | {a:.3} | {b:.3} | {:.2} |",
+        a / b
+    );
+    println!(
+        "| sampling, batch 32, 1,301 evaluations (s per trajectory) | {c:.3} | {d:.3} | {:.2} |",
+        c / d
+    );
     json!({ "train_step_s": { "traj": a, "pytorch": b }, "sample_s_per_trajectory": { "traj": c, "pytorch": d },
             "traj_train": ours_train, "traj_sample": ours_sample, "pytorch_train": torch_train, "pytorch_sample": torch_sample })
 }
@@ -527,9 +675,16 @@ fn main() {
         smoke();
         return;
     }
-    let section = args.iter().find(|a| matches!(a.as_str(), "forward" | "batch" | "train" | "all")).map_or("all", String::as_str);
+    let section = args
+        .iter()
+        .find(|a| matches!(a.as_str(), "forward" | "batch" | "train" | "all"))
+        .map_or("all", String::as_str);
     // Relative to the repository root (cargo runs benches in the package folder).
-    let json_path = args.iter().position(|a| a == "--json").and_then(|i| args.get(i + 1)).map(|p| repo().join(p));
+    let json_path = args
+        .iter()
+        .position(|a| a == "--json")
+        .and_then(|i| args.get(i + 1))
+        .map(|p| repo().join(p));
     let mut report = serde_json::Map::new();
     // Once per process, before any tch work (libtorch refuses a second call).
     tch::set_num_interop_threads(1);

@@ -23,12 +23,12 @@ use traj_core::constants::DAY_S;
 use traj_core::corrector::{Boundary, Settings};
 use traj_core::edm::{EdmSettings, Phase, Step};
 use traj_core::langevin::{Known, SamplerSettings};
-use traj_host::generate::Start;
-use traj_host::sample::core_engine::CoreSampler;
 use traj_core::time::CalendarDate;
 use traj_core::weights::WeightsView;
+use traj_host::generate::Start;
 use traj_host::generate::{self, GuessCheck, Request, Target};
 use traj_host::refine::refine_all;
+use traj_host::sample::core_engine::CoreSampler;
 
 struct Mode {
     name: &'static str,
@@ -66,30 +66,123 @@ impl Mode {
 const W: f32 = Known::DEFAULT_GUIDANCE;
 const FROM_GUESS: Sampler = Sampler::Edm(EdmSettings::FROM_GUESS, Start::Polar);
 /// `EdmSettings::FROM_GUESS`'s updates from sigma 5, from noise.
-const FROM_NOISE: Sampler = Sampler::Edm(EdmSettings { sigma_max: 5.0, ..EdmSettings::FROM_GUESS }, Start::Noise);
+const FROM_NOISE: Sampler = Sampler::Edm(
+    EdmSettings {
+        sigma_max: 5.0,
+        ..EdmSettings::FROM_GUESS
+    },
+    Start::Noise,
+);
 /// `EdmSettings::FROM_GUESS` with 80 levels (160 evaluations with guidance).
-const FROM_GUESS_80: Sampler = Sampler::Edm(EdmSettings { steps: 80, ..EdmSettings::FROM_GUESS }, Start::Polar);
+const FROM_GUESS_80: Sampler = Sampler::Edm(
+    EdmSettings {
+        steps: 80,
+        ..EdmSettings::FROM_GUESS
+    },
+    Start::Polar,
+);
 const FROM_GUESS_HEUN: Sampler = Sampler::Edm(
-    EdmSettings { steps: 10, high: Phase { step: Step::Heun, churn: 0.6 }, low: Phase { step: Step::Heun, churn: 0.0 }, ..EdmSettings::FROM_GUESS },
+    EdmSettings {
+        steps: 10,
+        high: Phase {
+            step: Step::Heun,
+            churn: 0.6,
+        },
+        low: Phase {
+            step: Step::Heun,
+            churn: 0.0,
+        },
+        ..EdmSettings::FROM_GUESS
+    },
     Start::Polar,
 );
 
 /// The modes, selectable by index with `--modes 0,4`.
 const MODES: [Mode; 14] = [
-    Mode { name: "both ends, guided (w 32), paper schedule", ends: Ends::Both, guidance: W, sampler: Sampler::Langevin(1, 5) },
-    Mode { name: "both ends, replacement only (w 0), paper schedule", ends: Ends::Both, guidance: 0.0, sampler: Sampler::Langevin(1, 5) },
-    Mode { name: "departure only, guided (w 32), paper schedule", ends: Ends::Departure, guidance: W, sampler: Sampler::Langevin(1, 5) },
-    Mode { name: "both ends, guided (w 32), onboard schedule (every 10th level, T 1)", ends: Ends::Both, guidance: W, sampler: Sampler::Langevin(10, 1) },
-    Mode { name: "both ends, guided (w 32), every 26th level, T 5", ends: Ends::Both, guidance: W, sampler: Sampler::Langevin(26, 5) },
-    Mode { name: "both ends, guided (w 32), every 4th level, T 5", ends: Ends::Both, guidance: W, sampler: Sampler::Langevin(4, 5) },
-    Mode { name: "baseline: polar interpolation (no network)", ends: Ends::Both, guidance: 0.0, sampler: Sampler::Polar },
-    Mode { name: "few-step from the polar guess, guided (w 8)", ends: Ends::Both, guidance: EdmSettings::FROM_GUESS_GUIDANCE, sampler: FROM_GUESS },
-    Mode { name: "few-step from the polar guess, guided (w 4)", ends: Ends::Both, guidance: 4.0, sampler: FROM_GUESS },
-    Mode { name: "few-step from the polar guess, guided (w 16)", ends: Ends::Both, guidance: 16.0, sampler: FROM_GUESS },
-    Mode { name: "few-step from the polar guess, replacement only (w 0)", ends: Ends::Both, guidance: 0.0, sampler: FROM_GUESS },
-    Mode { name: "few-step Heun (10 levels) from the polar guess, guided (w 4)", ends: Ends::Both, guidance: 4.0, sampler: FROM_GUESS_HEUN },
-    Mode { name: "few-step from noise (sigma 5), guided (w 8)", ends: Ends::Both, guidance: EdmSettings::FROM_GUESS_GUIDANCE, sampler: FROM_NOISE },
-    Mode { name: "80 levels from the polar guess, guided (w 8)", ends: Ends::Both, guidance: EdmSettings::FROM_GUESS_GUIDANCE, sampler: FROM_GUESS_80 },
+    Mode {
+        name: "both ends, guided (w 32), paper schedule",
+        ends: Ends::Both,
+        guidance: W,
+        sampler: Sampler::Langevin(1, 5),
+    },
+    Mode {
+        name: "both ends, replacement only (w 0), paper schedule",
+        ends: Ends::Both,
+        guidance: 0.0,
+        sampler: Sampler::Langevin(1, 5),
+    },
+    Mode {
+        name: "departure only, guided (w 32), paper schedule",
+        ends: Ends::Departure,
+        guidance: W,
+        sampler: Sampler::Langevin(1, 5),
+    },
+    Mode {
+        name: "both ends, guided (w 32), onboard schedule (every 10th level, T 1)",
+        ends: Ends::Both,
+        guidance: W,
+        sampler: Sampler::Langevin(10, 1),
+    },
+    Mode {
+        name: "both ends, guided (w 32), every 26th level, T 5",
+        ends: Ends::Both,
+        guidance: W,
+        sampler: Sampler::Langevin(26, 5),
+    },
+    Mode {
+        name: "both ends, guided (w 32), every 4th level, T 5",
+        ends: Ends::Both,
+        guidance: W,
+        sampler: Sampler::Langevin(4, 5),
+    },
+    Mode {
+        name: "baseline: polar interpolation (no network)",
+        ends: Ends::Both,
+        guidance: 0.0,
+        sampler: Sampler::Polar,
+    },
+    Mode {
+        name: "few-step from the polar guess, guided (w 8)",
+        ends: Ends::Both,
+        guidance: EdmSettings::FROM_GUESS_GUIDANCE,
+        sampler: FROM_GUESS,
+    },
+    Mode {
+        name: "few-step from the polar guess, guided (w 4)",
+        ends: Ends::Both,
+        guidance: 4.0,
+        sampler: FROM_GUESS,
+    },
+    Mode {
+        name: "few-step from the polar guess, guided (w 16)",
+        ends: Ends::Both,
+        guidance: 16.0,
+        sampler: FROM_GUESS,
+    },
+    Mode {
+        name: "few-step from the polar guess, replacement only (w 0)",
+        ends: Ends::Both,
+        guidance: 0.0,
+        sampler: FROM_GUESS,
+    },
+    Mode {
+        name: "few-step Heun (10 levels) from the polar guess, guided (w 4)",
+        ends: Ends::Both,
+        guidance: 4.0,
+        sampler: FROM_GUESS_HEUN,
+    },
+    Mode {
+        name: "few-step from noise (sigma 5), guided (w 8)",
+        ends: Ends::Both,
+        guidance: EdmSettings::FROM_GUESS_GUIDANCE,
+        sampler: FROM_NOISE,
+    },
+    Mode {
+        name: "80 levels from the polar guess, guided (w 8)",
+        ends: Ends::Both,
+        guidance: EdmSettings::FROM_GUESS_GUIDANCE,
+        sampler: FROM_GUESS_80,
+    },
 ];
 
 #[derive(Default)]
@@ -111,9 +204,17 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().collect();
     let flag = |name: &str, default: usize| -> usize {
-        args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(default)
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(default)
     };
-    if let Some(file) = args.iter().position(|a| a == "--plot-only").and_then(|i| args.get(i + 1)) {
+    if let Some(file) = args
+        .iter()
+        .position(|a| a == "--plot-only")
+        .and_then(|i| args.get(i + 1))
+    {
         // The figure from a run's JSON, without sampling again.
         let text = std::fs::read_to_string(file).map_err(|e| format!("{file}: {e}"))?;
         let report: Value = serde_json::from_str(&text).map_err(|e| format!("{file}: {e}"))?;
@@ -124,9 +225,19 @@ fn main() -> Result<(), String> {
         .iter()
         .position(|a| a == "--modes")
         .and_then(|i| args.get(i + 1))
-        .map(|v| v.split(',').filter_map(|m| m.parse().ok()).filter(|&m| m < MODES.len()).collect())
+        .map(|v| {
+            v.split(',')
+                .filter_map(|m| m.parse().ok())
+                .filter(|&m| m < MODES.len())
+                .collect()
+        })
         .unwrap_or_else(|| (0..MODES.len()).collect());
-    let out_name = args.iter().position(|a| a == "--out").and_then(|i| args.get(i + 1)).cloned().unwrap_or_else(|| "grid.json".into());
+    let out_name = args
+        .iter()
+        .position(|a| a == "--out")
+        .and_then(|i| args.get(i + 1))
+        .cloned()
+        .unwrap_or_else(|| "grid.json".into());
     let threads = flag("--threads", std::thread::available_parallelism().map_or(1, |n| n.get()));
     let weights = PathBuf::from(traj_models::F32_TRAJW);
     let raw = std::fs::read(&weights).map_err(|e| format!("{}: {e}", weights.display()))?;
@@ -136,7 +247,11 @@ fn main() -> Result<(), String> {
     let n = h.nodes as usize;
 
     let regions: [(&str, i32, &[u8]); 3] = [
-        ("2005 (inside the dataset window)", 2005, &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]),
+        (
+            "2005 (inside the dataset window)",
+            2005,
+            &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12],
+        ),
         ("2007 (outside)", 2007, &[1, 3, 5, 7, 9, 11]),
         ("2009 (outside)", 2009, &[1, 3, 5, 7, 9, 11]),
     ];
@@ -149,7 +264,9 @@ fn main() -> Result<(), String> {
         let mut pairs = Vec::new();
         let mut skipped = 0;
         for &m in months {
-            let depart = CalendarDate::ymd(year, m, 15).map_err(|e| format!("{e:?}"))?.to_mjd2000();
+            let depart = CalendarDate::ymd(year, m, 15)
+                .map_err(|e| format!("{e:?}"))?
+                .to_mjd2000();
             for tof in tofs_days {
                 let target = Target::of(depart, tof * DAY_S)?;
                 if (175.0..=185.0).contains(&target.angle_deg) {
@@ -163,13 +280,20 @@ fn main() -> Result<(), String> {
             let mut t = Tally::default();
             for (p, (depart, tof, target)) in pairs.iter().enumerate() {
                 let tof_s = tof * DAY_S;
-                let boundary = Boundary::Ephemeris { depart_mjd2000: *depart, tof_s };
+                let boundary = Boundary::Ephemeris {
+                    depart_mjd2000: *depart,
+                    tof_s,
+                };
                 let trajectories = if matches!(mode.sampler, Sampler::Polar) {
                     let ends = traj_host::refine::Ends::of(&vec![0.0; 5 * n], n, boundary)?;
                     traj_host::refine::polar(&ends)
                 } else {
                     let request = Request {
-                        condition: Condition { depart_mjd2000: *depart, tof_s, ends: mode.ends },
+                        condition: Condition {
+                            depart_mjd2000: *depart,
+                            tof_s,
+                            ends: mode.ends,
+                        },
                         count: per_pair,
                         seed: 1000 + p as u64,
                         sampler: mode.sampler(&h.schedule),
@@ -190,8 +314,13 @@ fn main() -> Result<(), String> {
                 let refined = refine_all(&mut data, n, boundary, &Settings::default(), threads, &|_, _| {});
                 for (j, r) in refined.iter().enumerate() {
                     if r.converged {
-                        let (g, c) = (&trajectories[j * 5 * n..(j + 1) * 5 * n], &data[j * 5 * n..(j + 1) * 5 * n]);
-                        let d2: f64 = (0..n).map(|k| (g[n + k] - c[n + k]).powi(2) + (g[2 * n + k] - c[2 * n + k]).powi(2)).sum();
+                        let (g, c) = (
+                            &trajectories[j * 5 * n..(j + 1) * 5 * n],
+                            &data[j * 5 * n..(j + 1) * 5 * n],
+                        );
+                        let d2: f64 = (0..n)
+                            .map(|k| (g[n + k] - c[n + k]).powi(2) + (g[2 * n + k] - c[2 * n + k]).powi(2))
+                            .sum();
                         t.distance_km.push((d2 / n as f64).sqrt());
                         t.converged += 1;
                         t.iterations.push(f64::from(r.iterations));
@@ -243,7 +372,8 @@ fn main() -> Result<(), String> {
     std::fs::create_dir_all(out).map_err(|e| e.to_string())?;
     let report: Value = json!({ "weights": weights, "per_pair": per_pair, "threads": threads, "tofs_days": tofs_days, "rows": rows, "table_md": table });
     let path = out.join(out_name);
-    traj_host::atomic::write_atomic(&path, &serde_json::to_vec_pretty(&report).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
+    traj_host::atomic::write_atomic(&path, &serde_json::to_vec_pretty(&report).map_err(|e| e.to_string())?)
+        .map_err(|e| e.to_string())?;
     eprintln!("wrote {}", path.display());
     Ok(())
 }
@@ -253,8 +383,16 @@ fn main() -> Result<(), String> {
 /// no-network line (drawn across the evaluation range). Needs the polar mode in the run.
 fn figure(rows: &[Value]) -> Result<(), String> {
     use traj_host::plot::{self, PALETTE};
-    let inside: Vec<&Value> = rows.iter().filter(|r| r["region"].as_str().is_some_and(|s| s.starts_with("2005"))).collect();
-    let point = |r: &Value| (r["evaluations_per_guess"].as_f64().unwrap_or(f64::NAN), r["drn_mean"].as_f64().unwrap_or(f64::NAN));
+    let inside: Vec<&Value> = rows
+        .iter()
+        .filter(|r| r["region"].as_str().is_some_and(|s| s.starts_with("2005")))
+        .collect();
+    let point = |r: &Value| {
+        (
+            r["evaluations_per_guess"].as_f64().unwrap_or(f64::NAN),
+            r["drn_mean"].as_f64().unwrap_or(f64::NAN),
+        )
+    };
     let family = |name: &str| {
         if name.starts_with("baseline") {
             "polar interpolation (no network)"
@@ -267,11 +405,20 @@ fn figure(rows: &[Value]) -> Result<(), String> {
         }
     };
     let mut series: Vec<plot::Series<'_>> = Vec::new();
-    let (lo, hi) = inside.iter().map(|r| point(r).0).filter(|e| *e > 0.0).fold((f64::INFINITY, 0f64), |(a, b), e| (a.min(e), b.max(e)));
+    let (lo, hi) = inside
+        .iter()
+        .map(|r| point(r).0)
+        .filter(|e| *e > 0.0)
+        .fold((f64::INFINITY, 0f64), |(a, b), e| (a.min(e), b.max(e)));
     for r in &inside {
         let name = r["mode"].as_str().unwrap_or("");
         let f = family(name);
-        let pts = if f.starts_with("polar") { let y = point(r).1; vec![(lo, y), (hi, y)] } else { vec![point(r)] };
+        let pts = if f.starts_with("polar") {
+            let y = point(r).1;
+            vec![(lo, y), (hi, y)]
+        } else {
+            vec![point(r)]
+        };
         match series.iter_mut().find(|s| s.0 == f) {
             Some(s) => s.2.extend(pts),
             None => {
@@ -286,10 +433,25 @@ fn figure(rows: &[Value]) -> Result<(), String> {
     if series.is_empty() {
         return Ok(());
     }
-    series.push(("the paper's bar (unconditioned)", plot::RGBColor(0, 0, 0), vec![(lo, 2.83e-3), (hi, 2.83e-3)]));
+    series.push((
+        "the paper's bar (unconditioned)",
+        plot::RGBColor(0, 0, 0),
+        vec![(lo, 2.83e-3), (hi, 2.83e-3)],
+    ));
     let png = Path::new("docs/conditioning-vs-evaluations.png");
-    let title = format!("{}: mean DRN of guesses for a date (2005 window, both ends held) against evaluations", traj_models::NAME);
-    plot::draw_log_log_series(png, &title, "score evaluations per guess", "mean DRN", &series, (1100, 750)).map_err(|e| e.to_string())?;
+    let title = format!(
+        "{}: mean DRN of guesses for a date (2005 window, both ends held) against evaluations",
+        traj_models::NAME
+    );
+    plot::draw_log_log_series(
+        png,
+        &title,
+        "score evaluations per guess",
+        "mean DRN",
+        &series,
+        (1100, 750),
+    )
+    .map_err(|e| e.to_string())?;
     eprintln!("wrote {}", png.display());
     Ok(())
 }

@@ -31,7 +31,10 @@ use traj_export::flat::AlignedBytes;
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
     let m = v.iter().sum::<f64>() / v.len() as f64;
-    (m, (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64).sqrt())
+    (
+        m,
+        (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64).sqrt(),
+    )
 }
 
 fn main() -> Result<(), String> {
@@ -40,7 +43,10 @@ fn main() -> Result<(), String> {
     let (Some(weights), Some(dataset)) = (weights, dataset) else {
         return Err("usage: denoise_floor WEIGHTS.trajw DATASET_DIR [COUNT]".into());
     };
-    let count: usize = args.get(2).map_or(Ok(100), |c| c.parse()).map_err(|e| format!("COUNT: {e}"))?;
+    let count: usize = args
+        .get(2)
+        .map_or(Ok(100), |c| c.parse())
+        .map_err(|e| format!("COUNT: {e}"))?;
     let bytes = std::fs::read(&weights).map_err(|e| format!("{}: {e}", weights.display()))?;
     let aligned = AlignedBytes::copy_from(&bytes);
     let view = WeightsView::from_bytes(aligned.as_slice()).map_err(|e| format!("{e:?}"))?;
@@ -53,15 +59,22 @@ fn main() -> Result<(), String> {
     let settings = SamplerSettings::from_schedule(&h.schedule);
     let drn_of = |image: &[f32]| -> f64 {
         let traj = unscaled(&h.scaling, image);
-        TrajectoryView::new(&traj, n).and_then(|t| metrics::drn(&t, &Propagator::Kepler)).unwrap_or(f64::NAN)
+        TrajectoryView::new(&traj, n)
+            .and_then(|t| metrics::drn(&t, &Propagator::Kepler))
+            .unwrap_or(f64::NAN)
     };
     let data_drn: Vec<f64> = test.chunks_exact(6 * n).take(count).map(drn_of).collect();
-    println!("{count} held-out transfers; their own DRN: mean {:.2e}", mean_std(&data_drn).0);
+    println!(
+        "{count} held-out transfers; their own DRN: mean {:.2e}",
+        mean_std(&data_drn).0
+    );
     tweedie_table(&net, &h.scaling, &test, n, count, &drn_of)?;
     if args.iter().any(|a| a == "--tweedie-only") {
         return Ok(());
     }
-    println!("\n| start level i | sigma_i | evaluations | DRN perturbed (mean) | DRN after the chain (mean +- std) | dv1 / dv2 scaled after |");
+    println!(
+        "\n| start level i | sigma_i | evaluations | DRN perturbed (mean) | DRN after the chain (mean +- std) | dv1 / dv2 scaled after |"
+    );
     println!("| ---: | ---: | ---: | ---: | ---: | ---: |");
     let levels = h.schedule.levels;
     let starts: Vec<u32> = match args.iter().position(|a| a == "--chain-levels") {
@@ -69,7 +82,11 @@ fn main() -> Result<(), String> {
             .get(i + 1)
             .ok_or("--chain-levels needs a list such as 320,300,280")?
             .split(',')
-            .map(|v| v.trim().parse::<u32>().map_err(|_| format!("--chain-levels: not a level: {v:?}")))
+            .map(|v| {
+                v.trim()
+                    .parse::<u32>()
+                    .map_err(|_| format!("--chain-levels: not a level: {v:?}"))
+            })
             .collect::<Result<_, _>>()?,
         None => vec![levels - 1, 218, 173, 131, 86, 45],
     };
@@ -89,17 +106,31 @@ fn main() -> Result<(), String> {
                         }
                         let mut stream = NoiseStream::new(11, j as u64);
                         stream.fill_gaussian(&mut z);
-                        let mut x: Vec<f32> =
-                            test[j * 6 * n..][..6 * n].iter().zip(&z).map(|(d, z)| d + sigma as f32 * z).collect();
+                        let mut x: Vec<f32> = test[j * 6 * n..][..6 * n]
+                            .iter()
+                            .zip(&z)
+                            .map(|(d, z)| d + sigma as f32 * z)
+                            .collect();
                         let before = drn_of(&x);
-                        let stats = langevin::anneal_from(&net, &h.schedule, &settings, first, &mut stream, &mut scratch, &mut x)
-                            .expect("chain");
+                        let stats = langevin::anneal_from(
+                            &net,
+                            &h.schedule,
+                            &settings,
+                            first,
+                            &mut stream,
+                            &mut scratch,
+                            &mut x,
+                        )
+                        .expect("chain");
                         let traj = unscaled(&h.scaling, &x);
                         let dv = TrajectoryView::new(&traj, n)
                             .and_then(|t| metrics::lambert_comparison(&t))
                             .map(|c| (c.dv1_scaled, c.dv2_scaled))
                             .unwrap_or((f64::NAN, f64::NAN));
-                        results.lock().expect("results").push((before, drn_of(&x), stats.evaluations, dv));
+                        results
+                            .lock()
+                            .expect("results")
+                            .push((before, drn_of(&x), stats.evaluations, dv));
                     }
                 });
             }
@@ -108,8 +139,8 @@ fn main() -> Result<(), String> {
         let before: Vec<f64> = r.iter().map(|t| t.0).collect();
         let after: Vec<f64> = r.iter().map(|t| t.1).collect();
         let (m, sd) = mean_std(&after);
-        let dv1: Vec<f64> = r.iter().map(|t| t.3 .0).collect();
-        let dv2: Vec<f64> = r.iter().map(|t| t.3 .1).collect();
+        let dv1: Vec<f64> = r.iter().map(|t| t.3.0).collect();
+        let dv2: Vec<f64> = r.iter().map(|t| t.3.1).collect();
         println!(
             "| {first} | {sigma:.4} | {} | {:.2e} | {m:.2e} +- {sd:.1e} | {:.2e} / {:.2e} |",
             r[0].2,
@@ -138,9 +169,13 @@ fn tweedie_table(
     count: usize,
     drn_of: &(dyn Fn(&[f32]) -> f64 + Sync),
 ) -> Result<(), String> {
-    println!("\n| sigma | DRN of D(x) | DRN, data's time row | dv1 / dv2 scaled | RMS residual t, x, y, vx, vy (scaled) |");
+    println!(
+        "\n| sigma | DRN of D(x) | DRN, data's time row | dv1 / dv2 scaled | RMS residual t, x, y, vx, vy (scaled) |"
+    );
     println!("| ---: | ---: | ---: | ---: | ---: |");
-    for sigma in [0.001f32, 0.0015, 0.002, 0.003, 0.005, 0.01, 0.015, 0.02, 0.03, 0.05, 0.1] {
+    for sigma in [
+        0.001f32, 0.0015, 0.002, 0.003, 0.005, 0.01, 0.015, 0.02, 0.03, 0.05, 0.1,
+    ] {
         let mut scratch = vec![0f32; Ncsnv2::scratch_len(net.ngf(), n)];
         let (mut drn, mut drn_t, mut dv1, mut dv2) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut sq = [0f64; 5];
@@ -150,7 +185,8 @@ fn tweedie_table(
             NoiseStream::new(13, j as u64).fill_gaussian(&mut z);
             let x: Vec<f32> = clean.iter().zip(&z).map(|(d, z)| d + sigma * z).collect();
             let mut s = vec![0f32; 6 * n];
-            net.forward(&x, sigma, &mut scratch, &mut s).map_err(|e| format!("{e:?}"))?;
+            net.forward(&x, sigma, &mut scratch, &mut s)
+                .map_err(|e| format!("{e:?}"))?;
             let mut d: Vec<f32> = x.iter().zip(&s).map(|(x, s)| x + sigma * sigma * s).collect();
             for r in 0..5 {
                 for k in 0..n {
@@ -167,7 +203,10 @@ fn tweedie_table(
             d[..n].copy_from_slice(&clean[..n]);
             drn_t.push(drn_of(&d));
         }
-        let rms: Vec<String> = sq.iter().map(|s| format!("{:.1e}", (s / (count * n) as f64).sqrt())).collect();
+        let rms: Vec<String> = sq
+            .iter()
+            .map(|s| format!("{:.1e}", (s / (count * n) as f64).sqrt()))
+            .collect();
         println!(
             "| {sigma} | {:.2e} | {:.2e} | {:.2e} / {:.2e} | {} |",
             mean_std(&drn).0,

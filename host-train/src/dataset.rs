@@ -81,15 +81,26 @@ pub enum DatasetError {
     /// The configuration is unusable (the message says why).
     Config(String),
     /// A grid point has no Lambert solution or could not be propagated.
-    Solve { departure_mjd2000: f64, tof_days: f64, reason: String },
+    Solve {
+        departure_mjd2000: f64,
+        tof_days: f64,
+        reason: String,
+    },
 }
 
 impl fmt::Display for DatasetError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             DatasetError::Config(m) => write!(f, "dataset configuration: {m}"),
-            DatasetError::Solve { departure_mjd2000, tof_days, reason } => {
-                write!(f, "dataset: departure MJD2000 {departure_mjd2000}, TOF {tof_days} d: {reason}")
+            DatasetError::Solve {
+                departure_mjd2000,
+                tof_days,
+                reason,
+            } => {
+                write!(
+                    f,
+                    "dataset: departure MJD2000 {departure_mjd2000}, TOF {tof_days} d: {reason}"
+                )
             }
         }
     }
@@ -131,7 +142,11 @@ pub fn solve_grid(cfg: &DatasetConfig) -> Result<(Vec<Problem>, usize), DatasetE
     let mut excluded = 0;
     for d in 0..cfg.departures {
         let dep = cfg.first_departure_mjd2000 + f64::from(d);
-        let err = |tof: f64, reason: String| DatasetError::Solve { departure_mjd2000: dep, tof_days: tof, reason };
+        let err = |tof: f64, reason: String| DatasetError::Solve {
+            departure_mjd2000: dep,
+            tof_days: tof,
+            reason,
+        };
         let earth = ephemeris::position_planar_km(Body::Earth, dep).map_err(|e| err(0.0, e.to_string()))?;
         for &tof in &cfg.tof_days {
             let mars = ephemeris::position_planar_km(Body::Mars, dep + tof).map_err(|e| err(tof, e.to_string()))?;
@@ -179,7 +194,10 @@ pub fn generate(cfg: &DatasetConfig) -> Result<Dataset, DatasetError> {
         return Err(DatasetError::Config(format!("nodes must be at least 2, got {n}")));
     }
     if !(0.0..1.0).contains(&cfg.test_fraction) {
-        return Err(DatasetError::Config(format!("test fraction must be in [0, 1), got {}", cfg.test_fraction)));
+        return Err(DatasetError::Config(format!(
+            "test fraction must be in [0, 1), got {}",
+            cfg.test_fraction
+        )));
     }
     if cfg.tof_days.iter().any(|t| !(t.is_finite() && *t > 0.0)) {
         return Err(DatasetError::Config("times of flight must be positive".into()));
@@ -195,20 +213,28 @@ pub fn generate(cfg: &DatasetConfig) -> Result<Dataset, DatasetError> {
             .map(|(ps, out)| {
                 scope.spawn(move || {
                     for (p, rows) in ps.iter().zip(out.chunks_mut(5 * n)) {
-                        kepler::sample_arc(&p.departure, p.tof_days * DAY_S, MU_SUN_KM3_S2, rows).map_err(|e| DatasetError::Solve {
-                            departure_mjd2000: p.departure_mjd2000,
-                            tof_days: p.tof_days,
-                            reason: e.to_string(),
+                        kepler::sample_arc(&p.departure, p.tof_days * DAY_S, MU_SUN_KM3_S2, rows).map_err(|e| {
+                            DatasetError::Solve {
+                                departure_mjd2000: p.departure_mjd2000,
+                                tof_days: p.tof_days,
+                                reason: e.to_string(),
+                            }
                         })?;
                     }
                     Ok::<(), DatasetError>(())
                 })
             })
             .collect();
-        workers.into_iter().try_for_each(|w| w.join().unwrap_or_else(|_| Err(DatasetError::Config("worker panicked".into()))))
+        workers.into_iter().try_for_each(|w| {
+            w.join()
+                .unwrap_or_else(|_| Err(DatasetError::Config("worker panicked".into())))
+        })
     })?;
 
-    let mut ranges = [Range { min: f64::INFINITY, max: f64::NEG_INFINITY }; 5];
+    let mut ranges = [Range {
+        min: f64::INFINITY,
+        max: f64::NEG_INFINITY,
+    }; 5];
     for traj in trajectories.chunks(5 * n) {
         for (row, range) in ranges.iter_mut().enumerate() {
             for &v in &traj[row * n..(row + 1) * n] {
@@ -218,7 +244,15 @@ pub fn generate(cfg: &DatasetConfig) -> Result<Dataset, DatasetError> {
         }
     }
     let (train, test) = split_indices(problems.len(), cfg.split_seed, cfg.test_fraction);
-    Ok(Dataset { nodes: n, problems, excluded, trajectories, ranges, train, test })
+    Ok(Dataset {
+        nodes: n,
+        problems,
+        excluded,
+        trajectories,
+        ranges,
+        train,
+        test,
+    })
 }
 
 impl Dataset {
@@ -234,7 +268,10 @@ impl Dataset {
 
     /// The scaling of this dataset's rows.
     pub fn scaling(&self) -> Scaling {
-        Scaling { t_max_s: T_MAX_S, ranges: self.ranges }
+        Scaling {
+            t_max_s: T_MAX_S,
+            ranges: self.ranges,
+        }
     }
 
     /// The network's input `[count, 1, 6, n]` f32: t / t_max, min-max scaled x, y, vx, vy,
@@ -272,7 +309,12 @@ impl Scaling {
             };
             *range = Range { min, max };
         }
-        if t_max_s.is_nan() || t_max_s <= 0.0 || ranges[1..].iter().any(|r| r.max.is_nan() || r.min.is_nan() || r.max <= r.min) {
+        if t_max_s.is_nan()
+            || t_max_s <= 0.0
+            || ranges[1..]
+                .iter()
+                .any(|r| r.max.is_nan() || r.min.is_nan() || r.max <= r.min)
+        {
             return Err("meta.json: degenerate scaling ranges".into());
         }
         Ok(Scaling { t_max_s, ranges })

@@ -96,9 +96,14 @@ pub fn flat_header(run: &LoadedRun) -> Result<Header, String> {
             eps: cfg.langevin.eps,
             denoise: cfg.langevin.denoise,
         },
-        scaling: Scaling { t_max_s: run.scaling.t_max_s, ranges },
+        scaling: Scaling {
+            t_max_s: run.scaling.t_max_s,
+            ranges,
+        },
         train_steps: run.step,
     };
-    header.validate().map_err(|e| format!("the run's settings make no valid header: {e}"))?;
+    header
+        .validate()
+        .map_err(|e| format!("the run's settings make no valid header: {e}"))?;
     Ok(header)
 }

@@ -42,9 +42,21 @@ pub fn dataset_figure(ds: &Dataset, path: &Path, count: usize, seed: u64) -> Res
         idx.swap(i, j);
         picked.extend_from_slice(ds.trajectory(idx[i]));
     }
-    let first_dep = ds.problems.iter().map(|p| p.departure_mjd2000).fold(f64::INFINITY, f64::min);
-    let last_arr = ds.problems.iter().map(|p| p.departure_mjd2000 + p.tof_days).fold(f64::NEG_INFINITY, f64::max);
-    let pos = |body, t| ephemeris::position_planar_km(body, t).map(|r| (r.x, r.y)).map_err(|e| CliError::Compute(e.to_string()));
+    let first_dep = ds
+        .problems
+        .iter()
+        .map(|p| p.departure_mjd2000)
+        .fold(f64::INFINITY, f64::min);
+    let last_arr = ds
+        .problems
+        .iter()
+        .map(|p| p.departure_mjd2000 + p.tof_days)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let pos = |body, t| {
+        ephemeris::position_planar_km(body, t)
+            .map(|r| (r.x, r.y))
+            .map_err(|e| CliError::Compute(e.to_string()))
+    };
     let earth = orbit_polyline(Body::Earth, first_dep)?;
     let mars = orbit_polyline(Body::Mars, first_dep)?;
     let title = format!(
@@ -53,7 +65,10 @@ pub fn dataset_figure(ds: &Dataset, path: &Path, count: usize, seed: u64) -> Res
         ds.count(),
         ds.nodes
     );
-    let orbits = [("Earth orbit", EARTH, earth.as_slice()), ("Mars orbit", MARS, mars.as_slice())];
+    let orbits = [
+        ("Earth orbit", EARTH, earth.as_slice()),
+        ("Mars orbit", MARS, mars.as_slice()),
+    ];
     let markers = [
         ("Earth at first departure", EARTH, pos(Body::Earth, first_dep)?),
         ("Mars at last arrival", MARS, pos(Body::Mars, last_arr)?),
@@ -67,5 +82,6 @@ pub fn dataset_figure(ds: &Dataset, path: &Path, count: usize, seed: u64) -> Res
         arc_alpha: 0.03,
         highlights: &[],
     };
-    plot::draw_orbit_figure(path, &fig, (1400, 1100)).map_err(|e| CliError::Compute(format!("figure {}: {e}", path.display())))
+    plot::draw_orbit_figure(path, &fig, (1400, 1100))
+        .map_err(|e| CliError::Compute(format!("figure {}: {e}", path.display())))
 }

@@ -14,8 +14,8 @@
 use traj_core::conditioning::{self, Condition, Ends};
 use traj_core::constants::{DAY_S, DRN_VELOCITY_SCALE_KM_S, MU_SUN_KM3_S2};
 use traj_core::ephemeris::{self, Body};
-use traj_core::langevin::Known;
 use traj_core::lambert::{self, Direction};
+use traj_core::langevin::Known;
 use traj_core::metrics::{self, Propagator, TrajectoryView};
 use traj_core::state::Vec2;
 use traj_core::weights::WeightsView;
@@ -67,23 +67,42 @@ pub fn polar_image(view: &WeightsView<'_>, condition: &Condition) -> Result<Vec<
 pub fn known_entries(view: &WeightsView<'_>, condition: &Condition) -> Result<(Vec<f32>, Vec<bool>), String> {
     let n = view.header().nodes as usize;
     let (mut values, mut known) = (vec![0f32; 6 * n], vec![false; 6 * n]);
-    conditioning::known_entries(&view.header().scaling, condition, &mut values, &mut known).map_err(|e| e.to_string())?;
+    conditioning::known_entries(&view.header().scaling, condition, &mut values, &mut known)
+        .map_err(|e| e.to_string())?;
     Ok((values, known))
 }
 
 /// Samples `request.count` guesses `[count, 5, n]` (dataset units) holding the request's
 /// known entries, on the core engine.
-pub fn generate(view: &WeightsView<'_>, request: &Request, progress: &(dyn Fn(usize, usize, f64) + Sync)) -> Result<CoreSamples, String> {
+pub fn generate(
+    view: &WeightsView<'_>,
+    request: &Request,
+    progress: &(dyn Fn(usize, usize, f64) + Sync),
+) -> Result<CoreSamples, String> {
     if request.count == 0 {
         return Err("at least one guess is needed".into());
     }
     let (values, known) = known_entries(view, &request.condition)?;
-    let known = Known { values: &values, known: &known, guidance: request.guidance };
+    let known = Known {
+        values: &values,
+        known: &known,
+        guidance: request.guidance,
+    };
     let start = match request.start {
         Start::Noise => None,
         Start::Polar => Some(polar_image(view, &request.condition)?),
     };
-    sample_core_with(view, &request.sampler, Some(known), start.as_deref(), request.seed, request.count, request.threads, request.kernels, progress)
+    sample_core_with(
+        view,
+        &request.sampler,
+        Some(known),
+        start.as_deref(),
+        request.seed,
+        request.count,
+        request.threads,
+        request.kernels,
+        progress,
+    )
 }
 
 /// How one guess meets the boundary conditions asked for (module docs).
@@ -127,10 +146,18 @@ impl Target {
     /// The requested ends of `depart_mjd2000` + `tof_s`.
     pub fn of(depart_mjd2000: f64, tof_s: f64) -> Result<Target, String> {
         let r1_km = ephemeris::position_planar_km(Body::Earth, depart_mjd2000).map_err(|e| e.to_string())?;
-        let r2_km = ephemeris::position_planar_km(Body::Mars, depart_mjd2000 + tof_s / DAY_S).map_err(|e| e.to_string())?;
-        let sol = lambert::solve(r1_km, r2_km, tof_s, MU_SUN_KM3_S2, Direction::Prograde).map_err(|e| format!("Lambert: {e}"))?;
+        let r2_km =
+            ephemeris::position_planar_km(Body::Mars, depart_mjd2000 + tof_s / DAY_S).map_err(|e| e.to_string())?;
+        let sol = lambert::solve(r1_km, r2_km, tof_s, MU_SUN_KM3_S2, Direction::Prograde)
+            .map_err(|e| format!("Lambert: {e}"))?;
         let angle_deg = lambert::transfer_angle_rad(r1_km, r2_km, Direction::Prograde).to_degrees();
-        Ok(Target { r1_km, r2_km, v1_km_s: sol.v1, v2_km_s: sol.v2, angle_deg })
+        Ok(Target {
+            r1_km,
+            r2_km,
+            v1_km_s: sol.v1,
+            v2_km_s: sol.v2,
+            angle_deg,
+        })
     }
 }
 
@@ -139,7 +166,12 @@ pub fn check(traj: &[f64], n: usize, target: &Target, tof_s: f64) -> Result<Gues
     let view = TrajectoryView::new(traj, n).map_err(|e| format!("{e:?}"))?;
     let drn = metrics::drn(&view, &Propagator::Kepler).map_err(|e| format!("DRN: {e:?}"))?;
     let own = metrics::lambert_comparison(&view).map_err(|e| format!("Lambert: {e:?}"))?;
-    let node = |k: usize| (Vec2::new(traj[n + k], traj[2 * n + k]), Vec2::new(traj[3 * n + k], traj[4 * n + k]));
+    let node = |k: usize| {
+        (
+            Vec2::new(traj[n + k], traj[2 * n + k]),
+            Vec2::new(traj[3 * n + k], traj[4 * n + k]),
+        )
+    };
     let ((r0, v0), (r1, v1)) = (node(0), node(n - 1));
     Ok(GuessCheck {
         earth_miss_km: (r0 - target.r1_km).norm(),

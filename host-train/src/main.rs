@@ -9,7 +9,11 @@ fn main() {
     let args = Cli::parse();
     match cli::run(&args) {
         Ok(report) => {
-            let text = if args.json { report.json.to_string() } else { report.text };
+            let text = if args.json {
+                report.json.to_string()
+            } else {
+                report.text
+            };
             // A closed pipe (`traj ... | head`) is the reader's choice, not an error.
             let mut out = std::io::stdout().lock();
             if let Err(e) = writeln!(out, "{text}").and_then(|()| out.flush())

@@ -219,16 +219,10 @@ impl fmt::Display for NpyError {
             NpyError::Io(e) => write!(f, "npy i/o error: {e}"),
             NpyError::BadMagic => f.write_str("not a .npy file (no \\x93NUMPY magic)"),
             NpyError::UnsupportedVersion { major, minor } => {
-                write!(
-                    f,
-                    "unsupported .npy format version {major}.{minor} (1.0, 2.0, 3.0 are)"
-                )
+                write!(f, "unsupported .npy format version {major}.{minor} (1.0, 2.0, 3.0 are)")
             }
             NpyError::UnsupportedDtype(d) => {
-                write!(
-                    f,
-                    "unsupported npy dtype {d:?} (supported: '<f8', '<f4', '<i8')"
-                )
+                write!(f, "unsupported npy dtype {d:?} (supported: '<f8', '<f4', '<i8')")
             }
             NpyError::WrongDtype { found, wanted } => {
                 write!(f, "npy dtype is {found}, expected {wanted}")
@@ -379,8 +373,8 @@ fn encode_header(dtype: Dtype, shape: &[usize], len: usize) -> Result<Vec<u8>, N
                 Err(_) => continue,
             }
         } else {
-            let n = u32::try_from(header_len)
-                .map_err(|_| NpyError::MalformedHeader("header longer than 4 GiB".into()))?;
+            let n =
+                u32::try_from(header_len).map_err(|_| NpyError::MalformedHeader("header longer than 4 GiB".into()))?;
             out.extend_from_slice(&n.to_le_bytes());
         }
         out.extend_from_slice(dict.as_bytes());
@@ -388,9 +382,7 @@ fn encode_header(dtype: Dtype, shape: &[usize], len: usize) -> Result<Vec<u8>, N
         out.push(b'\n');
         return Ok(out);
     }
-    Err(NpyError::MalformedHeader(
-        "header does not fit format 2.0".into(),
-    ))
+    Err(NpyError::MalformedHeader("header does not fit format 2.0".into()))
 }
 
 /// Python's `repr` of the shape tuple: `()`, `(5,)`, `(26019, 5, 64)`.
@@ -452,8 +444,7 @@ pub fn read_i64(path: &Path) -> Result<NpyArray<i64>, NpyError> {
 
 /// Reads a file of any supported dtype.
 pub fn read(path: &Path) -> Result<NpyData, NpyError> {
-    let open_err =
-        |e: io::Error| NpyError::Io(io::Error::new(e.kind(), format!("{}: {e}", path.display())));
+    let open_err = |e: io::Error| NpyError::Io(io::Error::new(e.kind(), format!("{}: {e}", path.display())));
     let file = File::open(path).map_err(open_err)?;
     let file_len = file.metadata().map_err(open_err)?.len();
     read_from(BufReader::with_capacity(1 << 16, file), file_len)
@@ -466,8 +457,8 @@ pub fn from_bytes(bytes: &[u8]) -> Result<NpyData, NpyError> {
 
 /// Reads only the header of the file at `path`.
 pub fn read_header(path: &Path) -> Result<Header, NpyError> {
-    let file = File::open(path)
-        .map_err(|e| NpyError::Io(io::Error::new(e.kind(), format!("{}: {e}", path.display()))))?;
+    let file =
+        File::open(path).map_err(|e| NpyError::Io(io::Error::new(e.kind(), format!("{}: {e}", path.display()))))?;
     parse_header(&mut BufReader::new(file))
 }
 
@@ -556,8 +547,8 @@ fn parse_header<R: Read>(r: &mut R) -> Result<Header, NpyError> {
         return Err(NpyError::TruncatedHeader);
     }
     // 1.0 and 2.0 headers are latin-1 (in practice ASCII); 3.0 is UTF-8.
-    let text = std::str::from_utf8(&text)
-        .map_err(|_| NpyError::MalformedHeader("header is not ASCII/UTF-8 text".into()))?;
+    let text =
+        std::str::from_utf8(&text).map_err(|_| NpyError::MalformedHeader("header is not ASCII/UTF-8 text".into()))?;
     let (descr, fortran, shape) = parse_dict(text)?;
     let dtype = Dtype::from_descr(&descr).ok_or(NpyError::UnsupportedDtype(descr))?;
     if fortran {
@@ -619,9 +610,7 @@ fn parse_dict(text: &str) -> Result<(String, bool, Vec<usize>), NpyError> {
             ("fortran_order", Value::Bool(b)) => fortran.replace(b).is_some(),
             ("shape", Value::Tuple(t)) => shape.replace(t).is_some(),
             ("descr" | "fortran_order" | "shape", _) => {
-                return Err(NpyError::MalformedHeader(format!(
-                    "'{key}' has the wrong type"
-                )));
+                return Err(NpyError::MalformedHeader(format!("'{key}' has the wrong type")));
             }
             _ => return Err(NpyError::MalformedHeader(format!("unexpected key '{key}'"))),
         };
@@ -638,9 +627,7 @@ fn parse_dict(text: &str) -> Result<(String, bool, Vec<usize>), NpyError> {
     }
     p.skip_ws();
     if p.i != p.s.len() {
-        return Err(NpyError::MalformedHeader(
-            "text after the header dict".into(),
-        ));
+        return Err(NpyError::MalformedHeader("text after the header dict".into()));
     }
     let missing = |k: &str| NpyError::MalformedHeader(format!("missing key '{k}'"));
     Ok((
@@ -759,9 +746,7 @@ impl Parser<'_> {
             return Err(self.error("expected a non-negative integer"));
         }
         let digits = std::str::from_utf8(&self.s[start..self.i]).unwrap_or("");
-        let n = digits
-            .parse()
-            .map_err(|_| self.error("axis length out of range"))?;
+        let n = digits.parse().map_err(|_| self.error("axis length out of range"))?;
         self.eat(b'L');
         Ok(n)
     }
@@ -794,9 +779,7 @@ mod tests {
     use std::process::Command;
 
     fn ramp(n: usize) -> Vec<f64> {
-        (0..n)
-            .map(|i| (i as f64) * 0.25 - 7.0 + (i as f64).sqrt())
-            .collect()
+        (0..n).map(|i| (i as f64) * 0.25 - 7.0 + (i as f64).sqrt()).collect()
     }
 
     #[test]
@@ -812,10 +795,7 @@ mod tests {
         );
         assert!(text.ends_with(" \n"));
         assert_eq!(&b[..8], b"\x93NUMPY\x01\x00");
-        assert_eq!(
-            u16::from_le_bytes([b[8], b[9]]) as usize,
-            h.data_offset - 10
-        );
+        assert_eq!(u16::from_le_bytes([b[8], b[9]]) as usize, h.data_offset - 10);
     }
 
     #[test]
@@ -841,10 +821,7 @@ mod tests {
             assert_eq!(read_f32(&p).unwrap().data, x32);
             // read_f64 widens <f4 exactly.
             let wide = read_f64(&p).unwrap();
-            assert_eq!(
-                wide.data,
-                x32.iter().map(|&v| f64::from(v)).collect::<Vec<_>>()
-            );
+            assert_eq!(wide.data, x32.iter().map(|&v| f64::from(v)).collect::<Vec<_>>());
 
             let xi: Vec<i64> = (0..n as i64).map(|i| i * 1_000_000_007 - 5).collect();
             write(&p, &shape, &xi).unwrap();
@@ -862,10 +839,7 @@ mod tests {
             -0.0,
             f64::MIN_POSITIVE / 4.0,
         ];
-        let a = from_bytes(&to_bytes(&[5], &x).unwrap())
-            .unwrap()
-            .into_f64()
-            .unwrap();
+        let a = from_bytes(&to_bytes(&[5], &x).unwrap()).unwrap().into_f64().unwrap();
         let bits = |v: &[f64]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&a.data), bits(&x));
     }
@@ -874,16 +848,7 @@ mod tests {
     fn wrong_dtype_is_refused_by_name() {
         let b = to_bytes(&[2], &[1.0f64, 2.0]).unwrap();
         let e = from_bytes(&b).unwrap().into_f32().unwrap_err();
-        assert!(
-            matches!(
-                e,
-                NpyError::WrongDtype {
-                    found: Dtype::F64,
-                    ..
-                }
-            ),
-            "{e}"
-        );
+        assert!(matches!(e, NpyError::WrongDtype { found: Dtype::F64, .. }), "{e}");
         let b = to_bytes(&[2], &[1i64, 2]).unwrap();
         assert!(from_bytes(&b).unwrap().into_f64().is_err());
     }
@@ -920,10 +885,7 @@ mod tests {
         let err = |b: &[u8]| from_bytes(b).unwrap_err();
 
         assert!(matches!(err(b""), NpyError::BadMagic));
-        assert!(matches!(
-            err(b"PK\x03\x04 zip, not npy"),
-            NpyError::BadMagic
-        ));
+        assert!(matches!(err(b"PK\x03\x04 zip, not npy"), NpyError::BadMagic));
         assert!(matches!(err(&ok[..4]), NpyError::TruncatedHeader));
         assert!(matches!(err(&ok[..9]), NpyError::TruncatedHeader));
         assert!(matches!(err(&ok[..40]), NpyError::TruncatedHeader));
@@ -946,19 +908,13 @@ mod tests {
 
         let mut v = ok.clone();
         v[6] = 4;
-        assert!(matches!(
-            err(&v),
-            NpyError::UnsupportedVersion { major: 4, minor: 0 }
-        ));
+        assert!(matches!(err(&v), NpyError::UnsupportedVersion { major: 4, minor: 0 }));
 
         let e = err(&with_dict(
             "{'descr': '>f8', 'fortran_order': False, 'shape': (1,), }",
             &[0; 8],
         ));
-        assert!(
-            matches!(&e, NpyError::UnsupportedDtype(d) if d == ">f8"),
-            "{e}"
-        );
+        assert!(matches!(&e, NpyError::UnsupportedDtype(d) if d == ">f8"), "{e}");
         assert!(e.to_string().contains(">f8"));
         let e = err(&with_dict(
             "{'descr': [('a', '<f8')], 'fortran_order': False, 'shape': (1,), }",
@@ -986,10 +942,7 @@ mod tests {
             "{'descr: '<f8'}",
         ] {
             let e = err(&with_dict(bad, &[0; 8]));
-            assert!(
-                matches!(e, NpyError::MalformedHeader(_)),
-                "{bad:?} gave {e}"
-            );
+            assert!(matches!(e, NpyError::MalformedHeader(_)), "{bad:?} gave {e}");
         }
         // A huge shape is caught by the length check, before any allocation.
         let e = err(&with_dict(
@@ -1146,10 +1099,7 @@ print("numpy", np.__version__, "ok")
         assert_eq!((a.shape.as_slice(), a.data), (&shape[..], ramp(105)));
         let a = read_i64(&d.join("np_i8.npy")).unwrap();
         assert_eq!(a.shape, [3, 4]);
-        assert_eq!(
-            a.data,
-            (-6..6).map(|i| i * 123_456_789_012).collect::<Vec<i64>>()
-        );
+        assert_eq!(a.data, (-6..6).map(|i| i * 123_456_789_012).collect::<Vec<i64>>());
         let a = read_f64(&d.join("np_v2.npy")).unwrap();
         assert_eq!((a.shape, a.data), (vec![2, 3], ramp(6)));
         assert_eq!(read_header(&d.join("np_v2.npy")).unwrap().version, (2, 0));
@@ -1157,12 +1107,8 @@ print("numpy", np.__version__, "ok")
             read_f64(&d.join("np_fortran.npy")),
             Err(NpyError::FortranOrder)
         ));
-        assert!(
-            matches!(read_f64(&d.join("np_big.npy")), Err(NpyError::UnsupportedDtype(s)) if s == ">f8")
-        );
-        assert!(
-            matches!(read_f64(&d.join("np_u1.npy")), Err(NpyError::UnsupportedDtype(s)) if s == "|u1")
-        );
+        assert!(matches!(read_f64(&d.join("np_big.npy")), Err(NpyError::UnsupportedDtype(s)) if s == ">f8"));
+        assert!(matches!(read_f64(&d.join("np_u1.npy")), Err(NpyError::UnsupportedDtype(s)) if s == "|u1"));
         std::fs::remove_dir_all(d).unwrap();
     }
 

@@ -73,7 +73,8 @@ impl Ends {
             Boundary::Ephemeris { depart_mjd2000, tof_s } => {
                 use traj_core::ephemeris::{Body, position_planar_km};
                 let r1 = position_planar_km(Body::Earth, depart_mjd2000).map_err(|e| format!("{e:?}"))?;
-                let r2 = position_planar_km(Body::Mars, depart_mjd2000 + tof_s / DAY_S).map_err(|e| format!("{e:?}"))?;
+                let r2 =
+                    position_planar_km(Body::Mars, depart_mjd2000 + tof_s / DAY_S).map_err(|e| format!("{e:?}"))?;
                 let times_s = (0..n).map(|k| tof_s * k as f64 / (n - 1) as f64).collect();
                 Ok(Ends { times_s, r1, r2 })
             }
@@ -132,14 +133,21 @@ pub fn nearest_dataset(reference: &Reference, ends: &Ends) -> Option<Vec<f64>> {
     let best = reference.train.iter().copied().min_by(|&a, &b| {
         let d = |i: usize| {
             let t = reference.trajectory(i);
-            let k = key(Vec2::new(t[n], t[2 * n]), Vec2::new(t[2 * n - 1], t[3 * n - 1]), t[n - 1] - t[0]);
+            let k = key(
+                Vec2::new(t[n], t[2 * n]),
+                Vec2::new(t[2 * n - 1], t[3 * n - 1]),
+                t[n - 1] - t[0],
+            );
             k.iter().zip(&want).map(|(x, y)| (x - y) * (x - y)).sum::<f64>()
         };
         d(a).total_cmp(&d(b))
     })?;
     let mut traj = reference.trajectory(best).to_vec();
     traj[..n].copy_from_slice(&ends.times_s);
-    let (v1, v2) = (Vec2::new(traj[3 * n], traj[4 * n]), Vec2::new(traj[4 * n - 1], traj[5 * n - 1]));
+    let (v1, v2) = (
+        Vec2::new(traj[3 * n], traj[4 * n]),
+        Vec2::new(traj[4 * n - 1], traj[5 * n - 1]),
+    );
     write_node(&mut traj, n, 0, ends.times_s[0], ends.r1, v1);
     write_node(&mut traj, n, n - 1, ends.times_s[n - 1], ends.r2, v2);
     Some(traj)
@@ -172,7 +180,10 @@ pub fn refine_one(traj: &mut [f64], n: usize, boundary: Boundary, settings: &Set
     let result = corrector::refine(&TwoBody { mu: MU_SUN_KM3_S2 }, traj, n, boundary, settings, &mut work);
     let seconds = start.elapsed().as_secs_f64();
     let lambert_dv = |traj: &[f64]| -> Option<f64> {
-        let (r1, r2) = (Vec2::new(traj[n], traj[2 * n]), Vec2::new(traj[2 * n - 1], traj[3 * n - 1]));
+        let (r1, r2) = (
+            Vec2::new(traj[n], traj[2 * n]),
+            Vec2::new(traj[2 * n - 1], traj[3 * n - 1]),
+        );
         let sol = lambert::solve(r1, r2, traj[n - 1] - traj[0], MU_SUN_KM3_S2, Direction::Prograde).ok()?;
         let v1 = Vec2::new(traj[3 * n], traj[4 * n]);
         let v2 = Vec2::new(traj[4 * n - 1], traj[5 * n - 1]);
@@ -194,7 +205,15 @@ pub fn refine_one(traj: &mut [f64], n: usize, boundary: Boundary, settings: &Set
                 corrector::CorrectorError::Singular { iteration, drn } => (iteration, Some(drn)),
                 _ => (0, None),
             };
-            Refined { converged: false, iterations, initial_drn: None, drn, error: Some(e.to_string()), seconds, lambert_dv_scaled: None }
+            Refined {
+                converged: false,
+                iterations,
+                initial_drn: None,
+                drn,
+                error: Some(e.to_string()),
+                seconds,
+                lambert_dv_scaled: None,
+            }
         }
     }
 }
@@ -229,7 +248,10 @@ pub fn refine_all(
             });
         }
     });
-    results.into_iter().map(|m| m.into_inner().ok().flatten().expect("every guess refined")).collect()
+    results
+        .into_iter()
+        .map(|m| m.into_inner().ok().flatten().expect("every guess refined"))
+        .collect()
 }
 
 #[cfg(test)]
@@ -237,7 +259,11 @@ mod tests {
     use super::*;
 
     fn ends() -> Ends {
-        Ends { times_s: (0..5).map(|k| k as f64 * 1e6).collect(), r1: Vec2::new(1.5e8, 0.0), r2: Vec2::new(0.0, 2.2e8) }
+        Ends {
+            times_s: (0..5).map(|k| k as f64 * 1e6).collect(),
+            r1: Vec2::new(1.5e8, 0.0),
+            r2: Vec2::new(0.0, 2.2e8),
+        }
     }
 
     #[test]
@@ -257,7 +283,10 @@ mod tests {
         // The velocity is the time derivative of the positions (central difference on a
         // fine grid over the same arc).
         let n = 401;
-        let fine = Ends { times_s: (0..n).map(|k| k as f64 * 1e4).collect(), ..e };
+        let fine = Ends {
+            times_s: (0..n).map(|k| k as f64 * 1e4).collect(),
+            ..e
+        };
         let p = polar(&fine);
         let k = 200;
         let dv = (Vec2::new(p[n + k + 1], p[2 * n + k + 1]) - Vec2::new(p[n + k - 1], p[2 * n + k - 1])) / 2e4;

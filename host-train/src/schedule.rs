@@ -29,7 +29,11 @@ impl NoiseSchedule {
             1024 => (38.0, 310),
             _ => (10.0, 260),
         };
-        NoiseSchedule { sigma_max, sigma_min: 0.01, levels }
+        NoiseSchedule {
+            sigma_max,
+            sigma_min: 0.01,
+            levels,
+        }
     }
 
     /// The L noise levels, largest first.
@@ -46,8 +50,15 @@ impl NoiseSchedule {
 
     /// Checks that the schedule is usable.
     pub fn validate(&self) -> Result<(), String> {
-        if !(self.sigma_max.is_finite() && self.sigma_min.is_finite() && self.sigma_min > 0.0 && self.sigma_max > self.sigma_min) {
-            return Err(format!("noise levels need 0 < sigma_min < sigma_max, got {} and {}", self.sigma_min, self.sigma_max));
+        if !(self.sigma_max.is_finite()
+            && self.sigma_min.is_finite()
+            && self.sigma_min > 0.0
+            && self.sigma_max > self.sigma_min)
+        {
+            return Err(format!(
+                "noise levels need 0 < sigma_min < sigma_max, got {} and {}",
+                self.sigma_min, self.sigma_max
+            ));
         }
         if self.levels < 2 {
             return Err(format!("need at least 2 noise levels, got {}", self.levels));
@@ -72,7 +83,11 @@ pub struct LangevinConfig {
 
 impl Default for LangevinConfig {
     fn default() -> Self {
-        LangevinConfig { steps_per_level: 5, eps: 1.000_986_84e-5, denoise: true }
+        LangevinConfig {
+            steps_per_level: 5,
+            eps: 1.000_986_84e-5,
+            denoise: true,
+        }
     }
 }
 
@@ -103,8 +118,32 @@ mod tests {
 
     #[test]
     fn bad_schedules_are_rejected() {
-        assert!(NoiseSchedule { sigma_max: 1.0, sigma_min: 2.0, levels: 10 }.validate().is_err());
-        assert!(NoiseSchedule { sigma_max: 1.0, sigma_min: 0.1, levels: 1 }.validate().is_err());
-        assert!(NoiseSchedule { sigma_max: f64::NAN, sigma_min: 0.1, levels: 10 }.validate().is_err());
+        assert!(
+            NoiseSchedule {
+                sigma_max: 1.0,
+                sigma_min: 2.0,
+                levels: 10
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            NoiseSchedule {
+                sigma_max: 1.0,
+                sigma_min: 0.1,
+                levels: 1
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            NoiseSchedule {
+                sigma_max: f64::NAN,
+                sigma_min: 0.1,
+                levels: 10
+            }
+            .validate()
+            .is_err()
+        );
     }
 }

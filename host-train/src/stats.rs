@@ -22,13 +22,25 @@ impl Summary {
     pub fn of(values: &[f64]) -> Summary {
         let count = values.len();
         if count == 0 {
-            return Summary { count, mean: f64::NAN, std: f64::NAN, min: f64::NAN, max: f64::NAN };
+            return Summary {
+                count,
+                mean: f64::NAN,
+                std: f64::NAN,
+                min: f64::NAN,
+                max: f64::NAN,
+            };
         }
         let mean = values.iter().sum::<f64>() / count as f64;
         let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / count as f64;
         let min = values.iter().copied().fold(f64::INFINITY, f64::min);
         let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        Summary { count, mean, std: var.sqrt(), min, max }
+        Summary {
+            count,
+            mean,
+            std: var.sqrt(),
+            min,
+            max,
+        }
     }
 }
 
@@ -49,7 +61,11 @@ pub fn quantiles(values: &[f64], qs: &[f64]) -> Vec<f64> {
             }
             let pos = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
             let (i, frac) = (pos.floor() as usize, pos.fract());
-            if i + 1 < v.len() { v[i] + frac * (v[i + 1] - v[i]) } else { v[i] }
+            if i + 1 < v.len() {
+                v[i] + frac * (v[i + 1] - v[i])
+            } else {
+                v[i]
+            }
         })
         .collect()
 }

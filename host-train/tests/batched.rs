@@ -88,7 +88,15 @@ fn batched_forward_matches_the_exact_forward_on_the_shipped_model() {
                 net.forward(x, sigma, &mut single, o).expect("exact forward");
             }
             let mut got = vec![0f32; xs.len()];
-            net.forward_batch(isa, &packed, &xs, sigma, &mut BatchScratch { lanes: &mut lanes }, &mut got).expect("batched forward");
+            net.forward_batch(
+                isa,
+                &packed,
+                &xs,
+                sigma,
+                &mut BatchScratch { lanes: &mut lanes },
+                &mut got,
+            )
+            .expect("batched forward");
             let exact64: Vec<f64> = exact.iter().map(|&v| f64::from(v)).collect();
             let err = relative(&got, &exact64);
             let mut line = format!("{path}, sigma {sigma}: batched vs exact {err:.2e}");
@@ -128,7 +136,13 @@ fn mean_drn(s: &CoreSamples) -> f64 {
     let drns: Vec<f64> = s
         .trajectories
         .chunks_exact(5 * n)
-        .map(|t| metrics::drn(&TrajectoryView::new(t, n).expect("finite trajectory"), &Propagator::Kepler).expect("DRN"))
+        .map(|t| {
+            metrics::drn(
+                &TrajectoryView::new(t, n).expect("finite trajectory"),
+                &Propagator::Kepler,
+            )
+            .expect("DRN")
+        })
         .collect();
     drns.iter().sum::<f64>() / drns.len() as f64
 }
@@ -140,7 +154,8 @@ fn batched_chains_and_mean_drn_match_the_exact_path_on_the_full_schedule() {
     let sampler = CoreSampler::Langevin(SamplerSettings::from_schedule(&view.header().schedule));
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let (count, seed) = (200, 41);
-    let run = |k| sample_core_with(&view, &sampler, None, None, seed, count, threads, k, &|_, _, _| {}).expect("sampling");
+    let run =
+        |k| sample_core_with(&view, &sampler, None, None, seed, count, threads, k, &|_, _, _| {}).expect("sampling");
     let exact = run(Kernels::Exact);
     let batched = run(Kernels::Batched);
     assert_eq!(batched.kernels, Kernels::Batched);
@@ -158,7 +173,10 @@ fn batched_chains_and_mean_drn_match_the_exact_path_on_the_full_schedule() {
     );
     // Transfers, not noise: the comparison means something.
     assert!(d_exact > 0.0 && d_exact < 1e-2, "mean DRN {d_exact}");
-    assert!(within * 100 >= count * 99, "only {within} of {count} chains within {CHAIN_TOLERANCE:e}");
+    assert!(
+        within * 100 >= count * 99,
+        "only {within} of {count} chains within {CHAIN_TOLERANCE:e}"
+    );
     assert!(worst <= CHAIN_WORST, "chains {worst:e} apart");
     assert!(rel <= DRN_TOLERANCE, "mean DRN {rel:e} apart");
 }
@@ -169,7 +187,11 @@ fn batched_guesses_for_a_date_match_the_exact_guesses() {
     let view = WeightsView::from_bytes(bytes.as_slice()).expect("valid weights");
     let depart_mjd2000 = CalendarDate::ymd(2005, 8, 15).expect("date").to_mjd2000();
     let request = |kernels| Request {
-        condition: Condition { depart_mjd2000, tof_s: 200.0 * DAY_S, ends: Ends::Both },
+        condition: Condition {
+            depart_mjd2000,
+            tof_s: 200.0 * DAY_S,
+            ends: Ends::Both,
+        },
         // More than one group of 16, the last one partly filled.
         count: 20,
         seed: 9,
@@ -181,7 +203,9 @@ fn batched_guesses_for_a_date_match_the_exact_guesses() {
     };
     let exact = generate::generate(&view, &request(Kernels::Exact), &|_, _, _| {}).expect("exact guesses");
     let batched = generate::generate(&view, &request(Kernels::Batched), &|_, _, _| {}).expect("batched guesses");
-    let distance = scaled_distances(&view, &exact, &batched).into_iter().fold(0.0, f64::max);
+    let distance = scaled_distances(&view, &exact, &batched)
+        .into_iter()
+        .fold(0.0, f64::max);
     eprintln!("20 guided guesses: largest distance {distance:.2e} (scaled)");
     assert!(distance <= CHAIN_TOLERANCE, "guesses {distance:e} apart");
     // The guesses are not all the same (each has its own stream).

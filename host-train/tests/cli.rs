@@ -6,11 +6,18 @@ use std::process::{Command, Output};
 use serde_json::Value;
 
 fn traj(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_traj")).args(args).output().expect("run traj")
+    Command::new(env!("CARGO_BIN_EXE_traj"))
+        .args(args)
+        .output()
+        .expect("run traj")
 }
 
 fn json_of(out: &Output) -> Value {
-    assert!(out.status.success(), "traj failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "traj failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8(out.stdout.clone()).unwrap();
     assert_eq!(text.trim().lines().count(), 1, "--json prints one line: {text}");
     serde_json::from_str(&text).expect("valid JSON")
@@ -39,8 +46,14 @@ fn ephem_json() {
 fn lambert_json_matches_pykep() {
     // The grid's first row: 2005-01-01, 120 days.
     let v = json_of(&traj(&[
-        "lambert", "--r1-m", "-27064411934.16405,144589531091.59808", "--r2-m",
-        "65165225931.23303,-202406885905.8011", "--tof-s", "10368000", "--json",
+        "lambert",
+        "--r1-m",
+        "-27064411934.16405,144589531091.59808",
+        "--r2-m",
+        "65165225931.23303,-202406885905.8011",
+        "--tof-s",
+        "10368000",
+        "--json",
     ]));
     let v1 = &v["v1_m_s"];
     assert!((v1[0].as_f64().unwrap() - -27_366.787_554_239_552).abs() < 1e-6);
@@ -72,7 +85,14 @@ fn dataset_then_drn() {
     assert!(d["summary"]["dv1_m_s"]["max"].as_f64().unwrap() < 1e-6);
     assert!(d["summary"]["earth_miss_km"]["max"].as_f64().unwrap() < 1e-3);
     assert!(d["summary"]["mars_miss_km"]["max"].as_f64().unwrap() < 1e-3);
-    let rk = json_of(&traj(&["drn", "--input", traj_file.to_str().unwrap(), "--propagator", "rk8", "--json"]));
+    let rk = json_of(&traj(&[
+        "drn",
+        "--input",
+        traj_file.to_str().unwrap(),
+        "--propagator",
+        "rk8",
+        "--json",
+    ]));
     assert!(rk["summary"]["drn"]["max"].as_f64().unwrap() <= 1e-10);
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -123,20 +143,54 @@ fn export_from_a_flat_file_reproduces_the_shipped_exports() {
     std::fs::create_dir_all(&dir).unwrap();
     let f16 = dir.join("f16.trajw");
     let onnx = dir.join("model.onnx");
-    let out = traj(&["--json", "export", "--weights", traj_models::F32_TRAJW, "--format", "flat", "--dtype", "f16", "--out", f16.to_str().unwrap()]);
+    let out = traj(&[
+        "--json",
+        "export",
+        "--weights",
+        traj_models::F32_TRAJW,
+        "--format",
+        "flat",
+        "--dtype",
+        "f16",
+        "--out",
+        f16.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(json_of(&out)["source"], "traj-core");
-    assert_eq!(std::fs::read(&f16).unwrap(), std::fs::read(traj_models::F16_TRAJW).unwrap());
-    let out = traj(&["--json", "export", "--weights", traj_models::F32_TRAJW, "--format", "onnx", "--dtype", "f32", "--out", onnx.to_str().unwrap()]);
+    assert_eq!(
+        std::fs::read(&f16).unwrap(),
+        std::fs::read(traj_models::F16_TRAJW).unwrap()
+    );
+    let out = traj(&[
+        "--json",
+        "export",
+        "--weights",
+        traj_models::F32_TRAJW,
+        "--format",
+        "onnx",
+        "--dtype",
+        "f32",
+        "--out",
+        onnx.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let report = json_of(&out);
     assert_eq!(report["check"]["reference"], "traj-core");
     assert!(report["check"]["max_rel_error"].as_f64().unwrap() <= 1e-4, "{report}");
-    assert_eq!(std::fs::read(&onnx).unwrap(), std::fs::read(traj_models::F32_ONNX).unwrap());
+    assert_eq!(
+        std::fs::read(&onnx).unwrap(),
+        std::fs::read(traj_models::F32_ONNX).unwrap()
+    );
 
     let bad = dir.join("bad.trajw");
     std::fs::write(&bad, b"not weights").unwrap();
-    let out = traj(&["export", "--weights", bad.to_str().unwrap(), "--out", dir.join("x").to_str().unwrap()]);
+    let out = traj(&[
+        "export",
+        "--weights",
+        bad.to_str().unwrap(),
+        "--out",
+        dir.join("x").to_str().unwrap(),
+    ]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not a valid weight file"));
     assert!(!dir.join("x").exists());

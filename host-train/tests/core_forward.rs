@@ -70,22 +70,20 @@ fn compare(run: &LoadedRun, dtype: Dtype, seed: i64) -> f64 {
     for &sigma in &SIGMAS {
         for _ in 0..PER_SIGMA {
             let x = Tensor::rand([1, 1, 6, nodes as i64], (Kind::Float, Device::Cpu))
-                + Tensor::randn([1, 1, 6, nodes as i64], (Kind::Float, Device::Cpu))
-                    * f64::from(sigma);
+                + Tensor::randn([1, 1, 6, nodes as i64], (Kind::Float, Device::Cpu)) * f64::from(sigma);
             let want = tch::no_grad(|| run.model.forward(&x, &Tensor::from_slice(&[sigma])));
             let want = Vec::<f32>::try_from(want.reshape([-1])).expect("tch output");
             let xv = Vec::<f32>::try_from(x.reshape([-1])).expect("input");
             net.forward(&xv, sigma, &mut scratch, &mut core_out)
                 .expect("traj-core forward");
             let scale = want.iter().fold(0.0f64, |m, &v| m.max(f64::from(v).abs()));
-            let diff = want.iter().zip(&core_out).fold(0.0f64, |m, (&a, &b)| {
-                m.max((f64::from(a) - f64::from(b)).abs())
-            });
+            let diff = want
+                .iter()
+                .zip(&core_out)
+                .fold(0.0f64, |m, (&a, &b)| m.max((f64::from(a) - f64::from(b)).abs()));
             assert!(scale > 0.0 && scale.is_finite(), "tch output scale {scale}");
             let rel = diff / scale;
-            eprintln!(
-                "{dtype:?} sigma {sigma:>5}: max|score| {scale:.4e}, relative error {rel:.3e}"
-            );
+            eprintln!("{dtype:?} sigma {sigma:>5}: max|score| {scale:.4e}, relative error {rel:.3e}");
             assert!(
                 rel <= TOLERANCE,
                 "{dtype:?} sigma {sigma}: relative error {rel:.3e} > {TOLERANCE:e}"
@@ -94,10 +92,16 @@ fn compare(run: &LoadedRun, dtype: Dtype, seed: i64) -> f64 {
             if let Some(t) = &tract {
                 let theirs = t.run(&xv, &[sigma]).expect("tract run");
                 let scale = theirs.iter().fold(0.0f64, |m, &v| m.max(f64::from(v).abs()));
-                let diff = theirs.iter().zip(&core_out).fold(0.0f64, |m, (&a, &b)| m.max((f64::from(a) - f64::from(b)).abs()));
+                let diff = theirs
+                    .iter()
+                    .zip(&core_out)
+                    .fold(0.0f64, |m, (&a, &b)| m.max((f64::from(a) - f64::from(b)).abs()));
                 let rel = diff / scale;
                 eprintln!("{dtype:?} sigma {sigma:>5}: traj-core vs tract relative error {rel:.3e}");
-                assert!(rel <= TOLERANCE, "tract sigma {sigma}: relative error {rel:.3e} > {TOLERANCE:e}");
+                assert!(
+                    rel <= TOLERANCE,
+                    "tract sigma {sigma}: relative error {rel:.3e} > {TOLERANCE:e}"
+                );
             }
         }
     }
@@ -117,13 +121,9 @@ fn core_forward_matches_tch_with_f32_and_f16_weights() {
     let before = tch::no_grad(|| run.model.forward(&probe, &sigma));
     round_to_f16(&run);
     let after = tch::no_grad(|| run.model.forward(&probe, &sigma));
-    let change =
-        (&after - &before).abs().max().double_value(&[]) / before.abs().max().double_value(&[]);
+    let change = (&after - &before).abs().max().double_value(&[]) / before.abs().max().double_value(&[]);
     eprintln!("f16 rounding of the weights changes tch's score by {change:.3e} (relative)");
-    assert!(
-        change > 1e-5,
-        "rounding to f16 changed tch's output by only {change:e}"
-    );
+    assert!(change > 1e-5, "rounding to f16 changed tch's output by only {change:e}");
     let worst16 = compare(&run, Dtype::F16, 6);
     eprintln!("largest relative error: f32 weights {worst32:.3e}, f16 weights {worst16:.3e}");
 }

@@ -68,8 +68,7 @@ fn fixture() -> &'static Fixture {
             "--json",
         ]);
         json_of(&out);
-        let meta: Value =
-            serde_json::from_slice(&std::fs::read(dir.join("meta.json")).unwrap()).unwrap();
+        let meta: Value = serde_json::from_slice(&std::fs::read(dir.join("meta.json")).unwrap()).unwrap();
         let all = npy::read_f64(&dir.join("trajectories.npy")).unwrap();
         let per = 5 * NODES;
         let test: Vec<usize> = meta["split"]["test"]
@@ -135,9 +134,7 @@ fn normals(seed: u64) -> impl FnMut() -> f64 {
 
 /// Decodes a PNG; returns its size.
 fn png_size(path: &Path) -> (u32, u32) {
-    let file = std::io::BufReader::new(
-        std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
-    );
+    let file = std::io::BufReader::new(std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())));
     let mut reader = png::Decoder::new(file).read_info().unwrap();
     let mut buf = vec![0; reader.output_buffer_size().unwrap()];
     let info = reader.next_frame(&mut buf).unwrap();
@@ -201,19 +198,12 @@ fn held_out_transfers_score_as_exact_and_figures_decode() {
     let def = &v["defect_per_segment"];
     assert_eq!(def["segments"], NODES - 1);
     assert_eq!(def["mean"].as_array().unwrap().len(), NODES - 1);
-    assert!(
-        def["mean"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .all(|m| num(m) < 1e-13)
-    );
+    assert!(def["mean"].as_array().unwrap().iter().all(|m| num(m) < 1e-13));
     assert_eq!(v["per_sample"].as_array().unwrap().len(), count);
     assert!(v["per_sample"][0]["tof_days"].is_number());
 
     // evaluation.json holds the same object; the figures exist and decode.
-    let file: Value =
-        serde_json::from_slice(&std::fs::read(out.join("evaluation.json")).unwrap()).unwrap();
+    let file: Value = serde_json::from_slice(&std::fs::read(out.join("evaluation.json")).unwrap()).unwrap();
     assert_eq!(file, v);
     for name in [
         "dataset_vs_generated",
@@ -275,17 +265,11 @@ fn position_noise_worsens_the_metrics_by_the_expected_amounts() {
     // and the velocity defect is negligible: DRN^2 = (2 + 2) sigma^2 / AU^2 / 4.
     let drn = num(&sm["drn"]["mean"]);
     let expect = sigma / KM_PER_AU;
-    assert!(
-        (drn / expect - 1.0).abs() < 0.05,
-        "DRN {drn:e} vs {expect:e}"
-    );
+    assert!((drn / expect - 1.0).abs() < 0.05, "DRN {drn:e} vs {expect:e}");
     // The defect norm per segment is Rayleigh with scale sqrt(2) sigma: mean sigma sqrt(pi).
     let expect_def = sigma * std::f64::consts::PI.sqrt() / KM_PER_AU;
     for m in v["defect_per_segment"]["mean"].as_array().unwrap() {
-        assert!(
-            (num(m) / expect_def - 1.0).abs() < 0.1,
-            "defect {m} vs {expect_def:e}"
-        );
+        assert!((num(m) / expect_def - 1.0).abs() < 0.1, "defect {m} vs {expect_def:e}");
     }
     // Earth miss: the along-track error is absorbed by re-timing the departure (Earth
     // moves 2.6e6 km a day), the cross-track one is not: E|N(0, sigma^2)| = sigma sqrt(2/pi).
@@ -309,11 +293,7 @@ fn position_noise_worsens_the_metrics_by_the_expected_amounts() {
         assert!(w > 0.0 && w <= expect_earth * 1.05, "{row} W1 {w}");
     }
     for row in ["t_s", "vx_km_s", "vy_km_s"] {
-        assert_eq!(
-            num(&v["wasserstein"]["rows"][row]["physical"]),
-            0.0,
-            "{row}"
-        );
+        assert_eq!(num(&v["wasserstein"]["rows"][row]["physical"]), 0.0, "{row}");
     }
     // Times untouched: full TOF coverage; departures move by < 0.001 day.
     assert_eq!(num(&v["coverage"]["tof"]["fraction"]), 1.0);
@@ -375,11 +355,7 @@ fn a_shift_and_a_subset_move_distance_and_coverage_exactly() {
     );
     assert!((num(&x["scaled"]) - shift / f.x_range).abs() < 1e-9 * shift / f.x_range);
     for row in ["t_s", "y_km", "vx_km_s", "vy_km_s"] {
-        assert_eq!(
-            num(&w["wasserstein"]["rows"][row]["physical"]),
-            0.0,
-            "{row}"
-        );
+        assert_eq!(num(&w["wasserstein"]["rows"][row]["physical"]), 0.0, "{row}");
     }
     // A shift of 1e6 km moves the first node off Earth: the Earth miss grows to up to
     // 1e6 km (less where the shift is along-track).
@@ -463,37 +439,18 @@ fn bad_input_exits_2_with_a_message() {
     let out = dir.join("out");
     let o = s(&out);
     let cases: Vec<(Vec<&str>, &str)> = vec![
-        (
-            vec!["--samples", s(&missing), "--dataset", ds],
-            "missing.npy",
-        ),
-        (
-            vec!["--samples", s(&four_rows), "--dataset", ds],
-            "[B, 5, n]",
-        ),
+        (vec!["--samples", s(&missing), "--dataset", ds], "missing.npy"),
+        (vec!["--samples", s(&four_rows), "--dataset", ds], "[B, 5, n]"),
         (vec!["--samples", s(&empty), "--dataset", ds], "B >= 1"),
         (vec!["--samples", s(&eight), "--dataset", ds], "8 nodes"),
-        (
-            vec!["--samples", s(&good), "--dataset", s(&nowhere)],
-            "no such folder",
-        ),
+        (vec!["--samples", s(&good), "--dataset", s(&nowhere)], "no such folder"),
         (
             vec!["--samples", s(&good), "--dataset", s(&no_traj)],
             "trajectories.npy",
         ),
+        (vec!["--samples", s(&good), "--dataset", s(&junk_meta)], "meta.json"),
         (
-            vec!["--samples", s(&good), "--dataset", s(&junk_meta)],
-            "meta.json",
-        ),
-        (
-            vec![
-                "--samples",
-                s(&good),
-                "--dataset",
-                ds,
-                "--snapshots",
-                s(&eight),
-            ],
+            vec!["--samples", s(&good), "--dataset", ds, "--snapshots", s(&eight)],
             "--snapshots",
         ),
         (

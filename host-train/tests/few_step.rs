@@ -32,7 +32,12 @@ fn drns(s: &CoreSamples) -> Vec<f64> {
     let n = s.nodes;
     s.trajectories
         .chunks_exact(5 * n)
-        .map(|t| TrajectoryView::new(t, n).ok().and_then(|v| metrics::drn(&v, &Propagator::Kepler).ok()).unwrap_or(f64::INFINITY))
+        .map(|t| {
+            TrajectoryView::new(t, n)
+                .ok()
+                .and_then(|v| metrics::drn(&v, &Propagator::Kepler).ok())
+                .unwrap_or(f64::INFINITY)
+        })
         .collect()
 }
 
@@ -46,7 +51,18 @@ fn few_step_samples_reach_the_paper_bar_where_the_ode_fails() {
     let view = WeightsView::from_bytes(bytes.as_slice()).expect("valid weights");
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let run = |settings: EdmSettings, kernels| {
-        sample_core_with(&view, &CoreSampler::Edm(settings), None, None, 7, 200, threads, kernels, &|_, _, _| {}).expect("sampling")
+        sample_core_with(
+            &view,
+            &CoreSampler::Edm(settings),
+            None,
+            None,
+            7,
+            200,
+            threads,
+            kernels,
+            &|_, _, _| {},
+        )
+        .expect("sampling")
     };
     let few = run(EdmSettings::FEW_STEP, Kernels::Batched);
     assert_eq!(few.evaluations, 39);
@@ -60,13 +76,19 @@ fn few_step_samples_reach_the_paper_bar_where_the_ode_fails() {
     // Heun): the contrast that shows what the measured level does.
     let nominal = EdmSettings {
         level: NoiseLevel::Nominal,
-        high: traj_core::edm::Phase { churn: 0.0, ..EdmSettings::FEW_STEP.high },
+        high: traj_core::edm::Phase {
+            churn: 0.0,
+            ..EdmSettings::FEW_STEP.high
+        },
         ..EdmSettings::FEW_STEP
     };
     let ode = drns(&run(nominal, Kernels::Batched));
     let ode_off = ode.iter().filter(|&&v| v.is_nan() || v >= 0.05).count();
     eprintln!("nominal-level ODE: {ode_off} of 200 above 0.05");
-    assert!(ode_off >= 40, "the ODE left only {ode_off} samples off the data: the contrast is gone");
+    assert!(
+        ode_off >= 40,
+        "the ODE left only {ode_off} samples off the data: the contrast is gone"
+    );
 
     // The exact kernels give the same samples to rounding: the mean DRN within 1 %.
     let exact = drns(&run(EdmSettings::FEW_STEP, Kernels::Exact));
@@ -81,7 +103,11 @@ fn few_step_guesses_from_the_polar_guess_beat_it_and_hold_the_ends() {
     let view = WeightsView::from_bytes(bytes.as_slice()).expect("valid weights");
     let depart = CalendarDate::ymd(2005, 8, 15).expect("date").to_mjd2000();
     let tof_s = 200.0 * DAY_S;
-    let condition = Condition { depart_mjd2000: depart, tof_s, ends: Ends::Both };
+    let condition = Condition {
+        depart_mjd2000: depart,
+        tof_s,
+        ends: Ends::Both,
+    };
     let request = Request {
         condition,
         count: 16,
@@ -96,11 +122,18 @@ fn few_step_guesses_from_the_polar_guess_beat_it_and_hold_the_ends() {
     assert_eq!(drawn.evaluations, 40);
     let target = Target::of(depart, tof_s).expect("target");
     let n = drawn.nodes;
-    let checks: Vec<_> = drawn.trajectories.chunks_exact(5 * n).map(|g| generate::check(g, n, &target, tof_s).expect("check")).collect();
+    let checks: Vec<_> = drawn
+        .trajectories
+        .chunks_exact(5 * n)
+        .map(|g| generate::check(g, n, &target, tof_s).expect("check"))
+        .collect();
     let earth = checks.iter().map(|c| c.earth_miss_km).fold(0.0, f64::max);
     // The ends are the f32 rounding of the scaled image: tens of km at most.
     assert!(earth < 100.0, "Earth miss {earth} km");
-    let boundary = Boundary::Ephemeris { depart_mjd2000: depart, tof_s };
+    let boundary = Boundary::Ephemeris {
+        depart_mjd2000: depart,
+        tof_s,
+    };
     let mut guesses = drawn.trajectories.clone();
     let refined = refine_all(&mut guesses, n, boundary, &Settings::default(), 2, &|_, _| {});
     let converged = refined.iter().filter(|r| r.converged).count();
@@ -108,8 +141,15 @@ fn few_step_guesses_from_the_polar_guess_beat_it_and_hold_the_ends() {
     let ends = traj_host::refine::Ends::of(&vec![0.0; 5 * n], n, boundary).expect("ends");
     let mut polar = traj_host::refine::polar(&ends);
     let from_polar = traj_host::refine::refine_one(&mut polar, n, boundary, &Settings::default());
-    eprintln!("few-step from polar: {converged}/16 converged, {iterations:.2} iterations; the polar guess {} ({})", from_polar.iterations, from_polar.converged);
+    eprintln!(
+        "few-step from polar: {converged}/16 converged, {iterations:.2} iterations; the polar guess {} ({})",
+        from_polar.iterations, from_polar.converged
+    );
     assert_eq!(converged, 16);
     assert!(from_polar.converged);
-    assert!(iterations < f64::from(from_polar.iterations), "{iterations} vs polar {}", from_polar.iterations);
+    assert!(
+        iterations < f64::from(from_polar.iterations),
+        "{iterations} vs polar {}",
+        from_polar.iterations
+    );
 }

@@ -10,10 +10,10 @@ use serde_json::Value;
 use traj_core::conditioning::{Condition, Ends};
 use traj_core::constants::DAY_S;
 use traj_core::langevin::{Known, SamplerSettings};
-use traj_host::sample::core_engine::CoreSampler;
 use traj_core::time::CalendarDate;
 use traj_core::weights::WeightsView;
 use traj_host::generate::{self, Request, Target};
+use traj_host::sample::core_engine::CoreSampler;
 
 fn weights_path() -> PathBuf {
     PathBuf::from(traj_models::F32_TRAJW)
@@ -27,7 +27,11 @@ fn guesses(view: &WeightsView<'_>, guidance: f32) -> (f64, f64) {
     // Every 4th level, T = 5, eps scaled (331 evaluations, 661 guided): cheap enough for the
     // test profile, and guided it already gives transfers (mean DRN ~3e-3).
     let request = Request {
-        condition: Condition { depart_mjd2000: depart, tof_s, ends: Ends::Both },
+        condition: Condition {
+            depart_mjd2000: depart,
+            tof_s,
+            ends: Ends::Both,
+        },
         count: 2,
         seed: 5,
         sampler: CoreSampler::Langevin(SamplerSettings::subsampled(&view.header().schedule, 4, 5)),
@@ -61,15 +65,29 @@ fn guidance_makes_the_held_positions_part_of_the_transfer() {
     let view = WeightsView::from_bytes(bytes.as_slice()).expect("valid weights");
     let (drn_guided, gap_guided) = guesses(&view, Known::DEFAULT_GUIDANCE);
     let (drn_plain, gap_plain) = guesses(&view, 0.0);
-    eprintln!("guided: DRN {drn_guided:.3e}, first segment / median {gap_guided:.2}; replacement only: {drn_plain:.3e}, {gap_plain:.2}");
-    assert!(gap_guided < 3.0, "guided: the first segment is {gap_guided:.1}x the median");
-    assert!(gap_plain > 3.0, "replacement only no longer leaves a gap ({gap_plain:.1}x): the test lost its contrast");
-    assert!(drn_guided < 0.2 * drn_plain, "guided DRN {drn_guided:e} vs replacement {drn_plain:e}");
+    eprintln!(
+        "guided: DRN {drn_guided:.3e}, first segment / median {gap_guided:.2}; replacement only: {drn_plain:.3e}, {gap_plain:.2}"
+    );
+    assert!(
+        gap_guided < 3.0,
+        "guided: the first segment is {gap_guided:.1}x the median"
+    );
+    assert!(
+        gap_plain > 3.0,
+        "replacement only no longer leaves a gap ({gap_plain:.1}x): the test lost its contrast"
+    );
+    assert!(
+        drn_guided < 0.2 * drn_plain,
+        "guided DRN {drn_guided:e} vs replacement {drn_plain:e}"
+    );
     assert!(drn_guided < 2e-2, "guided DRN {drn_guided:e}");
 }
 
 fn traj(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_traj")).args(args).output().expect("run traj")
+    Command::new(env!("CARGO_BIN_EXE_traj"))
+        .args(args)
+        .output()
+        .expect("run traj")
 }
 
 #[test]
@@ -78,8 +96,23 @@ fn traj_generate_writes_guesses_summary_and_refined_transfers() {
     let _ = std::fs::remove_dir_all(&dir);
     let w = weights_path();
     let out = traj(&[
-        "generate", "--depart", "2005-08-15", "--tof-days", "200", "--count", "2", "--schedule", "onboard", "--refine",
-        "--weights", w.to_str().unwrap(), "--out", dir.to_str().unwrap(), "--threads", "2", "--json",
+        "generate",
+        "--depart",
+        "2005-08-15",
+        "--tof-days",
+        "200",
+        "--count",
+        "2",
+        "--schedule",
+        "onboard",
+        "--refine",
+        "--weights",
+        w.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+        "--threads",
+        "2",
+        "--json",
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
@@ -102,7 +135,10 @@ fn traj_generate_writes_guesses_summary_and_refined_transfers() {
         (vec!["--depart", "2005-13-40", "--tof-days", "200"], "--depart"),
         (vec!["--depart", "2005-08-15", "--tof-days", "-3"], "--tof-days"),
         (vec!["--depart", "2060-01-01", "--tof-days", "200"], "ephemeris"),
-        (vec!["--depart", "2005-08-15", "--tof-days", "200", "--guidance=-1"], "--guidance"),
+        (
+            vec!["--depart", "2005-08-15", "--tof-days", "200", "--guidance=-1"],
+            "--guidance",
+        ),
     ] {
         let mut args = vec!["generate"];
         args.extend(bad);

@@ -43,8 +43,7 @@ fn python_with_torch() -> Option<PathBuf> {
 }
 
 fn scratch_dir(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("model-vs-pytorch-{name}-{}", std::process::id()));
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("model-vs-pytorch-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
@@ -52,12 +51,7 @@ fn scratch_dir(name: &str) -> PathBuf {
 
 /// Builds the Rust model, moves the IN++ parameters away from their init (so that alpha,
 /// gamma and beta all matter), and draws a noisy input with one sigma per sample.
-fn model_and_inputs(
-    ngf: i64,
-    nodes: i64,
-    sigmas: &[f32],
-    seed: i64,
-) -> (nn::VarStore, Ncsnv2, Tensor, Tensor) {
+fn model_and_inputs(ngf: i64, nodes: i64, sigmas: &[f32], seed: i64) -> (nn::VarStore, Ncsnv2, Tensor, Tensor) {
     // libtorch's generator is global and the tests run in parallel: draw under a lock so
     // that each case sees the same numbers on every run.
     static RNG: Mutex<()> = Mutex::new(());
@@ -179,10 +173,7 @@ fn pytorch_rejects_a_renamed_variable() {
         .args([&weights, &inputs, &dir.join("out.safetensors")])
         .output()
         .unwrap();
-    assert!(
-        !out.status.success(),
-        "a renamed variable must fail the strict load"
-    );
+    assert!(!out.status.success(), "a renamed variable must fail the strict load");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("3_2_conv.weight"), "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
@@ -236,10 +227,9 @@ fn timing() {
         let noise = Tensor::randn_like(&data) * &used;
         let target = -&noise / used.square();
         let scores = net.forward(&(&data + &noise), &sigma);
-        let per_sample =
-            (scores - target)
-                .square()
-                .sum_dim_intlist([1i64, 2, 3].as_slice(), false, Kind::Float);
+        let per_sample = (scores - target)
+            .square()
+            .sum_dim_intlist([1i64, 2, 3].as_slice(), false, Kind::Float);
         let loss = (per_sample * 0.5 * sigma.square()).mean(Kind::Float);
         opt.zero_grad();
         loss.backward();
@@ -259,9 +249,7 @@ fn timing() {
             loss.backward();
         });
         let ts = time_per_call(3, || opt.step());
-        println!(
-            "  breakdown: forward with grad {tf:.3} s, forward+backward {tfb:.3} s, adam step {ts:.4} s"
-        );
+        println!("  breakdown: forward with grad {tf:.3} s, forward+backward {tfb:.3} s, adam step {ts:.4} s");
     }
 
     match python_with_torch() {

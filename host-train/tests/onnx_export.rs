@@ -164,12 +164,7 @@ fn tract_matches_tch_on_random_init() {
         let (vs, net) = random_model(ngf, nodes, seed);
         let bytes = export(&vs, &net);
         let cases = input_sets(nodes as usize, (0.01, 10.0), seed as u64);
-        let w = check_tract(
-            &format!("random init ngf {ngf} nodes {nodes}"),
-            &net,
-            &bytes,
-            &cases,
-        );
+        let w = check_tract(&format!("random init ngf {ngf} nodes {nodes}"), &net, &bytes, &cases);
         worst = (worst.0.max(w.0), worst.1.max(w.1));
     }
     println!(
@@ -183,11 +178,7 @@ fn tract_matches_tch_on_the_trained_run() {
     let run = load_run(Path::new(RUN_DIR), Device::Cpu).unwrap();
     let bytes = export(&run.vs, &run.model);
     let s = &run.config.schedule;
-    let cases = input_sets(
-        run.config.model.nodes as usize,
-        (s.sigma_min, s.sigma_max),
-        10,
-    );
+    let cases = input_sets(run.config.model.nodes as usize, (s.sigma_min, s.sigma_max), 10);
     let worst = check_tract("trained run ngf 8 nodes 64", &run.model, &bytes, &cases);
     println!(
         "tract vs tch, trained run: max relative error {:.3e} (elementwise {:.3e})",
@@ -202,10 +193,7 @@ fn named_tensors_are_the_varstore_and_exactly_what_the_graph_needs() {
     assert_eq!(tensors.len(), vs.variables().len());
     let total: usize = tensors.iter().map(NamedTensor::numel).sum();
     assert_eq!(total as i64, parameter_count(&vs));
-    assert!(
-        tensors.windows(2).all(|w| w[0].name < w[1].name),
-        "sorted by name"
-    );
+    assert!(tensors.windows(2).all(|w| w[0].name < w[1].name), "sorted by name");
     // Bitwise the VarStore's values.
     let vars = vs.variables();
     for t in &tensors {
@@ -217,17 +205,10 @@ fn named_tensors_are_the_varstore_and_exactly_what_the_graph_needs() {
     }
     // The graph's list and the tch model's variables are the same set of names and shapes.
     let cfg = net.config();
-    let mut specs =
-        onnx::tensor_specs(OnnxConfig::new(cfg.ngf as usize, cfg.nodes as usize)).unwrap();
+    let mut specs = onnx::tensor_specs(OnnxConfig::new(cfg.ngf as usize, cfg.nodes as usize)).unwrap();
     specs.sort_by(|a, b| a.name.cmp(&b.name));
-    let from_tch: Vec<(&str, &[usize])> = tensors
-        .iter()
-        .map(|t| (t.name.as_str(), t.shape.as_slice()))
-        .collect();
-    let from_graph: Vec<(&str, &[usize])> = specs
-        .iter()
-        .map(|s| (s.name.as_str(), s.shape.as_slice()))
-        .collect();
+    let from_tch: Vec<(&str, &[usize])> = tensors.iter().map(|t| (t.name.as_str(), t.shape.as_slice())).collect();
+    let from_graph: Vec<(&str, &[usize])> = specs.iter().map(|s| (s.name.as_str(), s.shape.as_slice())).collect();
     assert_eq!(from_tch, from_graph);
 }
 
@@ -256,11 +237,7 @@ fn onnx_file_size_is_the_weights_plus_a_small_graph() {
         );
         assert!(bytes.len() > weights, "ngf {ngf}: {} bytes", bytes.len());
         // Nodes, names and attributes: the graph does not grow with ngf.
-        assert!(
-            bytes.len() < weights + 128 * 1024,
-            "ngf {ngf}: {} bytes",
-            bytes.len()
-        );
+        assert!(bytes.len() < weights + 128 * 1024, "ngf {ngf}: {} bytes", bytes.len());
     }
 }
 
@@ -288,8 +265,7 @@ fn python_with_onnx() -> Result<PathBuf, String> {
 }
 
 fn scratch_dir(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("onnx-export-{name}-{}", std::process::id()));
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("onnx-export-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
@@ -297,13 +273,7 @@ fn scratch_dir(name: &str) -> PathBuf {
 
 /// Writes the model and, per input set, x, sigma and the tch score; runs onnx_check.py;
 /// returns the worst (global, elementwise) errors it reports.
-fn check_onnxruntime(
-    python: &Path,
-    label: &str,
-    net: &Ncsnv2,
-    bytes: &[u8],
-    cases: &[Inputs],
-) -> (f64, f64) {
+fn check_onnxruntime(python: &Path, label: &str, net: &Ncsnv2, bytes: &[u8], cases: &[Inputs]) -> (f64, f64) {
     let nodes = net.config().nodes as usize;
     let dir = scratch_dir(label);
     let model_path = dir.join("model.onnx");
@@ -332,10 +302,7 @@ fn check_onnxruntime(
         String::from_utf8_lossy(&out.stderr)
     );
     let stdout = String::from_utf8(out.stdout).unwrap();
-    let reports: Vec<serde_json::Value> = stdout
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let reports: Vec<serde_json::Value> = stdout.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert_eq!(reports.len(), cases.len(), "one report per case:\n{stdout}");
     let mut worst = (0f64, 0f64);
     for (r, case) in reports.iter().zip(cases) {
@@ -368,11 +335,7 @@ fn onnx_checker_and_onnxruntime_agree_with_tch() {
     let mut worst = (0f64, 0f64);
     let run = load_run(Path::new(RUN_DIR), Device::Cpu).unwrap();
     let s = &run.config.schedule;
-    let cases = input_sets(
-        run.config.model.nodes as usize,
-        (s.sigma_min, s.sigma_max),
-        20,
-    );
+    let cases = input_sets(run.config.model.nodes as usize, (s.sigma_min, s.sigma_max), 20);
     let bytes = export(&run.vs, &run.model);
     let w = check_onnxruntime(&python, "trained-ngf8-n64", &run.model, &bytes, &cases);
     worst = (worst.0.max(w.0), worst.1.max(w.1));

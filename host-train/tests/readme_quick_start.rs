@@ -20,7 +20,10 @@ struct QuickStart {
 fn readme_quick_start() -> QuickStart {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../README.md");
     let text = std::fs::read_to_string(&path).expect("README.md");
-    let section = text.split("\n## Quick start").nth(1).expect("a '## Quick start' section");
+    let section = text
+        .split("\n## Quick start")
+        .nth(1)
+        .expect("a '## Quick start' section");
     let section = section.split("\n## ").next().unwrap();
     let command = section
         .lines()
@@ -37,7 +40,11 @@ fn readme_quick_start() -> QuickStart {
         .lines()
         .filter_map(|l| l.strip_prefix("| `")?.split('`').next().map(str::to_owned))
         .collect::<Vec<_>>();
-    QuickStart { args: command.split_whitespace().map(str::to_owned).collect(), folder, files }
+    QuickStart {
+        args: command.split_whitespace().map(str::to_owned).collect(),
+        folder,
+        files,
+    }
 }
 
 #[test]
@@ -48,12 +55,25 @@ fn the_readme_quick_start_works_as_written() {
     let cwd: PathBuf = std::env::temp_dir().join(format!("traj-quick-start-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&cwd);
     std::fs::create_dir_all(&cwd).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_traj")).args(&qs.args).current_dir(&cwd).output().expect("run traj");
-    assert!(out.status.success(), "{:?}: {}", qs.args, String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(env!("CARGO_BIN_EXE_traj"))
+        .args(&qs.args)
+        .current_dir(&cwd)
+        .output()
+        .expect("run traj");
+    assert!(
+        out.status.success(),
+        "{:?}: {}",
+        qs.args,
+        String::from_utf8_lossy(&out.stderr)
+    );
     let folder = cwd.join(&qs.folder);
     for f in &qs.files {
         let p = folder.join(f);
-        assert!(p.metadata().is_ok_and(|m| m.len() > 0), "{} missing or empty", p.display());
+        assert!(
+            p.metadata().is_ok_and(|m| m.len() > 0),
+            "{} missing or empty",
+            p.display()
+        );
     }
     let report: Value = serde_json::from_slice(&std::fs::read(folder.join("generate.json")).unwrap()).unwrap();
     let count = report["count"].as_u64().unwrap();
@@ -61,6 +81,12 @@ fn the_readme_quick_start_works_as_written() {
     assert_eq!(refined["converged"].as_u64(), Some(count), "{refined}");
     assert_eq!(refined["lambert_agree_1e-6"].as_u64(), Some(count), "{refined}");
     // The shipped model, the README's default, made them.
-    assert!(report["weights"].as_str().is_some_and(|w| w.ends_with(&format!("{}-f32.trajw", traj_models::NAME))), "{}", report["weights"]);
+    assert!(
+        report["weights"]
+            .as_str()
+            .is_some_and(|w| w.ends_with(&format!("{}-f32.trajw", traj_models::NAME))),
+        "{}",
+        report["weights"]
+    );
     std::fs::remove_dir_all(&cwd).ok();
 }

@@ -11,11 +11,18 @@ use traj_core::metrics::{self, DEFAULT_RK, TrajectoryView};
 use traj_host::npy;
 
 fn traj(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_traj")).args(args).output().expect("run traj")
+    Command::new(env!("CARGO_BIN_EXE_traj"))
+        .args(args)
+        .output()
+        .expect("run traj")
 }
 
 fn json_of(out: &Output) -> Value {
-    assert!(out.status.success(), "traj failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "traj failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).expect("one JSON object")
 }
 
@@ -33,13 +40,24 @@ fn p(path: &Path) -> &str {
 fn perturbed_dataset_transfers_converge_and_bad_input_is_reported() {
     let dir = temp_dir("main");
     let ds = dir.join("dataset");
-    json_of(&traj(&["dataset", "--nodes", "16", "--out", p(&ds), "--no-plot", "--no-verify", "--json"]));
+    json_of(&traj(&[
+        "dataset",
+        "--nodes",
+        "16",
+        "--out",
+        p(&ds),
+        "--no-plot",
+        "--no-verify",
+        "--json",
+    ]));
     let all = npy::read_f64(&ds.join("trajectories.npy")).expect("dataset trajectories");
     let n = 16;
     let (count, per) = (6usize, 5 * n);
     // Transfers spread over the dataset, perturbed deterministically except the end positions.
     let stride = all.shape[0] / count;
-    let mut guesses: Vec<f64> = (0..count).flat_map(|j| all.data[j * stride * per..][..per].to_vec()).collect();
+    let mut guesses: Vec<f64> = (0..count)
+        .flat_map(|j| all.data[j * stride * per..][..per].to_vec())
+        .collect();
     let mut s = 0x9e37_79b9_7f4a_7c15u64;
     for (j, g) in guesses.chunks_exact_mut(per).enumerate() {
         for k in 0..n {
@@ -61,7 +79,16 @@ fn perturbed_dataset_transfers_converge_and_bad_input_is_reported() {
     npy::write_f64(&samples, &[count + 1, 5, n], &with_nan).expect("write guesses");
 
     let out_dir = dir.join("out");
-    let v = json_of(&traj(&["refine", "--samples", p(&samples), "--dataset", p(&ds), "--out", p(&out_dir), "--json"]));
+    let v = json_of(&traj(&[
+        "refine",
+        "--samples",
+        p(&samples),
+        "--dataset",
+        p(&ds),
+        "--out",
+        p(&out_dir),
+        "--json",
+    ]));
     let table = &v["table"];
     assert_eq!(table["diffusion"]["guesses"], count + 1);
     assert_eq!(table["diffusion"]["converged"], count, "{table}");
@@ -87,20 +114,53 @@ fn perturbed_dataset_transfers_converge_and_bad_input_is_reported() {
 
     // Boundary conditions (b): the dataset's departure grid, at a grid time of flight.
     let v = json_of(&traj(&[
-        "refine", "--samples", p(&samples), "--count", "3", "--depart", "2005-06-01", "--tof-days", "200", "--no-baselines",
-        "--no-plot", "--out", p(&dir.join("out-b")), "--json",
+        "refine",
+        "--samples",
+        p(&samples),
+        "--count",
+        "3",
+        "--depart",
+        "2005-06-01",
+        "--tof-days",
+        "200",
+        "--no-baselines",
+        "--no-plot",
+        "--out",
+        p(&dir.join("out-b")),
+        "--json",
     ]));
     assert_eq!(v["table"]["diffusion"]["guesses"], 3);
     assert!(v["table"].get("polar").is_none());
 
     for bad in [
-        vec!["refine", "--samples", p(&samples), "--depart", "2005-13-01", "--tof-days", "200"],
+        vec![
+            "refine",
+            "--samples",
+            p(&samples),
+            "--depart",
+            "2005-13-01",
+            "--tof-days",
+            "200",
+        ],
         vec!["refine", "--samples", p(&samples), "--depart", "2005-06-01"],
-        vec!["refine", "--samples", p(&samples), "--depart", "2005-06-01", "--tof-days", "-3"],
+        vec![
+            "refine",
+            "--samples",
+            p(&samples),
+            "--depart",
+            "2005-06-01",
+            "--tof-days",
+            "-3",
+        ],
         vec!["refine", "--samples", p(&ds.join("meta.json"))],
     ] {
         let out = traj(&bad);
-        assert_eq!(out.status.code(), Some(2), "{bad:?}: {}", String::from_utf8_lossy(&out.stderr));
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{bad:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         assert!(!out.stderr.is_empty());
     }
     let _ = std::fs::remove_dir_all(&dir);

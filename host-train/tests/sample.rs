@@ -16,8 +16,8 @@ use traj_host::dataset::{Range, Scaling};
 use traj_host::model::{ModelConfig, Ncsnv2};
 use traj_host::sample::noise::{PortableStream, ln_f64, stream_state};
 use traj_host::sample::{
-    self, GenerateOptions, Levels, NoiseKind, NoiseSource, PortableNoise, SampleError,
-    SamplerConfig, SnapshotConfig, TchNoise,
+    self, GenerateOptions, Levels, NoiseKind, NoiseSource, PortableNoise, SampleError, SamplerConfig, SnapshotConfig,
+    TchNoise,
 };
 use traj_host::schedule::{LangevinConfig, NoiseSchedule};
 
@@ -129,16 +129,9 @@ fn short_cfg() -> SamplerConfig {
 }
 
 fn run_short(noise: &mut dyn NoiseSource, batch: i64) -> Tensor {
-    sample::annealed_langevin(
-        &mut gaussian_score,
-        batch,
-        16,
-        Device::Cpu,
-        &short_cfg(),
-        noise,
-    )
-    .unwrap()
-    .x
+    sample::annealed_langevin(&mut gaussian_score, batch, 16, Device::Cpu, &short_cfg(), noise)
+        .unwrap()
+        .x
 }
 
 #[test]
@@ -166,25 +159,15 @@ fn fixed_seed_is_bitwise_reproducible_tch() {
 fn portable_noise_is_batch_independent() {
     let all = to_vec(&run_short(&mut PortableNoise::new(9, 0, Device::Cpu), 6));
     let mut parts = to_vec(&run_short(&mut PortableNoise::new(9, 0, Device::Cpu), 4));
-    parts.extend(to_vec(&run_short(
-        &mut PortableNoise::new(9, 4, Device::Cpu),
-        2,
-    )));
-    let worst = all
-        .iter()
-        .zip(&parts)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0f32, f32::max);
+    parts.extend(to_vec(&run_short(&mut PortableNoise::new(9, 4, Device::Cpu), 2)));
+    let worst = all.iter().zip(&parts).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
     assert!(worst <= 1e-6, "batch 6 vs 4 + 2 differ by {worst}");
 }
 
 #[test]
 fn evaluation_count_follows_the_chosen_levels() {
     let cfg = short_cfg(); // 40 levels, every 3rd plus the last: 0, 3, ..., 39 = 14 levels
-    assert_eq!(
-        cfg.visited_levels().unwrap(),
-        (0..40).step_by(3).collect::<Vec<_>>()
-    );
+    assert_eq!(cfg.visited_levels().unwrap(), (0..40).step_by(3).collect::<Vec<_>>());
     for (levels, denoise, want_levels) in [
         (Levels::All, true, 40),
         (Levels::Every(3), false, 14),
@@ -214,11 +197,7 @@ fn evaluation_count_follows_the_chosen_levels() {
             "{levels:?}"
         );
     }
-    for bad in [
-        Levels::Every(0),
-        Levels::Indices(vec![3, 3]),
-        Levels::Indices(vec![40]),
-    ] {
+    for bad in [Levels::Every(0), Levels::Indices(vec![3, 3]), Levels::Indices(vec![40])] {
         let mut c = cfg.clone();
         c.levels = bad;
         assert!(matches!(c.visited_levels(), Err(SampleError::Config(_))));
@@ -280,11 +259,7 @@ fn non_finite_values_name_the_level_and_step() {
     let err = sample::annealed_langevin(
         &mut |x, s| {
             calls += 1;
-            if calls == 8 {
-                x * f64::NAN
-            } else {
-                gaussian_score(x, s)
-            }
+            if calls == 8 { x * f64::NAN } else { gaussian_score(x, s) }
         },
         4,
         16,
@@ -339,15 +314,11 @@ fn non_finite_values_name_the_level_and_step() {
 #[test]
 fn snapshots_of_one_sample() {
     let mut cfg = short_cfg(); // 14 visited levels
-    cfg.snapshots = Some(SnapshotConfig {
-        sample: 2,
-        every: 4,
-    });
+    cfg.snapshots = Some(SnapshotConfig { sample: 2, every: 4 });
     // x0, after visited levels 4, 8, 12, after the last (14), the output: 5 + 1.
     assert_eq!(cfg.snapshot_count().unwrap(), 6);
     let mut noise = PortableNoise::new(3, 0, Device::Cpu);
-    let out = sample::annealed_langevin(&mut gaussian_score, 4, 16, Device::Cpu, &cfg, &mut noise)
-        .unwrap();
+    let out = sample::annealed_langevin(&mut gaussian_score, 4, 16, Device::Cpu, &cfg, &mut noise).unwrap();
     let snaps = out.snapshots.unwrap();
     assert_eq!(snaps.size(), [6, 1, 6, 16]);
     // The first is sample 2's x0 (its own stream), the last its output.
@@ -359,12 +330,8 @@ fn snapshots_of_one_sample() {
     let spread = |t: &Tensor| f64::try_from(t.std(true)).unwrap();
     assert!(spread(&snaps.get(1)) > spread(&snaps.get(5)) * 2.0);
 
-    cfg.snapshots = Some(SnapshotConfig {
-        sample: 4,
-        every: 1,
-    });
-    let err = sample::annealed_langevin(&mut gaussian_score, 4, 16, Device::Cpu, &cfg, &mut noise)
-        .unwrap_err();
+    cfg.snapshots = Some(SnapshotConfig { sample: 4, every: 1 });
+    let err = sample::annealed_langevin(&mut gaussian_score, 4, 16, Device::Cpu, &cfg, &mut noise).unwrap_err();
     assert!(matches!(err, SampleError::Config(_)));
 }
 
@@ -452,10 +419,7 @@ fn portable_stream_test_vectors() {
         by_hand.extend([(a * f) as f32, (b * f) as f32]);
     }
     for (x, y) in g.iter().zip(&by_hand) {
-        assert!(
-            (x - y).abs() <= f32::EPSILON * x.abs().max(1.0),
-            "{x} vs {y}"
-        );
+        assert!((x - y).abs() <= f32::EPSILON * x.abs().max(1.0), "{x} vs {y}");
     }
     assert!((ln_f64(0.25) - 0.25f64.ln()).abs() < 1e-16);
 }
@@ -464,10 +428,8 @@ fn portable_stream_test_vectors() {
 /// sample 3 (the last pair's second value dropped). Reproduced independently in Python
 /// (`math.log`, `math.sqrt`) from the module documentation of `sample::noise`.
 const GOLDEN: [u32; 11] = [
-    0x3f2706dd, 0x3f3382a3, 0x3ec63522,
-    0x3f280aba, // 0.6524485, 0.7012121, 0.38712412, 0.6564137
-    0x3ec3e292, 0xbef0acf0, 0x3f5c2677,
-    0xbf3991ca, // 0.38258797, -0.4700694, 0.8599619, -0.7248808
+    0x3f2706dd, 0x3f3382a3, 0x3ec63522, 0x3f280aba, // 0.6524485, 0.7012121, 0.38712412, 0.6564137
+    0x3ec3e292, 0xbef0acf0, 0x3f5c2677, 0xbf3991ca, // 0.38258797, -0.4700694, 0.8599619, -0.7248808
     0xbfaec68e, 0x3f256a1a, 0x3e455023, // -1.3654344, 0.64615023, 0.19268851
 ];
 
@@ -481,21 +443,10 @@ fn ncsnv2_wrapper_runs() {
     let model = Ncsnv2::new(&vs.root(), &ModelConfig { ngf: 4, nodes: 16 });
     let mut cfg = short_cfg();
     cfg.levels = Levels::Indices(vec![0, 20, 39]);
-    let out = sample::sample_ncsnv2(
-        &model,
-        3,
-        Device::Cpu,
-        &cfg,
-        &mut PortableNoise::new(0, 0, Device::Cpu),
-    )
-    .unwrap();
+    let out = sample::sample_ncsnv2(&model, 3, Device::Cpu, &cfg, &mut PortableNoise::new(0, 0, Device::Cpu)).unwrap();
     assert_eq!(out.x.size(), [3, 1, 6, 16]);
     assert_eq!(out.evaluations, cfg.langevin.evaluations(3));
-    assert!(
-        to_vec(&out.x)
-            .iter()
-            .all(|v| v.is_finite() && (0.0..=1.0).contains(v))
-    );
+    assert!(to_vec(&out.x).iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v)));
 }
 
 /// Batches, unscaling to physical units, snapshots of a sample in the second batch.
@@ -513,10 +464,7 @@ fn generate_unscales_batches() {
         ],
     };
     let mut cfg = short_cfg();
-    cfg.snapshots = Some(SnapshotConfig {
-        sample: 5,
-        every: 5,
-    });
+    cfg.snapshots = Some(SnapshotConfig { sample: 5, every: 5 });
     let opts = GenerateOptions {
         count: 7,
         batch: 3,
@@ -540,10 +488,7 @@ fn generate_unscales_batches() {
     for traj in g.trajectories.chunks(80) {
         for (row, range) in scaling.ranges.iter().enumerate() {
             for &v in &traj[row * 16..(row + 1) * 16] {
-                assert!(
-                    v >= range.min - 1e-6 && v <= range.max + 1e-6,
-                    "row {row}: {v}"
-                );
+                assert!(v >= range.min - 1e-6 && v <= range.max + 1e-6, "row {row}: {v}");
             }
         }
         // Mean 0.5 in scaled units: each row's mean near the middle of its range (x near 0 km,
@@ -630,16 +575,6 @@ fn cli_sample_end_to_end() {
 
     // The core engine draws the portable stream only, and says so before reading anything.
     let out = traj(&[
-        "sample", "--run", &p("nowhere"), "--count", "1", "--out", &p("x.npy"), "--engine", "core", "--noise", "tch",
-    ]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("portable"), "{}", String::from_utf8_lossy(&out.stderr));
-    // A missing weight file is a clear error naming it.
-    let out = traj(&["sample", "--weights", &p("missing.trajw"), "--count", "1", "--out", &p("x.npy")]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("missing.trajw"), "{}", String::from_utf8_lossy(&out.stderr));
-    // A missing run folder is a clear error.
-    let out = traj(&[
         "sample",
         "--run",
         &p("nowhere"),
@@ -647,7 +582,35 @@ fn cli_sample_end_to_end() {
         "1",
         "--out",
         &p("x.npy"),
+        "--engine",
+        "core",
+        "--noise",
+        "tch",
     ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("portable"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // A missing weight file is a clear error naming it.
+    let out = traj(&[
+        "sample",
+        "--weights",
+        &p("missing.trajw"),
+        "--count",
+        "1",
+        "--out",
+        &p("x.npy"),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("missing.trajw"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // A missing run folder is a clear error.
+    let out = traj(&["sample", "--run", &p("nowhere"), "--count", "1", "--out", &p("x.npy")]);
     assert_eq!(out.status.code(), Some(2));
     assert!(
         String::from_utf8_lossy(&out.stderr).contains("nowhere"),
@@ -728,10 +691,7 @@ fn cli_sample_end_to_end() {
         &["--snapshots", &p("snaps.npy"), "--snapshot-sample", "3"],
     );
     let cfg = traj_host::train::read_run_config(&dir.join("run")).unwrap();
-    let levels = Levels::Every(60)
-        .resolve(cfg.schedule.levels)
-        .unwrap()
-        .len();
+    let levels = Levels::Every(60).resolve(cfg.schedule.levels).unwrap().len();
     let want = LangevinConfig {
         steps_per_level: 2,
         ..cfg.langevin
@@ -749,10 +709,7 @@ fn cli_sample_end_to_end() {
         snaps.shape,
         [report["snapshot_count"].as_u64().unwrap() as usize, 5, 16]
     );
-    assert_eq!(
-        &snaps.data[snaps.data.len() - 80..],
-        &a.data[3 * 80..4 * 80]
-    );
+    assert_eq!(&snaps.data[snaps.data.len() - 80..], &a.data[3 * 80..4 * 80]);
     // Portable noise: the same samples in one batch of 5 (up to f32 rounding in the network).
     sample(&p("b.npy"), "5", &[]);
     let b = traj_host::npy::read_f64(&dir.join("b.npy")).unwrap();
@@ -777,9 +734,6 @@ fn cli_sample_end_to_end() {
         .enumerate()
         .map(|(i, (x, y))| ((x - y) / scale[(i / 16) % 5]).abs())
         .fold(0.0, f64::max);
-    assert!(
-        worst < 1e-4,
-        "batch 2 vs batch 5 differ by {worst} (scaled)"
-    );
+    assert!(worst < 1e-4, "batch 2 vs batch 5 differ by {worst} (scaled)");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -163,7 +163,13 @@ fn a_run_writes_its_files() {
     let vars = count("model.");
     assert!(vars > 50);
     assert_eq!(
-        (count("ema."), count("adam_m."), count("adam_v."), count("meta.step"), count("meta.adam_t")),
+        (
+            count("ema."),
+            count("adam_m."),
+            count("adam_v."),
+            count("meta.step"),
+            count("meta.adam_t")
+        ),
         (vars, vars, vars, 1, 1)
     );
     // The loss falls from its start on this tiny run.
@@ -282,12 +288,27 @@ fn load_run_gives_the_ema_weights() {
 fn init_from_starts_at_the_source_runs_ema_weights() {
     let (src, _) = reference();
     let read = |dir: &Path| -> std::collections::HashMap<String, tch::Tensor> {
-        tch::Tensor::read_safetensors(dir.join("checkpoint.safetensors")).unwrap().into_iter().collect()
+        tch::Tensor::read_safetensors(dir.join("checkpoint.safetensors"))
+            .unwrap()
+            .into_iter()
+            .collect()
     };
     // One step at a negligible learning rate: the weights stay the source's EMA weights.
     let dir = temp_dir("init-from");
     let mut args = tiny(1, &dir);
-    args.extend(["--init-from", src.to_str().unwrap(), "--lr", "1e-12", "--focus-min-level", "200", "--focus-fraction", "0.5"].map(String::from));
+    args.extend(
+        [
+            "--init-from",
+            src.to_str().unwrap(),
+            "--lr",
+            "1e-12",
+            "--focus-min-level",
+            "200",
+            "--focus-fraction",
+            "0.5",
+        ]
+        .map(String::from),
+    );
     ok(run(&args));
     let (before, after) = (read(src), read(&dir));
     let mut compared = 0;
@@ -303,7 +324,11 @@ fn init_from_starts_at_the_source_runs_ema_weights() {
     let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
     assert!(cfg.contains("init_from") && cfg.contains("[level_focus]"), "{cfg}");
     let step_of = |t: &std::collections::HashMap<String, tch::Tensor>, k: &str| t[k].int64_value(&[0]);
-    assert_eq!((step_of(&after, "meta.step"), step_of(&after, "meta.adam_t")), (1, 1), "fresh Adam");
+    assert_eq!(
+        (step_of(&after, "meta.step"), step_of(&after, "meta.adam_t")),
+        (1, 1),
+        "fresh Adam"
+    );
 
     // --init-adam carries the source's moments and Adam step: after one step v is
     // beta2 v_source + (1 - beta2) g^2 >= beta2 v_source everywhere, and t goes on from 40.
@@ -317,14 +342,24 @@ fn init_from_starts_at_the_source_runs_ema_weights() {
     for (name, v) in &with {
         if let Some(param) = name.strip_prefix("adam_v.") {
             let floor = &before[&format!("adam_v.{param}")] * (0.999 * (1.0 - 1e-6));
-            assert!(bool::try_from(v.ge_tensor(&floor).all()).unwrap(), "{name} lost the source's second moment");
+            assert!(
+                bool::try_from(v.ge_tensor(&floor).all()).unwrap(),
+                "{name} lost the source's second moment"
+            );
             let fresh = &after[name];
-            assert!(f64::try_from((v - fresh).abs().max()).unwrap() > 0.0, "{name} equals the fresh run's");
+            assert!(
+                f64::try_from((v - fresh).abs().max()).unwrap() > 0.0,
+                "{name} equals the fresh run's"
+            );
             checked += 1;
         }
     }
     assert!(checked > 10, "checked {checked} tensors");
-    assert!(std::fs::read_to_string(carried.join("config.toml")).unwrap().contains("init_adam = true"));
+    assert!(
+        std::fs::read_to_string(carried.join("config.toml"))
+            .unwrap()
+            .contains("init_adam = true")
+    );
     // Resuming the carried run keeps its Adam step.
     ok(resume(&carried, 2));
     assert_eq!(step_of(&read(&carried), "meta.adam_t"), 42);

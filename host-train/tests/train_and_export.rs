@@ -29,7 +29,10 @@ fn smoke_recipe_runs_the_whole_chain_and_resumes_where_it_stopped() {
     let dataset = dir.join("dataset-16");
     let run = |extra: &[&str]| {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_traj"));
-        cmd.args(["train-and-export", "--preset", "smoke", "--json", "--out"]).arg(&out).arg("--dataset").arg(&dataset);
+        cmd.args(["train-and-export", "--preset", "smoke", "--json", "--out"])
+            .arg(&out)
+            .arg("--dataset")
+            .arg(&dataset);
         let o = cmd.args(extra).output().expect("run traj");
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         serde_json::from_slice::<Value>(&o.stdout).expect("one JSON object")
@@ -50,7 +53,10 @@ fn smoke_recipe_runs_the_whole_chain_and_resumes_where_it_stopped() {
     assert_eq!(ran(&first), [("base".to_owned(), true), ("fine-tune".to_owned(), true)]);
     assert_eq!(run_state(&stages.join("01-base")), (60, 60));
     assert_eq!(run_state(&stages.join("02-fine-tune")), (10, 20));
-    assert!(!out.join("samples.npy").exists(), "no sampling before the chain is done");
+    assert!(
+        !out.join("samples.npy").exists(),
+        "no sampling before the chain is done"
+    );
 
     // 2. The rest: the done stages are skipped, the continuation and the last stage run.
     let v = run(&[]);
@@ -68,7 +74,10 @@ fn smoke_recipe_runs_the_whole_chain_and_resumes_where_it_stopped() {
     assert_eq!(run_state(&stages.join("04-fine-tune-adam")), (10, 10));
     // The last stage started from the fine-tune's run with its Adam moments.
     let last = std::fs::read_to_string(stages.join("04-fine-tune-adam/config.toml")).unwrap();
-    assert!(last.contains("init_adam = true") && last.contains("02-fine-tune"), "{last}");
+    assert!(
+        last.contains("init_adam = true") && last.contains("02-fine-tune"),
+        "{last}"
+    );
     assert_eq!(v["stages"]["sample"]["count"], 32);
     let export = &v["export"];
     for (key, file) in [
@@ -77,23 +86,40 @@ fn smoke_recipe_runs_the_whole_chain_and_resumes_where_it_stopped() {
         ("onnx-f32", "export/ncsnv2-ngf4-n16-f32.onnx"),
     ] {
         assert!(out.join(file).is_file(), "{file} missing");
-        assert_eq!(export[key]["bytes"].as_u64().unwrap(), std::fs::metadata(out.join(file)).unwrap().len(), "{key}");
+        assert_eq!(
+            export[key]["bytes"].as_u64().unwrap(),
+            std::fs::metadata(out.join(file)).unwrap().len(),
+            "{key}"
+        );
     }
     assert!(export["onnx-f32"]["check"]["max_rel_error"].as_f64().unwrap() <= 1e-4);
     // The f16 file is what the firmware embeds: it must open in traj-core with the last
     // stage's facts (its 260 levels down to sigma_L 0.005, its 10 steps).
-    let bytes = traj_export::flat::AlignedBytes::copy_from(&std::fs::read(out.join("export/ncsnv2-ngf4-n16-f16.trajw")).unwrap());
+    let bytes = traj_export::flat::AlignedBytes::copy_from(
+        &std::fs::read(out.join("export/ncsnv2-ngf4-n16-f16.trajw")).unwrap(),
+    );
     let view = traj_core::weights::WeightsView::from_bytes(bytes.as_slice()).expect("a valid weight file");
     let h = view.header();
     assert_eq!((h.ngf, h.nodes, h.train_steps, h.schedule.levels), (4, 16, 10, 260));
     assert!((h.schedule.sigma_min - 0.005).abs() < 1e-9, "{}", h.schedule.sigma_min);
     assert_eq!(view.dtype(), traj_core::weights::Dtype::F16);
     for f in ["f16", "f32"] {
-        assert!(export[format!("flat-{f}")]["check"]["bit_exact_values"].as_u64().unwrap() > 0);
+        assert!(
+            export[format!("flat-{f}")]["check"]["bit_exact_values"]
+                .as_u64()
+                .unwrap()
+                > 0
+        );
     }
     let drn = v["evaluation"]["summary"]["drn"]["mean"].as_f64().unwrap();
     assert!(drn.is_finite() && drn > 0.0, "{drn}");
-    for f in ["samples.npy", "snapshots.npy", "evaluation/evaluation.json", "evaluation/snapshots.png", "configs/smoke.toml"] {
+    for f in [
+        "samples.npy",
+        "snapshots.npy",
+        "evaluation/evaluation.json",
+        "evaluation/snapshots.png",
+        "configs/smoke.toml",
+    ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
     assert!(dataset.join("meta.json").is_file());
@@ -110,6 +136,10 @@ fn smoke_recipe_runs_the_whole_chain_and_resumes_where_it_stopped() {
         .output()
         .unwrap();
     assert_eq!(bad.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("fine-tune-adam"), "{}", String::from_utf8_lossy(&bad.stderr));
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("fine-tune-adam"),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

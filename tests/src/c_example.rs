@@ -64,12 +64,19 @@ fn run(cmd: &mut Command, what: &str) -> Result<std::process::Output, String> {
 pub fn build_staticlib(target: Option<&str>) -> Result<PathBuf, String> {
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let mut cmd = Command::new(cargo);
-    cmd.current_dir(ffi_dir()).args(["build", "--release", "--lib", "--target-dir", "target"]);
+    cmd.current_dir(ffi_dir())
+        .args(["build", "--release", "--lib", "--target-dir", "target"]);
     if let Some(t) = target {
         cmd.args(["--target", t]);
     }
     // Variables cargo set for a calling test binary would leak into the nested build.
-    for name in ["CARGO_MANIFEST_DIR", "CARGO_PKG_NAME", "CARGO_PRIMARY_PACKAGE", "CARGO_TARGET_DIR", "RUSTFLAGS"] {
+    for name in [
+        "CARGO_MANIFEST_DIR",
+        "CARGO_PKG_NAME",
+        "CARGO_PRIMARY_PACKAGE",
+        "CARGO_TARGET_DIR",
+        "RUSTFLAGS",
+    ] {
         cmd.env_remove(name);
     }
     run(&mut cmd, "cargo build of traj-ffi")?;
@@ -101,7 +108,9 @@ pub fn build_host(lib: &Path) -> Result<PathBuf, String> {
     common_args(&mut cmd);
     // The system libraries that `cargo rustc -- --print native-static-libs` lists for a
     // staticlib linking std on x86_64-unknown-linux-gnu.
-    cmd.arg(lib).args(["-lgcc_s", "-lutil", "-lrt", "-lpthread", "-lm", "-ldl", "-lc", "-o"]).arg(&exe);
+    cmd.arg(lib)
+        .args(["-lgcc_s", "-lutil", "-lrt", "-lpthread", "-lm", "-ldl", "-lc", "-o"])
+        .arg(&exe);
     run(&mut cmd, "gcc (host)")?;
     Ok(exe)
 }
@@ -111,7 +120,11 @@ pub fn build_host(lib: &Path) -> Result<PathBuf, String> {
 /// that paints the stack and marks each call.
 pub fn build_m4f(lib: &Path, measure: bool) -> Result<PathBuf, String> {
     let m4f = ffi_dir().join("examples").join("c").join("m4f");
-    let elf = out_dir().join(if measure { "guess-m4f-measure.elf" } else { "guess-m4f.elf" });
+    let elf = out_dir().join(if measure {
+        "guess-m4f-measure.elf"
+    } else {
+        "guess-m4f.elf"
+    });
     std::fs::create_dir_all(out_dir()).map_err(|e| format!("create {}: {e}", out_dir().display()))?;
     let mut cmd = Command::new("arm-none-eabi-gcc");
     cmd.args(M4F_FLAGS).args(["-ffunction-sections", "-fdata-sections"]);
@@ -121,7 +134,13 @@ pub fn build_m4f(lib: &Path, measure: bool) -> Result<PathBuf, String> {
     common_args(&mut cmd);
     cmd.arg(m4f.join("startup.c"))
         .arg(lib)
-        .args(["--specs=rdimon.specs", "-nostartfiles", "-Wl,--gc-sections", "-Wl,--no-warn-execstack", "-T"])
+        .args([
+            "--specs=rdimon.specs",
+            "-nostartfiles",
+            "-Wl,--gc-sections",
+            "-Wl,--no-warn-execstack",
+            "-T",
+        ])
         .arg(m4f.join("link.ld"))
         .args(["-lm", "-o"])
         .arg(&elf);
@@ -185,7 +204,13 @@ pub fn measure_costs() -> Result<(Vec<Cost>, String), String> {
     let elf = build_m4f(&lib, true)?;
     let plugin = out_dir().join("insn-count.so");
     let source = repo_root().join("firmware-demo").join("tools").join("insn-count.c");
-    run(Command::new("gcc").args(["-shared", "-fPIC", "-O2", "-Wall", "-o"]).arg(&plugin).arg(&source), "gcc (QEMU plugin)")?;
+    run(
+        Command::new("gcc")
+            .args(["-shared", "-fPIC", "-O2", "-Wall", "-o"])
+            .arg(&plugin)
+            .arg(&source),
+        "gcc (QEMU plugin)",
+    )?;
     let nm = run(Command::new("arm-none-eabi-nm").arg(&elf), "arm-none-eabi-nm")?;
     let nm = String::from_utf8_lossy(&nm.stdout);
     let mark = nm
@@ -194,7 +219,17 @@ pub fn measure_costs() -> Result<(Vec<Cost>, String), String> {
         .ok_or("no traj_example_mark symbol in the measuring build")?;
     let output = run(
         Command::new("qemu-system-arm")
-            .args(["-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none", "-serial", "none"])
+            .args([
+                "-machine",
+                "mps2-an386",
+                "-cpu",
+                "cortex-m4",
+                "-nographic",
+                "-monitor",
+                "none",
+                "-serial",
+                "none",
+            ])
             .args(["-semihosting-config", "enable=on,target=native", "-plugin"])
             .arg(format!("{},mark=0x{mark}", plugin.display()))
             .args(["-d", "plugin", "-kernel"])
@@ -216,12 +251,20 @@ pub fn measure_costs() -> Result<(Vec<Cost>, String), String> {
         })
         .collect();
     if marks.len() != 2 * calls.len() || calls.is_empty() {
-        return Err(format!("{} marks for {} measured calls:\n{text}", marks.len(), calls.len()));
+        return Err(format!(
+            "{} marks for {} measured calls:\n{text}",
+            marks.len(),
+            calls.len()
+        ));
     }
     let costs = calls
         .into_iter()
         .zip(marks.chunks_exact(2))
-        .map(|((name, stack_bytes), m)| Cost { name, instructions: m[1].saturating_sub(m[0]), stack_bytes })
+        .map(|((name, stack_bytes), m)| Cost {
+            name,
+            instructions: m[1].saturating_sub(m[0]),
+            stack_bytes,
+        })
         .collect();
     Ok((costs, text))
 }

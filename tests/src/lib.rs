@@ -12,8 +12,14 @@ use std::path::PathBuf;
 /// Path of an oracle file, `<repo>/../shared/oracles/<name>`; panics with a clear message
 /// when the folder is missing (the tests cannot run without it).
 pub fn oracle_path(name: &str) -> PathBuf {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/oracles").join(name);
-    assert!(path.exists(), "oracle file {} is missing: shared/ must sit beside the repository", path.display());
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/oracles")
+        .join(name);
+    assert!(
+        path.exists(),
+        "oracle file {} is missing: shared/ must sit beside the repository",
+        path.display()
+    );
     path
 }
 
@@ -33,7 +39,8 @@ impl Table {
     /// Field `name` of `row` as f64.
     pub fn num(&self, row: &[String], name: &str) -> f64 {
         let text = self.text(row, name);
-        text.parse().unwrap_or_else(|_| panic!("column {name}: not a number: {text}"))
+        text.parse()
+            .unwrap_or_else(|_| panic!("column {name}: not a number: {text}"))
     }
 }
 
@@ -42,7 +49,14 @@ pub fn oracle_csv(name: &str) -> Table {
     let text = std::fs::read_to_string(oracle_path(name)).expect("read oracle csv");
     let mut lines = text.lines();
     let header = lines.next().expect("csv header");
-    let columns = header.split(',').enumerate().map(|(i, c)| (c.trim().to_string(), i)).collect();
-    let rows = lines.filter(|l| !l.trim().is_empty()).map(|l| l.split(',').map(|f| f.trim().to_string()).collect()).collect();
+    let columns = header
+        .split(',')
+        .enumerate()
+        .map(|(i, c)| (c.trim().to_string(), i))
+        .collect();
+    let rows = lines
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| l.split(',').map(|f| f.trim().to_string()).collect())
+        .collect();
     Table { columns, rows }
 }

@@ -87,7 +87,11 @@ pub struct Run {
 /// Runs the firmware `elf` under QEMU, capturing stdout (the defmt stream), and decodes it.
 pub fn run_qemu(elf: &Path, timeout: Duration) -> Run {
     let (code, bytes, seconds) = run_qemu_bytes(elf, timeout);
-    Run { code, lines: decode(elf, &bytes), seconds }
+    Run {
+        code,
+        lines: decode(elf, &bytes),
+        seconds,
+    }
 }
 
 /// Runs `elf` under QEMU (semihosting on, its stdout captured): the exit code, the bytes it
@@ -155,9 +159,7 @@ pub fn decode(elf: &Path, bytes: &[u8]) -> Vec<String> {
     lines
 }
 
-
 /// A `0x`-prefixed (or bare) hexadecimal u64.
 pub fn hex(s: &str) -> u64 {
     u64::from_str_radix(s.trim_start_matches("0x"), 16).unwrap_or_else(|e| panic!("not hex: {s:?}: {e}"))
 }
-

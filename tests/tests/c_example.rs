@@ -46,13 +46,21 @@ fn the_c_example_on_the_m4f_matches_the_host_and_the_rust_firmware_bit_for_bit()
     assert!(runs.m4f.lines().any(|l| l == "done: exit 0"), "{}", runs.m4f);
     let refines: Vec<&str> = runs.m4f.lines().filter(|l| l.starts_with("refine ")).collect();
     assert_eq!(refines.len(), 6, "{}", runs.m4f);
-    assert!(refines.iter().all(|l| l.contains(": converged iterations ")), "{}", runs.m4f);
+    assert!(
+        refines.iter().all(|l| l.contains(": converged iterations ")),
+        "{}",
+        runs.m4f
+    );
 
     let timeout = Duration::from_secs(600);
     let few_step = run_qemu(&build_firmware(&[], "c-compare-few-step"), timeout);
     assert_eq!(few_step.code, Some(0), "{:#?}", few_step.lines);
     let conditioned = run_qemu(
-        &build_firmware_with(&[], &[("TRAJ_DEPART", "2005-08-15"), ("TRAJ_TOF_DAYS", "200")], "c-compare-conditioned"),
+        &build_firmware_with(
+            &[],
+            &[("TRAJ_DEPART", "2005-08-15"), ("TRAJ_TOF_DAYS", "200")],
+            "c-compare-conditioned",
+        ),
         timeout,
     );
     assert_eq!(conditioned.code, Some(0), "{:#?}", conditioned.lines);
@@ -60,7 +68,11 @@ fn the_c_example_on_the_m4f_matches_the_host_and_the_rust_firmware_bit_for_bit()
         let c: Vec<Vec<String>> = section(&runs.m4f, mode).iter().map(|l| bit_words(l)).collect();
         let rust = per_guess(firmware, 3);
         assert!(!c.is_empty(), "no {mode} section in\n{}", runs.m4f);
-        assert_eq!(c, rust, "{mode}: the C example and the Rust firmware differ\nC:\n{}\nfirmware:\n{:#?}", runs.m4f, firmware);
+        assert_eq!(
+            c, rust,
+            "{mode}: the C example and the Rust firmware differ\nC:\n{}\nfirmware:\n{:#?}",
+            runs.m4f, firmware
+        );
     }
     println!("the C example on the M4F (QEMU mps2-an386):\n{}", runs.m4f);
     println!(
@@ -76,27 +88,43 @@ fn the_c_example_on_the_m4f_matches_the_host_and_the_rust_firmware_bit_for_bit()
 #[ignore = "a measurement: run with `cargo xtask c-example --count`"]
 fn per_call_costs_on_the_m4f() {
     let (costs, text) = c_example::measure_costs().unwrap_or_else(|e| panic!("{e}"));
-    let baseline = costs.iter().find(|c| c.name.starts_with("(none")).map_or(0, |c| c.stack_bytes);
+    let baseline = costs
+        .iter()
+        .find(|c| c.name.starts_with("(none"))
+        .map_or(0, |c| c.stack_bytes);
     let mut names: Vec<&str> = Vec::new();
     for c in &costs {
         if !names.contains(&c.name.as_str()) {
             names.push(&c.name);
         }
     }
-    println!("| call | calls | instructions (min) | instructions (max) | stack (bytes, max, beyond the caller's {baseline}) |");
+    println!(
+        "| call | calls | instructions (min) | instructions (max) | stack (bytes, max, beyond the caller's {baseline}) |"
+    );
     println!("|---|---:|---:|---:|---:|");
     for name in names.iter().filter(|n| !n.starts_with("(none")) {
         let of: Vec<_> = costs.iter().filter(|c| c.name == *name).collect();
         let min = of.iter().map(|c| c.instructions).min().unwrap_or(0);
         let max = of.iter().map(|c| c.instructions).max().unwrap_or(0);
-        let stack = of.iter().map(|c| c.stack_bytes).max().unwrap_or(0).saturating_sub(baseline);
+        let stack = of
+            .iter()
+            .map(|c| c.stack_bytes)
+            .max()
+            .unwrap_or(0)
+            .saturating_sub(baseline);
         println!("| `{name}` | {} | {min} | {max} | {stack} |", of.len());
     }
     // Refinement cost against its Newton iterations (from the refine lines, in order).
     let iterations: Vec<u64> = text
         .lines()
         .filter(|l| l.starts_with("refine "))
-        .filter_map(|l| l.split_whitespace().skip_while(|w| *w != "iterations").nth(1)?.parse().ok())
+        .filter_map(|l| {
+            l.split_whitespace()
+                .skip_while(|w| *w != "iterations")
+                .nth(1)?
+                .parse()
+                .ok()
+        })
         .collect();
     let refines: Vec<&c_example::Cost> = costs.iter().filter(|c| c.name.starts_with("traj_refine")).collect();
     assert_eq!(iterations.len(), refines.len(), "{text}");

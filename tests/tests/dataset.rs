@@ -4,8 +4,8 @@
 use std::collections::HashMap;
 use std::time::Instant;
 
-use traj_core::metrics::{drn, Propagator, TrajectoryView, DEFAULT_RK};
-use traj_host::dataset::{generate, DatasetConfig, T_MAX_S};
+use traj_core::metrics::{DEFAULT_RK, Propagator, TrajectoryView, drn};
+use traj_host::dataset::{DatasetConfig, T_MAX_S, generate};
 use traj_tests::oracle_csv;
 
 #[test]
@@ -31,11 +31,21 @@ fn sixty_four_nodes_reproduce_the_paper_set() {
     assert!(worst_rk <= 1e-10, "{worst_rk}");
 
     // Ranges as the paper gives them (4-5 significant digits).
-    let expect = [(-2.7294e8, 2.0838e8), (-2.0241e8, 2.3568e8), (-29.93, 41.65), (-50.13, 33.45)];
+    let expect = [
+        (-2.7294e8, 2.0838e8),
+        (-2.0241e8, 2.3568e8),
+        (-29.93, 41.65),
+        (-50.13, 33.45),
+    ];
     for (row, (lo, hi)) in expect.iter().enumerate() {
         let r = ds.ranges[row + 1];
         let tol = 6e-4 * (hi - lo);
-        assert!((r.min - lo).abs() < tol && (r.max - hi).abs() < tol, "row {}: {:?}", row + 1, r);
+        assert!(
+            (r.min - lo).abs() < tol && (r.max - hi).abs() < tol,
+            "row {}: {:?}",
+            row + 1,
+            r
+        );
     }
     assert_eq!(ds.ranges[0].min, 0.0);
     assert_eq!(ds.ranges[0].max, T_MAX_S);

@@ -23,7 +23,11 @@ fn positions_and_velocities_match_pykep() {
         };
         let s = ephemeris::state(body, table.num(row, "mjd2000")).unwrap();
         let r = [table.num(row, "x_m"), table.num(row, "y_m"), table.num(row, "z_m")];
-        let v = [table.num(row, "vx_m_s"), table.num(row, "vy_m_s"), table.num(row, "vz_m_s")];
+        let v = [
+            table.num(row, "vx_m_s"),
+            table.num(row, "vy_m_s"),
+            table.num(row, "vz_m_s"),
+        ];
         let dr = ((s.r_m.x - r[0]).powi(2) + (s.r_m.y - r[1]).powi(2) + (s.r_m.z - r[2]).powi(2)).sqrt();
         let dv = ((s.v_m_s.x - v[0]).powi(2) + (s.v_m_s.y - v[1]).powi(2) + (s.v_m_s.z - v[2]).powi(2)).sqrt();
         max_r = max_r.max(dr);
@@ -33,7 +37,9 @@ fn positions_and_velocities_match_pykep() {
         let dr_au = ((s.r_m.x - k * r[0]).powi(2) + (s.r_m.y - k * r[1]).powi(2) + (s.r_m.z - k * r[2]).powi(2)).sqrt();
         max_r_rescaled = max_r_rescaled.max(dr_au);
     }
-    println!("ephemeris vs pykep: max |dr| = {max_r:.3} m ({max_r_rescaled:.2e} m after the AU rescale), max |dv| = {max_v:.3e} m/s");
+    println!(
+        "ephemeris vs pykep: max |dr| = {max_r:.3} m ({max_r_rescaled:.2e} m after the AU rescale), max |dv| = {max_v:.3e} m/s"
+    );
     assert!(max_r_rescaled < 0.01, "after the AU rescale: {max_r_rescaled} m");
     assert!(max_r < 100.0, "max position difference {max_r} m");
     // 1e-3 m/s: the mu and AU differences give ~1e-5 m/s.

@@ -39,7 +39,6 @@ use traj_core::weights::WeightsView;
 #[allow(dead_code)]
 mod fw_config;
 
-
 /// `ExitCode::BadWeights` in `firmware-demo/src/exit.rs`.
 const EXIT_BAD_WEIGHTS: i32 = 2;
 
@@ -140,7 +139,12 @@ fn refine_bits(line: &str) -> Vec<String> {
 /// The firmware's `refine` log line for trajectory `j` (firmware-demo/src/run.rs formats the
 /// same with defmt, which cannot share a format string with std), `times` saying how the
 /// node times were set.
-fn refine_line(j: impl std::fmt::Display, result: &Result<corrector::Outcome, corrector::CorrectorError>, traj: &[f64], times: &str) -> String {
+fn refine_line(
+    j: impl std::fmt::Display,
+    result: &Result<corrector::Outcome, corrector::CorrectorError>,
+    traj: &[f64],
+    times: &str,
+) -> String {
     let s = fw_config::summarize(result);
     format!(
         "refine {j}: {} iterations {} initial_drn {:?} bits {:#018x} drn {:?} bits {:#018x} node {} checksum {:#018x} times {times}",
@@ -184,7 +188,9 @@ fn host_run(sampler: &fw_config::Sampler, count: u32) -> (String, Vec<Record>, V
     let records = (0..count)
         .map(|j| {
             let mut stream = NoiseStream::new(fw_config::SEED, u64::from(j));
-            let stats = sampler.sample(&net, &h.schedule, None, None, &mut stream, &mut scratch, &mut image).expect("sample");
+            let stats = sampler
+                .sample(&net, &h.schedule, None, None, &mut stream, &mut scratch, &mut image)
+                .expect("sample");
             langevin::unscale(&h.scaling, &image, &mut traj).expect("unscale");
             let drn = metrics::drn(&TrajectoryView::new(&traj, n).expect("finite"), &DEFAULT_RK).expect("drn");
             let node = |k: usize| std::array::from_fn(|row| traj[row * n + k].to_bits());
@@ -332,7 +338,11 @@ fn assert_fails_with(elf: &Path, name: &str, code: i32, logged: &str) {
         println!("  {name}: {line}");
     }
     assert_eq!(run.code, Some(code), "{name}: log: {:#?}", run.lines);
-    assert!(run.lines.iter().any(|l| l.starts_with(logged)), "{name}: {logged:?} in {:#?}", run.lines);
+    assert!(
+        run.lines.iter().any(|l| l.starts_with(logged)),
+        "{name}: {logged:?} in {:#?}",
+        run.lines
+    );
 }
 
 #[test]
@@ -371,7 +381,11 @@ fn host_conditioned_run(count: u32) -> (conditioning::Condition, usize, Vec<Reco
     let mut mask = vec![false; 6 * n];
     conditioning::known_entries(&h.scaling, &c, &mut values, &mut mask).expect("known entries");
     let sampler = fw_config::sampler(&h.schedule, false, true);
-    let known = Known { values: &values, known: &mask, guidance: sampler.guidance() };
+    let known = Known {
+        values: &values,
+        known: &mask,
+        guidance: sampler.guidance(),
+    };
     let mut start = vec![0f32; 6 * n];
     conditioning::polar_guess(&h.scaling, &c, &mut start).expect("polar guess");
     let mut scratch = vec![0f32; sampler.scratch_len(net.ngf(), n, true)];
@@ -381,7 +395,17 @@ fn host_conditioned_run(count: u32) -> (conditioning::Condition, usize, Vec<Reco
     let (mut records, mut guesses, mut refined) = (Vec::new(), Vec::new(), Vec::new());
     for j in 0..count {
         let mut stream = NoiseStream::new(fw_config::SEED, u64::from(j));
-        let stats = sampler.sample(&net, &h.schedule, Some(&start), Some(known), &mut stream, &mut scratch, &mut image).expect("sample_inpainted");
+        let stats = sampler
+            .sample(
+                &net,
+                &h.schedule,
+                Some(&start),
+                Some(known),
+                &mut stream,
+                &mut scratch,
+                &mut image,
+            )
+            .expect("sample_inpainted");
         langevin::unscale(&h.scaling, &image, &mut traj).expect("unscale");
         let drn = metrics::drn(&TrajectoryView::new(&traj, n).expect("finite"), &DEFAULT_RK).expect("drn");
         let node = |k: usize| std::array::from_fn(|row| traj[row * n + k].to_bits());
@@ -405,7 +429,10 @@ fn host_conditioned_run(count: u32) -> (conditioning::Condition, usize, Vec<Reco
             &TwoBody { mu: MU_SUN_KM3_S2 },
             &mut traj,
             n,
-            Boundary::Ephemeris { depart_mjd2000: c.depart_mjd2000, tof_s: c.tof_s },
+            Boundary::Ephemeris {
+                depart_mjd2000: c.depart_mjd2000,
+                tof_s: c.tof_s,
+            },
             &corrector::Settings::default(),
             &mut work,
         );
@@ -441,25 +468,49 @@ fn conditioned_firmware_matches_host_bit_for_bit() {
     let h = *view.header();
     let (ngf, n) = (h.ngf as usize, h.nodes as usize);
     let has = |prefix: &str, part: &str| run.lines.iter().any(|l| l.starts_with(prefix) && l.contains(part));
-    assert!(has("weights:", &format!("crc32 {:#010x},", view.crc32())), "weights line");
+    assert!(
+        has("weights:", &format!("crc32 {:#010x},", view.crc32())),
+        "weights line"
+    );
     let sampler = fw_config::sampler(&h.schedule, false, true);
     let scratch = sampler.scratch_len(ngf, n, true);
-    assert!(has("scratch:", &format!("scratch: {scratch} f32 ")), "guided scratch line ({scratch} f32)");
+    assert!(
+        has("scratch:", &format!("scratch: {scratch} f32 ")),
+        "guided scratch line ({scratch} f32)"
+    );
     let count = fw_config::trajectories(false);
     let (c, known_count, host, host_guesses, host_refined) = host_conditioned_run(count);
 
     // condition: depart D mjd2000 M bits B tof_s T bits B ends Both guidance W known K of N
-    let cond = run.lines.iter().find(|l| l.starts_with("condition:")).expect("condition line");
+    let cond = run
+        .lines
+        .iter()
+        .find(|l| l.starts_with("condition:"))
+        .expect("condition line");
     let w: Vec<&str> = cond.split_whitespace().collect();
     assert_eq!(w.len(), 19, "condition line format: {cond:?}");
     assert_eq!(w[2], COND_DEPART, "{cond}");
     assert_eq!(hex(w[6]), c.depart_mjd2000.to_bits(), "departure MJD2000: {cond}");
     assert_eq!(hex(w[10]), c.tof_s.to_bits(), "time of flight: {cond}");
-    assert_eq!((w[12], w[16], w[18]), ("Both", known_count.to_string().as_str(), (6 * n).to_string().as_str()), "{cond}");
+    assert_eq!(
+        (w[12], w[16], w[18]),
+        ("Both", known_count.to_string().as_str(), (6 * n).to_string().as_str()),
+        "{cond}"
+    );
 
-    let known = Known { values: &[], known: &[], guidance: sampler.guidance() };
+    let known = Known {
+        values: &[],
+        known: &[],
+        guidance: sampler.guidance(),
+    };
     let evals = sampler.evaluations(&h.schedule, Some(&known));
-    assert!(has("schedule:", &format!("{evals} evaluations per trajectory (few-step from the polar guess, inpainted)")), "schedule line with {evals} evaluations");
+    assert!(
+        has(
+            "schedule:",
+            &format!("{evals} evaluations per trajectory (few-step from the polar guess, inpainted)")
+        ),
+        "schedule line with {evals} evaluations"
+    );
     assert!(has(&format!("done: {count} trajectories"), ""), "the run finished");
 
     let device = parse_records(&run.lines, count as usize);
@@ -471,7 +522,12 @@ fn conditioned_firmware_matches_host_bit_for_bit() {
     let guess_bits = |l: &str| {
         let words: Vec<String> = l.split_whitespace().map(str::to_owned).collect();
         assert_eq!(words.len(), 14, "guess line format: {l:?}");
-        words.into_iter().enumerate().filter(|(i, _)| ![3, 7, 11].contains(i)).map(|(_, w)| w).collect::<Vec<_>>()
+        words
+            .into_iter()
+            .enumerate()
+            .filter(|(i, _)| ![3, 7, 11].contains(i))
+            .map(|(_, w)| w)
+            .collect::<Vec<_>>()
     };
     for (j, h) in host_guesses.iter().enumerate() {
         let prefix = format!("guess {j}: ");
@@ -479,15 +535,26 @@ fn conditioned_firmware_matches_host_bit_for_bit() {
         assert_eq!(found.len(), 1, "one {prefix:?} line expected");
         let d = found[0];
         println!("host: {h}");
-        assert_eq!(guess_bits(d), guess_bits(h), "misses of guess {j}: firmware (left) and host (right) differ");
+        assert_eq!(
+            guess_bits(d),
+            guess_bits(h),
+            "misses of guess {j}: firmware (left) and host (right) differ"
+        );
         let w: Vec<&str> = d.split_whitespace().collect();
         let (earth, mars) = (f64::from_bits(hex(w[5])), f64::from_bits(hex(w[9])));
-        assert!(earth < 100.0 && mars < 100.0, "guess {j} misses Earth by {earth} km and Mars by {mars} km: {d}");
+        assert!(
+            earth < 100.0 && mars < 100.0,
+            "guess {j} misses Earth by {earth} km and Mars by {mars} km: {d}"
+        );
     }
     let device_refined = refine_lines(&run.lines, count as usize);
     for (j, (d, h)) in device_refined.iter().zip(&host_refined).enumerate() {
         println!("host: {h}");
-        assert_eq!(refine_bits(d), refine_bits(h), "refinement of conditioned guess {j}: firmware (left) and host (right) differ");
+        assert_eq!(
+            refine_bits(d),
+            refine_bits(h),
+            "refinement of conditioned guess {j}: firmware (left) and host (right) differ"
+        );
         assert!(d.starts_with(&format!("refine {j}: converged ")), "{d}");
     }
 }
@@ -501,11 +568,36 @@ const EXIT_BAD_CONDITION: i32 = 7;
 /// not a plain decimal number.
 #[test]
 fn the_time_of_flight_parser_agrees_with_str_parse() {
-    for text in ["200", " 200 ", "200.5", "135.25", "0.001", "270", "7.", ".5", "123456789012.345"] {
+    for text in [
+        "200",
+        " 200 ",
+        "200.5",
+        "135.25",
+        "0.001",
+        "270",
+        "7.",
+        ".5",
+        "123456789012.345",
+    ] {
         let want: f64 = text.trim().parse().expect("a number");
-        assert_eq!(fw_config::parse_days(text).map(f64::to_bits), Some(want.to_bits()), "{text:?}");
+        assert_eq!(
+            fw_config::parse_days(text).map(f64::to_bits),
+            Some(want.to_bits()),
+            "{text:?}"
+        );
     }
-    for text in ["", ".", "1e2", "-5", "+5", "2x", "1.2.3", "1234567890123456", "inf", "NaN"] {
+    for text in [
+        "",
+        ".",
+        "1e2",
+        "-5",
+        "+5",
+        "2x",
+        "1.2.3",
+        "1234567890123456",
+        "inf",
+        "NaN",
+    ] {
         assert_eq!(fw_config::parse_days(text), None, "{text:?}");
     }
 }

@@ -59,7 +59,11 @@ fn load() -> Vec<Row> {
         .map(|(i, l)| {
             let f: Vec<f64> = l
                 .split(',')
-                .map(|v| v.trim().parse().unwrap_or_else(|e| panic!("line {}: {v:?}: {e}", i + 1)))
+                .map(|v| {
+                    v.trim()
+                        .parse()
+                        .unwrap_or_else(|e| panic!("line {}: {v:?}: {e}", i + 1))
+                })
                 .collect();
             assert_eq!(f.len(), 11, "line {}: expected 11 fields", i + 1);
             Row {
@@ -102,8 +106,7 @@ fn lambert_matches_pykep_on_the_whole_grid() {
         if err > 1e-13 {
             let miss = |v1: Vec2| {
                 let end =
-                    kepler::propagate(&PlanarState { r: row.r1, v: v1 }, row.tof_s, MU_SUN_M3_S2)
-                        .expect("propagation");
+                    kepler::propagate(&PlanarState { r: row.r1, v: v1 }, row.tof_s, MU_SUN_M3_S2).expect("propagation");
                 (end.r - row.r2).norm() / row.r2.norm()
             };
             our_worst_miss = our_worst_miss.max(miss(sol.v1));

@@ -51,14 +51,19 @@ pub fn traj(args: &[String]) -> Result<ExitCode, String> {
 /// `info`, `sample` with `--run` or `--engine tch`, and no command at all (`--help` lists
 /// every command).
 pub fn needs_torch(args: &[String]) -> bool {
-    let Some(at) = args.iter().position(|a| !a.starts_with('-')) else { return true };
+    let Some(at) = args.iter().position(|a| !a.starts_with('-')) else {
+        return true;
+    };
     match args[at].as_str() {
         "train" | "train-and-export" | "info" | "help" => true,
         "export" => args[at + 1..].iter().any(|a| a == "--run" || a.starts_with("--run=")),
         "sample" => {
             let rest = &args[at + 1..];
             rest.iter().enumerate().any(|(i, a)| {
-                a == "--run" || a.starts_with("--run=") || a == "--engine=tch" || (a == "--engine" && rest.get(i + 1).is_some_and(|e| e == "tch"))
+                a == "--run"
+                    || a.starts_with("--run=")
+                    || a == "--engine=tch"
+                    || (a == "--engine" && rest.get(i + 1).is_some_and(|e| e == "tch"))
             })
         }
         _ => false,
@@ -73,7 +78,8 @@ pub fn bench(args: &[String]) -> Result<ExitCode, String> {
     let mut cmd = cargo_in_repo();
     env::apply(&mut cmd);
     if args.first().map(String::as_str) == Some("--peers") {
-        cmd.args(["bench", "-p", "traj-host", "--bench", "peers", "--"]).args(&args[1..]);
+        cmd.args(["bench", "-p", "traj-host", "--bench", "peers", "--"])
+            .args(&args[1..]);
     } else {
         cmd.args(["bench", "-p", "traj-core"]).args(args);
     }
@@ -99,10 +105,9 @@ pub fn fw(args: &[String]) -> Result<ExitCode, String> {
         return Ok(exit_code(proc::status(&mut cmd)?));
     }
     let mut steps = Steps::default();
-    steps.run(
-        "firmware-demo: build (thumbv7em-none-eabihf, release)",
-        || firmware_build_with(&condition),
-    );
+    steps.run("firmware-demo: build (thumbv7em-none-eabihf, release)", || {
+        firmware_build_with(&condition)
+    });
     if !steps.any_failed() {
         steps.run("firmware-demo: run under QEMU", || firmware_run_with(args, &condition));
     }
@@ -132,15 +137,15 @@ pub fn test(args: &[String]) -> Result<ExitCode, String> {
         )
     });
     steps.run("cargo test --workspace --doc", || {
-        cargo_test_step(
-            &["test", "--workspace", "--doc", "--no-fail-fast"],
-            &[],
-            &mut counts,
-        )
+        cargo_test_step(&["test", "--workspace", "--doc", "--no-fail-fast"], &[], &mut counts)
     });
     steps.run("traj without libtorch: build, generate and refine", inference_only);
     steps.run("traj-ffi: cargo test (the header is current; the C interface)", || {
-        cargo_test_step(&["test", "--manifest-path", "ffi/Cargo.toml", "--no-fail-fast"], &[], &mut counts)
+        cargo_test_step(
+            &["test", "--manifest-path", "ffi/Cargo.toml", "--no-fail-fast"],
+            &[],
+            &mut counts,
+        )
     });
     steps.run("traj-core for thumbv7em-none-eabihf (no_std)", || {
         cargo_step(
@@ -155,10 +160,7 @@ pub fn test(args: &[String]) -> Result<ExitCode, String> {
             &[],
         )
     });
-    steps.run(
-        "firmware-demo: build (thumbv7em-none-eabihf, release)",
-        firmware_build,
-    );
+    steps.run("firmware-demo: build (thumbv7em-none-eabihf, release)", firmware_build);
     steps.run("firmware-demo: run under QEMU", || firmware_run(&[]));
     eprintln!("{}", steps.summary("cargo xtask test"));
     // Last, on stdout, in the plain form that CI reads as the test count.
@@ -185,12 +187,24 @@ pub fn c_example(args: &[String]) -> Result<ExitCode, String> {
         extra.extend(["--ignored", "--exact", "per_call_costs_on_the_m4f"].map(String::from));
     }
     extra.extend(args.iter().filter(|a| *a != "--count").cloned());
-    let name = if count { "C example: instructions and stack per call on the M4F (QEMU)" } else { "C example: host and M4F (QEMU) against the Rust firmware" };
+    let name = if count {
+        "C example: instructions and stack per call on the M4F (QEMU)"
+    } else {
+        "C example: host and M4F (QEMU) against the Rust firmware"
+    };
     steps.run(name, || {
-        cargo_test_step(&["test", "-p", "traj-tests", "--test", "c_example", "--"], &extra, &mut counts)
+        cargo_test_step(
+            &["test", "-p", "traj-tests", "--test", "c_example", "--"],
+            &extra,
+            &mut counts,
+        )
     });
     eprintln!("{}", steps.summary("cargo xtask c-example"));
-    Ok(if steps.any_failed() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
+    Ok(if steps.any_failed() {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 /// The inference-only `traj` (`--no-default-features`: no libtorch) builds, and runs with no
@@ -199,22 +213,49 @@ pub fn c_example(args: &[String]) -> Result<ExitCode, String> {
 /// shipped ONNX byte for byte.
 fn inference_only() -> Result<Outcome, String> {
     // The test profile: its dependencies are the ones `cargo test` just built.
-    proc::run(env::apply(&mut cargo_in_repo()).args(["build", "-p", "traj-host", "--no-default-features", "--bin", "traj", "--profile", "test"]))?;
+    proc::run(env::apply(&mut cargo_in_repo()).args([
+        "build",
+        "-p",
+        "traj-host",
+        "--no-default-features",
+        "--bin",
+        "traj",
+        "--profile",
+        "test",
+    ]))?;
     let traj = paths::repo_root().join("target/debug/traj");
     let out = std::env::temp_dir().join(format!("traj-inference-only-{}", std::process::id()));
     let output = Command::new(&traj)
         .env_remove("LD_LIBRARY_PATH")
-        .args(["generate", "--depart", "2005-08-15", "--tof-days", "200", "--schedule", "few-step", "--count", "4", "--refine", "--no-plot", "--out"])
+        .args([
+            "generate",
+            "--depart",
+            "2005-08-15",
+            "--tof-days",
+            "200",
+            "--schedule",
+            "few-step",
+            "--count",
+            "4",
+            "--refine",
+            "--no-plot",
+            "--out",
+        ])
         .arg(&out)
         .output()
         .map_err(|e| format!("{}: {e}", traj.display()))?;
     let _ = std::fs::remove_dir_all(&out);
     if !output.status.success() {
-        return Err(format!("the inference-only traj generate failed: {}", String::from_utf8_lossy(&output.stderr)));
+        return Err(format!(
+            "the inference-only traj generate failed: {}",
+            String::from_utf8_lossy(&output.stderr)
+        ));
     }
     let text = String::from_utf8_lossy(&output.stdout);
     if !text.contains("refined: 4/4 converged") {
-        return Err(format!("the inference-only traj generate did not refine all 4 guesses:\n{text}"));
+        return Err(format!(
+            "the inference-only traj generate did not refine all 4 guesses:\n{text}"
+        ));
     }
     let onnx = std::env::temp_dir().join(format!("traj-inference-only-{}.onnx", std::process::id()));
     let f32_trajw = std::path::Path::new(traj_models::F32_TRAJW);
@@ -230,13 +271,18 @@ fn inference_only() -> Result<Outcome, String> {
     let written = std::fs::read(&onnx);
     let _ = std::fs::remove_file(&onnx);
     if !output.status.success() {
-        return Err(format!("the inference-only traj export failed: {}", String::from_utf8_lossy(&output.stderr)));
+        return Err(format!(
+            "the inference-only traj export failed: {}",
+            String::from_utf8_lossy(&output.stderr)
+        ));
     }
     let shipped = std::fs::read(shipped_onnx).map_err(|e| format!("{}: {e}", shipped_onnx.display()))?;
     if written.ok() != Some(shipped) {
         return Err("the inference-only traj export of the shipped f32 file differs from the shipped ONNX".to_owned());
     }
-    eprintln!("xtask: the inference-only traj generated and refined 4 guesses and exported the shipped ONNX with no libtorch");
+    eprintln!(
+        "xtask: the inference-only traj generated and refined 4 guesses and exported the shipped ONNX with no libtorch"
+    );
     Ok(Outcome::Ok)
 }
 
@@ -283,7 +329,12 @@ fn firmware_run_with(args: &[String], condition: &[(String, String)]) -> Result<
     let result = proc::run_with_timeout(&mut cmd, FIRMWARE_RUN_TIMEOUT);
     let elf = paths::firmware().join("target/thumbv7em-none-eabihf/release/firmware-demo");
     let decoded = std::fs::File::open(&log).ok().and_then(|input| {
-        Command::new("defmt-print").arg("-e").arg(&elf).stdin(input).status().ok()
+        Command::new("defmt-print")
+            .arg("-e")
+            .arg(&elf)
+            .stdin(input)
+            .status()
+            .ok()
     });
     if !decoded.is_some_and(|s| s.success()) {
         eprintln!(
@@ -327,17 +378,16 @@ fn fw_condition_args(args: &[String]) -> Result<(BuildVars, Vec<String>), String
     }
     match (depart, tof) {
         (None, None) => Ok((Vec::new(), rest)),
-        (Some(d), Some(t)) => Ok((vec![("TRAJ_DEPART".to_owned(), d), ("TRAJ_TOF_DAYS".to_owned(), t)], rest)),
+        (Some(d), Some(t)) => Ok((
+            vec![("TRAJ_DEPART".to_owned(), d), ("TRAJ_TOF_DAYS".to_owned(), t)],
+            rest,
+        )),
         _ => Err("fw: --depart and --tof-days go together (the conditioned mode needs both)".to_owned()),
     }
 }
 
 /// `cargo FIXED EXTRA` (a `cargo test`) as a step, adding its test counts to `counts`.
-fn cargo_test_step(
-    fixed: &[&str],
-    extra: &[String],
-    counts: &mut TestCounts,
-) -> Result<Outcome, String> {
+fn cargo_test_step(fixed: &[&str], extra: &[String], counts: &mut TestCounts) -> Result<Outcome, String> {
     let mut cmd = cargo_in_repo();
     env::apply(&mut cmd).args(fixed).args(extra);
     proc::run_counting_tests(&mut cmd, counts)?;
@@ -377,10 +427,16 @@ mod tests {
 
     #[test]
     fn fw_condition_flags_become_build_variables() {
-        let args: Vec<String> = ["--depart", "2005-08-15", "--features", "full-schedule", "--tof-days=200"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
+        let args: Vec<String> = [
+            "--depart",
+            "2005-08-15",
+            "--features",
+            "full-schedule",
+            "--tof-days=200",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
         let (vars, rest) = fw_condition_args(&args).unwrap();
         assert_eq!(
             vars,
@@ -403,11 +459,29 @@ mod tests {
         assert!(needs_torch(&v(&["sample", "--run", "r", "--count", "2"])));
         assert!(needs_torch(&v(&["sample", "--engine", "tch"])));
         assert!(needs_torch(&v(&["--help"])));
-        assert!(!needs_torch(&v(&["generate", "--depart", "2005-08-15", "--tof-days", "200"])));
-        assert!(!needs_torch(&v(&["sample", "--count", "10", "--engine", "batch", "--out", "s.npy"])));
+        assert!(!needs_torch(&v(&[
+            "generate",
+            "--depart",
+            "2005-08-15",
+            "--tof-days",
+            "200"
+        ])));
+        assert!(!needs_torch(&v(&[
+            "sample", "--count", "10", "--engine", "batch", "--out", "s.npy"
+        ])));
         assert!(!needs_torch(&v(&["--json", "refine", "--samples", "s.npy"])));
         assert!(!needs_torch(&v(&["dataset", "--nodes", "64"])));
-        assert!(!needs_torch(&v(&["export", "--weights", "w.trajw", "--format", "onnx", "--dtype", "f32", "--out", "m.onnx"])));
+        assert!(!needs_torch(&v(&[
+            "export",
+            "--weights",
+            "w.trajw",
+            "--format",
+            "onnx",
+            "--dtype",
+            "f32",
+            "--out",
+            "m.onnx"
+        ])));
     }
 
     #[test]

@@ -126,11 +126,7 @@ pub fn run_counting_tests(cmd: &mut Command, counts: &mut TestCounts) -> Result<
 /// `limit`.
 pub fn run_with_timeout(cmd: &mut Command, limit: Duration) -> Result<(), String> {
     use std::os::unix::process::CommandExt;
-    eprintln!(
-        "xtask: $ {}   (time limit {} s)",
-        describe(cmd),
-        limit.as_secs()
-    );
+    eprintln!("xtask: $ {}   (time limit {} s)", describe(cmd), limit.as_secs());
     let mut child = cmd
         .process_group(0)
         .spawn()
@@ -205,10 +201,7 @@ impl Steps {
             Outcome::Ok => eprintln!("xtask: <== {name}: ok ({:.1} s)", took.as_secs_f64()),
             Outcome::Skipped(why) => eprintln!("xtask: <== {name}: skipped: {why}"),
             Outcome::Failed(why) => {
-                eprintln!(
-                    "xtask: <== {name}: FAILED ({:.1} s): {why}",
-                    took.as_secs_f64()
-                )
+                eprintln!("xtask: <== {name}: FAILED ({:.1} s): {why}", took.as_secs_f64())
             }
         }
         self.rows.push((name.to_owned(), took, outcome));
@@ -217,9 +210,7 @@ impl Steps {
 
     /// Whether any step failed.
     pub fn any_failed(&self) -> bool {
-        self.rows
-            .iter()
-            .any(|(_, _, o)| matches!(o, Outcome::Failed(_)))
+        self.rows.iter().any(|(_, _, o)| matches!(o, Outcome::Failed(_)))
     }
 
     /// A table of the steps, their outcomes and durations, with a total.
@@ -244,10 +235,7 @@ impl Steps {
                     "FAILED".to_owned()
                 }
             };
-            text.push_str(&format!(
-                "  {name:<width$}  {:>7.1} s  {word}\n",
-                took.as_secs_f64()
-            ));
+            text.push_str(&format!("  {name:<width$}  {:>7.1} s  {word}\n", took.as_secs_f64()));
         }
         // Deliberately not the "N passed, N failed" form: CI reads that as a test count.
         text.push_str(&format!(

@@ -3,7 +3,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use traj_core::weights::{crc, LAYOUT, TENSOR_COUNT, TensorData, WeightsView, layout};
+use traj_core::weights::{LAYOUT, TENSOR_COUNT, TensorData, WeightsView, crc, layout};
 
 fuzz_target!(|data: &[u8]| {
     // libFuzzer's buffer has no alignment promise, and a misaligned one would stop every
@@ -34,7 +34,13 @@ fn exercise(bytes: &[u8]) {
         assert_eq!(view.len(), bytes.len());
         assert_eq!(view.as_bytes().len(), bytes.len());
         let _ = view.header();
-        let _ = (view.dtype(), view.version(), view.crc32(), view.is_empty(), view.tensor_count());
+        let _ = (
+            view.dtype(),
+            view.version(),
+            view.crc32(),
+            view.is_empty(),
+            view.tensor_count(),
+        );
         for i in 0..TENSOR_COUNT {
             let t = view.tensor(i).expect("a validated view has every tensor");
             assert_eq!(Some(t.len() as u64), t.shape.numel());

@@ -46,10 +46,11 @@ impl<'a> BandMatrix<'a> {
         Ok(BandMatrix { data, n, kl, ku })
     }
 
-
     fn index(&self, i: usize, j: usize) -> Option<usize> {
         let w = band_width(self.kl, self.ku);
-        let k = (j + self.kl).checked_sub(i).filter(|&k| k < w && i < self.n && j < self.n)?;
+        let k = (j + self.kl)
+            .checked_sub(i)
+            .filter(|&k| k < w && i < self.n && j < self.n)?;
         Some(i * w + k)
     }
 
@@ -82,9 +83,13 @@ impl<'a> BandMatrix<'a> {
         for k in 0..n {
             // Pivot: the largest magnitude in column k among rows k ..= k + kl.
             let rows = k..=(k + kl).min(n - 1);
-            let (p, pivot) = rows.map(|i| (i, self.get(i, k))).fold((k, 0.0f64), |best, (i, v)| {
-                if v.abs() > best.1.abs() { (i, v) } else { best }
-            });
+            let (p, pivot) =
+                rows.map(|i| (i, self.get(i, k))).fold(
+                    (k, 0.0f64),
+                    |best, (i, v)| {
+                        if v.abs() > best.1.abs() { (i, v) } else { best }
+                    },
+                );
             // Also catches NaN.
             if pivot.abs().partial_cmp(&tiny) != Some(core::cmp::Ordering::Greater) {
                 return Err(BandError::Singular { column: k });

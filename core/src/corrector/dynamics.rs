@@ -105,7 +105,10 @@ mod tests {
         let dt = 20.0 * 86_400.0;
         let (y, phi) = propagate_with_stm(&dynamics, Method::Rk8, 8, 0.0, &y0, dt).unwrap();
         let exact = kepler::propagate(&PlanarState::new(y0[0], y0[1], y0[2], y0[3]), dt, MU_SUN_KM3_S2).unwrap();
-        assert!((y[0] - exact.r.x).abs() < 1e-3 && (y[1] - exact.r.y).abs() < 1e-3, "{y} vs {exact:?}");
+        assert!(
+            (y[0] - exact.r.x).abs() < 1e-3 && (y[1] - exact.r.y).abs() < 1e-3,
+            "{y} vs {exact:?}"
+        );
         assert!((y[2] - exact.v.x).abs() < 1e-9 && (y[3] - exact.v.y).abs() < 1e-9);
         // Central differences of the Kepler map, step 1 km and 1 mm/s.
         for j in 0..4 {
@@ -114,13 +117,24 @@ mod tests {
             let mut minus = y0;
             plus[j] += h;
             minus[j] -= h;
-            let p = kepler::propagate(&PlanarState::new(plus[0], plus[1], plus[2], plus[3]), dt, MU_SUN_KM3_S2).unwrap();
-            let m = kepler::propagate(&PlanarState::new(minus[0], minus[1], minus[2], minus[3]), dt, MU_SUN_KM3_S2).unwrap();
+            let p =
+                kepler::propagate(&PlanarState::new(plus[0], plus[1], plus[2], plus[3]), dt, MU_SUN_KM3_S2).unwrap();
+            let m = kepler::propagate(
+                &PlanarState::new(minus[0], minus[1], minus[2], minus[3]),
+                dt,
+                MU_SUN_KM3_S2,
+            )
+            .unwrap();
             let fd = [(p.r.x - m.r.x), (p.r.y - m.r.y), (p.v.x - m.v.x), (p.v.y - m.v.y)].map(|d| d / (2.0 * h));
             for i in 0..4 {
                 let scale = phi.row(i).abs().max().max(1e-12);
                 let rel = (phi[(i, j)] - fd[i]).abs() / scale;
-                assert!(rel < 1e-5, "Phi[{i},{j}] = {} vs finite difference {}", phi[(i, j)], fd[i]);
+                assert!(
+                    rel < 1e-5,
+                    "Phi[{i},{j}] = {} vs finite difference {}",
+                    phi[(i, j)],
+                    fd[i]
+                );
             }
         }
     }
@@ -128,13 +142,21 @@ mod tests {
     #[test]
     fn two_body_stm_is_symplectic() {
         // det Phi = 1 for a Hamiltonian flow.
-        let (_, phi) = propagate_with_stm(&TwoBody { mu: MU_SUN_KM3_S2 }, Method::Rk8, 8, 0.0, &earthish(), -3.0e6).unwrap();
+        let (_, phi) =
+            propagate_with_stm(&TwoBody { mu: MU_SUN_KM3_S2 }, Method::Rk8, 8, 0.0, &earthish(), -3.0e6).unwrap();
         assert!((phi.determinant() - 1.0).abs() < 1e-8, "{}", phi.determinant());
     }
 
     #[test]
     fn zero_radius_is_an_error() {
-        let r = propagate_with_stm(&TwoBody { mu: 1.0 }, Method::Rk4, 2, 0.0, &State4::new(0.0, 0.0, 1.0, 0.0), 1.0);
+        let r = propagate_with_stm(
+            &TwoBody { mu: 1.0 },
+            Method::Rk4,
+            2,
+            0.0,
+            &State4::new(0.0, 0.0, 1.0, 0.0),
+            1.0,
+        );
         assert_eq!(r.map(|_| ()), Err(RkError::NonFinite));
     }
 }

@@ -43,7 +43,12 @@ const KL: usize = 5;
 /// Upper bandwidth.
 const KU: usize = 5;
 /// Scales of the four state components: km and km/s to the DRN's units.
-const SCALE: [f64; 4] = [DRN_POSITION_SCALE_KM, DRN_POSITION_SCALE_KM, DRN_VELOCITY_SCALE_KM_S, DRN_VELOCITY_SCALE_KM_S];
+const SCALE: [f64; 4] = [
+    DRN_POSITION_SCALE_KM,
+    DRN_POSITION_SCALE_KM,
+    DRN_VELOCITY_SCALE_KM_S,
+    DRN_VELOCITY_SCALE_KM_S,
+];
 
 /// Which boundary conditions hold the transfer in place.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -81,7 +86,12 @@ impl Default for Settings {
     /// RK8 with 2 steps per half segment (the metrics' onboard propagator), 30 iterations,
     /// DRN 1e-10.
     fn default() -> Self {
-        Settings { method: Method::Rk8, steps: 2, max_iterations: 30, tolerance_drn: 1e-10 }
+        Settings {
+            method: Method::Rk8,
+            steps: 2,
+            max_iterations: 30,
+            tolerance_drn: 1e-10,
+        }
     }
 }
 
@@ -152,16 +162,26 @@ impl core::fmt::Display for CorrectorError {
             CorrectorError::BadShape => f.write_str("corrector: a trajectory needs 5 rows of n >= 2 nodes"),
             CorrectorError::NonFinite => f.write_str("corrector: the guess holds NaN or infinity"),
             CorrectorError::ZeroRadius { node } => write!(f, "corrector: node {node} is at the origin"),
-            CorrectorError::NonIncreasingTimes { node } => write!(f, "corrector: node {node}'s time is not after node {}'s", node - 1),
-            CorrectorError::WorkspaceTooSmall { needed, got } => write!(f, "corrector: workspace of {got} values, {needed} needed"),
+            CorrectorError::NonIncreasingTimes { node } => {
+                write!(f, "corrector: node {node}'s time is not after node {}'s", node - 1)
+            }
+            CorrectorError::WorkspaceTooSmall { needed, got } => {
+                write!(f, "corrector: workspace of {got} values, {needed} needed")
+            }
             CorrectorError::BadBoundary(m) => write!(f, "corrector: boundary conditions: {m}"),
             CorrectorError::Ephemeris(e) => write!(f, "corrector: {e}"),
             CorrectorError::Propagation(e) => write!(f, "corrector: propagation: {e}"),
             CorrectorError::Singular { iteration, drn } => {
-                write!(f, "corrector: singular Newton system at iteration {iteration} (best DRN {drn:.3e})")
+                write!(
+                    f,
+                    "corrector: singular Newton system at iteration {iteration} (best DRN {drn:.3e})"
+                )
             }
             CorrectorError::NotConverged { iterations, drn } => {
-                write!(f, "corrector: not converged after {iterations} iterations (best DRN {drn:.3e})")
+                write!(
+                    f,
+                    "corrector: not converged after {iterations} iterations (best DRN {drn:.3e})"
+                )
             }
         }
     }
@@ -288,7 +308,9 @@ fn apply_boundary(traj: &mut [f64], n: usize, boundary: Boundary) -> Result<(), 
         return Ok(());
     };
     if !(tof_s.is_finite() && tof_s > 0.0) {
-        return Err(CorrectorError::BadBoundary("the time of flight must be finite and positive"));
+        return Err(CorrectorError::BadBoundary(
+            "the time of flight must be finite and positive",
+        ));
     }
     let (t0, span) = (traj[0], traj[n - 1] - traj[0]);
     for t in traj[..n].iter_mut() {
@@ -296,7 +318,8 @@ fn apply_boundary(traj: &mut [f64], n: usize, boundary: Boundary) -> Result<(), 
     }
     traj[n - 1] = tof_s;
     let earth = ephemeris::position_planar_km(Body::Earth, depart_mjd2000).map_err(CorrectorError::Ephemeris)?;
-    let mars = ephemeris::position_planar_km(Body::Mars, depart_mjd2000 + tof_s / DAY_S).map_err(CorrectorError::Ephemeris)?;
+    let mars =
+        ephemeris::position_planar_km(Body::Mars, depart_mjd2000 + tof_s / DAY_S).map_err(CorrectorError::Ephemeris)?;
     traj[n] = earth.x;
     traj[2 * n] = earth.y;
     traj[2 * n - 1] = mars.x;
@@ -343,11 +366,16 @@ pub fn refine<D: Dynamics>(
     let n = nodes;
     check_guess(traj, n)?;
     if settings.steps == 0 || settings.tolerance_drn.is_nan() || settings.tolerance_drn < 0.0 {
-        return Err(CorrectorError::BadBoundary("settings: steps must be positive and the tolerance non-negative"));
+        return Err(CorrectorError::BadBoundary(
+            "settings: steps must be positive and the tolerance non-negative",
+        ));
     }
     let needed = workspace_len(n);
     if workspace.len() < needed {
-        return Err(CorrectorError::WorkspaceTooSmall { needed, got: workspace.len() });
+        return Err(CorrectorError::WorkspaceTooSmall {
+            needed,
+            got: workspace.len(),
+        });
     }
     apply_boundary(traj, n, boundary)?;
     let big = unknowns(n);
@@ -360,14 +388,22 @@ pub fn refine<D: Dynamics>(
     let mut iteration = 0;
     loop {
         if drn <= settings.tolerance_drn {
-            return Ok(Outcome { iterations: iteration, initial_drn, drn });
+            return Ok(Outcome {
+                iterations: iteration,
+                initial_drn,
+                drn,
+            });
         }
         if iteration == settings.max_iterations {
-            return Err(CorrectorError::NotConverged { iterations: iteration, drn });
+            return Err(CorrectorError::NotConverged {
+                iterations: iteration,
+                drn,
+            });
         }
         let mut jac = BandMatrix::zeroed(band_storage, big, KL, KU).map_err(|_| CorrectorError::BadShape)?;
         linearise(dynamics, settings, traj, n, &mut jac, rhs)?;
-        jac.solve(rhs).map_err(|_| CorrectorError::Singular { iteration, drn })?;
+        jac.solve(rhs)
+            .map_err(|_| CorrectorError::Singular { iteration, drn })?;
         base.copy_from_slice(&traj[n..]);
         // Armijo on DRN^2 with halving; `rhs` now holds the Newton step, so the trial defects
         // go to the band storage, which is rebuilt next iteration anyway.
@@ -390,7 +426,10 @@ pub fn refine<D: Dynamics>(
             Some(t) => drn = t,
             None => {
                 traj[n..].copy_from_slice(base);
-                return Err(CorrectorError::NotConverged { iterations: iteration, drn });
+                return Err(CorrectorError::NotConverged {
+                    iterations: iteration,
+                    drn,
+                });
             }
         }
     }

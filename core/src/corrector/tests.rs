@@ -87,10 +87,21 @@ fn a_perturbed_lambert_arc_converges_back_to_lambert() {
     // About 1e-3 AU and 0.3 km/s: a DRN of order 1e-2, like a generated guess.
     perturb(&mut traj, n, 1.5e5, 0.3, 11);
     let mut work = vec![0.0; workspace_len(n)];
-    let out = refine(&SUN, &mut traj, n, Boundary::KeepEndpoints, &Settings::default(), &mut work).unwrap();
+    let out = refine(
+        &SUN,
+        &mut traj,
+        n,
+        Boundary::KeepEndpoints,
+        &Settings::default(),
+        &mut work,
+    )
+    .unwrap();
     std::eprintln!("{out:?}");
     assert!(out.initial_drn > 1e-3, "{out:?}");
-    assert!(out.drn <= 1e-10 && out.iterations >= 2 && out.iterations <= 10, "{out:?}");
+    assert!(
+        out.drn <= 1e-10 && out.iterations >= 2 && out.iterations <= 10,
+        "{out:?}"
+    );
     let check = metrics::drn(&TrajectoryView::new(&traj, n).unwrap(), &DEFAULT_RK).unwrap();
     assert!(check <= 1e-10, "metrics DRN {check}");
     // The converged transfer is the Lambert arc of the same boundary conditions.
@@ -98,7 +109,11 @@ fn a_perturbed_lambert_arc_converges_back_to_lambert() {
     assert!(scaled_dv(v0, v1) <= 1e-6, "dv1 {}", scaled_dv(v0, v1));
     for k in 0..n {
         for row in 1..5 {
-            let scale = if row <= 2 { DRN_POSITION_SCALE_KM } else { DRN_VELOCITY_SCALE_KM_S };
+            let scale = if row <= 2 {
+                DRN_POSITION_SCALE_KM
+            } else {
+                DRN_VELOCITY_SCALE_KM_S
+            };
             let e = (traj[row * n + k] - exact[row * n + k]).abs() / scale;
             assert!(e <= 1e-6, "node {k} row {row}: {e}");
         }
@@ -113,7 +128,10 @@ fn ephemeris_boundary_moves_the_ends_to_the_planets() {
     let (depart, tof_days) = (1975.0, 210.0);
     let (_, v1) = lambert_transfer(depart, tof_days, n);
     let mut work = vec![0.0; workspace_len(n)];
-    let boundary = Boundary::Ephemeris { depart_mjd2000: depart, tof_s: tof_days * DAY_S };
+    let boundary = Boundary::Ephemeris {
+        depart_mjd2000: depart,
+        tof_s: tof_days * DAY_S,
+    };
     let out = refine(&SUN, &mut traj, n, boundary, &Settings::default(), &mut work).unwrap();
     assert!(out.drn <= 1e-10, "{out:?}");
     assert_eq!(traj[n - 1], tof_days * DAY_S);
@@ -132,24 +150,51 @@ fn bad_guesses_are_typed_errors() {
     let run = |traj: &mut Vec<f64>, work: &mut [f64], b: Boundary, s: &Settings| refine(&SUN, traj, n, b, s, work);
     let mut t = good.clone();
     t[2 * n + 3] = f64::NAN;
-    assert_eq!(run(&mut t, &mut work, Boundary::KeepEndpoints, &s), Err(CorrectorError::NonFinite));
+    assert_eq!(
+        run(&mut t, &mut work, Boundary::KeepEndpoints, &s),
+        Err(CorrectorError::NonFinite)
+    );
     let mut t = good.clone();
     t[4] = t[3];
-    assert_eq!(run(&mut t, &mut work, Boundary::KeepEndpoints, &s), Err(CorrectorError::NonIncreasingTimes { node: 4 }));
+    assert_eq!(
+        run(&mut t, &mut work, Boundary::KeepEndpoints, &s),
+        Err(CorrectorError::NonIncreasingTimes { node: 4 })
+    );
     let mut t = good.clone();
     t[n + 2] = 0.0;
     t[2 * n + 2] = 0.0;
-    assert_eq!(run(&mut t, &mut work, Boundary::KeepEndpoints, &s), Err(CorrectorError::ZeroRadius { node: 2 }));
+    assert_eq!(
+        run(&mut t, &mut work, Boundary::KeepEndpoints, &s),
+        Err(CorrectorError::ZeroRadius { node: 2 })
+    );
     let mut t = good.clone();
     assert_eq!(
         refine(&SUN, &mut t, n, Boundary::KeepEndpoints, &s, &mut work[..10]),
-        Err(CorrectorError::WorkspaceTooSmall { needed: workspace_len(n), got: 10 })
+        Err(CorrectorError::WorkspaceTooSmall {
+            needed: workspace_len(n),
+            got: 10
+        })
     );
-    assert_eq!(refine(&SUN, &mut t[..9], n, Boundary::KeepEndpoints, &s, &mut work), Err(CorrectorError::BadShape));
-    let bad_tof = Boundary::Ephemeris { depart_mjd2000: 2000.0, tof_s: -1.0 };
-    assert!(matches!(run(&mut t, &mut work, bad_tof, &s), Err(CorrectorError::BadBoundary(_))));
-    let far = Boundary::Ephemeris { depart_mjd2000: 1e7, tof_s: 1e7 };
-    assert!(matches!(run(&mut t, &mut work, far, &s), Err(CorrectorError::Ephemeris(_))));
+    assert_eq!(
+        refine(&SUN, &mut t[..9], n, Boundary::KeepEndpoints, &s, &mut work),
+        Err(CorrectorError::BadShape)
+    );
+    let bad_tof = Boundary::Ephemeris {
+        depart_mjd2000: 2000.0,
+        tof_s: -1.0,
+    };
+    assert!(matches!(
+        run(&mut t, &mut work, bad_tof, &s),
+        Err(CorrectorError::BadBoundary(_))
+    ));
+    let far = Boundary::Ephemeris {
+        depart_mjd2000: 1e7,
+        tof_s: 1e7,
+    };
+    assert!(matches!(
+        run(&mut t, &mut work, far, &s),
+        Err(CorrectorError::Ephemeris(_))
+    ));
 }
 
 #[test]
@@ -160,11 +205,17 @@ fn the_iteration_cap_returns_the_best_iterate() {
     let mut work = vec![0.0; workspace_len(n)];
     let mut d = vec![0.0; unknowns(n)];
     let before = defects(&SUN, &Settings::default(), &traj, n, &mut d).unwrap();
-    let one = Settings { max_iterations: 1, ..Settings::default() };
+    let one = Settings {
+        max_iterations: 1,
+        ..Settings::default()
+    };
     match refine(&SUN, &mut traj, n, Boundary::KeepEndpoints, &one, &mut work) {
         Err(CorrectorError::NotConverged { iterations: 1, drn }) => {
             let now = metrics::drn(&TrajectoryView::new(&traj, n).unwrap(), &DEFAULT_RK).unwrap();
-            assert!(drn < before && (now - drn).abs() <= 1e-12 * drn, "{before} -> {drn} (buffer {now})");
+            assert!(
+                drn < before && (now - drn).abs() <= 1e-12 * drn,
+                "{before} -> {drn} (buffer {now})"
+            );
         }
         other => panic!("{other:?}"),
     }

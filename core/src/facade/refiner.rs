@@ -29,8 +29,15 @@ impl<'s, const N: usize> Refiner<'s, N> {
     pub fn new(work: &'s mut [f64]) -> Result<Self, Error> {
         let needed = Self::workspace_len();
         let got = work.len();
-        let work = work.get_mut(..needed).ok_or(Error::BufferTooSmall { what: "refiner workspace", needed, got })?;
-        Ok(Refiner { work, settings: Settings::default() })
+        let work = work.get_mut(..needed).ok_or(Error::BufferTooSmall {
+            what: "refiner workspace",
+            needed,
+            got,
+        })?;
+        Ok(Refiner {
+            work,
+            settings: Settings::default(),
+        })
     }
 
     /// The same refiner with other solver settings.
@@ -52,6 +59,13 @@ impl<'s, const N: usize> Refiner<'s, N> {
     /// `NotConverged` and `Singular` `traj` holds the best iterate.
     pub fn refine(&mut self, traj: &mut Trajectory<N>, boundary: Boundary) -> Result<Outcome, Error> {
         let dynamics = TwoBody { mu: MU_SUN_KM3_S2 };
-        Ok(corrector::refine(&dynamics, traj.as_mut_slice(), N, boundary, &self.settings, self.work)?)
+        Ok(corrector::refine(
+            &dynamics,
+            traj.as_mut_slice(),
+            N,
+            boundary,
+            &self.settings,
+            self.work,
+        )?)
     }
 }

@@ -69,12 +69,24 @@ impl<'m, 'w, 's, const N: usize> Sampler<'m, 'w, 's, N> {
     /// [`Error::BufferTooSmall`] for a scratch shorter than [`Sampler::scratch_len`].
     pub fn new(model: &'m Model<'w>, method: Method, scratch: &'s mut [f32]) -> Result<Self, Error> {
         if model.nodes() != N {
-            return Err(Error::Nodes { model: model.nodes(), buffers: N });
+            return Err(Error::Nodes {
+                model: model.nodes(),
+                buffers: N,
+            });
         }
         let needed = Self::scratch_len(method, model.ngf());
         let got = scratch.len();
-        let scratch = scratch.get_mut(..needed).ok_or(Error::BufferTooSmall { what: "sampler scratch", needed, got })?;
-        Ok(Sampler { model, method, scratch, known: [[false; N]; 6] })
+        let scratch = scratch.get_mut(..needed).ok_or(Error::BufferTooSmall {
+            what: "sampler scratch",
+            needed,
+            got,
+        })?;
+        Ok(Sampler {
+            model,
+            method,
+            scratch,
+            known: [[false; N]; 6],
+        })
     }
 
     /// The method.
@@ -111,11 +123,23 @@ impl<'m, 'w, 's, const N: usize> Sampler<'m, 'w, 's, N> {
     ///
     /// Errors: [`Error::Condition`] (time of flight not positive, date outside the
     /// ephemeris), and those of [`Sampler::guess`].
-    pub fn guess_for(&mut self, condition: &Condition, seed: u64, index: u64, out: &mut Trajectory<N>) -> Result<SampleStats, Error> {
+    pub fn guess_for(
+        &mut self,
+        condition: &Condition,
+        seed: u64,
+        index: u64,
+        out: &mut Trajectory<N>,
+    ) -> Result<SampleStats, Error> {
         self.run(Some(condition), seed, index, out)
     }
 
-    fn run(&mut self, condition: Option<&Condition>, seed: u64, index: u64, out: &mut Trajectory<N>) -> Result<SampleStats, Error> {
+    fn run(
+        &mut self,
+        condition: Option<&Condition>,
+        seed: u64,
+        index: u64,
+        out: &mut Trajectory<N>,
+    ) -> Result<SampleStats, Error> {
         let header = *self.model.header();
         let net = self.model.network();
         let len = image_len(N);
@@ -128,12 +152,20 @@ impl<'m, 'w, 's, const N: usize> Sampler<'m, 'w, 's, N> {
             conditioning::known_entries(&header.scaling, c, values, mask)?;
         }
         let held = |guidance| {
-            condition.map(|_| Known { values: &*values, known: &*mask, guidance })
+            condition.map(|_| Known {
+                values: &*values,
+                known: &*mask,
+                guidance,
+            })
         };
         let stats = match self.method {
             Method::FewStep => {
                 let guided = condition.is_some();
-                let settings = if guided { EdmSettings::FROM_GUESS } else { EdmSettings::FEW_STEP };
+                let settings = if guided {
+                    EdmSettings::FROM_GUESS
+                } else {
+                    EdmSettings::FEW_STEP
+                };
                 let start = match condition {
                     Some(c) => {
                         conditioning::polar_guess(&header.scaling, c, start)?;
@@ -142,12 +174,28 @@ impl<'m, 'w, 's, const N: usize> Sampler<'m, 'w, 's, N> {
                     None => None,
                 };
                 let scratch = &mut scratch[..edm::scratch_len(net.ngf(), N, guided)];
-                edm::sample(net, &settings, start, held(EdmSettings::FROM_GUESS_GUIDANCE), &mut stream, scratch, image)?
+                edm::sample(
+                    net,
+                    &settings,
+                    start,
+                    held(EdmSettings::FROM_GUESS_GUIDANCE),
+                    &mut stream,
+                    scratch,
+                    image,
+                )?
             }
             Method::Full => {
                 let settings = SamplerSettings::from_schedule(&header.schedule);
                 match held(Known::DEFAULT_GUIDANCE) {
-                    Some(known) => langevin::sample_inpainted(net, &header.schedule, &settings, known, &mut stream, scratch, image)?,
+                    Some(known) => langevin::sample_inpainted(
+                        net,
+                        &header.schedule,
+                        &settings,
+                        known,
+                        &mut stream,
+                        scratch,
+                        image,
+                    )?,
                     None => {
                         let scratch = &mut scratch[..langevin::scratch_len(net.ngf(), N)];
                         langevin::sample(net, &header.schedule, &settings, &mut stream, scratch, image)?

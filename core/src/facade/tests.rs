@@ -25,7 +25,16 @@ fn an_unconditioned_guess_is_the_few_step_sampler_bit_for_bit() {
     let mut raw_scratch = vec![0.0; edm::scratch_len(8, N, false)];
     let mut image = vec![0.0; 6 * N];
     let mut stream = NoiseStream::new(7, 3);
-    edm::sample(net, &EdmSettings::FEW_STEP, None, None, &mut stream, &mut raw_scratch, &mut image).unwrap();
+    edm::sample(
+        net,
+        &EdmSettings::FEW_STEP,
+        None,
+        None,
+        &mut stream,
+        &mut raw_scratch,
+        &mut image,
+    )
+    .unwrap();
     let mut traj = vec![0.0; 5 * N];
     langevin::unscale(&model.header().scaling, &image, &mut traj).unwrap();
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
@@ -46,7 +55,11 @@ fn buffers_of_the_wrong_size_are_refused_at_construction() {
     let needed = Sampler::<N>::scratch_len(Method::FewStep, model.ngf());
     let mut short = vec![0.0; needed - 1];
     match Sampler::<N>::new(&model, Method::FewStep, &mut short) {
-        Err(Error::BufferTooSmall { what: "sampler scratch", needed: n, got }) => assert_eq!((n, got), (needed, needed - 1)),
+        Err(Error::BufferTooSmall {
+            what: "sampler scratch",
+            needed: n,
+            got,
+        }) => assert_eq!((n, got), (needed, needed - 1)),
         other => panic!("{other:?}"),
     }
     let mut scratch = vec![0.0; Sampler::<32>::scratch_len(Method::Full, model.ngf())];
@@ -55,7 +68,13 @@ fn buffers_of_the_wrong_size_are_refused_at_construction() {
         other => panic!("{other:?}"),
     }
     let mut work = vec![0.0; corrector::workspace_len(N) - 1];
-    assert!(matches!(Refiner::<N>::new(&mut work), Err(Error::BufferTooSmall { what: "refiner workspace", .. })));
+    assert!(matches!(
+        Refiner::<N>::new(&mut work),
+        Err(Error::BufferTooSmall {
+            what: "refiner workspace",
+            ..
+        })
+    ));
     let mut bytes = traj_models::f16_bytes().to_vec();
     bytes.truncate(100);
     let err = Model::from_bytes(&bytes).unwrap_err();
@@ -70,15 +89,28 @@ fn a_conditioned_guess_starts_at_the_planets_and_a_bad_date_is_a_typed_error() {
     let mut scratch = vec![0.0; Sampler::<N>::scratch_len(Method::FewStep, model.ngf())];
     let mut sampler = Sampler::<N>::new(&model, Method::FewStep, &mut scratch).unwrap();
     let mut guess = Trajectory::<N>::zeroed();
-    let condition = Condition { depart_mjd2000: 2_053.0, tof_s: 200.0 * 86_400.0, ends: Ends::Both };
+    let condition = Condition {
+        depart_mjd2000: 2_053.0,
+        tof_s: 200.0 * 86_400.0,
+        ends: Ends::Both,
+    };
     let stats = sampler.guess_for(&condition, 1, 0, &mut guess).unwrap();
     assert_eq!(stats.evaluations, 40);
     let misses = guess.misses(&condition).unwrap();
     // Held ends come back to within the f32 rounding of the scaled image (tens of km on a
     // 5e8 km range).
-    assert!(misses.earth_km < 1e3 && misses.mars_km < 1e3 && misses.tof_error_s.abs() < 1e3, "{misses:?}");
-    let late = Condition { depart_mjd2000: 20_000.0, ..condition };
-    assert!(matches!(sampler.guess_for(&late, 1, 0, &mut guess), Err(Error::Condition(_))));
+    assert!(
+        misses.earth_km < 1e3 && misses.mars_km < 1e3 && misses.tof_error_s.abs() < 1e3,
+        "{misses:?}"
+    );
+    let late = Condition {
+        depart_mjd2000: 20_000.0,
+        ..condition
+    };
+    assert!(matches!(
+        sampler.guess_for(&late, 1, 0, &mut guess),
+        Err(Error::Condition(_))
+    ));
 }
 
 #[test]
@@ -96,7 +128,15 @@ fn the_full_method_is_annealed_langevin_on_the_weights_schedule_bit_for_bit() {
     let mut raw_scratch = vec![0.0; langevin::scratch_len(8, N)];
     let mut image = vec![0.0; 6 * N];
     let mut stream = NoiseStream::new(11, 0);
-    langevin::sample(model.network(), &h.schedule, &settings, &mut stream, &mut raw_scratch, &mut image).unwrap();
+    langevin::sample(
+        model.network(),
+        &h.schedule,
+        &settings,
+        &mut stream,
+        &mut raw_scratch,
+        &mut image,
+    )
+    .unwrap();
     let mut traj = vec![0.0; 5 * N];
     langevin::unscale(&h.scaling, &image, &mut traj).unwrap();
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();

@@ -1,11 +1,11 @@
 //! A trajectory of `N` nodes in the dataset's units, and its checks.
 
+use crate::Vec2;
 use crate::conditioning::Condition;
 use crate::constants::DAY_S;
 use crate::corrector;
 use crate::ephemeris::{self, Body};
 use crate::metrics::{self, DEFAULT_RK, TrajectoryView};
-use crate::Vec2;
 
 use super::Error;
 

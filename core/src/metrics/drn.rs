@@ -35,7 +35,10 @@ pub enum Propagator {
 /// The onboard default: RK8 with 2 steps per half segment. On the dataset's exact arcs
 /// its DRN is at most 1.6e-13 at 16 nodes and at the rounding floor (~6e-16) from 64 nodes
 /// up (`cargo run --release -p traj-core --example rk_error`; table in the README).
-pub const DEFAULT_RK: Propagator = Propagator::Rk { method: rk::Method::Rk8, steps: 2 };
+pub const DEFAULT_RK: Propagator = Propagator::Rk {
+    method: rk::Method::Rk8,
+    steps: 2,
+};
 
 impl Propagator {
     /// Propagates a state (km, km/s) by `dt_s` seconds under the Sun's gravity.

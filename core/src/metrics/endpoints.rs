@@ -62,7 +62,14 @@ pub fn endpoint_miss(view: &TrajectoryView<'_>, window_mjd2000: (f64, f64)) -> R
         let mars_miss_km = (mars - view.last().state.r).norm();
         let total = earth_miss_km + mars_miss_km;
         if best.is_none_or(|(b, _)| total < b) {
-            best = Some((total, EndpointMiss { departure_mjd2000: departure, earth_miss_km, mars_miss_km }));
+            best = Some((
+                total,
+                EndpointMiss {
+                    departure_mjd2000: departure,
+                    earth_miss_km,
+                    mars_miss_km,
+                },
+            ));
         }
     }
     // The scan always keeps the global minimum of its samples, so `best` is set.
@@ -168,7 +175,10 @@ mod tests {
         let view = TrajectoryView::new(&data, 2).unwrap();
         let near_end = (ephemeris::position_planar_km(Body::Earth, hi).unwrap() - view.first().state.r).norm();
         let near_start = (ephemeris::position_planar_km(Body::Earth, lo).unwrap() - view.first().state.r).norm();
-        assert!(near_end < near_start, "the case needs the far end nearer: {near_end} vs {near_start}");
+        assert!(
+            near_end < near_start,
+            "the case needs the far end nearer: {near_end} vs {near_start}"
+        );
 
         let m = endpoint_miss(&view, DATASET_DEPARTURE_WINDOW_MJD2000).unwrap();
         assert!((m.departure_mjd2000 - lo).abs() < 1e-3, "{m:?}");

@@ -24,7 +24,13 @@ pub struct LambertComparison {
 /// The Lambert comparison of a trajectory (km, km/s, s).
 pub fn lambert_comparison(view: &TrajectoryView<'_>) -> Result<LambertComparison, MetricError> {
     let (first, last) = (view.first(), view.last());
-    let sol = lambert::solve(first.state.r, last.state.r, view.tof_s(), MU_SUN_KM3_S2, Direction::Prograde)?;
+    let sol = lambert::solve(
+        first.state.r,
+        last.state.r,
+        view.tof_s(),
+        MU_SUN_KM3_S2,
+        Direction::Prograde,
+    )?;
     let dv1 = (sol.v1 - first.state.v).norm();
     let dv2 = (sol.v2 - last.state.v).norm();
     Ok(LambertComparison {

@@ -14,9 +14,9 @@ pub mod endpoints;
 pub mod lambert_check;
 mod trajectory;
 
-pub use drn::{drn, edrn, segment_defects, Propagator, DEFAULT_RK};
-pub use endpoints::{endpoint_miss, EndpointMiss, DATASET_DEPARTURE_WINDOW_MJD2000};
-pub use lambert_check::{lambert_comparison, LambertComparison};
+pub use drn::{DEFAULT_RK, Propagator, drn, edrn, segment_defects};
+pub use endpoints::{DATASET_DEPARTURE_WINDOW_MJD2000, EndpointMiss, endpoint_miss};
+pub use lambert_check::{LambertComparison, lambert_comparison};
 pub use trajectory::{Node, TrajectoryView};
 
 use crate::{ephemeris::EphemerisError, kepler::KeplerError, lambert::LambertError, rk::RkError};

@@ -53,7 +53,10 @@ impl<'a> TrajectoryView<'a> {
         let d = self.data;
         Node {
             t_s: d[k],
-            state: PlanarState { r: Vec2::new(d[n + k], d[2 * n + k]), v: Vec2::new(d[3 * n + k], d[4 * n + k]) },
+            state: PlanarState {
+                r: Vec2::new(d[n + k], d[2 * n + k]),
+                v: Vec2::new(d[3 * n + k], d[4 * n + k]),
+            },
         }
     }
 

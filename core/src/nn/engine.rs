@@ -49,12 +49,7 @@ pub(crate) trait Engine {
 
     /// The 5 x 5 max pool (stride 1, padding 2 as -inf) of `x` (`shape`) into the padded
     /// buffer, laid out for `conv`.
-    fn max_pool_for(
-        &mut self,
-        conv: &Conv<'_>,
-        x: &[Self::E],
-        shape: Shape,
-    ) -> Result<Self::Layout, NnError>;
+    fn max_pool_for(&mut self, conv: &Conv<'_>, x: &[Self::E], shape: Shape) -> Result<Self::Layout, NnError>;
 
     /// Runs `conv` on the padded buffer (`layout`), then `pool`, stored into `out` by `store`.
     fn conv(
@@ -153,13 +148,7 @@ pub(crate) trait Engine {
     }
 
     /// `x = x + conv2(elu(conv1(elu(x))))` per unit, in place.
-    fn rcu(
-        &mut self,
-        rcu: &Rcu<'_>,
-        x: &mut [Self::E],
-        shape: Shape,
-        t: &mut [Self::E],
-    ) -> Result<(), NnError> {
+    fn rcu(&mut self, rcu: &Rcu<'_>, x: &mut [Self::E], shape: Shape, t: &mut [Self::E]) -> Result<(), NnError> {
         let t = prefix(t, x.len())?;
         for [c1, c2] in rcu.blocks.iter().flatten() {
             let l = self.pad_for(c1, x, shape, Pre::Elu)?;
@@ -195,6 +184,5 @@ pub(crate) trait Engine {
 /// The first `len` values of `t`, or [`NnError::ScratchTooSmall`].
 fn prefix<E>(t: &mut [E], len: usize) -> Result<&mut [E], NnError> {
     let got = t.len();
-    t.get_mut(..len)
-        .ok_or(NnError::ScratchTooSmall { needed: len, got })
+    t.get_mut(..len).ok_or(NnError::ScratchTooSmall { needed: len, got })
 }

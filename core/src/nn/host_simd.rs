@@ -31,7 +31,11 @@ pub fn avx2_enabled() -> bool {
 
 /// The code path the convolutions take now: `"avx2"` or `"portable"`.
 pub fn active() -> &'static str {
-    if avx2_enabled() || cfg!(target_feature = "avx2") { "avx2" } else { "portable" }
+    if avx2_enabled() || cfg!(target_feature = "avx2") {
+        "avx2"
+    } else {
+        "portable"
+    }
 }
 
 #[cfg(test)]
@@ -51,12 +55,22 @@ mod tests {
     fn fast_path_is_bit_identical_to_the_portable_path() {
         let (ngf, nodes) = (8usize, 64usize);
         let w32 = random_weights(ngf as u32, 0x5eed);
-        let w16: HashMap<String, (Vec<u32>, Vec<half::f16>)> =
-            w32.iter().map(|(k, (d, v))| (k.clone(), (d.clone(), v.iter().map(|&x| half::f16::from_f32(x)).collect()))).collect();
+        let w16: HashMap<String, (Vec<u32>, Vec<half::f16>)> = w32
+            .iter()
+            .map(|(k, (d, v))| {
+                (
+                    k.clone(),
+                    (d.clone(), v.iter().map(|&x| half::f16::from_f32(x)).collect()),
+                )
+            })
+            .collect();
         let net32 = net(ngf, nodes, &w32);
         let net16 = Ncsnv2::from_tensors(ngf, nodes, |name| {
             let (d, v) = w16.get(name)?;
-            Some(Tensor { shape: Shape::new(d)?, data: TensorData::F16(v) })
+            Some(Tensor {
+                shape: Shape::new(d)?,
+                data: TensorData::F16(v),
+            })
         })
         .expect("f16 network");
         let mut scratch = std::vec![0f32; Ncsnv2::scratch_len(ngf, nodes)];
@@ -69,7 +83,8 @@ mod tests {
                 set_enabled(true);
                 net.forward(&x, sigma, &mut scratch, &mut fast).expect("fast forward");
                 set_enabled(false);
-                net.forward(&x, sigma, &mut scratch, &mut portable).expect("portable forward");
+                net.forward(&x, sigma, &mut scratch, &mut portable)
+                    .expect("portable forward");
                 set_enabled(true);
                 assert!(fast.iter().any(|v| *v != 0.0));
                 let same = fast.iter().zip(&portable).all(|(a, b)| a.to_bits() == b.to_bits());

@@ -29,11 +29,11 @@
 
 #[cfg(feature = "host-simd")]
 #[doc(hidden)]
-pub mod host_simd;
-#[cfg(feature = "host-simd")]
-#[doc(hidden)]
 pub mod batch;
 mod engine;
+#[cfg(feature = "host-simd")]
+#[doc(hidden)]
+pub mod host_simd;
 pub(crate) mod kernels;
 pub mod ncsnv2;
 
@@ -132,11 +132,7 @@ pub enum NnError {
 impl core::fmt::Display for NnError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            NnError::Length {
-                what,
-                expected,
-                got,
-            } => {
+            NnError::Length { what, expected, got } => {
                 write!(f, "nn: {what} holds {got} values, expected {expected}")
             }
             NnError::ScratchTooSmall { needed, got } => {
@@ -145,10 +141,7 @@ impl core::fmt::Display for NnError {
             NnError::BadShape { what } => write!(f, "nn: unusable shape or parameter: {what}"),
             NnError::MissingTensor { name } => write!(f, "nn: weights lack tensor {name}"),
             NnError::TensorShape { name } => {
-                write!(
-                    f,
-                    "nn: tensor {name} has the wrong shape for the header's ngf"
-                )
+                write!(f, "nn: tensor {name} has the wrong shape for the header's ngf")
             }
             NnError::UnsupportedNetwork { ngf, nodes } => write!(
                 f,
@@ -284,11 +277,7 @@ pub(crate) fn check_len(what: &'static str, got: usize, expected: usize) -> Resu
     if got == expected {
         Ok(())
     } else {
-        Err(NnError::Length {
-            what,
-            expected,
-            got,
-        })
+        Err(NnError::Length { what, expected, got })
     }
 }
 

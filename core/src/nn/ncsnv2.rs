@@ -55,11 +55,11 @@
 //! padded input, `f * 6 * (round_up(n, 16) + 2)` or `2f * 3 * (round_up(n/2, 16) + 8)`: for
 //! ngf 8 and 64 nodes `9216 + 3168 + 576 + 64 + 32 = 13056` values, 52,224 bytes (51 KiB).
 
+use super::engine::{Engine, Pre};
 use super::kernels::conv::{OC_BLOCK, Pool, conv_padded, weight_scratch_len};
 use super::kernels::norm::coefficients;
 use super::kernels::pad::{Map, PadLayout, pad_map, row_stride};
 use super::kernels::pool::max_pool5x5_padded;
-use super::engine::{Engine, Pre};
 use super::kernels::upsample::upsample_bilinear;
 use super::kernels::{Store, Taps, elu_in_place};
 use super::{NnError, Shape, check_len, check_scratch};
@@ -310,11 +310,7 @@ macro_rules! rcu {
     };
     ($get:expr, $p:expr, $c:expr, 2) => {
         Rcu {
-            blocks: [
-                rcu_unit!($get, $p, "1", $c),
-                rcu_unit!($get, $p, "2", $c),
-                None,
-            ],
+            blocks: [rcu_unit!($get, $p, "1", $c), rcu_unit!($get, $p, "2", $c), None],
         }
     };
     ($get:expr, $p:expr, $c:expr, 3) => {
@@ -396,17 +392,9 @@ impl<'a> Ncsnv2<'a> {
     /// Errors: [`NnError::UnsupportedNetwork`] for `ngf < 2` or an odd node count,
     /// [`NnError::MissingTensor`] or [`NnError::TensorShape`] for a tensor that `ngf` does
     /// not match.
-    pub fn from_tensors(
-        ngf: usize,
-        nodes: usize,
-        get: impl Fn(&str) -> Option<Tensor<'a>>,
-    ) -> Result<Self, NnError> {
+    pub fn from_tensors(ngf: usize, nodes: usize, get: impl Fn(&str) -> Option<Tensor<'a>>) -> Result<Self, NnError> {
         let unsupported = NnError::UnsupportedNetwork { ngf, nodes };
-        if ngf < 2
-            || nodes < 2
-            || !nodes.is_multiple_of(2)
-            || Self::scratch_len(ngf, nodes) == usize::MAX
-        {
+        if ngf < 2 || nodes < 2 || !nodes.is_multiple_of(2) || Self::scratch_len(ngf, nodes) == usize::MAX {
             return Err(unsupported);
         }
         let (f, f2) = (ngf, 2 * ngf);
@@ -525,8 +513,12 @@ impl<'a> Ncsnv2<'a> {
             .map(|e| {
                 let name = e.name();
                 let numel = e.shape(ngf).and_then(|s| s.numel()).unwrap_or(0);
-                let full_res = ["begin_conv", "end_conv", "res1.", "res2.0."].iter().any(|p| name.starts_with(p))
-                    || (name.starts_with("refine4") && !name.contains("adapt_convs.1") && !name.contains("msf.convs.1"));
+                let full_res = ["begin_conv", "end_conv", "res1.", "res2.0."]
+                    .iter()
+                    .any(|p| name.starts_with(p))
+                    || (name.starts_with("refine4")
+                        && !name.contains("adapt_convs.1")
+                        && !name.contains("msf.convs.1"));
                 2 * numel * if full_res { full } else { half }
             })
             .sum()
@@ -542,13 +534,7 @@ impl<'a> Ncsnv2<'a> {
     ///
     /// Errors: [`NnError::Length`] for `x` or `out`, [`NnError::ScratchTooSmall`],
     /// [`NnError::BadSigma`].
-    pub fn forward(
-        &self,
-        x: &[f32],
-        sigma: f32,
-        scratch: &mut [f32],
-        out: &mut [f32],
-    ) -> Result<(), NnError> {
+    pub fn forward(&self, x: &[f32], sigma: f32, scratch: &mut [f32], out: &mut [f32]) -> Result<(), NnError> {
         let (f, n) = (self.ngf, self.nodes);
         let regions = Regions::new(f, n).ok_or(NnError::UnsupportedNetwork { ngf: f, nodes: n })?;
         check_len("network input", x.len(), ROWS * n)?;
@@ -729,11 +715,7 @@ impl Regions {
         let Some(pad_half) = padded_len(f2, ROWS / 2, nodes / 2, 4) else {
             return None;
         };
-        let pad = if pad_full > pad_half {
-            pad_full
-        } else {
-            pad_half
-        };
+        let pad = if pad_full > pad_half { pad_full } else { pad_half };
         let weights = weight_scratch_len(f2, Taps::Three { dilation: 1 });
         let Some(_) = mul_add(OC_BLOCK * 9, f2, 0) else {
             return None;
@@ -792,13 +774,7 @@ impl Engine for Kit<'_> {
     type E = f32;
     type Layout = PadLayout;
 
-    fn pad_for(
-        &mut self,
-        conv: &Conv<'_>,
-        x: &[f32],
-        shape: Shape,
-        pre: Pre<'_, '_>,
-    ) -> Result<PadLayout, NnError> {
+    fn pad_for(&mut self, conv: &Conv<'_>, x: &[f32], shape: Shape, pre: Pre<'_, '_>) -> Result<PadLayout, NnError> {
         let layout = layout_for(conv, shape)?;
         let map = match pre {
             Pre::Identity => Map::Identity,
@@ -813,12 +789,7 @@ impl Engine for Kit<'_> {
         Ok(layout)
     }
 
-    fn max_pool_for(
-        &mut self,
-        conv: &Conv<'_>,
-        x: &[f32],
-        shape: Shape,
-    ) -> Result<PadLayout, NnError> {
+    fn max_pool_for(&mut self, conv: &Conv<'_>, x: &[f32], shape: Shape) -> Result<PadLayout, NnError> {
         let layout = layout_for(conv, shape)?;
         max_pool5x5_padded(x, layout, self.row, self.p)?;
         Ok(layout)
@@ -835,12 +806,8 @@ impl Engine for Kit<'_> {
     ) -> Result<(), NnError> {
         let (taps, bias, c_out) = (conv.taps, conv.bias, conv.c_out);
         match conv.weight {
-            TensorData::F32(wt) => conv_padded(
-                self.p, layout, taps, wt, bias, c_out, pool, store, self.w, out,
-            ),
-            TensorData::F16(wt) => conv_padded(
-                self.p, layout, taps, wt, bias, c_out, pool, store, self.w, out,
-            ),
+            TensorData::F32(wt) => conv_padded(self.p, layout, taps, wt, bias, c_out, pool, store, self.w, out),
+            TensorData::F16(wt) => conv_padded(self.p, layout, taps, wt, bias, c_out, pool, store, self.w, out),
         }
     }
 
@@ -923,11 +890,7 @@ pub(crate) mod tests {
             .collect()
     }
 
-    pub(crate) fn net<'a>(
-        ngf: usize,
-        nodes: usize,
-        w: &'a HashMap<String, (Vec<u32>, Vec<f32>)>,
-    ) -> Ncsnv2<'a> {
+    pub(crate) fn net<'a>(ngf: usize, nodes: usize, w: &'a HashMap<String, (Vec<u32>, Vec<f32>)>) -> Ncsnv2<'a> {
         Ncsnv2::from_tensors(ngf, nodes, |name| {
             w.get(name).map(|(dims, v)| Tensor {
                 shape: crate::weights::Shape::new(dims).unwrap(),
@@ -1006,9 +969,7 @@ pub(crate) mod tests {
             for b in 1..=blocks {
                 let residual = x.clone();
                 for st in 1..=2 {
-                    x = self
-                        .conv(&Self::elu(&x), s, &format!("{p}.{b}_{st}_conv"), t1, false)
-                        .0;
+                    x = self.conv(&Self::elu(&x), s, &format!("{p}.{b}_{st}_conv"), t1, false).0;
                 }
                 x = Self::add(&x, &residual);
             }
@@ -1048,17 +1009,10 @@ pub(crate) mod tests {
                 let mut pooled = vec![0.0; path.len()];
                 let mut row = vec![0.0; out.w];
                 max_pool5x5(&path, out, &mut row, &mut pooled).unwrap();
-                path = self
-                    .conv(&pooled, out, &format!("{p}.crp.convs.{i}"), t1, false)
-                    .0;
+                path = self.conv(&pooled, out, &format!("{p}.crp.convs.{i}"), t1, false).0;
                 h = Self::add(&path, &h);
             }
-            self.rcu(
-                &h,
-                out,
-                &format!("{p}.output_convs"),
-                if end { 3 } else { 1 },
-            )
+            self.rcu(&h, out, &format!("{p}.output_convs"), if end { 3 } else { 1 })
         }
         fn forward(&self, f: usize, n: usize, x: &[f32], sigma: f32) -> Vec<f32> {
             let t1 = Taps::Three { dilation: 1 };
@@ -1092,13 +1046,7 @@ pub(crate) mod tests {
 
     #[test]
     fn forward_equals_the_unfused_reference_bit_for_bit() {
-        for (ngf, nodes, seed) in [
-            (8usize, 64usize, 1u64),
-            (2, 8, 2),
-            (3, 2, 3),
-            (5, 18, 4),
-            (4, 40, 5),
-        ] {
+        for (ngf, nodes, seed) in [(8usize, 64usize, 1u64), (2, 8, 2), (3, 2, 3), (5, 18, 4), (4, 40, 5)] {
             let w = random_weights(ngf as u32, seed);
             let net = net(ngf, nodes, &w);
             let x = input(nodes, seed + 100);
@@ -1154,10 +1102,7 @@ pub(crate) mod tests {
             .map(|(k, (d, v))| {
                 (
                     k.clone(),
-                    (
-                        d.clone(),
-                        v.iter().map(|&x| half::f16::from_f32(x).to_f32()).collect(),
-                    ),
+                    (d.clone(), v.iter().map(|&x| half::f16::from_f32(x).to_f32()).collect()),
                 )
             })
             .collect();
@@ -1166,10 +1111,7 @@ pub(crate) mod tests {
             .map(|(k, (d, v))| {
                 (
                     k.clone(),
-                    (
-                        d.clone(),
-                        v.iter().map(|&x| half::f16::from_f32(x)).collect(),
-                    ),
+                    (d.clone(), v.iter().map(|&x| half::f16::from_f32(x)).collect()),
                 )
             })
             .collect();
@@ -1254,10 +1196,7 @@ pub(crate) mod tests {
         let x = input(nodes, 14);
         let mut out = vec![0.0; 6 * nodes];
         for sigma in [0.0, -1.0, f32::NAN, f32::INFINITY] {
-            assert_eq!(
-                net.forward(&x, sigma, &mut scratch, &mut out),
-                Err(NnError::BadSigma)
-            );
+            assert_eq!(net.forward(&x, sigma, &mut scratch, &mut out), Err(NnError::BadSigma));
         }
         assert!(matches!(
             net.forward(&x[1..], 1.0, &mut scratch, &mut out),

@@ -96,7 +96,9 @@ mod tests {
 
     #[test]
     fn pieces_and_reference_agree() {
-        let data: Vec<u8> = (0..1000u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
+        let data: Vec<u8> = (0..1000u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+            .collect();
         let whole = crc32(&data);
         assert_eq!(whole, slow(&data));
         let mut c = Crc32::new();

@@ -141,7 +141,10 @@ impl core::fmt::Display for FormatError {
             TensorMisaligned { index } => write!(f, "weights: tensor {index}: offset not 16-aligned"),
             TensorOverlap { index } => write!(f, "weights: tensor {index}: overlaps the previous"),
             CrcMismatch { stored, computed } => {
-                write!(f, "weights: CRC mismatch (stored {stored:#010x}, computed {computed:#010x})")
+                write!(
+                    f,
+                    "weights: CRC mismatch (stored {stored:#010x}, computed {computed:#010x})"
+                )
             }
             NonFinite { index, element } => {
                 write!(f, "weights: tensor {index} element {element} is not finite")

@@ -11,7 +11,7 @@
 //! ```
 
 use super::error::FormatError;
-use super::layout::{Shape, MAX_RANK};
+use super::layout::{MAX_RANK, Shape};
 use super::{Architecture, Dtype, Header, MAX_NGF, Range, Scaling, Schedule};
 
 /// A format version. Readers reject an unknown `major` and accept any `minor` (a higher minor
@@ -267,7 +267,10 @@ pub(crate) struct Preamble {
 /// Reads and checks the first 32 bytes: alignment aside, the checks a reader can make before
 /// it knows the file length (`FORMAT.md`, reader checks 2-5).
 pub(crate) fn read_preamble(b: &[u8]) -> Result<Preamble, FormatError> {
-    let truncated = |needed: usize| FormatError::Truncated { needed: needed as u64, actual: b.len() as u64 };
+    let truncated = |needed: usize| FormatError::Truncated {
+        needed: needed as u64,
+        actual: b.len() as u64,
+    };
     let magic: [u8; 8] = bytes_at(b, field::MAGIC).ok_or(truncated(8))?;
     if magic != MAGIC {
         return Err(FormatError::BadMagic);
@@ -296,21 +299,33 @@ pub(crate) fn read_preamble(b: &[u8]) -> Result<Preamble, FormatError> {
     {
         return Err(FormatError::BadHeader { field: "header_len" });
     }
-    if (entry_len as usize) < ENTRY_LEN || !entry_len.is_multiple_of(4) || (same_minor && entry_len as usize != ENTRY_LEN) {
+    if (entry_len as usize) < ENTRY_LEN
+        || !entry_len.is_multiple_of(4)
+        || (same_minor && entry_len as usize != ENTRY_LEN)
+    {
         return Err(FormatError::BadHeader { field: "entry_len" });
     }
-    Ok(Preamble { version: Version { major, minor }, header_len, entry_len, tensor_count, file_len })
+    Ok(Preamble {
+        version: Version { major, minor },
+        header_len,
+        entry_len,
+        tensor_count,
+        file_len,
+    })
 }
 
 /// Decodes the model fields of a header whose buffer holds at least [`HEADER_LEN`] bytes, and
 /// validates them ([`Header::validate`], the architecture and dtype codes, reserved bytes).
 pub(crate) fn decode_header(b: &[u8], version: Version) -> Result<(Header, Dtype), FormatError> {
-    let short = FormatError::Truncated { needed: HEADER_LEN as u64, actual: b.len() as u64 };
+    let short = FormatError::Truncated {
+        needed: HEADER_LEN as u64,
+        actual: b.len() as u64,
+    };
     let u16f = |o| u16_at(b, o).ok_or(short);
     let u32f = |o| u32_at(b, o).ok_or(short);
     let f64f = |o| f64_at(b, o).ok_or(short);
-    let architecture = Architecture::from_code(u16f(field::ARCHITECTURE)?)
-        .ok_or(FormatError::BadHeader { field: "architecture" })?;
+    let architecture =
+        Architecture::from_code(u16f(field::ARCHITECTURE)?).ok_or(FormatError::BadHeader { field: "architecture" })?;
     let dtype = Dtype::from_code(u16f(field::DTYPE)?).ok_or(FormatError::BadHeader { field: "dtype" })?;
     let denoise = match b.get(field::DENOISE) {
         Some(0) => false,
@@ -337,7 +352,10 @@ pub(crate) fn decode_header(b: &[u8], version: Version) -> Result<(Header, Dtype
             eps: f64f(field::EPS)?,
             denoise,
         },
-        scaling: Scaling { t_max_s: f64f(field::T_MAX_S)?, ranges },
+        scaling: Scaling {
+            t_max_s: f64f(field::T_MAX_S)?,
+            ranges,
+        },
         train_steps: u64_at(b, field::TRAIN_STEPS).ok_or(short)?,
     };
     header.validate()?;

@@ -58,7 +58,10 @@ impl Shape {
         }
         let mut d = [0u32; MAX_RANK];
         d[..dims.len()].copy_from_slice(dims);
-        Some(Shape { dims: d, rank: dims.len() as u8 })
+        Some(Shape {
+            dims: d,
+            rank: dims.len() as u8,
+        })
     }
 
     /// The dimensions, outermost first (`rank()` of them).
@@ -74,7 +77,9 @@ impl Shape {
     /// The number of elements (the product of the dimensions; 1 for rank 0), or `None` on
     /// overflow of a `u64`.
     pub fn numel(&self) -> Option<u64> {
-        self.dims().iter().try_fold(1u64, |acc, &d| acc.checked_mul(u64::from(d)))
+        self.dims()
+            .iter()
+            .try_fold(1u64, |acc, &d| acc.checked_mul(u64::from(d)))
     }
 }
 
@@ -121,9 +126,7 @@ pub static LAYOUT: [LayoutEntry; TENSOR_COUNT] = build();
 /// The position of the variable called `name` in [`LAYOUT`] (and so in a weight file's tensor
 /// table), or `None` when NCSNv2 has no such variable. A binary search: the layout is sorted.
 pub fn index_of(name: &str) -> Option<usize> {
-    LAYOUT
-        .binary_search_by(|e| e.name_bytes().cmp(name.as_bytes()))
-        .ok()
+    LAYOUT.binary_search_by(|e| e.name_bytes().cmp(name.as_bytes())).ok()
 }
 
 /// The number of parameters of NCSNv2 with `ngf` filters (`1811 f^2 + 141 f + 1`), or `None`
@@ -146,7 +149,10 @@ struct Name {
 }
 
 impl Name {
-    const EMPTY: Name = Name { bytes: [0; MAX_NAME_LEN], len: 0 };
+    const EMPTY: Name = Name {
+        bytes: [0; MAX_NAME_LEN],
+        len: 0,
+    };
 
     /// Appends bytes without a separator.
     const fn raw(mut self, s: &[u8]) -> Name {
@@ -211,7 +217,11 @@ impl Builder {
             d[i] = dims[i];
             i += 1;
         }
-        self.entries[self.len] = LayoutEntry { name, rank: dims.len() as u8, dims: d };
+        self.entries[self.len] = LayoutEntry {
+            name,
+            rank: dims.len() as u8,
+            dims: d,
+        };
         self.len += 1;
     }
 
@@ -239,7 +249,11 @@ impl Builder {
         self.conv(p.seg(b"conv1"), c_in, mid, K3, true);
         self.norm(p.seg(b"normalize2"), mid);
         let pooled = down && !dilated;
-        let conv2 = if pooled { p.seg(b"conv2").seg(b"conv") } else { p.seg(b"conv2") };
+        let conv2 = if pooled {
+            p.seg(b"conv2").seg(b"conv")
+        } else {
+            p.seg(b"conv2")
+        };
         self.conv(conv2, mid, c_out, K3, true);
         let c_differ = !matches!((c_in, c_out), (Dim::Ngf(a), Dim::Ngf(b)) if a == b);
         if down || c_differ {
@@ -295,8 +309,15 @@ impl Builder {
 
 /// Walks NCSNv2 (host `Ncsnv2::new`) and sorts the variables by name.
 const fn build() -> [LayoutEntry; TENSOR_COUNT] {
-    let placeholder = LayoutEntry { name: Name::EMPTY, rank: 0, dims: [NONE; MAX_RANK] };
-    let mut b = Builder { entries: [placeholder; TENSOR_COUNT], len: 0 };
+    let placeholder = LayoutEntry {
+        name: Name::EMPTY,
+        rank: 0,
+        dims: [NONE; MAX_RANK],
+    };
+    let mut b = Builder {
+        entries: [placeholder; TENSOR_COUNT],
+        len: 0,
+    };
     let root = Name::EMPTY;
 
     b.conv(root.seg(b"begin_conv"), IMAGE, F1, K3, true);

@@ -249,7 +249,11 @@ pub struct LengthError {
 
 impl core::fmt::Display for LengthError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        write!(f, "weights: buffer holds {} values, the tensor has {}", self.actual, self.expected)
+        write!(
+            f,
+            "weights: buffer holds {} values, the tensor has {}",
+            self.actual, self.expected
+        )
     }
 }
 
@@ -288,7 +292,10 @@ impl<'a> Tensor<'a> {
     /// Copies all values, widened to f32, into `out`, which must hold exactly `len()` values.
     pub fn widen_into(&self, out: &mut [f32]) -> Result<(), LengthError> {
         if out.len() != self.len() {
-            return Err(LengthError { expected: self.len(), actual: out.len() });
+            return Err(LengthError {
+                expected: self.len(),
+                actual: out.len(),
+            });
         }
         match self.data {
             TensorData::F32(d) => out.copy_from_slice(d),

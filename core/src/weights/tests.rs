@@ -13,13 +13,26 @@ fn header(ngf: u32, nodes: u32) -> Header {
         channels: 1,
         rows: 6,
         nodes,
-        schedule: Schedule { sigma_max: 10.0, sigma_min: 0.01, levels: 232, steps_per_level: 5, eps: 6.2e-6, denoise: true },
+        schedule: Schedule {
+            sigma_max: 10.0,
+            sigma_min: 0.01,
+            levels: 232,
+            steps_per_level: 5,
+            eps: 6.2e-6,
+            denoise: true,
+        },
         scaling: Scaling {
             t_max_s: 4.0e7,
             ranges: [
                 Range { min: 0.0, max: 4.0e7 },
-                Range { min: -2.5e8, max: 2.5e8 },
-                Range { min: -2.4e8, max: 2.6e8 },
+                Range {
+                    min: -2.5e8,
+                    max: 2.5e8,
+                },
+                Range {
+                    min: -2.4e8,
+                    max: 2.6e8,
+                },
                 Range { min: -35.0, max: 35.0 },
                 Range { min: -34.0, max: 36.0 },
             ],
@@ -87,7 +100,10 @@ impl Aligned {
     fn new(bytes: &[u8]) -> Self {
         let mut words = vec![0u128; bytes.len().div_ceil(16) + 1];
         bytemuck::cast_slice_mut::<u128, u8>(&mut words)[..bytes.len()].copy_from_slice(bytes);
-        Aligned { words, len: bytes.len() }
+        Aligned {
+            words,
+            len: bytes.len(),
+        }
     }
     fn bytes(&self) -> &[u8] {
         &bytemuck::cast_slice::<u128, u8>(&self.words)[..self.len]
@@ -125,7 +141,10 @@ fn round_trip_f32_is_bitwise_and_f16_is_the_rounding() {
             assert_eq!(v.version(), VERSION);
             assert_eq!(v.len(), buf.bytes().len());
             assert_eq!(v.as_bytes().as_ptr(), buf.bytes().as_ptr(), "zero copy");
-            assert_eq!(v.crc32(), u32::from_le_bytes(buf.bytes()[v.len() - 4..].try_into().unwrap()));
+            assert_eq!(
+                v.crc32(),
+                u32::from_le_bytes(buf.bytes()[v.len() - 4..].try_into().unwrap())
+            );
             let mut count = 0;
             for (i, (name, t)) in v.tensors().enumerate() {
                 assert_eq!(v.get(name), Some(t));
@@ -181,8 +200,14 @@ fn misaligned_buffer() {
     let mut words = vec![0u128; file.len() / 16 + 2];
     let raw = bytemuck::cast_slice_mut::<u128, u8>(&mut words);
     raw[1..1 + file.len()].copy_from_slice(&file);
-    assert_eq!(check(&raw[1..1 + file.len()]).unwrap_err(), FormatError::Misaligned { offset: 1 });
-    assert_eq!(WeightsView::from_prefix(&raw[1..]).unwrap_err(), FormatError::Misaligned { offset: 1 });
+    assert_eq!(
+        check(&raw[1..1 + file.len()]).unwrap_err(),
+        FormatError::Misaligned { offset: 1 }
+    );
+    assert_eq!(
+        WeightsView::from_prefix(&raw[1..]).unwrap_err(),
+        FormatError::Misaligned { offset: 1 }
+    );
     // No weight file at all says so first, whatever its address.
     assert_eq!(check(&[]).unwrap_err(), FormatError::Truncated { needed: 8, actual: 0 });
     assert_eq!(check(&raw[2..40]).unwrap_err(), FormatError::BadMagic);
@@ -194,8 +219,14 @@ fn truncated_at_every_length() {
     let buf = Aligned::new(&file);
     for n in 0..file.len() {
         let err = check(&buf.bytes()[..n]).unwrap_err();
-        assert!(matches!(err, FormatError::Truncated { needed, actual } if actual == n as u64 && needed > actual), "{n}: {err:?}");
-        assert!(matches!(WeightsView::from_prefix(&buf.bytes()[..n]), Err(FormatError::Truncated { .. })));
+        assert!(
+            matches!(err, FormatError::Truncated { needed, actual } if actual == n as u64 && needed > actual),
+            "{n}: {err:?}"
+        );
+        assert!(matches!(
+            WeightsView::from_prefix(&buf.bytes()[..n]),
+            Err(FormatError::Truncated { .. })
+        ));
     }
 }
 
@@ -205,7 +236,13 @@ fn longer_buffer_is_a_length_mismatch_but_a_valid_prefix() {
     let n = file.len();
     file.extend_from_slice(&[0xFF; 20]);
     let buf = Aligned::new(&file);
-    assert_eq!(check(buf.bytes()).unwrap_err(), FormatError::LengthMismatch { header: n as u64, actual: n as u64 + 20 });
+    assert_eq!(
+        check(buf.bytes()).unwrap_err(),
+        FormatError::LengthMismatch {
+            header: n as u64,
+            actual: n as u64 + 20
+        }
+    );
     assert_eq!(WeightsView::from_prefix(buf.bytes()).unwrap().len(), n);
 }
 
@@ -240,10 +277,15 @@ fn payload_flip_is_a_crc_mismatch() {
     let mut buf = Aligned::new(&build(&header(1, 4), Dtype::F32));
     let n = buf.bytes().len();
     buf.bytes_mut()[n - 100] ^= 0x01;
-    assert!(matches!(check(buf.bytes()).unwrap_err(), FormatError::CrcMismatch { stored, computed } if stored != computed));
+    assert!(
+        matches!(check(buf.bytes()).unwrap_err(), FormatError::CrcMismatch { stored, computed } if stored != computed)
+    );
     buf.bytes_mut()[n - 100] ^= 0x01;
     buf.bytes_mut()[n - 1] ^= 0x80; // the CRC itself
-    assert!(matches!(check(buf.bytes()).unwrap_err(), FormatError::CrcMismatch { .. }));
+    assert!(matches!(
+        check(buf.bytes()).unwrap_err(),
+        FormatError::CrcMismatch { .. }
+    ));
 }
 
 #[test]
@@ -258,8 +300,14 @@ fn magic_version_endianness() {
         edited(|b| b[field::MAJOR..][..2].copy_from_slice(&0u16.to_le_bytes())),
         Err(FormatError::UnsupportedVersion { major: 0, minor: 0 })
     );
-    assert_eq!(edited(|b| b[field::ENDIAN..][..4].reverse()), Err(FormatError::WrongEndianness));
-    assert_eq!(edited(|b| b[field::ENDIAN] = 0), Err(FormatError::BadHeader { field: "endianness" }));
+    assert_eq!(
+        edited(|b| b[field::ENDIAN..][..4].reverse()),
+        Err(FormatError::WrongEndianness)
+    );
+    assert_eq!(
+        edited(|b| b[field::ENDIAN] = 0),
+        Err(FormatError::BadHeader { field: "endianness" })
+    );
 }
 
 #[test]
@@ -271,9 +319,18 @@ fn a_higher_minor_is_accepted_and_may_use_reserved_bytes() {
     });
     assert_eq!(r, Ok(()));
     // The same bytes in a 1.0 file are an error.
-    assert_eq!(edited(|b| b[field::RESERVED + 5] = 1), Err(FormatError::BadHeader { field: "reserved" }));
-    assert_eq!(edited(|b| b[field::DENOISE + 1] = 1), Err(FormatError::BadHeader { field: "reserved" }));
-    assert_eq!(edited(|b| b[entry_at(3, entry::RESERVED)] = 1), Err(FormatError::BadTableEntry { index: 3 }));
+    assert_eq!(
+        edited(|b| b[field::RESERVED + 5] = 1),
+        Err(FormatError::BadHeader { field: "reserved" })
+    );
+    assert_eq!(
+        edited(|b| b[field::DENOISE + 1] = 1),
+        Err(FormatError::BadHeader { field: "reserved" })
+    );
+    assert_eq!(
+        edited(|b| b[entry_at(3, entry::RESERVED)] = 1),
+        Err(FormatError::BadTableEntry { index: 3 })
+    );
 }
 
 fn set_u32(b: &mut [u8], off: usize, v: u32) {
@@ -298,16 +355,25 @@ fn header_fields_out_of_range() {
     assert_eq!(edited(|b| set_u32(b, field::NODES, 5)), bad("nodes"));
     assert_eq!(edited(|b| set_u32(b, field::NODES, 0)), bad("nodes"));
     assert_eq!(edited(|b| set_u32(b, field::LEVELS, 1)), bad("levels"));
-    assert_eq!(edited(|b| set_u32(b, field::STEPS_PER_LEVEL, 0)), bad("steps_per_level"));
+    assert_eq!(
+        edited(|b| set_u32(b, field::STEPS_PER_LEVEL, 0)),
+        bad("steps_per_level")
+    );
     assert_eq!(edited(|b| set_f64(b, field::SIGMA_MAX, f64::NAN)), bad("sigma_max"));
-    assert_eq!(edited(|b| set_f64(b, field::SIGMA_MAX, f64::INFINITY)), bad("sigma_max"));
+    assert_eq!(
+        edited(|b| set_f64(b, field::SIGMA_MAX, f64::INFINITY)),
+        bad("sigma_max")
+    );
     assert_eq!(edited(|b| set_f64(b, field::SIGMA_MIN, 0.0)), bad("sigma_min"));
     assert_eq!(edited(|b| set_f64(b, field::SIGMA_MIN, 10.0)), bad("sigma_min"));
     assert_eq!(edited(|b| set_f64(b, field::EPS, -1.0)), bad("eps"));
     assert_eq!(edited(|b| b[field::DENOISE] = 2), bad("denoise"));
     assert_eq!(edited(|b| set_f64(b, field::T_MAX_S, 0.0)), bad("t_max_s"));
     assert_eq!(edited(|b| set_f64(b, field::RANGES + 16 * 3 + 8, -35.0)), bad("ranges"));
-    assert_eq!(edited(|b| set_f64(b, field::RANGES + 16 * 4, f64::NEG_INFINITY)), bad("ranges"));
+    assert_eq!(
+        edited(|b| set_f64(b, field::RANGES + 16 * 4, f64::NEG_INFINITY)),
+        bad("ranges")
+    );
     // train_steps is informational: any value is accepted.
     assert_eq!(edited(|b| b[field::TRAIN_STEPS..][..8].fill(0xFF)), Ok(()));
 }
@@ -316,22 +382,34 @@ fn header_fields_out_of_range() {
 fn file_length_field() {
     // Smaller than the real file: the buffer is longer than the file it claims to be.
     let r = edited(|b| set_u32(b, field::FILE_LEN, 300));
-    assert!(matches!(r, Err(FormatError::LengthMismatch { header: 300, .. })), "{r:?}");
+    assert!(
+        matches!(r, Err(FormatError::LengthMismatch { header: 300, .. })),
+        "{r:?}"
+    );
     let r = edited(|b| set_u32(b, field::FILE_LEN, u32::MAX));
-    assert!(matches!(r, Err(FormatError::Truncated { needed, .. }) if needed == u64::from(u32::MAX)), "{r:?}");
+    assert!(
+        matches!(r, Err(FormatError::Truncated { needed, .. }) if needed == u64::from(u32::MAX)),
+        "{r:?}"
+    );
     // A file that claims to be shorter than its own header.
     let mut b = build(&header(1, 4), Dtype::F16);
     b.truncate(100);
     set_u32(&mut b, field::FILE_LEN, 100);
     let buf = Aligned::new(&b);
-    assert_eq!(check(buf.bytes()).unwrap_err(), FormatError::BadHeader { field: "file_len" });
+    assert_eq!(
+        check(buf.bytes()).unwrap_err(),
+        FormatError::BadHeader { field: "file_len" }
+    );
 }
 
 #[test]
 fn tensor_count_and_table_bounds() {
     assert_eq!(
         edited(|b| set_u32(b, field::TENSOR_COUNT, 152)),
-        Err(FormatError::TensorCount { expected: 153, found: 152 })
+        Err(FormatError::TensorCount {
+            expected: 153,
+            found: 152
+        })
     );
     // A 1.0-compatible higher minor with entries so long that the table leaves the file.
     let r = edited(|b| {
@@ -349,25 +427,46 @@ fn shape_dtype_and_length_of_entries() {
     // first to disagree.
     assert_eq!(
         edited(|b| set_u32(b, field::NGF, 2)),
-        Err(FormatError::ShapeMismatch { index: 0, name: "begin_conv.bias" })
+        Err(FormatError::ShapeMismatch {
+            index: 0,
+            name: "begin_conv.bias"
+        })
     );
     assert_eq!(
         edited(|b| set_u32(b, entry_at(idx, entry::DIMS + 4), 3)),
-        Err(FormatError::ShapeMismatch { index: idx as u16, name })
+        Err(FormatError::ShapeMismatch {
+            index: idx as u16,
+            name
+        })
     );
     assert_eq!(
         edited(|b| b[entry_at(idx, entry::RANK)] = 3),
-        Err(FormatError::ShapeMismatch { index: idx as u16, name })
+        Err(FormatError::ShapeMismatch {
+            index: idx as u16,
+            name
+        })
     );
     let bias = layout::index_of("res2.0.conv2.conv.bias").unwrap();
     assert_eq!(
         edited(|b| set_u32(b, entry_at(bias, entry::DIMS + 4), 1)),
-        Err(FormatError::ShapeMismatch { index: bias as u16, name: "res2.0.conv2.conv.bias" }),
+        Err(FormatError::ShapeMismatch {
+            index: bias as u16,
+            name: "res2.0.conv2.conv.bias"
+        }),
         "dimensions past the rank must be 0"
     );
-    assert_eq!(edited(|b| b[entry_at(5, entry::DTYPE)] = 1), Err(FormatError::BadDtype { index: 5 }));
-    assert_eq!(edited(|b| b[entry_at(5, entry::DTYPE)] = 9), Err(FormatError::BadDtype { index: 5 }));
-    assert_eq!(edited(|b| b[entry_at(7, entry::LEN)] ^= 2), Err(FormatError::TensorLength { index: 7 }));
+    assert_eq!(
+        edited(|b| b[entry_at(5, entry::DTYPE)] = 1),
+        Err(FormatError::BadDtype { index: 5 })
+    );
+    assert_eq!(
+        edited(|b| b[entry_at(5, entry::DTYPE)] = 9),
+        Err(FormatError::BadDtype { index: 5 })
+    );
+    assert_eq!(
+        edited(|b| b[entry_at(7, entry::LEN)] ^= 2),
+        Err(FormatError::TensorLength { index: 7 })
+    );
 }
 
 fn offset_of(b: &[u8], i: usize) -> u32 {
@@ -376,9 +475,16 @@ fn offset_of(b: &[u8], i: usize) -> u32 {
 
 #[test]
 fn payload_placement() {
-    assert_eq!(edited(|b| set_u32(b, entry_at(0, entry::OFFSET), 0)), Err(FormatError::TensorOutOfBounds { index: 0 }));
     assert_eq!(
-        edited(|b| set_u32(b, entry_at(152, entry::OFFSET), format::align_up((b.len() - CRC_LEN) as u64).unwrap() as u32)),
+        edited(|b| set_u32(b, entry_at(0, entry::OFFSET), 0)),
+        Err(FormatError::TensorOutOfBounds { index: 0 })
+    );
+    assert_eq!(
+        edited(|b| set_u32(
+            b,
+            entry_at(152, entry::OFFSET),
+            format::align_up((b.len() - CRC_LEN) as u64).unwrap() as u32
+        )),
         Err(FormatError::TensorOutOfBounds { index: 152 })
     );
     assert_eq!(
@@ -411,7 +517,10 @@ fn payload_placement() {
     reseal(&mut file);
     let buf = Aligned::new(&file);
     let v = check(buf.bytes()).unwrap();
-    assert_eq!(v.tensor(last).unwrap().get(0), Some(half::f16::from_f32(value(last, 0)).to_f32()));
+    assert_eq!(
+        v.tensor(last).unwrap().get(0),
+        Some(half::f16::from_f32(value(last, 0)).to_f32())
+    );
 }
 
 #[test]
@@ -428,7 +537,10 @@ fn non_finite_weights() {
     let o = offset_of(buf.bytes(), 4) as usize;
     buf.bytes_mut()[o..o + 4].copy_from_slice(&f32::INFINITY.to_le_bytes());
     reseal(buf.bytes_mut());
-    assert_eq!(check(buf.bytes()).unwrap_err(), FormatError::NonFinite { index: 4, element: 0 });
+    assert_eq!(
+        check(buf.bytes()).unwrap_err(),
+        FormatError::NonFinite { index: 4, element: 0 }
+    );
 }
 
 #[test]
@@ -499,9 +611,10 @@ fn committed_test_files_are_current() {
     major[field::MAJOR] = 2;
     let mut swapped = small.clone();
     swapped[field::ENDIAN..][..4].reverse();
-    let mut files: Vec<(std::path::PathBuf, Vec<u8>)> = vec![
-        (root.join("src/weights/testdata/ngf1-n4-f16.trajw"), build(&header(1, 4), Dtype::F16)),
-    ];
+    let mut files: Vec<(std::path::PathBuf, Vec<u8>)> = vec![(
+        root.join("src/weights/testdata/ngf1-n4-f16.trajw"),
+        build(&header(1, 4), Dtype::F16),
+    )];
     let corpus = root.join("fuzz/corpus/from_bytes");
     let mut seed = |name: &str, bytes: Vec<u8>| files.push((corpus.join(name), bytes));
     seed("ngf1-n2-f16", small.clone());
@@ -520,7 +633,11 @@ fn committed_test_files_are_current() {
             std::fs::write(path, bytes).unwrap();
         } else {
             let on_disk = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-            assert!(on_disk == *bytes, "{} is stale: rerun with TRAJ_REGEN_TESTDATA=1", path.display());
+            assert!(
+                on_disk == *bytes,
+                "{} is stale: rerun with TRAJ_REGEN_TESTDATA=1",
+                path.display()
+            );
         }
     }
 }

@@ -14,7 +14,12 @@ fn preamble(bytes: &[u8]) -> Result<format::Preamble, FormatError> {
         return Err(FormatError::BigEndianHost);
     }
     match format::bytes_at::<8>(bytes, format::field::MAGIC) {
-        None => return Err(FormatError::Truncated { needed: 8, actual: bytes.len() as u64 }),
+        None => {
+            return Err(FormatError::Truncated {
+                needed: 8,
+                actual: bytes.len() as u64,
+            });
+        }
         Some(m) if m != format::MAGIC => return Err(FormatError::BadMagic),
         Some(_) => {}
     }
@@ -52,10 +57,16 @@ impl<'a> WeightsView<'a> {
         let file_len = u64::from(pre.file_len);
         let actual = bytes.len() as u64;
         if actual < file_len {
-            return Err(FormatError::Truncated { needed: file_len, actual });
+            return Err(FormatError::Truncated {
+                needed: file_len,
+                actual,
+            });
         }
         if actual > file_len {
-            return Err(FormatError::LengthMismatch { header: file_len, actual });
+            return Err(FormatError::LengthMismatch {
+                header: file_len,
+                actual,
+            });
         }
         let header_len = pre.header_len as usize;
         let entry_len = pre.entry_len as usize;
@@ -64,7 +75,10 @@ impl<'a> WeightsView<'a> {
         }
         let (header, dtype) = format::decode_header(bytes, pre.version)?;
         if pre.tensor_count as usize != TENSOR_COUNT {
-            return Err(FormatError::TensorCount { expected: TENSOR_COUNT as u32, found: pre.tensor_count });
+            return Err(FormatError::TensorCount {
+                expected: TENSOR_COUNT as u32,
+                found: pre.tensor_count,
+            });
         }
         // u64: header_len and entry_len are u32, so this cannot overflow.
         let table_end = pre.header_len as u64 + TENSOR_COUNT as u64 * pre.entry_len as u64;
@@ -81,7 +95,10 @@ impl<'a> WeightsView<'a> {
             if Dtype::from_code(raw.dtype) != Some(dtype) {
                 return Err(FormatError::BadDtype { index });
             }
-            let mismatch = FormatError::ShapeMismatch { index, name: layout_entry.name() };
+            let mismatch = FormatError::ShapeMismatch {
+                index,
+                name: layout_entry.name(),
+            };
             let expected = layout_entry.shape(header.ngf).ok_or(mismatch)?;
             let mut expected_dims = [0u32; layout::MAX_RANK];
             expected_dims[..expected.rank()].copy_from_slice(expected.dims());
@@ -116,7 +133,15 @@ impl<'a> WeightsView<'a> {
             return Err(FormatError::CrcMismatch { stored, computed });
         }
 
-        let view = WeightsView { bytes, header, dtype, version: pre.version, header_len, entry_len, crc: stored };
+        let view = WeightsView {
+            bytes,
+            header,
+            dtype,
+            version: pre.version,
+            header_len,
+            entry_len,
+            crc: stored,
+        };
         for index in 0..TENSOR_COUNT {
             // Every entry was checked above, so `tensor` finds each one.
             let t = view.tensor(index).ok_or(FormatError::TableOutOfBounds)?;
@@ -125,7 +150,10 @@ impl<'a> WeightsView<'a> {
                 TensorData::F16(d) => d.iter().position(|v| !v.is_finite()),
             };
             if let Some(element) = bad {
-                return Err(FormatError::NonFinite { index: index as u16, element: element as u32 });
+                return Err(FormatError::NonFinite {
+                    index: index as u16,
+                    element: element as u32,
+                });
             }
         }
         Ok(view)
@@ -135,9 +163,10 @@ impl<'a> WeightsView<'a> {
     /// flash partition): takes the length from the header and validates that prefix.
     pub fn from_prefix(bytes: &'a [u8]) -> Result<Self, FormatError> {
         let pre = preamble(bytes)?;
-        let file = bytes
-            .get(..pre.file_len as usize)
-            .ok_or(FormatError::Truncated { needed: u64::from(pre.file_len), actual: bytes.len() as u64 })?;
+        let file = bytes.get(..pre.file_len as usize).ok_or(FormatError::Truncated {
+            needed: u64::from(pre.file_len),
+            actual: bytes.len() as u64,
+        })?;
         Self::from_bytes(file)
     }
 
@@ -184,14 +213,20 @@ impl<'a> WeightsView<'a> {
     /// Tensor `index` of the table (the variable [`LAYOUT`]`[index]`), or `None` past the end.
     pub fn tensor(&self, index: usize) -> Option<Tensor<'a>> {
         let entry = LAYOUT.get(index)?;
-        let raw = format::read_entry(self.bytes, self.header_len.checked_add(index.checked_mul(self.entry_len)?)?)?;
+        let raw = format::read_entry(
+            self.bytes,
+            self.header_len.checked_add(index.checked_mul(self.entry_len)?)?,
+        )?;
         let start = raw.offset as usize;
         let payload = self.bytes.get(start..start.checked_add(raw.len as usize)?)?;
         let data = match self.dtype {
             Dtype::F32 => TensorData::F32(bytemuck::try_cast_slice(payload).ok()?),
             Dtype::F16 => TensorData::F16(bytemuck::try_cast_slice(payload).ok()?),
         };
-        Some(Tensor { shape: entry.shape(self.header.ngf)?, data })
+        Some(Tensor {
+            shape: entry.shape(self.header.ngf)?,
+            data,
+        })
     }
 
     /// The variable called `name` (a PyTorch `state_dict` name such as

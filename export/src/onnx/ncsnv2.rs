@@ -69,12 +69,7 @@ pub(crate) fn walk(ngf: usize, nodes: usize) -> Walk {
     let h = Value { name: h, ..x };
 
     let output = w.conv(&h, "begin_conv", f, 3, 1, true);
-    let layer1 = w.stage(
-        &output,
-        "res1",
-        [(f, Resample::None), (f, Resample::None)],
-        None,
-    );
+    let layer1 = w.stage(&output, "res1", [(f, Resample::None), (f, Resample::None)], None);
     let layer2 = w.stage(
         &layer1,
         "res2",
@@ -105,16 +100,10 @@ pub(crate) fn walk(ngf: usize, nodes: usize) -> Walk {
 
     // score = out / sigma.view(B, 1, 1, 1).
     let shape = w.graph.vector_i64("const/shape_b111", &[-1, 1, 1, 1]);
-    let sigma = w
-        .graph
-        .node("output", "Reshape", &[INPUT_SIGMA, &shape], vec![]);
+    let sigma = w.graph.node("output", "Reshape", &[INPUT_SIGMA, &shape], vec![]);
     let score = w.graph.node("output", "Div", &[&out.name, &sigma], vec![]);
     // The graph output has a fixed name: rename the last node's output.
-    let last = w
-        .graph
-        .nodes
-        .last_mut()
-        .expect("the Div node was just added");
+    let last = w.graph.nodes.last_mut().expect("the Div node was just added");
     debug_assert_eq!(last.output, [score]);
     last.output = vec![OUTPUT.to_owned()];
     w
@@ -133,15 +122,7 @@ impl Walk {
     /// A stride-1 `k x k` convolution `x.c -> c_out` with "same" zero padding
     /// `dilation * (k / 2)`; weights `{scope}.weight` `[c_out, c_in, k, k]` and, with `bias`,
     /// `{scope}.bias` `[c_out]` (`Conv2d` in layers.rs).
-    fn conv(
-        &mut self,
-        x: &Value,
-        scope: &str,
-        c_out: usize,
-        k: usize,
-        dilation: usize,
-        bias: bool,
-    ) -> Value {
+    fn conv(&mut self, x: &Value, scope: &str, c_out: usize, k: usize, dilation: usize, bias: bool) -> Value {
         let weight = self.param(format!("{scope}.weight"), vec![c_out, x.c, k, k]);
         let mut inputs = vec![x.name.clone(), weight];
         if bias {
@@ -246,12 +227,7 @@ impl Walk {
         let dm2 = g.node(scope, "Mul", &[&dm, &dm], vec![]);
         // ReduceSum takes its axes as an input from opset 13 on.
         let axis1 = g.vector_i64("const/axis_1", &[1]);
-        let ss = g.node(
-            scope,
-            "ReduceSum",
-            &[&dm2, &axis1],
-            vec![("keepdims", Attr::Int(1))],
-        );
+        let ss = g.node(scope, "ReduceSum", &[&dm2, &axis1], vec![("keepdims", Attr::Int(1))]);
         let dof = g.scalar_f32(&format!("const/channels_minus_one_{c}"), (c - 1) as f32);
         let v = g.node(scope, "Div", &[&ss, &dof], vec![]);
         let v_eps = g.node(scope, "Add", &[&v, &eps], vec![]);
@@ -271,13 +247,7 @@ impl Walk {
     }
 
     /// `res{k}`: two residual blocks `{scope}.0`, `{scope}.1`.
-    fn stage(
-        &mut self,
-        x: &Value,
-        scope: &str,
-        blocks: [(usize, Resample); 2],
-        dilation: Option<usize>,
-    ) -> Value {
+    fn stage(&mut self, x: &Value, scope: &str, blocks: [(usize, Resample); 2], dilation: Option<usize>) -> Value {
         let mut h = x.clone();
         for (i, (c_out, resample)) in blocks.into_iter().enumerate() {
             h = self.residual_block(&h, &format!("{scope}.{i}"), c_out, resample, dilation);
@@ -433,14 +403,7 @@ impl Walk {
 
     /// `RefineBlock`: an RCU (2 blocks) per input, MSF to the first input's size unless
     /// `start`, CRP, output RCU (3 blocks when `end`, else 1).
-    fn refine_block(
-        &mut self,
-        xs: &[Value],
-        scope: &str,
-        features: usize,
-        start: bool,
-        end: bool,
-    ) -> Value {
+    fn refine_block(&mut self, xs: &[Value], scope: &str, features: usize, start: bool, end: bool) -> Value {
         let hs: Vec<Value> = xs
             .iter()
             .enumerate()
@@ -453,10 +416,6 @@ impl Walk {
             self.msf(&hs, &format!("{scope}.msf"), features, h, w)
         };
         let pooled = self.crp(&fused, &format!("{scope}.crp"));
-        self.rcu(
-            &pooled,
-            &format!("{scope}.output_convs"),
-            if end { 3 } else { 1 },
-        )
+        self.rcu(&pooled, &format!("{scope}.output_convs"), if end { 3 } else { 1 })
     }
 }

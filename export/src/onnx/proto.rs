@@ -80,8 +80,7 @@ impl GraphBuilder {
     /// Adds (once) a 1-D f32 constant named `name` and returns the name.
     pub(crate) fn vector_f32(&mut self, name: &str, values: &[f32]) -> String {
         if !self.constants.iter().any(|t| t.name == name) {
-            self.constants
-                .push(f32_tensor(name, &[values.len()], values));
+            self.constants.push(f32_tensor(name, &[values.len()], values));
         }
         name.to_owned()
     }

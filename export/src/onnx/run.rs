@@ -37,8 +37,7 @@ impl TractModel {
                  must fit in usize"
             )));
         }
-        let proto =
-            ModelProto::decode(model_bytes).map_err(|e| OnnxError::Decode(e.to_string()))?;
+        let proto = ModelProto::decode(model_bytes).map_err(|e| OnnxError::Decode(e.to_string()))?;
         // The graph is fully convolutional, so tract would run it at any width; the weights
         // were trained for one, which the file records as the last dimension of `x`.
         if let Some(exported) = exported_nodes(&proto)
@@ -131,12 +130,7 @@ impl fmt::Debug for TractModel {
 
 /// The fixed last dimension of the graph input `x`, if the file declares one.
 fn exported_nodes(proto: &ModelProto) -> Option<usize> {
-    let input = proto
-        .graph
-        .as_ref()?
-        .input
-        .iter()
-        .find(|i| i.name == INPUT_X)?;
+    let input = proto.graph.as_ref()?.input.iter().find(|i| i.name == INPUT_X)?;
     let TypeValue::TensorType(tensor) = input.r#type.as_ref()?.value.as_ref()?;
     match tensor.shape.as_ref()?.dim.last()?.value.as_ref()? {
         DimValue::DimValue(n) => usize::try_from(*n).ok(),

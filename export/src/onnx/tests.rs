@@ -72,10 +72,7 @@ fn weight_list_has_the_reference_parameter_count_and_unique_names() {
     for f in [2usize, 3, 8, 16, 64] {
         let specs = tensor_specs(OnnxConfig::new(f, 64)).unwrap();
         assert_eq!(specs.len(), 153, "ngf {f}");
-        let total: usize = specs
-            .iter()
-            .map(|s| s.shape.iter().product::<usize>())
-            .sum();
+        let total: usize = specs.iter().map(|s| s.shape.iter().product::<usize>()).sum();
         assert_eq!(total, 1811 * f * f + 141 * f + 1, "ngf {f}");
         let names: HashSet<&str> = specs.iter().map(|s| s.name.as_str()).collect();
         assert_eq!(names.len(), specs.len(), "duplicate names for ngf {f}");
@@ -89,12 +86,7 @@ fn weight_list_has_the_reference_parameter_count_and_unique_names() {
 #[test]
 fn weight_names_and_shapes_follow_the_state_dict() {
     let specs = tensor_specs(OnnxConfig::new(8, 64)).unwrap();
-    let shape = |name: &str| -> Option<Vec<usize>> {
-        specs
-            .iter()
-            .find(|s| s.name == name)
-            .map(|s| s.shape.clone())
-    };
+    let shape = |name: &str| -> Option<Vec<usize>> { specs.iter().find(|s| s.name == name).map(|s| s.shape.clone()) };
     let cases: [(&str, &[usize]); 12] = [
         ("begin_conv.weight", &[8, 1, 3, 3]),
         ("begin_conv.bias", &[8]),
@@ -136,11 +128,7 @@ fn model_carries_opset_inputs_outputs_and_metadata() {
     assert_eq!(model.opset_import[0].domain, "");
     assert_eq!(model.producer_name, "traj");
     assert!(model.doc_string.contains("ngf = 2"), "{}", model.doc_string);
-    assert!(
-        model.doc_string.contains("nodes = 8"),
-        "{}",
-        model.doc_string
-    );
+    assert!(model.doc_string.contains("nodes = 8"), "{}", model.doc_string);
     let graph = model.graph.as_ref().unwrap();
     let input_names: Vec<&str> = graph.input.iter().map(|v| v.name.as_str()).collect();
     assert_eq!(input_names, ["x", "sigma"]);
@@ -209,28 +197,19 @@ fn samples_of_a_batch_are_independent_and_divided_by_their_sigma() {
     let bytes = model_bytes(config, 3);
     let per_sample = ROWS * 6;
     let (x, sigma) = inputs(3, 6, 5);
-    let batched = TractModel::load(&bytes, 3, 6)
-        .unwrap()
-        .run(&x, &sigma)
-        .unwrap();
+    let batched = TractModel::load(&bytes, 3, 6).unwrap().run(&x, &sigma).unwrap();
     let single = TractModel::load(&bytes, 1, 6).unwrap();
     for b in 0..3 {
         let xb = &x[b * per_sample..(b + 1) * per_sample];
         let alone = single.run(xb, &sigma[b..b + 1]).unwrap();
         let scale = alone.iter().fold(0f32, |m, v| m.max(v.abs()));
-        for (a, c) in alone
-            .iter()
-            .zip(&batched[b * per_sample..(b + 1) * per_sample])
-        {
+        for (a, c) in alone.iter().zip(&batched[b * per_sample..(b + 1) * per_sample]) {
             assert!((a - c).abs() <= 1e-5 * scale, "sample {b}: {a} vs {c}");
         }
         // The network is not conditioned on sigma: doubling it halves the score.
         let doubled = single.run(xb, &[2.0 * sigma[b]]).unwrap();
         for (a, d) in alone.iter().zip(&doubled) {
-            assert!(
-                (a - 2.0 * d).abs() <= 1e-5 * scale,
-                "sample {b}: {a} vs 2 x {d}"
-            );
+            assert!((a - 2.0 * d).abs() <= 1e-5 * scale, "sample {b}: {a} vs 2 x {d}");
         }
     }
 }
@@ -303,9 +282,7 @@ fn missing_wrong_shaped_and_extra_tensors_are_typed_errors() {
     twice.push(good[pos].clone());
     assert_eq!(
         ncsnv2_model(config, &twice).unwrap_err(),
-        OnnxError::DuplicateTensor {
-            name: name.to_owned()
-        }
+        OnnxError::DuplicateTensor { name: name.to_owned() }
     );
 
     // Weights for another width: the first tensor used already has the wrong shape.
@@ -326,19 +303,9 @@ fn missing_wrong_shaped_and_extra_tensors_are_typed_errors() {
 #[test]
 fn bad_configurations_are_typed_errors() {
     let t = random_tensors(OnnxConfig::new(2, 8), 1);
-    for (ngf, nodes) in [
-        (1, 8),
-        (0, 8),
-        (MAX_NGF + 1, 8),
-        (2, 7),
-        (2, 0),
-        (2, MAX_NODES + 2),
-    ] {
+    for (ngf, nodes) in [(1, 8), (0, 8), (MAX_NGF + 1, 8), (2, 7), (2, 0), (2, MAX_NODES + 2)] {
         let err = ncsnv2_model(OnnxConfig::new(ngf, nodes), &t).unwrap_err();
-        assert!(
-            matches!(err, OnnxError::InvalidConfig(_)),
-            "{ngf}, {nodes}: {err}"
-        );
+        assert!(matches!(err, OnnxError::InvalidConfig(_)), "{ngf}, {nodes}: {err}");
         assert!(tensor_specs(OnnxConfig::new(ngf, nodes)).is_err());
     }
     for opset in [13, 16, 18] {

@@ -34,7 +34,8 @@ pub fn max_drn(ds: &Dataset) -> Result<f64, CliError> {
     let mut worst = 0.0_f64;
     for i in 0..ds.count() {
         let view = TrajectoryView::new(ds.trajectory(i), ds.nodes).map_err(|e| CliError::Compute(e.to_string()))?;
-        let d = metrics::drn(&view, &Propagator::Kepler).map_err(|e| CliError::Compute(format!("transfer {i}: {e}")))?;
+        let d =
+            metrics::drn(&view, &Propagator::Kepler).map_err(|e| CliError::Compute(format!("transfer {i}: {e}")))?;
         worst = worst.max(d);
     }
     Ok(worst)
@@ -42,7 +43,11 @@ pub fn max_drn(ds: &Dataset) -> Result<f64, CliError> {
 
 /// The dataset-wide range of each row, `{row name: [min, max]}`.
 fn ranges_json(ds: &Dataset) -> serde_json::Value {
-    ROW_NAMES.iter().zip(ds.ranges.iter()).map(|(name, r)| ((*name).to_string(), json!([r.min, r.max]))).collect()
+    ROW_NAMES
+        .iter()
+        .zip(ds.ranges.iter())
+        .map(|(name, r)| ((*name).to_string(), json!([r.min, r.max])))
+        .collect()
 }
 
 fn meta_json(ds: &Dataset, cfg: &DatasetConfig) -> serde_json::Value {
@@ -89,15 +94,22 @@ fn meta_json(ds: &Dataset, cfg: &DatasetConfig) -> serde_json::Value {
 
 /// Writes the dataset's files into `out` (atomically, file by file).
 pub fn write(ds: &Dataset, cfg: &DatasetConfig, out: &Path) -> Result<(), CliError> {
-    let io = |path: &Path, source| CliError::Io { path: path.to_path_buf(), source };
+    let io = |path: &Path, source| CliError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
     std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
     let n = ds.nodes;
     let traj_path = out.join("trajectories.npy");
-    npy::write_f64(&traj_path, &[ds.count(), 5, n], &ds.trajectories)
-        .map_err(|source| CliError::Npy { path: traj_path.clone(), source })?;
+    npy::write_f64(&traj_path, &[ds.count(), 5, n], &ds.trajectories).map_err(|source| CliError::Npy {
+        path: traj_path.clone(),
+        source,
+    })?;
     let scaled_path = out.join("scaled.npy");
-    npy::write_f32(&scaled_path, &[ds.count(), 1, 6, n], &ds.scaled())
-        .map_err(|source| CliError::Npy { path: scaled_path.clone(), source })?;
+    npy::write_f32(&scaled_path, &[ds.count(), 1, 6, n], &ds.scaled()).map_err(|source| CliError::Npy {
+        path: scaled_path.clone(),
+        source,
+    })?;
     let meta_path = out.join("meta.json");
     let meta = serde_json::to_vec_pretty(&meta_json(ds, cfg)).map_err(|e| CliError::Compute(e.to_string()))?;
     atomic::write_atomic(&meta_path, &meta).map_err(|e| io(&meta_path, e))?;
@@ -110,7 +122,11 @@ pub fn run(args: &Args, quiet: bool) -> Result<Report, CliError> {
     let ds = dataset::generate(&cfg).map_err(CliError::Dataset)?;
     let generate_s = started.elapsed().as_secs_f64();
     if !quiet {
-        eprintln!("generated {} transfers at {} nodes in {generate_s:.2} s", ds.count(), ds.nodes);
+        eprintln!(
+            "generated {} transfers at {} nodes in {generate_s:.2} s",
+            ds.count(),
+            ds.nodes
+        );
     }
     let (max_drn, verify_s) = if args.no_verify {
         (None, 0.0)
@@ -118,7 +134,9 @@ pub fn run(args: &Args, quiet: bool) -> Result<Report, CliError> {
         let t = Instant::now();
         let d = max_drn(&ds)?;
         if d > 1e-12 {
-            return Err(CliError::Compute(format!("dataset check failed: max DRN {d:e} > 1e-12")));
+            return Err(CliError::Compute(format!(
+                "dataset check failed: max DRN {d:e} > 1e-12"
+            )));
         }
         (Some(d), t.elapsed().as_secs_f64())
     };
@@ -145,7 +163,10 @@ pub fn run(args: &Args, quiet: bool) -> Result<Report, CliError> {
     });
     let mut text = format!(
         "{} transfers at {} nodes ({} grid points dropped for 175-185 deg) -> {}\n",
-        ds.count(), ds.nodes, ds.excluded, args.out.display()
+        ds.count(),
+        ds.nodes,
+        ds.excluded,
+        args.out.display()
     );
     for (name, r) in ROW_NAMES.iter().zip(ds.ranges.iter()) {
         text += &format!("  {name:8} [{:.6e}, {:.6e}]\n", r.min, r.max);

@@ -3,13 +3,13 @@
 use std::path::PathBuf;
 
 use clap::ValueEnum;
-use serde_json::{json, Value};
-use traj_core::metrics::{Propagator, DATASET_DEPARTURE_WINDOW_MJD2000};
+use serde_json::{Value, json};
+use traj_core::metrics::{DATASET_DEPARTURE_WINDOW_MJD2000, Propagator};
 use traj_core::rk::Method;
 use traj_core::time::CalendarDate;
 
 use super::{CliError, Report};
-use crate::evaluate::metrics::{all_metrics, MetricOptions, FIELDS};
+use crate::evaluate::metrics::{FIELDS, MetricOptions, all_metrics};
 use crate::npy;
 use crate::stats::Summary;
 
@@ -29,8 +29,14 @@ impl PropagatorArg {
     pub(super) fn to_propagator(self, rk_steps: u32) -> Propagator {
         match self {
             PropagatorArg::Kepler => Propagator::Kepler,
-            PropagatorArg::Rk8 => Propagator::Rk { method: Method::Rk8, steps: rk_steps },
-            PropagatorArg::Rk4 => Propagator::Rk { method: Method::Rk4, steps: rk_steps },
+            PropagatorArg::Rk8 => Propagator::Rk {
+                method: Method::Rk8,
+                steps: rk_steps,
+            },
+            PropagatorArg::Rk4 => Propagator::Rk {
+                method: Method::Rk4,
+                steps: rk_steps,
+            },
         }
     }
 }
@@ -60,14 +66,17 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> Result<Report, CliError> {
-    let arr = npy::read_f64(&args.input).map_err(|source| CliError::Npy { path: args.input.clone(), source })?;
+    let arr = npy::read_f64(&args.input).map_err(|source| CliError::Npy {
+        path: args.input.clone(),
+        source,
+    })?;
     let (b, n) = match arr.shape.as_slice() {
         [b, 5, n] if *n >= 2 => (*b, *n),
         other => {
             return Err(CliError::Usage(format!(
                 "{}: expected shape [B, 5, n] with n >= 2, got {other:?}",
                 args.input.display()
-            )))
+            )));
         }
     };
     let propagator = args.propagator.to_propagator(args.rk_steps);
@@ -75,28 +84,49 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         return Err(CliError::Usage("--rk-steps must be at least 1".into()));
     }
     let date = |s: &str, flag: &str| {
-        CalendarDate::parse(s).map(|d| d.to_mjd2000()).map_err(|e| CliError::Usage(format!("{flag} {s:?}: {e}")))
+        CalendarDate::parse(s)
+            .map(|d| d.to_mjd2000())
+            .map_err(|e| CliError::Usage(format!("{flag} {s:?}: {e}")))
     };
     let window = if args.window_start == "2005-01-01" && args.window_end == "2006-01-01" {
         DATASET_DEPARTURE_WINDOW_MJD2000
     } else {
-        (date(&args.window_start, "--window-start")?, date(&args.window_end, "--window-end")?)
+        (
+            date(&args.window_start, "--window-start")?,
+            date(&args.window_end, "--window-end")?,
+        )
     };
     if window.1 < window.0 {
         return Err(CliError::Usage("--window-end is before --window-start".into()));
     }
 
-    let opts = MetricOptions { propagator, window_mjd2000: window, defects: false };
+    let opts = MetricOptions {
+        propagator,
+        window_mjd2000: window,
+        defects: false,
+    };
     let metrics = all_metrics(&arr.data[..b * 5 * n], n, &opts);
     let failures = metrics.iter().filter(|m| m.first_error().is_some()).count();
     let per: Vec<Value> = metrics.iter().map(|m| m.drn_json()).collect();
     let mut summary = serde_json::Map::new();
-    let mut text = format!("{b} trajectories of {n} nodes from {} ({failures} could not be evaluated)\n", args.input.display());
-    text += &format!("  {:14} {:>12} {:>12} {:>12} {:>12}\n", "metric", "mean", "std", "min", "max");
+    let mut text = format!(
+        "{b} trajectories of {n} nodes from {} ({failures} could not be evaluated)\n",
+        args.input.display()
+    );
+    text += &format!(
+        "  {:14} {:>12} {:>12} {:>12} {:>12}\n",
+        "metric", "mean", "std", "min", "max"
+    );
     for field in FIELDS {
-        let values: Vec<f64> = per.iter().filter_map(|v| v.get(field).and_then(Value::as_f64)).collect();
+        let values: Vec<f64> = per
+            .iter()
+            .filter_map(|v| v.get(field).and_then(Value::as_f64))
+            .collect();
         let s = Summary::of(&values);
-        text += &format!("  {field:14} {:12.4e} {:12.4e} {:12.4e} {:12.4e}\n", s.mean, s.std, s.min, s.max);
+        text += &format!(
+            "  {field:14} {:12.4e} {:12.4e} {:12.4e} {:12.4e}\n",
+            s.mean, s.std, s.min, s.max
+        );
         summary.insert(field.to_string(), json!(s));
     }
     if args.verbose {

@@ -33,7 +33,9 @@ pub struct Args {
 
 pub fn run(args: &Args) -> Result<Report, CliError> {
     let mjd2000 = match (&args.date, args.mjd2000) {
-        (Some(d), _) => CalendarDate::parse(d).map_err(|e| CliError::Usage(format!("--date {d:?}: {e}")))?.to_mjd2000(),
+        (Some(d), _) => CalendarDate::parse(d)
+            .map_err(|e| CliError::Usage(format!("--date {d:?}: {e}")))?
+            .to_mjd2000(),
         (None, Some(m)) => m,
         (None, None) => return Err(CliError::Usage("give --date or --mjd2000".into())),
     };
@@ -44,12 +46,20 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let s = ephemeris::state(body, mjd2000).map_err(|e| CliError::Usage(e.to_string()))?;
     let r = [s.r_m.x, s.r_m.y, s.r_m.z];
     let v = [s.v_m_s.x, s.v_m_s.y, s.v_m_s.z];
-    let date = CalendarDate::from_mjd2000(mjd2000).map(|d| d.to_string()).unwrap_or_default();
+    let date = CalendarDate::from_mjd2000(mjd2000)
+        .map(|d| d.to_string())
+        .unwrap_or_default();
     Ok(Report {
         json: json!({ "body": body.name(), "mjd2000": mjd2000, "r_m": r, "v_m_s": v }),
         text: format!(
             "{} at MJD2000 {mjd2000} ({date})\n  r = [{:.3}, {:.3}, {:.3}] m\n  v = [{:.6}, {:.6}, {:.6}] m/s",
-            body.name(), r[0], r[1], r[2], v[0], v[1], v[2]
+            body.name(),
+            r[0],
+            r[1],
+            r[2],
+            v[0],
+            v[1],
+            v[2]
         ),
     })
 }

@@ -57,11 +57,21 @@ fn read_snapshot_labels(path: &Path) -> Result<Vec<String>, CliError> {
     let bytes = match std::fs::read(path) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(source) => return Err(CliError::Io { path: path.to_path_buf(), source }),
+        Err(source) => {
+            return Err(CliError::Io {
+                path: path.to_path_buf(),
+                source,
+            });
+        }
     };
-    let v: serde_json::Value = serde_json::from_slice(&bytes)
-        .map_err(|e| CliError::Usage(format!("{}: not JSON: {e}", path.display())))?;
-    Ok(v["labels"].as_array().into_iter().flatten().filter_map(|l| l.as_str().map(str::to_owned)).collect())
+    let v: serde_json::Value =
+        serde_json::from_slice(&bytes).map_err(|e| CliError::Usage(format!("{}: not JSON: {e}", path.display())))?;
+    Ok(v["labels"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|l| l.as_str().map(str::to_owned))
+        .collect())
 }
 
 /// Reads a [B, 5, n] array (n >= 2, B >= 1) and returns it with (B, n).
@@ -125,10 +135,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         }
     };
     let reference = Reference::load(&dataset)?;
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| folder_beside(&args.samples, "eval"));
+    let out = args.out.clone().unwrap_or_else(|| folder_beside(&args.samples, "eval"));
 
     let options = evaluate::EvalOptions {
         propagator: args.propagator.to_propagator(args.rk_steps),
@@ -153,14 +160,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
             model: args.model.clone(),
             snapshot_labels,
         };
-        figures::draw_all(
-            &out,
-            &samples,
-            &reference,
-            &eval,
-            snapshots.as_deref(),
-            &opts,
-        )?
+        figures::draw_all(&out, &samples, &reference, &eval, snapshots.as_deref(), &opts)?
     };
     let json_path = out.join("evaluation.json");
     let mut extra = serde_json::Map::new();

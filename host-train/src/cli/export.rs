@@ -122,9 +122,14 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
 #[cfg(feature = "torch")]
 fn from_run(run: &Path) -> Result<Source, CliError> {
     let loaded = load_run(run, tch::Device::Cpu).map_err(|e| CliError::Compute(e.to_string()))?;
-    let tensors = crate::export::named_tensors(&loaded.vs).map_err(|e| CliError::Compute(format!("reading the weights: {e}")))?;
+    let tensors =
+        crate::export::named_tensors(&loaded.vs).map_err(|e| CliError::Compute(format!("reading the weights: {e}")))?;
     let header = header_for(&loaded)?;
-    Ok(Source { header, tensors, reference: Reference::Tch(Box::new(loaded)) })
+    Ok(Source {
+        header,
+        tensors,
+        reference: Reference::Tch(Box::new(loaded)),
+    })
 }
 
 #[cfg(not(feature = "torch"))]
@@ -136,19 +141,31 @@ fn from_run(_: &Path) -> Result<Source, CliError> {
 
 /// The header and every tensor (as f32) of the flat file at `path`.
 fn from_flat(path: &Path) -> Result<Source, CliError> {
-    let raw = std::fs::read(path).map_err(|source| CliError::Io { path: path.to_path_buf(), source })?;
+    let raw = std::fs::read(path).map_err(|source| CliError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     let bytes = AlignedBytes::copy_from(&raw);
     let view = WeightsView::from_bytes(bytes.as_slice())
         .map_err(|e| CliError::Compute(format!("{}: not a valid weight file: {e}", path.display())))?;
     let mut tensors = Vec::new();
     for (name, t) in view.tensors() {
         let mut data = vec![0.0f32; t.len()];
-        t.widen_into(&mut data).map_err(|e| CliError::Compute(format!("{name}: {e}")))?;
+        t.widen_into(&mut data)
+            .map_err(|e| CliError::Compute(format!("{name}: {e}")))?;
         let shape = t.shape.dims().iter().map(|&d| d as usize).collect();
-        tensors.push(NamedTensor { name: name.to_owned(), shape, data });
+        tensors.push(NamedTensor {
+            name: name.to_owned(),
+            shape,
+            data,
+        });
     }
     let header = *view.header();
-    Ok(Source { header, tensors, reference: Reference::Core(bytes) })
+    Ok(Source {
+        header,
+        tensors,
+        reference: Reference::Core(bytes),
+    })
 }
 
 /// [`crate::export::flat_header`] as a CLI error.
@@ -159,9 +176,15 @@ pub fn header_for(run: &LoadedRun) -> Result<Header, CliError> {
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<(), CliError> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| CliError::Io { path: dir.to_path_buf(), source: e })?;
+        std::fs::create_dir_all(dir).map_err(|e| CliError::Io {
+            path: dir.to_path_buf(),
+            source: e,
+        })?;
     }
-    crate::atomic::write_atomic(path, bytes).map_err(|e| CliError::Io { path: path.to_path_buf(), source: e })
+    crate::atomic::write_atomic(path, bytes).map_err(|e| CliError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })
 }
 
 fn export_flat(args: &Args, source: &Source) -> Result<Report, CliError> {
@@ -171,7 +194,8 @@ fn export_flat(args: &Args, source: &Source) -> Result<Report, CliError> {
         DtypeArg::F32 => Dtype::F32,
     };
     let bytes = flat::write(&header, tensors, dtype).map_err(|e| CliError::Compute(format!("flat export: {e}")))?;
-    let check = flat::verify(&bytes, tensors).map_err(|e| CliError::Compute(format!("flat export failed its reload check: {e}")))?;
+    let check = flat::verify(&bytes, tensors)
+        .map_err(|e| CliError::Compute(format!("flat export failed its reload check: {e}")))?;
     write_file(&args.out, &bytes)?;
     let dtype_name = if dtype == Dtype::F16 { "f16" } else { "f32" };
     let json = json!({
@@ -186,10 +210,22 @@ fn export_flat(args: &Args, source: &Source) -> Result<Report, CliError> {
     });
     let text = format!(
         "wrote {} ({} flat, {} bytes, CRC-32 {:08x}): ngf {}, {} nodes, step {}\n  reloaded through traj-core: {} tensors, {} values, {} bit-identical to the source ({}){}",
-        args.out.display(), dtype_name, check.bytes, check.crc32, header.ngf, header.nodes, header.train_steps,
-        check.tensors, check.values, check.exact, source.reference.name(),
+        args.out.display(),
+        dtype_name,
+        check.bytes,
+        check.crc32,
+        header.ngf,
+        header.nodes,
+        header.train_steps,
+        check.tensors,
+        check.values,
+        check.exact,
+        source.reference.name(),
         if dtype == Dtype::F16 {
-            format!(", every value equal to its f16 rounding (max relative change {:.2e})", check.max_rel_error)
+            format!(
+                ", every value equal to its f16 rounding (max relative change {:.2e})",
+                check.max_rel_error
+            )
         } else {
             String::new()
         },
@@ -198,7 +234,13 @@ fn export_flat(args: &Args, source: &Source) -> Result<Report, CliError> {
 }
 
 /// The forward pass of `reference` on `batch` images `x` (`[batch, 6, nodes]`) at `sigma`.
-fn reference_forward(reference: &Reference, x: &[f32], sigma: &[f32], batch: usize, nodes: usize) -> Result<Vec<f32>, CliError> {
+fn reference_forward(
+    reference: &Reference,
+    x: &[f32],
+    sigma: &[f32],
+    batch: usize,
+    nodes: usize,
+) -> Result<Vec<f32>, CliError> {
     match reference {
         #[cfg(feature = "torch")]
         Reference::Tch(loaded) => crate::export::tch_forward_f32(&loaded.model, x, sigma, batch, nodes)
@@ -224,7 +266,8 @@ fn reference_forward(reference: &Reference, x: &[f32], sigma: &[f32], batch: usi
 fn check_onnx(source: &Source, model_bytes: &[u8], batches: usize, seed: u64) -> Result<(f64, f64), CliError> {
     const BATCH: usize = 4;
     let nodes = source.header.nodes as usize;
-    let tract = onnx::TractModel::load(model_bytes, BATCH, nodes).map_err(|e| CliError::Compute(format!("tract: {e}")))?;
+    let tract =
+        onnx::TractModel::load(model_bytes, BATCH, nodes).map_err(|e| CliError::Compute(format!("tract: {e}")))?;
     let schedule = &source.header.schedule;
     let (lo, hi) = (schedule.sigma_min.ln(), schedule.sigma_max.ln());
     let mut rng = SplitMix64::new(seed);
@@ -234,9 +277,14 @@ fn check_onnx(source: &Source, model_bytes: &[u8], batches: usize, seed: u64) ->
         let x: Vec<f32> = (0..BATCH * 6 * nodes).map(|_| uniform() as f32).collect();
         let sigma: Vec<f32> = (0..BATCH).map(|_| (lo + (hi - lo) * uniform()).exp() as f32).collect();
         let want = reference_forward(&source.reference, &x, &sigma, BATCH, nodes)?;
-        let got = tract.run(&x, &sigma).map_err(|e| CliError::Compute(format!("tract: {e}")))?;
+        let got = tract
+            .run(&x, &sigma)
+            .map_err(|e| CliError::Compute(format!("tract: {e}")))?;
         let scale = want.iter().fold(0.0f64, |m, v| m.max(f64::from(v.abs())));
-        let diff = want.iter().zip(&got).fold(0.0f64, |m, (a, b)| m.max(f64::from((a - b).abs())));
+        let diff = want
+            .iter()
+            .zip(&got)
+            .fold(0.0f64, |m, (a, b)| m.max(f64::from((a - b).abs())));
         if !(diff.is_finite() && scale > 0.0) {
             return Err(CliError::Compute("ONNX check: non-finite or all-zero output".into()));
         }
@@ -248,7 +296,9 @@ fn check_onnx(source: &Source, model_bytes: &[u8], batches: usize, seed: u64) ->
 
 fn export_onnx(args: &Args, source: &Source) -> Result<Report, CliError> {
     if args.check_batches == 0 {
-        return Err(CliError::Usage("--check-batches must be at least 1: every export is checked".into()));
+        return Err(CliError::Usage(
+            "--check-batches must be at least 1: every export is checked".into(),
+        ));
     }
     let h = &source.header;
     let cfg = onnx::OnnxConfig::new(h.ngf as usize, h.nodes as usize);
@@ -272,7 +322,13 @@ fn export_onnx(args: &Args, source: &Source) -> Result<Report, CliError> {
     });
     let text = format!(
         "wrote {} (ONNX opset {}, {} bytes): ngf {}, {} nodes, step {}\n  tract-onnx vs {reference} on {} random batches of 4: max relative error {rel:.2e} (limit {ONNX_MAX_REL_ERROR:e})",
-        args.out.display(), cfg.opset, bytes.len(), h.ngf, h.nodes, h.train_steps, args.check_batches,
+        args.out.display(),
+        cfg.opset,
+        bytes.len(),
+        h.ngf,
+        h.nodes,
+        h.train_steps,
+        args.check_batches,
     );
     Ok(Report { json, text })
 }

@@ -121,7 +121,8 @@ fn sampler_settings(args: &Args, view: &WeightsView<'_>) -> Result<SamplerSettin
 
 /// Runs `traj generate`; progress on stderr.
 pub fn run(args: &Args) -> Result<Report, CliError> {
-    let date = CalendarDate::parse(&args.depart).map_err(|e| CliError::Usage(format!("--depart {:?}: {e}", args.depart)))?;
+    let date =
+        CalendarDate::parse(&args.depart).map_err(|e| CliError::Usage(format!("--depart {:?}: {e}", args.depart)))?;
     let tof_days = args.tof_days;
     if !(tof_days.is_finite() && tof_days > 0.0) {
         return Err(CliError::Usage(format!("--tof-days must be positive, got {tof_days}")));
@@ -134,8 +135,14 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         Some(t) => t,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
-    let weights = args.weights.clone().unwrap_or_else(|| PathBuf::from(traj_models::F32_TRAJW));
-    let raw = std::fs::read(&weights).map_err(|source| CliError::Io { path: weights.clone(), source })?;
+    let weights = args
+        .weights
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(traj_models::F32_TRAJW));
+    let raw = std::fs::read(&weights).map_err(|source| CliError::Io {
+        path: weights.clone(),
+        source,
+    })?;
     let bytes = traj_export::flat::AlignedBytes::copy_from(&raw);
     let view = WeightsView::from_bytes(bytes.as_slice())
         .map_err(|e| CliError::Compute(format!("{}: not a valid weight file: {e}", weights.display())))?;
@@ -157,12 +164,20 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let target = Target::of(depart_mjd2000, tof_s).map_err(|e| CliError::Usage(format!("--depart/--tof-days: {e}")))?;
     let settings = sampler_settings(args, &view)?;
     let few_step = args.schedule == ScheduleArg::FewStep && args.levels_every.is_none();
-    let guidance = args.guidance.unwrap_or(if few_step { EdmSettings::FROM_GUESS_GUIDANCE } else { traj_core::langevin::Known::DEFAULT_GUIDANCE });
+    let guidance = args.guidance.unwrap_or(if few_step {
+        EdmSettings::FROM_GUESS_GUIDANCE
+    } else {
+        traj_core::langevin::Known::DEFAULT_GUIDANCE
+    });
     if few_step && ends != Ends::Both {
-        return Err(CliError::Usage("--schedule few-step starts from the polar guess of both ends: use --ends both".into()));
+        return Err(CliError::Usage(
+            "--schedule few-step starts from the polar guess of both ends: use --ends both".into(),
+        ));
     }
     if !(guidance.is_finite() && guidance >= 0.0) {
-        return Err(CliError::Usage(format!("--guidance must be finite and at least 0, got {guidance}")));
+        return Err(CliError::Usage(format!(
+            "--guidance must be finite and at least 0, got {guidance}"
+        )));
     }
     let kernels = if args.exact { Kernels::Exact } else { Kernels::Batched };
     let (sampler, start) = if few_step {
@@ -170,7 +185,20 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     } else {
         (CoreSampler::Langevin(settings), crate::generate::Start::Noise)
     };
-    let request = Request { condition: Condition { depart_mjd2000, tof_s, ends }, count: args.count, seed: args.seed, sampler, start, guidance, threads, kernels };
+    let request = Request {
+        condition: Condition {
+            depart_mjd2000,
+            tof_s,
+            ends,
+        },
+        count: args.count,
+        seed: args.seed,
+        sampler,
+        start,
+        guidance,
+        threads,
+        kernels,
+    };
     let evaluations = match sampler {
         CoreSampler::Edm(e) => e.inpainted_evaluations(guidance),
         _ => settings.inpainted_evaluations(h.schedule.levels, guidance),
@@ -199,10 +227,15 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         .collect::<Result<_, _>>()?;
 
     let out = args.out.clone().unwrap_or_else(|| default_out(&args.depart, tof_days));
-    std::fs::create_dir_all(&out).map_err(|source| CliError::Io { path: out.clone(), source })?;
+    std::fs::create_dir_all(&out).map_err(|source| CliError::Io {
+        path: out.clone(),
+        source,
+    })?;
     let guesses_path = out.join("guesses.npy");
-    npy::write_f64(&guesses_path, &[args.count, 5, n], &drawn.trajectories)
-        .map_err(|source| CliError::Npy { path: guesses_path.clone(), source })?;
+    npy::write_f64(&guesses_path, &[args.count, 5, n], &drawn.trajectories).map_err(|source| CliError::Npy {
+        path: guesses_path.clone(),
+        source,
+    })?;
 
     let mut refined_data = None;
     let mut refined: Vec<Refined> = Vec::new();
@@ -211,7 +244,10 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         let boundary = Boundary::Ephemeris { depart_mjd2000, tof_s };
         refined = refine_all(&mut data, n, boundary, &Settings::default(), threads, &|_, _| {});
         let path = out.join("refined.npy");
-        npy::write_f64(&path, &[args.count, 5, n], &data).map_err(|source| CliError::Npy { path: path.clone(), source })?;
+        npy::write_f64(&path, &[args.count, 5, n], &data).map_err(|source| CliError::Npy {
+            path: path.clone(),
+            source,
+        })?;
         refined_data = Some((data, path));
     }
 
@@ -220,10 +256,20 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     } else {
         let path = out.join("generate.png");
         let best = refined.iter().position(|r| r.converged);
-        let highlight = refined_data.as_ref().zip(best).map(|((d, _), j)| &d[j * per..(j + 1) * per]);
-        let model = weights.file_stem().map_or(String::new(), |s| s.to_string_lossy().into_owned());
+        let highlight = refined_data
+            .as_ref()
+            .zip(best)
+            .map(|((d, _), j)| &d[j * per..(j + 1) * per]);
+        let model = weights
+            .file_stem()
+            .map_or(String::new(), |s| s.to_string_lossy().into_owned());
         let method = format!("{} ends held, w {guidance}, {evaluations} evaluations", ends_name(ends));
-        let labels = FigureLabels { model: &model, method: &method, depart: &args.depart, tof_days };
+        let labels = FigureLabels {
+            model: &model,
+            method: &method,
+            depart: &args.depart,
+            tof_days,
+        };
         draw(&path, &drawn.trajectories, highlight, n, &target, &labels)?;
         Some(path)
     };
@@ -257,7 +303,10 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         "generate_json": json_path, "per_guess": per_guess,
     });
     let bytes = serde_json::to_vec_pretty(&report).map_err(|e| CliError::Compute(e.to_string()))?;
-    atomic::write_atomic(&json_path, &bytes).map_err(|source| CliError::Io { path: json_path.clone(), source })?;
+    atomic::write_atomic(&json_path, &bytes).map_err(|source| CliError::Io {
+        path: json_path.clone(),
+        source,
+    })?;
 
     let mut text = format!(
         "{} guesses for {} + {tof_days} d ({} ends held, {evaluations} evaluations each, {:.1} s)\n",
@@ -279,7 +328,10 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     if args.refine {
         text += &format!(
             "refined: {}/{} converged, {:.2} iterations on average, {} on the Lambert arc (dv <= 1e-6)\n",
-            s["refined"]["converged"], args.count, s["refined"]["iterations_mean"].as_f64().unwrap_or(f64::NAN), s["refined"]["lambert_agree_1e-6"]
+            s["refined"]["converged"],
+            args.count,
+            s["refined"]["iterations_mean"].as_f64().unwrap_or(f64::NAN),
+            s["refined"]["lambert_agree_1e-6"]
         );
     }
     text += &format!("wrote {}, {}", guesses_path.display(), json_path.display());
@@ -293,7 +345,10 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     if let Some(o) = summary_json.as_object_mut() {
         o.remove("per_guess");
     }
-    Ok(Report { json: summary_json, text })
+    Ok(Report {
+        json: summary_json,
+        text,
+    })
 }
 
 fn default_out(depart: &str, tof_days: f64) -> PathBuf {
@@ -340,18 +395,42 @@ struct FigureLabels<'a> {
 /// requested ends. Right, with a refined transfer: each guess's distance from it node by
 /// node (median and range over the guesses, log y), since at this scale the guesses lie
 /// under the refined transfer.
-fn draw(path: &Path, guesses: &[f64], refined: Option<&[f64]>, n: usize, target: &Target, labels: &FigureLabels<'_>) -> Result<(), CliError> {
+fn draw(
+    path: &Path,
+    guesses: &[f64],
+    refined: Option<&[f64]>,
+    n: usize,
+    target: &Target,
+    labels: &FigureLabels<'_>,
+) -> Result<(), CliError> {
     let earth = orbit_polyline(traj_core::ephemeris::Body::Earth, 1827.0)?;
     let mars = orbit_polyline(traj_core::ephemeris::Body::Mars, 1827.0)?;
-    let orbits = [("Earth orbit", EARTH, earth.as_slice()), ("Mars orbit", MARS, mars.as_slice())];
+    let orbits = [
+        ("Earth orbit", EARTH, earth.as_slice()),
+        ("Mars orbit", MARS, mars.as_slice()),
+    ];
     let markers = [
         ("Earth at departure", EARTH, (target.r1_km.x, target.r1_km.y)),
         ("Mars at arrival", MARS, (target.r2_km.x, target.r2_km.y)),
     ];
-    let highlights: Vec<(&str, RGBColor, &[f64])> = refined.map(|r| ("refined transfer", RGBColor(20, 20, 20), r)).into_iter().collect();
+    let highlights: Vec<(&str, RGBColor, &[f64])> = refined
+        .map(|r| ("refined transfer", RGBColor(20, 20, 20), r))
+        .into_iter()
+        .collect();
     let count = guesses.len() / (5 * n);
-    let title = format!("{}: {count} guesses for {} + {} d", labels.model, labels.depart, labels.tof_days);
-    let fig = OrbitFigure { title: &title, trajectories: guesses, nodes: n, orbits: &orbits, markers: &markers, arc_alpha: 0.6, highlights: &highlights };
+    let title = format!(
+        "{}: {count} guesses for {} + {} d",
+        labels.model, labels.depart, labels.tof_days
+    );
+    let fig = OrbitFigure {
+        title: &title,
+        trajectories: guesses,
+        nodes: n,
+        orbits: &orbits,
+        markers: &markers,
+        arc_alpha: 0.6,
+        highlights: &highlights,
+    };
     let err = |e: plot::PlotError| CliError::Compute(format!("{}: {e}", path.display()));
     let Some(best) = refined else {
         let title = format!("{title} ({})", labels.method);
@@ -365,16 +444,36 @@ fn draw(path: &Path, guesses: &[f64], refined: Option<&[f64]>, n: usize, target:
     };
     // Median, smallest and largest distance at each node.
     let bands: Vec<Vec<f64>> = (0..n)
-        .map(|k| crate::stats::quantiles(&(0..count).map(|j| distance(j, k)).collect::<Vec<f64>>(), &[0.5, 0.0, 1.0]))
+        .map(|k| {
+            crate::stats::quantiles(
+                &(0..count).map(|j| distance(j, k)).collect::<Vec<f64>>(),
+                &[0.5, 0.0, 1.0],
+            )
+        })
         .collect();
     let edge = |j: usize| bands.iter().map(|b| b[j]).collect::<Vec<f64>>();
     let days: Vec<f64> = (0..n).map(|k| best[k] / DAY_S).collect();
     let (median, low, high) = (edge(0), edge(1), edge(2));
-    let band = plot::Band { center: &median, low: &low, high: &high, center_label: "median over the guesses", band_label: "smallest to largest" };
+    let band = plot::Band {
+        center: &median,
+        low: &low,
+        high: &high,
+        center_label: "median over the guesses",
+        band_label: "smallest to largest",
+    };
     let right = format!("Distance from the refined transfer ({})", labels.method);
     plot::draw_panels(path, 2, 2, (1000, 860), |i, tile, size| match i {
         0 => plot::draw_orbit_figure(tile, &fig, size),
-        _ => plot::draw_line_with_band(tile, &right, "time since departure (days)", "distance at the node (km)", &days, &band, true, size),
+        _ => plot::draw_line_with_band(
+            tile,
+            &right,
+            "time since departure (days)",
+            "distance at the node (km)",
+            &days,
+            &band,
+            true,
+            size,
+        ),
     })
     .map_err(err)
 }

@@ -45,7 +45,11 @@ pub enum BranchArg {
 pub fn run(args: &Args) -> Result<Report, CliError> {
     let r1 = Vec2::new(args.r1_m[0], args.r1_m[1]);
     let r2 = Vec2::new(args.r2_m[0], args.r2_m[1]);
-    let direction = if args.retrograde { Direction::Retrograde } else { Direction::Prograde };
+    let direction = if args.retrograde {
+        Direction::Retrograde
+    } else {
+        Direction::Prograde
+    };
     let sol = if args.revs == 0 {
         lambert::solve(r1, r2, args.tof_s, args.mu, direction)
     } else {

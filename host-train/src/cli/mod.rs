@@ -40,7 +40,10 @@ pub enum CliError {
     /// A file could not be read or written.
     Io { path: PathBuf, source: std::io::Error },
     /// A .npy file is malformed or of the wrong shape.
-    Npy { path: PathBuf, source: crate::npy::NpyError },
+    Npy {
+        path: PathBuf,
+        source: crate::npy::NpyError,
+    },
     /// Dataset generation failed.
     Dataset(crate::dataset::DatasetError),
     /// A computation in traj-core failed.
@@ -144,11 +147,20 @@ pub(crate) fn parse_pair(text: &str) -> Result<[f64; 2], String> {
     let [x, y] = parts.as_slice() else {
         return Err(format!("expected two comma-separated numbers X,Y, got {text:?}"));
     };
-    let num = |s: &str| s.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| format!("not a finite number: {s:?}"));
+    let num = |s: &str| {
+        s.parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("not a finite number: {s:?}"))
+    };
     Ok([num(x)?, num(y)?])
 }
 
 /// Parses a finite number.
 pub(crate) fn parse_finite(text: &str) -> Result<f64, String> {
-    text.trim().parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| format!("not a finite number: {text:?}"))
+    text.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite())
+        .ok_or_else(|| format!("not a finite number: {text:?}"))
 }

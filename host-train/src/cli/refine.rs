@@ -84,11 +84,17 @@ fn per_guess(r: &Refined) -> Value {
 }
 
 pub fn run(args: &Args) -> Result<Report, CliError> {
-    let arr = npy::read_f64(&args.samples).map_err(|source| CliError::Npy { path: args.samples.clone(), source })?;
+    let arr = npy::read_f64(&args.samples).map_err(|source| CliError::Npy {
+        path: args.samples.clone(),
+        source,
+    })?;
     let (b, n) = match arr.shape.as_slice() {
         [b, 5, n] if *n >= 2 && *b >= 1 => (*b, *n),
         other => {
-            return Err(CliError::Usage(format!("{}: expected [B, 5, n] with n >= 2, got {other:?}", args.samples.display())));
+            return Err(CliError::Usage(format!(
+                "{}: expected [B, 5, n] with n >= 2, got {other:?}",
+                args.samples.display()
+            )));
         }
     };
     let count = args.count.unwrap_or(b).min(b);
@@ -101,12 +107,21 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
             if !(tof.is_finite() && tof > 0.0) {
                 return Err(CliError::Usage(format!("--tof-days must be positive, got {tof}")));
             }
-            Boundary::Ephemeris { depart_mjd2000: date.to_mjd2000(), tof_s: tof * DAY_S }
+            Boundary::Ephemeris {
+                depart_mjd2000: date.to_mjd2000(),
+                tof_s: tof * DAY_S,
+            }
         }
         _ => Boundary::KeepEndpoints,
     };
-    let settings = Settings { max_iterations: args.max_iterations, tolerance_drn: args.tolerance, ..Settings::default() };
-    let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |t| t.get()));
+    let settings = Settings {
+        max_iterations: args.max_iterations,
+        tolerance_drn: args.tolerance,
+        ..Settings::default()
+    };
+    let threads = args
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |t| t.get()));
     let per = 5 * n;
     // Node times uniform over each guess's time of flight (`uniform_node_times` says why).
     let mut uniform = arr.data[..count * per].to_vec();
@@ -125,26 +140,42 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         }
         kinds.push((GuessKind::StraightLine, ends.iter().flat_map(straight_line).collect()));
         kinds.push((GuessKind::Polar, ends.iter().flat_map(polar).collect()));
-        let dir = args.dataset.clone().unwrap_or_else(|| PathBuf::from(format!("runs/dataset-{n}")));
+        let dir = args
+            .dataset
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(format!("runs/dataset-{n}")));
         if dir.is_dir() {
             let reference = Reference::load(&dir)?;
-            let near: Option<Vec<f64>> = ends.iter().map(|e| nearest_dataset(&reference, e)).collect::<Option<Vec<_>>>().map(|v| v.concat());
+            let near: Option<Vec<f64>> = ends
+                .iter()
+                .map(|e| nearest_dataset(&reference, e))
+                .collect::<Option<Vec<_>>>()
+                .map(|v| v.concat());
             match near {
                 Some(v) => {
                     kinds.push((GuessKind::NearestDataset, v));
                     dataset_used = Some(dir);
                 }
-                None => eprintln!("refine: {} has no {n}-node training transfers; nearest-dataset baseline skipped", dir.display()),
+                None => eprintln!(
+                    "refine: {} has no {n}-node training transfers; nearest-dataset baseline skipped",
+                    dir.display()
+                ),
             }
         } else {
-            eprintln!("refine: no dataset folder {} (make one with `traj dataset --nodes {n}`); nearest-dataset baseline skipped", dir.display());
+            eprintln!(
+                "refine: no dataset folder {} (make one with `traj dataset --nodes {n}`); nearest-dataset baseline skipped",
+                dir.display()
+            );
         }
     }
     let originals: Vec<Vec<f64>> = kinds.iter().map(|(_, g)| g.clone()).collect();
 
     let mut table = serde_json::Map::new();
     let mut all = serde_json::Map::new();
-    let mut text = format!("{count} guesses of {n} nodes from {}, boundary {boundary:?}\n", args.samples.display());
+    let mut text = format!(
+        "{count} guesses of {n} nodes from {}, boundary {boundary:?}\n",
+        args.samples.display()
+    );
     text += "| guess | converged | iterations (mean, max) | time per guess | Lambert dv <= 1e-6 |\n| --- | ---: | ---: | ---: | ---: |\n";
     for (kind, data) in kinds.iter_mut() {
         let results = refine_all(data, n, boundary, &settings, threads, &|done, total| {
@@ -165,19 +196,37 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
             s["lambert_agree_1e-6"],
         );
         table.insert(kind.name().into(), s);
-        all.insert(kind.name().into(), Value::Array(results.iter().map(per_guess).collect()));
+        all.insert(
+            kind.name().into(),
+            Value::Array(results.iter().map(per_guess).collect()),
+        );
     }
 
-    let out = args.out.clone().unwrap_or_else(|| super::evaluate::folder_beside(&args.samples, "refine"));
-    std::fs::create_dir_all(&out).map_err(|source| CliError::Io { path: out.clone(), source })?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| super::evaluate::folder_beside(&args.samples, "refine"));
+    std::fs::create_dir_all(&out).map_err(|source| CliError::Io {
+        path: out.clone(),
+        source,
+    })?;
     let refined_path = out.join("refined.npy");
-    npy::write_f64(&refined_path, &[count, 5, n], &kinds[0].1).map_err(|source| CliError::Npy { path: refined_path.clone(), source })?;
+    npy::write_f64(&refined_path, &[count, 5, n], &kinds[0].1).map_err(|source| CliError::Npy {
+        path: refined_path.clone(),
+        source,
+    })?;
     let figure = if args.no_plot {
         None
     } else {
         let j = args.figure_sample.min(count - 1);
         let path = out.join("refine.png");
-        draw(&path, &originals[0][j * per..(j + 1) * per], &kinds[0].1[j * per..(j + 1) * per], n, j)?;
+        draw(
+            &path,
+            &originals[0][j * per..(j + 1) * per],
+            &kinds[0].1[j * per..(j + 1) * per],
+            n,
+            j,
+        )?;
         Some(path)
     };
     let json_path = out.join("refine.json");
@@ -188,7 +237,10 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         "refined": refined_path, "figure": figure, "refine_json": json_path,
     });
     let bytes = serde_json::to_vec_pretty(&report).map_err(|e| CliError::Compute(e.to_string()))?;
-    atomic::write_atomic(&json_path, &bytes).map_err(|source| CliError::Io { path: json_path.clone(), source })?;
+    atomic::write_atomic(&json_path, &bytes).map_err(|source| CliError::Io {
+        path: json_path.clone(),
+        source,
+    })?;
     text += &format!("wrote {}, {}", refined_path.display(), json_path.display());
     if let Some(f) = &figure {
         text += &format!(", {}", f.display());
@@ -206,13 +258,27 @@ fn draw(path: &Path, guess: &[f64], refined: &[f64], n: usize, j: usize) -> Resu
     let depart = 1827.0; // orbits drawn from the 2005 window's first departure
     let earth = orbit_polyline(traj_core::ephemeris::Body::Earth, depart)?;
     let mars = orbit_polyline(traj_core::ephemeris::Body::Mars, depart)?;
-    let orbits = [("Earth orbit", EARTH, earth.as_slice()), ("Mars orbit", MARS, mars.as_slice())];
+    let orbits = [
+        ("Earth orbit", EARTH, earth.as_slice()),
+        ("Mars orbit", MARS, mars.as_slice()),
+    ];
     let markers = [
         ("departure", EARTH, (refined[n], refined[2 * n])),
         ("arrival", MARS, (refined[2 * n - 1], refined[3 * n - 1])),
     ];
-    let highlights = [("guess", RGBColor(150, 150, 150), guess), ("refined transfer", RGBColor(20, 20, 20), refined)];
+    let highlights = [
+        ("guess", RGBColor(150, 150, 150), guess),
+        ("refined transfer", RGBColor(20, 20, 20), refined),
+    ];
     let title = format!("Guess {j} and its refined transfer");
-    let fig = OrbitFigure { title: &title, trajectories: &[], nodes: n, orbits: &orbits, markers: &markers, arc_alpha: 1.0, highlights: &highlights };
+    let fig = OrbitFigure {
+        title: &title,
+        trajectories: &[],
+        nodes: n,
+        orbits: &orbits,
+        markers: &markers,
+        arc_alpha: 1.0,
+        highlights: &highlights,
+    };
     plot::draw_orbit_figure(path, &fig, (1100, 950)).map_err(|e| CliError::Compute(format!("{}: {e}", path.display())))
 }

@@ -8,12 +8,10 @@ use std::path::PathBuf;
 use serde_json::json;
 
 use super::{CliError, Report};
-#[cfg(feature = "torch")]
-use crate::sample::{
-    self, GenerateOptions, Levels, NoiseKind, SampleError, SamplerConfig, SnapshotConfig,
-};
-use crate::sample::core_engine::Kernels;
 use crate::npy;
+use crate::sample::core_engine::Kernels;
+#[cfg(feature = "torch")]
+use crate::sample::{self, GenerateOptions, Levels, NoiseKind, SampleError, SamplerConfig, SnapshotConfig};
 #[cfg(feature = "torch")]
 use crate::train;
 
@@ -137,21 +135,21 @@ fn sample_error(e: SampleError) -> CliError {
 
 /// Runs `traj sample`; progress goes to stderr (one line per batch), also with `--json`.
 pub fn run(args: &Args) -> Result<Report, CliError> {
-    let engine = args.engine.unwrap_or(if args.run.is_none() { Engine::Batch } else { Engine::Tch });
+    let engine = args
+        .engine
+        .unwrap_or(if args.run.is_none() { Engine::Batch } else { Engine::Tch });
     if engine == Engine::Tch && args.sampler != SamplerArg::Langevin {
-        return Err(CliError::Usage("--sampler ode-euler/ode-heun/few-step needs --engine core or batch".into()));
+        return Err(CliError::Usage(
+            "--sampler ode-euler/ode-heun/few-step needs --engine core or batch".into(),
+        ));
     }
     if args.count == 0 || args.batch == 0 {
-        return Err(CliError::Usage(
-            "--count and --batch must be at least 1".into(),
-        ));
+        return Err(CliError::Usage("--count and --batch must be at least 1".into()));
     }
     if let Some(e) = args.eps
         && !(e.is_finite() && e > 0.0)
     {
-        return Err(CliError::Usage(format!(
-            "--eps must be finite and positive, got {e}"
-        )));
+        return Err(CliError::Usage(format!("--eps must be finite and positive, got {e}")));
     }
     if args.snapshots.is_some() && args.snapshot_sample >= args.count {
         return Err(CliError::Usage(format!(
@@ -165,7 +163,9 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         #[cfg(feature = "torch")]
         Engine::Tch => run_tch(args),
         #[cfg(not(feature = "torch"))]
-        Engine::Tch => Err(CliError::Usage("--engine tch and --run need a traj built with libtorch (the `torch` feature)".into())),
+        Engine::Tch => Err(CliError::Usage(
+            "--engine tch and --run need a traj built with libtorch (the `torch` feature)".into(),
+        )),
     }
 }
 
@@ -174,19 +174,19 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
 fn run_tch(args: &Args) -> Result<Report, CliError> {
     let quiet = false;
     let Some(run_dir) = &args.run else {
-        return Err(CliError::Usage("--engine tch needs --run (a flat file is read by --engine batch or core)".into()));
+        return Err(CliError::Usage(
+            "--engine tch needs --run (a flat file is read by --engine batch or core)".into(),
+        ));
     };
     let noise_arg = args.noise.unwrap_or(NoiseArg::Tch);
-    let device =
-        train::config::parse_device(&args.device).map_err(|e| CliError::Usage(e.to_string()))?;
+    let device = train::config::parse_device(&args.device).map_err(|e| CliError::Usage(e.to_string()))?;
     if let Some(t) = args.threads {
         if t == 0 {
             return Err(CliError::Usage("--threads must be at least 1".into()));
         }
         tch::set_num_threads(t as i32);
     }
-    let run = train::load_run(run_dir, device)
-        .map_err(|e| CliError::Compute(format!("{}: {e}", run_dir.display())))?;
+    let run = train::load_run(run_dir, device).map_err(|e| CliError::Compute(format!("{}: {e}", run_dir.display())))?;
     let mut langevin = run.config.langevin;
     if let Some(t) = args.steps_per_level {
         langevin.steps_per_level = t;
@@ -253,24 +253,24 @@ fn run_tch(args: &Args) -> Result<Report, CliError> {
     )
     .map_err(sample_error)?;
     let n = generated.nodes;
-    npy::write_f64(&args.out, &[args.count, 5, n], &generated.trajectories).map_err(|source| {
-        CliError::Npy {
-            path: args.out.clone(),
-            source,
-        }
+    npy::write_f64(&args.out, &[args.count, 5, n], &generated.trajectories).map_err(|source| CliError::Npy {
+        path: args.out.clone(),
+        source,
     })?;
     if let (Some(path), Some(snaps)) = (&args.snapshots, &generated.snapshots) {
-        npy::write_f64(path, &[generated.snapshot_count, 5, n], snaps).map_err(|source| {
-            CliError::Npy {
-                path: path.clone(),
-                source,
-            }
+        npy::write_f64(path, &[generated.snapshot_count, 5, n], snaps).map_err(|source| CliError::Npy {
+            path: path.clone(),
+            source,
         })?;
         // Which state each snapshot is, for `traj evaluate`'s panel titles.
         let labels = cfg.snapshot_labels().map_err(sample_error)?;
         let sidecar = snapshot_labels_path(path);
-        let text = serde_json::to_vec_pretty(&json!({ "labels": labels })).map_err(|e| CliError::Compute(e.to_string()))?;
-        crate::atomic::write_atomic(&sidecar, &text).map_err(|source| CliError::Io { path: sidecar.clone(), source })?;
+        let text =
+            serde_json::to_vec_pretty(&json!({ "labels": labels })).map_err(|e| CliError::Compute(e.to_string()))?;
+        crate::atomic::write_atomic(&sidecar, &text).map_err(|source| CliError::Io {
+            path: sidecar.clone(),
+            source,
+        })?;
     }
     let per = generated.seconds / args.count as f64;
     let json = json!({
@@ -320,19 +320,36 @@ pub fn snapshot_labels_path(snapshots: &std::path::Path) -> PathBuf {
 /// weights, converted to an in-memory f32 flat file), portable noise, on `kernels`.
 fn run_core(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
     if args.noise == Some(NoiseArg::Tch) {
-        return Err(CliError::Usage("--engine core and batch draw the portable stream only (--noise portable)".into()));
+        return Err(CliError::Usage(
+            "--engine core and batch draw the portable stream only (--noise portable)".into(),
+        ));
     }
     if args.snapshots.is_some() {
-        return Err(CliError::Usage("--snapshots needs --engine tch (traj-core's sampler keeps no history)".into()));
+        return Err(CliError::Usage(
+            "--snapshots needs --engine tch (traj-core's sampler keeps no history)".into(),
+        ));
     }
-    let weights = args.weights.clone().or_else(|| args.run.is_none().then(|| PathBuf::from(traj_models::F32_TRAJW)));
+    let weights = args
+        .weights
+        .clone()
+        .or_else(|| args.run.is_none().then(|| PathBuf::from(traj_models::F32_TRAJW)));
     let (bytes, source) = match (&weights, &args.run) {
         (Some(path), _) => {
-            let raw = std::fs::read(path).map_err(|e| CliError::Io { path: path.clone(), source: e })?;
-            (traj_export::flat::AlignedBytes::copy_from(&raw), path.display().to_string())
+            let raw = std::fs::read(path).map_err(|e| CliError::Io {
+                path: path.clone(),
+                source: e,
+            })?;
+            (
+                traj_export::flat::AlignedBytes::copy_from(&raw),
+                path.display().to_string(),
+            )
         }
         #[cfg(not(feature = "torch"))]
-        (None, Some(_)) => return Err(CliError::Usage("--run needs a traj built with libtorch (the `torch` feature); give --weights FILE".into())),
+        (None, Some(_)) => {
+            return Err(CliError::Usage(
+                "--run needs a traj built with libtorch (the `torch` feature); give --weights FILE".into(),
+            ));
+        }
         #[cfg(feature = "torch")]
         (None, Some(run_dir)) => {
             let loaded = train::load_run(run_dir, tch::Device::Cpu)
@@ -341,7 +358,10 @@ fn run_core(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
             let tensors = crate::export::named_tensors(&loaded.vs).map_err(|e| CliError::Compute(e.to_string()))?;
             let file = traj_export::flat::write(&header, &tensors, traj_core::weights::Dtype::F32)
                 .map_err(|e| CliError::Compute(format!("converting the run's weights: {e}")))?;
-            (traj_export::flat::AlignedBytes::copy_from(&file), format!("{} (EMA, f32)", run_dir.display()))
+            (
+                traj_export::flat::AlignedBytes::copy_from(&file),
+                format!("{} (EMA, f32)", run_dir.display()),
+            )
         }
         (None, None) => return Err(CliError::Usage("give --weights FILE or --run DIR".into())),
     };
@@ -353,7 +373,8 @@ fn run_core(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
         settings.level_every = u32::try_from(k).map_err(|_| CliError::Usage("--levels-every is too large".into()))?;
     }
     if let Some(t) = args.steps_per_level {
-        settings.steps_per_level = u32::try_from(t).map_err(|_| CliError::Usage("--steps-per-level is too large".into()))?;
+        settings.steps_per_level =
+            u32::try_from(t).map_err(|_| CliError::Usage("--steps-per-level is too large".into()))?;
     }
     if let Some(e) = args.eps {
         settings.eps = e;
@@ -362,7 +383,9 @@ fn run_core(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
         settings.denoise = false;
     }
     if settings.level_every == 0 || settings.steps_per_level == 0 {
-        return Err(CliError::Usage("--levels-every and --steps-per-level must be at least 1".into()));
+        return Err(CliError::Usage(
+            "--levels-every and --steps-per-level must be at least 1".into(),
+        ));
     }
     let threads = match args.threads {
         Some(0) => return Err(CliError::Usage("--threads must be at least 1".into())),
@@ -373,8 +396,14 @@ fn run_core(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
     use traj_core::langevin::OdeMethod;
     let sampler = match args.sampler {
         SamplerArg::Langevin => CoreSampler::Langevin(settings),
-        SamplerArg::OdeEuler => CoreSampler::Ode { level_every: settings.level_every, method: OdeMethod::Euler },
-        SamplerArg::OdeHeun => CoreSampler::Ode { level_every: settings.level_every, method: OdeMethod::Heun },
+        SamplerArg::OdeEuler => CoreSampler::Ode {
+            level_every: settings.level_every,
+            method: OdeMethod::Euler,
+        },
+        SamplerArg::OdeHeun => CoreSampler::Ode {
+            level_every: settings.level_every,
+            method: OdeMethod::Heun,
+        },
         SamplerArg::FewStep => CoreSampler::Edm(traj_core::edm::EdmSettings {
             steps: match args.steps {
                 Some(0) => return Err(CliError::Usage("--steps must be at least 1".into())),
@@ -390,20 +419,31 @@ fn run_core(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
     let evaluations = sampler.evaluations(h.schedule.levels);
     eprintln!(
         "sampling {} x {} nodes from {source} (step {}) with traj-core ({:?}) on {threads} threads: {} levels, {evaluations} evaluations per sample",
-        args.count, h.nodes, h.train_steps, args.sampler, sampler.visited_levels(h.schedule.levels)
+        args.count,
+        h.nodes,
+        h.train_steps,
+        args.sampler,
+        sampler.visited_levels(h.schedule.levels)
     );
     let every = (args.count / 20).max(1);
     let progress = |done: usize, count: usize, seconds: f64| {
         if done.is_multiple_of(every) || done == count {
             let per = seconds / done as f64;
-            eprintln!("  {done}/{count} samples, {seconds:.1} s, {per:.3} s per sample, ETA {:.0} s", per * (count - done) as f64);
+            eprintln!(
+                "  {done}/{count} samples, {seconds:.1} s, {per:.3} s per sample, ETA {:.0} s",
+                per * (count - done) as f64
+            );
         }
     };
-    let drawn = crate::sample::core_engine::sample_core_with(&view, &sampler, None, None, args.seed, args.count, threads, kernels, &progress)
-        .map_err(CliError::Compute)?;
+    let drawn = crate::sample::core_engine::sample_core_with(
+        &view, &sampler, None, None, args.seed, args.count, threads, kernels, &progress,
+    )
+    .map_err(CliError::Compute)?;
     let n = drawn.nodes;
-    npy::write_f64(&args.out, &[args.count, 5, n], &drawn.trajectories)
-        .map_err(|source| CliError::Npy { path: args.out.clone(), source })?;
+    npy::write_f64(&args.out, &[args.count, 5, n], &drawn.trajectories).map_err(|source| CliError::Npy {
+        path: args.out.clone(),
+        source,
+    })?;
     let per = drawn.seconds / args.count as f64;
     let json = json!({
         "out": args.out.display().to_string(),
@@ -435,7 +475,14 @@ fn run_core(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
     });
     let text = format!(
         "wrote {} samples [{}, 5, {n}] to {} (traj-core, {} kernels, {})\n{} evaluations per sample, {:.1} s ({:.3} s per trajectory on {threads} threads)",
-        args.count, args.count, args.out.display(), super::generate::kernels_name(drawn.kernels), drawn.kernels.isa_name(), drawn.evaluations, drawn.seconds, per
+        args.count,
+        args.count,
+        args.out.display(),
+        super::generate::kernels_name(drawn.kernels),
+        drawn.kernels.isa_name(),
+        drawn.evaluations,
+        drawn.seconds,
+        per
     );
     Ok(Report { json, text })
 }

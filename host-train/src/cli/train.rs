@@ -164,7 +164,10 @@ fn apply(a: &Args, cfg: &mut TrainConfig, spec: &mut ScheduleSpec) {
         cfg.init_adam = true;
     }
     if let (Some(m), Some(f)) = (a.focus_min_level, a.focus_fraction) {
-        cfg.level_focus = crate::train::config::LevelFocus { min_level: m, fraction: f };
+        cfg.level_focus = crate::train::config::LevelFocus {
+            min_level: m,
+            fraction: f,
+        };
     }
 }
 

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::{Parser, ValueEnum};
-use serde_json::{json, Value};
+use serde_json::{Value, json};
 
 use super::{Cli, CliError, Report};
 use crate::train::recipe::{self, Recipe, RecipeError, Stage};
@@ -51,10 +51,19 @@ impl Preset {
 /// that the presets run from any working directory.
 const CONFIGS: [(&str, &str); 5] = [
     ("default.toml", include_str!("../../../configs/default.toml")),
-    ("fine-tune-sigma-0.002.toml", include_str!("../../../configs/fine-tune-sigma-0.002.toml")),
-    ("fine-tune-sigma-0.001.toml", include_str!("../../../configs/fine-tune-sigma-0.001.toml")),
+    (
+        "fine-tune-sigma-0.002.toml",
+        include_str!("../../../configs/fine-tune-sigma-0.002.toml"),
+    ),
+    (
+        "fine-tune-sigma-0.001.toml",
+        include_str!("../../../configs/fine-tune-sigma-0.001.toml"),
+    ),
     ("smoke.toml", include_str!("../../../configs/smoke.toml")),
-    ("smoke-fine-tune.toml", include_str!("../../../configs/smoke-fine-tune.toml")),
+    (
+        "smoke-fine-tune.toml",
+        include_str!("../../../configs/smoke-fine-tune.toml"),
+    ),
 ];
 
 /// Arguments of `traj train-and-export`.
@@ -135,21 +144,48 @@ fn load(args: &Args) -> Result<Loaded, CliError> {
     let usage = |e: RecipeError| CliError::Usage(e.to_string());
     match &args.recipe {
         Some(path) => {
-            let text = std::fs::read_to_string(path).map_err(|source| CliError::Io { path: path.clone(), source })?;
+            let text = std::fs::read_to_string(path).map_err(|source| CliError::Io {
+                path: path.clone(),
+                source,
+            })?;
             let recipe = Recipe::parse(&text).map_err(|e| CliError::Usage(format!("{}: {e}", path.display())))?;
-            let name = path.file_stem().map_or("recipe".into(), |s| s.to_string_lossy().into_owned());
+            let name = path
+                .file_stem()
+                .map_or("recipe".into(), |s| s.to_string_lossy().into_owned());
             let dir = path.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf);
-            Ok(Loaded { recipe, name, dir: Some(dir) })
+            Ok(Loaded {
+                recipe,
+                name,
+                dir: Some(dir),
+            })
         }
-        None => Ok(Loaded { recipe: Recipe::parse(args.preset.recipe_toml()).map_err(usage)?, name: args.preset.name().into(), dir: None }),
+        None => Ok(Loaded {
+            recipe: Recipe::parse(args.preset.recipe_toml()).map_err(usage)?,
+            name: args.preset.name().into(),
+            dir: None,
+        }),
     }
 }
 
 /// The `traj train` arguments that start the run of stage `s` in `dir`.
-fn new_run_args(loaded: &Loaded, s: &Stage, config: &Path, dir: &Path, dataset: &Path, previous: Option<&Path>) -> Result<Vec<String>, CliError> {
+fn new_run_args(
+    loaded: &Loaded,
+    s: &Stage,
+    config: &Path,
+    dir: &Path,
+    dataset: &Path,
+    previous: Option<&Path>,
+) -> Result<Vec<String>, CliError> {
     let mut a: Vec<String> = vec![
-        "train".into(), "--config".into(), path_arg(config), "--out".into(), path_arg(dir),
-        "--dataset".into(), path_arg(dataset), "--steps".into(), s.steps.to_string(),
+        "train".into(),
+        "--config".into(),
+        path_arg(config),
+        "--out".into(),
+        path_arg(dir),
+        "--dataset".into(),
+        path_arg(dataset),
+        "--steps".into(),
+        s.steps.to_string(),
     ];
     if let Some(v) = s.lr {
         a.extend(["--lr".into(), v.to_string()]);
@@ -166,10 +202,16 @@ fn new_run_args(loaded: &Loaded, s: &Stage, config: &Path, dir: &Path, dataset: 
         let (cfg, _) = crate::train::config::parse_toml(&text, config).map_err(|e| CliError::Usage(e.to_string()))?;
         let min_level = s.focus_min_level.unwrap_or(cfg.level_focus.min_level);
         let fraction = s.focus_fraction.unwrap_or(cfg.level_focus.fraction);
-        a.extend(["--focus-min-level".into(), min_level.to_string(), "--focus-fraction".into(), fraction.to_string()]);
+        a.extend([
+            "--focus-min-level".into(),
+            min_level.to_string(),
+            "--focus-fraction".into(),
+            fraction.to_string(),
+        ]);
     }
     if s.init_from_previous {
-        let prev = previous.ok_or_else(|| CliError::Usage(format!("recipe: stage {:?} has no previous stage", s.name)))?;
+        let prev =
+            previous.ok_or_else(|| CliError::Usage(format!("recipe: stage {:?} has no previous stage", s.name)))?;
         a.extend(["--init-from".into(), path_arg(prev)]);
     }
     if s.init_adam {
@@ -184,13 +226,25 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let stop_after = match &args.stop_after {
         Some(name) => Some(recipe.stages.iter().position(|s| &s.name == name).ok_or_else(|| {
             let names: Vec<&str> = recipe.stages.iter().map(|s| s.name.as_str()).collect();
-            CliError::Usage(format!("--stop-after {name:?}: the recipe's stages are {}", names.join(", ")))
+            CliError::Usage(format!(
+                "--stop-after {name:?}: the recipe's stages are {}",
+                names.join(", ")
+            ))
         })?),
         None => None,
     };
-    let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/main-{}", loaded.name)));
-    let dataset = args.dataset.clone().unwrap_or_else(|| PathBuf::from(format!("runs/dataset-{}", recipe.nodes)));
-    let io = |path: &Path, source| CliError::Io { path: path.to_path_buf(), source };
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/main-{}", loaded.name)));
+    let dataset = args
+        .dataset
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/dataset-{}", recipe.nodes)));
+    let io = |path: &Path, source| CliError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
     std::fs::create_dir_all(&out).map_err(|e| io(&out, e))?;
     let mut stages = serde_json::Map::new();
     let mut seconds = serde_json::Map::new();
@@ -201,8 +255,18 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     if dataset_ready(&dataset, recipe.nodes) {
         stages.insert("dataset".into(), json!({ "reused": dataset }));
     } else {
-        eprintln!("train-and-export: generating the {}-node dataset in {}", recipe.nodes, dataset.display());
-        let v = stage(&["dataset".into(), "--nodes".into(), recipe.nodes.to_string(), "--out".into(), path_arg(&dataset)])?;
+        eprintln!(
+            "train-and-export: generating the {}-node dataset in {}",
+            recipe.nodes,
+            dataset.display()
+        );
+        let v = stage(&[
+            "dataset".into(),
+            "--nodes".into(),
+            recipe.nodes.to_string(),
+            "--out".into(),
+            path_arg(&dataset),
+        ])?;
         stages.insert("dataset".into(), v);
     }
     seconds.insert("dataset".into(), json!(t.elapsed().as_secs_f64()));
@@ -221,23 +285,37 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         let text = loaded.config_text(config_file)?;
         std::fs::create_dir_all(&configs_dir).map_err(|e| io(&configs_dir, e))?;
         crate::atomic::write_atomic(&config_path, text.as_bytes()).map_err(|e| io(&config_path, e))?;
-        let state = |dir: &Path| recipe::run_state(dir).map_err(|e| CliError::Compute(format!("{}: {e}", dir.display())));
+        let state =
+            |dir: &Path| recipe::run_state(dir).map_err(|e| CliError::Compute(format!("{}: {e}", dir.display())));
         let mut before = state(&dir)?;
         for (j, seg) in segments.iter().enumerate() {
             let index = first + j;
             let pending = recipe::next_segment(segments, before).is_some_and(|next| next <= j);
-            let mut entry = json!({ "stage": seg.name, "run_dir": dir, "steps": seg.steps, "end_step": seg.end_step() });
+            let mut entry =
+                json!({ "stage": seg.name, "run_dir": dir, "steps": seg.steps, "end_step": seg.end_step() });
             if pending {
                 let mut train_args = if before.is_none() {
                     new_run_args(&loaded, seg, &config_path, &dir, &dataset, previous.as_deref())?
                 } else {
                     eprintln!("train-and-export: stage {} continues {}", seg.name, dir.display());
-                    vec!["train".into(), "--resume".into(), path_arg(&dir), "--steps".into(), seg.steps.to_string()]
+                    vec![
+                        "train".into(),
+                        "--resume".into(),
+                        path_arg(&dir),
+                        "--steps".into(),
+                        seg.steps.to_string(),
+                    ]
                 };
                 if let Some(e) = seg.stop_at {
                     train_args.extend(["--stop-at".into(), e.to_string()]);
                 }
-                eprintln!("train-and-export: stage {} of {}: {} to step {}", index + 1, recipe.stages.len(), seg.name, seg.end_step());
+                eprintln!(
+                    "train-and-export: stage {} of {}: {} to step {}",
+                    index + 1,
+                    recipe.stages.len(),
+                    seg.name,
+                    seg.end_step()
+                );
                 let v = stage(&train_args)?;
                 if v["interrupted"].as_bool() == Some(true) {
                     return Err(CliError::Compute(format!(
@@ -247,7 +325,12 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
                 }
                 let after = state(&dir)?;
                 if after.is_none_or(|a| a.step != seg.end_step()) {
-                    return Err(CliError::Compute(format!("stage {}: the run in {} did not reach step {}", seg.name, dir.display(), seg.end_step())));
+                    return Err(CliError::Compute(format!(
+                        "stage {}: the run in {} did not reach step {}",
+                        seg.name,
+                        dir.display(),
+                        seg.end_step()
+                    )));
                 }
                 entry["ran"] = json!(true);
                 entry["step"] = v["step"].clone();
@@ -275,14 +358,18 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         seconds.insert("total".into(), json!(started.elapsed().as_secs_f64()));
         let text = format!(
             "train-and-export ({} recipe) -> {}: stopped after stage {}; run the same command without --stop-after to go on",
-            loaded.name, out.display(), args.stop_after.as_deref().unwrap_or_default()
+            loaded.name,
+            out.display(),
+            args.stop_after.as_deref().unwrap_or_default()
         );
         return Ok(Report {
             json: json!({ "recipe": loaded.name, "out": out, "dataset": dataset, "stopped_after": args.stop_after, "stages": stages, "seconds": seconds }),
             text,
         });
     }
-    let model = crate::train::read_run_config(&train_dir).map_err(|e| CliError::Compute(e.to_string()))?.model;
+    let model = crate::train::read_run_config(&train_dir)
+        .map_err(|e| CliError::Compute(e.to_string()))?
+        .model;
     // The exports' file stem, as `models/<stem>/<stem>-f16.trajw` names the shipped ones.
     let stem = format!("ncsnv2-ngf{}-n{}", model.ngf, model.nodes);
 
@@ -292,19 +379,45 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let samples = out.join("samples.npy");
     let snapshots = out.join("snapshots.npy");
     let count = args.samples.unwrap_or(recipe.samples);
-    let every: Vec<String> = recipe.levels_every.map(|k| vec!["--levels-every".into(), k.to_string()]).unwrap_or_default();
+    let every: Vec<String> = recipe
+        .levels_every
+        .map(|k| vec!["--levels-every".into(), k.to_string()])
+        .unwrap_or_default();
     let mut sample_args = vec![
-        "sample".into(), "--run".into(), path_arg(&train_dir), "--engine".into(), "core".into(),
-        "--count".into(), count.to_string(), "--seed".into(), args.sample_seed.to_string(), "--out".into(), path_arg(&samples),
+        "sample".into(),
+        "--run".into(),
+        path_arg(&train_dir),
+        "--engine".into(),
+        "core".into(),
+        "--count".into(),
+        count.to_string(),
+        "--seed".into(),
+        args.sample_seed.to_string(),
+        "--out".into(),
+        path_arg(&samples),
     ];
     sample_args.extend(every.iter().cloned());
     let mut sampled = stage(&sample_args)?;
     sampled.as_object_mut().map(|o| o.remove("settings"));
     stages.insert("sample".into(), sampled);
     let mut snapshot_args = vec![
-        "sample".into(), "--run".into(), path_arg(&train_dir), "--engine".into(), "tch".into(), "--noise".into(), "portable".into(),
-        "--count".into(), "1".into(), "--seed".into(), args.sample_seed.to_string(), "--out".into(), path_arg(&out.join("snapshot-sample.npy")),
-        "--snapshots".into(), path_arg(&snapshots), "--snapshot-every".into(), "20".into(),
+        "sample".into(),
+        "--run".into(),
+        path_arg(&train_dir),
+        "--engine".into(),
+        "tch".into(),
+        "--noise".into(),
+        "portable".into(),
+        "--count".into(),
+        "1".into(),
+        "--seed".into(),
+        args.sample_seed.to_string(),
+        "--out".into(),
+        path_arg(&out.join("snapshot-sample.npy")),
+        "--snapshots".into(),
+        path_arg(&snapshots),
+        "--snapshot-every".into(),
+        "20".into(),
     ];
     snapshot_args.extend(every.iter().cloned());
     stage(&snapshot_args)?;
@@ -314,9 +427,17 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let t = Instant::now();
     let eval_dir = out.join("evaluation");
     let mut evaluation = stage(&[
-        "evaluate".into(), "--samples".into(), path_arg(&samples), "--dataset".into(), path_arg(&dataset),
-        "--out".into(), path_arg(&eval_dir), "--snapshots".into(), path_arg(&snapshots),
-        "--model".into(), format!("{stem} ({} recipe)", loaded.name),
+        "evaluate".into(),
+        "--samples".into(),
+        path_arg(&samples),
+        "--dataset".into(),
+        path_arg(&dataset),
+        "--out".into(),
+        path_arg(&eval_dir),
+        "--snapshots".into(),
+        path_arg(&snapshots),
+        "--model".into(),
+        format!("{stem} ({} recipe)", loaded.name),
     ])?;
     // The per-sample rows stay in evaluation.json; the job's report keeps the summary.
     if let Some(o) = evaluation.as_object_mut() {
@@ -328,11 +449,22 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let t = Instant::now();
     let export_dir = out.join("export");
     let mut exports = serde_json::Map::new();
-    for (format, dtype, ext) in [("flat", "f16", "trajw"), ("flat", "f32", "trajw"), ("onnx", "f32", "onnx")] {
+    for (format, dtype, ext) in [
+        ("flat", "f16", "trajw"),
+        ("flat", "f32", "trajw"),
+        ("onnx", "f32", "onnx"),
+    ] {
         let file = export_dir.join(format!("{stem}-{dtype}.{ext}"));
         let v = stage(&[
-            "export".into(), "--run".into(), path_arg(&train_dir), "--format".into(), format.into(),
-            "--dtype".into(), dtype.into(), "--out".into(), path_arg(&file),
+            "export".into(),
+            "--run".into(),
+            path_arg(&train_dir),
+            "--format".into(),
+            format.into(),
+            "--dtype".into(),
+            dtype.into(),
+            "--out".into(),
+            path_arg(&file),
         ])?;
         exports.insert(format!("{format}-{dtype}"), v);
     }
@@ -340,7 +472,13 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     seconds.insert("total".into(), json!(started.elapsed().as_secs_f64()));
     let export_line = exports
         .values()
-        .map(|v| format!("{} ({} bytes)", v["out"].as_str().unwrap_or("?"), v["bytes"].as_u64().unwrap_or(0)))
+        .map(|v| {
+            format!(
+                "{} ({} bytes)",
+                v["out"].as_str().unwrap_or("?"),
+                v["bytes"].as_u64().unwrap_or(0)
+            )
+        })
         .collect::<Vec<_>>()
         .join(", ");
     let export = Value::Object(exports);
@@ -356,14 +494,25 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
             } else {
                 "already done".into()
             };
-            format!("    {} to step {} ({how})", s["stage"].as_str().unwrap_or("?"), s["end_step"])
+            format!(
+                "    {} to step {} ({how})",
+                s["stage"].as_str().unwrap_or("?"),
+                s["end_step"]
+            )
         })
         .collect();
     let text = format!(
         "train-and-export ({} recipe) -> {}\n  stages ({:.1} s):\n{}\n  {} samples in {:.1} s\n  mean DRN {:.3e}, EDRN {:.3e}, dv1 {:.3e}, dv2 {:.3e} (scaled)\n  evaluation: {}\n  export: {export_line}",
-        loaded.name, out.display(), seconds["train"].as_f64().unwrap_or(0.0), stage_lines.join("\n"),
-        count, seconds["sample"].as_f64().unwrap_or(0.0),
-        mean("drn"), mean("edrn"), mean("dv1_scaled"), mean("dv2_scaled"),
+        loaded.name,
+        out.display(),
+        seconds["train"].as_f64().unwrap_or(0.0),
+        stage_lines.join("\n"),
+        count,
+        seconds["sample"].as_f64().unwrap_or(0.0),
+        mean("drn"),
+        mean("edrn"),
+        mean("dv1_scaled"),
+        mean("dv2_scaled"),
         eval_dir.join("evaluation.json").display(),
     );
     Ok(Report {
@@ -385,17 +534,33 @@ mod tests {
     /// dataset and the run it starts from.
     #[test]
     fn the_default_recipe_ends_in_the_shipped_configuration() {
-        let loaded = Loaded { recipe: Recipe::parse(Preset::Default.recipe_toml()).unwrap(), name: "default".into(), dir: None };
+        let loaded = Loaded {
+            recipe: Recipe::parse(Preset::Default.recipe_toml()).unwrap(),
+            name: "default".into(),
+            dir: None,
+        };
         let last = loaded.recipe.stages.last().unwrap();
         let tmp = std::env::temp_dir().join(format!("traj-recipe-{}", std::process::id()));
         std::fs::create_dir_all(&tmp).unwrap();
         let config = tmp.join(last.config.as_deref().unwrap());
         std::fs::write(&config, loaded.config_text(last.config.as_deref().unwrap()).unwrap()).unwrap();
-        let argv = new_run_args(&loaded, last, &config, &tmp.join("run"), Path::new("ds"), Some(Path::new("prev"))).unwrap();
+        let argv = new_run_args(
+            &loaded,
+            last,
+            &config,
+            &tmp.join("run"),
+            Path::new("ds"),
+            Some(Path::new("prev")),
+        )
+        .unwrap();
         let cli = Cli::try_parse_from(std::iter::once("traj".to_string()).chain(argv)).unwrap();
-        let super::super::Command::Train(a) = &cli.command else { panic!("not a train command") };
+        let super::super::Command::Train(a) = &cli.command else {
+            panic!("not a train command")
+        };
         let (mut ours, spec) = super::super::train::resolve_new(a).unwrap();
-        let ScheduleSpec::Explicit(schedule) = spec else { panic!("the last stage has an explicit schedule") };
+        let ScheduleSpec::Explicit(schedule) = spec else {
+            panic!("the last stage has an explicit schedule")
+        };
         ours.schedule = schedule;
         let mut shipped = crate::train::read_run_config(Path::new(traj_models::RUN_DIR)).unwrap();
         shipped.dataset = ours.dataset.clone();
@@ -407,7 +572,11 @@ mod tests {
     #[test]
     fn every_built_in_recipe_names_built_in_configurations() {
         for preset in [Preset::Default, Preset::Smoke] {
-            let loaded = Loaded { recipe: Recipe::parse(preset.recipe_toml()).unwrap(), name: preset.name().into(), dir: None };
+            let loaded = Loaded {
+                recipe: Recipe::parse(preset.recipe_toml()).unwrap(),
+                name: preset.name().into(),
+                dir: None,
+            };
             for s in &loaded.recipe.stages {
                 if let Some(c) = &s.config {
                     let text = loaded.config_text(c).unwrap();

@@ -29,22 +29,14 @@ pub fn grid_coverage(grid: &[f64], half_width: f64, values: &[f64]) -> GridCover
     v.sort_unstable_by(f64::total_cmp);
     let mut g: Vec<f64> = grid.iter().copied().filter(|x| x.is_finite()).collect();
     g.sort_unstable_by(f64::total_cmp);
-    let hw = if half_width.is_finite() {
-        half_width.abs()
-    } else {
-        0.0
-    };
+    let hw = if half_width.is_finite() { half_width.abs() } else { 0.0 };
 
     // Smallest value >= lo, if any, is <= hi?
     let any_in = |sorted: &[f64], lo: f64, hi: f64| {
         let k = sorted.partition_point(|&x| x < lo);
         sorted.get(k).is_some_and(|&x| x <= hi)
     };
-    let uncovered: Vec<f64> = g
-        .iter()
-        .copied()
-        .filter(|&c| !any_in(&v, c - hw, c + hw))
-        .collect();
+    let uncovered: Vec<f64> = g.iter().copied().filter(|&c| !any_in(&v, c - hw, c + hw)).collect();
     let outside = v.iter().filter(|&&x| !any_in(&g, x - hw, x + hw)).count();
     let covered = g.len() - uncovered.len();
     GridCoverage {
@@ -95,9 +87,7 @@ mod tests {
     fn partial_and_edge_cases() {
         let g = tof_grid();
         // Every TOF below 200 days: the bins of 120..=200 are covered (41 of 76).
-        let short: Vec<f64> = (0..1000)
-            .map(|i| 119.0 + 80.9 * f64::from(i) / 999.0)
-            .collect();
+        let short: Vec<f64> = (0..1000).map(|i| 119.0 + 80.9 * f64::from(i) / 999.0).collect();
         let c = grid_coverage(&g, 1.0, &short);
         assert_eq!(c.covered, 41);
         assert!((c.fraction - 41.0 / 76.0).abs() < 1e-15);

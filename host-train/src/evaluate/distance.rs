@@ -108,10 +108,7 @@ mod tests {
 
     #[test]
     fn non_finite_values_are_left_out() {
-        assert_eq!(
-            wasserstein1(&[0.0, f64::NAN], &[1.0, f64::INFINITY]),
-            Some(1.0)
-        );
+        assert_eq!(wasserstein1(&[0.0, f64::NAN], &[1.0, f64::INFINITY]), Some(1.0));
         assert_eq!(wasserstein1(&[f64::NAN], &[1.0]), None);
         assert_eq!(wasserstein1(&[], &[1.0]), None);
         assert_eq!(wasserstein1(&[2.0], &[2.0]), Some(0.0));

@@ -15,7 +15,7 @@ use traj_core::ephemeris::{self, Body};
 
 use super::{Evaluation, Reference, pick};
 use crate::cli::CliError;
-use crate::figures::{orbit_polyline, EARTH, MARS};
+use crate::figures::{EARTH, MARS, orbit_polyline};
 use crate::plot::{self, KM_PER_AU, OrbitFigure, PALETTE, PlotError, RGBColor};
 
 /// Series colours: dataset, generated.
@@ -113,16 +113,9 @@ pub fn draw_all(
     let max_tof = reference.tof_grid_days.iter().copied().fold(0.0, f64::max);
     let markers = [
         ("Earth at first departure", EARTH, pos(Body::Earth, dep0)?),
-        (
-            "Mars at last arrival",
-            MARS,
-            pos(Body::Mars, dep1 + max_tof)?,
-        ),
+        ("Mars at last arrival", MARS, pos(Body::Mars, dep1 + max_tof)?),
     ];
-    let d_title = format!(
-        "Dataset: {} held-out transfers ({n} nodes)",
-        data.len() / per
-    );
+    let d_title = format!("Dataset: {} held-out transfers ({n} nodes)", data.len() / per);
     let g_title = format!("{title_prefix}{} of {} samples", generated.len() / per, count);
     let panels = [
         (d_title.as_str(), data.as_slice()),
@@ -146,11 +139,7 @@ pub fn draw_all(
     // 2. x and y histograms, held-out vs generated, in AU.
     let path = out.join("xy_histograms.png");
     let held = reference.held_out();
-    let au_row = |d: &[f64], row: usize| -> Vec<f64> {
-        super::pooled_row(d, n, row)
-            .map(|v| v / KM_PER_AU)
-            .collect()
-    };
+    let au_row = |d: &[f64], row: usize| -> Vec<f64> { super::pooled_row(d, n, row).map(|v| v / KM_PER_AU).collect() };
     let rows = [(1usize, "x"), (2, "y")];
     let series: Vec<(Vec<f64>, Vec<f64>)> = rows
         .iter()
@@ -191,8 +180,7 @@ pub fn draw_all(
         .collect();
     // The dataset's values are grid points; spread each evenly over its bin (the bin that
     // coverage counts), so that histogram bins not aligned with the grid do not alias.
-    let spread =
-        |v: f64, i: usize, step: f64| v + ((i as f64 * 0.618_033_988_749_895).fract() - 0.5) * step;
+    let spread = |v: f64, i: usize, step: f64| v + ((i as f64 * 0.618_033_988_749_895).fract() - 0.5) * step;
     let (tof_step, dep_step) = (cov.tof.grid_step_days, cov.departure.grid_step_days);
     let tof_held: Vec<f64> = reference
         .test
@@ -206,10 +194,7 @@ pub fn draw_all(
         .enumerate()
         .map(|(k, &i)| spread(reference.departure_mjd2000[i] - dep0, k, dep_step))
         .collect();
-    let spread_label = format!(
-        "dataset, held-out ({}), spread over bins",
-        reference.test.len()
-    );
+    let spread_label = format!("dataset, held-out ({}), spread over bins", reference.test.len());
     let date0 = traj_core::time::CalendarDate::from_mjd2000(dep0)
         .map(|d| d.to_string())
         .unwrap_or_else(|_| format!("MJD2000 {dep0}"));
@@ -251,7 +236,13 @@ pub fn draw_all(
     let d = &eval.defect_per_segment;
     let x: Vec<f64> = (0..d.segments).map(|i| i as f64).collect();
     let title = format!("{}scaled defect per segment, {} samples", title_prefix, d.samples);
-    let band = plot::Band { center: &d.median, low: &d.p10, high: &d.p90, center_label: "median", band_label: "10th-90th percentile" };
+    let band = plot::Band {
+        center: &d.median,
+        low: &d.p10,
+        high: &d.p90,
+        center_label: "median",
+        band_label: "10th-90th percentile",
+    };
     match plot::draw_line_with_band(
         &path,
         &title,

@@ -125,10 +125,8 @@ impl TrajectoryMetrics {
         }
         let errors = self.errors();
         if !errors.is_empty() {
-            let e: serde_json::Map<String, Value> = errors
-                .into_iter()
-                .map(|(k, v)| (k.to_string(), json!(v)))
-                .collect();
+            let e: serde_json::Map<String, Value> =
+                errors.into_iter().map(|(k, v)| (k.to_string(), json!(v))).collect();
             m.insert("errors".into(), Value::Object(e));
         }
         Value::Object(m)
@@ -136,10 +134,7 @@ impl TrajectoryMetrics {
 }
 
 /// The scaled defect norm of each of the `n - 1` segments.
-pub fn defect_norms(
-    view: &TrajectoryView<'_>,
-    propagator: &Propagator,
-) -> Result<Vec<f64>, metrics::MetricError> {
+pub fn defect_norms(view: &TrajectoryView<'_>, propagator: &Propagator) -> Result<Vec<f64>, metrics::MetricError> {
     let mut out = Vec::with_capacity(view.len() - 1);
     metrics::segment_defects(view, propagator, |_, d| {
         out.push(d.iter().map(|c| c * c).sum::<f64>().sqrt())
@@ -173,9 +168,7 @@ pub fn trajectory_metrics(rows: &[f64], n: usize, opts: &MetricOptions) -> Traje
         lambert: metrics::lambert_comparison(&view).map_err(s),
         endpoints: metrics::endpoint_miss(&view, opts.window_mjd2000).map_err(s),
         tof_days,
-        defects: opts
-            .defects
-            .then(|| defect_norms(&view, &opts.propagator).map_err(s)),
+        defects: opts.defects.then(|| defect_norms(&view, &opts.propagator).map_err(s)),
     }
 }
 
@@ -218,11 +211,8 @@ mod tests {
     /// An exact Earth->Mars transfer of the dataset's grid, `[5, n]`.
     fn exact(n: usize) -> Vec<f64> {
         let (dep, tof) = (1827.0, 200.0);
-        let e = traj_core::ephemeris::position_planar_km(traj_core::ephemeris::Body::Earth, dep)
-            .unwrap();
-        let m =
-            traj_core::ephemeris::position_planar_km(traj_core::ephemeris::Body::Mars, dep + tof)
-                .unwrap();
+        let e = traj_core::ephemeris::position_planar_km(traj_core::ephemeris::Body::Earth, dep).unwrap();
+        let m = traj_core::ephemeris::position_planar_km(traj_core::ephemeris::Body::Mars, dep + tof).unwrap();
         let sol = traj_core::lambert::solve(
             e,
             m,
@@ -264,12 +254,7 @@ mod tests {
         assert!(d.iter().all(|x| *x < 1e-13));
         // The NaN trajectory fails everything, with a message, and does not disturb order.
         assert_eq!(all[1].errors().len(), 5);
-        assert!(
-            all[1].drn_json()["error"]
-                .as_str()
-                .unwrap()
-                .contains("not finite")
-        );
+        assert!(all[1].drn_json()["error"].as_str().unwrap().contains("not finite"));
         assert!(all[1].sample_json(1)["errors"]["lambert"].is_string());
         assert_eq!(all[2], all[0]);
     }

@@ -280,14 +280,9 @@ pub fn evaluate(samples: &[f64], reference: &Reference, options: &EvalOptions) -
         failures.any += usize::from(!errors.is_empty());
     }
 
-    let values =
-        |name: &str| -> Vec<f64> { per_sample.iter().filter_map(|m| m.field(name)).collect() };
+    let values = |name: &str| -> Vec<f64> { per_sample.iter().filter_map(|m| m.field(name)).collect() };
     let mut summary = BTreeMap::new();
-    for name in FIELDS
-        .iter()
-        .copied()
-        .chain(["tof_days", "departure_mjd2000"])
-    {
+    for name in FIELDS.iter().copied().chain(["tof_days", "departure_mjd2000"]) {
         summary.insert(name, Summary::of(&values(name)));
     }
 
@@ -365,7 +360,9 @@ pub fn evaluate(samples: &[f64], reference: &Reference, options: &EvalOptions) -
     let column = |i: usize| defect_rows.iter().map(|d| d[i]).collect::<Vec<_>>();
     let per_segment: Vec<Summary> = (0..segments).map(|i| Summary::of(&column(i))).collect();
     // Median, 10th and 90th percentile of each segment.
-    let bands: Vec<Vec<f64>> = (0..segments).map(|i| crate::stats::quantiles(&column(i), &[0.5, 0.1, 0.9])).collect();
+    let bands: Vec<Vec<f64>> = (0..segments)
+        .map(|i| crate::stats::quantiles(&column(i), &[0.5, 0.1, 0.9]))
+        .collect();
     let quantile = |j: usize| bands.iter().map(|b| b[j]).collect::<Vec<_>>();
     let all: Vec<f64> = defect_rows.iter().flat_map(|d| d.iter().copied()).collect();
     let defect_per_segment = DefectProfile {
@@ -399,8 +396,7 @@ impl Evaluation {
     /// The report as one JSON object, with `per_sample` and the `extra` fields (paths,
     /// figures) merged in at the top level.
     pub fn to_json(&self, extra: serde_json::Map<String, Value>) -> Value {
-        let mut v =
-            serde_json::to_value(self).unwrap_or_else(|e| json!({ "error": e.to_string() }));
+        let mut v = serde_json::to_value(self).unwrap_or_else(|e| json!({ "error": e.to_string() }));
         if let Value::Object(m) = &mut v {
             let per: Vec<Value> = self
                 .per_sample
@@ -419,15 +415,7 @@ impl Evaluation {
         let f = &self.failures;
         let mut t = format!(
             "{} samples of {} nodes, DRN by {} propagation\n  failures: drn {}, edrn {}, lambert {}, endpoints {}, defects {} ({} samples with any)\n",
-            self.count,
-            self.nodes,
-            self.propagator,
-            f.drn,
-            f.edrn,
-            f.lambert,
-            f.endpoints,
-            f.defects,
-            f.any
+            self.count, self.nodes, self.propagator, f.drn, f.edrn, f.lambert, f.endpoints, f.defects, f.any
         );
         for (i, m) in self
             .per_sample
@@ -476,12 +464,7 @@ impl Evaluation {
         t += &cov("departure", &self.coverage.departure);
         t += &format!(
             "distance to the {} held-out transfers (Wasserstein-1, values pooled over nodes)\n  {:10} {:>12} {:6} {:>12} {:>16}\n",
-            self.wasserstein.reference_transfers,
-            "row",
-            "physical",
-            "unit",
-            "/ range",
-            "baseline / range"
+            self.wasserstein.reference_transfers, "row", "physical", "unit", "/ range", "baseline / range"
         );
         let sci = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4e}"));
         for name in ROW_NAMES {
@@ -584,10 +567,7 @@ mod tests {
         s[5 * n + 2 * n + 3] = f64::NAN; // sample 1, y at node 3
         let e = evaluate(&s, &r, &EvalOptions::default());
         assert_eq!(e.failures.any, 1);
-        assert_eq!(
-            (e.failures.drn, e.failures.lambert, e.failures.defects),
-            (1, 1, 1)
-        );
+        assert_eq!((e.failures.drn, e.failures.lambert, e.failures.defects), (1, 1, 1));
         assert_eq!(e.failure_examples[0].index, 1);
         assert_eq!(e.summary["drn"].count, e.count - 1);
         assert_eq!(e.wasserstein.rows["y_km"].nonfinite, 1);

@@ -78,12 +78,8 @@ pub fn folder_nodes(dir: &Path) -> Result<usize, CliError> {
         path: path.clone(),
         source,
     })?;
-    let m: Nodes = serde_json::from_slice(&bytes).map_err(|e| {
-        CliError::Usage(format!(
-            "{}: not a dataset's meta.json: {e}",
-            path.display()
-        ))
-    })?;
+    let m: Nodes = serde_json::from_slice(&bytes)
+        .map_err(|e| CliError::Usage(format!("{}: not a dataset's meta.json: {e}", path.display())))?;
     Ok(m.nodes)
 }
 
@@ -96,8 +92,7 @@ impl Reference {
             path: meta_path.clone(),
             source,
         })?;
-        let meta: Meta = serde_json::from_slice(&bytes)
-            .map_err(|e| bad(format!("not a dataset's meta.json: {e}")))?;
+        let meta: Meta = serde_json::from_slice(&bytes).map_err(|e| bad(format!("not a dataset's meta.json: {e}")))?;
         let mut ranges = [(0.0, 0.0); 5];
         for (r, name) in ranges.iter_mut().zip(ROW_NAMES) {
             let [lo, hi] = *meta
@@ -109,8 +104,7 @@ impl Reference {
             }
             *r = (lo, hi);
         }
-        if meta.rows.departure_mjd2000.len() != meta.count || meta.rows.tof_days.len() != meta.count
-        {
+        if meta.rows.departure_mjd2000.len() != meta.count || meta.rows.tof_days.len() != meta.count {
             return Err(bad(format!(
                 "rows hold {} / {} entries for {} transfers",
                 meta.rows.departure_mjd2000.len(),
@@ -125,17 +119,12 @@ impl Reference {
             .chain(&meta.split.train)
             .find(|&&i| i >= meta.count)
         {
-            return Err(bad(format!(
-                "split index {i} out of range (count {})",
-                meta.count
-            )));
+            return Err(bad(format!("split index {i} out of range (count {})", meta.count)));
         }
         if meta.split.test.is_empty() {
             return Err(bad("no held-out transfers (split.test is empty)".into()));
         }
-        if meta.grid.tof_days.is_empty()
-            || meta.grid.departures == 0
-            || !meta.grid.first_departure_mjd2000.is_finite()
+        if meta.grid.tof_days.is_empty() || meta.grid.departures == 0 || !meta.grid.first_departure_mjd2000.is_finite()
         {
             return Err(bad("empty grid".into()));
         }
@@ -162,9 +151,7 @@ impl Reference {
             trajectories: arr.data,
             ranges,
             tof_grid_days: meta.grid.tof_days,
-            departure_grid_mjd2000: (0..meta.grid.departures)
-                .map(|d| first + f64::from(d))
-                .collect(),
+            departure_grid_mjd2000: (0..meta.grid.departures).map(|d| first + f64::from(d)).collect(),
             train: meta.split.train,
             test: meta.split.test,
             departure_mjd2000: meta.rows.departure_mjd2000,

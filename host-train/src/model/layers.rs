@@ -27,10 +27,7 @@ impl Conv2d {
     /// A `k x k` convolution `c_in -> c_out` with the given dilation.
     pub fn new(p: &nn::Path, c_in: i64, c_out: i64, k: i64, dilation: i64, bias: bool) -> Self {
         let bound = 1.0 / ((c_in * k * k) as f64).sqrt();
-        let init = nn::Init::Uniform {
-            lo: -bound,
-            up: bound,
-        };
+        let init = nn::Init::Uniform { lo: -bound, up: bound };
         let weight = p.var("weight", &[c_out, c_in, k, k], init);
         let bias = bias.then(|| p.var("bias", &[c_out], init));
         Conv2d {
@@ -81,10 +78,9 @@ impl ConvOp {
         match self {
             ConvOp::Plain(conv) => conv.forward(x),
             // The mean of out[::2, ::2], out[1::2, ::2], out[::2, 1::2], out[1::2, 1::2].
-            ConvOp::MeanPool(conv) => {
-                conv.forward(x)
-                    .avg_pool2d([2, 2], [2, 2], [0, 0], false, true, None::<i64>)
-            }
+            ConvOp::MeanPool(conv) => conv
+                .forward(x)
+                .avg_pool2d([2, 2], [2, 2], [0, 0], false, true, None::<i64>),
         }
     }
 }
@@ -118,16 +114,8 @@ pub struct ResidualBlock {
 impl ResidualBlock {
     /// A block `c_in -> c_out` with the reference's choice of layers for `resample` and
     /// `dilation` (`None`: ordinary 3 x 3 convolutions).
-    pub fn new(
-        p: &nn::Path,
-        c_in: i64,
-        c_out: i64,
-        resample: Resample,
-        dilation: Option<i64>,
-    ) -> Self {
-        let dilated = |name: &str, a: i64, b: i64, d: i64| {
-            ConvOp::Plain(Conv2d::new(&(p / name), a, b, 3, d, true))
-        };
+    pub fn new(p: &nn::Path, c_in: i64, c_out: i64, resample: Resample, dilation: Option<i64>) -> Self {
+        let dilated = |name: &str, a: i64, b: i64, d: i64| ConvOp::Plain(Conv2d::new(&(p / name), a, b, 3, d, true));
         let (conv1, normalize2, conv2, shortcut) = match (resample, dilation) {
             (Resample::Down, Some(d)) => (
                 Conv2d::new(&(p / "conv1"), c_in, c_in, 3, d, true),
@@ -151,9 +139,7 @@ impl ResidualBlock {
                 Conv2d::conv3x3(&(p / "conv1"), c_in, c_out, true),
                 InstanceNorm2dPlus::new(&(p / "normalize2"), c_out),
                 ConvOp::Plain(Conv2d::conv3x3(&(p / "conv2"), c_out, c_out, true)),
-                (c_in != c_out).then(|| {
-                    ConvOp::Plain(Conv2d::new(&(p / "shortcut"), c_in, c_out, 1, 1, true))
-                }),
+                (c_in != c_out).then(|| ConvOp::Plain(Conv2d::new(&(p / "shortcut"), c_in, c_out, 1, 1, true))),
             ),
         };
         let normalize1 = InstanceNorm2dPlus::new(&(p / "normalize1"), c_in);
@@ -194,9 +180,7 @@ impl RcuBlock {
         let convs = (1..=n_blocks)
             .map(|i| {
                 (1..=n_stages)
-                    .map(|j| {
-                        Conv2d::conv3x3(&(p / format!("{i}_{j}_conv")), features, features, false)
-                    })
+                    .map(|j| Conv2d::conv3x3(&(p / format!("{i}_{j}_conv")), features, features, false))
                     .collect()
             })
             .collect();
@@ -239,11 +223,7 @@ impl MsfBlock {
 
     /// `xs[i]`: `[B, in_planes[i], H_i, W_i]` -> `[B, features, shape[0], shape[1]]`.
     pub fn forward(&self, xs: &[Tensor], shape: [i64; 2]) -> Tensor {
-        assert_eq!(
-            xs.len(),
-            self.convs.len(),
-            "MSFBlock: one input per convolution"
-        );
+        assert_eq!(xs.len(), self.convs.len(), "MSFBlock: one input per convolution");
         let mut sum: Option<Tensor> = None;
         for (conv, x) in self.convs.iter().zip(xs) {
             let h = conv.forward(x);
@@ -317,8 +297,7 @@ impl RefineBlock {
             .map(|(i, &c)| RcuBlock::new(&(p / "adapt_convs" / i), c, 2, 2))
             .collect();
         let msf = (!start).then(|| MsfBlock::new(&(p / "msf"), in_planes, features));
-        let output_convs =
-            RcuBlock::new(&(p / "output_convs"), features, if end { 3 } else { 1 }, 2);
+        let output_convs = RcuBlock::new(&(p / "output_convs"), features, if end { 3 } else { 1 }, 2);
         let crp = CrpBlock::new(&(p / "crp"), features, 2);
         RefineBlock {
             adapt_convs,
@@ -330,17 +309,8 @@ impl RefineBlock {
 
     /// `xs[i]`: `[B, in_planes[i], H_i, W_i]` -> `[B, features, shape[0], shape[1]]`.
     pub fn forward(&self, xs: &[Tensor], shape: [i64; 2]) -> Tensor {
-        assert_eq!(
-            xs.len(),
-            self.adapt_convs.len(),
-            "RefineBlock: one input per RCU"
-        );
-        let hs: Vec<Tensor> = self
-            .adapt_convs
-            .iter()
-            .zip(xs)
-            .map(|(rcu, x)| rcu.forward(x))
-            .collect();
+        assert_eq!(xs.len(), self.adapt_convs.len(), "RefineBlock: one input per RCU");
+        let hs: Vec<Tensor> = self.adapt_convs.iter().zip(xs).map(|(rcu, x)| rcu.forward(x)).collect();
         let h = if hs.len() > 1 {
             self.msf
                 .as_ref()

@@ -57,10 +57,7 @@ mod tests {
         for (f, want) in [(8, 117_033), (16, 465_873), (32, 1_858_977)] {
             let (vs, _) = build(f, 64);
             assert_eq!(parameter_count(&vs), want, "ngf {f}");
-            assert_eq!(
-                ModelConfig { ngf: f, nodes: 64 }.expected_parameter_count(),
-                want
-            );
+            assert_eq!(ModelConfig { ngf: f, nodes: 64 }.expected_parameter_count(), want);
         }
     }
 
@@ -69,11 +66,7 @@ mod tests {
         let _rng = crate::torch_rng_lock();
         let (vs, _) = build(8, 64);
         let vars = vs.variables();
-        let shape = |name: &str| -> Vec<i64> {
-            vars.get(name)
-                .unwrap_or_else(|| panic!("no variable {name}"))
-                .size()
-        };
+        let shape = |name: &str| -> Vec<i64> { vars.get(name).unwrap_or_else(|| panic!("no variable {name}")).size() };
         assert_eq!(shape("begin_conv.weight"), [8, 1, 3, 3]);
         assert_eq!(shape("begin_conv.bias"), [8]);
         assert_eq!(shape("res1.0.normalize1.alpha"), [8]);
@@ -84,10 +77,7 @@ mod tests {
         assert_eq!(shape("res2.0.shortcut.conv.weight"), [16, 8, 1, 1]);
         assert_eq!(shape("res3.0.shortcut.weight"), [16, 16, 3, 3]);
         assert_eq!(shape("res4.1.conv1.weight"), [16, 16, 3, 3]);
-        assert_eq!(
-            shape("refine1.adapt_convs.0.2_2_conv.weight"),
-            [16, 16, 3, 3]
-        );
+        assert_eq!(shape("refine1.adapt_convs.0.2_2_conv.weight"), [16, 16, 3, 3]);
         assert_eq!(shape("refine2.msf.convs.1.bias"), [16]);
         assert_eq!(shape("refine3.msf.convs.0.weight"), [8, 16, 3, 3]);
         assert_eq!(shape("refine4.output_convs.3_2_conv.weight"), [8, 8, 3, 3]);
@@ -106,10 +96,7 @@ mod tests {
             assert!(!vars.contains_key(absent), "unexpected {absent}");
         }
         // tch renames a clash to `name__N`: there is none.
-        assert!(
-            vars.keys().all(|k| !k.contains("__")),
-            "duplicate variable names"
-        );
+        assert!(vars.keys().all(|k| !k.contains("__")), "duplicate variable names");
         assert_eq!(vars.len(), 153);
     }
 
@@ -174,23 +161,15 @@ mod tests {
         let x = Tensor::rand([4, 1, 6, 64], (Kind::Float, Device::Cpu));
         let sigma = Tensor::from_slice(&[0.1f32, 0.5, 1.0, 5.0]);
         let cpu = tch::no_grad(|| net.forward(&x, &sigma));
-        let gpu = tch::no_grad(|| {
-            net_gpu.forward(
-                &x.to_device(Device::Cuda(0)),
-                &sigma.to_device(Device::Cuda(0)),
-            )
-        })
-        .to_device(Device::Cpu);
+        let gpu = tch::no_grad(|| net_gpu.forward(&x.to_device(Device::Cuda(0)), &sigma.to_device(Device::Cuda(0))))
+            .to_device(Device::Cpu);
         let rel = (&gpu - &cpu).abs().max().double_value(&[]) / cpu.abs().max().double_value(&[]);
         assert!(rel < 1e-2, "CUDA vs CPU relative difference {rel:e}");
     }
 
     #[test]
     fn config_round_trips_through_json() {
-        let cfg = ModelConfig {
-            ngf: 16,
-            nodes: 256,
-        };
+        let cfg = ModelConfig { ngf: 16, nodes: 256 };
         let text = serde_json::to_string(&cfg).unwrap();
         assert_eq!(text, r#"{"ngf":16,"nodes":256}"#);
         assert_eq!(serde_json::from_str::<ModelConfig>(&text).unwrap(), cfg);

@@ -119,19 +119,12 @@ impl Ncsnv2 {
             self.cfg.nodes
         );
         let b = size[0];
-        assert_eq!(
-            sigma.size(),
-            [b],
-            "Ncsnv2::forward: sigma must be [B] = [{b}]"
-        );
+        assert_eq!(sigma.size(), [b], "Ncsnv2::forward: sigma must be [B] = [{b}]");
 
         let h = x * 2.0 - 1.0;
         let output = self.begin_conv.forward(&h);
-        let run = |blocks: &[ResidualBlock], x: &Tensor| {
-            blocks
-                .iter()
-                .fold(x.shallow_clone(), |h, block| block.forward(&h))
-        };
+        let run =
+            |blocks: &[ResidualBlock], x: &Tensor| blocks.iter().fold(x.shallow_clone(), |h, block| block.forward(&h));
         let layer1 = run(&self.res1, &output);
         let layer2 = run(&self.res2, &layer1);
         let layer3 = run(&self.res3, &layer2);
@@ -142,19 +135,11 @@ impl Ncsnv2 {
             [s[2], s[3]]
         };
         let ref1 = self.refine1.forward(&[layer4.shallow_clone()], hw(&layer4));
-        let ref2 = self
-            .refine2
-            .forward(&[layer3.shallow_clone(), ref1], hw(&layer3));
-        let ref3 = self
-            .refine3
-            .forward(&[layer2.shallow_clone(), ref2], hw(&layer2));
-        let output = self
-            .refine4
-            .forward(&[layer1.shallow_clone(), ref3], hw(&layer1));
+        let ref2 = self.refine2.forward(&[layer3.shallow_clone(), ref1], hw(&layer3));
+        let ref3 = self.refine3.forward(&[layer2.shallow_clone(), ref2], hw(&layer2));
+        let output = self.refine4.forward(&[layer1.shallow_clone(), ref3], hw(&layer1));
 
-        let output = self
-            .end_conv
-            .forward(&self.normalizer.forward(&output).elu());
+        let output = self.end_conv.forward(&self.normalizer.forward(&output).elu());
         output / sigma.view([b, 1, 1, 1])
     }
 }

@@ -33,10 +33,7 @@ pub struct InstanceNorm2dPlus {
 impl InstanceNorm2dPlus {
     /// Creates the variables `alpha`, `gamma` and `beta` under `p`.
     pub fn new(p: &nn::Path, channels: i64) -> Self {
-        let scale_init = nn::Init::Randn {
-            mean: 1.0,
-            stdev: 0.02,
-        };
+        let scale_init = nn::Init::Randn { mean: 1.0, stdev: 0.02 };
         InstanceNorm2dPlus {
             alpha: p.var("alpha", &[channels], scale_init),
             gamma: p.var("gamma", &[channels], scale_init),
@@ -149,11 +146,7 @@ mod tests {
         let h = -1.5 / (1.25f64 + 1e-5).sqrt();
         let m0 = (2.5 - 13.0 / 3.0) / (301.0f64 / 12.0 + 1e-5).sqrt();
         let out = 1.2 * (h + 0.9 * m0) + 0.1;
-        assert!(
-            (got[0] as f64 - out).abs() < 1e-5,
-            "got {}, want {out}",
-            got[0]
-        );
+        assert!((got[0] as f64 - out).abs() < 1e-5, "got {}, want {out}", got[0]);
     }
 
     #[test]

@@ -34,32 +34,18 @@ impl Entry {
 }
 
 /// Width of the legend box, px: padding, sample, gap, longest label, padding.
-pub(super) fn box_width(
-    area: &Area<'_>,
-    theme: &Theme,
-    entries: &[Entry],
-) -> Result<u32, PlotError> {
+pub(super) fn box_width(area: &Area<'_>, theme: &Theme, entries: &[Entry]) -> Result<u32, PlotError> {
     let font = theme.font(theme.legend);
     let mut widest = 0;
     for e in entries {
-        widest = widest.max(
-            area.estimate_text_size(&e.label, &font)
-                .map_err(draw_err)?
-                .0,
-        );
+        widest = widest.max(area.estimate_text_size(&e.label, &font).map_err(draw_err)?.0);
     }
     Ok(widest + (theme.legend * 3.4) as u32)
 }
 
 /// Draws the legend box with its top-right corner at absolute pixel (`right`, `top`), on a
 /// white ground so that it stays legible over data. Nothing without text.
-pub(super) fn draw(
-    root: &Area<'_>,
-    theme: &Theme,
-    entries: &[Entry],
-    right: i32,
-    top: i32,
-) -> Result<(), PlotError> {
+pub(super) fn draw(root: &Area<'_>, theme: &Theme, entries: &[Entry], right: i32, top: i32) -> Result<(), PlotError> {
     if !theme.text || entries.is_empty() {
         return Ok(());
     }
@@ -68,11 +54,8 @@ pub(super) fn draw(
     let pad = theme.legend * 0.6;
     let left = right - width;
     let bottom = top + (2.0 * pad + row * entries.len() as f64) as i32;
-    root.draw(&Rectangle::new(
-        [(left, top), (right, bottom)],
-        WHITE.mix(0.9).filled(),
-    ))
-    .map_err(draw_err)?;
+    root.draw(&Rectangle::new([(left, top), (right, bottom)], WHITE.mix(0.9).filled()))
+        .map_err(draw_err)?;
     root.draw(&Rectangle::new(
         [(left, top), (right, bottom)],
         RGBColor(170, 170, 170).stroke_width(1),
@@ -81,9 +64,7 @@ pub(super) fn draw(
 
     let sample_w = theme.legend * 1.6;
     let mut cov = Coverage::new(left, top, right + 1, bottom + 1);
-    let font = theme
-        .font(theme.legend)
-        .pos(Pos::new(HPos::Left, VPos::Center));
+    let font = theme.font(theme.legend).pos(Pos::new(HPos::Left, VPos::Center));
     for (i, e) in entries.iter().enumerate() {
         let y = f64::from(top) + pad + row * (i as f64 + 0.5);
         let x = f64::from(left) + pad;
@@ -92,10 +73,7 @@ pub(super) fn draw(
             Sample::Dot(r, rim) => cov.dot(root, (x + sample_w / 2.0, y), r, e.color, rim)?,
             Sample::Patch(alpha, outline) => {
                 let h = theme.legend * 0.45;
-                let corners = [
-                    (x as i32, (y - h) as i32),
-                    ((x + sample_w) as i32, (y + h) as i32),
-                ];
+                let corners = [(x as i32, (y - h) as i32), ((x + sample_w) as i32, (y + h) as i32)];
                 root.draw(&Rectangle::new(corners, e.color.mix(alpha).filled()))
                     .map_err(draw_err)?;
                 if outline {

@@ -7,9 +7,7 @@ use plotters::prelude::*;
 
 use super::legend::{self, Entry, Sample};
 use super::raster::{Coverage, PixelMap};
-use super::{
-    ARC_COLOR, KM_PER_AU, PlotError, SUN_COLOR, draw_err, finite_range, invalid, render_png,
-};
+use super::{ARC_COLOR, KM_PER_AU, PlotError, SUN_COLOR, draw_err, finite_range, invalid, render_png};
 use super::{style_mesh, tick_label, titled};
 
 /// Points per arc drawn at most; longer arcs are thinned evenly (endpoints kept).
@@ -51,11 +49,7 @@ pub struct OrbitFigure<'a> {
 /// Arcs are composited in floating point, so thousands of them at alpha 0.01 build up a
 /// smooth density instead of vanishing in 8-bit rounding. Arcs of more than 400 nodes are
 /// thinned evenly for drawing (endpoints kept). The view spans every finite point given.
-pub fn draw_orbit_figure(
-    path: &Path,
-    fig: &OrbitFigure,
-    size_px: (u32, u32),
-) -> Result<(), PlotError> {
+pub fn draw_orbit_figure(path: &Path, fig: &OrbitFigure, size_px: (u32, u32)) -> Result<(), PlotError> {
     if fig.nodes < 2 {
         return Err(invalid(format!("nodes = {} (need at least 2)", fig.nodes)));
     }
@@ -68,18 +62,18 @@ pub fn draw_orbit_figure(
         )));
     }
     if !(fig.arc_alpha > 0.0 && fig.arc_alpha <= 1.0) {
-        return Err(invalid(format!(
-            "arc_alpha = {} (need 0 < alpha <= 1)",
-            fig.arc_alpha
-        )));
+        return Err(invalid(format!("arc_alpha = {} (need 0 < alpha <= 1)", fig.arc_alpha)));
     }
     let count = fig.trajectories.len() / row;
     let arcs = arc_polylines(fig.trajectories, fig.nodes);
     if fig.highlights.iter().any(|h| h.2.len() != row) {
         return Err(invalid(format!("a highlighted trajectory is not [5, {}]", fig.nodes)));
     }
-    let highlighted: Vec<Vec<(f64, f64)>> =
-        fig.highlights.iter().map(|h| arc_polylines(h.2, fig.nodes).into_iter().flatten().collect()).collect();
+    let highlighted: Vec<Vec<(f64, f64)>> = fig
+        .highlights
+        .iter()
+        .map(|h| arc_polylines(h.2, fig.nodes).into_iter().flatten().collect())
+        .collect();
 
     let orbit_pts = fig.orbits.iter().flat_map(|o| o.2.iter().map(|&p| au(p)));
     let marker_pts = fig.markers.iter().map(|m| au(m.2));
@@ -103,14 +97,18 @@ pub fn draw_orbit_figure(
 
         let mut entries = Vec::new();
         if count > 0 {
-            entries.push(Entry::new(format!("transfer arcs ({count})"), ARC_COLOR, Sample::Line(theme.line)));
+            entries.push(Entry::new(
+                format!("transfer arcs ({count})"),
+                ARC_COLOR,
+                Sample::Line(theme.line),
+            ));
         }
-        entries.extend(fig.highlights.iter().map(|h| Entry::new(h.0, h.1, Sample::Line(orbit_w))));
         entries.extend(
-            fig.orbits
+            fig.highlights
                 .iter()
-                .map(|o| Entry::new(o.0, o.1, Sample::Line(orbit_w))),
+                .map(|h| Entry::new(h.0, h.1, Sample::Line(orbit_w))),
         );
+        entries.extend(fig.orbits.iter().map(|o| Entry::new(o.0, o.1, Sample::Line(orbit_w))));
         entries.push(Entry::new("Sun", SUN_COLOR, Sample::Dot(r_sun, false)));
         entries.extend(
             fig.markers

@@ -27,13 +27,7 @@ impl Drop for TempDir {
 /// `path`. `draw(i, tile_path, tile_px)` draws panel `i` (row-major) as a PNG at
 /// `tile_path`, for example with [`super::draw_orbit_figure`] or [`super::draw_histograms`].
 /// A last row that is not full is left white on the right.
-pub fn draw_panels<F>(
-    path: &Path,
-    count: usize,
-    cols: usize,
-    tile_px: (u32, u32),
-    mut draw: F,
-) -> Result<(), PlotError>
+pub fn draw_panels<F>(path: &Path, count: usize, cols: usize, tile_px: (u32, u32), mut draw: F) -> Result<(), PlotError>
 where
     F: FnMut(usize, &Path, (u32, u32)) -> Result<(), PlotError>,
 {
@@ -69,9 +63,7 @@ where
         draw(i, &tile_path, tile_px)?;
         let (iw, ih, rgb) = decode_rgb(&tile_path)?;
         if (iw as usize, ih as usize) != (tw, th) {
-            return Err(invalid(format!(
-                "panel {i} is {iw} x {ih} px, not {tw} x {th}"
-            )));
+            return Err(invalid(format!("panel {i} is {iw} x {ih} px, not {tw} x {th}")));
         }
         let (x0, y0) = ((i % cols) * tw, (i / cols) * th);
         for row in 0..th {
@@ -85,8 +77,7 @@ where
 
 /// Decodes an 8-bit RGB PNG (what [`super::encode_png`] writes).
 fn decode_rgb(path: &Path) -> Result<(u32, u32, Vec<u8>), PlotError> {
-    let dec_err =
-        |e: png::DecodingError| PlotError::Encode(format!("reading panel {}: {e}", path.display()));
+    let dec_err = |e: png::DecodingError| PlotError::Encode(format!("reading panel {}: {e}", path.display()));
     let file = std::io::BufReader::new(std::fs::File::open(path)?);
     let mut reader = png::Decoder::new(file).read_info().map_err(dec_err)?;
     let size = reader
@@ -95,10 +86,7 @@ fn decode_rgb(path: &Path) -> Result<(u32, u32, Vec<u8>), PlotError> {
     let mut buf = vec![0; size];
     let info = reader.next_frame(&mut buf).map_err(dec_err)?;
     if info.color_type != png::ColorType::Rgb || info.bit_depth != png::BitDepth::Eight {
-        return Err(PlotError::Encode(format!(
-            "panel {} is not 8-bit RGB",
-            path.display()
-        )));
+        return Err(PlotError::Encode(format!("panel {} is not 8-bit RGB", path.display())));
     }
     buf.truncate(info.buffer_size());
     Ok((info.width, info.height, buf))
@@ -134,10 +122,7 @@ mod tests {
         };
         assert!(ink(0, 0) > 1000 && ink(300, 0) > 1000 && ink(0, 200) > 1000);
         assert_eq!(ink(300, 200), 0);
-        let left: Vec<_> = std::fs::read_dir(&d)
-            .unwrap()
-            .map(|e| e.unwrap().file_name())
-            .collect();
+        let left: Vec<_> = std::fs::read_dir(&d).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(left, [std::ffi::OsString::from("grid.png")]);
         std::fs::remove_dir_all(d).unwrap();
     }

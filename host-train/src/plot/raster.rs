@@ -40,13 +40,7 @@ impl AxisMap {
 impl PixelMap {
     /// For a chart whose plotting area spans `px` x `py` (absolute pixels, as from
     /// `get_pixel_range`) and shows `x` x `y` in data units; `log_y` for a log y axis.
-    pub(super) fn new(
-        px: Range<i32>,
-        py: Range<i32>,
-        x: (f64, f64),
-        y: (f64, f64),
-        log_y: bool,
-    ) -> Self {
+    pub(super) fn new(px: Range<i32>, py: Range<i32>, x: (f64, f64), y: (f64, f64), log_y: bool) -> Self {
         PixelMap {
             x: AxisMap {
                 lo: x.0,
@@ -184,8 +178,7 @@ impl Coverage {
         if c <= 0.0 {
             return;
         }
-        let (Ok(col), Ok(row)) = (usize::try_from(px - self.x0), usize::try_from(py - self.y0))
-        else {
+        let (Ok(col), Ok(row)) = (usize::try_from(px - self.x0), usize::try_from(py - self.y0)) else {
             return;
         };
         if col >= self.w || row >= self.h {
@@ -290,11 +283,7 @@ mod tests {
             c.end_stroke(0.01);
         }
         let want = 0.99f32.powi(100);
-        assert!(
-            (c.transmittance(4, 4) - want).abs() < 1e-4,
-            "{}",
-            c.transmittance(4, 4)
-        );
+        assert!((c.transmittance(4, 4) - want).abs() < 1e-4, "{}", c.transmittance(4, 4));
     }
 
     #[test]

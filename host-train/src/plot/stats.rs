@@ -38,10 +38,7 @@ pub fn draw_histograms(
         (lo, hi) = (lo - 0.5, hi + 0.5);
     }
     let width = (hi - lo) / bins as f64;
-    let densities: Vec<Vec<f64>> = series
-        .iter()
-        .map(|s| density(s.2, lo, width, bins))
-        .collect();
+    let densities: Vec<Vec<f64>> = series.iter().map(|s| density(s.2, lo, width, bins)).collect();
     let top = densities.iter().flatten().fold(0.0f64, |a, &b| a.max(b));
     let top = if top > 0.0 { top * 1.12 } else { 1.0 };
     let edge = |k: usize| lo + k as f64 * width;
@@ -56,24 +53,16 @@ pub fn draw_histograms(
             .build_cartesian_2d(lo..hi, 0.0..top)
             .map_err(draw_err)?;
         let fmt = |v: &f64| tick_label(*v);
-        style_mesh(
-            &mut chart,
-            theme,
-            x_label,
-            "probability density",
-            &fmt,
-            &fmt,
-        )?;
+        style_mesh(&mut chart, theme, x_label, "probability density", &fmt, &fmt)?;
 
         for (&(_, color, _), dens) in series.iter().zip(&densities) {
             let bars = dens.iter().enumerate().filter(|(_, d)| **d > 0.0);
             chart
-                .draw_series(bars.map(|(k, &d)| {
-                    Rectangle::new(
-                        [(edge(k), 0.0), (edge(k + 1), d)],
-                        color.mix(FILL_ALPHA).filled(),
-                    )
-                }))
+                .draw_series(
+                    bars.map(|(k, &d)| {
+                        Rectangle::new([(edge(k), 0.0), (edge(k + 1), d)], color.mix(FILL_ALPHA).filled())
+                    }),
+                )
                 .map_err(draw_err)?;
         }
         let (px, py) = chart.plotting_area().get_pixel_range();
@@ -179,14 +168,11 @@ pub fn draw_line_with_band(
     if x1 <= x0 {
         (x0, x1) = (x0 - 0.5, x1 + 0.5);
     }
-    let (mut y0, mut y1) =
-        finite_range(pts.iter().flat_map(|&(_, _, lo, hi)| [lower(lo), hi])).unwrap_or((0.0, 1.0));
+    let (mut y0, mut y1) = finite_range(pts.iter().flat_map(|&(_, _, lo, hi)| [lower(lo), hi])).unwrap_or((0.0, 1.0));
     if log_y {
         (y0, y1) = (y0 / 1.5, y1 * 1.5);
     } else {
-        let pad = ((y1 - y0) * 0.06)
-            .max(y1.abs().max(y0.abs()) * 1e-6)
-            .max(1e-300);
+        let pad = ((y1 - y0) * 0.06).max(y1.abs().max(y0.abs()) * 1e-6).max(1e-300);
         (y0, y1) = (y0 - pad, y1 + pad);
     }
     let polygon: Vec<(f64, f64)> = pts
@@ -208,9 +194,7 @@ pub fn draw_line_with_band(
         let xfmt = |v: &f64| tick_label(*v);
         let (px, py) = if log_y {
             let y_spec = (y0..y1).log_scale().with_key_points(log_ticks(y0, y1));
-            let mut chart = builder
-                .build_cartesian_2d(x0..x1, y_spec)
-                .map_err(draw_err)?;
+            let mut chart = builder.build_cartesian_2d(x0..x1, y_spec).map_err(draw_err)?;
             let yfmt = |v: &f64| log_tick_label(*v);
             style_mesh(&mut chart, theme, x_label, y_label, &xfmt, &yfmt)?;
             chart
@@ -218,9 +202,7 @@ pub fn draw_line_with_band(
                 .map_err(draw_err)?;
             chart.plotting_area().get_pixel_range()
         } else {
-            let mut chart = builder
-                .build_cartesian_2d(x0..x1, y0..y1)
-                .map_err(draw_err)?;
+            let mut chart = builder.build_cartesian_2d(x0..x1, y0..y1).map_err(draw_err)?;
             style_mesh(&mut chart, theme, x_label, y_label, &xfmt, &xfmt)?;
             chart
                 .draw_series([Polygon::new(polygon, color.mix(BAND_ALPHA).filled())])
@@ -229,12 +211,7 @@ pub fn draw_line_with_band(
         };
         let map = PixelMap::new(px.clone(), py.clone(), (x0, x1), (y0, y1), log_y);
         let mut cov = Coverage::new(px.start + 1, py.start + 1, px.end - 1, py.end - 1);
-        cov.stroke(
-            root,
-            line.iter().map(|&p| map.map(p)),
-            theme.line / 2.0,
-            color,
-        )?;
+        cov.stroke(root, line.iter().map(|&p| map.map(p)), theme.line / 2.0, color)?;
         let entries = [
             Entry::new(band.center_label, color, Sample::Line(theme.line)),
             Entry::new(band.band_label, color, Sample::Patch(BAND_ALPHA, false)),
@@ -264,8 +241,11 @@ pub fn draw_log_log_series(
     size_px: (u32, u32),
 ) -> Result<(), PlotError> {
     let ok = |&(x, y): &(f64, f64)| x.is_finite() && y.is_finite() && x > 0.0 && y > 0.0;
-    let kept: Vec<Series<'_>> =
-        series.iter().map(|(l, c, p)| (*l, *c, p.iter().copied().filter(ok).collect::<Vec<_>>())).filter(|s| !s.2.is_empty()).collect();
+    let kept: Vec<Series<'_>> = series
+        .iter()
+        .map(|(l, c, p)| (*l, *c, p.iter().copied().filter(ok).collect::<Vec<_>>()))
+        .filter(|s| !s.2.is_empty())
+        .collect();
     let all = || kept.iter().flat_map(|s| s.2.iter().copied());
     let (Some((x0, x1)), Some((y0, y1))) = (finite_range(all().map(|p| p.0)), finite_range(all().map(|p| p.1))) else {
         return Err(invalid("no point is finite and positive"));
@@ -275,7 +255,10 @@ pub fn draw_log_log_series(
         root.fill(&WHITE).map_err(draw_err)?;
         let area = titled(root, theme, title)?;
         let mut builder = ChartBuilder::on(&area);
-        builder.margin(theme.margin).x_label_area_size(theme.x_label_area()).y_label_area_size(theme.y_label_area());
+        builder
+            .margin(theme.margin)
+            .x_label_area_size(theme.x_label_area())
+            .y_label_area_size(theme.y_label_area());
         let x_spec = (x0..x1).log_scale().with_key_points(log_ticks(x0, x1));
         let y_spec = (y0..y1).log_scale().with_key_points(log_ticks(y0, y1));
         let mut chart = builder.build_cartesian_2d(x_spec, y_spec).map_err(draw_err)?;
@@ -283,14 +266,31 @@ pub fn draw_log_log_series(
         style_mesh(&mut chart, theme, x_label, y_label, &fmt, &fmt)?;
         let stroke = (theme.line as u32).max(1);
         for (_, color, pts) in &kept {
-            chart.draw_series(std::iter::once(PathElement::new(pts.clone(), color.stroke_width(stroke)))).map_err(draw_err)?;
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    pts.clone(),
+                    color.stroke_width(stroke),
+                )))
+                .map_err(draw_err)?;
             chart
                 .draw_series(pts.iter().map(|&p| Circle::new(p, stroke * 3, color.filled())))
                 .map_err(draw_err)?;
         }
-        let (px, py) = (chart.plotting_area().get_pixel_range().0, chart.plotting_area().get_pixel_range().1);
-        let entries: Vec<Entry> = kept.iter().map(|(l, c, _)| Entry::new(*l, *c, Sample::Line(theme.line))).collect();
-        legend::draw(root, theme, &entries, px.end - 1 - theme.margin as i32, py.start + theme.margin as i32)
+        let (px, py) = (
+            chart.plotting_area().get_pixel_range().0,
+            chart.plotting_area().get_pixel_range().1,
+        );
+        let entries: Vec<Entry> = kept
+            .iter()
+            .map(|(l, c, _)| Entry::new(*l, *c, Sample::Line(theme.line)))
+            .collect();
+        legend::draw(
+            root,
+            theme,
+            &entries,
+            px.end - 1 - theme.margin as i32,
+            py.start + theme.margin as i32,
+        )
     })
 }
 

@@ -17,10 +17,7 @@ fn decode(path: &Path) -> (u32, u32, Vec<u8>) {
 
 /// Fraction of pixels that are not white.
 fn ink(rgb: &[u8]) -> f64 {
-    let n = rgb
-        .chunks_exact(3)
-        .filter(|p| p != &[255, 255, 255])
-        .count();
+    let n = rgb.chunks_exact(3).filter(|p| p != &[255, 255, 255]).count();
     n as f64 / (rgb.len() / 3) as f64
 }
 
@@ -43,13 +40,7 @@ fn synthetic_arcs(count: usize, nodes: usize) -> Vec<f64> {
         for k in 0..nodes {
             let f = k as f64 / (nodes - 1) as f64;
             let (a, r) = (start + f * sweep, (1.0 + 0.52 * f) * KM_PER_AU);
-            let vals = [
-                f * 2e7,
-                r * a.cos(),
-                r * a.sin(),
-                -25.0 * a.sin(),
-                25.0 * a.cos(),
-            ];
+            let vals = [f * 2e7, r * a.cos(), r * a.sin(), -25.0 * a.sin(), 25.0 * a.cos()];
             for (row, val) in rows.iter_mut().zip(vals) {
                 row.push(val);
             }
@@ -69,11 +60,7 @@ fn example(dir: &Path, count: usize, nodes: usize, size: (u32, u32)) -> Result<P
     ];
     let markers = [
         ("Earth at first departure", PALETTE[0], (KM_PER_AU, 0.0)),
-        (
-            "Mars at last arrival",
-            PALETTE[1],
-            (-0.3 * KM_PER_AU, 1.49 * KM_PER_AU),
-        ),
+        ("Mars at last arrival", PALETTE[1], (-0.3 * KM_PER_AU, 1.49 * KM_PER_AU)),
     ];
     let fig = OrbitFigure {
         title: "Synthetic transfer arcs",
@@ -127,18 +114,13 @@ fn orbit_figure_rejects_bad_input() {
 #[test]
 fn histograms_render() {
     let d = scratch_dir("plot-hist");
-    let a: Vec<f64> = (0..2000)
-        .map(|i| ((i as f64) * 0.618).fract() * 2.0 - 1.0)
-        .collect();
+    let a: Vec<f64> = (0..2000).map(|i| ((i as f64) * 0.618).fract() * 2.0 - 1.0).collect();
     let b: Vec<f64> = (0..1500)
         .map(|i| ((i as f64 * 0.37).sin() * 0.6) + 0.2)
         .chain([f64::NAN])
         .collect();
     let p = d.join("h.png");
-    let series = [
-        ("dataset", PALETTE[0], &a[..]),
-        ("generated", PALETTE[1], &b[..]),
-    ];
+    let series = [("dataset", PALETTE[0], &a[..]), ("generated", PALETTE[1], &b[..])];
     draw_histograms(&p, "x at node 32", "x (scaled)", &series, 40, (500, 360)).unwrap();
     let (w, h, rgb) = decode(&p);
     assert_eq!((w, h), (500, 360));
@@ -146,17 +128,7 @@ fn histograms_render() {
     // Degenerate and bad input.
     let c = [3.0; 5];
     draw_histograms(&p, "", "", &[("const", PALETTE[2], &c[..])], 10, (200, 150)).unwrap();
-    assert!(
-        draw_histograms(
-            &p,
-            "",
-            "",
-            &[("nan", PALETTE[2], &[f64::NAN][..])],
-            10,
-            (200, 150)
-        )
-        .is_err()
-    );
+    assert!(draw_histograms(&p, "", "", &[("nan", PALETTE[2], &[f64::NAN][..])], 10, (200, 150)).is_err());
     assert!(draw_histograms(&p, "", "", &series, 0, (200, 150)).is_err());
     assert!(draw_histograms(&p, "", "", &[], 10, (200, 150)).is_err());
     std::fs::remove_dir_all(d).unwrap();
@@ -166,10 +138,7 @@ fn histograms_render() {
 fn line_with_band_renders_linear_and_log() {
     let d = scratch_dir("plot-band");
     let x: Vec<f64> = (0..63).map(f64::from).collect();
-    let mean: Vec<f64> = x
-        .iter()
-        .map(|v| 1e-6 * (1.0 + (v * 0.2).sin().abs() * 30.0))
-        .collect();
+    let mean: Vec<f64> = x.iter().map(|v| 1e-6 * (1.0 + (v * 0.2).sin().abs() * 30.0)).collect();
     let low: Vec<f64> = mean.iter().map(|m| m * -0.3).collect(); // lower edge < 0: clipped
     let high: Vec<f64> = mean.iter().map(|m| m * 2.3).collect();
     for log_y in [false, true] {
@@ -180,7 +149,13 @@ fn line_with_band_renders_linear_and_log() {
             "segment",
             "defect",
             &x,
-            &Band { center: &mean, low: &low, high: &high, center_label: "median", band_label: "10th-90th percentile" },
+            &Band {
+                center: &mean,
+                low: &low,
+                high: &high,
+                center_label: "median",
+                band_label: "10th-90th percentile",
+            },
             log_y,
             (520, 340),
         )
@@ -190,11 +165,61 @@ fn line_with_band_renders_linear_and_log() {
         assert!(ink(&rgb) > 0.03);
     }
     let p = d.join("bad.png");
-    assert!(draw_line_with_band(&p, "", "", "", &x, &Band { center: &mean[..3], low: &low, high: &high, center_label: "median", band_label: "10th-90th percentile" }, false, (200, 100)).is_err());
     assert!(
-        draw_line_with_band(&p, "", "", "", &[1.0], &Band { center: &[-1.0], low: &[-1.0], high: &[-1.0], center_label: "median", band_label: "10th-90th percentile" }, true, (200, 100)).is_err()
+        draw_line_with_band(
+            &p,
+            "",
+            "",
+            "",
+            &x,
+            &Band {
+                center: &mean[..3],
+                low: &low,
+                high: &high,
+                center_label: "median",
+                band_label: "10th-90th percentile"
+            },
+            false,
+            (200, 100)
+        )
+        .is_err()
     );
-    draw_line_with_band(&p, "", "", "", &[1.0], &Band { center: &[2.0], low: &[2.0], high: &[2.0], center_label: "median", band_label: "10th-90th percentile" }, false, (200, 100)).unwrap();
+    assert!(
+        draw_line_with_band(
+            &p,
+            "",
+            "",
+            "",
+            &[1.0],
+            &Band {
+                center: &[-1.0],
+                low: &[-1.0],
+                high: &[-1.0],
+                center_label: "median",
+                band_label: "10th-90th percentile"
+            },
+            true,
+            (200, 100)
+        )
+        .is_err()
+    );
+    draw_line_with_band(
+        &p,
+        "",
+        "",
+        "",
+        &[1.0],
+        &Band {
+            center: &[2.0],
+            low: &[2.0],
+            high: &[2.0],
+            center_label: "median",
+            band_label: "10th-90th percentile",
+        },
+        false,
+        (200, 100),
+    )
+    .unwrap();
     std::fs::remove_dir_all(d).unwrap();
 }
 
@@ -233,7 +258,13 @@ fn no_font_child() {
         "x",
         "y",
         &v,
-        &Band { center: &v, low: &v, high: &v, center_label: "median", band_label: "10th-90th percentile" },
+        &Band {
+            center: &v,
+            low: &v,
+            high: &v,
+            center_label: "median",
+            band_label: "10th-90th percentile",
+        },
         true,
         (200, 150),
     )
@@ -251,10 +282,7 @@ fn figures_draw_without_a_font() {
         .output()
         .unwrap();
     let log = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success() && log.contains("1 passed"),
-        "child failed:\n{log}"
-    );
+    assert!(out.status.success() && log.contains("1 passed"), "child failed:\n{log}");
     assert!(d.join("orbits.png").exists() && d.join("h.png").exists() && d.join("b.png").exists());
     std::fs::remove_dir_all(d).unwrap();
 }
@@ -276,9 +304,7 @@ fn example_figures() {
             (s >> 11) as f64 / (1u64 << 53) as f64
         };
         (0..n)
-            .map(|_| {
-                mu + sd * (-2.0 * u().max(1e-300).ln()).sqrt() * (std::f64::consts::TAU * u()).cos()
-            })
+            .map(|_| mu + sd * (-2.0 * u().max(1e-300).ln()).sqrt() * (std::f64::consts::TAU * u()).cos())
             .collect()
     };
     let (a, b) = (gauss(1, 20_000, 0.45, 0.12), gauss(2, 1000, 0.5, 0.15));
@@ -309,7 +335,13 @@ fn example_figures() {
         "segment",
         "scaled defect",
         &x,
-        &Band { center: &mean, low: &low, high: &high, center_label: "median", band_label: "10th-90th percentile" },
+        &Band {
+            center: &mean,
+            low: &low,
+            high: &high,
+            center_label: "median",
+            band_label: "10th-90th percentile",
+        },
         true,
         (900, 600),
     )

@@ -50,9 +50,13 @@ impl CoreSampler {
     pub fn visited_levels(&self, levels: u32) -> u32 {
         match *self {
             CoreSampler::Langevin(s) => s.visited_levels(levels),
-            CoreSampler::Ode { level_every, .. } => {
-                SamplerSettings { level_every, steps_per_level: 1, eps: 1.0, denoise: false }.visited_levels(levels)
+            CoreSampler::Ode { level_every, .. } => SamplerSettings {
+                level_every,
+                steps_per_level: 1,
+                eps: 1.0,
+                denoise: false,
             }
+            .visited_levels(levels),
             CoreSampler::Edm(e) => e.steps,
         }
     }
@@ -116,7 +120,17 @@ pub fn sample_core(
     threads: usize,
     progress: &(dyn Fn(usize, usize, f64) + Sync),
 ) -> Result<CoreSamples, String> {
-    sample_core_with(view, &CoreSampler::Langevin(*settings), None, None, seed, count, threads, Kernels::Batched, progress)
+    sample_core_with(
+        view,
+        &CoreSampler::Langevin(*settings),
+        None,
+        None,
+        seed,
+        count,
+        threads,
+        Kernels::Batched,
+        progress,
+    )
 }
 
 /// [`sample_core`] with any of traj-core's samplers and either kernels, holding the `known`
@@ -142,11 +156,14 @@ pub fn sample_core_with(
     }
     let h = view.header();
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
-    let net = Ncsnv2::from_tensors(ngf, nodes, |name| view.get(name)).map_err(|e| format!("the weights do not make a network: {e}"))?;
+    let net = Ncsnv2::from_tensors(ngf, nodes, |name| view.get(name))
+        .map_err(|e| format!("the weights do not make a network: {e}"))?;
     let kernels = kernels.for_sampler(sampler);
     let started = Instant::now();
     let trajectories = match (kernels, sampler) {
-        (Kernels::Batched, CoreSampler::Langevin(_) | CoreSampler::Edm(_)) => sample_batched(&net, view, sampler, known, start, seed, count, threads, progress)?,
+        (Kernels::Batched, CoreSampler::Langevin(_) | CoreSampler::Edm(_)) => {
+            sample_batched(&net, view, sampler, known, start, seed, count, threads, progress)?
+        }
         _ => sample_exact(&net, view, sampler, known, start, seed, count, threads, progress)?,
     };
     // Every sample visits the same levels: the counts follow from the settings.
@@ -181,17 +198,40 @@ fn sample_exact(
     let h = view.header();
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
     let mut trajectories = vec![0.0f64; count * 5 * nodes];
-    let init = || (vec![0f32; langevin::guided_scratch_len(ngf, nodes).max(edm::scratch_len(ngf, nodes, true))], vec![0f32; 6 * nodes]);
-    run_tasks(&mut trajectories, 5 * nodes, 5 * nodes, threads, init, progress, |(scratch, image), j, slot| {
-        let mut stream = NoiseStream::new(seed, j as u64);
-        let drawn = match (sampler, known) {
-            (CoreSampler::Langevin(settings), Some(k)) => langevin::sample_inpainted(net, &h.schedule, settings, k, &mut stream, scratch, image),
-            (CoreSampler::Langevin(settings), None) => langevin::sample(net, &h.schedule, settings, &mut stream, scratch, image),
-            (CoreSampler::Ode { level_every, method }, _) => langevin::sample_ode(net, &h.schedule, *level_every, *method, &mut stream, scratch, image),
-            (CoreSampler::Edm(settings), known) => edm::sample(net, settings, start, known, &mut stream, scratch, image),
-        };
-        drawn.and_then(|_| langevin::unscale(&h.scaling, image, slot)).map_err(|e| format!("sample {j}: {e}"))
-    })?;
+    let init = || {
+        (
+            vec![0f32; langevin::guided_scratch_len(ngf, nodes).max(edm::scratch_len(ngf, nodes, true))],
+            vec![0f32; 6 * nodes],
+        )
+    };
+    run_tasks(
+        &mut trajectories,
+        5 * nodes,
+        5 * nodes,
+        threads,
+        init,
+        progress,
+        |(scratch, image), j, slot| {
+            let mut stream = NoiseStream::new(seed, j as u64);
+            let drawn = match (sampler, known) {
+                (CoreSampler::Langevin(settings), Some(k)) => {
+                    langevin::sample_inpainted(net, &h.schedule, settings, k, &mut stream, scratch, image)
+                }
+                (CoreSampler::Langevin(settings), None) => {
+                    langevin::sample(net, &h.schedule, settings, &mut stream, scratch, image)
+                }
+                (CoreSampler::Ode { level_every, method }, _) => {
+                    langevin::sample_ode(net, &h.schedule, *level_every, *method, &mut stream, scratch, image)
+                }
+                (CoreSampler::Edm(settings), known) => {
+                    edm::sample(net, settings, start, known, &mut stream, scratch, image)
+                }
+            };
+            drawn
+                .and_then(|_| langevin::unscale(&h.scaling, image, slot))
+                .map_err(|e| format!("sample {j}: {e}"))
+        },
+    )?;
     Ok(trajectories)
 }
 
@@ -276,28 +316,51 @@ fn sample_batched(
     let buffers_len = langevin::batch_buffers_len(nodes, LANES, guided).max(edm::buffers_len(nodes, LANES, guided));
     let isa = Isa::detect();
     let mut packed_buf = vec![0f32; net.batch_weights_len()];
-    let packed = &net.pack_batch_weights(&mut packed_buf).map_err(|e| format!("packing the weights: {e}"))?;
+    let packed = &net
+        .pack_batch_weights(&mut packed_buf)
+        .map_err(|e| format!("packing the weights: {e}"))?;
     let mut trajectories = vec![0.0f64; count * traj];
     let init = || {
         let lanes = vec![Lanes::ZERO; batch::lanes_len(ngf, nodes)];
         (lanes, vec![0f32; buffers_len], vec![0f32; LANES * image])
     };
-    run_tasks(&mut trajectories, traj, LANES * traj, threads, init, progress, |(lanes, buffers, images), first, slot| {
-        let size = slot.len() / traj;
-        let mut streams: Vec<NoiseStream> = (first..first + size).map(|j| NoiseStream::new(seed, j as u64)).collect();
-        let mut score = BatchScore { net, isa, packed, scratch: BatchScratch { lanes } };
-        let images = &mut images[..size * image];
-        let what = |e: &dyn std::fmt::Display| format!("samples {first}..{}: {e}", first + size);
-        match sampler {
-            CoreSampler::Langevin(settings) => langevin::sample_batch(&mut score, &h.schedule, settings, known, &mut streams, buffers, images),
-            CoreSampler::Edm(settings) => edm::sample_batch(&mut score, settings, start, known, &mut streams, buffers, images),
-            CoreSampler::Ode { .. } => Err(langevin::SampleError::Settings("the probability-flow ODE runs on the exact kernels")),
-        }
-        .map_err(|e| what(&e))?;
-        for (im, tr) in images.chunks(image).zip(slot.chunks_mut(traj)) {
-            langevin::unscale(&h.scaling, im, tr).map_err(|e| what(&e))?;
-        }
-        Ok(())
-    })?;
+    run_tasks(
+        &mut trajectories,
+        traj,
+        LANES * traj,
+        threads,
+        init,
+        progress,
+        |(lanes, buffers, images), first, slot| {
+            let size = slot.len() / traj;
+            let mut streams: Vec<NoiseStream> = (first..first + size)
+                .map(|j| NoiseStream::new(seed, j as u64))
+                .collect();
+            let mut score = BatchScore {
+                net,
+                isa,
+                packed,
+                scratch: BatchScratch { lanes },
+            };
+            let images = &mut images[..size * image];
+            let what = |e: &dyn std::fmt::Display| format!("samples {first}..{}: {e}", first + size);
+            match sampler {
+                CoreSampler::Langevin(settings) => {
+                    langevin::sample_batch(&mut score, &h.schedule, settings, known, &mut streams, buffers, images)
+                }
+                CoreSampler::Edm(settings) => {
+                    edm::sample_batch(&mut score, settings, start, known, &mut streams, buffers, images)
+                }
+                CoreSampler::Ode { .. } => Err(langevin::SampleError::Settings(
+                    "the probability-flow ODE runs on the exact kernels",
+                )),
+            }
+            .map_err(|e| what(&e))?;
+            for (im, tr) in images.chunks(image).zip(slot.chunks_mut(traj)) {
+                langevin::unscale(&h.scaling, im, tr).map_err(|e| what(&e))?;
+            }
+            Ok(())
+        },
+    )?;
     Ok(trajectories)
 }

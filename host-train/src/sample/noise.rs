@@ -26,7 +26,6 @@
 
 use tch::{Device, Kind, Tensor};
 
-
 /// Where the sampler's random numbers come from. Both methods return `Kind::Float` tensors
 /// of the given shape (on any device; the sampler moves them to its own).
 pub trait NoiseSource {
@@ -108,9 +107,7 @@ impl PortableNoise {
                 }
             }
         }
-        Tensor::from_slice(&data)
-            .reshape(shape)
-            .to_device(self.device)
+        Tensor::from_slice(&data).reshape(shape).to_device(self.device)
     }
 }
 

@@ -29,9 +29,7 @@ impl Levels {
     pub fn resolve(&self, total: usize) -> Result<Vec<usize>, SampleError> {
         match self {
             Levels::All => Ok((0..total).collect()),
-            Levels::Every(0) => Err(SampleError::Config(
-                "levels-every must be at least 1".into(),
-            )),
+            Levels::Every(0) => Err(SampleError::Config("levels-every must be at least 1".into())),
             Levels::Every(k) => {
                 let mut v: Vec<usize> = (0..total).step_by(*k).collect();
                 if total > 0 && v.last() != Some(&(total - 1)) {
@@ -108,10 +106,7 @@ impl SamplerConfig {
     /// Checks the configuration and returns the visited level indices.
     pub fn visited_levels(&self) -> Result<Vec<usize>, SampleError> {
         let s = &self.sigmas;
-        if s.is_empty()
-            || s.iter().any(|v| !(v.is_finite() && *v > 0.0))
-            || s.windows(2).any(|w| w[0] <= w[1])
-        {
+        if s.is_empty() || s.iter().any(|v| !(v.is_finite() && *v > 0.0)) || s.windows(2).any(|w| w[0] <= w[1]) {
             return Err(SampleError::Config(
                 "sigmas must be finite, positive and strictly decreasing".into(),
             ));
@@ -125,9 +120,7 @@ impl SamplerConfig {
         if let Some(snap) = self.snapshots
             && snap.every == 0
         {
-            return Err(SampleError::Config(
-                "snapshot interval must be at least 1".into(),
-            ));
+            return Err(SampleError::Config("snapshot interval must be at least 1".into()));
         }
         self.levels.resolve(s.len())
     }
@@ -144,11 +137,7 @@ impl SamplerConfig {
         let levels = self.visited_levels()?.len();
         Ok(match self.snapshots {
             None => 0,
-            Some(s) => {
-                2 + (0..levels)
-                    .filter(|&li| snapshot_after(li, levels, s.every))
-                    .count()
-            }
+            Some(s) => 2 + (0..levels).filter(|&li| snapshot_after(li, levels, s.every)).count(),
         })
     }
 
@@ -162,11 +151,22 @@ impl SamplerConfig {
         for (li, &level) in visited.iter().enumerate() {
             if snapshot_after(li, visited.len(), s.every) {
                 let sigma = self.sigmas[level];
-                let shown = if sigma >= 0.1 { format!("{sigma:.2}") } else { format!("{sigma:.2e}") };
+                let shown = if sigma >= 0.1 {
+                    format!("{sigma:.2}")
+                } else {
+                    format!("{sigma:.2e}")
+                };
                 labels.push(format!("after sigma = {shown} (level {level})"));
             }
         }
-        labels.push(if self.langevin.denoise { "output (denoised, clamped)" } else { "output (clamped)" }.into());
+        labels.push(
+            if self.langevin.denoise {
+                "output (denoised, clamped)"
+            } else {
+                "output (clamped)"
+            }
+            .into(),
+        );
         Ok(labels)
     }
 }
@@ -249,12 +249,7 @@ pub fn annealed_langevin(
     annealed_langevin_with_progress(score, batch, nodes, device, cfg, noise, &mut |_, _| {})
 }
 
-fn check_finite(
-    x: &Tensor,
-    level: usize,
-    sigma: f64,
-    step: Option<usize>,
-) -> Result<(), SampleError> {
+fn check_finite(x: &Tensor, level: usize, sigma: f64, step: Option<usize>) -> Result<(), SampleError> {
     if x.isfinite().all().int64_value(&[]) == 0 {
         return Err(SampleError::NonFinite { level, sigma, step });
     }
@@ -319,11 +314,7 @@ pub fn annealed_langevin_with_progress(
         }
     };
     let mut x = noise.uniform(&shape).to_kind(Kind::Float).to_device(device);
-    assert_eq!(
-        x.size(),
-        shape,
-        "NoiseSource::uniform returned the wrong shape"
-    );
+    assert_eq!(x.size(), shape, "NoiseSource::uniform returned the wrong shape");
     snap(&x, &mut snaps);
     for (li, &i) in visited.iter().enumerate() {
         let sigma = cfg.sigmas[i];
@@ -331,10 +322,7 @@ pub fn annealed_langevin_with_progress(
         let noise_scale = (2.0 * alpha).sqrt();
         let sigma_t = Tensor::full([batch], sigma, opts);
         for t in 0..cfg.langevin.steps_per_level {
-            let z = noise
-                .gaussian(&shape)
-                .to_kind(Kind::Float)
-                .to_device(device);
+            let z = noise.gaussian(&shape).to_kind(Kind::Float).to_device(device);
             if let Some((y, m, _)) = &known {
                 x = (y + &z * sigma).where_self(m, &x);
             }
@@ -399,7 +387,8 @@ fn guided_score(
     let r_max = r.abs().amax([1, 2, 3], true);
     let positive = r_max.gt(0.0);
     // d = 0.1 sigma / max|r| per sample (f32, as traj-core), 1 where r vanishes.
-    let d = (r_max.ones_like() * f64::from(0.1 * sigma as f32)).divide(&r_max.where_self(&positive, &r_max.ones_like()));
+    let d =
+        (r_max.ones_like() * f64::from(0.1 * sigma as f32)).divide(&r_max.where_self(&positive, &r_max.ones_like()));
     let shifted = x + &d * &r;
     let ss = score(&shifted, sigma_t);
     let pull = (r / f64::from(s2) + (ss - &s) / &d) * f64::from(*w);
@@ -416,14 +405,7 @@ pub fn sample_ncsnv2(
     noise: &mut dyn NoiseSource,
 ) -> Result<Sampled, SampleError> {
     let nodes = model.config().nodes;
-    annealed_langevin(
-        &mut |x, s| model.forward(x, s),
-        batch,
-        nodes,
-        device,
-        cfg,
-        noise,
-    )
+    annealed_langevin(&mut |x, s| model.forward(x, s), batch, nodes, device, cfg, noise)
 }
 
 /// Unscales images `[B, 1, 6, n]` (any float kind, any device) into trajectories
@@ -435,11 +417,7 @@ pub fn unscale_images(x: &Tensor, scaling: &Scaling) -> Vec<f64> {
         "unscale_images: x must be [B, 1, 6, n], got {size:?}"
     );
     let (b, n) = (size[0] as usize, size[3] as usize);
-    let flat = x
-        .to_device(Device::Cpu)
-        .to_kind(Kind::Double)
-        .contiguous()
-        .view([-1]);
+    let flat = x.to_device(Device::Cpu).to_kind(Kind::Double).contiguous().view([-1]);
     let img: Vec<f64> = Vec::<f64>::try_from(&flat).expect("f64 tensor to Vec");
     let mut out = vec![0.0; b * 5 * n];
     for (src, dst) in img.chunks_exact(6 * n).zip(out.chunks_exact_mut(5 * n)) {
@@ -511,9 +489,7 @@ pub fn generate(
     progress: &mut dyn FnMut(BatchProgress),
 ) -> Result<Generated, SampleError> {
     if opts.count == 0 || opts.batch == 0 {
-        return Err(SampleError::Config(
-            "count and batch must be at least 1".into(),
-        ));
+        return Err(SampleError::Config("count and batch must be at least 1".into()));
     }
     if let Some(s) = cfg.snapshots
         && s.sample >= opts.count

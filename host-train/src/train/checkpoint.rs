@@ -138,5 +138,9 @@ pub fn load(run_dir: &Path) -> Result<Checkpoint, TrainError> {
         path: path.clone(),
         message: "no meta.step".into(),
     })?;
-    Ok(Checkpoint { step, adam_t: adam_t.unwrap_or(step), groups })
+    Ok(Checkpoint {
+        step,
+        adam_t: adam_t.unwrap_or(step),
+        groups,
+    })
 }

@@ -327,7 +327,10 @@ impl TrainConfig {
             return bad(format!("level_focus.fraction must be in [0, 1], got {}", f.fraction));
         }
         if f.fraction > 0.0 && f.min_level >= self.schedule.levels {
-            return bad(format!("level_focus.min_level {} is not below the {} levels", f.min_level, self.schedule.levels));
+            return bad(format!(
+                "level_focus.min_level {} is not below the {} levels",
+                f.min_level, self.schedule.levels
+            ));
         }
         if self.threads == 0 || self.threads > 1024 {
             return bad(format!("threads must be in 1..=1024, got {}", self.threads));
@@ -459,19 +462,49 @@ mod tests {
         let c = TrainConfig {
             init_from: Some(PathBuf::from("models/run")),
             init_adam: true,
-            level_focus: LevelFocus { min_level: 173, fraction: 0.5 },
+            level_focus: LevelFocus {
+                min_level: 173,
+                fraction: 0.5,
+            },
             ..TrainConfig::default()
         };
         assert!(c.to_toml().contains("init_adam = true"));
-        let lone = TrainConfig { init_adam: true, ..TrainConfig::default() };
+        let lone = TrainConfig {
+            init_adam: true,
+            ..TrainConfig::default()
+        };
         assert!(lone.validate().is_err(), "init_adam without init_from is refused");
         let (back, _) = parse_toml(&c.to_toml(), Path::new("config.toml")).unwrap();
-        assert_eq!(TrainConfig { schedule: c.schedule, ..back }, c);
-        let bad = TrainConfig { level_focus: LevelFocus { min_level: 260, fraction: 0.5 }, ..TrainConfig::default() };
+        assert_eq!(
+            TrainConfig {
+                schedule: c.schedule,
+                ..back
+            },
+            c
+        );
+        let bad = TrainConfig {
+            level_focus: LevelFocus {
+                min_level: 260,
+                fraction: 0.5,
+            },
+            ..TrainConfig::default()
+        };
         assert!(bad.validate().is_err(), "a focus past the last level is refused");
-        let bad = TrainConfig { level_focus: LevelFocus { min_level: 10, fraction: 1.5 }, ..TrainConfig::default() };
+        let bad = TrainConfig {
+            level_focus: LevelFocus {
+                min_level: 10,
+                fraction: 1.5,
+            },
+            ..TrainConfig::default()
+        };
         assert!(bad.validate().is_err(), "a fraction above 1 is refused");
-        assert!(parse_toml("[level_focus]\nmin_level = 3\nfraction = 0.5\nwidth = 2\n", Path::new("x.toml")).is_err());
+        assert!(
+            parse_toml(
+                "[level_focus]\nmin_level = 3\nfraction = 0.5\nwidth = 2\n",
+                Path::new("x.toml")
+            )
+            .is_err()
+        );
     }
 
     #[test]

@@ -88,7 +88,13 @@ pub fn step_draw(seed: u64, step: u64, batch: usize, levels: usize, per_sample: 
 /// The fixed draw of the held-out batch (levels uniform over all `levels`, whatever the
 /// training focus, so that test losses stay comparable across runs).
 pub fn eval_draw(seed: u64, batch: usize, levels: usize, per_sample: usize) -> Draw {
-    draw(&mut stream(seed, TAG_EVAL, 0), batch, levels, per_sample, LevelFocus::default())
+    draw(
+        &mut stream(seed, TAG_EVAL, 0),
+        batch,
+        levels,
+        per_sample,
+        LevelFocus::default(),
+    )
 }
 
 /// Batch indices into the training split from the endless stream of epoch permutations.
@@ -253,13 +259,22 @@ mod tests {
         let v: f64 = z.iter().map(|&v| (f64::from(v) - m).powi(2)).sum::<f64>() / z.len() as f64;
         assert!(m.abs() < 0.01 && (v - 1.0).abs() < 0.02, "{m} {v}");
         let off = LevelFocus::default();
-        assert_eq!(step_draw(5, 9, 4, 10, 3, off).noise, step_draw(5, 9, 4, 10, 3, off).noise);
-        assert_ne!(step_draw(5, 9, 4, 10, 3, off).noise, step_draw(5, 10, 4, 10, 3, off).noise);
+        assert_eq!(
+            step_draw(5, 9, 4, 10, 3, off).noise,
+            step_draw(5, 9, 4, 10, 3, off).noise
+        );
+        assert_ne!(
+            step_draw(5, 9, 4, 10, 3, off).noise,
+            step_draw(5, 10, 4, 10, 3, off).noise
+        );
     }
 
     #[test]
     fn a_level_focus_draws_that_fraction_from_the_small_sigmas() {
-        let focus = LevelFocus { min_level: 75, fraction: 0.5 };
+        let focus = LevelFocus {
+            min_level: 75,
+            fraction: 0.5,
+        };
         let d = step_draw(3, 1, 20_000, 100, 1, focus);
         // Half the batch from 75..100, half uniform over 0..100: P(label >= 75) = 0.5 + 0.5/4.
         let high = d.labels.iter().filter(|&&l| l >= 75).count() as f64 / 20_000.0;

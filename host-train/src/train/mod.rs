@@ -358,7 +358,11 @@ pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Res
         ScheduleSpec::Auto => {}
     }
     if matches!(spec, ScheduleSpec::Auto) {
-        TrainConfig { level_focus: config::LevelFocus::default(), ..cfg.clone() }.validate()?;
+        TrainConfig {
+            level_focus: config::LevelFocus::default(),
+            ..cfg.clone()
+        }
+        .validate()?;
     } else {
         cfg.validate()?;
     }

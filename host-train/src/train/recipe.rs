@@ -135,9 +135,15 @@ impl Recipe {
         let mut previous_steps = 0;
         for (i, s) in self.stages.iter().enumerate() {
             let valid_name = !s.name.is_empty()
-                && s.name.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-' || c == '.');
+                && s.name
+                    .chars()
+                    .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-' || c == '.');
             if !valid_name {
-                return bad(format!("stage {}: name {:?} must be lowercase letters, digits, '-' and '.'", i + 1, s.name));
+                return bad(format!(
+                    "stage {}: name {:?} must be lowercase letters, digits, '-' and '.'",
+                    i + 1,
+                    s.name
+                ));
             }
             if self.stages[..i].iter().any(|t| t.name == s.name) {
                 return bad(format!("stage {:?} appears twice", s.name));
@@ -159,10 +165,14 @@ impl Recipe {
                     return Err(at("the first stage cannot continue a run"));
                 }
                 if overrides {
-                    return Err(at("a continue stage takes only steps and stop_at (the run keeps its configuration)"));
+                    return Err(at(
+                        "a continue stage takes only steps and stop_at (the run keeps its configuration)",
+                    ));
                 }
                 if s.end_step() <= previous_steps {
-                    return Err(at(&format!("continues a run already at step {previous_steps}: end past it")));
+                    return Err(at(&format!(
+                        "continues a run already at step {previous_steps}: end past it"
+                    )));
                 }
             } else {
                 if s.config.is_none() {
@@ -291,14 +301,38 @@ steps = 5
     fn bad_recipes_are_refused_with_the_stage_named() {
         let cases = [
             ("nodes = 16\nsamples = 1\nstage = []\n", "no [[stage]]"),
-            ("nodes = 16\nsamples = 1\n[[stage]]\nname = \"a\"\ncontinue = true\nsteps = 3\n", "first stage cannot continue"),
-            ("nodes = 16\nsamples = 1\n[[stage]]\nname = \"a\"\nsteps = 3\n", "give config"),
-            ("nodes = 16\nsamples = 1\n[[stage]]\nname = \"a\"\nconfig = \"x\"\nsteps = 3\nstop_at = 3\n", "stop_at < steps"),
-            ("nodes = 16\nsamples = 1\n[[stage]]\nname = \"A\"\nconfig = \"x\"\nsteps = 3\n", "lowercase"),
-            ("nodes = 16\nsamples = 1\n[[stage]]\nname = \"a\"\nconfig = \"x\"\nsteps = 3\n[[stage]]\nname = \"b\"\ncontinue = true\nsteps = 2\n", "end past it"),
-            ("nodes = 16\nsamples = 1\n[[stage]]\nname = \"a\"\nconfig = \"x\"\nsteps = 3\n[[stage]]\nname = \"b\"\ncontinue = true\nlr = 1.0\nsteps = 9\n", "takes only steps"),
-            ("nodes = 16\nsamples = 1\n[[stage]]\nname = \"a\"\nconfig = \"x\"\nsteps = 3\nlr_schedule = \"step\"\n", "constant or cosine"),
-            ("nodes = 16\nsamples = 1\n[[stage]]\nname = \"a\"\nconfig = \"x\"\nsteps = 3\nspeed = 2\n", "unknown field"),
+            (
+                "nodes = 16\nsamples = 1\n[[stage]]\nname = \"a\"\ncontinue = true\nsteps = 3\n",
+                "first stage cannot continue",
+            ),
+            (
+                "nodes = 16\nsamples = 1\n[[stage]]\nname = \"a\"\nsteps = 3\n",
+                "give config",
+            ),
+            (
+                "nodes = 16\nsamples = 1\n[[stage]]\nname = \"a\"\nconfig = \"x\"\nsteps = 3\nstop_at = 3\n",
+                "stop_at < steps",
+            ),
+            (
+                "nodes = 16\nsamples = 1\n[[stage]]\nname = \"A\"\nconfig = \"x\"\nsteps = 3\n",
+                "lowercase",
+            ),
+            (
+                "nodes = 16\nsamples = 1\n[[stage]]\nname = \"a\"\nconfig = \"x\"\nsteps = 3\n[[stage]]\nname = \"b\"\ncontinue = true\nsteps = 2\n",
+                "end past it",
+            ),
+            (
+                "nodes = 16\nsamples = 1\n[[stage]]\nname = \"a\"\nconfig = \"x\"\nsteps = 3\n[[stage]]\nname = \"b\"\ncontinue = true\nlr = 1.0\nsteps = 9\n",
+                "takes only steps",
+            ),
+            (
+                "nodes = 16\nsamples = 1\n[[stage]]\nname = \"a\"\nconfig = \"x\"\nsteps = 3\nlr_schedule = \"step\"\n",
+                "constant or cosine",
+            ),
+            (
+                "nodes = 16\nsamples = 1\n[[stage]]\nname = \"a\"\nconfig = \"x\"\nsteps = 3\nspeed = 2\n",
+                "unknown field",
+            ),
         ];
         for (text, want) in cases {
             let e = Recipe::parse(text).expect_err(text);

@@ -38,10 +38,7 @@ fn ensure(program: &str, packages: &[&str], present: impl Fn() -> bool) -> Resul
     if present() {
         return Ok("present".to_owned());
     }
-    let command = format!(
-        "apt-get install -y --no-install-recommends {}",
-        packages.join(" ")
-    );
+    let command = format!("apt-get install -y --no-install-recommends {}", packages.join(" "));
     if !is_root() {
         return Err(format!(
             "{program} is missing and this is not root; run: sudo apt-get update && sudo {command}"
@@ -52,7 +49,13 @@ fn ensure(program: &str, packages: &[&str], present: impl Fn() -> bool) -> Resul
             "{program} is missing and there is no apt-get; install it by hand ({command})"
         ));
     }
-    let install = || proc::run(apt_get().args(["install", "-y", "--no-install-recommends"]).args(packages));
+    let install = || {
+        proc::run(
+            apt_get()
+                .args(["install", "-y", "--no-install-recommends"])
+                .args(packages),
+        )
+    };
     if install().is_err() {
         eprintln!("xtask:   apt-get install failed; running apt-get update and trying again");
         proc::run(apt_get().arg("update"))?;

@@ -23,18 +23,14 @@ pub fn run() -> Result<(), String> {
     eprintln!("xtask: set-up (checks first; installs only what is missing)");
     let pieces: [Piece; 5] = [
         ("python venv + torch", venv::ensure, true),
+        ("rust target thumbv7em-none-eabihf", rustup::ensure_thumb_target, true),
+        ("rust component llvm-tools", rustup::ensure_llvm_tools, false),
+        ("debian package qemu-system-arm", apt::ensure_qemu, false),
         (
-            "rust target thumbv7em-none-eabihf",
-            rustup::ensure_thumb_target,
-            true,
-        ),
-        (
-            "rust component llvm-tools",
-            rustup::ensure_llvm_tools,
+            "debian packages gcc-arm-none-eabi, libnewlib-arm-none-eabi",
+            apt::ensure_arm_gcc,
             false,
         ),
-        ("debian package qemu-system-arm", apt::ensure_qemu, false),
-        ("debian packages gcc-arm-none-eabi, libnewlib-arm-none-eabi", apt::ensure_arm_gcc, false),
     ];
     let mut errors = Vec::new();
     for (name, ensure, required) in pieces {

@@ -37,8 +37,7 @@ pub fn ensure_llvm_tools() -> Result<String, String> {
 
 fn sysroot() -> Result<PathBuf, String> {
     let rustc = std::env::var_os("RUSTC").unwrap_or_else(|| "rustc".into());
-    let out = proc::output(Command::new(rustc).args(["--print", "sysroot"]))
-        .ok_or("`rustc --print sysroot` failed")?;
+    let out = proc::output(Command::new(rustc).args(["--print", "sysroot"])).ok_or("`rustc --print sysroot` failed")?;
     Ok(PathBuf::from(out.trim()))
 }
 

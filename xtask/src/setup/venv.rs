@@ -35,8 +35,7 @@ pub fn ensure() -> Result<String, String> {
                     .args(["-m", "pip", "install", "--disable-pip-version-check"])
                     .arg(format!("torch=={TORCH_VERSION}")),
             )?;
-            let now = installed_torch_version()
-                .ok_or("pip finished but torch/version.py is still missing")?;
+            let now = installed_torch_version().ok_or("pip finished but torch/version.py is still missing")?;
             if !version_matches(&now) {
                 return Err(format!("pip installed torch {now}, {TORCH_VERSION} wanted"));
             }
@@ -47,9 +46,7 @@ pub fn ensure() -> Result<String, String> {
         let present = paths::venv_site_packages().is_some_and(|site| site.join(folder).is_dir());
         if !present {
             eprintln!("xtask:   {package} not installed: installing it into the venv");
-            proc::run(
-                Command::new(&python).args(["-m", "pip", "install", "--disable-pip-version-check", package]),
-            )?;
+            proc::run(Command::new(&python).args(["-m", "pip", "install", "--disable-pip-version-check", package]))?;
             did.push(format!("installed {package}"));
         }
     }
@@ -63,22 +60,16 @@ pub fn ensure() -> Result<String, String> {
 /// Python packages the tests use besides torch, with the site-packages folder that shows
 /// each is installed: numpy reads and writes the .npy files in the cross-checks; onnx
 /// (`onnx.checker`) and onnxruntime check the exported ONNX model.
-const EXTRA_PACKAGES: [(&str, &str); 3] = [
-    ("numpy", "numpy"),
-    ("onnx", "onnx"),
-    ("onnxruntime", "onnxruntime"),
-];
+const EXTRA_PACKAGES: [(&str, &str); 3] = [("numpy", "numpy"), ("onnx", "onnx"), ("onnxruntime", "onnxruntime")];
 
 /// The Python to create the venv with: `python3` from `PATH`.
 fn base_python() -> Result<String, String> {
     if paths::on_path("python3") {
         Ok("python3".to_owned())
     } else {
-        Err(
-            "python3 is not on PATH (install Python 3.11 with pip and venv, e.g. \
+        Err("python3 is not on PATH (install Python 3.11 with pip and venv, e.g. \
              `apt-get install -y python3 python3-venv python3-pip`)"
-                .to_owned(),
-        )
+            .to_owned())
     }
 }
 

@@ -12,10 +12,10 @@
 // Lane loops index several arrays by the same lane; iterator chains of four slices say less.
 #![allow(clippy::needless_range_loop)]
 
-use super::super::kernels::{Store, mul_add};
+use super::super::Shape;
 use super::super::kernels::conv::Taps;
 use super::super::kernels::elu::elu_with;
-use super::super::Shape;
+use super::super::kernels::{Store, mul_add};
 use super::{LANES, Lanes, winograd};
 
 /// An instruction set the kernels are compiled for, known to be present on this CPU: made
@@ -141,9 +141,14 @@ impl LaneLayout {
 pub(crate) enum LaneMap<'c> {
     Identity,
     Elu,
-    Affine { a: f32, b: f32 },
+    Affine {
+        a: f32,
+        b: f32,
+    },
     /// `elu(v * coeffs[c] + coeffs[C + c])`, coefficients per sample.
-    NormElu { coeffs: &'c [Lanes] },
+    NormElu {
+        coeffs: &'c [Lanes],
+    },
 }
 
 simd_fn! {
@@ -154,7 +159,15 @@ simd_fn! {
 
 #[inline(always)]
 fn pad_map_body<const FUSED: bool>(x: &[Lanes], layout: LaneLayout, dst: &mut [Lanes], map: LaneMap<'_>) {
-    map_rows::<FUSED>(x, layout, map, PaddedSink { dst, stride: layout.stride() });
+    map_rows::<FUSED>(
+        x,
+        layout,
+        map,
+        PaddedSink {
+            dst,
+            stride: layout.stride(),
+        },
+    );
 }
 
 /// Where [`map_rows`] puts each padded row: a trait with `#[inline(always)]` methods rather
@@ -345,7 +358,14 @@ simd_fn! {
 }
 
 #[inline(always)]
-fn norm_body<const FUSED: bool>(x: &[Lanes], shape: Shape, alpha: &[f32], gamma: &[f32], beta: &[f32], coeffs: &mut [Lanes]) {
+fn norm_body<const FUSED: bool>(
+    x: &[Lanes],
+    shape: Shape,
+    alpha: &[f32],
+    gamma: &[f32],
+    beta: &[f32],
+    coeffs: &mut [Lanes],
+) {
     // The statistics in f64 (a few hundred values per channel: f32 sums would carry errors of
     // 1e-6 relative into every later layer), rounded to f32 once as coefficients.
     let c = shape.c;
@@ -417,7 +437,16 @@ simd_fn! {
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn winograd_conv_body<const FUSED: bool>(u: &[Lanes], shape: Shape, wt: &[f32], bias: &[f32], c_out: usize, store: Store, m: &mut [Lanes], out: &mut [Lanes]) {
+fn winograd_conv_body<const FUSED: bool>(
+    u: &[Lanes],
+    shape: Shape,
+    wt: &[f32],
+    bias: &[f32],
+    c_out: usize,
+    store: Store,
+    m: &mut [Lanes],
+    out: &mut [Lanes],
+) {
     winograd::convolve::<FUSED>(u, shape, wt, bias, c_out, store, m, out);
 }
 
@@ -564,7 +593,14 @@ simd_fn! {
 }
 
 #[inline(always)]
-fn conv_body<const FUSED: bool>(p: &[Lanes], g: ConvGeometry, weight: &[f32], bias: &[f32], store: Store, out: &mut [Lanes]) {
+fn conv_body<const FUSED: bool>(
+    p: &[Lanes],
+    g: ConvGeometry,
+    weight: &[f32],
+    bias: &[f32],
+    store: Store,
+    out: &mut [Lanes],
+) {
     match g.taps {
         Taps::One => conv_taps::<FUSED, 1>(p, g, weight, bias, store, out),
         Taps::Three { .. } => conv_taps::<FUSED, 3>(p, g, weight, bias, store, out),
@@ -572,7 +608,14 @@ fn conv_body<const FUSED: bool>(p: &[Lanes], g: ConvGeometry, weight: &[f32], bi
 }
 
 #[inline(always)]
-fn conv_taps<const FUSED: bool, const K: usize>(p: &[Lanes], g: ConvGeometry, weight: &[f32], bias: &[f32], store: Store, out: &mut [Lanes]) {
+fn conv_taps<const FUSED: bool, const K: usize>(
+    p: &[Lanes],
+    g: ConvGeometry,
+    weight: &[f32],
+    bias: &[f32],
+    store: Store,
+    out: &mut [Lanes],
+) {
     let per_oc = g.layout.shape.c * K * K;
     let mut oc = 0;
     while oc + OB <= g.c_out {
@@ -615,7 +658,15 @@ fn conv_block<const FUSED: bool, const O: usize, const K: usize>(
 
 /// Stores a tile of `O` channels x `C` columns at row `y`, column `x0`.
 #[inline(always)]
-fn put<const O: usize, const C: usize>(acc: &[[Lanes; C]; O], store: Store, out: &mut [Lanes], g: ConvGeometry, oc0: usize, y: usize, x0: usize) {
+fn put<const O: usize, const C: usize>(
+    acc: &[[Lanes; C]; O],
+    store: Store,
+    out: &mut [Lanes],
+    g: ConvGeometry,
+    oc0: usize,
+    y: usize,
+    x0: usize,
+) {
     let Shape { h, w, .. } = g.layout.shape;
     for (o, a) in acc.iter().enumerate() {
         let dst = &mut out[((oc0 + o) * h + y) * w + x0..][..C];

@@ -30,7 +30,7 @@ use super::engine::{Engine, Pre};
 use super::kernels::Store;
 use super::kernels::conv::{Pool, Taps};
 use super::ncsnv2::{Conv, ROWS};
-use super::{NnError, Ncsnv2, Params, Shape, check_len, check_scratch};
+use super::{Ncsnv2, NnError, Params, Shape, check_len, check_scratch};
 use crate::weights::TensorData;
 use kernels::{ConvGeometry, LaneLayout, LaneMap};
 
@@ -99,7 +99,14 @@ pub const fn lanes_len(ngf: usize, nodes: usize) -> usize {
     if ngf > usize::MAX / 64 || nodes > usize::MAX / 64 {
         return usize::MAX;
     }
-    t + pad_len(ngf, nodes) + 2 * ngf * ROWS * nodes + nodes + 4 + 4 * ngf + 2 * ROWS * nodes + wino_input_len(ngf, nodes) + wino_row_len(ngf, nodes)
+    t + pad_len(ngf, nodes)
+        + 2 * ngf * ROWS * nodes
+        + nodes
+        + 4
+        + 4 * ngf
+        + 2 * ROWS * nodes
+        + wino_input_len(ngf, nodes)
+        + wino_row_len(ngf, nodes)
 }
 
 /// The largest Winograd-transformed input: `T / M` times the largest convolution input
@@ -151,22 +158,39 @@ fn key_of(conv: &Conv<'_>) -> (usize, usize) {
 /// Whether `conv` runs by Winograd in a network of `nodes` columns: 3 x 3 with dilation 1,
 /// whole blocks of output channels, and whole row tiles at both widths (`n`, `n / 2`).
 fn winograd_for(conv: &Conv<'_>, nodes: usize) -> bool {
-    conv.taps == (Taps::Three { dilation: 1 }) && winograd::applies(nodes / 2, conv.c_out) && winograd::applies(nodes, conv.c_out)
+    conv.taps == (Taps::Three { dilation: 1 })
+        && winograd::applies(nodes / 2, conv.c_out)
+        && winograd::applies(nodes, conv.c_out)
 }
 
 /// f32 values of `conv`'s packed weights (without the bias).
 fn packed_weights_len(conv: &Conv<'_>, nodes: usize) -> usize {
-    if winograd_for(conv, nodes) { winograd::weights_len(conv.c_out, conv.c_in) } else { conv.c_out * conv.c_in * conv.taps.k() * conv.taps.k() }
+    if winograd_for(conv, nodes) {
+        winograd::weights_len(conv.c_out, conv.c_in)
+    } else {
+        conv.c_out * conv.c_in * conv.taps.k() * conv.taps.k()
+    }
 }
 
 impl PackedWeights<'_> {
     /// The packed weights and bias of `conv`, and whether they are Winograd's.
     fn get(&self, conv: &Conv<'_>) -> Result<(&[f32], &[f32], bool), NnError> {
         let key = key_of(conv);
-        let e = self.entries[..self.count].iter().find(|e| e.key == key).ok_or(NnError::BadShape { what: "a convolution outside the packed weights" })?;
-        let weights = self.data.get(e.weights.0..e.weights.0 + e.weights.1).ok_or(NnError::BadShape { what: "packed weights" })?;
+        let e = self.entries[..self.count]
+            .iter()
+            .find(|e| e.key == key)
+            .ok_or(NnError::BadShape {
+                what: "a convolution outside the packed weights",
+            })?;
+        let weights = self
+            .data
+            .get(e.weights.0..e.weights.0 + e.weights.1)
+            .ok_or(NnError::BadShape { what: "packed weights" })?;
         let bias = match e.bias {
-            Some(b) => self.data.get(b..b + conv.c_out).ok_or(NnError::BadShape { what: "packed bias" })?,
+            Some(b) => self
+                .data
+                .get(b..b + conv.c_out)
+                .ok_or(NnError::BadShape { what: "packed bias" })?,
             None => &[],
         };
         Ok((weights, bias, e.winograd))
@@ -178,7 +202,9 @@ impl<'a> Ncsnv2<'a> {
     /// parameter count: Winograd's packing has 6 values per kernel row of 3).
     pub fn batch_weights_len(&self) -> usize {
         let mut total = 0;
-        self.for_each_conv(|c| total += packed_weights_len(c, self.nodes()) + if c.bias.is_some() { c.c_out } else { 0 });
+        self.for_each_conv(|c| {
+            total += packed_weights_len(c, self.nodes()) + if c.bias.is_some() { c.c_out } else { 0 }
+        });
         total
     }
 
@@ -205,9 +231,19 @@ impl<'a> Ncsnv2<'a> {
             if winograd {
                 winograd::pack_weights(|i| src.at(i), conv.c_out, conv.c_in, dst);
             } else {
-                kernels::pack_weights(|i| src.at(i), conv.c_out, conv.c_in * conv.taps.k() * conv.taps.k(), dst);
+                kernels::pack_weights(
+                    |i| src.at(i),
+                    conv.c_out,
+                    conv.c_in * conv.taps.k() * conv.taps.k(),
+                    dst,
+                );
             }
-            let mut e = Entry { key: key_of(conv), weights: (at, n), bias: None, winograd };
+            let mut e = Entry {
+                key: key_of(conv),
+                weights: (at, n),
+                bias: None,
+                winograd,
+            };
             at += n;
             if let Some(b) = conv.bias {
                 for (i, v) in buf[at..at + conv.c_out].iter_mut().enumerate() {
@@ -222,7 +258,11 @@ impl<'a> Ncsnv2<'a> {
         if failed {
             return Err(NnError::UnsupportedNetwork { ngf: self.ngf(), nodes });
         }
-        Ok(PackedWeights { data: &buf[..need], entries, count })
+        Ok(PackedWeights {
+            data: &buf[..need],
+            entries,
+            count,
+        })
     }
 }
 
@@ -262,12 +302,20 @@ fn widen_into<'d>(params: TensorData<'_>, dst: &'d mut [f32]) -> Result<&'d [f32
 impl LaneKit<'_> {
     /// `conv` of the padded input into `out` (its full-resolution output), stored by
     /// `store`: by Winograd F(4, 3) where it was packed so, else directly.
-    fn conv_into(&mut self, conv: &Conv<'_>, layout: LaneLayout, store: Store, out: &mut [Lanes]) -> Result<(), NnError> {
+    fn conv_into(
+        &mut self,
+        conv: &Conv<'_>,
+        layout: LaneLayout,
+        store: Store,
+        out: &mut [Lanes],
+    ) -> Result<(), NnError> {
         let (weights, bias, wino) = self.packed.get(conv)?;
         let w = layout.shape.w;
         if wino {
             if !winograd::applies(w, conv.c_out) {
-                return Err(NnError::BadShape { what: "Winograd tiles on this width" });
+                return Err(NnError::BadShape {
+                    what: "Winograd tiles on this width",
+                });
             }
             let u_len = winograd::input_len(layout.shape);
             check_scratch(self.wino_input.len(), u_len)?;
@@ -277,9 +325,23 @@ impl LaneKit<'_> {
                 kernels::winograd_input(self.isa, self.p, layout, u);
             }
             self.u_ready = false;
-            kernels::winograd_conv(self.isa, u, layout.shape, weights, bias, conv.c_out, store, self.wino_row, out);
+            kernels::winograd_conv(
+                self.isa,
+                u,
+                layout.shape,
+                weights,
+                bias,
+                conv.c_out,
+                store,
+                self.wino_row,
+                out,
+            );
         } else {
-            let g = ConvGeometry { layout, taps: conv.taps, c_out: conv.c_out };
+            let g = ConvGeometry {
+                layout,
+                taps: conv.taps,
+                c_out: conv.c_out,
+            };
             kernels::conv(self.isa, self.p, g, weights, bias, store, out);
         }
         Ok(())
@@ -287,11 +349,15 @@ impl LaneKit<'_> {
 
     fn layout_for(conv: &Conv<'_>, shape: Shape) -> Result<LaneLayout, NnError> {
         if shape.c != conv.c_in || shape.is_empty() {
-            return Err(NnError::BadShape { what: "convolution input channels" });
+            return Err(NnError::BadShape {
+                what: "convolution input channels",
+            });
         }
         let halo = conv.taps.reach();
         if halo > kernels::MAX_HALO {
-            return Err(NnError::BadShape { what: "dilation above 8" });
+            return Err(NnError::BadShape {
+                what: "dilation above 8",
+            });
         }
         let layout = LaneLayout { shape, halo };
         Ok(layout)
@@ -313,7 +379,9 @@ impl Engine for LaneKit<'_> {
             Pre::NormElu(nm) => {
                 let c = shape.c;
                 if !(2..=kernels::MAX_NORM_CHANNELS).contains(&c) {
-                    return Err(NnError::BadShape { what: "instance norm channels" });
+                    return Err(NnError::BadShape {
+                        what: "instance norm channels",
+                    });
                 }
                 check_scratch(self.norm.len(), 2 * c)?;
                 let mut params = [0f32; 3 * kernels::MAX_NORM_CHANNELS];
@@ -323,7 +391,9 @@ impl Engine for LaneKit<'_> {
                 let gamma = widen_into(nm.gamma, gamma)?;
                 let beta = widen_into(nm.beta, &mut rest[..c])?;
                 if alpha.len() != c || gamma.len() != c || beta.len() != c {
-                    return Err(NnError::BadShape { what: "instance norm parameters" });
+                    return Err(NnError::BadShape {
+                        what: "instance norm parameters",
+                    });
                 }
                 kernels::norm_coefficients(self.isa, x, shape, alpha, gamma, beta, self.norm);
                 LaneMap::NormElu { coeffs: self.norm }
@@ -351,7 +421,14 @@ impl Engine for LaneKit<'_> {
         Ok(layout)
     }
 
-    fn conv(&mut self, conv: &Conv<'_>, layout: LaneLayout, pool: Pool, store: Store, out: &mut [Lanes]) -> Result<(), NnError> {
+    fn conv(
+        &mut self,
+        conv: &Conv<'_>,
+        layout: LaneLayout,
+        pool: Pool,
+        store: Store,
+        out: &mut [Lanes],
+    ) -> Result<(), NnError> {
         let Shape { c: c_in, h, w } = layout.shape;
         let k = conv.taps.k();
         check_len("conv weight", conv.weight.count(), conv.c_out * c_in * k * k)?;
@@ -366,7 +443,9 @@ impl Engine for LaneKit<'_> {
             }
             Pool::Mean2x2 => {
                 if h % 2 != 0 || w % 2 != 0 {
-                    return Err(NnError::BadShape { what: "mean pool of an odd size" });
+                    return Err(NnError::BadShape {
+                        what: "mean pool of an odd size",
+                    });
                 }
                 check_len("conv output", out.len(), full / 4)?;
                 check_scratch(self.pooled.len(), full)?;
@@ -387,9 +466,20 @@ impl Engine for LaneKit<'_> {
         kernels::add(self.isa, x, t);
     }
 
-    fn upsample_add(&mut self, src: &[Lanes], shape: Shape, h_out: usize, w_out: usize, dst: &mut [Lanes]) -> Result<(), NnError> {
+    fn upsample_add(
+        &mut self,
+        src: &[Lanes],
+        shape: Shape,
+        h_out: usize,
+        w_out: usize,
+        dst: &mut [Lanes],
+    ) -> Result<(), NnError> {
         check_len("upsample input", src.len(), shape.valid_len("upsample input")?)?;
-        check_len("upsample output", dst.len(), Shape::new(shape.c, h_out, w_out).valid_len("upsample output")?)?;
+        check_len(
+            "upsample output",
+            dst.len(),
+            Shape::new(shape.c, h_out, w_out).valid_len("upsample output")?,
+        )?;
         kernels::upsample_add(self.isa, src, shape, h_out, w_out, dst);
         Ok(())
     }
@@ -411,12 +501,24 @@ impl Ncsnv2<'_> {
     /// [`Ncsnv2::forward`], [`NnError::Length`] when `xs` is not 1 to 16 images, and
     /// [`NnError::UnsupportedNetwork`] for ngf above 64 or more than 256 nodes.
     #[allow(clippy::too_many_arguments)]
-    pub fn forward_batch(&self, isa: Isa, packed: &PackedWeights<'_>, xs: &[f32], sigma: f32, scratch: &mut BatchScratch<'_>, out: &mut [f32]) -> Result<(), NnError> {
+    pub fn forward_batch(
+        &self,
+        isa: Isa,
+        packed: &PackedWeights<'_>,
+        xs: &[f32],
+        sigma: f32,
+        scratch: &mut BatchScratch<'_>,
+        out: &mut [f32],
+    ) -> Result<(), NnError> {
         let (f, n) = (self.ngf(), self.nodes());
         let image = ROWS * n;
         let count = xs.len() / image;
         if count == 0 || count > LANES || !xs.len().is_multiple_of(image) {
-            return Err(NnError::Length { what: "batch of network inputs", expected: LANES * image, got: xs.len() });
+            return Err(NnError::Length {
+                what: "batch of network inputs",
+                expected: LANES * image,
+                got: xs.len(),
+            });
         }
         check_len("batch of network outputs", out.len(), xs.len())?;
         if !(sigma.is_finite() && sigma > 0.0) {
@@ -443,7 +545,17 @@ impl Ncsnv2<'_> {
                 *l = if b < count { xs[b * image + i] } else { 0.5 };
             }
         }
-        let mut k = LaneKit { isa, p, wino_input, wino_row, pooled, row, norm, packed, u_ready: false };
+        let mut k = LaneKit {
+            isa,
+            p,
+            wino_input,
+            wino_row,
+            pooled,
+            row,
+            norm,
+            packed,
+            u_ready: false,
+        };
         self.run(&mut k, x_in, sigma, tensors, y_out)?;
         for (i, v) in y_out.iter().enumerate() {
             for b in 0..count {
@@ -477,7 +589,8 @@ impl crate::langevin::Score for BatchScore<'_, '_, '_> {
         let chunk = LANES * ROWS * self.net.nodes();
         check_len("batch of network outputs", out.len(), xs.len())?;
         for (x, o) in xs.chunks(chunk).zip(out.chunks_mut(chunk)) {
-            self.net.forward_batch(self.isa, self.packed, x, sigma, &mut self.scratch, o)?;
+            self.net
+                .forward_batch(self.isa, self.packed, x, sigma, &mut self.scratch, o)?;
         }
         Ok(())
     }
@@ -497,7 +610,10 @@ mod tests {
     /// The largest difference of `got` from `want`, relative to the largest `|want|`.
     fn relative_error(got: &[f32], want: &[f32]) -> f64 {
         let scale = want.iter().fold(0f64, |m, v| m.max(f64::from(v.abs())));
-        got.iter().zip(want).fold(0f64, |m, (a, b)| m.max(f64::from((a - b).abs()))) / scale
+        got.iter()
+            .zip(want)
+            .fold(0f64, |m, (a, b)| m.max(f64::from((a - b).abs())))
+            / scale
     }
 
     /// Every instruction set this CPU has, and a count of images that leaves lanes unused.
@@ -514,12 +630,22 @@ mod tests {
     fn batch_forward_agrees_with_the_single_sample_forward() {
         let (ngf, nodes) = (8usize, 64usize);
         let w32 = random_weights(ngf as u32, 0xba7c);
-        let w16: HashMap<String, (Vec<u32>, Vec<half::f16>)> =
-            w32.iter().map(|(k, (d, v))| (k.clone(), (d.clone(), v.iter().map(|&x| half::f16::from_f32(x)).collect()))).collect();
+        let w16: HashMap<String, (Vec<u32>, Vec<half::f16>)> = w32
+            .iter()
+            .map(|(k, (d, v))| {
+                (
+                    k.clone(),
+                    (d.clone(), v.iter().map(|&x| half::f16::from_f32(x)).collect()),
+                )
+            })
+            .collect();
         let net32 = net(ngf, nodes, &w32);
         let net16 = Ncsnv2::from_tensors(ngf, nodes, |name| {
             let (d, v) = w16.get(name)?;
-            Some(Tensor { shape: WShape::new(d)?, data: TensorData::F16(v) })
+            Some(Tensor {
+                shape: WShape::new(d)?,
+                data: TensorData::F16(v),
+            })
         })
         .expect("f16 network");
         let image = 6 * nodes;
@@ -534,10 +660,20 @@ mod tests {
         // Weights packed for another network are refused, not misused.
         let mut lanes0 = vec![Lanes::ZERO; lanes_len(ngf, nodes)];
         let mut out0 = vec![0f32; 6 * nodes];
-        let wrong = net32.forward_batch(Isa::PORTABLE, &packed16, &vec![0.5; 6 * nodes], 1.0, &mut BatchScratch { lanes: &mut lanes0 }, &mut out0);
+        let wrong = net32.forward_batch(
+            Isa::PORTABLE,
+            &packed16,
+            &vec![0.5; 6 * nodes],
+            1.0,
+            &mut BatchScratch { lanes: &mut lanes0 },
+            &mut out0,
+        );
         assert!(matches!(wrong, Err(NnError::BadShape { .. })), "{wrong:?}");
         let mut tiny = vec![0f32; 10];
-        assert!(matches!(net32.pack_batch_weights(&mut tiny), Err(NnError::ScratchTooSmall { .. })));
+        assert!(matches!(
+            net32.pack_batch_weights(&mut tiny),
+            Err(NnError::ScratchTooSmall { .. })
+        ));
         let mut single = vec![0f32; Ncsnv2::scratch_len(ngf, nodes)];
         for (net, packed) in [(&net32, &packed32), (&net16, &packed16)] {
             for sigma in [10.0f32, 0.3, 0.001] {
@@ -549,9 +685,13 @@ mod tests {
                     for count in [LANES, 5, 1] {
                         let mut got = vec![0f32; count * image];
                         let mut s = BatchScratch { lanes: &mut lanes };
-                        net.forward_batch(isa, packed, &xs[..count * image], sigma, &mut s, &mut got).unwrap();
+                        net.forward_batch(isa, packed, &xs[..count * image], sigma, &mut s, &mut got)
+                            .unwrap();
                         let err = relative_error(&got, &want[..count * image]);
-                        assert!(err < 1e-6, "{isa:?}, {count} images, sigma {sigma}: relative error {err:e}");
+                        assert!(
+                            err < 1e-6,
+                            "{isa:?}, {count} images, sigma {sigma}: relative error {err:e}"
+                        );
                     }
                 }
             }

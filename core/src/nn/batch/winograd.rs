@@ -247,7 +247,15 @@ fn component_tile<const FUSED: bool, const P: usize>(
 
 /// Stores a component tile into the row buffer `[T][c_out][tiles]`.
 #[inline(always)]
-fn store_component<const P: usize>(acc: &[[Lanes; P]; OB], m: &mut [Lanes], j: usize, b: usize, c_out: usize, tiles: usize, t0: usize) {
+fn store_component<const P: usize>(
+    acc: &[[Lanes; P]; OB],
+    m: &mut [Lanes],
+    j: usize,
+    b: usize,
+    c_out: usize,
+    tiles: usize,
+    t0: usize,
+) {
     for (o, a) in acc.iter().enumerate() {
         let oc = b * OB + o;
         m[(j * c_out + oc) * tiles + t0..][..P].copy_from_slice(a);

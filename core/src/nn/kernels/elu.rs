@@ -81,7 +81,11 @@ pub(crate) fn elu_with<const FUSED: bool>(x: f32) -> f32 {
 /// (so that loops vectorise); the same result.
 #[inline(always)]
 pub fn elu(x: f32) -> f32 {
-    if cfg!(target_arch = "arm") { elu_branching(x) } else { elu_select(x) }
+    if cfg!(target_arch = "arm") {
+        elu_branching(x)
+    } else {
+        elu_select(x)
+    }
 }
 
 /// ELU with both sides computed, then selected: no branch, so loops over slices vectorise.
@@ -96,7 +100,11 @@ fn elu_select(x: f32) -> f32 {
 /// lower bound (a NaN fails the comparison and passes through, as through `clamp`).
 #[inline(always)]
 fn elu_branching(x: f32) -> f32 {
-    if x > 0.0 { x } else { expm1_clamped(if x < -30.0 { -30.0 } else { x }) }
+    if x > 0.0 {
+        x
+    } else {
+        expm1_clamped(if x < -30.0 { -30.0 } else { x })
+    }
 }
 
 /// ELU of every value of `x`, in place.

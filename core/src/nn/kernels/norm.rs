@@ -158,9 +158,7 @@ mod tests {
     #[test]
     fn instance_norm_plus_by_hand() {
         // C = 3, 2 x 2 (sample 0 of the host model's test).
-        let x = [
-            1.0, 2.0, 3.0, 4.0, -1.0, 0.5, 0.0, 2.5, 10.0, 10.0, 11.0, 9.0,
-        ];
+        let x = [1.0, 2.0, 3.0, 4.0, -1.0, 0.5, 0.0, 2.5, 10.0, 10.0, 11.0, 9.0];
         let alpha = [0.9, 1.1, 1.0];
         let gamma = [1.2, 0.8, 1.05];
         let beta = [0.1, -0.2, 0.3];
@@ -173,11 +171,7 @@ mod tests {
         let h = -1.5 / (1.25f64 + 1e-5).sqrt();
         let m0 = (2.5 - 13.0 / 3.0) / (301.0f64 / 12.0 + 1e-5).sqrt();
         let want0 = 1.2 * (h + 0.9 * m0) + 0.1;
-        assert!(
-            (out[0] as f64 - want0).abs() < 1e-6,
-            "{} vs {want0}",
-            out[0]
-        );
+        assert!((out[0] as f64 - want0).abs() < 1e-6, "{} vs {want0}", out[0]);
         for (g, w) in out.iter().zip(by_hand(&x, s, &alpha, &gamma, &beta)) {
             assert!((*g as f64 - w).abs() < 1e-6, "{g} vs {w}");
         }

@@ -127,11 +127,7 @@ pub enum Map<'c> {
 /// same code runs compiled for AVX2 (8 lanes instead of SSE2's 4: the ELU is a large part of
 /// a host forward pass). Element-wise, multiplies and adds separate: the same bits.
 pub fn pad_map(x: &[f32], layout: PadLayout, dst: &mut [f32], map: Map<'_>) -> Result<(), NnError> {
-    #[cfg(all(
-        feature = "host-simd",
-        target_arch = "x86_64",
-        not(target_feature = "avx2")
-    ))]
+    #[cfg(all(feature = "host-simd", target_arch = "x86_64", not(target_feature = "avx2")))]
     #[allow(unsafe_code)] // host builds with `host-simd` only, as the convolution's fast path
     if crate::nn::host_simd::avx2_enabled() {
         // SAFETY: `pad_map_avx2` is `pad_map_lanes` compiled with
@@ -143,30 +139,16 @@ pub fn pad_map(x: &[f32], layout: PadLayout, dst: &mut [f32], map: Map<'_>) -> R
 }
 
 /// [`pad_map_lanes`] for AVX2 (inlined here, so compiled with the feature).
-#[cfg(all(
-    feature = "host-simd",
-    target_arch = "x86_64",
-    not(target_feature = "avx2")
-))]
+#[cfg(all(feature = "host-simd", target_arch = "x86_64", not(target_feature = "avx2")))]
 #[target_feature(enable = "avx2")]
-fn pad_map_avx2(
-    x: &[f32],
-    layout: PadLayout,
-    dst: &mut [f32],
-    map: Map<'_>,
-) -> Result<(), NnError> {
+fn pad_map_avx2(x: &[f32], layout: PadLayout, dst: &mut [f32], map: Map<'_>) -> Result<(), NnError> {
     pad_map_lanes(x, layout, dst, map)
 }
 
 /// [`pad_map`]'s body, for whatever vector width the build or the caller's target feature
 /// gives.
 #[cfg_attr(feature = "host-simd", inline(always))]
-fn pad_map_lanes(
-    x: &[f32],
-    layout: PadLayout,
-    dst: &mut [f32],
-    map: Map<'_>,
-) -> Result<(), NnError> {
+fn pad_map_lanes(x: &[f32], layout: PadLayout, dst: &mut [f32], map: Map<'_>) -> Result<(), NnError> {
     let Shape { c, h, w } = layout.shape;
     check_len("padded input", x.len(), c * h * w)?;
     let got = dst.len();
@@ -184,11 +166,7 @@ fn pad_map_lanes(
         _ => &[],
     };
     let (halo, stride) = (layout.halo, layout.stride);
-    for (ch, (src_plane, dst_plane)) in x
-        .chunks_exact(h * w)
-        .zip(dst.chunks_exact_mut(h * stride))
-        .enumerate()
-    {
+    for (ch, (src_plane, dst_plane)) in x.chunks_exact(h * w).zip(dst.chunks_exact_mut(h * stride)).enumerate() {
         // One match per channel, then a tight loop per row.
         let (a, b, elu) = match map {
             Map::Identity => (1.0, 0.0, false),
@@ -196,10 +174,7 @@ fn pad_map_lanes(
             Map::Affine { a, b } => (a, b, false),
             Map::NormElu { .. } => (coeffs[ch], coeffs[c + ch], true),
         };
-        for (src_row, dst_row) in src_plane
-            .chunks_exact(w)
-            .zip(dst_plane.chunks_exact_mut(stride))
-        {
+        for (src_row, dst_row) in src_plane.chunks_exact(w).zip(dst_plane.chunks_exact_mut(stride)) {
             // stride = round_up(w) + 2 halo >= halo + w: the splits are in bounds.
             let (left, rest) = dst_row.split_at_mut(halo);
             let (mid, right) = rest.split_at_mut(w);
@@ -317,13 +292,7 @@ mod tests {
     fn pad_map_maps() {
         let layout = PadLayout::new(Shape::new(1, 1, 3), 0).unwrap();
         let mut dst = [9.0; TILE];
-        pad_map(
-            &[1.0, -1.0, 0.5],
-            layout,
-            &mut dst,
-            Map::Affine { a: 2.0, b: -1.0 },
-        )
-        .unwrap();
+        pad_map(&[1.0, -1.0, 0.5], layout, &mut dst, Map::Affine { a: 2.0, b: -1.0 }).unwrap();
         assert_eq!(dst[..4], [1.0, -3.0, 0.0, 0.0]);
         pad_map(&[1.0, -1.0, 0.5], layout, &mut dst, Map::Elu).unwrap();
         assert_eq!(dst[..3], [1.0, super::super::elu::elu(-1.0), 0.5]);

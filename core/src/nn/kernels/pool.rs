@@ -38,12 +38,7 @@ pub fn mean_pool2x2(x: &[f32], shape: Shape, out: &mut [f32]) -> Result<(), NnEr
 /// 5 x 5 max pool, stride 1, padding 2 (as -inf): `x` (`shape`) -> `out` (same shape).
 ///
 /// `row`: scratch of at least `shape.w` values.
-pub fn max_pool5x5(
-    x: &[f32],
-    shape: Shape,
-    row: &mut [f32],
-    out: &mut [f32],
-) -> Result<(), NnError> {
+pub fn max_pool5x5(x: &[f32], shape: Shape, row: &mut [f32], out: &mut [f32]) -> Result<(), NnError> {
     let len = shape.valid_len("max pool input")?;
     check_len("max pool output", out.len(), len)?;
     max_pool5x5_rows(x, shape, row, out, shape.w, 0)

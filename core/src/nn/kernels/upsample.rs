@@ -31,10 +31,7 @@ pub fn upsample_bilinear(
     check_len("upsample output", dst.len(), out_len)?;
     let Shape { h, w, .. } = shape;
     let (sy, sx) = (scale(h, h_out), scale(w, w_out));
-    for (plane, out_plane) in src
-        .chunks_exact(h * w)
-        .zip(dst.chunks_exact_mut(h_out * w_out))
-    {
+    for (plane, out_plane) in src.chunks_exact(h * w).zip(dst.chunks_exact_mut(h_out * w_out)) {
         for (oy, out_row) in out_plane.chunks_exact_mut(w_out).enumerate() {
             let (y0, y1, ly1) = source(sy, oy, h);
             let ly0 = 1.0 - ly1;
@@ -83,15 +80,7 @@ mod tests {
     fn upsample_by_hand() {
         // 1 x 2 -> 1 x 3: the middle column is the average; corners copy.
         let mut out = [0.0; 3];
-        upsample_bilinear(
-            &[1.0, 3.0],
-            Shape::new(1, 1, 2),
-            1,
-            3,
-            Store::Write,
-            &mut out,
-        )
-        .unwrap();
+        upsample_bilinear(&[1.0, 3.0], Shape::new(1, 1, 2), 1, 3, Store::Write, &mut out).unwrap();
         assert_eq!(out, [1.0, 2.0, 3.0]);
         // 2 x 2 -> 3 x 3: the centre is the mean of the four.
         let mut out = [0.0; 9];
@@ -106,15 +95,7 @@ mod tests {
         .unwrap();
         assert_eq!(out, [0.0, 2.0, 4.0, 4.0, 6.0, 8.0, 8.0, 10.0, 12.0]);
         // Add mode accumulates.
-        upsample_bilinear(
-            &[0.0, 4.0, 8.0, 12.0],
-            Shape::new(1, 2, 2),
-            3,
-            3,
-            Store::Add,
-            &mut out,
-        )
-        .unwrap();
+        upsample_bilinear(&[0.0, 4.0, 8.0, 12.0], Shape::new(1, 2, 2), 3, 3, Store::Add, &mut out).unwrap();
         assert_eq!(out[4], 12.0);
         // Same size is the identity.
         let x = [1.5, -2.0, 7.0, 0.25, 3.0, 9.0];
@@ -149,8 +130,7 @@ mod tests {
                 for ox in 0..wo {
                     let (x0, x1, lx) = pos(ox, s.w, wo);
                     let at = |y: usize, xx: usize| x[(c * s.h + y) * s.w + xx] as f64;
-                    out[(c * ho + oy) * wo + ox] = (1.0 - ly)
-                        * ((1.0 - lx) * at(y0, x0) + lx * at(y0, x1))
+                    out[(c * ho + oy) * wo + ox] = (1.0 - ly) * ((1.0 - lx) * at(y0, x0) + lx * at(y0, x1))
                         + ly * ((1.0 - lx) * at(y1, x0) + lx * at(y1, x1));
                 }
             }

@@ -137,12 +137,8 @@ pub fn conv2d<T: Weight>(
     taps.check()?;
     let len = shape.valid_len("conv2d input")?;
     check_len("conv2d input", x.len(), len)?;
-    let layout = PadLayout::new(shape, taps.reach()).ok_or(NnError::BadShape {
-        what: "conv2d input",
-    })?;
-    let needed = conv2d_scratch_len(shape, taps).ok_or(NnError::BadShape {
-        what: "conv2d input",
-    })?;
+    let layout = PadLayout::new(shape, taps.reach()).ok_or(NnError::BadShape { what: "conv2d input" })?;
+    let needed = conv2d_scratch_len(shape, taps).ok_or(NnError::BadShape { what: "conv2d input" })?;
     check_scratch(scratch.len(), needed)?;
     let (padded, wbuf) = scratch.split_at_mut(layout.len());
     pad_map(x, layout, padded, Map::Identity)?;
@@ -193,9 +189,7 @@ pub(crate) fn conv_padded<T: Weight, V: Params>(
     wbuf: &mut [f32],
     out: &mut [f32],
 ) -> Result<(), NnError> {
-    conv_padded_with(
-        MICRO, p, layout, taps, weight, bias, c_out, pool, store, wbuf, out,
-    )
+    conv_padded_with(MICRO, p, layout, taps, weight, bias, c_out, pool, store, wbuf, out)
 }
 
 /// [`conv_padded`] with the micro-kernel `micro` (the tests run both on every target).
@@ -250,11 +244,7 @@ fn conv_padded_with<T: Weight, V: Params>(
             what: "conv with no output channels",
         });
     }
-    check_len(
-        "conv output",
-        out.len(),
-        c_out.checked_mul(out_plane).ok_or(overflow)?,
-    )?;
+    check_len("conv output", out.len(), c_out.checked_mul(out_plane).ok_or(overflow)?)?;
 
     let geo = Geometry {
         stride: layout.row_stride(),
@@ -359,11 +349,7 @@ fn widen<'w, T: Weight, const B: usize, const K: usize>(
     let per_out = c_in * K * K;
     let wb = &mut wbuf[..B * per_out];
     let (taps, _) = wb.as_chunks_mut::<B>();
-    for (o, src) in weight[oc0 * per_out..]
-        .chunks_exact(per_out)
-        .take(B)
-        .enumerate()
-    {
+    for (o, src) in weight[oc0 * per_out..].chunks_exact(per_out).take(B).enumerate() {
         for (dst, &v) in taps.iter_mut().zip(src) {
             dst[o] = v.widen();
         }
@@ -378,10 +364,7 @@ fn widen<'w, T: Weight, const B: usize, const K: usize>(
 fn rows_in_image<const K: usize>(y: usize, d: usize, h: usize) -> (usize, usize) {
     let reach = (K / 2) * d;
     let lo = (0..K).find(|&ky| y + ky * d >= reach).unwrap_or(K);
-    let hi = (0..K)
-        .rev()
-        .find(|&ky| y + ky * d < h + reach)
-        .map_or(0, |k| k + 1);
+    let hi = (0..K).rev().find(|&ky| y + ky * d < h + reach).map_or(0, |k| k + 1);
     (lo, hi)
 }
 
@@ -451,9 +434,7 @@ fn store_tiles<const B: usize, const C: usize, const UNROLL: bool>(
                     if x0 + C <= g.w {
                         #[allow(clippy::needless_range_loop)]
                         for o in 0..B {
-                            if let Some(dst) =
-                                out.get_mut(at(o)..).and_then(<[f32]>::first_chunk_mut::<C>)
-                            {
+                            if let Some(dst) = out.get_mut(at(o)..).and_then(<[f32]>::first_chunk_mut::<C>) {
                                 for c in 0..C {
                                     a.store.put(&mut dst[c], acc[o][c] + bias[o]);
                                 }
@@ -535,29 +516,19 @@ pub(crate) mod tests {
                                 if yy < 0 || yy >= s.h as isize || xi < 0 || xi >= s.w as isize {
                                     continue;
                                 }
-                                let wv = weight[((o * s.c + i) * k as usize + ky as usize)
-                                    * k as usize
-                                    + kx as usize];
+                                let wv = weight[((o * s.c + i) * k as usize + ky as usize) * k as usize + kx as usize];
                                 acc += wv * x[(i * s.h + yy as usize) * s.w + xi as usize];
                             }
                         }
                     }
-                    out[(o * s.h + y as usize) * s.w + xx as usize] =
-                        acc + bias.map_or(0.0, |b| b[o]);
+                    out[(o * s.h + y as usize) * s.w + xx as usize] = acc + bias.map_or(0.0, |b| b[o]);
                 }
             }
         }
         out
     }
 
-    fn run(
-        x: &[f32],
-        s: Shape,
-        taps: Taps,
-        w: &[f32],
-        b: Option<&[f32]>,
-        c_out: usize,
-    ) -> Vec<f32> {
+    fn run(x: &[f32], s: Shape, taps: Taps, w: &[f32], b: Option<&[f32]>, c_out: usize) -> Vec<f32> {
         let mut scratch = vec![0.0; conv2d_scratch_len(s, taps).unwrap()];
         let mut out = vec![f32::NAN; c_out * s.h * s.w];
         conv2d(x, s, taps, w, b, &mut scratch, &mut out).unwrap();
@@ -584,10 +555,7 @@ pub(crate) mod tests {
         pad_map(x, layout, &mut p, Map::Identity).unwrap();
         let mut wbuf = vec![0.0; weight_scratch_len(s.c, taps)];
         let mut out = base.to_vec();
-        conv_padded_with(
-            micro, &p, layout, taps, w, b, c_out, pool, store, &mut wbuf, &mut out,
-        )
-        .unwrap();
+        conv_padded_with(micro, &p, layout, taps, w, b, c_out, pool, store, &mut wbuf, &mut out).unwrap();
         out
     }
 
@@ -611,14 +579,7 @@ pub(crate) mod tests {
         // Row 0: 1 + 2*2, 2 + 2*3, 3 + 0 (right neighbour is padding); plus 0.5.
         assert_eq!(out, [5.5, 8.5, 3.5, 14.5, 17.5, 6.5, 23.5, 26.5, 9.5]);
         // All-ones kernel without bias: each output is the sum of its 3 x 3 neighbourhood.
-        let out = run(
-            &x,
-            Shape::new(1, 3, 3),
-            Taps::Three { dilation: 1 },
-            &[1.0; 9],
-            None,
-            1,
-        );
+        let out = run(&x, Shape::new(1, 3, 3), Taps::Three { dilation: 1 }, &[1.0; 9], None, 1);
         assert_eq!(out, [12.0, 21.0, 16.0, 27.0, 45.0, 33.0, 24.0, 39.0, 28.0]);
     }
 
@@ -630,14 +591,7 @@ pub(crate) mod tests {
         for t in [0, 2, 6, 8] {
             w[t] = 1.0;
         }
-        let out = run(
-            &x,
-            Shape::new(1, 5, 5),
-            Taps::Three { dilation: 2 },
-            &w,
-            None,
-            1,
-        );
+        let out = run(&x, Shape::new(1, 5, 5), Taps::Three { dilation: 2 }, &w, None, 1);
         // Centre (2, 2): (0,0) + (0,4) + (4,0) + (4,4) = 0 + 4 + 20 + 24.
         assert_eq!(out[12], 48.0);
         // (0, 0): only (2, 2) is inside.
@@ -670,9 +624,7 @@ pub(crate) mod tests {
         let w16: Vec<half::f16> = (0..5 * 3 * 9)
             .map(|i| half::f16::from_f32(((i * 13 % 17) as f32 - 8.0) / 9.0))
             .collect();
-        let b16: Vec<half::f16> = (0..5)
-            .map(|i| half::f16::from_f32(i as f32 * 0.1))
-            .collect();
+        let b16: Vec<half::f16> = (0..5).map(|i| half::f16::from_f32(i as f32 * 0.1)).collect();
         let w32: Vec<f32> = w16.iter().map(|v| v.to_f32()).collect();
         let b32: Vec<f32> = b16.iter().map(|v| v.to_f32()).collect();
         let taps = Taps::Three { dilation: 2 };
@@ -703,10 +655,7 @@ pub(crate) mod tests {
         ));
         assert!(matches!(
             conv2d(&x, s, taps, &w, Some(&[0.0]), &mut scratch, &mut out),
-            Err(NnError::Length {
-                what: "conv bias",
-                ..
-            })
+            Err(NnError::Length { what: "conv bias", .. })
         ));
         let short = scratch.len() - 1;
         assert!(matches!(
@@ -714,27 +663,11 @@ pub(crate) mod tests {
             Err(NnError::ScratchTooSmall { .. })
         ));
         assert!(matches!(
-            conv2d(
-                &x,
-                s,
-                Taps::Three { dilation: 0 },
-                &w,
-                None,
-                &mut scratch,
-                &mut out
-            ),
+            conv2d(&x, s, Taps::Three { dilation: 0 }, &w, None, &mut scratch, &mut out),
             Err(NnError::BadShape { .. })
         ));
         assert!(matches!(
-            conv2d(
-                &[],
-                Shape::new(0, 3, 4),
-                taps,
-                &w,
-                None,
-                &mut scratch,
-                &mut out
-            ),
+            conv2d(&[], Shape::new(0, 3, 4), taps, &w, None, &mut scratch, &mut out),
             Err(NnError::BadShape { .. })
         ));
         assert!(matches!(

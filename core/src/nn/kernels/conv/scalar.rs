@@ -26,12 +26,7 @@ pub(super) const COLS: usize = 4;
 // Not inlined into `conv_padded`: one copy serves both weight types (the weights are
 // already widened), which keeps the firmware's flash down.
 #[inline(never)]
-pub(super) fn block<const B: usize, const K: usize>(
-    a: BlockArgs<'_>,
-    bias: [f32; B],
-    wb: &[f32],
-    out: &mut [f32],
-) {
+pub(super) fn block<const B: usize, const K: usize>(a: BlockArgs<'_>, bias: [f32; B], wb: &[f32], out: &mut [f32]) {
     // SPAN = COLS + (K - 1) D, the inputs one tap row reads (0: not a constant).
     match (K, a.geo.d) {
         (1, _) => columns::<B, K, 1, 4>(a, bias, wb, out),
@@ -53,16 +48,7 @@ fn columns<const B: usize, const K: usize, const D: usize, const SPAN: usize>(
     wb: &[f32],
     out: &mut [f32],
 ) {
-    store_tiles::<B, COLS, true>(
-        a,
-        bias,
-        out,
-        Sums::<B, K, D, SPAN> {
-            p: a.p,
-            g: a.geo,
-            wb,
-        },
-    );
+    store_tiles::<B, COLS, true>(a, bias, out, Sums::<B, K, D, SPAN> { p: a.p, g: a.geo, wb });
 }
 
 /// The convolution sums (without bias) of output channels `0..B` of the block at row `y`,
@@ -154,9 +140,7 @@ struct Sums<'a, const B: usize, const K: usize, const D: usize, const SPAN: usiz
     wb: &'a [f32],
 }
 
-impl<const B: usize, const K: usize, const D: usize, const SPAN: usize> Tile<B, COLS>
-    for Sums<'_, B, K, D, SPAN>
-{
+impl<const B: usize, const K: usize, const D: usize, const SPAN: usize> Tile<B, COLS> for Sums<'_, B, K, D, SPAN> {
     #[inline(always)]
     fn at(&self, y: usize, x0: usize) -> [[f32; COLS]; B] {
         tile::<B, K, D, SPAN>(self.p, self.g, y, x0, self.wb)

@@ -21,17 +21,8 @@ const _: () = assert!(TILE.is_multiple_of(COLS) && TILE.is_multiple_of(16));
 /// The block with this build's [`COLS`], or, with the `host-simd` feature on an x86-64 CPU
 /// that has AVX2 (checked at run time), the same code compiled for AVX2 with 16 columns.
 #[inline(always)]
-pub(super) fn block<const B: usize, const K: usize>(
-    a: BlockArgs<'_>,
-    bias: [f32; B],
-    wb: &[f32],
-    out: &mut [f32],
-) {
-    #[cfg(all(
-        feature = "host-simd",
-        target_arch = "x86_64",
-        not(target_feature = "avx2")
-    ))]
+pub(super) fn block<const B: usize, const K: usize>(a: BlockArgs<'_>, bias: [f32; B], wb: &[f32], out: &mut [f32]) {
+    #[cfg(all(feature = "host-simd", target_arch = "x86_64", not(target_feature = "avx2")))]
     #[allow(unsafe_code)]
     // host builds with `host-simd` only (with the padded copy's), see below
     if crate::nn::host_simd::avx2_enabled() {
@@ -48,18 +39,9 @@ pub(super) fn block<const B: usize, const K: usize>(
 /// [`columns`] for AVX2 (16 columns, 256-bit vectors): `columns` is inlined here, so it is
 /// compiled with the feature; it still multiplies and adds separately (no FMA), so every
 /// result is bit-identical to the portable code's.
-#[cfg(all(
-    feature = "host-simd",
-    target_arch = "x86_64",
-    not(target_feature = "avx2")
-))]
+#[cfg(all(feature = "host-simd", target_arch = "x86_64", not(target_feature = "avx2")))]
 #[target_feature(enable = "avx2")]
-fn block_avx2<const B: usize, const K: usize>(
-    a: BlockArgs<'_>,
-    bias: [f32; B],
-    wb: &[f32],
-    out: &mut [f32],
-) {
+fn block_avx2<const B: usize, const K: usize>(a: BlockArgs<'_>, bias: [f32; B], wb: &[f32], out: &mut [f32]) {
     columns::<B, K, 16>(a, bias, wb, out)
 }
 
@@ -73,16 +55,7 @@ fn columns<const B: usize, const K: usize, const C: usize>(
     wb: &[f32],
     out: &mut [f32],
 ) {
-    store_tiles::<B, C, false>(
-        a,
-        bias,
-        out,
-        Sums::<B, K, C> {
-            p: a.p,
-            g: a.geo,
-            wb,
-        },
-    );
+    store_tiles::<B, C, false>(a, bias, out, Sums::<B, K, C> { p: a.p, g: a.geo, wb });
 }
 
 /// The convolution sums (without bias) of output channels `0..B` of the block at row `y`,
