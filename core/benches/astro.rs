@@ -4,7 +4,7 @@
 //!
 //! Groups (one function each, registered in `criterion_group!` at the bottom):
 //! - `lambert`: all 27,816 Earth->Mars problems of the reference grid
-//!   (`shared/oracles/pykep_earth_mars_grid.csv`, beside the repository root), zero-revolution
+//!   (`tests/data/pykep_earth_mars_grid.csv`), zero-revolution
 //!   prograde, solved by `traj_core::lambert::solve` and by the `lambert_izzo` crate (3-D,
 //!   z = 0, short/long way chosen to match prograde). Throughput is per solve.
 //!   Measured on the 2-core x86-64 dev VM (shared, so noisy): traj_core about 195-215 ns per
@@ -37,13 +37,9 @@ struct Problem {
 
 /// The 27,816 (r1, r2, tof) of the reference grid, read from the pykep oracle CSV.
 fn grid_problems() -> Vec<Problem> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/oracles/pykep_earth_mars_grid.csv");
-    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| {
-        panic!(
-            "cannot read {} ({e}); `shared/` must sit beside the repository root",
-            path.display()
-        )
-    });
+    // The oracle table of the cross-crate tests (tests/data/README.md).
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/pykep_earth_mars_grid.csv");
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("cannot read {} ({e})", path.display()));
     text.lines()
         .skip(1)
         .filter(|l| !l.trim().is_empty())

@@ -34,7 +34,7 @@ fn ephem_json() {
     let v = json_of(&traj(&["ephem", "--body", "earth", "--date", "2005-01-01", "--json"]));
     assert_eq!(v["body"], "earth");
     assert_eq!(v["mjd2000"], 1827.0);
-    // pykep (shared/oracles grid, first row): Earth at 2005-01-01, metres, within 20 m.
+    // pykep (the oracle grid of tests/data, first row): Earth at 2005-01-01, metres, within 20 m.
     let r = &v["r_m"];
     assert!((r[0].as_f64().unwrap() - -27_064_411_934.164).abs() < 20.0);
     assert!((r[1].as_f64().unwrap() - 144_589_531_091.598).abs() < 20.0);

@@ -6,7 +6,7 @@
 //! and compares the outputs.
 //!
 //! The python is `$TRAJ_PYTHON`, else `<repo>/.venv/bin/python`; when neither imports torch
-//! the tests print "skipped: no python with torch" and pass.
+//! the tests fail (`TRAJ_ALLOW_SKIP=1` skips them instead: `traj_test_support`).
 //!
 //! `cargo test -p traj-host --test model_vs_pytorch -- --ignored --nocapture timing` prints
 //! CPU timings (2 threads) of the Rust model next to PyTorch's.
@@ -21,6 +21,9 @@ use tch::{Device, Kind, Tensor, nn};
 use traj_host::model::{ModelConfig, Ncsnv2, parameter_count};
 
 const SCRIPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/pytorch_reference.py");
+
+/// Why the PyTorch comparisons cannot run.
+const NO_TORCH: &str = "no python that imports torch ($TRAJ_PYTHON, else <repo>/.venv/bin/python; the set-up's venv)";
 
 /// A python that imports torch: `$TRAJ_PYTHON`, else `<repo>/.venv/bin/python`.
 fn python_with_torch() -> Option<PathBuf> {
@@ -139,7 +142,7 @@ fn compare_case(python: &Path, ngf: i64, nodes: i64, sigmas: &[f32], seed: i64) 
 #[test]
 fn forward_matches_pytorch() {
     let Some(python) = python_with_torch() else {
-        println!("skipped: no python with torch (set TRAJ_PYTHON or create <repo>/.venv)");
+        traj_test_support::missing_tool("forward_matches_pytorch", NO_TORCH);
         return;
     };
     let mut worst = 0.0f64;
@@ -153,7 +156,7 @@ fn forward_matches_pytorch() {
 #[test]
 fn pytorch_rejects_a_renamed_variable() {
     let Some(python) = python_with_torch() else {
-        println!("skipped: no python with torch (set TRAJ_PYTHON or create <repo>/.venv)");
+        traj_test_support::missing_tool("pytorch_rejects_a_renamed_variable", NO_TORCH);
         return;
     };
     let (vs, _net, x, sigma) = model_and_inputs(4, 16, &[1.0], 3);

@@ -10,7 +10,7 @@
 //! (max |onnx - tch| / max |tch|) of tch's; the same with onnxruntime after
 //! `onnx.checker.check_model(full_check = True)`, when a python with onnx, onnxruntime and
 //! numpy is found (`$TRAJ_PYTHON`, else `<repo>/.venv/bin/python`); otherwise that test
-//! prints "SKIPPED: ..." and passes. Run with `--nocapture` to see the errors and sizes.
+//! fails (`TRAJ_ALLOW_SKIP=1` skips it instead: `traj_test_support`). Run with `--nocapture` to see the errors and sizes.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -328,7 +328,7 @@ fn onnx_checker_and_onnxruntime_agree_with_tch() {
     let python = match python_with_onnx() {
         Ok(p) => p,
         Err(why) => {
-            println!("SKIPPED: onnx_checker_and_onnxruntime_agree_with_tch: {why}");
+            traj_test_support::missing_tool("onnx_checker_and_onnxruntime_agree_with_tch", &why);
             return;
         }
     };

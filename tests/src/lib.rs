@@ -1,7 +1,6 @@
 //! Helpers shared by the integration tests in `tests/tests/`.
 //!
-//! The pykep oracles live in `shared/oracles/` beside the repository (CI lays a copy of
-//! `shared/` next to its clone), described in `shared/oracles/README.md`.
+//! The pykep oracles are in `tests/data/`, described in `tests/data/README.md`.
 
 pub mod c_example;
 pub mod qemu;
@@ -9,17 +8,11 @@ pub mod qemu;
 use std::collections::HashMap;
 use std::path::PathBuf;
 
-/// Path of an oracle file, `<repo>/../shared/oracles/<name>`; panics with a clear message
-/// when the folder is missing (the tests cannot run without it).
+/// Path of an oracle file, `tests/data/<name>`; panics with a clear message when it is
+/// missing (the tests cannot run without it).
 pub fn oracle_path(name: &str) -> PathBuf {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/oracles")
-        .join(name);
-    assert!(
-        path.exists(),
-        "oracle file {} is missing: shared/ must sit beside the repository",
-        path.display()
-    );
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data").join(name);
+    assert!(path.exists(), "oracle file {} is missing (tests/data/README.md)", path.display());
     path
 }
 

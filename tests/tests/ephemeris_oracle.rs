@@ -1,4 +1,4 @@
-//! traj-core's ephemeris against pykep 3.0.1's `jpl_lp` (shared/oracles).
+//! traj-core's ephemeris against pykep 3.0.1's `jpl_lp` (tests/data).
 //!
 //! pykep 3 uses AU = 149597870700 m where we (and pykep 2, and the paper) use
 //! 149597870691 m: about 10 m of the difference at 1 AU and 14 m at Mars comes from that

@@ -16,13 +16,24 @@
 //! both give usable guesses, so each CI run checks real Newton solves.
 //!
 //! A second build with the `corrupt-weights` feature must exit with the bad-weights code.
-//! Without `qemu-system-arm` on PATH both tests print a SKIPPED line and pass (`cargo xtask
-//! setup` installs it, so CI runs them).
+//! Without `qemu-system-arm` on PATH every test here fails (`cargo xtask setup` installs it);
+//! `TRAJ_ALLOW_SKIP=1` skips them instead (`traj_test_support`).
 
 use std::path::Path;
 use std::time::Duration;
 
+use traj_test_support::missing_tool;
 use traj_tests::qemu::{build_firmware, build_firmware_with, have_qemu, hex, run_qemu};
+
+/// Whether QEMU is there for `test`; without it the test fails (or, where skipping is allowed,
+/// is skipped: `traj_test_support`).
+fn qemu_present(test: &str) -> bool {
+    if have_qemu() {
+        return true;
+    }
+    missing_tool(test, "qemu-system-arm is not on PATH (debian package qemu-system-arm)");
+    false
+}
 
 use traj_core::conditioning;
 use traj_core::constants::MU_SUN_KM3_S2;
@@ -299,10 +310,7 @@ fn check_against_host(features: &[&str], name: &str, full: bool) {
 
 #[test]
 fn firmware_matches_host_bit_for_bit() {
-    if !have_qemu() {
-        println!(
-            "SKIPPED firmware_matches_host_bit_for_bit: qemu-system-arm is not on PATH (`cargo xtask setup` installs it)"
-        );
+    if !qemu_present("firmware_matches_host_bit_for_bit") {
         return;
     }
     check_against_host(&[], "few-step", false);
@@ -313,8 +321,7 @@ fn firmware_matches_host_bit_for_bit() {
 #[test]
 #[ignore = "minutes under QEMU; run with --ignored"]
 fn full_schedule_firmware_matches_host_bit_for_bit() {
-    if !have_qemu() {
-        println!("SKIPPED full_schedule_firmware_matches_host_bit_for_bit: qemu-system-arm is not on PATH");
+    if !qemu_present("full_schedule_firmware_matches_host_bit_for_bit") {
         return;
     }
     check_against_host(&["full-schedule"], "full-schedule", true);
@@ -322,8 +329,7 @@ fn full_schedule_firmware_matches_host_bit_for_bit() {
 
 #[test]
 fn corrupted_weights_exit_with_the_bad_weights_code() {
-    if !have_qemu() {
-        println!("SKIPPED corrupted_weights_exit_with_the_bad_weights_code: qemu-system-arm is not on PATH");
+    if !qemu_present("corrupted_weights_exit_with_the_bad_weights_code") {
         return;
     }
     let elf = build_firmware(&["corrupt-weights"], "corrupt-weights");
@@ -347,8 +353,7 @@ fn assert_fails_with(elf: &Path, name: &str, code: i32, logged: &str) {
 
 #[test]
 fn injected_faults_exit_with_their_codes() {
-    if !have_qemu() {
-        println!("SKIPPED injected_faults_exit_with_their_codes: qemu-system-arm is not on PATH");
+    if !qemu_present("injected_faults_exit_with_their_codes") {
         return;
     }
     for (feature, code, logged) in [
@@ -448,8 +453,7 @@ fn host_conditioned_run(count: u32) -> (conditioning::Condition, usize, Vec<Reco
 /// to the host's refinements.
 #[test]
 fn conditioned_firmware_matches_host_bit_for_bit() {
-    if !have_qemu() {
-        println!("SKIPPED conditioned_firmware_matches_host_bit_for_bit: qemu-system-arm is not on PATH");
+    if !qemu_present("conditioned_firmware_matches_host_bit_for_bit") {
         return;
     }
     let elf = build_firmware_with(
@@ -604,8 +608,7 @@ fn the_time_of_flight_parser_agrees_with_str_parse() {
 
 #[test]
 fn bad_condition_exits_with_its_code() {
-    if !have_qemu() {
-        println!("SKIPPED bad_condition_exits_with_its_code: qemu-system-arm is not on PATH");
+    if !qemu_present("bad_condition_exits_with_its_code") {
         return;
     }
     let elf = build_firmware_with(

@@ -1,5 +1,5 @@
 //! `traj_core::lambert` against pykep 3.0.1 on the reference dataset's full departure/TOF grid
-//! (`shared/oracles/pykep_earth_mars_grid.csv`, 27,816 rows: 366 daily departures in 2005 x 76
+//! (`tests/data/pykep_earth_mars_grid.csv`, 27,816 rows: 366 daily departures in 2005 x 76
 //! times of flight, zero-revolution prograde, metres, `mu = 1.32712440018e20 m^3/s^2`).
 
 use std::path::{Path, PathBuf};
@@ -34,19 +34,9 @@ struct Row {
     v2: Vec2,
 }
 
-fn oracle_path() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/oracles/pykep_earth_mars_grid.csv")
-}
-
 fn load() -> Vec<Row> {
-    let path = oracle_path();
-    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| {
-        panic!(
-            "cannot read the pykep oracle {} ({e}); the tests expect the `shared/` folder beside \
-             the repository root (repo/../shared/oracles/)",
-            path.display()
-        )
-    });
+    let path = traj_tests::oracle_path("pykep_earth_mars_grid.csv");
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("cannot read the pykep oracle {} ({e})", path.display()));
     let mut lines = text.lines().enumerate();
     let (_, header) = lines.next().expect("oracle CSV is empty");
     assert_eq!(

@@ -147,6 +147,7 @@ pub fn test(args: &[String]) -> Result<ExitCode, String> {
             &mut counts,
         )
     });
+    steps.run("lints: rustfmt, clippy and rustdoc with warnings denied", lints);
     steps.run("traj-core for thumbv7em-none-eabihf (no_std)", || {
         cargo_step(
             &[
@@ -170,6 +171,40 @@ pub fn test(args: &[String]) -> Result<ExitCode, String> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// `cargo fmt --check` and, with warnings denied, clippy (all targets) and rustdoc (no
+/// dependencies) over the workspace, the inference-only `traj-host`, `firmware-demo` and
+/// `traj-ffi`. Every check runs; the step fails if any did.
+fn lints() -> Result<Outcome, String> {
+    let deny = ["--", "-D", "warnings"];
+    let ffi = ["--manifest-path", "ffi/Cargo.toml"];
+    // (in firmware-demo/, where its .cargo/config.toml sets the thumb target; arguments;
+    // rustdoc)
+    let checks: Vec<(bool, Vec<&str>, bool)> = vec![
+        (false, vec!["fmt", "--all", "--check"], false),
+        (true, vec!["fmt", "--check"], false),
+        (false, vec!["fmt", "--check", "--manifest-path", "ffi/Cargo.toml"], false),
+        (false, [&["clippy", "--workspace", "--all-targets"][..], &deny].concat(), false),
+        (false, [&["clippy", "-p", "traj-host", "--no-default-features", "--all-targets"][..], &deny].concat(), false),
+        (true, [&["clippy", "--release"][..], &deny].concat(), false),
+        (false, [&["clippy", "--all-targets"][..], &ffi, &deny].concat(), false),
+        (false, vec!["doc", "--workspace", "--no-deps"], true),
+        (true, vec!["doc", "--release", "--no-deps"], true),
+        (false, [&["doc", "--no-deps"][..], &ffi].concat(), true),
+    ];
+    let mut failed = Vec::new();
+    for (in_firmware, args, rustdoc) in checks {
+        let mut cmd = if in_firmware { cargo_in_firmware() } else { cargo_in_repo() };
+        env::apply(&mut cmd).args(&args);
+        if rustdoc {
+            cmd.env("RUSTDOCFLAGS", "-D warnings");
+        }
+        if let Err(e) = proc::run(&mut cmd) {
+            failed.push(e);
+        }
+    }
+    if failed.is_empty() { Ok(Outcome::Ok) } else { Err(failed.join("; ")) }
 }
 
 /// `cargo xtask c-example [ARGS]`: builds the C example (`ffi/examples/c`) against `traj-ffi`

@@ -75,8 +75,8 @@ Every cargo command is run with the project environment: VIRTUAL_ENV=<repo>/.ven
 PATH=<repo>/.venv/bin:$PATH, LIBTORCH_USE_PYTORCH=1, and the venv's torch/lib first on
 LD_LIBRARY_PATH (for test binaries of other crates that link traj-host). The `traj` binary
 itself finds libtorch through an rpath (host-train/build.rs), so it also runs without
-LD_LIBRARY_PATH. The tests read the oracles in <repo>/../shared (shared/ must sit beside
-the repository).
+LD_LIBRARY_PATH. The oracle tests read pykep's values from tests/data/ (its README says how
+they were computed).
 ";
 
 fn main() -> ExitCode {

@@ -38,6 +38,9 @@ pub struct TestCounts {
     pub failed: u64,
     /// Tests that were ignored (`#[ignore]`).
     pub ignored: u64,
+    /// Tests that skipped themselves for a missing tool (a `SKIPPED ` line, written only where
+    /// `TRAJ_ALLOW_SKIP` allows it); libtest counts them as passed.
+    pub skipped_tools: u64,
     /// How many `running N tests` blocks are open.
     depth: u32,
 }
@@ -47,6 +50,10 @@ impl TestCounts {
     /// `test result: ...` closes one and adds its counts if it was the outermost.
     pub fn add_line(&mut self, line: &str) {
         let line = line.trim();
+        if line.starts_with("SKIPPED ") {
+            self.skipped_tools += 1;
+            return;
+        }
         if line.starts_with("running ") && (line.ends_with(" test") || line.ends_with(" tests")) {
             self.depth += 1;
             return;
@@ -76,11 +83,14 @@ impl TestCounts {
         }
     }
 
-    /// The closing line, in the plain form CI reads: `tests: N passed, N failed, N skipped`.
+    /// The closing line, in the plain form CI reads: `tests: N passed, N failed, N skipped`,
+    /// the tests that skipped themselves counted as skipped, not passed.
     pub fn line(&self) -> String {
         format!(
             "tests: {} passed, {} failed, {} skipped",
-            self.passed, self.failed, self.ignored
+            self.passed.saturating_sub(self.skipped_tools),
+            self.failed,
+            self.ignored + self.skipped_tools
         )
     }
 }
@@ -290,6 +300,15 @@ test result: ok. 24 passed; 0 failed; 0 ignored; 0 measured; 0 filtered out; fin
         }
         assert_eq!((c.passed, c.failed, c.ignored), (25, 1, 1));
         assert_eq!(c.line(), "tests: 25 passed, 1 failed, 1 skipped");
+    }
+
+    #[test]
+    fn a_test_that_skipped_itself_counts_as_skipped_not_passed() {
+        let mut c = TestCounts::default();
+        for line in ["running 2 tests", "SKIPPED needs_qemu: qemu-system-arm is not on PATH", "test result: ok. 2 passed; 0 failed; 0 ignored; 0 measured; 0 filtered out"] {
+            c.add_line(line);
+        }
+        assert_eq!(c.line(), "tests: 1 passed, 0 failed, 1 skipped");
     }
 
     #[test]
