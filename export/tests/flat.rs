@@ -305,7 +305,10 @@ fn crc_matches_python_zlib() {
         .output();
     std::fs::remove_dir_all(&dir).ok();
     let Some(out) = out.ok().filter(|o| o.status.success()) else {
-        traj_test_support::missing_tool("crc_matches_python_zlib", "python3 is not on PATH (for the zlib cross-check)");
+        traj_test_support::missing_tool(
+            "crc_matches_python_zlib",
+            "python3 is not on PATH (for the zlib cross-check)",
+        );
         return;
     };
     let text = String::from_utf8(out.stdout).unwrap();

@@ -12,7 +12,11 @@ use std::path::PathBuf;
 /// missing (the tests cannot run without it).
 pub fn oracle_path(name: &str) -> PathBuf {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data").join(name);
-    assert!(path.exists(), "oracle file {} is missing (tests/data/README.md)", path.display());
+    assert!(
+        path.exists(),
+        "oracle file {} is missing (tests/data/README.md)",
+        path.display()
+    );
     path
 }
 

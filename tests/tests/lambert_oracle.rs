@@ -36,7 +36,8 @@ struct Row {
 
 fn load() -> Vec<Row> {
     let path = traj_tests::oracle_path("pykep_earth_mars_grid.csv");
-    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("cannot read the pykep oracle {} ({e})", path.display()));
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("cannot read the pykep oracle {} ({e})", path.display()));
     let mut lines = text.lines().enumerate();
     let (_, header) = lines.next().expect("oracle CSV is empty");
     assert_eq!(

@@ -184,9 +184,25 @@ fn lints() -> Result<Outcome, String> {
     let checks: Vec<(bool, Vec<&str>, bool)> = vec![
         (false, vec!["fmt", "--all", "--check"], false),
         (true, vec!["fmt", "--check"], false),
-        (false, vec!["fmt", "--check", "--manifest-path", "ffi/Cargo.toml"], false),
-        (false, [&["clippy", "--workspace", "--all-targets"][..], &deny].concat(), false),
-        (false, [&["clippy", "-p", "traj-host", "--no-default-features", "--all-targets"][..], &deny].concat(), false),
+        (
+            false,
+            vec!["fmt", "--check", "--manifest-path", "ffi/Cargo.toml"],
+            false,
+        ),
+        (
+            false,
+            [&["clippy", "--workspace", "--all-targets"][..], &deny].concat(),
+            false,
+        ),
+        (
+            false,
+            [
+                &["clippy", "-p", "traj-host", "--no-default-features", "--all-targets"][..],
+                &deny,
+            ]
+            .concat(),
+            false,
+        ),
         (true, [&["clippy", "--release"][..], &deny].concat(), false),
         (false, [&["clippy", "--all-targets"][..], &ffi, &deny].concat(), false),
         (false, vec!["doc", "--workspace", "--no-deps"], true),
@@ -195,7 +211,11 @@ fn lints() -> Result<Outcome, String> {
     ];
     let mut failed = Vec::new();
     for (in_firmware, args, rustdoc) in checks {
-        let mut cmd = if in_firmware { cargo_in_firmware() } else { cargo_in_repo() };
+        let mut cmd = if in_firmware {
+            cargo_in_firmware()
+        } else {
+            cargo_in_repo()
+        };
         env::apply(&mut cmd).args(&args);
         if rustdoc {
             cmd.env("RUSTDOCFLAGS", "-D warnings");
@@ -204,7 +224,11 @@ fn lints() -> Result<Outcome, String> {
             failed.push(e);
         }
     }
-    if failed.is_empty() { Ok(Outcome::Ok) } else { Err(failed.join("; ")) }
+    if failed.is_empty() {
+        Ok(Outcome::Ok)
+    } else {
+        Err(failed.join("; "))
+    }
 }
 
 /// `cargo xtask c-example [ARGS]`: builds the C example (`ffi/examples/c`) against `traj-ffi`

@@ -305,7 +305,11 @@ test result: ok. 24 passed; 0 failed; 0 ignored; 0 measured; 0 filtered out; fin
     #[test]
     fn a_test_that_skipped_itself_counts_as_skipped_not_passed() {
         let mut c = TestCounts::default();
-        for line in ["running 2 tests", "SKIPPED needs_qemu: qemu-system-arm is not on PATH", "test result: ok. 2 passed; 0 failed; 0 ignored; 0 measured; 0 filtered out"] {
+        for line in [
+            "running 2 tests",
+            "SKIPPED needs_qemu: qemu-system-arm is not on PATH",
+            "test result: ok. 2 passed; 0 failed; 0 ignored; 0 measured; 0 filtered out",
+        ] {
             c.add_line(line);
         }
         assert_eq!(c.line(), "tests: 1 passed, 0 failed, 1 skipped");

@@ -26,7 +26,9 @@ pub fn skip_allowed() -> bool {
 #[track_caller]
 pub fn missing_tool(test: &str, why: &str) {
     if !skip_allowed() {
-        panic!("{test} cannot run: {why}. `cargo xtask setup` installs what the tests need; set {ALLOW_SKIP}=1 to skip such tests locally");
+        panic!(
+            "{test} cannot run: {why}. `cargo xtask setup` installs what the tests need; set {ALLOW_SKIP}=1 to skip such tests locally"
+        );
     }
     let mut out = std::io::stdout().lock();
     let _ = writeln!(out, "{SKIPPED}{test}: {why}");
