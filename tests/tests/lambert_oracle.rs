@@ -2,8 +2,6 @@
 //! (`tests/data/pykep_earth_mars_grid.csv`, 27,816 rows: 366 daily departures in 2005 x 76
 //! times of flight, zero-revolution prograde, metres, `mu = 1.32712440018e20 m^3/s^2`).
 
-use std::path::{Path, PathBuf};
-
 use traj_core::constants::{DAY_S, DEG_PER_RAD, MU_SUN_M3_S2};
 use traj_core::lambert::{self, Direction};
 use traj_core::{PlanarState, Vec2, kepler};
