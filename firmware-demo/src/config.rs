@@ -105,6 +105,19 @@ impl Sampler {
         }
     }
 
+    /// Settings that their check refuses, for the firmware's `test-bad-settings` build: no
+    /// Langevin step per level, no few-step step.
+    #[inline(always)]
+    pub fn refused(self) -> Sampler {
+        match self {
+            Sampler::Langevin(s) => Sampler::Langevin(SamplerSettings {
+                steps_per_level: 0,
+                ..s
+            }),
+            Sampler::FewStep(e) => Sampler::FewStep(EdmSettings { steps: 0, ..e }),
+        }
+    }
+
     /// Settings that pass their checks but overflow on the first step, for the firmware's
     /// `test-nonfinite` build: Langevin's step `eps sigma_max^2 / sigma_min^2` is infinite,
     /// the few-step sampler's start `sigma_0 z` is infinite in f32.

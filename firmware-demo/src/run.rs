@@ -128,6 +128,15 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
     // The build constants (not the parsed condition) pick the sampler, so that each build
     // links only the sampler it runs.
     let mut sampler = config::sampler(&h.schedule, FULL_SCHEDULE, CONDITIONED);
+    if cfg!(feature = "test-bad-settings") {
+        // Settings that their check refuses: sampling must stop with SampleError::Settings
+        // (exit 5).
+        sampler = sampler.refused();
+    }
+    if cfg!(feature = "test-panic") {
+        // A panic, to check that the handler logs it and exits with its own code (exit 6).
+        panic!("an injected panic (the test-panic build)");
+    }
     if cfg!(feature = "test-nonfinite") {
         // Finite settings that overflow on the first step: sampling must stop with
         // SampleError::NonFinite (exit 3).

@@ -59,6 +59,12 @@ const EXIT_NON_FINITE: i32 = 3;
 /// `ExitCode::BufferTooSmall`.
 const EXIT_BUFFER_TOO_SMALL: i32 = 4;
 
+/// `ExitCode::Other`.
+const EXIT_OTHER: i32 = 5;
+
+/// `ExitCode::Panic`.
+const EXIT_PANIC: i32 = 6;
+
 /// A reduced-schedule run must end within this. It needs about 3 s of CPU, but on a loaded
 /// 2-core VM with QEMU at `nice 19` one run took 129 s of wall time, so the limit only
 /// catches a hung firmware.
@@ -359,6 +365,8 @@ fn injected_faults_exit_with_their_codes() {
     for (feature, code, logged) in [
         ("test-small-scratch", EXIT_BUFFER_TOO_SMALL, "failed: Buffers {"),
         ("test-nonfinite", EXIT_NON_FINITE, "failed: Sample(NonFinite {"),
+        ("test-bad-settings", EXIT_OTHER, "failed: Sample(Settings("),
+        ("test-panic", EXIT_PANIC, "panic: "),
     ] {
         let elf = build_firmware(&[feature], feature);
         assert_fails_with(&elf, feature, code, logged);
