@@ -97,7 +97,8 @@ pub fn scale_value(scaling: &Scaling, row: usize, v: f64) -> f32 {
 /// `condition` under `scaling` (module docs); entries that are not known get value 0 and
 /// `false`. `n` is `values.len() / 6`.
 ///
-/// Errors: [`ConditionError::Length`], [`ConditionError::TimeOfFlight`], and
+/// Errors: [`ConditionError::Length`], [`ConditionError::TimeOfFlight`] (not finite and
+/// positive, or so large that the scaled time row is not finite in f32), and
 /// [`ConditionError::Ephemeris`] for dates the ephemeris does not cover.
 pub fn known_entries(
     scaling: &Scaling,
@@ -149,6 +150,11 @@ pub fn known_entries(
         fix(Scaling::X, n - 1, m.x);
         fix(Scaling::Y, n - 1, m.y);
     }
+    // A time of flight that passes the check above can still be too large for the time row,
+    // or too small for finite velocities: refused, never handed on as infinity.
+    if values.iter().any(|v| !v.is_finite()) {
+        return Err(ConditionError::TimeOfFlight(tof_s));
+    }
     Ok(())
 }
 
@@ -182,7 +188,8 @@ pub fn polar_state(r1_km: Vec2, r2_km: Vec2, tof_s: f64, s: f64) -> PlanarState 
 /// arrival, [`polar_state`] at the node times of [`known_entries`]) as a scaled image
 /// `[6, n]` under `scaling`, the padding row 0. `n` is `image.len() / 6`.
 ///
-/// Errors: [`ConditionError::Length`] (for `image`), [`ConditionError::TimeOfFlight`],
+/// Errors: [`ConditionError::Length`] (for `image`), [`ConditionError::TimeOfFlight`] (not
+/// finite and positive, or so small or large that the scaled image is not finite in f32),
 /// [`ConditionError::Ephemeris`].
 pub fn polar_guess(scaling: &Scaling, condition: &Condition, image: &mut [f32]) -> Result<(), ConditionError> {
     let n = image.len() / 6;
@@ -215,6 +222,9 @@ pub fn polar_guess(scaling: &Scaling, condition: &Condition, image: &mut [f32]) 
         ] {
             image[row * n + k] = scale_value(scaling, row, v);
         }
+    }
+    if image.iter().any(|v| !v.is_finite()) {
+        return Err(ConditionError::TimeOfFlight(tof_s));
     }
     Ok(())
 }
@@ -375,4 +385,20 @@ mod tests {
             Err(ConditionError::Ephemeris(_))
         ));
     }
+
+    /// Found by the `conditioning` fuzz target: a tiny time of flight gave infinite polar
+    /// velocities, and a huge one an infinite time row; both are typed errors now.
+    #[test]
+    fn times_of_flight_that_would_make_infinite_entries_are_refused() {
+        let tiny = Condition { depart_mjd2000: 3.9e-294, tof_s: 5.7e-270, ends: Ends::Both };
+        let mut image = [0.0f32; 24];
+        assert_eq!(polar_guess(&scaling(), &tiny, &mut image), Err(ConditionError::TimeOfFlight(5.7e-270)));
+        let huge = Condition { depart_mjd2000: 2053.0, tof_s: 1e300, ends: Ends::Neither };
+        let (mut values, mut known) = ([0.0f32; 24], [false; 24]);
+        assert_eq!(
+            known_entries(&scaling(), &huge, &mut values, &mut known),
+            Err(ConditionError::TimeOfFlight(1e300))
+        );
+    }
+
 }
