@@ -390,15 +390,25 @@ mod tests {
     /// velocities, and a huge one an infinite time row; both are typed errors now.
     #[test]
     fn times_of_flight_that_would_make_infinite_entries_are_refused() {
-        let tiny = Condition { depart_mjd2000: 3.9e-294, tof_s: 5.7e-270, ends: Ends::Both };
+        let tiny = Condition {
+            depart_mjd2000: 3.9e-294,
+            tof_s: 5.7e-270,
+            ends: Ends::Both,
+        };
         let mut image = [0.0f32; 24];
-        assert_eq!(polar_guess(&scaling(), &tiny, &mut image), Err(ConditionError::TimeOfFlight(5.7e-270)));
-        let huge = Condition { depart_mjd2000: 2053.0, tof_s: 1e300, ends: Ends::Neither };
+        assert_eq!(
+            polar_guess(&scaling(), &tiny, &mut image),
+            Err(ConditionError::TimeOfFlight(5.7e-270))
+        );
+        let huge = Condition {
+            depart_mjd2000: 2053.0,
+            tof_s: 1e300,
+            ends: Ends::Neither,
+        };
         let (mut values, mut known) = ([0.0f32; 24], [false; 24]);
         assert_eq!(
             known_entries(&scaling(), &huge, &mut values, &mut known),
             Err(ConditionError::TimeOfFlight(1e300))
         );
     }
-
 }
