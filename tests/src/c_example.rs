@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-use crate::qemu::{repo_root, run_qemu_bytes};
+use crate::qemu::{QEMU_MACHINE, have_qemu, repo_root, run_qemu_bytes};
 
 /// The thumb target of the M4F build.
 pub const THUMB: &str = "thumbv7em-none-eabihf";
@@ -157,7 +157,7 @@ pub fn build_and_run() -> Result<Runs, String> {
     let elf = build_m4f(&thumb_lib, false)?;
     let host = run(&mut Command::new(&host_exe), "the host C example")?;
     let size = run(Command::new("arm-none-eabi-size").arg(&elf), "arm-none-eabi-size")?;
-    if Command::new("qemu-system-arm").arg("--version").output().is_err() {
+    if !have_qemu() {
         return Err("qemu-system-arm is not on PATH (`cargo xtask setup` installs it)".to_owned());
     }
     let (code, bytes, seconds) = run_qemu_bytes(&elf, QEMU_TIMEOUT);
@@ -219,18 +219,8 @@ pub fn measure_costs() -> Result<(Vec<Cost>, String), String> {
         .ok_or("no traj_example_mark symbol in the measuring build")?;
     let output = run(
         Command::new("qemu-system-arm")
-            .args([
-                "-machine",
-                "mps2-an386",
-                "-cpu",
-                "cortex-m4",
-                "-nographic",
-                "-monitor",
-                "none",
-                "-serial",
-                "none",
-            ])
-            .args(["-semihosting-config", "enable=on,target=native", "-plugin"])
+            .args(QEMU_MACHINE)
+            .arg("-plugin")
             .arg(format!("{},mark=0x{mark}", plugin.display()))
             .args(["-d", "plugin", "-kernel"])
             .arg(&elf),

@@ -94,23 +94,29 @@ pub fn run_qemu(elf: &Path, timeout: Duration) -> Run {
     }
 }
 
+/// The `qemu-system-arm` arguments of every run: the MPS2 AN386 board with a Cortex-M4F, no
+/// display, monitor or serial port, and semihosting (the programs' output and exit code).
+pub const QEMU_MACHINE: &[&str] = &[
+    "-machine",
+    "mps2-an386",
+    "-cpu",
+    "cortex-m4",
+    "-nographic",
+    "-monitor",
+    "none",
+    "-serial",
+    "none",
+    "-semihosting-config",
+    "enable=on,target=native",
+];
+
 /// Runs `elf` under QEMU (semihosting on, its stdout captured): the exit code, the bytes it
 /// wrote and the wall time in s. Panics when it runs longer than `timeout` (hung).
 pub fn run_qemu_bytes(elf: &Path, timeout: Duration) -> (Option<i32>, Vec<u8>, f64) {
     let start = Instant::now();
     let mut child = Command::new("qemu-system-arm")
-        .args([
-            "-machine",
-            "mps2-an386",
-            "-cpu",
-            "cortex-m4",
-            "-nographic",
-            "-monitor",
-            "none",
-            "-serial",
-            "none",
-        ])
-        .args(["-semihosting-config", "enable=on,target=native", "-kernel"])
+        .args(QEMU_MACHINE)
+        .arg("-kernel")
         .arg(elf)
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
