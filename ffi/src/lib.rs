@@ -562,7 +562,9 @@ pub extern "C" fn traj_drn(traj: *const traj_trajectory, drn: *mut f64) -> traj_
 /// How far `traj`'s ends are from Earth at departure and Mars at arrival of `condition`
 /// (planar ephemeris, km), and its time-of-flight error (s), into `out`.
 ///
-/// Errors: `TRAJ_ERR_NULL`, `TRAJ_ERR_ARGUMENT` (ends code), `TRAJ_ERR_DATE`.
+/// Errors: `TRAJ_ERR_NULL`, `TRAJ_ERR_ARGUMENT` (ends code), `TRAJ_ERR_DATE`,
+/// `TRAJ_ERR_METRIC` (an end node or the time of flight not finite, or a distance that
+/// overflows).
 #[unsafe(no_mangle)]
 pub extern "C" fn traj_miss_distances(
     traj: *const traj_trajectory,

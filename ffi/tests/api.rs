@@ -257,6 +257,16 @@ fn a_conditioned_guess_checks_its_condition() {
     let expected = t.misses(&c).unwrap();
     assert_eq!(misses.earth_km.to_bits(), expected.earth_km.to_bits());
     assert_eq!(misses.mars_km.to_bits(), expected.mars_km.to_bits());
+    // A non-finite end, or one so far out that its distance overflows, is refused rather than
+    // reported as a NaN or infinite miss.
+    for bad in [f64::NAN, f64::INFINITY, 1e308] {
+        let mut far = traj;
+        far.x_km[0] = bad;
+        far.y_km[0] = bad;
+        let mut out = traj_misses::default();
+        assert_eq!(traj_miss_distances(&far, &good, &mut out), TRAJ_ERR_METRIC, "{bad}");
+        assert_eq!(out, traj_misses::default(), "written on an error");
+    }
 
     let mut work = vec![0.0f64; TRAJ_WORKSPACE_LEN];
     let mut outcome = traj_refine_outcome::default();

@@ -311,7 +311,8 @@ fn main() -> Result<(), String> {
                     t.checks.push(generate::check(g, n, target, tof_s)?);
                 }
                 let mut data = trajectories.clone();
-                let refined = refine_all(&mut data, n, boundary, &Settings::default(), threads, &|_, _| {});
+                let refined = refine_all(&mut data, n, boundary, &Settings::default(), threads, &|_, _| {})
+                    .expect("not interrupted");
                 for (j, r) in refined.iter().enumerate() {
                     if r.converged {
                         let (g, c) = (

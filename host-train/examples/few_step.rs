@@ -238,7 +238,8 @@ fn main() {
                 &Settings::default(),
                 threads,
                 &|_, _| {},
-            );
+            )
+            .expect("not interrupted");
             let c: Vec<f64> = r
                 .iter()
                 .filter(|r| r.converged)

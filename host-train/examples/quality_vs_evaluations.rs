@@ -252,7 +252,8 @@ fn main() -> Result<(), String> {
                     &Settings::default(),
                     threads,
                     &|_, _| {},
-                );
+                )
+                .expect("not interrupted");
                 let conv: Vec<f64> = refined
                     .iter()
                     .filter(|r| r.converged)

@@ -62,6 +62,13 @@ where
     Ok(())
 }
 
+/// Checks now what [`write_atomic`] checks first: `path` has a file name and its parent is an
+/// existing directory. Commands call it before long work, so that a bad output path fails
+/// at once rather than after the work.
+pub fn check_target(path: &Path) -> io::Result<()> {
+    split_target(path).map(|_| ())
+}
+
 /// Splits `path` into its directory (checked to exist) and file name.
 fn split_target(path: &Path) -> io::Result<(PathBuf, OsString)> {
     let name = path.file_name().ok_or_else(|| {

@@ -86,12 +86,15 @@ pub enum DatasetError {
         tof_days: f64,
         reason: String,
     },
+    /// Ctrl-C was pressed ([`crate::interrupt`]).
+    Interrupted,
 }
 
 impl fmt::Display for DatasetError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             DatasetError::Config(m) => write!(f, "dataset configuration: {m}"),
+            DatasetError::Interrupted => write!(f, "dataset: {}", crate::interrupt::Interrupted),
             DatasetError::Solve {
                 departure_mjd2000,
                 tof_days,
@@ -213,6 +216,9 @@ pub fn generate(cfg: &DatasetConfig) -> Result<Dataset, DatasetError> {
             .map(|(ps, out)| {
                 scope.spawn(move || {
                     for (p, rows) in ps.iter().zip(out.chunks_mut(5 * n)) {
+                        if crate::interrupt::requested() {
+                            return Err(DatasetError::Interrupted);
+                        }
                         kepler::sample_arc(&p.departure, p.tof_days * DAY_S, MU_SUN_KM3_S2, rows).map_err(|e| {
                             DatasetError::Solve {
                                 departure_mjd2000: p.departure_mjd2000,

@@ -12,6 +12,7 @@ pub mod evaluate;
 pub mod export;
 pub mod figures;
 pub mod generate;
+pub mod interrupt;
 #[cfg(feature = "torch")]
 pub mod model;
 pub mod npy;

@@ -6,7 +6,20 @@ use clap::Parser;
 use traj_host::cli::{self, Cli};
 
 fn main() {
-    let args = Cli::parse();
+    let args = match Cli::try_parse() {
+        Ok(args) => args,
+        Err(e) if !e.use_stderr() => e.exit(), // --help and --version
+        Err(e) => {
+            // One line, as for every other error: clap's first line names the problem; the
+            // usage block it would print after it is what `--help` shows.
+            let text = e.to_string();
+            let first = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("bad arguments");
+            let first = first.strip_prefix("error: ").unwrap_or(first);
+            eprintln!("error: {first} (see --help)");
+            std::process::exit(2);
+        }
+    };
+    traj_host::interrupt::install();
     match cli::run(&args) {
         Ok(report) => {
             let text = if args.json {

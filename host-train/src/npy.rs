@@ -216,7 +216,7 @@ pub enum NpyError {
 impl fmt::Display for NpyError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            NpyError::Io(e) => write!(f, "npy i/o error: {e}"),
+            NpyError::Io(e) => write!(f, "{e}"),
             NpyError::BadMagic => f.write_str("not a .npy file (no \\x93NUMPY magic)"),
             NpyError::UnsupportedVersion { major, minor } => {
                 write!(f, "unsupported .npy format version {major}.{minor} (1.0, 2.0, 3.0 are)")
@@ -443,10 +443,10 @@ pub fn read_i64(path: &Path) -> Result<NpyArray<i64>, NpyError> {
 }
 
 /// Reads a file of any supported dtype.
+/// An I/O error is returned as it is; the caller names the path (as `traj`'s errors do).
 pub fn read(path: &Path) -> Result<NpyData, NpyError> {
-    let open_err = |e: io::Error| NpyError::Io(io::Error::new(e.kind(), format!("{}: {e}", path.display())));
-    let file = File::open(path).map_err(open_err)?;
-    let file_len = file.metadata().map_err(open_err)?.len();
+    let file = File::open(path)?;
+    let file_len = file.metadata()?.len();
     read_from(BufReader::with_capacity(1 << 16, file), file_len)
 }
 

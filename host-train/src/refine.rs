@@ -22,6 +22,7 @@ use traj_core::lambert::{self, Direction};
 use traj_core::state::Vec2;
 
 use crate::evaluate::Reference;
+use crate::interrupt::Interrupted;
 
 /// Where a guess comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -72,9 +73,8 @@ impl Ends {
             }),
             Boundary::Ephemeris { depart_mjd2000, tof_s } => {
                 use traj_core::ephemeris::{Body, position_planar_km};
-                let r1 = position_planar_km(Body::Earth, depart_mjd2000).map_err(|e| format!("{e:?}"))?;
-                let r2 =
-                    position_planar_km(Body::Mars, depart_mjd2000 + tof_s / DAY_S).map_err(|e| format!("{e:?}"))?;
+                let r1 = position_planar_km(Body::Earth, depart_mjd2000).map_err(|e| e.to_string())?;
+                let r2 = position_planar_km(Body::Mars, depart_mjd2000 + tof_s / DAY_S).map_err(|e| e.to_string())?;
                 let times_s = (0..n).map(|k| tof_s * k as f64 / (n - 1) as f64).collect();
                 Ok(Ends { times_s, r1, r2 })
             }
@@ -219,7 +219,8 @@ pub fn refine_one(traj: &mut [f64], n: usize, boundary: Boundary, settings: &Set
 }
 
 /// Refines every `[5, n]` guess of `guesses` in place on `threads` threads; results in order.
-/// `progress(done, count)` after each.
+/// `progress(done, count)` after each. On Ctrl-C ([`crate::interrupt`]) the threads stop
+/// between guesses and the result is `Err(Interrupted)`.
 pub fn refine_all(
     guesses: &mut [f64],
     n: usize,
@@ -227,7 +228,7 @@ pub fn refine_all(
     settings: &Settings,
     threads: usize,
     progress: &(dyn Fn(usize, usize) + Sync),
-) -> Vec<Refined> {
+) -> Result<Vec<Refined>, Interrupted> {
     let count = guesses.len() / (5 * n);
     let slots: Vec<Mutex<&mut [f64]>> = guesses.chunks_exact_mut(5 * n).map(Mutex::new).collect();
     let results: Vec<Mutex<Option<Refined>>> = (0..count).map(|_| Mutex::new(None)).collect();
@@ -237,7 +238,7 @@ pub fn refine_all(
             s.spawn(|| {
                 loop {
                     let j = next.fetch_add(1, Ordering::Relaxed);
-                    if j >= count {
+                    if j >= count || crate::interrupt::requested() {
                         return;
                     }
                     let mut slot = slots[j].lock().expect("one task per guess");
@@ -248,10 +249,11 @@ pub fn refine_all(
             });
         }
     });
-    results
+    crate::interrupt::check()?;
+    Ok(results
         .into_iter()
         .map(|m| m.into_inner().ok().flatten().expect("every guess refined"))
-        .collect()
+        .collect())
 }
 
 #[cfg(test)]

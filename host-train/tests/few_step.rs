@@ -135,7 +135,7 @@ fn few_step_guesses_from_the_polar_guess_beat_it_and_hold_the_ends() {
         tof_s,
     };
     let mut guesses = drawn.trajectories.clone();
-    let refined = refine_all(&mut guesses, n, boundary, &Settings::default(), 2, &|_, _| {});
+    let refined = refine_all(&mut guesses, n, boundary, &Settings::default(), 2, &|_, _| {}).expect("not interrupted");
     let converged = refined.iter().filter(|r| r.converged).count();
     let iterations = mean(&refined.iter().map(|r| f64::from(r.iterations)).collect::<Vec<_>>());
     let ends = traj_host::refine::Ends::of(&vec![0.0; 5 * n], n, boundary).expect("ends");

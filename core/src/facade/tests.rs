@@ -103,6 +103,12 @@ fn a_conditioned_guess_starts_at_the_planets_and_a_bad_date_is_a_typed_error() {
         misses.earth_km < 1e3 && misses.mars_km < 1e3 && misses.tof_error_s.abs() < 1e3,
         "{misses:?}"
     );
+    let mut lost = guess;
+    lost.as_mut_slice()[N] = f64::NAN; // x of the first node
+    assert!(matches!(
+        lost.misses(&condition),
+        Err(Error::Metric(crate::metrics::MetricError::NonFinite))
+    ));
     let late = Condition {
         depart_mjd2000: 20_000.0,
         ..condition

@@ -5,7 +5,7 @@ use crate::conditioning::Condition;
 use crate::constants::DAY_S;
 use crate::corrector;
 use crate::ephemeris::{self, Body};
-use crate::metrics::{self, DEFAULT_RK, TrajectoryView};
+use crate::metrics::{self, DEFAULT_RK, MetricError, TrajectoryView};
 
 use super::Error;
 
@@ -108,7 +108,9 @@ impl<const N: usize> Trajectory<N> {
     /// How far the ends are from Earth at `condition.depart_mjd2000` and Mars at the arrival
     /// `depart_mjd2000 + tof_s / 86,400`, and the time-of-flight error.
     ///
-    /// Errors: [`Error::Ephemeris`] for dates outside 1800-2050.
+    /// Errors: [`Error::Ephemeris`] for dates outside 1800-2050; [`Error::Metric`] with
+    /// [`MetricError::NonFinite`] when an end node or the time of flight is NaN or infinite,
+    /// or a distance overflows.
     pub fn misses(&self, condition: &Condition) -> Result<Misses, Error> {
         let depart = condition.depart_mjd2000;
         let earth = ephemeris::position_planar_km(Body::Earth, depart)?;
@@ -117,11 +119,19 @@ impl<const N: usize> Trajectory<N> {
             let v = |row: usize| self.rows[row].get(k).copied().unwrap_or(f64::NAN);
             Vec2::new(v(1), v(2))
         };
-        Ok(Misses {
+        let misses = Misses {
             earth_km: (at(0) - earth).norm(),
             mars_km: (at(N.wrapping_sub(1)) - mars).norm(),
             tof_error_s: self.tof_s() - condition.tof_s,
-        })
+        };
+        if [misses.earth_km, misses.mars_km, misses.tof_error_s]
+            .iter()
+            .all(|v| v.is_finite())
+        {
+            Ok(misses)
+        } else {
+            Err(Error::Metric(MetricError::NonFinite))
+        }
     }
 
     /// Spaces the node times uniformly over the time of flight when it is positive, and says

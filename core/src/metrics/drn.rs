@@ -51,17 +51,23 @@ impl Propagator {
 }
 
 /// The scaled midpoint defect `[dx/AU, dy/AU, dvx/(30 km/s), dvy/(30 km/s)]` between two
-/// consecutive nodes.
+/// consecutive nodes; [`MetricError::NonFinite`] when a propagation of finite but extreme
+/// nodes overflows (fixed-step RK does not report that itself).
 fn defect(a: &Node, b: &Node, propagator: &Propagator) -> Result<[f64; 4], MetricError> {
     let half = 0.5 * (b.t_s - a.t_s);
     let fwd = propagator.propagate(&a.state, half)?;
     let bwd = propagator.propagate(&b.state, -half)?;
-    Ok([
+    let d = [
         (fwd.r.x - bwd.r.x) / DRN_POSITION_SCALE_KM,
         (fwd.r.y - bwd.r.y) / DRN_POSITION_SCALE_KM,
         (fwd.v.x - bwd.v.x) / DRN_VELOCITY_SCALE_KM_S,
         (fwd.v.y - bwd.v.y) / DRN_VELOCITY_SCALE_KM_S,
-    ])
+    ];
+    if d.iter().all(|v| v.is_finite()) {
+        Ok(d)
+    } else {
+        Err(MetricError::NonFinite)
+    }
 }
 
 /// Calls `visit(segment, scaled_defect)` for each of the `n - 1` segments in order (the
@@ -89,10 +95,16 @@ fn drn_of(count: usize, node_at: impl Fn(usize) -> Node, propagator: &Propagator
         sum += defect(&prev, &next, propagator)?.iter().map(|d| d * d).sum::<f64>();
         prev = next;
     }
-    Ok(libm::sqrt(sum / (4.0 * (count - 1) as f64)))
+    let drn = libm::sqrt(sum / (4.0 * (count - 1) as f64));
+    if drn.is_finite() {
+        Ok(drn)
+    } else {
+        Err(MetricError::NonFinite)
+    }
 }
 
-/// The DRN of a trajectory (dimensionless).
+/// The DRN of a trajectory (dimensionless). Errors: [`MetricError::NonFinite`] also when a
+/// propagation or the sum of squared defects overflows.
 pub fn drn(view: &TrajectoryView<'_>, propagator: &Propagator) -> Result<f64, MetricError> {
     drn_of(view.len(), |k| view.node(k), propagator)
 }
@@ -123,6 +135,15 @@ mod tests {
         let mut rows = std::vec![0.0; 5 * n];
         kepler::sample_arc(&s0, tof_s, MU_SUN_KM3_S2, &mut rows).unwrap();
         rows
+    }
+
+    #[test]
+    fn an_overflowing_propagation_is_an_error_not_an_infinite_drn() {
+        let mut data = exact_arc(16, 200.0 * 86_400.0);
+        data[3 * 16 + 5] = 1e300; // vx of node 5, km/s: finite, but the RK steps overflow
+        let view = TrajectoryView::new(&data, 16).unwrap();
+        assert_eq!(drn(&view, &DEFAULT_RK), Err(MetricError::NonFinite));
+        assert_eq!(edrn(&view, &DEFAULT_RK), Err(MetricError::NonFinite));
     }
 
     #[test]

@@ -33,6 +33,7 @@ pub struct Args {
 pub fn max_drn(ds: &Dataset) -> Result<f64, CliError> {
     let mut worst = 0.0_f64;
     for i in 0..ds.count() {
+        crate::interrupt::check()?;
         let view = TrajectoryView::new(ds.trajectory(i), ds.nodes).map_err(|e| CliError::Compute(e.to_string()))?;
         let d =
             metrics::drn(&view, &Propagator::Kepler).map_err(|e| CliError::Compute(format!("transfer {i}: {e}")))?;
@@ -118,6 +119,14 @@ pub fn write(ds: &Dataset, cfg: &DatasetConfig, out: &Path) -> Result<(), CliErr
 
 pub fn run(args: &Args, quiet: bool) -> Result<Report, CliError> {
     let cfg = DatasetConfig::paper(args.nodes);
+    super::check_out_folder(&args.out)?;
+    if !quiet {
+        eprintln!(
+            "dataset: the paper's grid at {} nodes -> {}",
+            args.nodes,
+            args.out.display()
+        );
+    }
     let started = Instant::now();
     let ds = dataset::generate(&cfg).map_err(CliError::Dataset)?;
     let generate_s = started.elapsed().as_secs_f64();
@@ -141,6 +150,7 @@ pub fn run(args: &Args, quiet: bool) -> Result<Report, CliError> {
         (Some(d), t.elapsed().as_secs_f64())
     };
     let t = Instant::now();
+    crate::interrupt::check()?;
     write(&ds, &cfg, &args.out)?;
     let figure = if args.no_plot {
         None

@@ -10,7 +10,6 @@ use traj_core::time::CalendarDate;
 
 use super::{CliError, Report};
 use crate::evaluate::metrics::{FIELDS, MetricOptions, all_metrics};
-use crate::npy;
 use crate::stats::Summary;
 
 /// How half segments are propagated.
@@ -66,19 +65,7 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> Result<Report, CliError> {
-    let arr = npy::read_f64(&args.input).map_err(|source| CliError::Npy {
-        path: args.input.clone(),
-        source,
-    })?;
-    let (b, n) = match arr.shape.as_slice() {
-        [b, 5, n] if *n >= 2 => (*b, *n),
-        other => {
-            return Err(CliError::Usage(format!(
-                "{}: expected shape [B, 5, n] with n >= 2, got {other:?}",
-                args.input.display()
-            )));
-        }
-    };
+    let (data, b, n) = super::read_trajectories(&args.input, "--input")?;
     let propagator = args.propagator.to_propagator(args.rk_steps);
     if args.rk_steps == 0 {
         return Err(CliError::Usage("--rk-steps must be at least 1".into()));
@@ -105,7 +92,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         window_mjd2000: window,
         defects: false,
     };
-    let metrics = all_metrics(&arr.data[..b * 5 * n], n, &opts);
+    let metrics = all_metrics(&data[..b * 5 * n], n, &opts);
     let failures = metrics.iter().filter(|m| m.first_error().is_some()).count();
     let per: Vec<Value> = metrics.iter().map(|m| m.drn_json()).collect();
     let mut summary = serde_json::Map::new();

@@ -6,9 +6,9 @@ use serde_json::json;
 
 use super::drn::PropagatorArg;
 use super::{CliError, Report};
+use crate::atomic;
 use crate::evaluate::figures::{self, FigureOptions};
 use crate::evaluate::{self, Reference, reference};
-use crate::{atomic, npy};
 
 /// Arguments of `traj evaluate`.
 #[derive(clap::Args, Debug)]
@@ -74,21 +74,6 @@ fn read_snapshot_labels(path: &Path) -> Result<Vec<String>, CliError> {
         .collect())
 }
 
-/// Reads a [B, 5, n] array (n >= 2, B >= 1) and returns it with (B, n).
-fn read_trajectories(path: &Path, flag: &str) -> Result<(Vec<f64>, usize, usize), CliError> {
-    let arr = npy::read_f64(path).map_err(|source| CliError::Npy {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    match arr.shape.as_slice() {
-        [b, 5, n] if *n >= 2 && *b >= 1 => Ok((arr.data, *b, *n)),
-        other => Err(CliError::Usage(format!(
-            "{flag} {}: expected shape [B, 5, n] with B >= 1 and n >= 2, got {other:?}",
-            path.display()
-        ))),
-    }
-}
-
 /// `<dir>/<stem>-<suffix>` for `<dir>/<stem>.npy`: the default output folder of a command
 /// that reads a samples file (`-eval` for `traj evaluate`, `-refine` for `traj refine`).
 pub(super) fn folder_beside(samples: &Path, suffix: &str) -> PathBuf {
@@ -102,7 +87,8 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     if args.rk_steps == 0 {
         return Err(CliError::Usage("--rk-steps must be at least 1".into()));
     }
-    let (samples, _count, n) = read_trajectories(&args.samples, "--samples")?;
+    let (samples, _count, n) = super::read_trajectories(&args.samples, "--samples")?;
+    super::check_out_folder(&args.out.clone().unwrap_or_else(|| folder_beside(&args.samples, "eval")))?;
     let dataset = args
         .dataset
         .clone()
@@ -124,7 +110,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let snapshots = match &args.snapshots {
         None => None,
         Some(p) => {
-            let (data, _, sn) = read_trajectories(p, "--snapshots")?;
+            let (data, _, sn) = super::read_trajectories(p, "--snapshots")?;
             if sn != n {
                 return Err(CliError::Usage(format!(
                     "--snapshots {}: {sn} nodes, the samples have {n}",
@@ -143,6 +129,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     };
     let eval = evaluate::evaluate(&samples, &reference, &options);
 
+    crate::interrupt::check()?;
     std::fs::create_dir_all(&out).map_err(|source| CliError::Io {
         path: out.clone(),
         source,

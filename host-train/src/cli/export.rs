@@ -103,6 +103,9 @@ impl Reference {
 }
 
 pub fn run(args: &Args) -> Result<Report, CliError> {
+    if let Some(dir) = args.out.parent() {
+        super::check_out_folder(dir)?;
+    }
     let source = match (&args.run, &args.weights) {
         (Some(run), None) => from_run(run)?,
         (None, Some(weights)) => from_flat(weights)?,
@@ -175,6 +178,7 @@ pub fn header_for(run: &LoadedRun) -> Result<Header, CliError> {
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<(), CliError> {
+    crate::interrupt::check()?;
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| CliError::Io {
             path: dir.to_path_buf(),

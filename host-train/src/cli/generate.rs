@@ -130,6 +130,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     if args.count == 0 {
         return Err(CliError::Usage("--count must be at least 1".into()));
     }
+    super::check_out_folder(&args.out.clone().unwrap_or_else(|| default_out(&args.depart, tof_days)))?;
     let threads = match args.threads {
         Some(0) => return Err(CliError::Usage("--threads must be at least 1".into())),
         Some(t) => t,
@@ -150,10 +151,10 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let n = h.nodes as usize;
     let tof_s = tof_days * DAY_S;
     if tof_s > h.scaling.t_max_s {
-        eprintln!(
-            "generate: {tof_days} days is beyond the model's time scale ({} days): the time row is outside [0, 1]",
+        return Err(CliError::Usage(format!(
+            "--tof-days {tof_days}: beyond the model's time scale ({:.1} days), which its time row cannot represent",
             h.scaling.t_max_s / DAY_S
-        );
+        )));
     }
     let depart_mjd2000 = date.to_mjd2000();
     let ends = match args.ends {
@@ -227,6 +228,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         .collect::<Result<_, _>>()?;
 
     let out = args.out.clone().unwrap_or_else(|| default_out(&args.depart, tof_days));
+    crate::interrupt::check()?;
     std::fs::create_dir_all(&out).map_err(|source| CliError::Io {
         path: out.clone(),
         source,
@@ -242,7 +244,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     if args.refine {
         let mut data = drawn.trajectories.clone();
         let boundary = Boundary::Ephemeris { depart_mjd2000, tof_s };
-        refined = refine_all(&mut data, n, boundary, &Settings::default(), threads, &|_, _| {});
+        refined = refine_all(&mut data, n, boundary, &Settings::default(), threads, &|_, _| {})?;
         let path = out.join("refined.npy");
         npy::write_f64(&path, &[args.count, 5, n], &data).map_err(|source| CliError::Npy {
             path: path.clone(),

@@ -20,7 +20,7 @@ mod train;
 mod train_and_export;
 
 use std::fmt;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::{Parser, Subcommand};
 
@@ -48,6 +48,14 @@ pub enum CliError {
     Dataset(crate::dataset::DatasetError),
     /// A computation in traj-core failed.
     Compute(String),
+    /// Ctrl-C stopped the command ([`crate::interrupt`]); the message says what was kept.
+    Interrupted(String),
+}
+
+impl From<crate::interrupt::Interrupted> for CliError {
+    fn from(_: crate::interrupt::Interrupted) -> Self {
+        CliError::Interrupted("stopped before writing its outputs; nothing was changed".into())
+    }
 }
 
 impl fmt::Display for CliError {
@@ -58,6 +66,7 @@ impl fmt::Display for CliError {
             CliError::Npy { path, source } => write!(f, "{}: {source}", path.display()),
             CliError::Dataset(e) => write!(f, "{e}"),
             CliError::Compute(m) => write!(f, "{m}"),
+            CliError::Interrupted(m) => write!(f, "{}: {m}", crate::interrupt::Interrupted),
         }
     }
 }
@@ -84,12 +93,15 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// Position and velocity of Earth (EM barycentre) or Mars, heliocentric ecliptic J2000.
+    #[command(allow_negative_numbers = true)]
     Ephem(ephem::Args),
     /// Solve a planar Lambert problem (orbit normal +z, or -z with --retrograde).
+    #[command(allow_negative_numbers = true)]
     Lambert(lambert::Args),
     /// Generate the paper's dataset of 26,019 Earth->Mars transfers at N nodes.
     Dataset(dataset::Args),
     /// DRN, EDRN, Lambert dv and endpoint misses of trajectories in a .npy file.
+    #[command(allow_negative_numbers = true)]
     Drn(drn::Args),
     /// Judge generated transfers: DRN, EDRN, Lambert dv, endpoint misses, grid coverage,
     /// distance to the held-out set, defect per segment; evaluation.json and figures.
@@ -100,9 +112,11 @@ pub enum Command {
     Sample(sample::Args),
     /// Guesses for a chosen departure date and time of flight (inpainting with the shipped
     /// model), checked against those boundary conditions; `--refine` converges them.
+    #[command(allow_negative_numbers = true)]
     Generate(generate::Args),
     /// Refine guesses into converged transfers (traj-core's multiple-shooting corrector),
     /// against baseline guesses for the same boundary conditions; table, refined .npy, figure.
+    #[command(allow_negative_numbers = true)]
     Refine(refine::Args),
     /// Export a training run's EMA weights (or convert a flat weight file): the flat format
     /// (f16 or f32) that traj-core and the firmware read in place, or ONNX; each file is
@@ -121,8 +135,19 @@ pub enum Command {
     Info(info::Args),
 }
 
-/// Runs a parsed command line.
+/// Runs a parsed command line. A failure while Ctrl-C is pending is reported as
+/// [`CliError::Interrupted`]: the loops that stop on Ctrl-C end with whatever error their
+/// callers make of it.
 pub fn run(cli: &Cli) -> Result<Report, CliError> {
+    match run_command(cli) {
+        Err(e) if crate::interrupt::requested() && !matches!(e, CliError::Interrupted(_)) => {
+            Err(crate::interrupt::Interrupted.into())
+        }
+        other => other,
+    }
+}
+
+fn run_command(cli: &Cli) -> Result<Report, CliError> {
     match &cli.command {
         Command::Ephem(a) => ephem::run(a),
         Command::Lambert(a) => lambert::run(a),
@@ -139,6 +164,75 @@ pub fn run(cli: &Cli) -> Result<Report, CliError> {
         Command::TrainAndExport(a) => train_and_export::run(a),
         Command::Info(a) => info::run(a),
     }
+}
+
+/// Reads a trajectories file (`traj sample`'s and `traj generate`'s output, the dataset's
+/// `trajectories.npy`): float `[B, 5, n]` with `B >= 1`, `n >= 2`, rows t (s), x, y (km), vx,
+/// vy (km/s), every value finite. traj's samplers never write NaN or infinity (they stop with
+/// an error instead), so one is a damaged or foreign file, refused here rather than counted as a
+/// failed trajectory. Returns `(data, B, n)`.
+pub(crate) fn read_trajectories(path: &Path, flag: &str) -> Result<(Vec<f64>, usize, usize), CliError> {
+    let arr = crate::npy::read_f64(path).map_err(|source| CliError::Npy {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let (b, n) = match arr.shape.as_slice() {
+        [b, 5, n] if *n >= 2 && *b >= 1 => (*b, *n),
+        other => {
+            return Err(CliError::Usage(format!(
+                "{flag} {}: expected shape [B, 5, n] with B >= 1 and n >= 2, got {other:?}",
+                path.display()
+            )));
+        }
+    };
+    if let Some(i) = arr.data.iter().position(|v| !v.is_finite()) {
+        const ROWS: [&str; 5] = ["t", "x", "y", "vx", "vy"];
+        let (j, row, node) = (i / (5 * n), i / n % 5, i % n);
+        return Err(CliError::Usage(format!(
+            "{flag} {}: trajectory {j} has the value {} in row {} at node {node}; traj never writes NaN or infinity, so the file is damaged or not a trajectories file",
+            path.display(),
+            arr.data[i],
+            ROWS[row]
+        )));
+    }
+    Ok((arr.data, b, n))
+}
+
+/// Fails before any work when the output file `path` could not be written at the end: its
+/// folder must exist and be a folder ([`crate::atomic`] creates no folders for files).
+pub(crate) fn check_out_file(path: &Path) -> Result<(), CliError> {
+    crate::atomic::check_target(path).map_err(|source| CliError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Fails before any work when the output folder `dir` could not be created at the end: its
+/// nearest existing ancestor must be a folder.
+pub(crate) fn check_out_folder(dir: &Path) -> Result<(), CliError> {
+    let mut at = Some(dir);
+    while let Some(p) = at.filter(|p| !p.as_os_str().is_empty()) {
+        match std::fs::metadata(p) {
+            Ok(m) if m.is_dir() => return Ok(()),
+            Ok(_) => {
+                return Err(CliError::Io {
+                    path: dir.to_path_buf(),
+                    source: std::io::Error::new(
+                        std::io::ErrorKind::NotADirectory,
+                        format!("cannot create this folder: {} is a file", p.display()),
+                    ),
+                });
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => at = p.parent(),
+            Err(source) => {
+                return Err(CliError::Io {
+                    path: p.to_path_buf(),
+                    source,
+                });
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Parses `X,Y` into two finite numbers.

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use serde_json::{Value, json};
 use traj_core::constants::DAY_S;
 use traj_core::corrector::{Boundary, Settings};
+use traj_core::ephemeris::Body;
 use traj_core::time::CalendarDate;
 
 use super::{CliError, Report};
@@ -84,19 +85,13 @@ fn per_guess(r: &Refined) -> Value {
 }
 
 pub fn run(args: &Args) -> Result<Report, CliError> {
-    let arr = npy::read_f64(&args.samples).map_err(|source| CliError::Npy {
-        path: args.samples.clone(),
-        source,
-    })?;
-    let (b, n) = match arr.shape.as_slice() {
-        [b, 5, n] if *n >= 2 && *b >= 1 => (*b, *n),
-        other => {
-            return Err(CliError::Usage(format!(
-                "{}: expected [B, 5, n] with n >= 2, got {other:?}",
-                args.samples.display()
-            )));
-        }
-    };
+    let (data, b, n) = super::read_trajectories(&args.samples, "--samples")?;
+    super::check_out_folder(
+        &args
+            .out
+            .clone()
+            .unwrap_or_else(|| super::evaluate::folder_beside(&args.samples, "refine")),
+    )?;
     let count = args.count.unwrap_or(b).min(b);
     if count == 0 {
         return Err(CliError::Usage("--count must be at least 1".into()));
@@ -107,8 +102,13 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
             if !(tof.is_finite() && tof > 0.0) {
                 return Err(CliError::Usage(format!("--tof-days must be positive, got {tof}")));
             }
+            let depart_mjd2000 = date.to_mjd2000();
+            for (body, mjd2000) in [(Body::Earth, depart_mjd2000), (Body::Mars, depart_mjd2000 + tof)] {
+                traj_core::ephemeris::state(body, mjd2000)
+                    .map_err(|e| CliError::Usage(format!("--depart/--tof-days: {e}")))?;
+            }
             Boundary::Ephemeris {
-                depart_mjd2000: date.to_mjd2000(),
+                depart_mjd2000,
                 tof_s: tof * DAY_S,
             }
         }
@@ -124,7 +124,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |t| t.get()));
     let per = 5 * n;
     // Node times uniform over each guess's time of flight (`uniform_node_times` says why).
-    let mut uniform = arr.data[..count * per].to_vec();
+    let mut uniform = data[..count * per].to_vec();
     for g in uniform.chunks_exact_mut(per) {
         traj_core::corrector::uniform_node_times(g, n);
     }
@@ -182,7 +182,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
             if done % 100 == 0 || done == total {
                 eprintln!("  {}: {done}/{total}", kind.name());
             }
-        });
+        })?;
         let s = kind_summary(&results);
         text += &format!(
             "| {} | {}/{} ({:.1} %) | {:.2}, {} | {:.2} ms | {} |\n",
@@ -206,6 +206,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         .out
         .clone()
         .unwrap_or_else(|| super::evaluate::folder_beside(&args.samples, "refine"));
+    crate::interrupt::check()?;
     std::fs::create_dir_all(&out).map_err(|source| CliError::Io {
         path: out.clone(),
         source,

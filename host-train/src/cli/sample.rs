@@ -135,6 +135,10 @@ fn sample_error(e: SampleError) -> CliError {
 
 /// Runs `traj sample`; progress goes to stderr (one line per batch), also with `--json`.
 pub fn run(args: &Args) -> Result<Report, CliError> {
+    super::check_out_file(&args.out)?;
+    if let Some(path) = &args.snapshots {
+        super::check_out_file(path)?;
+    }
     let engine = args
         .engine
         .unwrap_or(if args.run.is_none() { Engine::Batch } else { Engine::Tch });
@@ -253,6 +257,7 @@ fn run_tch(args: &Args) -> Result<Report, CliError> {
     )
     .map_err(sample_error)?;
     let n = generated.nodes;
+    crate::interrupt::check()?;
     npy::write_f64(&args.out, &[args.count, 5, n], &generated.trajectories).map_err(|source| CliError::Npy {
         path: args.out.clone(),
         source,
@@ -440,6 +445,7 @@ fn run_core(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
     )
     .map_err(CliError::Compute)?;
     let n = drawn.nodes;
+    crate::interrupt::check()?;
     npy::write_f64(&args.out, &[args.count, 5, n], &drawn.trajectories).map_err(|source| CliError::Npy {
         path: args.out.clone(),
         source,

@@ -207,6 +207,14 @@ pub fn run(a: &Args, json_out: bool) -> Result<Report, CliError> {
         )
     };
     let s = train::train(&out, start, a.stop_at, a.quiet || json_out).map_err(cli_error)?;
+    if s.interrupted {
+        return Err(CliError::Interrupted(format!(
+            "checkpoint of step {} written to {}; continue with `traj train --resume {}`",
+            s.step,
+            s.run_dir.display(),
+            s.run_dir.display()
+        )));
+    }
     let c = &s.config;
     let auto = s.auto.map(|x| {
         json!({ "sigma_max": x.schedule.sigma_max, "levels": x.schedule.levels, "gamma": x.gamma, "eps": x.eps, "variance_ratio": x.variance_ratio })
@@ -216,7 +224,6 @@ pub fn run(a: &Args, json_out: bool) -> Result<Report, CliError> {
         "start_step": s.start_step,
         "step": s.step,
         "steps": c.steps,
-        "interrupted": s.interrupted,
         "last_loss": s.last_loss,
         "last_ema_test_loss": s.last_ema_test_loss,
         "wall_s": s.wall_s,
@@ -232,16 +239,11 @@ pub fn run(a: &Args, json_out: bool) -> Result<Report, CliError> {
     });
     let fmt_opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.5}"));
     let mut text = format!(
-        "run {}: steps {} -> {} of {}{}\n  ngf {} nodes {} ({} parameters), batch {}, lr {:e}, device {}, {} threads\n  noise levels {:.4} .. {} (L = {}), Langevin eps {:.4e}\n  last loss {}, EMA test loss {}\n  {:.1} s, {:.3} s per step\n",
+        "run {}: steps {} -> {} of {}\n  ngf {} nodes {} ({} parameters), batch {}, lr {:e}, device {}, {} threads\n  noise levels {:.4} .. {} (L = {}), Langevin eps {:.4e}\n  last loss {}, EMA test loss {}\n  {:.1} s, {:.3} s per step\n",
         s.run_dir.display(),
         s.start_step,
         s.step,
         c.steps,
-        if s.interrupted {
-            " (interrupted; resume with --resume)"
-        } else {
-            ""
-        },
         c.model.ngf,
         c.model.nodes,
         s.parameters,

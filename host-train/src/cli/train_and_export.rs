@@ -316,13 +316,16 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
                     seg.name,
                     seg.end_step()
                 );
-                let v = stage(&train_args)?;
-                if v["interrupted"].as_bool() == Some(true) {
-                    return Err(CliError::Compute(format!(
-                        "interrupted in stage {} at step {}; run the same command again to continue from there",
-                        seg.name, v["step"]
-                    )));
-                }
+                let v = match stage(&train_args) {
+                    Err(CliError::Interrupted(_)) => {
+                        return Err(CliError::Interrupted(format!(
+                            "stage {} checkpointed in {}; run the same command again to continue from there",
+                            seg.name,
+                            dir.display()
+                        )));
+                    }
+                    other => other?,
+                };
                 let after = state(&dir)?;
                 if after.is_none_or(|a| a.step != seg.end_step()) {
                     return Err(CliError::Compute(format!(

@@ -239,7 +239,8 @@ fn sample_exact(
 /// one sample; the last task may be shorter) on up to `threads` threads, tasks handed out
 /// in order. Each thread makes its own state with `init`, and `task(state, first_sample,
 /// slot)` fills its slot. `progress(done, count, seconds)` after each task, in samples.
-/// Stops at the first error and returns it.
+/// Stops at the first error and returns it, and between tasks on Ctrl-C
+/// ([`crate::interrupt`]).
 #[allow(clippy::too_many_arguments)]
 fn run_tasks<S>(
     out: &mut [f64],
@@ -263,6 +264,12 @@ fn run_tasks<S>(
                 loop {
                     let t = next.fetch_add(1, Ordering::Relaxed);
                     if t >= slots.len() || failure.lock().map(|f| f.is_some()).unwrap_or(true) {
+                        return;
+                    }
+                    if crate::interrupt::requested() {
+                        if let Ok(mut f) = failure.lock() {
+                            f.get_or_insert(crate::interrupt::Interrupted.to_string());
+                        }
                         return;
                     }
                     let result = match slots[t].lock() {

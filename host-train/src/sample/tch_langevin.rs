@@ -189,12 +189,15 @@ pub enum SampleError {
         /// Langevin step within the level (0-based); `None` for the denoising step.
         step: Option<usize>,
     },
+    /// Ctrl-C was pressed ([`crate::interrupt`]).
+    Interrupted,
 }
 
 impl fmt::Display for SampleError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             SampleError::Config(m) => write!(f, "sampler configuration: {m}"),
+            SampleError::Interrupted => write!(f, "{}", crate::interrupt::Interrupted),
             SampleError::NonFinite {
                 level,
                 sigma,
@@ -510,6 +513,9 @@ pub fn generate(
     let mut snapshots = None;
     let mut first = 0usize;
     while first < opts.count {
+        if crate::interrupt::requested() {
+            return Err(SampleError::Interrupted);
+        }
         let b = opts.batch.min(opts.count - first);
         let mut batch_cfg = cfg.clone();
         batch_cfg.snapshots = cfg

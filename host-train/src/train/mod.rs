@@ -27,8 +27,6 @@ pub mod sigmas;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use serde_json::json;
@@ -244,26 +242,16 @@ pub struct TrainSummary {
     pub auto: Option<sigmas::AutoSchedule>,
 }
 
-static STOP: AtomicBool = AtomicBool::new(false);
-static HANDLER: OnceLock<bool> = OnceLock::new();
-
-/// Installs (once) the Ctrl-C handler: the first Ctrl-C asks training to checkpoint and stop
-/// after the current step, a second one exits at once (status 130).
+/// Installs the process's Ctrl-C handler ([`crate::interrupt`]): the first Ctrl-C asks
+/// training to checkpoint and stop after the current step, a second one exits at once
+/// (status 130).
 pub fn install_ctrlc() {
-    HANDLER.get_or_init(|| {
-        ctrlc::set_handler(|| {
-            if STOP.swap(true, Ordering::SeqCst) {
-                std::process::exit(130);
-            }
-            eprintln!("\ninterrupt: checkpointing after this step (Ctrl-C again to quit now)");
-        })
-        .is_ok()
-    });
+    crate::interrupt::install();
 }
 
 /// Asks a running training loop (this process) to checkpoint and stop.
 pub fn request_stop() {
-    STOP.store(true, Ordering::SeqCst);
+    crate::interrupt::request();
 }
 
 fn unix_now() -> f64 {
@@ -509,7 +497,6 @@ pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Res
     };
 
     install_ctrlc();
-    STOP.store(false, Ordering::SeqCst);
     let display = progress::Progress::new(step, cfg.steps, quiet);
     if let Some(a) = &auto {
         display.println(&format!(
@@ -539,7 +526,7 @@ pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Res
     };
     let end = stop_at.map_or(cfg.steps, |s| s.min(cfg.steps));
     while step < end {
-        if STOP.load(Ordering::SeqCst) {
+        if crate::interrupt::requested() {
             interrupted = true;
             break;
         }

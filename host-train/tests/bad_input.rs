@@ -1,0 +1,611 @@
+//! The bad-input table (docs/bad-input.md), one test per row: `traj` given what a user gets
+//! wrong (missing and unreadable files, a wrong dtype or shape, NaN and infinite values,
+//! truncated and corrupted weight files, dates and times of flight out of range, an output
+//! folder that cannot be written, a full disk, Ctrl-C in the middle of a long command) ends with
+//! one `error: ...` line and exit status 2, writes no output file (and no temporary one), and
+//! leaves a file that was there before unchanged. Training's rows (checkpoints, `--resume`) are
+//! in tests/train.rs.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use traj_core::conditioning::polar_state;
+use traj_core::ephemeris::{self, Body};
+use traj_host::npy;
+
+fn traj(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_traj"))
+        .args(args)
+        .output()
+        .expect("run traj")
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("traj-bad-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Exit status 2, no panic, and stderr ending in exactly one `error: ` line that contains
+/// `needle`. Returns that line.
+#[track_caller]
+fn fails_with(out: &Output, needle: &str) -> String {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "exit status; stderr:\n{err}");
+    assert!(!err.contains("panicked"), "a panic:\n{err}");
+    let last = err.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
+    assert!(
+        last.starts_with("error: "),
+        "the last line is not an error line:\n{err}"
+    );
+    assert_eq!(
+        err.lines().filter(|l| l.starts_with("error")).count(),
+        1,
+        "more than one error line:\n{err}"
+    );
+    assert!(last.contains(needle), "{needle:?} not in the error line: {last}");
+    assert!(
+        out.stdout.is_empty(),
+        "stdout on an error: {}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    last.to_string()
+}
+
+/// The names in `dir` (recursively), sorted.
+fn listing(dir: &Path) -> Vec<String> {
+    let mut names = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let p = e.path();
+            names.push(p.strip_prefix(dir).unwrap().to_string_lossy().into_owned());
+            if p.is_dir() {
+                stack.push(p);
+            }
+        }
+    }
+    names.sort();
+    names
+}
+
+/// The polar-interpolation guess for 2005-08-15 + 200 d at 64 nodes, `[5, 64]`: a guess the
+/// corrector converges in a few iterations.
+fn polar_guess() -> Vec<f64> {
+    let (depart, tof_s) = (2053.0, 200.0 * 86_400.0);
+    let r1 = ephemeris::state(Body::Earth, depart).unwrap().planar_km().r;
+    let r2 = ephemeris::state(Body::Mars, depart + 200.0).unwrap().planar_km().r;
+    let mut t = vec![0.0; 5 * 64];
+    for k in 0..64 {
+        let f = k as f64 / 63.0;
+        let p = polar_state(r1, r2, tof_s, f);
+        for (row, v) in [f * tof_s, p.r.x, p.r.y, p.v.x, p.v.y].into_iter().enumerate() {
+            t[row * 64 + k] = v;
+        }
+    }
+    t
+}
+
+/// `count` copies of the polar guess as a trajectories file.
+fn guesses_file(dir: &Path, count: usize) -> PathBuf {
+    let one = polar_guess();
+    let data: Vec<f64> = (0..count).flat_map(|_| one.iter().copied()).collect();
+    let path = dir.join("guesses.npy");
+    npy::write_f64(&path, &[count, 5, 64], &data).unwrap();
+    path
+}
+
+#[test]
+fn missing_and_unreadable_inputs() {
+    let dir = temp_dir("missing");
+    let missing = dir.join("missing.npy");
+    fails_with(&traj(&["drn", "--input", s(&missing)]), "No such file");
+    fails_with(
+        &traj(&["evaluate", "--samples", s(&missing), "--no-plot"]),
+        "No such file",
+    );
+    fails_with(
+        &traj(&["refine", "--samples", s(&missing), "--no-plot"]),
+        "No such file",
+    );
+    fails_with(
+        &traj(&[
+            "sample",
+            "--engine",
+            "core",
+            "--weights",
+            s(&missing),
+            "--count",
+            "1",
+            "--out",
+            s(&dir.join("o.npy")),
+        ]),
+        "No such file",
+    );
+    fails_with(
+        &traj(&[
+            "generate",
+            "--depart",
+            "2005-08-15",
+            "--tof-days",
+            "200",
+            "--weights",
+            s(&missing),
+            "--out",
+            s(&dir.join("g")),
+        ]),
+        "No such file",
+    );
+    fails_with(
+        &traj(&[
+            "export",
+            "--weights",
+            s(&missing),
+            "--format",
+            "onnx",
+            "--out",
+            s(&dir.join("o.onnx")),
+        ]),
+        "No such file",
+    );
+    // A folder where a file is expected (root reads any file, so permissions cannot make one
+    // unreadable in CI; a folder cannot be read as a file by anyone).
+    fails_with(&traj(&["drn", "--input", s(&dir)]), "Is a directory");
+    fails_with(
+        &traj(&[
+            "sample",
+            "--engine",
+            "core",
+            "--weights",
+            s(&dir),
+            "--count",
+            "1",
+            "--out",
+            s(&dir.join("o.npy")),
+        ]),
+        "Is a directory",
+    );
+    assert!(listing(&dir).is_empty(), "{:?}", listing(&dir));
+}
+
+#[test]
+fn a_wrong_dtype_shape_or_truncated_npy() {
+    let dir = temp_dir("npy");
+    let ints = dir.join("ints.npy");
+    npy::write(&ints, &[2, 5, 64], &vec![0i64; 640]).unwrap();
+    let shape = dir.join("shape.npy");
+    npy::write_f64(&shape, &[2, 4, 64], &[0.0; 512]).unwrap();
+    let empty = dir.join("empty.npy");
+    npy::write_f64(&empty, &[0, 5, 64], &[]).unwrap();
+    let good = guesses_file(&dir, 2);
+    let truncated = dir.join("truncated.npy");
+    let bytes = std::fs::read(&good).unwrap();
+    std::fs::write(&truncated, &bytes[..bytes.len() - 8]).unwrap();
+    let header_only = dir.join("header.npy");
+    std::fs::write(&header_only, &bytes[..20]).unwrap();
+    for cmd in ["drn", "evaluate", "refine"] {
+        let flag = if cmd == "drn" { "--input" } else { "--samples" };
+        let run = |p: &Path| {
+            let mut args = vec![cmd, flag, s(p)];
+            if cmd != "drn" {
+                args.push("--no-plot");
+            }
+            traj(&args)
+        };
+        fails_with(&run(&ints), "<i8");
+        fails_with(&run(&shape), "expected shape [B, 5, n]");
+        fails_with(&run(&empty), "expected shape [B, 5, n] with B >= 1");
+        fails_with(&run(&truncated), "data");
+        fails_with(&run(&header_only), "header");
+    }
+}
+
+#[test]
+fn nan_and_infinite_values() {
+    let dir = temp_dir("nan");
+    let good = polar_guess();
+    for (name, value, row, node) in [
+        ("nan", f64::NAN, 1, 3),
+        ("inf", f64::INFINITY, 3, 5),
+        ("-inf", f64::NEG_INFINITY, 0, 63),
+    ] {
+        let mut data = [good.clone(), good.clone()].concat();
+        data[5 * 64 + row * 64 + node] = value;
+        let path = dir.join(format!("{name}.npy"));
+        npy::write_f64(&path, &[2, 5, 64], &data).unwrap();
+        let want = format!(
+            "trajectory 1 has the value {value} in row {} at node {node}",
+            ["t", "x", "y", "vx", "vy"][row]
+        );
+        fails_with(&traj(&["drn", "--input", s(&path)]), &want);
+        let out = dir.join(format!("{name}-out"));
+        fails_with(
+            &traj(&["evaluate", "--samples", s(&path), "--no-plot", "--out", s(&out)]),
+            &want,
+        );
+        fails_with(
+            &traj(&["refine", "--samples", s(&path), "--no-plot", "--out", s(&out)]),
+            &want,
+        );
+        assert!(!out.exists());
+    }
+    // A NaN or infinite number on the command line.
+    for v in ["nan", "inf", "-1", "0"] {
+        fails_with(
+            &traj(&["generate", "--depart", "2005-08-15", "--tof-days", v]),
+            "--tof-days",
+        );
+    }
+    fails_with(
+        &traj(&["lambert", "--r1-m", "1e11,nan", "--r2-m", "0,2e11", "--tof-s", "1e7"]),
+        "not a finite number",
+    );
+}
+
+#[test]
+fn truncated_and_corrupted_weight_files() {
+    let dir = temp_dir("weights");
+    let good = std::fs::read(traj_models::F16_TRAJW).unwrap();
+    let truncated = dir.join("truncated.trajw");
+    std::fs::write(&truncated, &good[..good.len() / 2]).unwrap();
+    let flipped = dir.join("flipped.trajw");
+    let mut bad = good.clone();
+    bad[good.len() / 2] ^= 0x10;
+    std::fs::write(&flipped, &bad).unwrap();
+    let not_weights = dir.join("not.trajw");
+    std::fs::write(&not_weights, b"this is not a weight file").unwrap();
+    let out = dir.join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    for (path, needle) in [
+        (&truncated, "not a valid weight file"),
+        (&flipped, "CRC"),
+        (&not_weights, "magic"),
+    ] {
+        let o = s(&out);
+        fails_with(
+            &traj(&[
+                "sample",
+                "--engine",
+                "core",
+                "--weights",
+                s(path),
+                "--count",
+                "1",
+                "--out",
+                &format!("{o}/s.npy"),
+            ]),
+            needle,
+        );
+        fails_with(
+            &traj(&[
+                "generate",
+                "--depart",
+                "2005-08-15",
+                "--tof-days",
+                "200",
+                "--weights",
+                s(path),
+                "--out",
+                &format!("{o}/g"),
+            ]),
+            needle,
+        );
+        fails_with(
+            &traj(&[
+                "export",
+                "--weights",
+                s(path),
+                "--format",
+                "onnx",
+                "--out",
+                &format!("{o}/w.onnx"),
+            ]),
+            needle,
+        );
+    }
+    assert!(listing(&out).is_empty(), "{:?}", listing(&out));
+}
+
+#[test]
+fn dates_and_times_of_flight_out_of_range() {
+    let dir = temp_dir("dates");
+    let out = s(&dir);
+    fails_with(
+        &traj(&["ephem", "--body", "mars", "--date", "2100-01-01"]),
+        "outside 1800-01-01..2050-01-01",
+    );
+    fails_with(
+        &traj(&["ephem", "--body", "mars", "--mjd2000", "-80000"]),
+        "outside 1800-01-01..2050-01-01",
+    );
+    fails_with(
+        &traj(&["ephem", "--body", "mars", "--date", "2005-02-30"]),
+        "out of range",
+    );
+    fails_with(&traj(&["ephem", "--body", "mars", "--date", "next tuesday"]), "--date");
+    fails_with(
+        &traj(&["generate", "--depart", "1700-01-01", "--tof-days", "200", "--out", out]),
+        "outside 1800",
+    );
+    // The arrival is past the ephemeris's end.
+    fails_with(
+        &traj(&["generate", "--depart", "2049-12-01", "--tof-days", "200", "--out", out]),
+        "outside 1800",
+    );
+    // Longer than the model's time row can represent.
+    fails_with(
+        &traj(&["generate", "--depart", "2005-08-15", "--tof-days", "5000", "--out", out]),
+        "time scale",
+    );
+    fails_with(
+        &traj(&[
+            "refine",
+            "--samples",
+            s(&guesses_file(&dir, 1)),
+            "--depart",
+            "2100-01-01",
+            "--tof-days",
+            "200",
+            "--no-plot",
+        ]),
+        "outside 1800",
+    );
+    assert_eq!(listing(&dir), ["guesses.npy"]);
+}
+
+#[test]
+fn an_output_folder_that_cannot_be_written() {
+    let dir = temp_dir("unwritable");
+    let file = dir.join("a-file");
+    std::fs::write(&file, b"keep me").unwrap();
+    let under = file.join("out");
+    let guesses = guesses_file(&dir, 1);
+    fails_with(
+        &traj(&[
+            "dataset",
+            "--nodes",
+            "16",
+            "--out",
+            s(&under),
+            "--no-plot",
+            "--no-verify",
+        ]),
+        "a-file",
+    );
+    fails_with(
+        &traj(&[
+            "sample",
+            "--engine",
+            "core",
+            "--sampler",
+            "few-step",
+            "--count",
+            "1",
+            "--out",
+            s(&under.join("s.npy")),
+        ]),
+        "a-file",
+    );
+    fails_with(
+        &traj(&[
+            "generate",
+            "--depart",
+            "2005-08-15",
+            "--tof-days",
+            "200",
+            "--schedule",
+            "few-step",
+            "--count",
+            "1",
+            "--no-plot",
+            "--out",
+            s(&under),
+        ]),
+        "a-file",
+    );
+    fails_with(
+        &traj(&[
+            "refine",
+            "--samples",
+            s(&guesses),
+            "--no-plot",
+            "--no-baselines",
+            "--out",
+            s(&under),
+        ]),
+        "a-file",
+    );
+    fails_with(
+        &traj(&[
+            "export",
+            "--weights",
+            traj_models::F32_TRAJW,
+            "--format",
+            "flat",
+            "--dtype",
+            "f16",
+            "--out",
+            s(&under.join("w.trajw")),
+        ]),
+        "a-file",
+    );
+    assert_eq!(std::fs::read(&file).unwrap(), b"keep me");
+    assert_eq!(listing(&dir), ["a-file", "guesses.npy"]);
+}
+
+/// Runs `script` as root in a mount namespace of its own (`unshare`), where it can mount a
+/// tmpfs that no other process sees and that disappears with it; `None` if `unshare` or the
+/// mount is not available.
+fn in_mount_namespace(script: &str) -> Option<Output> {
+    let probe = Command::new("unshare")
+        .args([
+            "--user",
+            "--map-root-user",
+            "--mount",
+            "sh",
+            "-c",
+            "mount -t tmpfs -o size=64k tmpfs /tmp && true",
+        ])
+        .output();
+    if !probe.is_ok_and(|o| o.status.success()) {
+        return None;
+    }
+    Some(
+        Command::new("unshare")
+            .args(["--user", "--map-root-user", "--mount", "sh", "-c", script])
+            .output()
+            .expect("unshare"),
+    )
+}
+
+#[test]
+fn a_full_disk_leaves_the_old_file_and_no_temporary_one() {
+    let dir = temp_dir("full");
+    let mnt = dir.join("mnt");
+    std::fs::create_dir_all(&mnt).unwrap();
+    let report = dir.join("report");
+    // A 64 KiB tmpfs that already holds a result; `traj sample` of 200 samples (256 KB) must
+    // fail on it and leave that result as it was.
+    let script = format!(
+        r#"set -u
+mount -t tmpfs -o size=64k tmpfs "{mnt}" || exit 90
+printf 'an earlier result' > "{mnt}/samples.npy"
+"{traj}" sample --engine core --sampler few-step --count 200 --out "{mnt}/samples.npy" 2> "{report}.stderr"
+echo "status $?" > "{report}"
+ls -A "{mnt}" >> "{report}"
+cat "{mnt}/samples.npy" >> "{report}"
+"#,
+        mnt = s(&mnt),
+        traj = env!("CARGO_BIN_EXE_traj"),
+        report = s(&report),
+    );
+    let Some(o) = in_mount_namespace(&script) else {
+        traj_test_support::missing_tool(
+            "a_full_disk_leaves_the_old_file_and_no_temporary_one",
+            "`unshare --user --map-root-user --mount` and a tmpfs mount (util-linux, user namespaces)",
+        );
+        return;
+    };
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&report).unwrap();
+    let err = std::fs::read_to_string(format!("{}.stderr", s(&report))).unwrap();
+    assert_eq!(text.lines().next(), Some("status 2"), "{text}\n{err}");
+    let last = err.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
+    assert!(
+        last.starts_with("error: ") && last.contains("No space left on device"),
+        "{err}"
+    );
+    assert_eq!(err.lines().filter(|l| l.starts_with("error")).count(), 1, "{err}");
+    // Only the old file, unchanged: no temporary file left behind.
+    assert_eq!(
+        text.lines().skip(1).collect::<Vec<_>>(),
+        ["samples.npy", "an earlier result"],
+        "{text}"
+    );
+}
+
+/// Starts `traj args`, waits for a stderr line containing `started`, sends SIGINT, and returns
+/// the output; the command must still have been working (the test fails if it finished first).
+fn interrupt(args: &[&str], started: &str) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_traj"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run traj");
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut seen = String::new();
+    let t0 = Instant::now();
+    loop {
+        let mut line = String::new();
+        let n = err.read_line(&mut line).unwrap();
+        assert!(n > 0, "traj ended before {started:?}:\n{seen}");
+        seen.push_str(&line);
+        if line.contains(started) {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(300), "no {started:?} line:\n{seen}");
+    }
+    let st = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
+    let out = child.wait_with_output().unwrap();
+    Output {
+        status: out.status,
+        stdout: out.stdout,
+        stderr: (seen + &rest).into_bytes(),
+    }
+}
+
+#[test]
+fn ctrl_c_stops_each_long_command_without_writing() {
+    let dir = temp_dir("ctrl-c");
+    let keep = dir.join("keep");
+    std::fs::create_dir_all(&keep).unwrap();
+    let before = keep.join("samples.npy");
+    std::fs::write(&before, b"an earlier result").unwrap();
+    let guesses = guesses_file(&dir, 20_000);
+
+    // Sampling: 1,000 full-schedule samples take minutes; the first Ctrl-C stops the threads
+    // between samples.
+    let o = interrupt(
+        &[
+            "sample",
+            "--engine",
+            "core",
+            "--sampler",
+            "langevin",
+            "--count",
+            "1000",
+            "--out",
+            s(&before),
+        ],
+        "sampling 1000",
+    );
+    fails_with(&o, "interrupted (Ctrl-C)");
+    let o = interrupt(
+        &[
+            "generate",
+            "--depart",
+            "2005-08-15",
+            "--tof-days",
+            "200",
+            "--schedule",
+            "few-step",
+            "--count",
+            "20000",
+            "--out",
+            s(&keep.join("g")),
+        ],
+        "generating 20000",
+    );
+    fails_with(&o, "interrupted (Ctrl-C)");
+    let o = interrupt(
+        &[
+            "refine",
+            "--samples",
+            s(&guesses),
+            "--no-baselines",
+            "--no-plot",
+            "--out",
+            s(&keep.join("r")),
+        ],
+        "diffusion: 100/",
+    );
+    fails_with(&o, "interrupted (Ctrl-C)");
+    let o = interrupt(&["dataset", "--nodes", "64", "--out", s(&keep.join("d"))], "dataset:");
+    fails_with(&o, "interrupted (Ctrl-C)");
+    assert_eq!(std::fs::read(&before).unwrap(), b"an earlier result");
+    assert_eq!(listing(&keep), ["samples.npy"]);
+}
