@@ -226,7 +226,8 @@ fn ctrl_c_checkpoints_and_resume_reproduces_the_curve() {
     let (_, want) = reference();
     let dir = temp_dir("sigint");
     let status = start_and_signal(&dir, "-INT", 3);
-    assert!(status.success(), "{status:?}");
+    // Interrupted: exit status 2, like every command stopped by Ctrl-C, after the checkpoint.
+    assert_eq!(status.code(), Some(2), "{status:?}");
     let ck = json_file(&dir.join("checkpoint.json"));
     assert_eq!(ck["reason"], "interrupt");
     let k = ck["step"].as_u64().unwrap();
@@ -400,6 +401,61 @@ fn configs_in_the_repository_parse() {
         (d.model.ngf, d.model.nodes, d.batch, d.optimizer.lr, d.ema_rate),
         (8, 64, 128, 1e-4, 0.999)
     );
+}
+
+/// A copy of the reference run's folder, to damage.
+fn copy_of_reference(name: &str) -> PathBuf {
+    let (src, _) = reference();
+    let dir = temp_dir(name);
+    std::fs::create_dir_all(&dir).unwrap();
+    for e in std::fs::read_dir(src).unwrap().flatten() {
+        std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
+    }
+    dir
+}
+
+/// Exit status 2, no panic, one `error` line at the end containing `needle`.
+#[track_caller]
+fn fails_with(o: &Output, needle: &str) {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let last = err.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
+    assert!(last.starts_with("error: ") && last.contains(needle), "{needle:?}: {err}");
+    assert_eq!(err.lines().filter(|l| l.starts_with("error")).count(), 1, "{err}");
+}
+
+/// The bad-input table's training rows (docs/bad-input.md): a truncated or corrupted
+/// checkpoint, and a run folder whose configuration is not the checkpoint's, are refused on
+/// `--resume` with one line, and the checkpoint is left as it was.
+#[test]
+fn resume_refuses_a_damaged_or_foreign_checkpoint() {
+    let truncated = copy_of_reference("ck-truncated");
+    let ck = truncated.join("checkpoint.safetensors");
+    let bytes = std::fs::read(&ck).unwrap();
+    std::fs::write(&ck, &bytes[..bytes.len() / 2]).unwrap();
+    fails_with(&resume(&truncated, 60), "checkpoint.safetensors: truncated or corrupted");
+    assert_eq!(std::fs::read(&ck).unwrap().len(), bytes.len() / 2, "the damaged file was rewritten");
+
+    let garbage = copy_of_reference("ck-garbage");
+    let ck = garbage.join("checkpoint.safetensors");
+    std::fs::write(&ck, b"not a safetensors file at all").unwrap();
+    fails_with(&resume(&garbage, 60), "checkpoint.safetensors: truncated or corrupted");
+
+    let lost = copy_of_reference("ck-missing");
+    std::fs::remove_file(lost.join("checkpoint.safetensors")).unwrap();
+    fails_with(&resume(&lost, 60), "no checkpoint here");
+
+    // Another configuration: the folder says ngf 4, its checkpoint holds ngf 2's tensors.
+    let foreign = copy_of_reference("ck-foreign");
+    let cfg = std::fs::read_to_string(foreign.join("config.toml")).unwrap();
+    assert!(cfg.contains("ngf = 2"), "{cfg}");
+    std::fs::write(foreign.join("config.toml"), cfg.replace("ngf = 2", "ngf = 4")).unwrap();
+    let before = std::fs::read(foreign.join("checkpoint.safetensors")).unwrap();
+    fails_with(&resume(&foreign, 60), "the model wants [4]");
+    assert_eq!(std::fs::read(foreign.join("checkpoint.safetensors")).unwrap(), before);
+    let metrics = std::fs::read_to_string(foreign.join("metrics.csv")).unwrap();
+    assert_eq!(metrics.lines().count(), 41, "metrics.csv changed");
 }
 
 #[test]

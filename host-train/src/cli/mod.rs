@@ -223,7 +223,9 @@ pub(crate) fn check_out_folder(dir: &Path) -> Result<(), CliError> {
                     ),
                 });
             }
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => at = p.parent(),
+            Err(e) if matches!(e.kind(), std::io::ErrorKind::NotFound | std::io::ErrorKind::NotADirectory) => {
+                at = p.parent()
+            }
             Err(source) => {
                 return Err(CliError::Io {
                     path: p.to_path_buf(),

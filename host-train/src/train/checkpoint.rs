@@ -110,9 +110,14 @@ pub fn load(run_dir: &Path) -> Result<Checkpoint, TrainError> {
             message: "no checkpoint here (not a training run folder?)".into(),
         });
     }
-    let tensors = Tensor::read_safetensors(&path).map_err(|e| TrainError::Checkpoint {
-        path: path.clone(),
-        message: e.to_string(),
+    let tensors = Tensor::read_safetensors(&path).map_err(|e| {
+        // tch's message repeats the path before the safetensors reason; keep the reason.
+        let text = e.to_string();
+        let reason = text.lines().next().unwrap_or("").rsplit(": ").next().unwrap_or("");
+        TrainError::Checkpoint {
+            path: path.clone(),
+            message: format!("truncated or corrupted, not a readable safetensors file ({reason})"),
+        }
     })?;
     let mut groups: HashMap<String, HashMap<String, Tensor>> = HashMap::new();
     let mut step = None;
