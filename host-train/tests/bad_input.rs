@@ -179,8 +179,14 @@ fn missing_and_unreadable_inputs() {
 fn argument_errors_are_one_line() {
     fails_with(&traj(&["sample", "--count", "1"]), "--out <OUT>");
     fails_with(&traj(&["sample", "--cuont", "1", "--out", "x.npy"]), "--cuont");
-    fails_with(&traj(&["generate", "--depart", "2005-08-15", "--tof-days", "two hundred"]), "--tof-days");
-    fails_with(&traj(&["ephem", "--body", "jupiter", "--date", "2005-01-01"]), "jupiter");
+    fails_with(
+        &traj(&["generate", "--depart", "2005-08-15", "--tof-days", "two hundred"]),
+        "--tof-days",
+    );
+    fails_with(
+        &traj(&["ephem", "--body", "jupiter", "--date", "2005-01-01"]),
+        "jupiter",
+    );
 }
 
 #[test]

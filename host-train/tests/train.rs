@@ -421,7 +421,10 @@ fn fails_with(o: &Output, needle: &str) {
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(!err.contains("panicked"), "{err}");
     let last = err.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
-    assert!(last.starts_with("error: ") && last.contains(needle), "{needle:?}: {err}");
+    assert!(
+        last.starts_with("error: ") && last.contains(needle),
+        "{needle:?}: {err}"
+    );
     assert_eq!(err.lines().filter(|l| l.starts_with("error")).count(), 1, "{err}");
 }
 
@@ -434,8 +437,15 @@ fn resume_refuses_a_damaged_or_foreign_checkpoint() {
     let ck = truncated.join("checkpoint.safetensors");
     let bytes = std::fs::read(&ck).unwrap();
     std::fs::write(&ck, &bytes[..bytes.len() / 2]).unwrap();
-    fails_with(&resume(&truncated, 60), "checkpoint.safetensors: truncated or corrupted");
-    assert_eq!(std::fs::read(&ck).unwrap().len(), bytes.len() / 2, "the damaged file was rewritten");
+    fails_with(
+        &resume(&truncated, 60),
+        "checkpoint.safetensors: truncated or corrupted",
+    );
+    assert_eq!(
+        std::fs::read(&ck).unwrap().len(),
+        bytes.len() / 2,
+        "the damaged file was rewritten"
+    );
 
     let garbage = copy_of_reference("ck-garbage");
     let ck = garbage.join("checkpoint.safetensors");

@@ -3,6 +3,7 @@
 //! The pykep oracles are in `tests/data/`, described in `tests/data/README.md`.
 
 pub mod c_example;
+pub mod call_graph;
 pub mod qemu;
 
 use std::collections::HashMap;

@@ -223,7 +223,12 @@ pub(crate) fn check_out_folder(dir: &Path) -> Result<(), CliError> {
                     ),
                 });
             }
-            Err(e) if matches!(e.kind(), std::io::ErrorKind::NotFound | std::io::ErrorKind::NotADirectory) => {
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::NotFound | std::io::ErrorKind::NotADirectory
+                ) =>
+            {
                 at = p.parent()
             }
             Err(source) => {
