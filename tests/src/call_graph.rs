@@ -340,6 +340,60 @@ impl Program {
     }
 }
 
+/// The RAM goal of docs/firmware.md, bytes: statics plus stack.
+pub const RAM_GOAL_BYTES: u64 = 128_000;
+
+/// Bytes of RAM the ELF's statics take (`.data`, `.bss`, `.uninit`), from `llvm-size` beside
+/// `objdump`.
+pub fn statics_bytes(objdump: &Path, elf: &Path) -> u64 {
+    let out = Command::new(objdump.with_file_name("llvm-size"))
+        .arg("-A")
+        .arg(elf)
+        .output()
+        .expect("run llvm-size");
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            match f.as_slice() {
+                [".data" | ".bss" | ".uninit", size, ..] => size.parse::<u64>().ok(),
+                _ => None,
+            }
+        })
+        .sum()
+}
+
+/// The run's stack high-water mark from the firmware's log line `stack: high-water N bytes of
+/// ...`.
+pub fn logged_high_water(lines: &[String]) -> Option<u64> {
+    lines.iter().find_map(|l| l.strip_prefix("stack: high-water ")?.split(' ').next()?.parse().ok())
+}
+
+/// Checks the firmware `elf` whose run logged `lines`: the static stack bound (the deepest
+/// chain from the reset handler, panic paths left out: the listed sites cannot be reached, and
+/// the handler's formatting makes indirect calls a static bound cannot follow) covers the
+/// measured high-water mark, and statics plus bound fit [`RAM_GOAL_BYTES`]. Prints the
+/// figures; `build` names the build in them.
+pub fn check_stack_bound(objdump: &Path, elf: &Path, lines: &[String], build: &str) {
+    let program = read(objdump, elf);
+    let root = if program.functions.contains_key("Reset") { "Reset" } else { "__stext" };
+    let (bound, chain) = program
+        .stack_bound(root, &|f| program.is_panic_machinery(f))
+        .unwrap_or_else(|e| panic!("{build}: no static stack bound: {e}"));
+    let statics = statics_bytes(objdump, elf);
+    let measured = logged_high_water(lines).unwrap_or_else(|| panic!("{build}: no high-water line"));
+    println!(
+        "{build}: static stack bound {bound} B (measured high-water {measured} B), statics {statics} B, total {} B; deepest chain: {}",
+        statics + bound,
+        chain.iter().map(|f| readable(f)).collect::<Vec<_>>().join(" -> ")
+    );
+    assert!(bound >= measured, "{build}: the static bound {bound} B is below the measured {measured} B");
+    assert!(
+        statics + bound <= RAM_GOAL_BYTES,
+        "{build}: statics {statics} B + stack bound {bound} B exceed the {RAM_GOAL_BYTES} B goal"
+    );
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -236,6 +236,18 @@ fn host_run(sampler: &fw_config::Sampler, count: u32) -> (String, Vec<Record>, V
 }
 
 /// Builds the firmware with `features`, runs it, and compares it with the host.
+/// The static stack bound of `elf` against the high-water mark its run logged, and the RAM
+/// goal (`call_graph::check_stack_bound`).
+fn stack_bound(elf: &Path, lines: &[String], build: &str) {
+    match traj_tests::call_graph::llvm_objdump() {
+        Some(objdump) => traj_tests::call_graph::check_stack_bound(&objdump, elf, lines, build),
+        None => traj_test_support::missing_tool(
+            "the static stack bound",
+            "llvm-objdump from the toolchain's llvm-tools component (`rustup component add llvm-tools`)",
+        ),
+    }
+}
+
 fn check_against_host(features: &[&str], name: &str, full: bool) {
     let elf = build_firmware(features, name);
     let run = run_qemu(&elf, if full { QEMU_TIMEOUT_FULL } else { QEMU_TIMEOUT });
@@ -244,6 +256,7 @@ fn check_against_host(features: &[&str], name: &str, full: bool) {
         println!("  {line}");
     }
     assert_eq!(run.code, Some(0), "the firmware must exit 0; log: {:#?}", run.lines);
+    stack_bound(&elf, &run.lines, name);
 
     let view = WeightsView::from_bytes(traj_models::f16_bytes()).expect("valid weights");
     let h = view.header();
@@ -475,6 +488,7 @@ fn conditioned_firmware_matches_host_bit_for_bit() {
         println!("  {line}");
     }
     assert_eq!(run.code, Some(0), "the firmware must exit 0; log: {:#?}", run.lines);
+    stack_bound(&elf, &run.lines, "conditioned");
 
     let view = WeightsView::from_bytes(traj_models::f16_bytes()).expect("valid weights");
     let h = *view.header();

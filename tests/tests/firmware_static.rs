@@ -1,20 +1,12 @@
-//! Static checks of the firmware's linked ELF, from its disassembly (`traj_tests::call_graph`):
-//!
-//! - every panic site is one of those listed, with the reason it cannot be reached, in
-//!   `firmware-demo/panic-sites.md`;
-//! - a static bound on the stack (the deepest call chain's frames) covers the high-water mark
-//!   measured under QEMU, and with the statics stays inside the RAM goal (128 KB), for the
-//!   default and the conditioned build.
+//! Every panic site of the firmware's linked ELF (its disassembly, `traj_tests::call_graph`)
+//! is one of those listed, with the reason it cannot be reached, in
+//! `firmware-demo/panic-sites.md`. (The static stack bound is checked where the firmware runs
+//! under QEMU, in `firmware_qemu.rs`, against the high-water mark of the same run.)
 
 use std::collections::BTreeMap;
-use std::path::Path;
-use std::time::Duration;
 
-use traj_tests::call_graph::{self, Program};
-use traj_tests::qemu::{build_firmware, build_firmware_with, have_qemu, repo_root, run_qemu};
-
-/// The RAM goal of docs/firmware.md, bytes: statics plus stack.
-const RAM_GOAL_BYTES: u64 = 128_000;
+use traj_tests::call_graph;
+use traj_tests::qemu::{build_firmware, repo_root};
 
 fn objdump() -> Option<std::path::PathBuf> {
     let found = call_graph::llvm_objdump();
@@ -61,7 +53,8 @@ fn short(entry: &str) -> &str {
 #[test]
 fn every_panic_site_is_listed() {
     let Some(objdump) = objdump() else { return };
-    let elf = build_firmware(&[], "static-sites");
+    // The default build, as the QEMU tests build it (same features: no rebuild).
+    let elf = build_firmware(&[], "few-step");
     let program = call_graph::read(&objdump, &elf);
     let found = program.panic_sites();
     let listed = listed_sites();
@@ -89,87 +82,4 @@ fn every_panic_site_is_listed() {
     );
     // The check is not vacuous: the bounds checks the table lists are there.
     assert!(found.len() >= 10, "{found:?}");
-}
-
-/// Bytes of RAM the ELF's statics take (`.data`, `.bss`, `.uninit`).
-fn statics_bytes(elf: &Path) -> u64 {
-    let size = call_graph::llvm_objdump().unwrap().with_file_name("llvm-size");
-    let out = std::process::Command::new(size)
-        .arg("-A")
-        .arg(elf)
-        .output()
-        .expect("llvm-size");
-    String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .filter_map(|l| {
-            let f: Vec<&str> = l.split_whitespace().collect();
-            matches!(f.first(), Some(&(".data" | ".bss" | ".uninit"))).then(|| f[1].parse::<u64>().unwrap())
-        })
-        .sum()
-}
-
-/// The whole run's stack high-water mark the firmware prints under QEMU.
-fn measured_high_water(elf: &Path) -> u64 {
-    let run = run_qemu(elf, Duration::from_secs(600));
-    assert_eq!(run.code, Some(0), "{:?}", run.lines);
-    run.lines
-        .iter()
-        .find_map(|l| l.strip_prefix("stack: high-water ")?.split(' ').next()?.parse().ok())
-        .unwrap_or_else(|| panic!("no high-water line in {:?}", run.lines))
-}
-
-fn check_bound(program: &Program, elf: &Path, build: &str) {
-    let root = if program.functions.contains_key("Reset") {
-        "Reset"
-    } else {
-        "__stext"
-    };
-    // Panic paths are left out: the sites above cannot be reached, and the handler's
-    // formatting makes indirect calls that a static bound cannot follow.
-    let (bound, chain) = program
-        .stack_bound(root, &|f| program.is_panic_machinery(f))
-        .unwrap_or_else(|e| panic!("{build}: no static bound: {e}"));
-    let statics = statics_bytes(elf);
-    let measured = measured_high_water(elf);
-    println!(
-        "{build}: static stack bound {bound} B (measured high-water {measured} B), statics {statics} B, total {} B; deepest chain: {}",
-        statics + bound,
-        chain
-            .iter()
-            .map(|f| call_graph::readable(f))
-            .collect::<Vec<_>>()
-            .join(" -> ")
-    );
-    assert!(
-        bound >= measured,
-        "{build}: the bound {bound} is below the measured {measured}"
-    );
-    assert!(
-        statics + bound <= RAM_GOAL_BYTES,
-        "{build}: statics {statics} + stack bound {bound} exceed the {RAM_GOAL_BYTES} B goal"
-    );
-}
-
-#[test]
-fn the_static_stack_bound_covers_the_measurement_and_fits_the_ram_goal() {
-    let Some(objdump) = objdump() else { return };
-    if !have_qemu() {
-        traj_test_support::missing_tool(
-            "the_static_stack_bound_covers_the_measurement_and_fits_the_ram_goal",
-            "qemu-system-arm (the set-up installs qemu-system-arm)",
-        );
-        return;
-    }
-    let default = build_firmware(&[], "static-default");
-    check_bound(&call_graph::read(&objdump, &default), &default, "default build");
-    let conditioned = build_firmware_with(
-        &[],
-        &[("TRAJ_DEPART", "2005-08-15"), ("TRAJ_TOF_DAYS", "200")],
-        "static-conditioned",
-    );
-    check_bound(
-        &call_graph::read(&objdump, &conditioned),
-        &conditioned,
-        "conditioned build",
-    );
 }
