@@ -153,7 +153,11 @@ fn batched_chains_and_mean_drn_match_the_exact_path_on_the_full_schedule() {
     let view = WeightsView::from_bytes(bytes.as_slice()).expect("valid weights");
     let sampler = CoreSampler::Langevin(SamplerSettings::from_schedule(&view.header().schedule));
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let (count, seed) = (200, 41);
+    // 64 chains (four 16-lane batches) keep this test at about a minute on 2 cores; 99 % of 64
+    // means every chain must be within CHAIN_TOLERANCE. Measured margins at 128 chains: the
+    // largest distance 3.6e-5 (CHAIN_WORST 1e-3), the mean DRNs 1.4e-7 apart (DRN_TOLERANCE
+    // 1e-2).
+    let (count, seed) = (64, 41);
     let run =
         |k| sample_core_with(&view, &sampler, None, None, seed, count, threads, k, &|_, _, _| {}).expect("sampling");
     let exact = run(Kernels::Exact);
