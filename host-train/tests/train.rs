@@ -441,6 +441,19 @@ fn resume_refuses_a_damaged_or_foreign_checkpoint() {
         &resume(&truncated, 60),
         "checkpoint.safetensors: truncated or corrupted",
     );
+    // Exporting from it refuses the same way, and writes nothing.
+    let exported = truncated.join("w.trajw");
+    let o = traj(&[
+        "export",
+        "--run",
+        truncated.to_str().unwrap(),
+        "--format",
+        "flat",
+        "--out",
+        exported.to_str().unwrap(),
+    ]);
+    fails_with(&o, "checkpoint.safetensors: truncated or corrupted");
+    assert!(!exported.exists());
     assert_eq!(
         std::fs::read(&ck).unwrap().len(),
         bytes.len() / 2,

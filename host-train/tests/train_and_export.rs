@@ -143,3 +143,73 @@ fn smoke_recipe_runs_the_whole_chain_and_resumes_where_it_stopped() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Ctrl-C during a stage (the bad-input table, docs/bad-input.md): the stage checkpoints, the
+/// job ends with one error line and exit status 2 saying how to go on, and nothing after the
+/// stage (samples, exports) is written.
+#[test]
+fn ctrl_c_in_a_stage_checkpoints_and_says_how_to_continue() {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    let dir = std::env::temp_dir().join(format!("traj-tae-int-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    std::fs::copy(root.join("configs/smoke.toml"), dir.join("smoke.toml")).unwrap();
+    // One long stage: it cannot finish before the signal arrives.
+    std::fs::write(
+        dir.join("recipe.toml"),
+        "nodes = 16\nsamples = 4\nlevels_every = 8\n\n[[stage]]\nname = \"base\"\nconfig = \"smoke.toml\"\nsteps = 1000000\n",
+    )
+    .unwrap();
+    let out = dir.join("main");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_traj"))
+        .args(["train-and-export", "--recipe"])
+        .arg(dir.join("recipe.toml"))
+        .arg("--out")
+        .arg(&out)
+        .arg("--dataset")
+        .arg(dir.join("dataset-16"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut seen = String::new();
+    loop {
+        let mut line = String::new();
+        assert!(err.read_line(&mut line).unwrap() > 0, "ended early:\n{seen}");
+        seen.push_str(&line);
+        if line.contains("stage 1 of 1: base") {
+            break;
+        }
+    }
+    // Let the stage take a few steps (its metrics file appears with the first rows).
+    let metrics = out.join("stages/01-base/metrics.csv");
+    while std::fs::read_to_string(&metrics).map_or(0, |t| t.lines().count()) < 3 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    assert!(
+        Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
+    let status = child.wait().unwrap();
+    let all = seen + &rest;
+    assert_eq!(status.code(), Some(2), "{all}");
+    let last = all.lines().rev().find(|l| !l.trim().is_empty()).unwrap();
+    assert!(
+        last.starts_with("error: interrupted (Ctrl-C): stage base checkpointed in")
+            && last.ends_with("run the same command again to continue from there"),
+        "{all}"
+    );
+    let ck: Value =
+        serde_json::from_slice(&std::fs::read(out.join("stages/01-base/checkpoint.json")).unwrap()).unwrap();
+    assert_eq!(ck["reason"], "interrupt");
+    assert!(!out.join("samples.npy").exists());
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -366,7 +366,9 @@ pub fn statics_bytes(objdump: &Path, elf: &Path) -> u64 {
 /// The run's stack high-water mark from the firmware's log line `stack: high-water N bytes of
 /// ...`.
 pub fn logged_high_water(lines: &[String]) -> Option<u64> {
-    lines.iter().find_map(|l| l.strip_prefix("stack: high-water ")?.split(' ').next()?.parse().ok())
+    lines
+        .iter()
+        .find_map(|l| l.strip_prefix("stack: high-water ")?.split(' ').next()?.parse().ok())
 }
 
 /// Checks the firmware `elf` whose run logged `lines`: the static stack bound (the deepest
@@ -376,7 +378,11 @@ pub fn logged_high_water(lines: &[String]) -> Option<u64> {
 /// figures; `build` names the build in them.
 pub fn check_stack_bound(objdump: &Path, elf: &Path, lines: &[String], build: &str) {
     let program = read(objdump, elf);
-    let root = if program.functions.contains_key("Reset") { "Reset" } else { "__stext" };
+    let root = if program.functions.contains_key("Reset") {
+        "Reset"
+    } else {
+        "__stext"
+    };
     let (bound, chain) = program
         .stack_bound(root, &|f| program.is_panic_machinery(f))
         .unwrap_or_else(|e| panic!("{build}: no static stack bound: {e}"));
@@ -387,7 +393,10 @@ pub fn check_stack_bound(objdump: &Path, elf: &Path, lines: &[String], build: &s
         statics + bound,
         chain.iter().map(|f| readable(f)).collect::<Vec<_>>().join(" -> ")
     );
-    assert!(bound >= measured, "{build}: the static bound {bound} B is below the measured {measured} B");
+    assert!(
+        bound >= measured,
+        "{build}: the static bound {bound} B is below the measured {measured} B"
+    );
     assert!(
         statics + bound <= RAM_GOAL_BYTES,
         "{build}: statics {statics} B + stack bound {bound} B exceed the {RAM_GOAL_BYTES} B goal"
