@@ -357,7 +357,9 @@ traj_status traj_drn(const struct traj_trajectory *traj, double *drn);
  How far `traj`'s ends are from Earth at departure and Mars at arrival of `condition`
  (planar ephemeris, km), and its time-of-flight error (s), into `out`.
 
- Errors: `TRAJ_ERR_NULL`, `TRAJ_ERR_ARGUMENT` (ends code), `TRAJ_ERR_DATE`.
+ Errors: `TRAJ_ERR_NULL`, `TRAJ_ERR_ARGUMENT` (ends code), `TRAJ_ERR_DATE`,
+ `TRAJ_ERR_METRIC` (an end node or the time of flight not finite, or a distance that
+ overflows).
  */
 traj_status traj_miss_distances(const struct traj_trajectory *traj,
                                 const struct traj_condition *condition,

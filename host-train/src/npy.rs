@@ -443,10 +443,10 @@ pub fn read_i64(path: &Path) -> Result<NpyArray<i64>, NpyError> {
 }
 
 /// Reads a file of any supported dtype.
-/// An I/O error is returned as it is; the caller names the path (as `traj`'s errors do).
 pub fn read(path: &Path) -> Result<NpyData, NpyError> {
-    let file = File::open(path)?;
-    let file_len = file.metadata()?.len();
+    let open_err = |e: io::Error| NpyError::Io(io::Error::new(e.kind(), format!("{}: {e}", path.display())));
+    let file = File::open(path).map_err(open_err)?;
+    let file_len = file.metadata().map_err(open_err)?.len();
     read_from(BufReader::with_capacity(1 << 16, file), file_len)
 }
 

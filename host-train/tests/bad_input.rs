@@ -155,8 +155,7 @@ fn missing_and_unreadable_inputs() {
         ]),
         "No such file",
     );
-    // A folder where a file is expected (root reads any file, so permissions cannot make one
-    // unreadable in CI; a folder cannot be read as a file by anyone).
+    // A folder where a file is expected (permissions: `a_file_without_read_permission`).
     fails_with(&traj(&["drn", "--input", s(&dir)]), "Is a directory");
     fails_with(
         &traj(&[
@@ -187,6 +186,38 @@ fn argument_errors_are_one_line() {
         &traj(&["ephem", "--body", "jupiter", "--date", "2005-01-01"]),
         "jupiter",
     );
+}
+
+/// Runs `traj args` as a user who cannot read a `chmod 000` file: this one if it is not root,
+/// `nobody` (through util-linux's `setpriv`) if it is, since root reads every file.
+fn traj_unprivileged(args: &[&str]) -> Option<Output> {
+    let uid = Command::new("id").arg("-u").output().expect("id -u");
+    if String::from_utf8_lossy(&uid.stdout).trim() != "0" {
+        return Some(traj(args));
+    }
+    let mut cmd = Command::new("setpriv");
+    cmd.args([
+        "--reuid=65534",
+        "--regid=65534",
+        "--clear-groups",
+        env!("CARGO_BIN_EXE_traj"),
+    ])
+    .args(args);
+    cmd.output().ok()
+}
+
+#[test]
+fn a_file_without_read_permission() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = temp_dir("perm");
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let secret = guesses_file(&dir, 1);
+    std::fs::set_permissions(&secret, std::fs::Permissions::from_mode(0o000)).unwrap();
+    let Some(o) = traj_unprivileged(&["drn", "--input", s(&secret)]) else {
+        traj_test_support::missing_tool("a_file_without_read_permission", "setpriv (util-linux), to drop root");
+        return;
+    };
+    fails_with(&o, "Permission denied");
 }
 
 #[test]
@@ -449,6 +480,22 @@ fn an_output_folder_that_cannot_be_written() {
             s(&under.join("w.trajw")),
         ]),
         "a-file",
+    );
+    // A file output whose folder does not exist: refused before sampling (files get no
+    // folders created for them).
+    let o = traj(&[
+        "sample",
+        "--engine",
+        "core",
+        "--count",
+        "1",
+        "--out",
+        s(&dir.join("nodir/s.npy")),
+    ]);
+    let line = fails_with(&o, "does not exist");
+    assert!(
+        !String::from_utf8_lossy(&o.stderr).contains("samples,"),
+        "it sampled first: {line}"
     );
     assert_eq!(std::fs::read(&file).unwrap(), b"keep me");
     assert_eq!(listing(&dir), ["a-file", "guesses.npy"]);

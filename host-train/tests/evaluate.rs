@@ -380,7 +380,8 @@ fn failures_are_counted_and_reported_not_fatal() {
     }
     let samples = dir.join("bad.npy");
     write_samples(&samples, &data);
-    let v = evaluate(&samples, &dir.join("eval"), &["--no-plot"]);
+    // NaN samples are refused unless --allow-nonfinite asks to count them (docs/bad-input.md).
+    let v = evaluate(&samples, &dir.join("eval"), &["--no-plot", "--allow-nonfinite"]);
     assert_eq!(v["count"], 10);
     assert_eq!(v["failures"]["any"], 2);
     assert_eq!(v["failures"]["drn"], 2);
@@ -405,6 +406,7 @@ fn failures_are_counted_and_reported_not_fatal() {
         "--out",
         s(&dir.join("t")),
         "--no-plot",
+        "--allow-nonfinite",
     ]);
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);

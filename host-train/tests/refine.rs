@@ -79,6 +79,19 @@ fn perturbed_dataset_transfers_converge_and_bad_input_is_reported() {
     npy::write_f64(&samples, &[count + 1, 5, n], &with_nan).expect("write guesses");
 
     let out_dir = dir.join("out");
+    // Without --allow-nonfinite the NaN guess is refused (docs/bad-input.md); with it, it is
+    // counted as a failure.
+    let refused = traj(&[
+        "refine",
+        "--samples",
+        p(&samples),
+        "--dataset",
+        p(&ds),
+        "--out",
+        p(&out_dir),
+    ]);
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(!out_dir.exists());
     let v = json_of(&traj(&[
         "refine",
         "--samples",
@@ -87,6 +100,7 @@ fn perturbed_dataset_transfers_converge_and_bad_input_is_reported() {
         p(&ds),
         "--out",
         p(&out_dir),
+        "--allow-nonfinite",
         "--json",
     ]));
     let table = &v["table"];
@@ -125,6 +139,7 @@ fn perturbed_dataset_transfers_converge_and_bad_input_is_reported() {
         "200",
         "--no-baselines",
         "--no-plot",
+        "--allow-nonfinite",
         "--out",
         p(&dir.join("out-b")),
         "--json",

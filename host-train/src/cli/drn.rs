@@ -62,10 +62,14 @@ pub struct Args {
     /// Also print every trajectory's metrics in the text report.
     #[arg(long)]
     pub verbose: bool,
+    /// Count trajectories that hold NaN or infinite values as failures instead of refusing the
+    /// file (for samples from other samplers: traj's own never write such values).
+    #[arg(long)]
+    pub allow_nonfinite: bool,
 }
 
 pub fn run(args: &Args) -> Result<Report, CliError> {
-    let (data, b, n) = super::read_trajectories(&args.input, "--input")?;
+    let (data, b, n) = super::read_trajectories(&args.input, "--input", args.allow_nonfinite)?;
     let propagator = args.propagator.to_propagator(args.rk_steps);
     if args.rk_steps == 0 {
         return Err(CliError::Usage("--rk-steps must be at least 1".into()));

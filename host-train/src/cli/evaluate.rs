@@ -45,6 +45,10 @@ pub struct Args {
     /// Skip the figures.
     #[arg(long)]
     pub no_plot: bool,
+    /// Count trajectories that hold NaN or infinite values as failures instead of refusing the
+    /// file (for samples from other samplers: traj's own never write such values).
+    #[arg(long)]
+    pub allow_nonfinite: bool,
     /// The model and sampler the samples came from, for the figure titles (e.g.
     /// "ncsnv2-ngf8-n64, Langevin 1,736 evaluations").
     #[arg(long)]
@@ -87,7 +91,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     if args.rk_steps == 0 {
         return Err(CliError::Usage("--rk-steps must be at least 1".into()));
     }
-    let (samples, _count, n) = super::read_trajectories(&args.samples, "--samples")?;
+    let (samples, _count, n) = super::read_trajectories(&args.samples, "--samples", args.allow_nonfinite)?;
     super::check_out_folder(&args.out.clone().unwrap_or_else(|| folder_beside(&args.samples, "eval")))?;
     let dataset = args
         .dataset
@@ -110,7 +114,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let snapshots = match &args.snapshots {
         None => None,
         Some(p) => {
-            let (data, _, sn) = super::read_trajectories(p, "--snapshots")?;
+            let (data, _, sn) = super::read_trajectories(p, "--snapshots", args.allow_nonfinite)?;
             if sn != n {
                 return Err(CliError::Usage(format!(
                     "--snapshots {}: {sn} nodes, the samples have {n}",

@@ -63,6 +63,11 @@ impl fmt::Display for CliError {
         match self {
             CliError::Usage(m) => write!(f, "{m}"),
             CliError::Io { path, source } => write!(f, "{}: {source}", path.display()),
+            // The reader's I/O errors already name the file.
+            CliError::Npy {
+                source: source @ crate::npy::NpyError::Io(_),
+                ..
+            } => write!(f, "{source}"),
             CliError::Npy { path, source } => write!(f, "{}: {source}", path.display()),
             CliError::Dataset(e) => write!(f, "{e}"),
             CliError::Compute(m) => write!(f, "{m}"),
@@ -168,10 +173,15 @@ fn run_command(cli: &Cli) -> Result<Report, CliError> {
 
 /// Reads a trajectories file (`traj sample`'s and `traj generate`'s output, the dataset's
 /// `trajectories.npy`): float `[B, 5, n]` with `B >= 1`, `n >= 2`, rows t (s), x, y (km), vx,
-/// vy (km/s), every value finite. traj's samplers never write NaN or infinity (they stop with
-/// an error instead), so one is a damaged or foreign file, refused here rather than counted as a
-/// failed trajectory. Returns `(data, B, n)`.
-pub(crate) fn read_trajectories(path: &Path, flag: &str) -> Result<(Vec<f64>, usize, usize), CliError> {
+/// vy (km/s), every value finite unless `allow_nonfinite`. traj's samplers never write NaN or
+/// infinity (they stop with an error instead), so by default one is taken for a damaged or
+/// foreign file and refused; `--allow-nonfinite` lets the caller count such trajectories as
+/// failures instead. Returns `(data, B, n)`.
+pub(crate) fn read_trajectories(
+    path: &Path,
+    flag: &str,
+    allow_nonfinite: bool,
+) -> Result<(Vec<f64>, usize, usize), CliError> {
     let arr = crate::npy::read_f64(path).map_err(|source| CliError::Npy {
         path: path.to_path_buf(),
         source,
@@ -185,11 +195,16 @@ pub(crate) fn read_trajectories(path: &Path, flag: &str) -> Result<(Vec<f64>, us
             )));
         }
     };
-    if let Some(i) = arr.data.iter().position(|v| !v.is_finite()) {
+    if let Some(i) = arr
+        .data
+        .iter()
+        .position(|v| !v.is_finite())
+        .filter(|_| !allow_nonfinite)
+    {
         const ROWS: [&str; 5] = ["t", "x", "y", "vx", "vy"];
         let (j, row, node) = (i / (5 * n), i / n % 5, i % n);
         return Err(CliError::Usage(format!(
-            "{flag} {}: trajectory {j} has the value {} in row {} at node {node}; traj never writes NaN or infinity, so the file is damaged or not a trajectories file",
+            "{flag} {}: trajectory {j} has the value {} in row {} at node {node}; traj never writes NaN or infinity, so the file is damaged or not a trajectories file (--allow-nonfinite counts such trajectories as failures)",
             path.display(),
             arr.data[i],
             ROWS[row]

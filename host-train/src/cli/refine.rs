@@ -60,6 +60,10 @@ pub struct Args {
     /// Skip the figure.
     #[arg(long)]
     pub no_plot: bool,
+    /// Count trajectories that hold NaN or infinite values as failures instead of refusing the
+    /// file (for samples from other samplers: traj's own never write such values).
+    #[arg(long)]
+    pub allow_nonfinite: bool,
 }
 
 fn kind_summary(results: &[Refined]) -> Value {
@@ -85,7 +89,7 @@ fn per_guess(r: &Refined) -> Value {
 }
 
 pub fn run(args: &Args) -> Result<Report, CliError> {
-    let (data, b, n) = super::read_trajectories(&args.samples, "--samples")?;
+    let (data, b, n) = super::read_trajectories(&args.samples, "--samples", args.allow_nonfinite)?;
     super::check_out_folder(
         &args
             .out
