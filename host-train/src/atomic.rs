@@ -7,10 +7,18 @@
 //! the rename, and the directory is synced after it (best effort). On any error, or a panic
 //! in the caller's writer, the temporary file is removed and the target is left untouched.
 //!
+//! A command that writes several files that belong together (a dataset's arrays and metadata,
+//! guesses and their report) wraps them in a [`Group`]: while one is open on a thread, each
+//! write on that thread stops after its temporary file is complete and synced, and
+//! [`Group::commit`] renames them all at the end. An error before the commit (a full disk,
+//! Ctrl-C) removes every temporary file and leaves every target as it was, so a failed command
+//! never leaves new files beside old ones of the same set.
+//!
 //! The parent directory must already exist: a missing one is an error
 //! ([`io::ErrorKind::NotFound`]) that names it, not something created silently.
 //! The new file gets the default mode (`0o666` less the umask), like [`File::create`].
 
+use std::cell::RefCell;
 use std::ffi::OsString;
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, BufWriter, Write};
@@ -56,10 +64,95 @@ where
     file.sync_all().map_err(|e| context(e, "syncing", path))?;
     drop(file);
 
+    if GROUP.with(|g| g.borrow().is_some()) {
+        // The group renames it at its commit, or removes it.
+        guard.path = None;
+        GROUP.with(|g| {
+            if let Some(pending) = g.borrow_mut().as_mut() {
+                pending.push(Pending {
+                    tmp,
+                    target: path.to_path_buf(),
+                    dir,
+                });
+            }
+        });
+        return Ok(());
+    }
     fs::rename(&tmp, path).map_err(|e| context(e, "renaming temporary file onto", path))?;
     guard.path = None;
     sync_dir(&dir);
     Ok(())
+}
+
+/// A complete temporary file waiting for its group's commit.
+struct Pending {
+    tmp: PathBuf,
+    target: PathBuf,
+    dir: PathBuf,
+}
+
+thread_local! {
+    /// The files of this thread's open [`Group`], if one is open.
+    static GROUP: RefCell<Option<Vec<Pending>>> = const { RefCell::new(None) };
+}
+
+/// Files written together: see the module docs. Opened with [`Group::begin`]; dropped without
+/// [`Group::commit`], it removes the files written since and changes no target. A group opened
+/// while another is open on the same thread joins it (the outer one commits).
+#[must_use = "a group that is not committed writes nothing"]
+pub struct Group {
+    outer: bool,
+}
+
+impl Group {
+    /// Opens a group on this thread.
+    pub fn begin() -> Group {
+        let nested = GROUP.with(|g| {
+            let mut g = g.borrow_mut();
+            if g.is_some() {
+                true
+            } else {
+                *g = Some(Vec::new());
+                false
+            }
+        });
+        Group { outer: !nested }
+    }
+
+    /// Renames every file written since [`Group::begin`] onto its target, in order, and syncs
+    /// their folders. Returns the first error (the files after it are removed).
+    pub fn commit(self) -> io::Result<()> {
+        if !self.outer {
+            return Ok(());
+        }
+        let pending = GROUP.with(|g| g.borrow_mut().take()).unwrap_or_default();
+        let mut first_error = None;
+        for p in pending {
+            if first_error.is_some() {
+                let _ = fs::remove_file(&p.tmp);
+                continue;
+            }
+            match fs::rename(&p.tmp, &p.target) {
+                Ok(()) => sync_dir(&p.dir),
+                Err(e) => {
+                    let _ = fs::remove_file(&p.tmp);
+                    first_error = Some(context(e, "renaming temporary file onto", &p.target));
+                }
+            }
+        }
+        first_error.map_or(Ok(()), Err)
+    }
+}
+
+impl Drop for Group {
+    fn drop(&mut self) {
+        if self.outer {
+            // Committed groups have taken their list already; otherwise nothing is renamed.
+            for p in GROUP.with(|g| g.borrow_mut().take()).unwrap_or_default() {
+                let _ = fs::remove_file(&p.tmp);
+            }
+        }
+    }
 }
 
 /// Checks now what [`write_atomic`] checks first: `path` has a file name and its parent is an
@@ -168,6 +261,52 @@ mod tests {
             .collect();
         v.sort();
         v
+    }
+
+    #[test]
+    fn a_group_renames_its_files_only_at_the_commit() {
+        let d = scratch_dir("group");
+        let (a, b) = (d.join("a.bin"), d.join("b.bin"));
+        fs::write(&a, b"old a").unwrap();
+        fs::write(&b, b"old b").unwrap();
+        let group = Group::begin();
+        write_atomic(&a, b"new a").unwrap();
+        assert_eq!(fs::read(&a).unwrap(), b"old a", "renamed before the commit");
+        let inner = Group::begin(); // joins the outer group
+        write_atomic(&b, b"new b").unwrap();
+        inner.commit().unwrap();
+        assert_eq!(fs::read(&b).unwrap(), b"old b", "the inner group committed");
+        group.commit().unwrap();
+        assert_eq!(
+            (fs::read(&a).unwrap(), fs::read(&b).unwrap()),
+            (b"new a".to_vec(), b"new b".to_vec())
+        );
+        assert_eq!(entries(&d), ["a.bin", "b.bin"]);
+        fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn a_failure_in_a_group_changes_no_file_of_it() {
+        let d = scratch_dir("group-fail");
+        let (a, b) = (d.join("a.bin"), d.join("b.bin"));
+        fs::write(&a, b"old a").unwrap();
+        fs::write(&b, b"old b").unwrap();
+        let result = (|| -> io::Result<()> {
+            let group = Group::begin();
+            write_atomic(&a, b"new a")?;
+            write_atomic_with(&b, |_| Err(io::Error::other("disk full")))?;
+            group.commit()
+        })();
+        assert!(result.is_err());
+        assert_eq!(
+            (fs::read(&a).unwrap(), fs::read(&b).unwrap()),
+            (b"old a".to_vec(), b"old b".to_vec())
+        );
+        assert_eq!(entries(&d), ["a.bin", "b.bin"], "temporary files left");
+        // The group is closed: a later write is immediate again.
+        write_atomic(&a, b"later").unwrap();
+        assert_eq!(fs::read(&a).unwrap(), b"later");
+        fs::remove_dir_all(d).unwrap();
     }
 
     #[test]

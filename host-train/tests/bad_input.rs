@@ -572,6 +572,58 @@ cat "{mnt}/samples.npy" >> "{report}"
     );
 }
 
+#[test]
+fn a_full_disk_in_a_command_with_several_outputs_changes_none_of_them() {
+    let dir = temp_dir("full-set");
+    let mnt = dir.join("mnt");
+    std::fs::create_dir_all(&mnt).unwrap();
+    let report = dir.join("report");
+    // `traj dataset --nodes 16` writes trajectories.npy (16.7 MB), then scaled.npy (10.0 MB) and
+    // meta.json: on a 20 MiB tmpfs the first fits and the second does not. The earlier set must
+    // stay whole: no new trajectories.npy beside the old scaled.npy.
+    let script = format!(
+        r#"set -u
+mount -t tmpfs -o size=20m tmpfs "{mnt}" || exit 90
+for f in trajectories.npy scaled.npy meta.json; do printf "old $f" > "{mnt}/$f"; done
+"{traj}" dataset --nodes 16 --no-verify --no-plot --out "{mnt}" 2> "{report}.stderr"
+echo "status $?" > "{report}"
+ls -A "{mnt}" >> "{report}"
+for f in trajectories.npy scaled.npy meta.json; do cat "{mnt}/$f" >> "{report}"; echo >> "{report}"; done
+"#,
+        mnt = s(&mnt),
+        traj = env!("CARGO_BIN_EXE_traj"),
+        report = s(&report),
+    );
+    let Some(o) = in_mount_namespace(&script) else {
+        traj_test_support::missing_tool(
+            "a_full_disk_in_a_command_with_several_outputs_changes_none_of_them",
+            "`unshare --user --map-root-user --mount` and a tmpfs mount (util-linux, user namespaces)",
+        );
+        return;
+    };
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&report).unwrap();
+    let err = std::fs::read_to_string(format!("{}.stderr", s(&report))).unwrap();
+    assert_eq!(text.lines().next(), Some("status 2"), "{text}\n{err}");
+    let last = err.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
+    assert!(
+        last.starts_with("error: ") && last.contains("No space left on device"),
+        "{err}"
+    );
+    assert_eq!(
+        text.lines().skip(1).collect::<Vec<_>>(),
+        [
+            "meta.json",
+            "scaled.npy",
+            "trajectories.npy",
+            "old trajectories.npy",
+            "old scaled.npy",
+            "old meta.json"
+        ],
+        "{text}"
+    );
+}
+
 /// Starts `traj args`, waits for a stderr line containing `started`, sends SIGINT, and returns
 /// the output; the command must still have been working (the test fails if it finished first).
 fn interrupt(args: &[&str], started: &str) -> Output {

@@ -151,6 +151,8 @@ pub fn run(args: &Args, quiet: bool) -> Result<Report, CliError> {
     };
     let t = Instant::now();
     crate::interrupt::check()?;
+    // The arrays, metadata and figure are renamed into place together, at the end.
+    let group = atomic::Group::begin();
     write(&ds, &cfg, &args.out)?;
     let figure = if args.no_plot {
         None
@@ -159,6 +161,10 @@ pub fn run(args: &Args, quiet: bool) -> Result<Report, CliError> {
         crate::figures::dataset_figure(&ds, &path, 5000, cfg.split_seed)?;
         Some(path)
     };
+    group.commit().map_err(|source| CliError::Io {
+        path: args.out.clone(),
+        source,
+    })?;
     let write_s = t.elapsed().as_secs_f64();
     let ranges = ranges_json(&ds);
     let json = json!({

@@ -211,6 +211,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         .clone()
         .unwrap_or_else(|| super::evaluate::folder_beside(&args.samples, "refine"));
     crate::interrupt::check()?;
+    let group = atomic::Group::begin();
     std::fs::create_dir_all(&out).map_err(|source| CliError::Io {
         path: out.clone(),
         source,
@@ -244,6 +245,11 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let bytes = serde_json::to_vec_pretty(&report).map_err(|e| CliError::Compute(e.to_string()))?;
     atomic::write_atomic(&json_path, &bytes).map_err(|source| CliError::Io {
         path: json_path.clone(),
+        source,
+    })?;
+    // Every output above is renamed into place only now (`atomic::Group`).
+    group.commit().map_err(|source| CliError::Io {
+        path: out.clone(),
         source,
     })?;
     text += &format!("wrote {}, {}", refined_path.display(), json_path.display());

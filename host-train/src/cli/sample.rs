@@ -258,6 +258,7 @@ fn run_tch(args: &Args) -> Result<Report, CliError> {
     .map_err(sample_error)?;
     let n = generated.nodes;
     crate::interrupt::check()?;
+    let group = crate::atomic::Group::begin();
     npy::write_f64(&args.out, &[args.count, 5, n], &generated.trajectories).map_err(|source| CliError::Npy {
         path: args.out.clone(),
         source,
@@ -277,6 +278,11 @@ fn run_tch(args: &Args) -> Result<Report, CliError> {
             source,
         })?;
     }
+    // Every output above is renamed into place only now (`atomic::Group`).
+    group.commit().map_err(|source| CliError::Io {
+        path: args.out.clone(),
+        source,
+    })?;
     let per = generated.seconds / args.count as f64;
     let json = json!({
         "out": args.out.display().to_string(),
