@@ -96,6 +96,22 @@ thread_local! {
     static GROUP: RefCell<Option<Vec<Pending>>> = const { RefCell::new(None) };
 }
 
+/// Runs `f` with this thread's open [`Group`] (if any) set aside, so that its writes are
+/// renamed at once: for scratch files that their writer reads back straight away (the tiles
+/// of a figure of several panels), which are not outputs of the group.
+pub fn outside_group<R>(f: impl FnOnce() -> R) -> R {
+    /// Puts the group back even if `f` panics.
+    struct Restore(Option<Vec<Pending>>);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            let saved = self.0.take();
+            GROUP.with(|g| *g.borrow_mut() = saved);
+        }
+    }
+    let _restore = Restore(GROUP.with(|g| g.borrow_mut().take()));
+    f()
+}
+
 /// Files written together: see the module docs. Opened with [`Group::begin`]; dropped without
 /// [`Group::commit`], it removes the files written since and changes no target. A group opened
 /// while another is open on the same thread joins it (the outer one commits).
@@ -282,6 +298,20 @@ mod tests {
             (b"new a".to_vec(), b"new b".to_vec())
         );
         assert_eq!(entries(&d), ["a.bin", "b.bin"]);
+        fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn writes_outside_the_group_are_immediate_and_the_group_survives() {
+        let d = scratch_dir("group-outside");
+        let (a, tile) = (d.join("a.bin"), d.join("tile.bin"));
+        let group = Group::begin();
+        write_atomic(&a, b"grouped").unwrap();
+        outside_group(|| write_atomic(&tile, b"scratch")).unwrap();
+        assert_eq!(fs::read(&tile).unwrap(), b"scratch");
+        assert!(!a.exists(), "the grouped file was renamed early");
+        group.commit().unwrap();
+        assert_eq!(fs::read(&a).unwrap(), b"grouped");
         fs::remove_dir_all(d).unwrap();
     }
 

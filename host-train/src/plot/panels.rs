@@ -60,7 +60,8 @@ where
     let mut canvas = vec![255u8; w * h * 3];
     for i in 0..count {
         let tile_path = tmp.0.join(format!("{i}.png"));
-        draw(i, &tile_path, tile_px)?;
+        // A tile is scratch, read back at once: written outside any open output group.
+        crate::atomic::outside_group(|| draw(i, &tile_path, tile_px))?;
         let (iw, ih, rgb) = decode_rgb(&tile_path)?;
         if (iw as usize, ih as usize) != (tw, th) {
             return Err(invalid(format!("panel {i} is {iw} x {ih} px, not {tw} x {th}")));
