@@ -37,10 +37,9 @@
 
 use crate::langevin::{Known, NetScore, SampleError, SampleStats, Score, clamp_and_hold};
 use crate::nn::Ncsnv2;
+use crate::nn::ncsnv2::ROWS;
 use crate::rng::NoiseStream;
 
-/// Image rows: t, x, y, vx, vy and the padding row.
-const ROWS: usize = 6;
 /// The padding row, 0 in every data image.
 const PADDING_ROW: usize = 5;
 

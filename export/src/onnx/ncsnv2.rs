@@ -14,8 +14,8 @@ use super::proto::{Attr, GraphBuilder};
 /// spatial variance and for the cross-channel variance of the channel means.
 const NORM_EPS: f32 = 1e-5;
 
-/// Image rows: five data rows and a zero padding row.
-pub(crate) const ROWS: usize = 6;
+/// Image rows: five data rows and a zero padding row (traj-core's one definition).
+pub(crate) use traj_core::nn::ncsnv2::ROWS;
 
 /// The graph input holding the scaled image `[B, 1, 6, n]`.
 pub(crate) const INPUT_X: &str = "x";

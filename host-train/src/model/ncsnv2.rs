@@ -7,8 +7,9 @@ use super::ModelConfig;
 use super::layers::{Conv2d, RefineBlock, Resample, ResidualBlock};
 use super::norm::InstanceNorm2dPlus;
 
-/// The height of the image: five data rows and a zero padding row.
-pub const ROWS: i64 = 6;
+/// The height of the image: five data rows and a zero padding row (traj-core's
+/// `nn::ncsnv2::ROWS`, as tch's `i64`).
+pub const ROWS: i64 = traj_core::nn::ncsnv2::ROWS as i64;
 /// The number of image channels.
 pub const CHANNELS: i64 = 1;
 
