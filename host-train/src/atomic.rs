@@ -64,18 +64,18 @@ where
     file.sync_all().map_err(|e| context(e, "syncing", path))?;
     drop(file);
 
-    if GROUP.with(|g| g.borrow().is_some()) {
+    let grouped = GROUP.with(|g| {
+        g.borrow_mut().as_mut().map(|pending| {
+            pending.push(Pending {
+                tmp: tmp.clone(),
+                target: path.to_path_buf(),
+                dir: dir.clone(),
+            })
+        })
+    });
+    if grouped.is_some() {
         // The group renames it at its commit, or removes it.
         guard.path = None;
-        GROUP.with(|g| {
-            if let Some(pending) = g.borrow_mut().as_mut() {
-                pending.push(Pending {
-                    tmp,
-                    target: path.to_path_buf(),
-                    dir,
-                });
-            }
-        });
         return Ok(());
     }
     fs::rename(&tmp, path).map_err(|e| context(e, "renaming temporary file onto", path))?;

@@ -526,92 +526,88 @@ fn in_mount_namespace(script: &str) -> Option<Output> {
     )
 }
 
-#[test]
-fn a_full_disk_leaves_the_old_file_and_no_temporary_one() {
-    let dir = temp_dir("full");
-    let mnt = dir.join("mnt");
+/// Runs `traj` with `args` (where `{mnt}` stands for the mount point) on a tmpfs of `size`
+/// that first holds `files` (name, contents), in a mount namespace of its own. Returns the
+/// error line after checking exit status 2 and that it reports the full disk, with the whole
+/// stderr and, after the run, the folder's listing followed by the contents of each of
+/// `files`. `None` when `unshare` or the mount is not available.
+fn on_a_full_disk(size: &str, files: &[(&str, &str)], args: &str) -> Option<(String, String, Vec<String>)> {
+    let dir = temp_dir(&format!("full-{size}"));
+    let (mnt, report) = (dir.join("mnt"), dir.join("report"));
     std::fs::create_dir_all(&mnt).unwrap();
-    let report = dir.join("report");
-    // A 64 KiB tmpfs that already holds a result; `traj sample` of 200 samples (256 KB) must
-    // fail on it and leave that result as it was.
-    let script = format!(
-        r#"set -u
-mount -t tmpfs -o size=64k tmpfs "{mnt}" || exit 90
-printf 'an earlier result' > "{mnt}/samples.npy"
-"{traj}" sample --engine core --sampler few-step --count 200 --out "{mnt}/samples.npy" 2> "{report}.stderr"
-echo "status $?" > "{report}"
-ls -A "{mnt}" >> "{report}"
-cat "{mnt}/samples.npy" >> "{report}"
-"#,
-        mnt = s(&mnt),
-        traj = env!("CARGO_BIN_EXE_traj"),
-        report = s(&report),
+    let (mnt, report) = (s(&mnt), s(&report));
+    let mut script = format!("set -u\nmount -t tmpfs -o size={size} tmpfs \"{mnt}\" || exit 90\n");
+    for (name, contents) in files {
+        script += &format!("printf '{contents}' > \"{mnt}/{name}\"\n");
+    }
+    let args = args.replace("{mnt}", mnt);
+    script += &format!(
+        "\"{}\" {args} 2> \"{report}.stderr\"\necho \"status $?\" > \"{report}\"\nls -A \"{mnt}\" >> \"{report}\"\n",
+        env!("CARGO_BIN_EXE_traj")
     );
-    let Some(o) = in_mount_namespace(&script) else {
-        traj_test_support::missing_tool(
-            "a_full_disk_leaves_the_old_file_and_no_temporary_one",
-            "`unshare --user --map-root-user --mount` and a tmpfs mount (util-linux, user namespaces)",
-        );
-        return;
-    };
+    for (name, _) in files {
+        script += &format!("cat \"{mnt}/{name}\" >> \"{report}\"; echo >> \"{report}\"\n");
+    }
+    let o = in_mount_namespace(&script)?;
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let text = std::fs::read_to_string(&report).unwrap();
-    let err = std::fs::read_to_string(format!("{}.stderr", s(&report))).unwrap();
+    let text = std::fs::read_to_string(report).unwrap();
+    let err = std::fs::read_to_string(format!("{report}.stderr")).unwrap();
     assert_eq!(text.lines().next(), Some("status 2"), "{text}\n{err}");
-    let last = err.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
+    let last = err
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .unwrap_or("")
+        .to_string();
     assert!(
         last.starts_with("error: ") && last.contains("No space left on device"),
         "{err}"
     );
-    assert_eq!(err.lines().filter(|l| l.starts_with("error")).count(), 1, "{err}");
-    // Only the old file, unchanged: no temporary file left behind.
-    assert_eq!(
-        text.lines().skip(1).collect::<Vec<_>>(),
-        ["samples.npy", "an earlier result"],
-        "{text}"
+    Some((last, err, text.lines().skip(1).map(str::to_string).collect()))
+}
+
+/// What a test without `unshare` or the mount does.
+fn no_mount_namespace(test: &str) {
+    traj_test_support::missing_tool(
+        test,
+        "`unshare --user --map-root-user --mount` and a tmpfs mount (util-linux, user namespaces)",
     );
 }
 
 #[test]
+fn a_full_disk_leaves_the_old_file_and_no_temporary_one() {
+    // A 64 KiB tmpfs that already holds a result; `traj sample` of 200 samples (256 KB) must
+    // fail on it and leave that result as it was.
+    let Some((_, err, after)) = on_a_full_disk(
+        "64k",
+        &[("samples.npy", "an earlier result")],
+        "sample --engine core --sampler few-step --count 200 --out {mnt}/samples.npy",
+    ) else {
+        return no_mount_namespace("a_full_disk_leaves_the_old_file_and_no_temporary_one");
+    };
+    assert_eq!(err.lines().filter(|l| l.starts_with("error")).count(), 1, "{err}");
+    // Only the old file, unchanged: no temporary file left behind.
+    assert_eq!(after, ["samples.npy", "an earlier result"]);
+}
+
+#[test]
 fn a_full_disk_in_a_command_with_several_outputs_changes_none_of_them() {
-    let dir = temp_dir("full-set");
-    let mnt = dir.join("mnt");
-    std::fs::create_dir_all(&mnt).unwrap();
-    let report = dir.join("report");
     // `traj dataset --nodes 16` writes trajectories.npy (16.7 MB), then scaled.npy (10.0 MB) and
     // meta.json: on a 20 MiB tmpfs the first fits and the second does not. The earlier set must
     // stay whole: no new trajectories.npy beside the old scaled.npy.
-    let script = format!(
-        r#"set -u
-mount -t tmpfs -o size=20m tmpfs "{mnt}" || exit 90
-for f in trajectories.npy scaled.npy meta.json; do printf "old $f" > "{mnt}/$f"; done
-"{traj}" dataset --nodes 16 --no-verify --no-plot --out "{mnt}" 2> "{report}.stderr"
-echo "status $?" > "{report}"
-ls -A "{mnt}" >> "{report}"
-for f in trajectories.npy scaled.npy meta.json; do cat "{mnt}/$f" >> "{report}"; echo >> "{report}"; done
-"#,
-        mnt = s(&mnt),
-        traj = env!("CARGO_BIN_EXE_traj"),
-        report = s(&report),
-    );
-    let Some(o) = in_mount_namespace(&script) else {
-        traj_test_support::missing_tool(
-            "a_full_disk_in_a_command_with_several_outputs_changes_none_of_them",
-            "`unshare --user --map-root-user --mount` and a tmpfs mount (util-linux, user namespaces)",
-        );
-        return;
+    let Some((_, _, after)) = on_a_full_disk(
+        "20m",
+        &[
+            ("trajectories.npy", "old trajectories.npy"),
+            ("scaled.npy", "old scaled.npy"),
+            ("meta.json", "old meta.json"),
+        ],
+        "dataset --nodes 16 --no-verify --no-plot --out {mnt}",
+    ) else {
+        return no_mount_namespace("a_full_disk_in_a_command_with_several_outputs_changes_none_of_them");
     };
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let text = std::fs::read_to_string(&report).unwrap();
-    let err = std::fs::read_to_string(format!("{}.stderr", s(&report))).unwrap();
-    assert_eq!(text.lines().next(), Some("status 2"), "{text}\n{err}");
-    let last = err.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
-    assert!(
-        last.starts_with("error: ") && last.contains("No space left on device"),
-        "{err}"
-    );
     assert_eq!(
-        text.lines().skip(1).collect::<Vec<_>>(),
+        after,
         [
             "meta.json",
             "scaled.npy",
@@ -619,8 +615,7 @@ for f in trajectories.npy scaled.npy meta.json; do cat "{mnt}/$f" >> "{report}";
             "old trajectories.npy",
             "old scaled.npy",
             "old meta.json"
-        ],
-        "{text}"
+        ]
     );
 }
 

@@ -81,7 +81,7 @@ fn perturbed_dataset_transfers_converge_and_bad_input_is_reported() {
     let out_dir = dir.join("out");
     // Without --allow-nonfinite the NaN guess is refused (docs/bad-input.md); with it, it is
     // counted as a failure.
-    let refused = traj(&[
+    let args = [
         "refine",
         "--samples",
         p(&samples),
@@ -89,20 +89,11 @@ fn perturbed_dataset_transfers_converge_and_bad_input_is_reported() {
         p(&ds),
         "--out",
         p(&out_dir),
-    ]);
+    ];
+    let refused = traj(&args);
     assert_eq!(refused.status.code(), Some(2));
     assert!(!out_dir.exists());
-    let v = json_of(&traj(&[
-        "refine",
-        "--samples",
-        p(&samples),
-        "--dataset",
-        p(&ds),
-        "--out",
-        p(&out_dir),
-        "--allow-nonfinite",
-        "--json",
-    ]));
+    let v = json_of(&traj(&[&args[..], &["--allow-nonfinite", "--json"]].concat()));
     let table = &v["table"];
     assert_eq!(table["diffusion"]["guesses"], count + 1);
     assert_eq!(table["diffusion"]["converged"], count, "{table}");

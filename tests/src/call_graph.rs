@@ -12,7 +12,7 @@
 //! LLVM IR; the firmware's Thumb-2 prologues are few enough to read directly, and the test
 //! that uses this module checks the bound against the stack high-water measured under QEMU.
 
-use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -322,21 +322,6 @@ impl Program {
         let r = (f.frame_bytes + best.0, chain);
         memo.insert(name.to_string(), r.clone());
         Ok(r)
-    }
-
-    /// Every function reachable from `root` without entering `excluded` ones.
-    pub fn reachable(&self, root: &str, excluded: &dyn Fn(&str) -> bool) -> BTreeSet<String> {
-        let mut seen = BTreeSet::new();
-        let mut stack = vec![root.to_string()];
-        while let Some(n) = stack.pop() {
-            if !seen.insert(n.clone()) {
-                continue;
-            }
-            if let Some(f) = self.functions.get(&n) {
-                stack.extend(f.calls.keys().filter(|c| !excluded(c) && !seen.contains(*c)).cloned());
-            }
-        }
-        seen
     }
 }
 

@@ -96,22 +96,6 @@ fn trajectory(a: &mut Args, depart: f64, tof_s: f64) -> traj_trajectory {
     t
 }
 
-/// CRC-32 (IEEE), to reseal a mutated weight file.
-fn crc32(bytes: &[u8]) -> u32 {
-    let mut crc = !0u32;
-    for &b in bytes {
-        crc ^= u32::from(b);
-        for _ in 0..8 {
-            crc = if crc & 1 != 0 {
-                (crc >> 1) ^ 0xEDB8_8320
-            } else {
-                crc >> 1
-            };
-        }
-    }
-    !crc
-}
-
 fuzz_target!(|data: &[u8]| {
     let mut a = Args(data);
     let op = a.byte();
@@ -126,7 +110,7 @@ fuzz_target!(|data: &[u8]| {
             file.copy_from_slice(rest);
             if null & 1 != 0 && file.len() >= 4 {
                 let n = file.len() - 4;
-                let crc = crc32(&file[..n]);
+                let crc = traj_core::weights::crc::crc32(&file[..n]);
                 file[n..].copy_from_slice(&crc.to_le_bytes());
             }
             let mut model = traj_model {

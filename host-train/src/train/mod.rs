@@ -242,18 +242,6 @@ pub struct TrainSummary {
     pub auto: Option<sigmas::AutoSchedule>,
 }
 
-/// Installs the process's Ctrl-C handler ([`crate::interrupt`]): the first Ctrl-C asks
-/// training to checkpoint and stop after the current step, a second one exits at once
-/// (status 130).
-pub fn install_ctrlc() {
-    crate::interrupt::install();
-}
-
-/// Asks a running training loop (this process) to checkpoint and stop.
-pub fn request_stop() {
-    crate::interrupt::request();
-}
-
 fn unix_now() -> f64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
@@ -496,7 +484,8 @@ pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Res
         }))
     };
 
-    install_ctrlc();
+    // The first Ctrl-C checkpoints and stops after the current step (`crate::interrupt`).
+    crate::interrupt::install();
     let display = progress::Progress::new(step, cfg.steps, quiet);
     if let Some(a) = &auto {
         display.println(&format!(
