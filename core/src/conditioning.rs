@@ -158,6 +158,83 @@ pub fn known_entries(
     Ok(())
 }
 
+/// Holds known end positions by moving the whole denoised path, for the few-step sampler
+/// ([`crate::edm::sample_batch`] with [`crate::langevin::Known::shift`]).
+///
+/// Replacing the known end positions alone leaves a kink where the network's path meets
+/// them: the largest defect of such guesses is at the first or last segment. Instead, with
+/// `D = x + g e` the denoised image at level `g` and `a`, `b` the scaled position offsets that
+/// put D's first and last positions on the known ones,
+///
+/// ```text
+/// D'(t) = D(t) + a + (b - a) (t - t_0) / (t_{n-1} - t_0)      rows x, y
+/// V'    = V    + (b - a) q / (t_{n-1} - t_0)                   rows vx, vy
+/// e'    = (D' - x) / g
+/// ```
+///
+/// with `q = (max - min)_position / ((max - min)_velocity t_max)` per axis, so that the velocity
+/// change is the position shift's rate in physical units. A Galilean shift `r + a + w t`,
+/// `v + w` keeps a ballistic path ballistic up to the gravity gradient: over half a segment
+/// `h` the midpoint defect changes by about `(mu / r^3) |shift| h^2` in position. With one
+/// known end only the path is translated (`b = a`). Times come from the known time row where
+/// it is known, else from D.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct EndShift {
+    /// `q` of the x and y axes (scaled velocity per scaled position per scaled time).
+    pub rate: [f64; 2],
+}
+
+impl EndShift {
+    /// The shift for images scaled by `scaling`.
+    pub fn of(scaling: &Scaling) -> EndShift {
+        let width = |i: usize| scaling.ranges[i].max - scaling.ranges[i].min;
+        let q = |p: usize, v: usize| width(p) / (width(v) * scaling.t_max_s);
+        EndShift {
+            rate: [q(Scaling::X, Scaling::VX), q(Scaling::Y, Scaling::VY)],
+        }
+    }
+
+    /// Adds the shift (type docs) to the sigma-free output `e` of the image `x` (`[6, n]`) at
+    /// noise level `g` (scaled units, > 0), for the end positions `known` marks in `values`.
+    /// Does nothing when neither end position (x and y of node 0 or of node n - 1) is known.
+    pub fn apply(&self, values: &[f32], known: &[bool], x: &[f32], g: f32, e: &mut [f32]) {
+        let n = values.len() / 6;
+        if n < 2 || x.len() != 6 * n || e.len() != 6 * n || known.len() != 6 * n {
+            return;
+        }
+        let g64 = f64::from(g);
+        let denoised = |e: &[f32], i: usize| f64::from(x[i]) + g64 * f64::from(e[i]);
+        let time = |e: &[f32], k: usize| {
+            if known[k] {
+                f64::from(values[k])
+            } else {
+                denoised(e, k)
+            }
+        };
+        let offset = |e: &[f32], k: usize| {
+            let (ix, iy) = (Scaling::X * n + k, Scaling::Y * n + k);
+            (known[ix] && known[iy])
+                .then(|| [f64::from(values[ix]) - denoised(e, ix), f64::from(values[iy]) - denoised(e, iy)])
+        };
+        let (t0, span) = (time(e, 0), time(e, n - 1) - time(e, 0));
+        let (a, slope) = match (offset(e, 0), offset(e, n - 1)) {
+            (Some(a), Some(b)) if span > 0.0 && span.is_finite() => (a, [(b[0] - a[0]) / span, (b[1] - a[1]) / span]),
+            (Some(a), _) => (a, [0.0; 2]),
+            (None, Some(b)) => (b, [0.0; 2]),
+            (None, None) => return,
+        };
+        for k in 0..n {
+            let dt = time(e, k) - t0;
+            for c in 0..2 {
+                let position = a[c] + slope[c] * dt;
+                e[(Scaling::X + c) * n + k] += (position / g64) as f32;
+                e[(Scaling::VX + c) * n + k] += (slope[c] * self.rate[c] / g64) as f32;
+            }
+        }
+    }
+}
+
 /// The polar interpolation between the positions `r1_km` and `r2_km` (km) over `tof_s` (s)
 /// at the fraction `s` of the time of flight (0 at `r1`): radius and angle linear in time, the
 /// angle sweeping prograde from `theta1` to `theta2` (`0 < dtheta <= 2 pi`),
@@ -261,6 +338,88 @@ mod tests {
                 },
             ],
         }
+    }
+
+    /// An 8-node image with a smooth path, its noise level `g` and an output `e` such that
+    /// the denoised image `x + g e` is that path; the known values move both ends.
+    fn shifted_case(ends: Ends) -> ([f32; 48], [bool; 48], [f32; 48], f32, [f32; 48], [f32; 48]) {
+        let n = 8;
+        let c = Condition {
+            depart_mjd2000: 2053.0,
+            tof_s: 200.0 * DAY_S,
+            ends,
+        };
+        let (mut values, mut known) = ([0f32; 48], [false; 48]);
+        known_entries(&scaling(), &c, &mut values, &mut known).unwrap();
+        // The denoised path: the polar guess moved away from the known ends.
+        let mut path = [0f32; 48];
+        polar_guess(&scaling(), &c, &mut path).unwrap();
+        for k in 0..n {
+            path[n + k] += 0.02 + 0.01 * k as f32 / 7.0;
+            path[2 * n + k] -= 0.015;
+            path[3 * n + k] += 0.003;
+        }
+        let g = 0.25f32;
+        let x: [f32; 48] = core::array::from_fn(|i| path[i] + 0.1 * ((i * 7 % 11) as f32 - 5.0));
+        let e: [f32; 48] = core::array::from_fn(|i| (path[i] - x[i]) / g);
+        (values, known, x, g, e, path)
+    }
+
+    #[test]
+    fn the_end_shift_lands_both_ends_and_moves_velocities_at_the_shift_s_rate() {
+        let n = 8;
+        let s = scaling();
+        let (values, known, x, g, mut e, path) = shifted_case(Ends::Both);
+        EndShift::of(&s).apply(&values, &known, &x, g, &mut e);
+        let d = |i: usize| x[i] + g * e[i];
+        for row in [Scaling::X, Scaling::Y] {
+            for k in [0, n - 1] {
+                let i = row * n + k;
+                assert!((d(i) - values[i]).abs() < 1e-6, "row {row} node {k}: {} vs {}", d(i), values[i]);
+            }
+        }
+        // In physical units the velocity change times the time of flight is the change of the
+        // position shift from the first node to the last.
+        let width = |row: usize| s.ranges[row].max - s.ranges[row].min;
+        for (p, v) in [(Scaling::X, Scaling::VX), (Scaling::Y, Scaling::VY)] {
+            let shift_km = |k: usize| f64::from(d(p * n + k) - path[p * n + k]) * width(p);
+            let dv_km_s: [f64; 8] = core::array::from_fn(|k| f64::from(d(v * n + k) - path[v * n + k]) * width(v));
+            let expect = (shift_km(n - 1) - shift_km(0)) / (200.0 * DAY_S);
+            assert!(expect.abs() > 1e-2, "the case must move the ends apart: {expect} km/s");
+            for dv in dv_km_s {
+                assert!((dv - expect).abs() < 1e-3 * expect.abs(), "{dv} vs {expect} km/s");
+            }
+            // Linear in time: the middle node moves by the mean of the ends' shifts (the
+            // polar guess's nodes are equally spaced in time).
+            let mid = (shift_km(0) + (shift_km(n - 1) - shift_km(0)) * 3.0 / 7.0) / width(p);
+            assert!((f64::from(d(p * n + 3) - path[p * n + 3]) - mid).abs() < 1e-6);
+        }
+        // The time row and the padding are left alone.
+        for i in (0..n).chain(5 * n..6 * n) {
+            assert!((d(i) - path[i]).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn with_one_end_the_shift_translates_and_without_ends_it_does_nothing() {
+        let n = 8;
+        let (values, known, x, g, mut e, path) = shifted_case(Ends::Departure);
+        EndShift::of(&scaling()).apply(&values, &known, &x, g, &mut e);
+        let d = |i: usize| x[i] + g * e[i];
+        for row in [Scaling::X, Scaling::Y] {
+            let a = values[row * n] - path[row * n];
+            for k in 0..n {
+                let i = row * n + k;
+                assert!((d(i) - path[i] - a).abs() < 1e-6, "row {row} node {k}");
+            }
+        }
+        for i in 3 * n..5 * n {
+            assert!((d(i) - path[i]).abs() < 1e-6, "velocities stay");
+        }
+        let (values, known, x, g, e0, _) = shifted_case(Ends::Neither);
+        let mut e = e0;
+        EndShift::of(&scaling()).apply(&values, &known, &x, g, &mut e);
+        assert_eq!(e, e0);
     }
 
     #[test]

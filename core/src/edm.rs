@@ -121,8 +121,8 @@ impl EdmSettings {
 
     /// The few-step path for conditioned guesses started from a cheap guess (the polar
     /// interpolation of the requested ends, [`sample_batch`]'s `start`): Euler along 20 levels
-    /// from sigma 0.3 to 3e-4 (rho 5), churn 0.6 down to sigma 0.002, the level measured; with
-    /// guidance [`EdmSettings::FROM_GUESS_GUIDANCE`], 40 evaluations
+    /// from sigma 0.3 to 3e-4 (rho 5), churn 0.6 down to sigma 0.002, the level measured. Hold
+    /// the known entries with [`Known::shifted`] (the end shift, no guidance): 20 evaluations
     /// (`docs/conditioning.md`, "Few-step guesses").
     pub const FROM_GUESS: EdmSettings = EdmSettings {
         steps: 20,
@@ -140,11 +140,6 @@ impl EdmSettings {
         },
         split: 0.002,
     };
-
-    /// The guidance weight of [`EdmSettings::FROM_GUESS`]: on this sampler's steps, w = 1
-    /// moves the denoised image onto the known values once per step; 8 is the measured best of
-    /// 0.5-32 (`docs/conditioning.md`).
-    pub const FROM_GUESS_GUIDANCE: f32 = 8.0;
 
     /// The phase of step `i` (from `sigma_i`).
     fn phase(&self, i: u32) -> Phase {
@@ -397,6 +392,13 @@ pub fn sample_batch<S: Score>(
                     guide(score, k, is_known, xs, |xb| level(xb, nominal), out, shifted, shifted_e)?;
                     stats.evaluations += 1;
                 }
+                if let Some(k) = known
+                    && let Some(shift) = k.shift
+                {
+                    for (xb, eb) in xs.chunks(len).zip(out.chunks_mut(len)) {
+                        shift.apply(k.values, k.known, xb, level(xb, nominal) as f32, eb);
+                    }
+                }
                 if let Some(k) = known {
                     for (xb, eb) in xs.chunks(len).zip(out.chunks_mut(len)) {
                         let g = level(xb, nominal) as f32;
@@ -539,10 +541,7 @@ mod tests {
         // Heun: two evaluations per step but one on the step to 0.
         assert_eq!(s.evaluations(), 39);
         assert_eq!(EdmSettings::FROM_GUESS.evaluations(), 20);
-        assert_eq!(
-            EdmSettings::FROM_GUESS.inpainted_evaluations(EdmSettings::FROM_GUESS_GUIDANCE),
-            40
-        );
+        assert_eq!(EdmSettings::FROM_GUESS.inpainted_evaluations(8.0), 40);
         assert_eq!(EdmSettings::FROM_GUESS.inpainted_evaluations(0.0), 20);
     }
 
@@ -611,6 +610,7 @@ mod tests {
                 values: &[0.5; 40],
                 known: &[true; 40],
                 guidance: 1.0,
+                shift: None,
             };
             let r = sample(
                 net,
@@ -655,6 +655,7 @@ mod tests {
                             values: &values,
                             known: &mask,
                             guidance: 2.0,
+                            shift: None,
                         }),
                         Some(&start[..]),
                     ),

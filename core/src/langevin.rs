@@ -52,6 +52,7 @@
 //! gradient's `J^T r` and costs one forward pass instead of a backward pass: every step and
 //! the denoising step take two evaluations. The guided score is used for `x[!m]` only.
 
+use crate::conditioning::EndShift;
 use crate::nn::{Ncsnv2, NnError};
 use crate::rng::NoiseStream;
 use crate::weights::{Scaling, Schedule};
@@ -277,14 +278,40 @@ pub struct Known<'a> {
     /// Reconstruction-guidance weight `w` (module docs; 0 = replacement only, which ignores
     /// known positions with this model). [`Known::DEFAULT_GUIDANCE`] is the measured default.
     pub guidance: f32,
+    /// Hold the known end positions by shifting the whole denoised path
+    /// ([`crate::conditioning::EndShift`]); the few-step sampler ([`crate::edm`]) only, the
+    /// Langevin samplers refuse it.
+    pub shift: Option<EndShift>,
 }
 
-impl Known<'_> {
-    /// `w = 32`: with both ends and the time row held, 8 guesses for 2005-08-15 + 200 d on the
-    /// paper's schedule have mean DRN 7.3e-2 at w = 0 (replacement alone), 3.9e-2 at 1,
-    /// 1.1e-2 at 4, 2.9e-3 at 8, 2.1e-3 at 16, 1.7e-3 at 32 and 1.6e-3 at 64 (README,
-    /// "Guesses for a date and time of flight").
+impl<'a> Known<'a> {
+    /// The measured best guidance weight of the Langevin samplers with both ends and the time
+    /// row held: below it the known positions are ignored, above it the guesses gain little
+    /// (the sweep is in `docs/conditioning.md`).
     pub const DEFAULT_GUIDANCE: f32 = 32.0;
+
+    /// The Langevin samplers' hold: `values` where `known`, reconstruction guidance
+    /// [`Known::DEFAULT_GUIDANCE`], no end shift.
+    pub fn guided(values: &'a [f32], known: &'a [bool]) -> Self {
+        Known {
+            values,
+            known,
+            guidance: Self::DEFAULT_GUIDANCE,
+            shift: None,
+        }
+    }
+
+    /// The few-step sampler's hold ([`crate::edm::EdmSettings::FROM_GUESS`]): `values` where
+    /// `known`, the end positions held by [`EndShift`] for images scaled by `scaling`, no
+    /// guidance (one evaluation per step).
+    pub fn shifted(values: &'a [f32], known: &'a [bool], scaling: &Scaling) -> Self {
+        Known {
+            values,
+            known,
+            guidance: 0.0,
+            shift: Some(EndShift::of(scaling)),
+        }
+    }
 
     /// Score evaluations per sample with these settings:
     /// [`SamplerSettings::inpainted_evaluations`] at this guidance weight.
@@ -579,6 +606,9 @@ fn anneal<S: Score>(
         }
         if !k.guidance.is_finite() || k.guidance < 0.0 {
             return Err(SampleError::Settings("guidance must be finite and at least 0"));
+        }
+        if k.shift.is_some() {
+            return Err(SampleError::Settings("the end shift is for the few-step sampler only"));
         }
     }
     let needed = batch_buffers_len(net.nodes(), count, guided.is_some());
@@ -985,6 +1015,7 @@ mod tests {
                 values: &[0.25; 48],
                 known: &[false; 48],
                 guidance: 0.0,
+                shift: None,
             };
             sample_inpainted(
                 net,
@@ -1018,6 +1049,7 @@ mod tests {
                     values: &values,
                     known: &mask,
                     guidance: 4.0,
+                    shift: None,
                 }),
             ] {
                 let mut alone = [0f32; 3 * 48];
@@ -1105,6 +1137,7 @@ mod tests {
                 values: &values,
                 known: &mask,
                 guidance: 0.0,
+                shift: None,
             };
             let stats = sample_inpainted(
                 net,
@@ -1155,6 +1188,7 @@ mod tests {
                 values: &[0.0; 47],
                 known: &[false; 48],
                 guidance: 0.0,
+                shift: None,
             };
             let r = sample_inpainted(
                 net,
@@ -1178,6 +1212,7 @@ mod tests {
                 values: &[0.0; 48],
                 known: &[true; 48],
                 guidance: 1.0,
+                shift: None,
             };
             let plain_len = scratch_len(4, 8);
             let r = sample_inpainted(
@@ -1212,6 +1247,21 @@ mod tests {
                 &mut image,
             );
             assert!(matches!(r, Err(SampleError::Settings(_))));
+            // The end shift belongs to the few-step sampler.
+            let shifted = Known {
+                shift: Some(EndShift { rate: [1.0, 1.0] }),
+                ..guided
+            };
+            let r = sample_inpainted(
+                net,
+                schedule,
+                &settings,
+                shifted,
+                &mut NoiseStream::new(3, 1),
+                scratch,
+                &mut image,
+            );
+            assert_eq!(r, Err(SampleError::Settings("the end shift is for the few-step sampler only")));
         });
     }
 

@@ -114,7 +114,7 @@ enum traj_method
 #endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
  {
   /*
-   The few-step sampler, the onboard default: 39 network evaluations per guess, 40 for a
+   The few-step sampler, the onboard default: 39 network evaluations per guess, 20 for a
    condition.
    */
   TRAJ_METHOD_FEW_STEP = 0,

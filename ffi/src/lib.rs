@@ -112,7 +112,7 @@ use traj_status::*;
 #[repr(u32)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum traj_method {
-    /// The few-step sampler, the onboard default: 39 network evaluations per guess, 40 for a
+    /// The few-step sampler, the onboard default: 39 network evaluations per guess, 20 for a
     /// condition.
     TRAJ_METHOD_FEW_STEP = 0,
     /// Annealed Langevin over the weights' whole schedule (the paper's sampler): 1,736

@@ -14,7 +14,7 @@ use traj_core::langevin::{self, Known, SampleError, SampleStats, SamplerSettings
 use traj_core::nn::Ncsnv2;
 use traj_core::rng::NoiseStream;
 use traj_core::time::{CalendarDate, TimeError};
-use traj_core::weights::Schedule;
+use traj_core::weights::{Scaling, Schedule};
 
 /// The seed of every trajectory's noise stream (`NoiseStream::new(SEED, j)` for trajectory
 /// `j`), the same convention as the host's `--noise portable`.
@@ -53,8 +53,8 @@ pub enum Sampler {
 /// The sampler of a run: the weights' own schedule when `full` (annealed Langevin over every
 /// level, the header's T, eps and denoising step); otherwise traj-core's few-step sampler,
 /// unconditioned [`EdmSettings::FEW_STEP`] (39 evaluations), conditioned (`known` entries
-/// held) [`EdmSettings::FROM_GUESS`] from the polar guess of the requested ends with guidance
-/// (40 evaluations). The evaluation counts and the quality of these guesses are in
+/// held) [`EdmSettings::FROM_GUESS`] from the polar guess of the requested ends, the ends held
+/// by the end shift (20 evaluations). The evaluation counts and the quality of these guesses are in
 /// `docs/sampling.md` and `docs/conditioning.md`.
 // Inlined so that a build's constants fold the choice and only the sampler it runs is linked.
 #[inline(always)]
@@ -77,13 +77,13 @@ impl Sampler {
         }
     }
 
-    /// The reconstruction-guidance weight this sampler is used with when it holds known
-    /// entries: [`Known::DEFAULT_GUIDANCE`] for Langevin, [`EdmSettings::FROM_GUESS_GUIDANCE`]
-    /// for the few-step sampler.
-    pub const fn guidance(&self) -> f32 {
+    /// How this sampler holds the known entries `values` (where `known`) of images scaled by
+    /// `scaling`: Langevin with reconstruction guidance ([`Known::guided`]), the few-step
+    /// sampler with the end shift ([`Known::shifted`]).
+    pub fn known<'a>(&self, scaling: &Scaling, values: &'a [f32], known: &'a [bool]) -> Known<'a> {
         match self {
-            Sampler::Langevin(_) => Known::DEFAULT_GUIDANCE,
-            Sampler::FewStep(_) => EdmSettings::FROM_GUESS_GUIDANCE,
+            Sampler::Langevin(_) => Known::guided(values, known),
+            Sampler::FewStep(_) => Known::shifted(values, known, scaling),
         }
     }
 
@@ -96,12 +96,13 @@ impl Sampler {
     }
 
     /// The f32 scratch [`Sampler::sample`] needs for a network of `ngf` filters and `nodes`
-    /// nodes, `guided` with reconstruction guidance.
-    pub const fn scratch_len(&self, ngf: usize, nodes: usize, guided: bool) -> usize {
-        match (self, guided) {
+    /// nodes, `conditioned` holding known entries as [`Sampler::known`] does (reconstruction
+    /// guidance needs more for Langevin; the end shift needs nothing more).
+    pub const fn scratch_len(&self, ngf: usize, nodes: usize, conditioned: bool) -> usize {
+        match (self, conditioned) {
             (Sampler::Langevin(_), true) => langevin::guided_scratch_len(ngf, nodes),
             (Sampler::Langevin(_), false) => langevin::scratch_len(ngf, nodes),
-            (Sampler::FewStep(_), g) => edm::scratch_len(ngf, nodes, g),
+            (Sampler::FewStep(_), _) => edm::scratch_len(ngf, nodes, false),
         }
     }
 

@@ -8,8 +8,8 @@
 //! node 0, Mars at node n - 1: `conditioning::known_entries`, `Ends::Both`) and the polar guess
 //! of its ends (`conditioning::polar_guess`) go into three more static buffers, each
 //! trajectory is sampled by inpainting from the polar guess (`edm::sample` with
-//! `EdmSettings::FROM_GUESS`, guidance `EdmSettings::FROM_GUESS_GUIDANCE`, in the guided
-//! scratch; the `full-schedule` build: guided annealed Langevin), its Earth and Mars misses are
+//! `EdmSettings::FROM_GUESS`, the ends held by the end shift, `Known::shifted`; the
+//! `full-schedule` build: guided annealed Langevin in the guided scratch), its Earth and Mars misses are
 //! logged after its DRN, and it is refined with boundary (b), `Boundary::Ephemeris` (the
 //! corrector rescales its node times to `0 ..= tof_s` and puts its ends on the planets, as
 //! `traj generate --refine` does; no uniform-times step).
@@ -31,7 +31,7 @@
 //! traj <j> last: ... / traj <j> last bits: ...
 //! refine <j>: <status> iterations <i> initial_drn <f64> bits <hex> drn <f64> bits <hex> node <k> checksum <hex> times <uniform|kept>
 //! refine <j> error: <CorrectorError>          (only when it did not converge)
-//! condition: depart <date> mjd2000 <f64> bits <hex> tof_s <f64> bits <hex> ends <Ends> guidance <f32> known <k> of <6n>   (conditioned mode, before `schedule`)
+//! condition: depart <date> mjd2000 <f64> bits <hex> tof_s <f64> bits <hex> ends <Ends> guidance <f32> shift <bool> known <k> of <6n>   (conditioned mode, before `schedule`)
 //! guess <j>: earth_miss_km <f64> bits <hex> mars_miss_km <f64> bits <hex> tof_error_s <f64> bits <hex>            (conditioned mode, after `traj <j> last bits`)
 //! stack: high-water <bytes> bytes of <bytes> (the deepest of the whole run)
 //! done: <k> trajectories, <m> marks
@@ -60,17 +60,17 @@ use crate::exit::Failure;
 use crate::marks::traj_fw_mark;
 use crate::stack;
 
-/// f32 values of sampling scratch for the network the buffers are sized for: the largest of
-/// the samplers a build can run (the few-step sampler's, or in conditioned mode the guided
-/// Langevin sampler's `langevin::guided_scratch_len`).
-pub const SCRATCH_LEN: usize = {
-    let few_step = edm::scratch_len(config::NGF, NODES, CONDITIONED);
-    let langevin = if CONDITIONED {
+/// f32 values of sampling scratch for the network the buffers are sized for and the sampler
+/// this build runs (`config::Sampler::scratch_len`: the few-step sampler's, the same with the
+/// end shift; with the `full-schedule` feature Langevin's, guided in conditioned mode).
+pub const SCRATCH_LEN: usize = if FULL_SCHEDULE {
+    if CONDITIONED {
         langevin::guided_scratch_len(config::NGF, NODES)
     } else {
         langevin::scratch_len(config::NGF, NODES)
-    };
-    if few_step > langevin { few_step } else { langevin }
+    }
+} else {
+    edm::scratch_len(config::NGF, NODES, false)
 };
 
 /// The known-entry buffers (values f32, mask bool) of the conditioned mode, `[6, n]` each
@@ -191,15 +191,17 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
 
     if let Some(c) = &condition {
         conditioning::known_entries(&h.scaling, c, buf.known_values, buf.known).map_err(Failure::Known)?;
+        let hold = sampler.known(&h.scaling, &*buf.known_values, &*buf.known);
         defmt::info!(
-            "condition: depart {=str} mjd2000 {=f64} bits {=u64:#018x} tof_s {=f64} bits {=u64:#018x} ends {} guidance {=f32} known {=usize} of {=usize}",
+            "condition: depart {=str} mjd2000 {=f64} bits {=u64:#018x} tof_s {=f64} bits {=u64:#018x} ends {} guidance {=f32} shift {=bool} known {=usize} of {=usize}",
             config::DEPART.unwrap_or(""),
             c.depart_mjd2000,
             c.depart_mjd2000.to_bits(),
             c.tof_s,
             c.tof_s.to_bits(),
             c.ends,
-            sampler.guidance(),
+            hold.guidance,
+            hold.shift.is_some(),
             buf.known.iter().filter(|&&k| k).count(),
             buf.known.len()
         );
@@ -211,11 +213,7 @@ pub fn run(weights: &[u8], buf: Buffers<'_>) -> Result<(), Failure> {
         }
         _ => None,
     };
-    let known = condition.map(|_| Known {
-        values: &*buf.known_values,
-        known: &*buf.known,
-        guidance: sampler.guidance(),
-    });
+    let known = condition.map(|_| sampler.known(&h.scaling, &*buf.known_values, &*buf.known));
     let evaluations = sampler.evaluations(&h.schedule, known.as_ref());
     defmt::info!(
         "schedule: {}; settings {}; {=u32} levels, {=u64} evaluations per trajectory ({=str})",

@@ -35,6 +35,8 @@ struct Mode {
     ends: Ends,
     guidance: f32,
     sampler: Sampler,
+    /// Hold the ends by shifting the path (`traj_core::conditioning::EndShift`).
+    shift: bool,
 }
 
 enum Sampler {
@@ -64,6 +66,8 @@ impl Mode {
 }
 
 const W: f32 = Known::DEFAULT_GUIDANCE;
+/// The guidance weight of the guided few-step modes: the best of 0.5-32 on this sampler.
+const W_FEW: f32 = 8.0;
 const FROM_GUESS: Sampler = Sampler::Edm(EdmSettings::FROM_GUESS, Start::Polar);
 /// `EdmSettings::FROM_GUESS`'s updates from sigma 5, from noise.
 const FROM_NOISE: Sampler = Sampler::Edm(
@@ -98,90 +102,146 @@ const FROM_GUESS_HEUN: Sampler = Sampler::Edm(
 );
 
 /// The modes, selectable by index with `--modes 0,4`.
-const MODES: [Mode; 14] = [
+const MODES: [Mode; 20] = [
     Mode {
         name: "both ends, guided (w 32), paper schedule",
         ends: Ends::Both,
         guidance: W,
         sampler: Sampler::Langevin(1, 5),
+        shift: false,
     },
     Mode {
         name: "both ends, replacement only (w 0), paper schedule",
         ends: Ends::Both,
         guidance: 0.0,
         sampler: Sampler::Langevin(1, 5),
+        shift: false,
     },
     Mode {
         name: "departure only, guided (w 32), paper schedule",
         ends: Ends::Departure,
         guidance: W,
         sampler: Sampler::Langevin(1, 5),
+        shift: false,
     },
     Mode {
         name: "both ends, guided (w 32), onboard schedule (every 10th level, T 1)",
         ends: Ends::Both,
         guidance: W,
         sampler: Sampler::Langevin(10, 1),
+        shift: false,
     },
     Mode {
         name: "both ends, guided (w 32), every 26th level, T 5",
         ends: Ends::Both,
         guidance: W,
         sampler: Sampler::Langevin(26, 5),
+        shift: false,
     },
     Mode {
         name: "both ends, guided (w 32), every 4th level, T 5",
         ends: Ends::Both,
         guidance: W,
         sampler: Sampler::Langevin(4, 5),
+        shift: false,
     },
     Mode {
         name: "baseline: polar interpolation (no network)",
         ends: Ends::Both,
         guidance: 0.0,
         sampler: Sampler::Polar,
+        shift: false,
     },
     Mode {
         name: "few-step from the polar guess, guided (w 8)",
         ends: Ends::Both,
-        guidance: EdmSettings::FROM_GUESS_GUIDANCE,
+        guidance: W_FEW,
         sampler: FROM_GUESS,
+        shift: false,
     },
     Mode {
         name: "few-step from the polar guess, guided (w 4)",
         ends: Ends::Both,
         guidance: 4.0,
         sampler: FROM_GUESS,
+        shift: false,
     },
     Mode {
         name: "few-step from the polar guess, guided (w 16)",
         ends: Ends::Both,
         guidance: 16.0,
         sampler: FROM_GUESS,
+        shift: false,
     },
     Mode {
         name: "few-step from the polar guess, replacement only (w 0)",
         ends: Ends::Both,
         guidance: 0.0,
         sampler: FROM_GUESS,
+        shift: false,
     },
     Mode {
         name: "few-step Heun (10 levels) from the polar guess, guided (w 4)",
         ends: Ends::Both,
         guidance: 4.0,
         sampler: FROM_GUESS_HEUN,
+        shift: false,
     },
     Mode {
         name: "few-step from noise (sigma 5), guided (w 8)",
         ends: Ends::Both,
-        guidance: EdmSettings::FROM_GUESS_GUIDANCE,
+        guidance: W_FEW,
         sampler: FROM_NOISE,
+        shift: false,
     },
     Mode {
         name: "80 levels from the polar guess, guided (w 8)",
         ends: Ends::Both,
-        guidance: EdmSettings::FROM_GUESS_GUIDANCE,
+        guidance: W_FEW,
         sampler: FROM_GUESS_80,
+        shift: false,
+    },
+    Mode {
+        name: "few-step from the polar guess, end shift (w 0)",
+        ends: Ends::Both,
+        guidance: 0.0,
+        sampler: FROM_GUESS,
+        shift: true,
+    },
+    Mode {
+        name: "40 levels from the polar guess, end shift (w 0)",
+        ends: Ends::Both,
+        guidance: 0.0,
+        sampler: Sampler::Edm(EdmSettings { steps: 40, ..EdmSettings::FROM_GUESS }, Start::Polar),
+        shift: true,
+    },
+    Mode {
+        name: "few-step Heun (20 levels) from the polar guess, end shift (w 0)",
+        ends: Ends::Both,
+        guidance: 0.0,
+        sampler: Sampler::Edm(EdmSettings { high: Phase { step: Step::Heun, churn: 0.6 }, low: Phase { step: Step::Heun, churn: 0.0 }, ..EdmSettings::FROM_GUESS }, Start::Polar),
+        shift: true,
+    },
+    Mode {
+        name: "10 levels from the polar guess, end shift (w 0)",
+        ends: Ends::Both,
+        guidance: 0.0,
+        sampler: Sampler::Edm(EdmSettings { steps: 10, ..EdmSettings::FROM_GUESS }, Start::Polar),
+        shift: true,
+    },
+    Mode {
+        name: "few-step from noise (sigma 1), end shift (w 0)",
+        ends: Ends::Both,
+        guidance: 0.0,
+        sampler: Sampler::Edm(EdmSettings { sigma_max: 1.0, ..EdmSettings::FROM_GUESS }, Start::Noise),
+        shift: true,
+    },
+    Mode {
+        name: "few-step from noise (sigma 5), end shift (w 0)",
+        ends: Ends::Both,
+        guidance: 0.0,
+        sampler: FROM_NOISE,
+        shift: true,
     },
 ];
 
@@ -299,6 +359,7 @@ fn main() -> Result<(), String> {
                         sampler: mode.sampler(&h.schedule),
                         start: mode.start(),
                         guidance: mode.guidance,
+                        shift: mode.shift,
                         threads,
                         kernels: traj_host::sample::core_engine::Kernels::Exact,
                     };
@@ -397,10 +458,14 @@ fn figure(rows: &[Value]) -> Result<(), String> {
     let family = |name: &str| {
         if name.starts_with("baseline") {
             "polar interpolation (no network)"
+        } else if name.contains("end shift") && name.contains("noise") {
+            "few-step from noise, end shift"
+        } else if name.contains("end shift") {
+            "few-step from the polar guess, end shift"
         } else if name.contains("polar guess") || name.contains("80 levels") {
-            "few-step from the polar guess"
+            "few-step from the polar guess, guided"
         } else if name.contains("few-step") {
-            "few-step from noise"
+            "few-step from noise, guided"
         } else {
             "guided Langevin"
         }

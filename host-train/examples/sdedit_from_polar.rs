@@ -81,6 +81,7 @@ fn main() {
                         values: &values,
                         known: &mask,
                         guidance: w,
+                        shift: None,
                     },
                     &mut stream,
                     &mut scratch,

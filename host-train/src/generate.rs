@@ -39,6 +39,10 @@ pub struct Request {
     /// Reconstruction-guidance weight (`traj_core::langevin::Known::guidance`; 0 =
     /// replacement only).
     pub guidance: f32,
+    /// Hold the known end positions by shifting the whole denoised path
+    /// (`traj_core::conditioning::EndShift`; the few-step sampler only) instead of replacing them
+    /// alone.
+    pub shift: bool,
     /// Worker threads.
     pub threads: usize,
     /// The network code: batched (fast) or exact (the firmware's, bit for bit).
@@ -87,6 +91,9 @@ pub fn generate(
         values: &values,
         known: &known,
         guidance: request.guidance,
+        shift: request
+            .shift
+            .then(|| conditioning::EndShift::of(&view.header().scaling)),
     };
     let start = match request.start {
         Start::Noise => None,

@@ -202,6 +202,7 @@ fn batched_guesses_for_a_date_match_the_exact_guesses() {
         sampler: CoreSampler::Langevin(SamplerSettings::subsampled(&view.header().schedule, 4, 5)),
         start: traj_host::generate::Start::Noise,
         guidance: traj_core::langevin::Known::DEFAULT_GUIDANCE,
+        shift: false,
         threads: 2,
         kernels,
     };

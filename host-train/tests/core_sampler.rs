@@ -98,6 +98,7 @@ fn chain_distance(
                     values: &k.values,
                     known: &k.known,
                     guidance: k.guidance,
+                    shift: None,
                 };
                 langevin::sample_inpainted(&net, &h.schedule, &settings, k, &mut stream, &mut scratch, &mut image)
             }

@@ -4,10 +4,10 @@
 //!    mean-DRN bar (2.83e-3) with no sample off the data (DRN above 0.05), where the
 //!    probability-flow ODE at the same budget leaves about half of its samples as noise; the
 //!    batched kernels draw the same samples as the exact path to rounding.
-//! 2. Conditioned, `EdmSettings::FROM_GUESS` from the polar guess (40 evaluations with
-//!    guidance): every guess refines into the requested transfer, in fewer Newton iterations
-//!    on average than the polar guess itself needs, and the known ends are held. (Their DRN is
-//!    about the polar guess's: the gain is in the shape the corrector starts from.)
+//! 2. Conditioned, `EdmSettings::FROM_GUESS` from the polar guess, the ends held by the end
+//!    shift (20 evaluations): the guesses reach the paper's mean-DRN bar where replacing the
+//!    ends alone does not, every guess refines into the requested transfer in fewer Newton
+//!    iterations on average than the polar guess itself needs, and the known ends are held.
 
 use std::path::Path;
 
@@ -97,44 +97,63 @@ fn few_step_samples_reach_the_paper_bar_where_the_ode_fails() {
     assert!(rel <= 1e-2, "mean DRN {rel:e} apart");
 }
 
-#[test]
-fn few_step_guesses_from_the_polar_guess_beat_it_and_hold_the_ends() {
-    let bytes = weights();
-    let view = WeightsView::from_bytes(bytes.as_slice()).expect("valid weights");
+/// 16 guesses for 2005-08-15 + 200 d from the polar guess along `EdmSettings::FROM_GUESS`,
+/// the ends held by the end shift (`shift`) or by replacement alone: the guesses, their
+/// checks and the evaluations per guess.
+fn from_guess(view: &WeightsView<'_>, shift: bool) -> (Vec<f64>, Vec<generate::GuessCheck>, u64) {
     let depart = CalendarDate::ymd(2005, 8, 15).expect("date").to_mjd2000();
     let tof_s = 200.0 * DAY_S;
-    let condition = Condition {
-        depart_mjd2000: depart,
-        tof_s,
-        ends: Ends::Both,
-    };
     let request = Request {
-        condition,
+        condition: Condition {
+            depart_mjd2000: depart,
+            tof_s,
+            ends: Ends::Both,
+        },
         count: 16,
         seed: 3,
         sampler: CoreSampler::Edm(EdmSettings::FROM_GUESS),
         start: Start::Polar,
-        guidance: EdmSettings::FROM_GUESS_GUIDANCE,
+        guidance: 0.0,
+        shift,
         threads: 2,
         kernels: Kernels::Batched,
     };
-    let drawn = generate::generate(&view, &request, &|_, _, _| {}).expect("sampling");
-    assert_eq!(drawn.evaluations, 40);
+    let drawn = generate::generate(view, &request, &|_, _, _| {}).expect("sampling");
     let target = Target::of(depart, tof_s).expect("target");
     let n = drawn.nodes;
-    let checks: Vec<_> = drawn
+    let checks = drawn
         .trajectories
         .chunks_exact(5 * n)
         .map(|g| generate::check(g, n, &target, tof_s).expect("check"))
         .collect();
+    (drawn.trajectories, checks, drawn.evaluations)
+}
+
+#[test]
+fn few_step_guesses_from_the_polar_guess_reach_the_bar_beat_it_and_hold_the_ends() {
+    let bytes = weights();
+    let view = WeightsView::from_bytes(bytes.as_slice()).expect("valid weights");
+    let n = view.header().nodes as usize;
+    let (guesses, checks, evaluations) = from_guess(&view, true);
+    assert_eq!(evaluations, 20);
     let earth = checks.iter().map(|c| c.earth_miss_km).fold(0.0, f64::max);
+    let mars = checks.iter().map(|c| c.mars_miss_km).fold(0.0, f64::max);
     // The ends are the f32 rounding of the scaled image: tens of km at most.
-    assert!(earth < 100.0, "Earth miss {earth} km");
+    assert!(earth < 100.0 && mars < 100.0, "misses {earth} / {mars} km");
+    let drn = mean(&checks.iter().map(|c| c.drn).collect::<Vec<_>>());
+    let (_, replaced, _) = from_guess(&view, false);
+    let drn_replaced = mean(&replaced.iter().map(|c| c.drn).collect::<Vec<_>>());
+    eprintln!("few-step from polar, 20 evaluations: mean DRN {drn:.3e} with the end shift, {drn_replaced:.3e} replacing the ends alone");
+    // The paper's bar, and the shift's gain over replacement (which leaves a kink at the ends).
+    assert!(drn <= 2.83e-3, "mean DRN {drn:e}");
+    assert!(drn < 0.5 * drn_replaced, "shift {drn:e} vs replacement {drn_replaced:e}");
+
+    let depart = CalendarDate::ymd(2005, 8, 15).expect("date").to_mjd2000();
     let boundary = Boundary::Ephemeris {
         depart_mjd2000: depart,
-        tof_s,
+        tof_s: 200.0 * DAY_S,
     };
-    let mut guesses = drawn.trajectories.clone();
+    let mut guesses = guesses;
     let refined = refine_all(&mut guesses, n, boundary, &Settings::default(), 2, &|_, _| {}).expect("not interrupted");
     let converged = refined.iter().filter(|r| r.converged).count();
     let iterations = mean(&refined.iter().map(|r| f64::from(r.iterations)).collect::<Vec<_>>());

@@ -37,6 +37,7 @@ fn guesses(view: &WeightsView<'_>, guidance: f32) -> (f64, f64) {
         sampler: CoreSampler::Langevin(SamplerSettings::subsampled(&view.header().schedule, 4, 5)),
         start: traj_host::generate::Start::Noise,
         guidance,
+        shift: false,
         threads: 2,
         kernels: traj_host::sample::core_engine::Kernels::Batched,
     };
@@ -131,7 +132,43 @@ fn traj_generate_writes_guesses_summary_and_refined_transfers() {
     assert_eq!(full["per_guess"].as_array().map(Vec::len), Some(2));
     assert!(full["per_guess"][0]["refined"]["iterations"].as_u64().is_some());
 
+    // The default: the few-step sampler from the polar guess, the ends held by the end shift.
+    let out = traj(&[
+        "generate",
+        "--depart",
+        "2005-08-15",
+        "--tof-days",
+        "200",
+        "--count",
+        "2",
+        "--weights",
+        w.to_str().unwrap(),
+        "--out",
+        dir.join("default").to_str().unwrap(),
+        "--no-plot",
+        "--threads",
+        "2",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    let sampler = &v["sampler"];
+    assert_eq!(
+        (&sampler["kind"], &sampler["hold"], &sampler["evaluations"], &sampler["guidance"]),
+        (&Value::from("few-step"), &Value::from("shift"), &Value::from(20), &Value::from(0.0)),
+        "{sampler}"
+    );
+    assert!(v["summary"]["mars_miss_km"]["max"].as_f64().unwrap() < 100.0);
+
     for (bad, why) in [
+        (
+            vec!["--depart", "2005-08-15", "--tof-days", "200", "--schedule", "onboard", "--hold", "shift"],
+            "--hold shift",
+        ),
+        (
+            vec!["--depart", "2005-08-15", "--tof-days", "200", "--ends", "departure", "--schedule", "few-step"],
+            "--ends both",
+        ),
         (vec!["--depart", "2005-13-40", "--tof-days", "200"], "--depart"),
         (vec!["--depart", "2005-08-15", "--tof-days", "-3"], "--tof-days"),
         (vec!["--depart", "2060-01-01", "--tof-days", "200"], "ephemeris"),

@@ -38,7 +38,7 @@ fn qemu_present(test: &str) -> bool {
 use traj_core::conditioning;
 use traj_core::constants::MU_SUN_KM3_S2;
 use traj_core::corrector::{self, Boundary, TwoBody};
-use traj_core::langevin::{self, Known};
+use traj_core::langevin;
 use traj_core::metrics::{self, DEFAULT_RK, TrajectoryView};
 use traj_core::nn::Ncsnv2;
 use traj_core::rng::NoiseStream;
@@ -407,11 +407,7 @@ fn host_conditioned_run(count: u32) -> (conditioning::Condition, usize, Vec<Reco
     let mut mask = vec![false; 6 * n];
     conditioning::known_entries(&h.scaling, &c, &mut values, &mut mask).expect("known entries");
     let sampler = fw_config::sampler(&h.schedule, false, true);
-    let known = Known {
-        values: &values,
-        known: &mask,
-        guidance: sampler.guidance(),
-    };
+    let known = sampler.known(&h.scaling, &values, &mask);
     let mut start = vec![0f32; 6 * n];
     conditioning::polar_guess(&h.scaling, &c, &mut start).expect("polar guess");
     let mut scratch = vec![0f32; sampler.scratch_len(net.ngf(), n, true)];
@@ -507,28 +503,30 @@ fn conditioned_firmware_matches_host_bit_for_bit() {
     let count = fw_config::trajectories(false);
     let (c, known_count, host, host_guesses, host_refined) = host_conditioned_run(count);
 
-    // condition: depart D mjd2000 M bits B tof_s T bits B ends Both guidance W known K of N
+    // condition: depart D mjd2000 M bits B tof_s T bits B ends Both guidance W shift S known K of N
     let cond = run
         .lines
         .iter()
         .find(|l| l.starts_with("condition:"))
         .expect("condition line");
     let w: Vec<&str> = cond.split_whitespace().collect();
-    assert_eq!(w.len(), 19, "condition line format: {cond:?}");
+    assert_eq!(w.len(), 21, "condition line format: {cond:?}");
     assert_eq!(w[2], COND_DEPART, "{cond}");
     assert_eq!(hex(w[6]), c.depart_mjd2000.to_bits(), "departure MJD2000: {cond}");
     assert_eq!(hex(w[10]), c.tof_s.to_bits(), "time of flight: {cond}");
+    let known = sampler.known(&h.scaling, &[], &[]);
     assert_eq!(
-        (w[12], w[16], w[18]),
-        ("Both", known_count.to_string().as_str(), (6 * n).to_string().as_str()),
+        (w[12], w[14].parse::<f32>().ok(), w[16], w[18], w[20]),
+        (
+            "Both",
+            Some(known.guidance),
+            known.shift.is_some().to_string().as_str(),
+            known_count.to_string().as_str(),
+            (6 * n).to_string().as_str()
+        ),
         "{cond}"
     );
 
-    let known = Known {
-        values: &[],
-        known: &[],
-        guidance: sampler.guidance(),
-    };
     let evals = sampler.evaluations(&h.schedule, Some(&known));
     assert!(
         has(

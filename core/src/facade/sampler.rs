@@ -15,8 +15,8 @@ use super::{Error, Model, Trajectory};
 pub enum Method {
     /// The few-step sampler ([`crate::edm`]), the firmware's default: unconditioned
     /// [`EdmSettings::FEW_STEP`] (39 evaluations), for a condition [`EdmSettings::FROM_GUESS`]
-    /// from the polar-interpolation guess of its ends with guidance
-    /// [`EdmSettings::FROM_GUESS_GUIDANCE`] (40 evaluations).
+    /// from the polar-interpolation guess of its ends, the ends held by the end shift
+    /// ([`Known::shifted`], 20 evaluations).
     FewStep,
     /// Annealed Langevin over every level of the weights' own schedule (the paper's sampler:
     /// 1,736 evaluations for the shipped model; twice that for a condition, with guidance
@@ -55,10 +55,10 @@ impl<'m, 'w, 's, const N: usize> Sampler<'m, 'w, 's, N> {
     }
 
     /// The sampler's own part of the scratch: the larger of the unconditioned and the
-    /// guided need.
+    /// conditioned need (the few-step sampler's end shift needs no guidance buffers).
     const fn sampler_len(method: Method, ngf: usize) -> usize {
         match method {
-            Method::FewStep => edm::scratch_len(ngf, N, true),
+            Method::FewStep => edm::scratch_len(ngf, N, false),
             Method::Full => langevin::guided_scratch_len(ngf, N),
         }
     }
@@ -99,7 +99,7 @@ impl<'m, 'w, 's, const N: usize> Sampler<'m, 'w, 's, N> {
         let schedule = &self.model.header().schedule;
         match (self.method, conditioned) {
             (Method::FewStep, false) => EdmSettings::FEW_STEP.evaluations(),
-            (Method::FewStep, true) => EdmSettings::FROM_GUESS.inpainted_evaluations(EdmSettings::FROM_GUESS_GUIDANCE),
+            (Method::FewStep, true) => EdmSettings::FROM_GUESS.evaluations(),
             (Method::Full, false) => SamplerSettings::from_schedule(schedule).evaluations(schedule.levels),
             (Method::Full, true) => {
                 SamplerSettings::from_schedule(schedule).inpainted_evaluations(schedule.levels, Known::DEFAULT_GUIDANCE)
@@ -151,17 +151,9 @@ impl<'m, 'w, 's, const N: usize> Sampler<'m, 'w, 's, N> {
         if let Some(c) = condition {
             conditioning::known_entries(&header.scaling, c, values, mask)?;
         }
-        let held = |guidance| {
-            condition.map(|_| Known {
-                values: &*values,
-                known: &*mask,
-                guidance,
-            })
-        };
         let stats = match self.method {
             Method::FewStep => {
-                let guided = condition.is_some();
-                let settings = if guided {
+                let settings = if condition.is_some() {
                     EdmSettings::FROM_GUESS
                 } else {
                     EdmSettings::FEW_STEP
@@ -173,12 +165,12 @@ impl<'m, 'w, 's, const N: usize> Sampler<'m, 'w, 's, N> {
                     }
                     None => None,
                 };
-                let scratch = &mut scratch[..edm::scratch_len(net.ngf(), N, guided)];
+                let scratch = &mut scratch[..edm::scratch_len(net.ngf(), N, false)];
                 edm::sample(
                     net,
                     &settings,
                     start,
-                    held(EdmSettings::FROM_GUESS_GUIDANCE),
+                    condition.map(|_| Known::shifted(&*values, &*mask, &header.scaling)),
                     &mut stream,
                     scratch,
                     image,
@@ -186,7 +178,7 @@ impl<'m, 'w, 's, const N: usize> Sampler<'m, 'w, 's, N> {
             }
             Method::Full => {
                 let settings = SamplerSettings::from_schedule(&header.schedule);
-                match held(Known::DEFAULT_GUIDANCE) {
+                match condition.map(|_| Known::guided(&*values, &*mask)) {
                     Some(known) => langevin::sample_inpainted(
                         net,
                         &header.schedule,

@@ -95,7 +95,7 @@ fn a_conditioned_guess_starts_at_the_planets_and_a_bad_date_is_a_typed_error() {
         ends: Ends::Both,
     };
     let stats = sampler.guess_for(&condition, 1, 0, &mut guess).unwrap();
-    assert_eq!(stats.evaluations, 40);
+    assert_eq!((stats.evaluations, sampler.evaluations(true)), (20, 20));
     let misses = guess.misses(&condition).unwrap();
     // Held ends come back to within the f32 rounding of the scaled image (tens of km on a
     // 5e8 km range).

@@ -43,9 +43,19 @@ pub enum ScheduleArg {
     /// eps scaled by the work removed; with guidance, two evaluations per step (73).
     Onboard,
     /// The few-step sampler from the polar-interpolation guess of the requested ends
-    /// (`traj_core::edm::EdmSettings::FROM_GUESS`): 20 Euler steps from sigma 0.3, guidance
-    /// w 8 by default, 40 evaluations. Needs both ends held.
+    /// (`traj_core::edm::EdmSettings::FROM_GUESS`): 20 Euler steps from sigma 0.3, the ends
+    /// held by the end shift, 20 evaluations. Needs both ends held.
     FewStep,
+}
+
+/// How the sampler holds the known end positions.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HoldArg {
+    /// Move the whole denoised path so that its ends land on the planets
+    /// (`traj_core::conditioning::EndShift`): no extra evaluations. The few-step sampler only.
+    Shift,
+    /// Replace the known entries alone, with reconstruction guidance if --guidance is above 0.
+    Replace,
 }
 
 /// Arguments of `traj generate`.
@@ -67,9 +77,13 @@ pub struct Args {
     /// Ends held fixed while sampling.
     #[arg(long, value_enum, default_value_t = EndsArg::Both)]
     pub ends: EndsArg,
-    /// Sampler schedule.
-    #[arg(long, value_enum, default_value_t = ScheduleArg::Paper)]
-    pub schedule: ScheduleArg,
+    /// Sampler schedule [default: few-step with --ends both, paper otherwise].
+    #[arg(long, value_enum)]
+    pub schedule: Option<ScheduleArg>,
+    /// How the known end positions are held [default: shift for few-step, replace for the
+    /// Langevin schedules, which cannot shift].
+    #[arg(long, value_enum)]
+    pub hold: Option<HoldArg>,
     /// Visit every K-th noise level with --steps-per-level steps each, eps scaled by the work
     /// removed (overrides --schedule).
     #[arg(long)]
@@ -78,8 +92,8 @@ pub struct Args {
     #[arg(long, requires = "levels_every")]
     pub steps_per_level: Option<u32>,
     /// Reconstruction-guidance weight: 0 is replacement alone (which ignores the known
-    /// positions with this model); the default is the measured one of the schedule, 32 for
-    /// Langevin, 8 for few-step (one more evaluation per evaluation).
+    /// positions with the Langevin schedules); the default is 32 for Langevin, 0 for few-step
+    /// (whose end shift holds the ends). Above 0, one more evaluation per evaluation.
     #[arg(long)]
     pub guidance: Option<f32>,
     /// Seed of the noise (guess j uses stream j).
@@ -106,9 +120,9 @@ pub struct Args {
     pub no_plot: bool,
 }
 
-fn sampler_settings(args: &Args, view: &WeightsView<'_>) -> Result<SamplerSettings, CliError> {
+fn sampler_settings(args: &Args, chosen: ScheduleArg, view: &WeightsView<'_>) -> Result<SamplerSettings, CliError> {
     let schedule = view.header().schedule;
-    Ok(match (args.levels_every, args.schedule) {
+    Ok(match (args.levels_every, chosen) {
         (Some(0), _) => return Err(CliError::Usage("--levels-every must be at least 1".into())),
         (Some(_), _) if args.steps_per_level == Some(0) => {
             return Err(CliError::Usage("--steps-per-level must be at least 1".into()));
@@ -117,6 +131,14 @@ fn sampler_settings(args: &Args, view: &WeightsView<'_>) -> Result<SamplerSettin
         (None, ScheduleArg::Paper) => SamplerSettings::from_schedule(&schedule),
         (None, ScheduleArg::Onboard | ScheduleArg::FewStep) => SamplerSettings::onboard(&schedule),
     })
+}
+
+/// The `--hold` value's name in the JSON report and the figure.
+fn hold_name(hold: HoldArg) -> &'static str {
+    match hold {
+        HoldArg::Shift => "shift",
+        HoldArg::Replace => "replace",
+    }
 }
 
 /// Runs `traj generate`; progress on stderr.
@@ -163,18 +185,30 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         EndsArg::Both => Ends::Both,
     };
     let target = Target::of(depart_mjd2000, tof_s).map_err(|e| CliError::Usage(format!("--depart/--tof-days: {e}")))?;
-    let settings = sampler_settings(args, &view)?;
-    let few_step = args.schedule == ScheduleArg::FewStep && args.levels_every.is_none();
+    let chosen = args.schedule.unwrap_or(if ends == Ends::Both && args.levels_every.is_none() {
+        ScheduleArg::FewStep
+    } else {
+        ScheduleArg::Paper
+    });
+    let settings = sampler_settings(args, chosen, &view)?;
+    let few_step = chosen == ScheduleArg::FewStep && args.levels_every.is_none();
+    if few_step && ends != Ends::Both {
+        return Err(CliError::Usage(
+            "--schedule few-step starts from the polar guess of both ends: use --ends both, or --schedule paper or onboard"
+                .into(),
+        ));
+    }
+    let hold = args.hold.unwrap_or(if few_step { HoldArg::Shift } else { HoldArg::Replace });
+    if hold == HoldArg::Shift && !few_step {
+        return Err(CliError::Usage(
+            "--hold shift is for the few-step sampler (--schedule few-step): the Langevin schedules hold the ends with --hold replace and guidance".into(),
+        ));
+    }
     let guidance = args.guidance.unwrap_or(if few_step {
-        EdmSettings::FROM_GUESS_GUIDANCE
+        0.0
     } else {
         traj_core::langevin::Known::DEFAULT_GUIDANCE
     });
-    if few_step && ends != Ends::Both {
-        return Err(CliError::Usage(
-            "--schedule few-step starts from the polar guess of both ends: use --ends both".into(),
-        ));
-    }
     if !(guidance.is_finite() && guidance >= 0.0) {
         return Err(CliError::Usage(format!(
             "--guidance must be finite and at least 0, got {guidance}"
@@ -197,6 +231,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         sampler,
         start,
         guidance,
+        shift: hold == HoldArg::Shift,
         threads,
         kernels,
     };
@@ -266,7 +301,11 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         let model = weights
             .file_stem()
             .map_or(String::new(), |s| s.to_string_lossy().into_owned());
-        let method = format!("{} ends held, w {guidance}, {evaluations} evaluations", ends_name(ends));
+        let method = format!(
+            "{} ends held ({}), w {guidance}, {evaluations} evaluations",
+            ends_name(ends),
+            hold_name(hold)
+        );
         let labels = FigureLabels {
             model: &model,
             method: &method,
@@ -296,10 +335,10 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         "transfer_angle_deg": target.angle_deg, "count": args.count, "nodes": n, "weights": weights,
         "seed": args.seed, "sampler": if few_step {
             json!({ "kind": "few-step", "start": "polar", "steps": EdmSettings::FROM_GUESS.steps, "sigma_max": EdmSettings::FROM_GUESS.sigma_max,
-                    "guidance": guidance, "evaluations": evaluations })
+                    "hold": hold_name(hold), "guidance": guidance, "evaluations": evaluations })
         } else {
             json!({ "kind": "langevin", "level_every": settings.level_every, "steps_per_level": settings.steps_per_level,
-                    "eps": settings.eps, "denoise": settings.denoise, "guidance": guidance, "evaluations": evaluations })
+                    "eps": settings.eps, "denoise": settings.denoise, "hold": hold_name(hold), "guidance": guidance, "evaluations": evaluations })
         },
         "seconds": drawn.seconds, "threads": threads, "kernels": kernels_name(drawn.kernels), "isa": drawn.kernels.isa_name(), "summary": summary,
         "guesses": guesses_path, "refined": refined_data.as_ref().map(|(_, p)| p), "figure": figure,
