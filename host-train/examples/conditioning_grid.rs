@@ -7,8 +7,8 @@
 //! `runs/conditioning-grid/grid.json`.
 //!
 //! ```text
-//! cargo run --release -p traj-host --example conditioning_grid [-- --per-pair 3 --threads 2 --modes 0,1 --out grid.json]
-//! cargo run --release -p traj-host --example conditioning_grid -- --plot-only runs/conditioning-grid/grid.json
+//! cargo run --release -p traj-host --example conditioning_grid [-- --per-pair 3 --threads 2 --modes 0,1 --years 2005 --out grid.json]
+//! cargo run --release -p traj-host --example conditioning_grid -- --plot-only runs/conditioning-grid/a.json,runs/conditioning-grid/b.json
 //! ```
 //!
 //! Dates are the 15th of each month (2005) or of every other month (2007, 2009), times of
@@ -275,10 +275,15 @@ fn main() -> Result<(), String> {
         .position(|a| a == "--plot-only")
         .and_then(|i| args.get(i + 1))
     {
-        // The figure from a run's JSON, without sampling again.
-        let text = std::fs::read_to_string(file).map_err(|e| format!("{file}: {e}"))?;
-        let report: Value = serde_json::from_str(&text).map_err(|e| format!("{file}: {e}"))?;
-        return figure(report["rows"].as_array().ok_or("no rows")?);
+        // The figure from the rows of one or more runs' JSON files (comma-separated), without
+        // sampling again.
+        let mut rows = Vec::new();
+        for file in file.split(',') {
+            let text = std::fs::read_to_string(file).map_err(|e| format!("{file}: {e}"))?;
+            let report: Value = serde_json::from_str(&text).map_err(|e| format!("{file}: {e}"))?;
+            rows.extend(report["rows"].as_array().ok_or(format!("{file}: no rows"))?.iter().cloned());
+        }
+        return figure(&rows);
     }
     let per_pair = flag("--per-pair", 3);
     let modes: Vec<usize> = args
@@ -320,7 +325,16 @@ fn main() -> Result<(), String> {
     let mut table = String::from(
         "| region | mode | pairs | guesses | evaluations | Earth miss km | Mars miss km | DRN | dv1 / dv2 vs Lambert (scaled) | refined converged | on the Lambert arc | iterations | distance to the converged transfer (km, rms) |\n| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n",
     );
+    // `--years 2005,2007` keeps those regions only (all three by default).
+    let years: Option<Vec<i32>> = args
+        .iter()
+        .position(|a| a == "--years")
+        .and_then(|i| args.get(i + 1))
+        .map(|v| v.split(',').filter_map(|y| y.parse().ok()).collect());
     for (region, year, months) in regions {
+        if years.as_ref().is_some_and(|y| !y.contains(&year)) {
+            continue;
+        }
         let mut pairs = Vec::new();
         let mut skipped = 0;
         for &m in months {
