@@ -356,7 +356,7 @@ mod tests {
         polar_guess(&scaling(), &c, &mut path).unwrap();
         for k in 0..n {
             path[n + k] += 0.02 + 0.01 * k as f32 / 7.0;
-            path[2 * n + k] -= 0.015;
+            path[2 * n + k] -= 0.015 + 0.006 * k as f32 / 7.0;
             path[3 * n + k] += 0.003;
         }
         let g = 0.25f32;

@@ -25,8 +25,8 @@
 //! };
 //! let mut guess = Trajectory::<N>::zeroed();
 //! let stats = sampler.guess_for(&condition, 20_260_613, 0, &mut guess)?;
-//! assert_eq!(stats.evaluations, 40);
-//! let drn = guess.drn()?; // dimensionless, about 1e-2 for a guess, 1e-10 converged
+//! assert_eq!(stats.evaluations, 20);
+//! let drn = guess.drn()?; // dimensionless, about 1e-3 for a guess, 1e-10 converged
 //! let misses = guess.misses(&condition)?; // km from Earth and Mars
 //! assert!(drn < 0.1 && misses.earth_km < 1e6);
 //!

@@ -7,7 +7,7 @@
  *
  *   1. three unconditioned guesses (the few-step sampler, 39 evaluations each), each
  *      checked (DRN) and refined keeping its ends after uniform node times;
- *   2. three guesses for a departure on 2005-08-15 and 200 days of flight (40 evaluations
+ *   2. three guesses for a departure on 2005-08-15 and 200 days of flight (20 evaluations
  *      each), checked (DRN, misses) and refined with their ends on Earth and Mars.
  *
  * Line formats (floating-point values also as their IEEE 754 bits, which is what is
