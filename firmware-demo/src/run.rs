@@ -49,7 +49,7 @@ use traj_core::conditioning::{self, Condition, ConditionError};
 use traj_core::constants::MU_SUN_KM3_S2;
 use traj_core::corrector::{self, Boundary, TwoBody};
 use traj_core::edm;
-use traj_core::langevin::{self, Known};
+use traj_core::langevin;
 use traj_core::metrics::{self, DEFAULT_RK, TrajectoryView};
 use traj_core::nn::Ncsnv2;
 use traj_core::rng::NoiseStream;

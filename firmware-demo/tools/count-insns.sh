@@ -12,9 +12,10 @@
 # traj_fw_mark>`. The firmware passes its marks in a fixed order (src/run.rs): before the score
 # probe, after it, then per trajectory before sampling, after sampling, after the DRN, before
 # the refinement and after it, and once at the end. The evaluations per trajectory follow src/config.rs's sampler: 39
-# (few-step) or 1,736 (full) for the shipped weights' 347 levels, and 40 or 3,471 in the conditioned mode
+# (few-step) or 1,736 (full) for the shipped weights' 347 levels, and 20 or 3,471 in the conditioned mode
 # (TRAJ_DEPART and TRAJ_TOF_DAYS set: `cargo xtask fw --count --depart D --tof-days T`; the
-# guidance adds one evaluation per evaluation); pass EVALS=N to override.
+# few-step sampler holds the ends with the end shift, the full schedule with guidance, which adds
+# one evaluation per evaluation); pass EVALS=N to override.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 fw="$(dirname "$here")"
@@ -28,7 +29,7 @@ if [[ -z "$elf" ]]; then
     elf="$fw/target/thumbv7em-none-eabihf/release/firmware-demo"
 fi
 if [[ -n "${TRAJ_DEPART:-}${TRAJ_TOF_DAYS:-}" ]]; then
-    evals="${EVALS:-$([[ $full == 1 ]] && echo 3471 || echo 40)}"
+    evals="${EVALS:-$([[ $full == 1 ]] && echo 3471 || echo 20)}"
 else
     evals="${EVALS:-$([[ $full == 1 ]] && echo 1736 || echo 39)}"
 fi

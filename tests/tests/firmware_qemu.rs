@@ -498,7 +498,7 @@ fn conditioned_firmware_matches_host_bit_for_bit() {
     let scratch = sampler.scratch_len(ngf, n, true);
     assert!(
         has("scratch:", &format!("scratch: {scratch} f32 ")),
-        "guided scratch line ({scratch} f32)"
+        "conditioned scratch line ({scratch} f32)"
     );
     let count = fw_config::trajectories(false);
     let (c, known_count, host, host_guesses, host_refined) = host_conditioned_run(count);
