@@ -116,7 +116,8 @@ pub enum Command {
     /// denoising snapshots of one sample).
     Sample(sample::Args),
     /// Guesses for a chosen departure date and time of flight (inpainting with the shipped
-    /// model), checked against those boundary conditions; `--refine` converges them.
+    /// model: by default 20 few-step evaluations from the polar guess, the end shift holding
+    /// Earth and Mars), checked against those boundary conditions; `--refine` converges them.
     #[command(allow_negative_numbers = true)]
     Generate(generate::Args),
     /// Refine guesses into converged transfers (traj-core's multiple-shooting corrector),
