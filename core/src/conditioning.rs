@@ -203,21 +203,27 @@ impl EndShift {
         if n < 2 || x.len() != 6 * n || e.len() != 6 * n || known.len() != 6 * n {
             return;
         }
+        // Checked reads (`get`), so that no bounds check is left to panic in the firmware;
+        // every index is below 6 n, which the lengths above guarantee.
         let g64 = f64::from(g);
-        let denoised = |e: &[f32], i: usize| f64::from(x[i]) + g64 * f64::from(e[i]);
+        let at = |s: &[f32], i: usize| s.get(i).map(|&v| f64::from(v));
+        let is_known = |i: usize| known.get(i).copied().unwrap_or(false);
+        let denoised = |e: &[f32], i: usize| Some(at(x, i)? + g64 * at(e, i)?);
         let time = |e: &[f32], k: usize| {
-            if known[k] {
-                f64::from(values[k])
-            } else {
-                denoised(e, k)
-            }
+            if is_known(k) { at(values, k) } else { denoised(e, k) }
         };
         let offset = |e: &[f32], k: usize| {
             let (ix, iy) = (Scaling::X * n + k, Scaling::Y * n + k);
-            (known[ix] && known[iy])
-                .then(|| [f64::from(values[ix]) - denoised(e, ix), f64::from(values[iy]) - denoised(e, iy)])
+            if is_known(ix) && is_known(iy) {
+                Some([at(values, ix)? - denoised(e, ix)?, at(values, iy)? - denoised(e, iy)?])
+            } else {
+                None
+            }
         };
-        let (t0, span) = (time(e, 0), time(e, n - 1) - time(e, 0));
+        let (Some(t0), Some(t1)) = (time(e, 0), time(e, n - 1)) else {
+            return;
+        };
+        let span = t1 - t0;
         let (a, slope) = match (offset(e, 0), offset(e, n - 1)) {
             (Some(a), Some(b)) if span > 0.0 && span.is_finite() => (a, [(b[0] - a[0]) / span, (b[1] - a[1]) / span]),
             (Some(a), _) => (a, [0.0; 2]),
@@ -225,11 +231,19 @@ impl EndShift {
             (None, None) => return,
         };
         for k in 0..n {
-            let dt = time(e, k) - t0;
+            // The time row is not moved, so reading it while the rows below change is sound.
+            let Some(tk) = time(e, k) else {
+                return;
+            };
+            let dt = tk - t0;
             for c in 0..2 {
                 let position = a[c] + slope[c] * dt;
-                e[(Scaling::X + c) * n + k] += (position / g64) as f32;
-                e[(Scaling::VX + c) * n + k] += (slope[c] * self.rate[c] / g64) as f32;
+                if let Some(v) = e.get_mut((Scaling::X + c) * n + k) {
+                    *v += (position / g64) as f32;
+                }
+                if let Some(v) = e.get_mut((Scaling::VX + c) * n + k) {
+                    *v += (slope[c] * self.rate[c] / g64) as f32;
+                }
             }
         }
     }
@@ -340,9 +354,19 @@ mod tests {
         }
     }
 
-    /// An 8-node image with a smooth path, its noise level `g` and an output `e` such that
-    /// the denoised image `x + g e` is that path; the known values move both ends.
-    fn shifted_case(ends: Ends) -> ([f32; 48], [bool; 48], [f32; 48], f32, [f32; 48], [f32; 48]) {
+    /// An 8-node case for the end shift: the known values of `ends`, an image `x` at noise
+    /// level `g` and an output `e` such that the denoised image `x + g e` is `path`, a smooth
+    /// path whose ends miss the known ones.
+    struct ShiftedCase {
+        values: [f32; 48],
+        known: [bool; 48],
+        x: [f32; 48],
+        g: f32,
+        e: [f32; 48],
+        path: [f32; 48],
+    }
+
+    fn shifted_case(ends: Ends) -> ShiftedCase {
         let n = 8;
         let c = Condition {
             depart_mjd2000: 2053.0,
@@ -362,20 +386,39 @@ mod tests {
         let g = 0.25f32;
         let x: [f32; 48] = core::array::from_fn(|i| path[i] + 0.1 * ((i * 7 % 11) as f32 - 5.0));
         let e: [f32; 48] = core::array::from_fn(|i| (path[i] - x[i]) / g);
-        (values, known, x, g, e, path)
+        ShiftedCase {
+            values,
+            known,
+            x,
+            g,
+            e,
+            path,
+        }
     }
 
     #[test]
     fn the_end_shift_lands_both_ends_and_moves_velocities_at_the_shift_s_rate() {
         let n = 8;
         let s = scaling();
-        let (values, known, x, g, mut e, path) = shifted_case(Ends::Both);
+        let ShiftedCase {
+            values,
+            known,
+            x,
+            g,
+            mut e,
+            path,
+        } = shifted_case(Ends::Both);
         EndShift::of(&s).apply(&values, &known, &x, g, &mut e);
         let d = |i: usize| x[i] + g * e[i];
         for row in [Scaling::X, Scaling::Y] {
             for k in [0, n - 1] {
                 let i = row * n + k;
-                assert!((d(i) - values[i]).abs() < 1e-6, "row {row} node {k}: {} vs {}", d(i), values[i]);
+                assert!(
+                    (d(i) - values[i]).abs() < 1e-6,
+                    "row {row} node {k}: {} vs {}",
+                    d(i),
+                    values[i]
+                );
             }
         }
         // In physical units the velocity change times the time of flight is the change of the
@@ -389,8 +432,8 @@ mod tests {
             for dv in dv_km_s {
                 assert!((dv - expect).abs() < 1e-3 * expect.abs(), "{dv} vs {expect} km/s");
             }
-            // Linear in time: the middle node moves by the mean of the ends' shifts (the
-            // polar guess's nodes are equally spaced in time).
+            // Linear in time: node 3 moves 3/7 of the way from the first node's shift to the
+            // last's (the polar guess's nodes are equally spaced in time).
             let mid = (shift_km(0) + (shift_km(n - 1) - shift_km(0)) * 3.0 / 7.0) / width(p);
             assert!((f64::from(d(p * n + 3) - path[p * n + 3]) - mid).abs() < 1e-6);
         }
@@ -403,7 +446,14 @@ mod tests {
     #[test]
     fn with_one_end_the_shift_translates_and_without_ends_it_does_nothing() {
         let n = 8;
-        let (values, known, x, g, mut e, path) = shifted_case(Ends::Departure);
+        let ShiftedCase {
+            values,
+            known,
+            x,
+            g,
+            mut e,
+            path,
+        } = shifted_case(Ends::Departure);
         EndShift::of(&scaling()).apply(&values, &known, &x, g, &mut e);
         let d = |i: usize| x[i] + g * e[i];
         for row in [Scaling::X, Scaling::Y] {
@@ -413,13 +463,13 @@ mod tests {
                 assert!((d(i) - path[i] - a).abs() < 1e-6, "row {row} node {k}");
             }
         }
-        for i in 3 * n..5 * n {
-            assert!((d(i) - path[i]).abs() < 1e-6, "velocities stay");
+        for (i, p) in path.iter().enumerate().take(5 * n).skip(3 * n) {
+            assert!((d(i) - p).abs() < 1e-6, "velocities stay");
         }
-        let (values, known, x, g, e0, _) = shifted_case(Ends::Neither);
-        let mut e = e0;
-        EndShift::of(&scaling()).apply(&values, &known, &x, g, &mut e);
-        assert_eq!(e, e0);
+        let case = shifted_case(Ends::Neither);
+        let mut e = case.e;
+        EndShift::of(&scaling()).apply(&case.values, &case.known, &case.x, case.g, &mut e);
+        assert_eq!(e, case.e);
     }
 
     #[test]

@@ -392,16 +392,14 @@ pub fn sample_batch<S: Score>(
                     guide(score, k, is_known, xs, |xb| level(xb, nominal), out, shifted, shifted_e)?;
                     stats.evaluations += 1;
                 }
-                if let Some(k) = known
-                    && let Some(shift) = k.shift
-                {
-                    for (xb, eb) in xs.chunks(len).zip(out.chunks_mut(len)) {
-                        shift.apply(k.values, k.known, xb, level(xb, nominal) as f32, eb);
-                    }
-                }
                 if let Some(k) = known {
                     for (xb, eb) in xs.chunks(len).zip(out.chunks_mut(len)) {
                         let g = level(xb, nominal) as f32;
+                        // The end shift moves the whole path first; the known entries are then
+                        // set exactly.
+                        if let Some(shift) = k.shift {
+                            shift.apply(k.values, k.known, xb, g, eb);
+                        }
                         for (i, ((ei, &xi), &yi)) in eb.iter_mut().zip(xb).zip(k.values).enumerate() {
                             if is_known(i) {
                                 *ei = (yi - xi) / g;

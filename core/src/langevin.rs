@@ -1261,7 +1261,10 @@ mod tests {
                 scratch,
                 &mut image,
             );
-            assert_eq!(r, Err(SampleError::Settings("the end shift is for the few-step sampler only")));
+            assert_eq!(
+                r,
+                Err(SampleError::Settings("the end shift is for the few-step sampler only"))
+            );
         });
     }
 

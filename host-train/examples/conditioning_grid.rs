@@ -212,28 +212,59 @@ const MODES: [Mode; 20] = [
         name: "40 levels from the polar guess, end shift (w 0)",
         ends: Ends::Both,
         guidance: 0.0,
-        sampler: Sampler::Edm(EdmSettings { steps: 40, ..EdmSettings::FROM_GUESS }, Start::Polar),
+        sampler: Sampler::Edm(
+            EdmSettings {
+                steps: 40,
+                ..EdmSettings::FROM_GUESS
+            },
+            Start::Polar,
+        ),
         shift: true,
     },
     Mode {
         name: "few-step Heun (20 levels) from the polar guess, end shift (w 0)",
         ends: Ends::Both,
         guidance: 0.0,
-        sampler: Sampler::Edm(EdmSettings { high: Phase { step: Step::Heun, churn: 0.6 }, low: Phase { step: Step::Heun, churn: 0.0 }, ..EdmSettings::FROM_GUESS }, Start::Polar),
+        sampler: Sampler::Edm(
+            EdmSettings {
+                high: Phase {
+                    step: Step::Heun,
+                    churn: 0.6,
+                },
+                low: Phase {
+                    step: Step::Heun,
+                    churn: 0.0,
+                },
+                ..EdmSettings::FROM_GUESS
+            },
+            Start::Polar,
+        ),
         shift: true,
     },
     Mode {
         name: "10 levels from the polar guess, end shift (w 0)",
         ends: Ends::Both,
         guidance: 0.0,
-        sampler: Sampler::Edm(EdmSettings { steps: 10, ..EdmSettings::FROM_GUESS }, Start::Polar),
+        sampler: Sampler::Edm(
+            EdmSettings {
+                steps: 10,
+                ..EdmSettings::FROM_GUESS
+            },
+            Start::Polar,
+        ),
         shift: true,
     },
     Mode {
         name: "few-step from noise (sigma 1), end shift (w 0)",
         ends: Ends::Both,
         guidance: 0.0,
-        sampler: Sampler::Edm(EdmSettings { sigma_max: 1.0, ..EdmSettings::FROM_GUESS }, Start::Noise),
+        sampler: Sampler::Edm(
+            EdmSettings {
+                sigma_max: 1.0,
+                ..EdmSettings::FROM_GUESS
+            },
+            Start::Noise,
+        ),
         shift: true,
     },
     Mode {
@@ -281,7 +312,13 @@ fn main() -> Result<(), String> {
         for file in file.split(',') {
             let text = std::fs::read_to_string(file).map_err(|e| format!("{file}: {e}"))?;
             let report: Value = serde_json::from_str(&text).map_err(|e| format!("{file}: {e}"))?;
-            rows.extend(report["rows"].as_array().ok_or(format!("{file}: no rows"))?.iter().cloned());
+            rows.extend(
+                report["rows"]
+                    .as_array()
+                    .ok_or(format!("{file}: no rows"))?
+                    .iter()
+                    .cloned(),
+            );
         }
         return figure(&rows);
     }

@@ -171,7 +171,13 @@ fn main() {
             for g in d.trajectories.chunks_exact(5 * n) {
                 let v = TrajectoryView::new(g, n).unwrap();
                 metrics::drn::segment_defects(&v, &Propagator::Kepler, |k, dd| {
-                    let at = if k == 0 { 0 } else if k == n - 2 { 1 } else { 2 };
+                    let at = if k == 0 {
+                        0
+                    } else if k == n - 2 {
+                        1
+                    } else {
+                        2
+                    };
                     parts[at][0] += dd[0] * dd[0] + dd[1] * dd[1];
                     parts[at][1] += dd[2] * dd[2] + dd[3] * dd[3];
                 })
@@ -180,8 +186,12 @@ fn main() {
             let total: f64 = parts.iter().flatten().sum();
             println!(
                 "share of the squared defect: first {:.2}/{:.2} last {:.2}/{:.2} interior {:.2}/{:.2} (position/velocity)",
-                parts[0][0] / total, parts[0][1] / total, parts[1][0] / total, parts[1][1] / total,
-                parts[2][0] / total, parts[2][1] / total
+                parts[0][0] / total,
+                parts[0][1] / total,
+                parts[1][0] / total,
+                parts[1][1] / total,
+                parts[2][0] / total,
+                parts[2][1] / total
             );
             let m = drns.iter().sum::<f64>() / drns.len() as f64;
             println!(

@@ -143,10 +143,15 @@ fn few_step_guesses_from_the_polar_guess_reach_the_bar_beat_it_and_hold_the_ends
     let drn = mean(&checks.iter().map(|c| c.drn).collect::<Vec<_>>());
     let (_, replaced, _) = from_guess(&view, false);
     let drn_replaced = mean(&replaced.iter().map(|c| c.drn).collect::<Vec<_>>());
-    eprintln!("few-step from polar, 20 evaluations: mean DRN {drn:.3e} with the end shift, {drn_replaced:.3e} replacing the ends alone");
+    eprintln!(
+        "few-step from polar, 20 evaluations: mean DRN {drn:.3e} with the end shift, {drn_replaced:.3e} replacing the ends alone"
+    );
     // The paper's bar, and the shift's gain over replacement (which leaves a kink at the ends).
     assert!(drn <= 2.83e-3, "mean DRN {drn:e}");
-    assert!(drn < 0.5 * drn_replaced, "shift {drn:e} vs replacement {drn_replaced:e}");
+    assert!(
+        drn < 0.5 * drn_replaced,
+        "shift {drn:e} vs replacement {drn_replaced:e}"
+    );
 
     let depart = CalendarDate::ymd(2005, 8, 15).expect("date").to_mjd2000();
     let boundary = Boundary::Ephemeris {

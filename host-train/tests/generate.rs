@@ -154,19 +154,47 @@ fn traj_generate_writes_guesses_summary_and_refined_transfers() {
     let v: Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
     let sampler = &v["sampler"];
     assert_eq!(
-        (&sampler["kind"], &sampler["hold"], &sampler["evaluations"], &sampler["guidance"]),
-        (&Value::from("few-step"), &Value::from("shift"), &Value::from(20), &Value::from(0.0)),
+        (
+            &sampler["kind"],
+            &sampler["hold"],
+            &sampler["evaluations"],
+            &sampler["guidance"]
+        ),
+        (
+            &Value::from("few-step"),
+            &Value::from("shift"),
+            &Value::from(20),
+            &Value::from(0.0)
+        ),
         "{sampler}"
     );
     assert!(v["summary"]["mars_miss_km"]["max"].as_f64().unwrap() < 100.0);
 
     for (bad, why) in [
         (
-            vec!["--depart", "2005-08-15", "--tof-days", "200", "--schedule", "onboard", "--hold", "shift"],
+            vec![
+                "--depart",
+                "2005-08-15",
+                "--tof-days",
+                "200",
+                "--schedule",
+                "onboard",
+                "--hold",
+                "shift",
+            ],
             "--hold shift",
         ),
         (
-            vec!["--depart", "2005-08-15", "--tof-days", "200", "--ends", "departure", "--schedule", "few-step"],
+            vec![
+                "--depart",
+                "2005-08-15",
+                "--tof-days",
+                "200",
+                "--ends",
+                "departure",
+                "--schedule",
+                "few-step",
+            ],
             "--ends both",
         ),
         (vec!["--depart", "2005-13-40", "--tof-days", "200"], "--depart"),

@@ -185,11 +185,13 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         EndsArg::Both => Ends::Both,
     };
     let target = Target::of(depart_mjd2000, tof_s).map_err(|e| CliError::Usage(format!("--depart/--tof-days: {e}")))?;
-    let chosen = args.schedule.unwrap_or(if ends == Ends::Both && args.levels_every.is_none() {
-        ScheduleArg::FewStep
-    } else {
-        ScheduleArg::Paper
-    });
+    let chosen = args
+        .schedule
+        .unwrap_or(if ends == Ends::Both && args.levels_every.is_none() {
+            ScheduleArg::FewStep
+        } else {
+            ScheduleArg::Paper
+        });
     let settings = sampler_settings(args, chosen, &view)?;
     let few_step = chosen == ScheduleArg::FewStep && args.levels_every.is_none();
     if few_step && ends != Ends::Both {
@@ -198,7 +200,9 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
                 .into(),
         ));
     }
-    let hold = args.hold.unwrap_or(if few_step { HoldArg::Shift } else { HoldArg::Replace });
+    let hold = args
+        .hold
+        .unwrap_or(if few_step { HoldArg::Shift } else { HoldArg::Replace });
     if hold == HoldArg::Shift && !few_step {
         return Err(CliError::Usage(
             "--hold shift is for the few-step sampler (--schedule few-step): the Langevin schedules hold the ends with --hold replace and guidance".into(),
