@@ -77,11 +77,34 @@ fn sixty_four_nodes_reproduce_the_paper_set() {
 
 #[test]
 fn other_node_counts_have_the_same_transfers() {
+    // A slice of the grid (every departure, every 25th time of flight: 4 of 76) keeps the
+    // 1,024-node set at tens of megabytes; the whole one is a gigabyte. The grid's problems
+    // do not depend on the node count, and the full grid's count is checked at 64 nodes above.
+    let slice = |n: usize| {
+        let mut cfg = DatasetConfig::paper(n);
+        cfg.tof_days = cfg.tof_days.iter().copied().step_by(25).collect();
+        cfg
+    };
+    assert_eq!(slice(64).tof_days, [120.0, 170.0, 220.0, 270.0]);
+    let reference = generate(&slice(64)).unwrap();
+    assert!(reference.count() > 1_300, "{}", reference.count());
     for n in [16, 256, 1024] {
-        let ds = generate(&DatasetConfig::paper(n)).unwrap();
-        assert_eq!(ds.count(), 26_019, "{n}");
+        let ds = generate(&slice(n)).unwrap();
+        assert_eq!(ds.count(), reference.count(), "{n}");
+        for (i, (p, q)) in ds.problems.iter().zip(&reference.problems).enumerate() {
+            assert_eq!(
+                (p.departure_mjd2000, p.tof_days),
+                (q.departure_mjd2000, q.tof_days),
+                "{n} nodes, transfer {i}"
+            );
+            // The same first node (Earth and the Lambert velocity) at every resolution.
+            let (a, b) = (ds.trajectory(i), reference.trajectory(i));
+            for row in 0..5 {
+                assert_eq!(a[row * n], b[row * 64], "{n} nodes, transfer {i}, row {row}");
+            }
+        }
         // A spread-out subset: the arcs are exact at every resolution.
-        for i in (0..ds.count()).step_by(97) {
+        for i in (0..ds.count()).step_by(7) {
             let view = TrajectoryView::new(ds.trajectory(i), n).unwrap();
             let d = drn(&view, &Propagator::Kepler).unwrap();
             assert!(d <= 1e-12, "{n} nodes, transfer {i}: {d}");

@@ -7,8 +7,8 @@ use serde_json::json;
 use super::drn::PropagatorArg;
 use super::{CliError, Report};
 use crate::atomic;
-use crate::evaluate::figures::{self, FigureOptions};
 use crate::evaluate::{self, Reference, reference};
+use crate::figures::evaluation::{self as figures, FigureOptions};
 
 /// Arguments of `traj evaluate`.
 #[derive(clap::Args, Debug)]

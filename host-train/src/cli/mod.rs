@@ -58,6 +58,23 @@ impl From<crate::interrupt::Interrupted> for CliError {
     }
 }
 
+impl From<crate::figures::FigureError> for CliError {
+    fn from(e: crate::figures::FigureError) -> Self {
+        CliError::Compute(e.to_string())
+    }
+}
+
+impl From<crate::evaluate::reference::ReferenceError> for CliError {
+    fn from(e: crate::evaluate::reference::ReferenceError) -> Self {
+        use crate::evaluate::reference::ReferenceError;
+        match e {
+            ReferenceError::Io { path, source } => CliError::Io { path, source },
+            ReferenceError::Npy { path, source } => CliError::Npy { path, source },
+            e @ ReferenceError::NotADataset { .. } => CliError::Usage(e.to_string()),
+        }
+    }
+}
+
 impl fmt::Display for CliError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {

@@ -14,7 +14,7 @@
 //!   dataset range ([`distance`]);
 //! - the scaled defect `|[dx/AU, dy/AU, dvx/30, dvy/30]|` per segment: mean and std over
 //!   samples;
-//! - the paper-style figures ([`figures`]).
+//! - the paper-style figures ([`crate::figures::evaluation`]).
 //!
 //! Coverage and distances come with a **baseline**: the same statistic for as many random
 //! training transfers as there are samples, i.e. what a model that draws exactly from the
@@ -23,7 +23,6 @@
 
 pub mod coverage;
 pub mod distance;
-pub mod figures;
 pub mod metrics;
 pub mod reference;
 
@@ -225,7 +224,7 @@ pub fn pick(len: usize, count: usize, seed: u64) -> Vec<usize> {
 }
 
 /// Pooled values of `row` over every node of `[count, 5, n]` trajectories.
-fn pooled_row(data: &[f64], n: usize, row: usize) -> impl Iterator<Item = f64> + '_ {
+pub(crate) fn pooled_row(data: &[f64], n: usize, row: usize) -> impl Iterator<Item = f64> + '_ {
     data.chunks_exact(5 * n)
         .flat_map(move |t| t[row * n..(row + 1) * n].iter().copied())
 }

@@ -2,13 +2,51 @@
 //! `meta.json` (ranges, grid, split, per-row departure and time of flight) and
 //! `trajectories.npy`.
 
+use std::fmt;
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use crate::cli::CliError;
 use crate::dataset::ROW_NAMES;
 use crate::npy;
+
+/// A dataset folder that cannot be judged against.
+#[derive(Debug)]
+pub enum ReferenceError {
+    /// A file could not be read.
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// `trajectories.npy` is not a valid .npy file.
+    Npy {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: npy::NpyError,
+    },
+    /// A file reads but does not hold a dataset (the message says what is wrong).
+    NotADataset {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        why: String,
+    },
+}
+
+impl fmt::Display for ReferenceError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ReferenceError::Io { path, source } => write!(f, "{}: {source}", path.display()),
+            ReferenceError::Npy { path, source } => write!(f, "{}: {source}", path.display()),
+            ReferenceError::NotADataset { path, why } => write!(f, "{}: {why}", path.display()),
+        }
+    }
+}
+
+impl std::error::Error for ReferenceError {}
 
 /// What the evaluation needs from a dataset folder.
 #[derive(Clone, Debug)]
@@ -68,27 +106,32 @@ struct Rows {
 }
 
 /// The node count a dataset folder's `meta.json` declares (a cheap check before loading).
-pub fn folder_nodes(dir: &Path) -> Result<usize, CliError> {
+pub fn folder_nodes(dir: &Path) -> Result<usize, ReferenceError> {
     #[derive(Deserialize)]
     struct Nodes {
         nodes: usize,
     }
     let path = dir.join("meta.json");
-    let bytes = std::fs::read(&path).map_err(|source| CliError::Io {
+    let bytes = std::fs::read(&path).map_err(|source| ReferenceError::Io {
         path: path.clone(),
         source,
     })?;
-    let m: Nodes = serde_json::from_slice(&bytes)
-        .map_err(|e| CliError::Usage(format!("{}: not a dataset's meta.json: {e}", path.display())))?;
+    let m: Nodes = serde_json::from_slice(&bytes).map_err(|e| ReferenceError::NotADataset {
+        path: path.clone(),
+        why: format!("not a dataset's meta.json: {e}"),
+    })?;
     Ok(m.nodes)
 }
 
 impl Reference {
     /// Loads and checks a dataset folder.
-    pub fn load(dir: &Path) -> Result<Reference, CliError> {
+    pub fn load(dir: &Path) -> Result<Reference, ReferenceError> {
         let meta_path = dir.join("meta.json");
-        let bad = |why: String| CliError::Usage(format!("{}: {why}", meta_path.display()));
-        let bytes = std::fs::read(&meta_path).map_err(|source| CliError::Io {
+        let bad = |why: String| ReferenceError::NotADataset {
+            path: meta_path.clone(),
+            why,
+        };
+        let bytes = std::fs::read(&meta_path).map_err(|source| ReferenceError::Io {
             path: meta_path.clone(),
             source,
         })?;
@@ -130,18 +173,18 @@ impl Reference {
         }
 
         let traj_path = dir.join("trajectories.npy");
-        let arr = npy::read_f64(&traj_path).map_err(|source| CliError::Npy {
+        let arr = npy::read_f64(&traj_path).map_err(|source| ReferenceError::Npy {
             path: traj_path.clone(),
             source,
         })?;
         if arr.shape != [meta.count, 5, meta.nodes] {
-            return Err(CliError::Usage(format!(
-                "{}: shape {:?}, but meta.json says [{}, 5, {}]",
-                traj_path.display(),
-                arr.shape,
-                meta.count,
-                meta.nodes
-            )));
+            return Err(ReferenceError::NotADataset {
+                why: format!(
+                    "shape {:?}, but meta.json says [{}, 5, {}]",
+                    arr.shape, meta.count, meta.nodes
+                ),
+                path: traj_path,
+            });
         }
         let first = meta.grid.first_departure_mjd2000;
         Ok(Reference {

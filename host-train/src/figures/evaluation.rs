@@ -11,11 +11,10 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use traj_core::ephemeris::{self, Body};
+use traj_core::ephemeris::Body;
 
-use super::{Evaluation, Reference, pick};
-use crate::cli::CliError;
-use crate::figures::{EARTH, MARS, orbit_polyline};
+use super::{EARTH, FigureError, MARS, orbit_polyline, planet_point};
+use crate::evaluate::{Evaluation, Reference, pick, pooled_row};
 use crate::plot::{self, KM_PER_AU, OrbitFigure, PALETTE, PlotError, RGBColor};
 
 /// Series colours: dataset, generated.
@@ -50,10 +49,6 @@ impl Default for FigureOptions {
     }
 }
 
-fn fig_err(path: &Path) -> impl Fn(PlotError) -> CliError + '_ {
-    move |e| CliError::Compute(format!("figure {}: {e}", path.display()))
-}
-
 /// `count` evenly spaced indices of `0..len`, first and last included.
 fn evenly(len: usize, count: usize) -> Vec<usize> {
     if len <= count {
@@ -80,7 +75,7 @@ pub fn draw_all(
     eval: &Evaluation,
     snapshots: Option<&[f64]>,
     opts: &FigureOptions,
-) -> Result<BTreeMap<&'static str, PathBuf>, CliError> {
+) -> Result<BTreeMap<&'static str, PathBuf>, FigureError> {
     let n = reference.nodes;
     let per = 5 * n;
     let title_prefix = opts.model.as_ref().map_or(String::new(), |m| format!("{m}: "));
@@ -105,15 +100,10 @@ pub fn draw_all(
         .iter()
         .flat_map(|&k| reference.trajectory(reference.test[k]).iter().copied())
         .collect();
-    let pos = |body, t| {
-        ephemeris::position_planar_km(body, t)
-            .map(|r| (r.x, r.y))
-            .map_err(|e| CliError::Compute(e.to_string()))
-    };
     let max_tof = reference.tof_grid_days.iter().copied().fold(0.0, f64::max);
     let markers = [
-        ("Earth at first departure", EARTH, pos(Body::Earth, dep0)?),
-        ("Mars at last arrival", MARS, pos(Body::Mars, dep1 + max_tof)?),
+        ("Earth at first departure", EARTH, planet_point(Body::Earth, dep0)?),
+        ("Mars at last arrival", MARS, planet_point(Body::Mars, dep1 + max_tof)?),
     ];
     let d_title = format!("Dataset: {} held-out transfers ({n} nodes)", data.len() / per);
     let g_title = format!("{title_prefix}{} of {} samples", generated.len() / per, count);
@@ -133,13 +123,13 @@ pub fn draw_all(
         };
         plot::draw_orbit_figure(tile, &fig, size)
     })
-    .map_err(fig_err(&path))?;
+    .map_err(FigureError::draw(&path))?;
     made.insert("dataset_vs_generated", path);
 
     // 2. x and y histograms, held-out vs generated, in AU.
     let path = out.join("xy_histograms.png");
     let held = reference.held_out();
-    let au_row = |d: &[f64], row: usize| -> Vec<f64> { super::pooled_row(d, n, row).map(|v| v / KM_PER_AU).collect() };
+    let au_row = |d: &[f64], row: usize| -> Vec<f64> { pooled_row(d, n, row).map(|v| v / KM_PER_AU).collect() };
     let rows = [(1usize, "x"), (2, "y")];
     let series: Vec<(Vec<f64>, Vec<f64>)> = rows
         .iter()
@@ -165,7 +155,7 @@ pub fn draw_all(
         ];
         plot::draw_histograms(tile, &title, &format!("{name} (AU)"), &s, 60, size)
     })
-    .map_err(fig_err(&path))?;
+    .map_err(FigureError::draw(&path))?;
     made.insert("xy_histograms", path);
 
     // 3. Coverage: times of flight and departures.
@@ -228,7 +218,7 @@ pub fn draw_all(
         ];
         plot::draw_histograms(tile, &title, &label, &s, bins, size)
     })
-    .map_err(fig_err(&path))?;
+    .map_err(FigureError::draw(&path))?;
     made.insert("coverage", path);
 
     // 4. Defect per segment.
@@ -259,7 +249,7 @@ pub fn draw_all(
         // All defects zero or none computed: nothing to draw on a log axis; say so in the
         // report by leaving the figure out rather than failing the evaluation.
         Err(PlotError::InvalidInput(_)) => {}
-        Err(e) => return Err(fig_err(&path)(e)),
+        Err(e) => return Err(FigureError::draw(&path)(e)),
     }
 
     // 5. Denoising snapshots of one sample.
@@ -288,7 +278,7 @@ pub fn draw_all(
             };
             plot::draw_orbit_figure(tile, &fig, size)
         })
-        .map_err(fig_err(&path))?;
+        .map_err(FigureError::draw(&path))?;
         made.insert("snapshots", path);
     }
     Ok(made)
