@@ -379,7 +379,7 @@ fn main() -> Result<(), String> {
                 .map_err(|e| format!("{e:?}"))?
                 .to_mjd2000();
             for tof in tofs_days {
-                let target = Target::of(depart, tof * DAY_S)?;
+                let target = Target::of(depart, tof * DAY_S).map_err(|e| e.to_string())?;
                 if (175.0..=185.0).contains(&target.angle_deg) {
                     skipped += 1;
                 } else {
@@ -414,13 +414,14 @@ fn main() -> Result<(), String> {
                         threads,
                         kernels: traj_host::sample::core_engine::Kernels::Exact,
                     };
-                    let drawn = generate::generate(&view, &request, &|_, _, _| {})?;
+                    let drawn = generate::generate(&view, &request, &|_, _, _| {}).map_err(|e| e.to_string())?;
                     t.evaluations = drawn.evaluations;
                     t.seconds += drawn.seconds;
                     drawn.trajectories
                 };
                 for g in trajectories.chunks_exact(5 * n) {
-                    t.checks.push(generate::check(g, n, target, tof_s)?);
+                    t.checks
+                        .push(generate::check(g, n, target, tof_s).map_err(|e| e.to_string())?);
                 }
                 let mut data = trajectories.clone();
                 let refined = refine_all(&mut data, n, boundary, &Settings::default(), threads, &|_, _| {})

@@ -11,16 +11,68 @@
 //! - `target_dv1_scaled`, `target_dv2_scaled`: the guess's end velocities against the Lambert
 //!   arc of the requested ends (Earth at `d`, Mars at `d + T`), over 30 km/s.
 
-use traj_core::conditioning::{self, Condition, Ends};
+use std::fmt;
+
+use traj_core::conditioning::{self, Condition, ConditionError, Ends};
 use traj_core::constants::{DAY_S, DRN_VELOCITY_SCALE_KM_S, MU_SUN_KM3_S2};
-use traj_core::ephemeris::{self, Body};
-use traj_core::lambert::{self, Direction};
+use traj_core::ephemeris::{self, Body, EphemerisError};
+use traj_core::lambert::{self, Direction, LambertError};
 use traj_core::langevin::Known;
-use traj_core::metrics::{self, Propagator, TrajectoryView};
+use traj_core::metrics::{self, MetricError, Propagator, TrajectoryView};
 use traj_core::state::Vec2;
 use traj_core::weights::WeightsView;
 
 use crate::sample::core_engine::{CoreSampler, CoreSamples, Kernels, sample_core_with};
+
+/// Why guesses could not be made or checked.
+#[derive(Debug)]
+pub enum GenerateError {
+    /// A request for no guesses.
+    NoGuesses,
+    /// The request cannot be held in the weights' scaled image (`ConditionError`: a date
+    /// outside the ephemeris, a time of flight the scaling cannot hold).
+    Condition(ConditionError),
+    /// A planet's position at a date outside the ephemeris' years.
+    Ephemeris(EphemerisError),
+    /// No Lambert arc joins the requested ends.
+    Lambert(LambertError),
+    /// A guess the metrics refuse: `what` was measured (its shape, DRN or Lambert dv).
+    Metric {
+        /// What was measured.
+        what: &'static str,
+        /// Why it failed.
+        source: MetricError,
+    },
+    /// The sampler failed (the engine's message).
+    Sample(String),
+}
+
+impl fmt::Display for GenerateError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            GenerateError::NoGuesses => write!(f, "at least one guess is needed"),
+            GenerateError::Condition(e) => write!(f, "{e}"),
+            GenerateError::Ephemeris(e) => write!(f, "{e}"),
+            GenerateError::Lambert(e) => write!(f, "Lambert: {e}"),
+            GenerateError::Metric { what, source } => write!(f, "{what}: {source}"),
+            GenerateError::Sample(m) => write!(f, "{m}"),
+        }
+    }
+}
+
+impl std::error::Error for GenerateError {}
+
+impl From<ConditionError> for GenerateError {
+    fn from(e: ConditionError) -> Self {
+        GenerateError::Condition(e)
+    }
+}
+
+impl From<EphemerisError> for GenerateError {
+    fn from(e: EphemerisError) -> Self {
+        GenerateError::Ephemeris(e)
+    }
+}
 
 /// What to generate.
 #[derive(Clone, Copy, Debug)]
@@ -61,18 +113,17 @@ pub enum Start {
 
 /// The polar-interpolation guess of `condition`'s requested ends (Earth at departure, Mars at
 /// arrival) as a scaled image `[6, n]` of `view`'s scaling (`conditioning::polar_guess`).
-pub fn polar_image(view: &WeightsView<'_>, condition: &Condition) -> Result<Vec<f32>, String> {
+pub fn polar_image(view: &WeightsView<'_>, condition: &Condition) -> Result<Vec<f32>, GenerateError> {
     let mut image = vec![0f32; 6 * view.header().nodes as usize];
-    conditioning::polar_guess(&view.header().scaling, condition, &mut image).map_err(|e| e.to_string())?;
+    conditioning::polar_guess(&view.header().scaling, condition, &mut image)?;
     Ok(image)
 }
 
 /// The known entries of `condition` for the weights' scaling and node count.
-pub fn known_entries(view: &WeightsView<'_>, condition: &Condition) -> Result<(Vec<f32>, Vec<bool>), String> {
+pub fn known_entries(view: &WeightsView<'_>, condition: &Condition) -> Result<(Vec<f32>, Vec<bool>), GenerateError> {
     let n = view.header().nodes as usize;
     let (mut values, mut known) = (vec![0f32; 6 * n], vec![false; 6 * n]);
-    conditioning::known_entries(&view.header().scaling, condition, &mut values, &mut known)
-        .map_err(|e| e.to_string())?;
+    conditioning::known_entries(&view.header().scaling, condition, &mut values, &mut known)?;
     Ok((values, known))
 }
 
@@ -82,9 +133,9 @@ pub fn generate(
     view: &WeightsView<'_>,
     request: &Request,
     progress: &(dyn Fn(usize, usize, f64) + Sync),
-) -> Result<CoreSamples, String> {
+) -> Result<CoreSamples, GenerateError> {
     if request.count == 0 {
-        return Err("at least one guess is needed".into());
+        return Err(GenerateError::NoGuesses);
     }
     let (values, known) = known_entries(view, &request.condition)?;
     let known = Known {
@@ -110,6 +161,7 @@ pub fn generate(
         request.kernels,
         progress,
     )
+    .map_err(GenerateError::Sample)
 }
 
 /// How one guess meets the boundary conditions asked for (module docs).
@@ -151,12 +203,11 @@ pub struct Target {
 
 impl Target {
     /// The requested ends of `depart_mjd2000` + `tof_s`.
-    pub fn of(depart_mjd2000: f64, tof_s: f64) -> Result<Target, String> {
-        let r1_km = ephemeris::position_planar_km(Body::Earth, depart_mjd2000).map_err(|e| e.to_string())?;
-        let r2_km =
-            ephemeris::position_planar_km(Body::Mars, depart_mjd2000 + tof_s / DAY_S).map_err(|e| e.to_string())?;
-        let sol = lambert::solve(r1_km, r2_km, tof_s, MU_SUN_KM3_S2, Direction::Prograde)
-            .map_err(|e| format!("Lambert: {e}"))?;
+    pub fn of(depart_mjd2000: f64, tof_s: f64) -> Result<Target, GenerateError> {
+        let r1_km = ephemeris::position_planar_km(Body::Earth, depart_mjd2000)?;
+        let r2_km = ephemeris::position_planar_km(Body::Mars, depart_mjd2000 + tof_s / DAY_S)?;
+        let sol =
+            lambert::solve(r1_km, r2_km, tof_s, MU_SUN_KM3_S2, Direction::Prograde).map_err(GenerateError::Lambert)?;
         let angle_deg = lambert::transfer_angle_rad(r1_km, r2_km, Direction::Prograde).to_degrees();
         Ok(Target {
             r1_km,
@@ -169,10 +220,11 @@ impl Target {
 }
 
 /// Checks one guess `[5, n]` against `target` and the requested time of flight `tof_s`.
-pub fn check(traj: &[f64], n: usize, target: &Target, tof_s: f64) -> Result<GuessCheck, String> {
-    let view = TrajectoryView::new(traj, n).map_err(|e| format!("{e:?}"))?;
-    let drn = metrics::drn(&view, &Propagator::Kepler).map_err(|e| format!("DRN: {e:?}"))?;
-    let own = metrics::lambert_comparison(&view).map_err(|e| format!("Lambert: {e:?}"))?;
+pub fn check(traj: &[f64], n: usize, target: &Target, tof_s: f64) -> Result<GuessCheck, GenerateError> {
+    let metric = |what: &'static str| move |source| GenerateError::Metric { what, source };
+    let view = TrajectoryView::new(traj, n).map_err(metric("shape"))?;
+    let drn = metrics::drn(&view, &Propagator::Kepler).map_err(metric("DRN"))?;
+    let own = metrics::lambert_comparison(&view).map_err(metric("Lambert"))?;
     let node = |k: usize| {
         (
             Vec2::new(traj[n + k], traj[2 * n + k]),
@@ -198,5 +250,26 @@ pub fn ends_name(ends: Ends) -> &'static str {
         Ends::Neither => "neither",
         Ends::Departure => "departure",
         Ends::Both => "both",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_requests_and_guesses_get_their_typed_errors() {
+        // 2060 lies outside the ephemeris' 1800-2050.
+        let late = 60.0 * 365.25;
+        assert!(matches!(
+            Target::of(late, 200.0 * DAY_S),
+            Err(GenerateError::Ephemeris(_))
+        ));
+        assert!(matches!(Target::of(2053.0, 0.0), Err(GenerateError::Lambert(_))));
+        let target = Target::of(2053.0, 200.0 * DAY_S).unwrap();
+        // A guess of the wrong length is refused by the metrics' view, with what was measured.
+        let e = check(&[0.0; 7], 64, &target, 200.0 * DAY_S).unwrap_err();
+        assert!(matches!(e, GenerateError::Metric { what: "shape", .. }), "{e:?}");
+        assert!(e.to_string().starts_with("shape: "), "{e}");
     }
 }

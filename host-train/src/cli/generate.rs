@@ -257,7 +257,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
             eprintln!("  {done}/{count} guesses, {seconds:.1} s");
         }
     };
-    let drawn = generate::generate(&view, &request, &progress).map_err(CliError::Compute)?;
+    let drawn = generate::generate(&view, &request, &progress).map_err(|e| CliError::Compute(e.to_string()))?;
     let per = 5 * n;
     let checks: Vec<GuessCheck> = drawn
         .trajectories
