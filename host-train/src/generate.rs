@@ -22,7 +22,7 @@ use traj_core::metrics::{self, MetricError, Propagator, TrajectoryView};
 use traj_core::state::Vec2;
 use traj_core::weights::WeightsView;
 
-use crate::sample::core_engine::{CoreSampler, CoreSamples, Kernels, sample_core_with};
+use crate::sample::core_engine::{CoreSampler, CoreSamples, EngineError, Kernels, sample_core_with};
 
 /// Why guesses could not be made or checked.
 #[derive(Debug)]
@@ -43,8 +43,8 @@ pub enum GenerateError {
         /// Why it failed.
         source: MetricError,
     },
-    /// The sampler failed (the engine's message).
-    Sample(String),
+    /// The sampler failed.
+    Sample(EngineError),
 }
 
 impl fmt::Display for GenerateError {

@@ -177,3 +177,40 @@ fn few_step_guesses_from_the_polar_guess_reach_the_bar_beat_it_and_hold_the_ends
         from_polar.iterations
     );
 }
+
+#[test]
+fn requests_a_sampler_cannot_serve_get_typed_errors() {
+    use traj_core::langevin::{Known, OdeMethod, SamplerSettings};
+    use traj_host::sample::core_engine::EngineError;
+    let bytes = weights();
+    let view = WeightsView::from_bytes(bytes.as_slice()).expect("valid weights");
+    let n = view.header().nodes as usize;
+    let start = vec![0.5f32; 6 * n];
+    let (values, mask) = (vec![0.5f32; 6 * n], vec![false; 6 * n]);
+    let known = Known {
+        values: &values,
+        known: &mask,
+        guidance: 0.0,
+        shift: None,
+    };
+    let langevin = CoreSampler::Langevin(SamplerSettings::from_schedule(&view.header().schedule));
+    let ode = CoreSampler::Ode {
+        level_every: 10,
+        method: OdeMethod::Euler,
+    };
+    let run = |sampler: &CoreSampler, known, start| {
+        sample_core_with(&view, sampler, known, start, 0, 1, 1, Kernels::Exact, &|_, _, _| {})
+    };
+    let e = run(&langevin, None, Some(&start[..]))
+        .err()
+        .expect("a start image needs the few-step sampler");
+    assert!(matches!(e, EngineError::Unsupported(_)), "{e:?}");
+    let e = run(&ode, Some(known), None).err().expect("the ODE does not inpaint");
+    assert!(matches!(e, EngineError::Unsupported(_)), "{e:?}");
+    // A start image of the wrong length reaches the sampler, which refuses it for sample 0.
+    let e = run(&CoreSampler::Edm(EdmSettings::FROM_GUESS), None, Some(&start[..7]))
+        .err()
+        .expect("a short start image");
+    assert!(matches!(e, EngineError::Sample { first: 0, end: 1, .. }), "{e:?}");
+    assert!(e.to_string().starts_with("sample 0: "), "{e}");
+}

@@ -449,7 +449,7 @@ fn run_core(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
     let drawn = crate::sample::core_engine::sample_core_with(
         &view, &sampler, None, None, args.seed, args.count, threads, kernels, &progress,
     )
-    .map_err(CliError::Compute)?;
+    .map_err(|e| CliError::Compute(e.to_string()))?;
     let n = drawn.nodes;
     crate::interrupt::check()?;
     npy::write_f64(&args.out, &[args.count, 5, n], &drawn.trajectories).map_err(|source| CliError::Npy {

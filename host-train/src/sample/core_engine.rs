@@ -14,9 +14,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use traj_core::edm::{self, EdmSettings};
-use traj_core::langevin::{self, Known, OdeMethod, SamplerSettings};
-use traj_core::nn::Ncsnv2;
+use traj_core::langevin::{self, Known, OdeMethod, SampleError, SamplerSettings};
 use traj_core::nn::batch::{self, BatchScore, BatchScratch, Isa, LANES, Lanes};
+use traj_core::nn::{Ncsnv2, NnError};
 use traj_core::rng::NoiseStream;
 use traj_core::weights::WeightsView;
 
@@ -107,6 +107,49 @@ pub struct CoreSamples {
     pub kernels: Kernels,
 }
 
+/// Why the core engine could not draw the samples.
+#[derive(Debug)]
+pub enum EngineError {
+    /// The sampler cannot do what was asked: a start image for a sampler other than the few-step
+    /// one, or held entries for the probability-flow ODE.
+    Unsupported(&'static str),
+    /// The weights do not make a network, or cannot be packed for the batched kernels.
+    Network {
+        /// What was being done.
+        what: &'static str,
+        /// Why it failed.
+        source: NnError,
+    },
+    /// A sampler refused or failed on the samples `first..end` (global indices).
+    Sample {
+        /// The first sample of the failed task.
+        first: usize,
+        /// One past its last sample.
+        end: usize,
+        /// Why.
+        source: SampleError,
+    },
+    /// Ctrl-C stopped the sampling between tasks ([`crate::interrupt`]).
+    Interrupted,
+    /// A worker thread panicked, which leaves its output incomplete.
+    Thread,
+}
+
+impl std::fmt::Display for EngineError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            EngineError::Unsupported(m) => write!(f, "{m}"),
+            EngineError::Network { what, source } => write!(f, "{what}: {source}"),
+            EngineError::Sample { first, end, source } if *end == first + 1 => write!(f, "sample {first}: {source}"),
+            EngineError::Sample { first, end, source } => write!(f, "samples {first}..{end}: {source}"),
+            EngineError::Interrupted => write!(f, "{}", crate::interrupt::Interrupted),
+            EngineError::Thread => write!(f, "a sampling thread failed"),
+        }
+    }
+}
+
+impl std::error::Error for EngineError {}
+
 /// Draws `count` samples (global indices `0..count`, noise streams of `seed`) from the flat
 /// weights `view` on `threads` threads with annealed Langevin on the batched kernels;
 /// `progress(done, count, seconds)` after each sample (each group of 16 on that path).
@@ -119,7 +162,7 @@ pub fn sample_core(
     count: usize,
     threads: usize,
     progress: &(dyn Fn(usize, usize, f64) + Sync),
-) -> Result<CoreSamples, String> {
+) -> Result<CoreSamples, EngineError> {
     sample_core_with(
         view,
         &CoreSampler::Langevin(*settings),
@@ -147,17 +190,23 @@ pub fn sample_core_with(
     threads: usize,
     kernels: Kernels,
     progress: &(dyn Fn(usize, usize, f64) + Sync),
-) -> Result<CoreSamples, String> {
+) -> Result<CoreSamples, EngineError> {
     if start.is_some() && !matches!(sampler, CoreSampler::Edm(_)) {
-        return Err("only the EDM sampler starts from a given image".into());
+        return Err(EngineError::Unsupported(
+            "only the few-step (EDM) sampler starts from a given image",
+        ));
     }
     if known.is_some() && matches!(sampler, CoreSampler::Ode { .. }) {
-        return Err("the probability-flow ODE sampler does not inpaint; use Langevin or EDM".into());
+        return Err(EngineError::Unsupported(
+            "the probability-flow ODE sampler does not inpaint; use Langevin or EDM",
+        ));
     }
     let h = view.header();
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
-    let net = Ncsnv2::from_tensors(ngf, nodes, |name| view.get(name))
-        .map_err(|e| format!("the weights do not make a network: {e}"))?;
+    let net = Ncsnv2::from_tensors(ngf, nodes, |name| view.get(name)).map_err(|source| EngineError::Network {
+        what: "the weights do not make a network",
+        source,
+    })?;
     let kernels = kernels.for_sampler(sampler);
     let started = Instant::now();
     let trajectories = match (kernels, sampler) {
@@ -194,7 +243,7 @@ fn sample_exact(
     count: usize,
     threads: usize,
     progress: &(dyn Fn(usize, usize, f64) + Sync),
-) -> Result<Vec<f64>, String> {
+) -> Result<Vec<f64>, EngineError> {
     let h = view.header();
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
     let mut trajectories = vec![0.0f64; count * 5 * nodes];
@@ -229,7 +278,11 @@ fn sample_exact(
             };
             drawn
                 .and_then(|_| langevin::unscale(&h.scaling, image, slot))
-                .map_err(|e| format!("sample {j}: {e}"))
+                .map_err(|source| EngineError::Sample {
+                    first: j,
+                    end: j + 1,
+                    source,
+                })
         },
     )?;
     Ok(trajectories)
@@ -249,13 +302,13 @@ fn run_tasks<S>(
     threads: usize,
     init: impl Fn() -> S + Sync,
     progress: &(dyn Fn(usize, usize, f64) + Sync),
-    task: impl Fn(&mut S, usize, &mut [f64]) -> Result<(), String> + Sync,
-) -> Result<(), String> {
+    task: impl Fn(&mut S, usize, &mut [f64]) -> Result<(), EngineError> + Sync,
+) -> Result<(), EngineError> {
     let count = out.len() / sample_len.max(1);
     // Each task writes only its own slot: disjoint chunks handed out up front.
     let slots: Vec<Mutex<&mut [f64]>> = out.chunks_mut(per_task.max(1)).map(Mutex::new).collect();
     let (next, done) = (AtomicUsize::new(0), AtomicUsize::new(0));
-    let failure: Mutex<Option<String>> = Mutex::new(None);
+    let failure: Mutex<Option<EngineError>> = Mutex::new(None);
     let started = Instant::now();
     std::thread::scope(|scope| {
         for _ in 0..threads.max(1).min(slots.len().max(1)) {
@@ -268,7 +321,7 @@ fn run_tasks<S>(
                     }
                     if crate::interrupt::requested() {
                         if let Ok(mut f) = failure.lock() {
-                            f.get_or_insert(crate::interrupt::Interrupted.to_string());
+                            f.get_or_insert(EngineError::Interrupted);
                         }
                         return;
                     }
@@ -277,7 +330,8 @@ fn run_tasks<S>(
                             let samples = slot.len() / sample_len.max(1);
                             task(&mut state, t * per_task / sample_len.max(1), &mut slot).map(|()| samples)
                         }
-                        Err(_) => Err(format!("task {t}: its output slot was poisoned")),
+                        // A poisoned slot: the thread that held it panicked.
+                        Err(_) => Err(EngineError::Thread),
                     };
                     match result {
                         Ok(samples) => {
@@ -298,7 +352,7 @@ fn run_tasks<S>(
     match failure.into_inner() {
         Ok(None) => Ok(()),
         Ok(Some(e)) => Err(e),
-        Err(_) => Err("a sampling thread failed".into()),
+        Err(_) => Err(EngineError::Thread),
     }
 }
 
@@ -315,7 +369,7 @@ fn sample_batched(
     count: usize,
     threads: usize,
     progress: &(dyn Fn(usize, usize, f64) + Sync),
-) -> Result<Vec<f64>, String> {
+) -> Result<Vec<f64>, EngineError> {
     let h = view.header();
     let (ngf, nodes) = (h.ngf as usize, h.nodes as usize);
     let (image, traj) = (6 * nodes, 5 * nodes);
@@ -325,7 +379,10 @@ fn sample_batched(
     let mut packed_buf = vec![0f32; net.batch_weights_len()];
     let packed = &net
         .pack_batch_weights(&mut packed_buf)
-        .map_err(|e| format!("packing the weights: {e}"))?;
+        .map_err(|source| EngineError::Network {
+            what: "packing the weights",
+            source,
+        })?;
     let mut trajectories = vec![0.0f64; count * traj];
     let init = || {
         let lanes = vec![Lanes::ZERO; batch::lanes_len(ngf, nodes)];
@@ -350,7 +407,11 @@ fn sample_batched(
                 scratch: BatchScratch { lanes },
             };
             let images = &mut images[..size * image];
-            let what = |e: &dyn std::fmt::Display| format!("samples {first}..{}: {e}", first + size);
+            let what = |source| EngineError::Sample {
+                first,
+                end: first + size,
+                source,
+            };
             match sampler {
                 CoreSampler::Langevin(settings) => {
                     langevin::sample_batch(&mut score, &h.schedule, settings, known, &mut streams, buffers, images)
@@ -362,9 +423,9 @@ fn sample_batched(
                     "the probability-flow ODE runs on the exact kernels",
                 )),
             }
-            .map_err(|e| what(&e))?;
+            .map_err(what)?;
             for (im, tr) in images.chunks(image).zip(slot.chunks_mut(traj)) {
-                langevin::unscale(&h.scaling, im, tr).map_err(|e| what(&e))?;
+                langevin::unscale(&h.scaling, im, tr).map_err(what)?;
             }
             Ok(())
         },
