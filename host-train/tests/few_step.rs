@@ -201,16 +201,12 @@ fn requests_a_sampler_cannot_serve_get_typed_errors() {
     let run = |sampler: &CoreSampler, known, start| {
         sample_core_with(&view, sampler, known, start, 0, 1, 1, Kernels::Exact, &|_, _, _| {})
     };
-    let e = run(&langevin, None, Some(&start[..]))
-        .err()
-        .expect("a start image needs the few-step sampler");
+    let e = run(&langevin, None, Some(&start[..])).expect_err("a start image needs the few-step sampler");
     assert!(matches!(e, EngineError::Unsupported(_)), "{e:?}");
-    let e = run(&ode, Some(known), None).err().expect("the ODE does not inpaint");
+    let e = run(&ode, Some(known), None).expect_err("the ODE does not inpaint");
     assert!(matches!(e, EngineError::Unsupported(_)), "{e:?}");
     // A start image of the wrong length reaches the sampler, which refuses it for sample 0.
-    let e = run(&CoreSampler::Edm(EdmSettings::FROM_GUESS), None, Some(&start[..7]))
-        .err()
-        .expect("a short start image");
+    let e = run(&CoreSampler::Edm(EdmSettings::FROM_GUESS), None, Some(&start[..7])).expect_err("a short start image");
     assert!(matches!(e, EngineError::Sample { first: 0, end: 1, .. }), "{e:?}");
     assert!(e.to_string().starts_with("sample 0: "), "{e}");
 }
