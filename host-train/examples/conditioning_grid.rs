@@ -396,7 +396,8 @@ fn main() -> Result<(), String> {
                     tof_s,
                 };
                 let trajectories = if matches!(mode.sampler, Sampler::Polar) {
-                    let ends = traj_host::refine::Ends::of(&vec![0.0; 5 * n], n, boundary)?;
+                    let ends =
+                        traj_host::refine::Ends::of(&vec![0.0; 5 * n], n, boundary).map_err(|e| e.to_string())?;
                     traj_host::refine::polar(&ends)
                 } else {
                     let request = Request {

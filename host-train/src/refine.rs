@@ -64,7 +64,9 @@ impl Ends {
     /// The boundary conditions `boundary` sets for the guess `traj` (`[5, n]`): for
     /// [`Boundary::KeepEndpoints`] the guess's own times and end positions, for
     /// [`Boundary::Ephemeris`] uniform times over the time of flight and the planets.
-    pub fn of(traj: &[f64], n: usize, boundary: Boundary) -> Result<Ends, String> {
+    ///
+    /// Errors: a date outside the ephemeris (1800-2050).
+    pub fn of(traj: &[f64], n: usize, boundary: Boundary) -> Result<Ends, traj_core::ephemeris::EphemerisError> {
         match boundary {
             Boundary::KeepEndpoints => Ok(Ends {
                 times_s: traj[..n].to_vec(),
@@ -73,8 +75,8 @@ impl Ends {
             }),
             Boundary::Ephemeris { depart_mjd2000, tof_s } => {
                 use traj_core::ephemeris::{Body, position_planar_km};
-                let r1 = position_planar_km(Body::Earth, depart_mjd2000).map_err(|e| e.to_string())?;
-                let r2 = position_planar_km(Body::Mars, depart_mjd2000 + tof_s / DAY_S).map_err(|e| e.to_string())?;
+                let r1 = position_planar_km(Body::Earth, depart_mjd2000)?;
+                let r2 = position_planar_km(Body::Mars, depart_mjd2000 + tof_s / DAY_S)?;
                 let times_s = (0..n).map(|k| tof_s * k as f64 / (n - 1) as f64).collect();
                 Ok(Ends { times_s, r1, r2 })
             }

@@ -49,23 +49,53 @@ impl NoiseSchedule {
     }
 
     /// Checks that the schedule is usable.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ScheduleError> {
         if !(self.sigma_max.is_finite()
             && self.sigma_min.is_finite()
             && self.sigma_min > 0.0
             && self.sigma_max > self.sigma_min)
         {
-            return Err(format!(
-                "noise levels need 0 < sigma_min < sigma_max, got {} and {}",
-                self.sigma_min, self.sigma_max
-            ));
+            return Err(ScheduleError::Range {
+                sigma_min: self.sigma_min,
+                sigma_max: self.sigma_max,
+            });
         }
         if self.levels < 2 {
-            return Err(format!("need at least 2 noise levels, got {}", self.levels));
+            return Err(ScheduleError::TooFewLevels(self.levels));
         }
         Ok(())
     }
 }
+
+/// A noise schedule that cannot be used.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ScheduleError {
+    /// Not `0 < sigma_min < sigma_max`, both finite (scaled units).
+    Range {
+        /// The smallest level.
+        sigma_min: f64,
+        /// The largest level.
+        sigma_max: f64,
+    },
+    /// Fewer than 2 levels.
+    TooFewLevels(usize),
+}
+
+impl std::fmt::Display for ScheduleError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ScheduleError::Range { sigma_min, sigma_max } => {
+                write!(
+                    f,
+                    "noise levels need 0 < sigma_min < sigma_max, got {sigma_min} and {sigma_max}"
+                )
+            }
+            ScheduleError::TooFewLevels(l) => write!(f, "need at least 2 noise levels, got {l}"),
+        }
+    }
+}
+
+impl std::error::Error for ScheduleError {}
 
 /// Annealed Langevin dynamics: for each level i, `alpha_i = eps sigma_i^2 / sigma_L^2` and
 /// `steps_per_level` updates `x += alpha_i s(x, sigma_i) + sqrt(2 alpha_i) z`; then, if
@@ -118,23 +148,26 @@ mod tests {
 
     #[test]
     fn bad_schedules_are_rejected() {
-        assert!(
+        assert_eq!(
             NoiseSchedule {
                 sigma_max: 1.0,
                 sigma_min: 2.0,
                 levels: 10
             }
-            .validate()
-            .is_err()
+            .validate(),
+            Err(ScheduleError::Range {
+                sigma_min: 2.0,
+                sigma_max: 1.0
+            })
         );
-        assert!(
+        assert_eq!(
             NoiseSchedule {
                 sigma_max: 1.0,
                 sigma_min: 0.1,
                 levels: 1
             }
-            .validate()
-            .is_err()
+            .validate(),
+            Err(ScheduleError::TooFewLevels(1))
         );
         assert!(
             NoiseSchedule {
