@@ -303,15 +303,38 @@ pub struct Scaling {
     pub ranges: [Range; 5],
 }
 
+/// A `meta.json` whose scaling cannot be read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ScalingError {
+    /// No `t_max_s` number.
+    NoTimeScale,
+    /// `ranges.<row>` is not `[min, max]` (the row's name).
+    NotARange(&'static str),
+    /// A time scale that is not positive, or a range with `max <= min` (or NaN).
+    Degenerate,
+}
+
+impl fmt::Display for ScalingError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ScalingError::NoTimeScale => write!(f, "meta.json: no t_max_s"),
+            ScalingError::NotARange(name) => write!(f, "meta.json: ranges.{name} is not [min, max]"),
+            ScalingError::Degenerate => write!(f, "meta.json: degenerate scaling ranges"),
+        }
+    }
+}
+
+impl std::error::Error for ScalingError {}
+
 impl Scaling {
     /// Reads the scaling from a dataset's `meta.json` (`t_max_s` and `ranges`).
-    pub fn from_meta(meta: &serde_json::Value) -> Result<Scaling, String> {
-        let t_max_s = meta["t_max_s"].as_f64().ok_or("meta.json: no t_max_s")?;
+    pub fn from_meta(meta: &serde_json::Value) -> Result<Scaling, ScalingError> {
+        let t_max_s = meta["t_max_s"].as_f64().ok_or(ScalingError::NoTimeScale)?;
         let mut ranges = [Range { min: 0.0, max: 0.0 }; 5];
         for (range, name) in ranges.iter_mut().zip(ROW_NAMES) {
             let pair = &meta["ranges"][name];
             let (Some(min), Some(max)) = (pair[0].as_f64(), pair[1].as_f64()) else {
-                return Err(format!("meta.json: ranges.{name} is not [min, max]"));
+                return Err(ScalingError::NotARange(name));
             };
             *range = Range { min, max };
         }
@@ -321,7 +344,7 @@ impl Scaling {
                 .iter()
                 .any(|r| r.max.is_nan() || r.min.is_nan() || r.max <= r.min)
         {
-            return Err("meta.json: degenerate scaling ranges".into());
+            return Err(ScalingError::Degenerate);
         }
         Ok(Scaling { t_max_s, ranges })
     }

@@ -71,23 +71,53 @@ pub fn tch_forward_f32(
     Vec::<f32>::try_from(&out.f_contiguous()?.f_reshape([-1])?)
 }
 
+/// A run whose settings make no flat-file header.
+#[derive(Debug)]
+pub enum FlatHeaderError {
+    /// A setting does not fit the header's 32-bit field.
+    DoesNotFit {
+        /// The setting.
+        what: &'static str,
+        /// Its value.
+        value: String,
+    },
+    /// The header the settings make does not validate.
+    Invalid(traj_core::weights::FormatError),
+}
+
+impl std::fmt::Display for FlatHeaderError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            FlatHeaderError::DoesNotFit { what, value } => write!(f, "{what} {value} does not fit the header"),
+            FlatHeaderError::Invalid(e) => write!(f, "the run's settings make no valid header: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for FlatHeaderError {}
+
 /// The flat-file header a run's weights carry: architecture, image size, the run's noise
 /// schedule and Langevin settings, the dataset scaling and the checkpoint's step.
-///
-/// Errors: a message when a setting does not fit the header or the header does not validate.
-pub fn flat_header(run: &LoadedRun) -> Result<Header, String> {
+pub fn flat_header(run: &LoadedRun) -> Result<Header, FlatHeaderError> {
     let cfg = &run.config;
-    let int = |v: i64, what: &str| u32::try_from(v).map_err(|_| format!("{what} {v} does not fit the header"));
-    let levels = u32::try_from(cfg.schedule.levels).map_err(|_| "too many noise levels".to_owned())?;
-    let steps_per_level =
-        u32::try_from(cfg.langevin.steps_per_level).map_err(|_| "too many Langevin steps".to_owned())?;
+    fn field<T: Copy + std::fmt::Display>(v: T, what: &'static str) -> Result<u32, FlatHeaderError>
+    where
+        u32: TryFrom<T>,
+    {
+        u32::try_from(v).map_err(|_| FlatHeaderError::DoesNotFit {
+            what,
+            value: v.to_string(),
+        })
+    }
+    let levels = field(cfg.schedule.levels, "noise levels")?;
+    let steps_per_level = field(cfg.langevin.steps_per_level, "Langevin steps per level")?;
     let ranges = run.scaling.ranges.map(|r| Range { min: r.min, max: r.max });
     let header = Header {
         architecture: Architecture::Ncsnv2,
-        ngf: int(cfg.model.ngf, "ngf")?,
+        ngf: field(cfg.model.ngf, "ngf")?,
         channels: 1,
         rows: 6,
-        nodes: int(cfg.model.nodes, "nodes")?,
+        nodes: field(cfg.model.nodes, "nodes")?,
         schedule: Schedule {
             sigma_max: cfg.schedule.sigma_max,
             sigma_min: cfg.schedule.sigma_min,
@@ -102,8 +132,6 @@ pub fn flat_header(run: &LoadedRun) -> Result<Header, String> {
         },
         train_steps: run.step,
     };
-    header
-        .validate()
-        .map_err(|e| format!("the run's settings make no valid header: {e}"))?;
+    header.validate().map_err(FlatHeaderError::Invalid)?;
     Ok(header)
 }

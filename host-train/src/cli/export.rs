@@ -174,7 +174,7 @@ fn from_flat(path: &Path) -> Result<Source, CliError> {
 /// [`crate::export::flat_header`] as a CLI error.
 #[cfg(feature = "torch")]
 pub fn header_for(run: &LoadedRun) -> Result<Header, CliError> {
-    crate::export::flat_header(run).map_err(CliError::Compute)
+    crate::export::flat_header(run).map_err(|e| CliError::Compute(e.to_string()))
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<(), CliError> {

@@ -7,7 +7,7 @@
 
 use serde_json::{Value, json};
 use traj_core::constants::DAY_S;
-use traj_core::metrics::{self, EndpointMiss, LambertComparison, Propagator, TrajectoryView};
+use traj_core::metrics::{self, EndpointMiss, LambertComparison, MetricError, Propagator, TrajectoryView};
 
 /// The summarised per-trajectory numbers, in report order (the fields of `traj drn`).
 pub const FIELDS: [&str; 8] = [
@@ -36,18 +36,18 @@ pub struct MetricOptions {
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrajectoryMetrics {
     /// Dynamics residual norm.
-    pub drn: Result<f64, String>,
+    pub drn: Result<f64, MetricError>,
     /// The DRN of the 16 condensed nodes.
-    pub edrn: Result<f64, String>,
+    pub edrn: Result<f64, MetricError>,
     /// Velocity differences to the Lambert arc of the same endpoints.
-    pub lambert: Result<LambertComparison, String>,
+    pub lambert: Result<LambertComparison, MetricError>,
     /// Distances of the endpoints to Earth and Mars, and the inferred departure.
-    pub endpoints: Result<EndpointMiss, String>,
+    pub endpoints: Result<EndpointMiss, MetricError>,
     /// Last time minus first time, days (when the time row is finite).
     pub tof_days: Option<f64>,
     /// `|[dx/AU, dy/AU, dvx/(30 km/s), dvy/(30 km/s)]|` per segment (`n - 1` values),
     /// when asked for.
-    pub defects: Option<Result<Vec<f64>, String>>,
+    pub defects: Option<Result<Vec<f64>, MetricError>>,
 }
 
 impl TrajectoryMetrics {
@@ -71,27 +71,27 @@ impl TrajectoryMetrics {
     }
 
     /// The first failure in the order DRN, EDRN, Lambert, endpoints, defects.
-    pub fn first_error(&self) -> Option<(&'static str, &str)> {
+    pub fn first_error(&self) -> Option<(&'static str, MetricError)> {
         self.errors().into_iter().next()
     }
 
-    /// Every failure: (metric, message).
-    pub fn errors(&self) -> Vec<(&'static str, &str)> {
+    /// Every failure: (metric, why).
+    pub fn errors(&self) -> Vec<(&'static str, MetricError)> {
         let mut e = Vec::new();
-        if let Err(m) = &self.drn {
-            e.push(("drn", m.as_str()));
+        if let Err(m) = self.drn {
+            e.push(("drn", m));
         }
-        if let Err(m) = &self.edrn {
-            e.push(("edrn", m.as_str()));
+        if let Err(m) = self.edrn {
+            e.push(("edrn", m));
         }
         if let Err(m) = &self.lambert {
-            e.push(("lambert", m.as_str()));
+            e.push(("lambert", *m));
         }
         if let Err(m) = &self.endpoints {
-            e.push(("endpoints", m.as_str()));
+            e.push(("endpoints", *m));
         }
         if let Some(Err(m)) = &self.defects {
-            e.push(("defects", m.as_str()));
+            e.push(("defects", *m));
         }
         e
     }
@@ -100,7 +100,7 @@ impl TrajectoryMetrics {
     /// the first failure.
     pub fn drn_json(&self) -> Value {
         if let Some((_, e)) = self.first_error() {
-            return json!({ "error": e });
+            return json!({ "error": e.to_string() });
         }
         let f = |name| self.field(name);
         json!({
@@ -125,8 +125,10 @@ impl TrajectoryMetrics {
         }
         let errors = self.errors();
         if !errors.is_empty() {
-            let e: serde_json::Map<String, Value> =
-                errors.into_iter().map(|(k, v)| (k.to_string(), json!(v))).collect();
+            let e: serde_json::Map<String, Value> = errors
+                .into_iter()
+                .map(|(k, v)| (k.to_string(), json!(v.to_string())))
+                .collect();
             m.insert("errors".into(), Value::Object(e));
         }
         Value::Object(m)
@@ -134,7 +136,7 @@ impl TrajectoryMetrics {
 }
 
 /// The scaled defect norm of each of the `n - 1` segments.
-pub fn defect_norms(view: &TrajectoryView<'_>, propagator: &Propagator) -> Result<Vec<f64>, metrics::MetricError> {
+pub fn defect_norms(view: &TrajectoryView<'_>, propagator: &Propagator) -> Result<Vec<f64>, MetricError> {
     let mut out = Vec::with_capacity(view.len() - 1);
     metrics::segment_defects(view, propagator, |_, d| {
         out.push(d.iter().map(|c| c * c).sum::<f64>().sqrt())
@@ -150,25 +152,23 @@ pub fn trajectory_metrics(rows: &[f64], n: usize, opts: &MetricOptions) -> Traje
     let view = match TrajectoryView::new(rows, n) {
         Ok(v) => v,
         Err(e) => {
-            let e = e.to_string();
             return TrajectoryMetrics {
-                drn: Err(e.clone()),
-                edrn: Err(e.clone()),
-                lambert: Err(e.clone()),
-                endpoints: Err(e.clone()),
+                drn: Err(e),
+                edrn: Err(e),
+                lambert: Err(e),
+                endpoints: Err(e),
                 tof_days,
                 defects: opts.defects.then_some(Err(e)),
             };
         }
     };
-    let s = |e: metrics::MetricError| e.to_string();
     TrajectoryMetrics {
-        drn: metrics::drn(&view, &opts.propagator).map_err(s),
-        edrn: metrics::edrn(&view, &opts.propagator).map_err(s),
-        lambert: metrics::lambert_comparison(&view).map_err(s),
-        endpoints: metrics::endpoint_miss(&view, opts.window_mjd2000).map_err(s),
+        drn: metrics::drn(&view, &opts.propagator),
+        edrn: metrics::edrn(&view, &opts.propagator),
+        lambert: metrics::lambert_comparison(&view),
+        endpoints: metrics::endpoint_miss(&view, opts.window_mjd2000),
         tof_days,
-        defects: opts.defects.then(|| defect_norms(&view, &opts.propagator).map_err(s)),
+        defects: opts.defects.then(|| defect_norms(&view, &opts.propagator)),
     }
 }
 

@@ -188,7 +188,7 @@ pub enum ScheduleSpec {
 
 impl ScheduleSpec {
     /// Parses `auto`, `paper` or `SIGMA_MAX,SIGMA_MIN,L` (the `--sigmas` flag).
-    pub fn parse(text: &str) -> Result<ScheduleSpec, String> {
+    pub fn parse(text: &str) -> Result<ScheduleSpec, SigmasError> {
         match text.trim() {
             "auto" => return Ok(ScheduleSpec::Auto),
             "paper" => return Ok(ScheduleSpec::Paper),
@@ -196,23 +196,45 @@ impl ScheduleSpec {
         }
         let parts: Vec<&str> = text.split(',').map(str::trim).collect();
         let [a, b, l] = parts.as_slice() else {
-            return Err(format!(
-                "--sigmas: expected auto, paper or SIGMA_MAX,SIGMA_MIN,L, got {text:?}"
-            ));
+            return Err(SigmasError::Form(text.to_owned()));
         };
-        let num = |s: &str| s.parse::<f64>().map_err(|_| format!("--sigmas: not a number: {s:?}"));
-        let levels = l
-            .parse::<usize>()
-            .map_err(|_| format!("--sigmas: L must be a whole number, got {l:?}"))?;
+        let num = |s: &str| s.parse::<f64>().map_err(|_| SigmasError::NotANumber(s.to_owned()));
+        let levels = l.parse::<usize>().map_err(|_| SigmasError::Levels((*l).to_owned()))?;
         let s = NoiseSchedule {
             sigma_max: num(a)?,
             sigma_min: num(b)?,
             levels,
         };
-        s.validate().map_err(|e| format!("--sigmas: {e}"))?;
+        s.validate().map_err(SigmasError::Schedule)?;
         Ok(ScheduleSpec::Explicit(s))
     }
 }
+
+/// A `--sigmas` value that [`ScheduleSpec::parse`] refuses.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SigmasError {
+    /// Not `auto`, `paper` or three comma-separated values (the text).
+    Form(String),
+    /// A sigma that is not a number (the text).
+    NotANumber(String),
+    /// A level count that is not a whole number (the text).
+    Levels(String),
+    /// Values that make no usable schedule.
+    Schedule(crate::schedule::ScheduleError),
+}
+
+impl std::fmt::Display for SigmasError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SigmasError::Form(t) => write!(f, "--sigmas: expected auto, paper or SIGMA_MAX,SIGMA_MIN,L, got {t:?}"),
+            SigmasError::NotANumber(t) => write!(f, "--sigmas: not a number: {t:?}"),
+            SigmasError::Levels(t) => write!(f, "--sigmas: L must be a whole number, got {t:?}"),
+            SigmasError::Schedule(e) => write!(f, "--sigmas: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for SigmasError {}
 
 fn merge(base: &mut toml::Table, over: toml::Table) {
     for (k, v) in over {
@@ -514,8 +536,19 @@ mod tests {
             ScheduleSpec::parse("10,0.01,260").unwrap(),
             ScheduleSpec::Explicit(NoiseSchedule::paper(64))
         );
-        assert!(ScheduleSpec::parse("0.01,10,260").is_err());
-        assert!(ScheduleSpec::parse("1,2").is_err());
+        assert!(matches!(
+            ScheduleSpec::parse("0.01,10,260"),
+            Err(SigmasError::Schedule(_))
+        ));
+        assert!(matches!(ScheduleSpec::parse("1,2"), Err(SigmasError::Form(_))));
+        assert!(matches!(
+            ScheduleSpec::parse("ten,0.01,260"),
+            Err(SigmasError::NotANumber(_))
+        ));
+        assert!(matches!(
+            ScheduleSpec::parse("10,0.01,2.5"),
+            Err(SigmasError::Levels(_))
+        ));
     }
 
     #[test]

@@ -179,7 +179,7 @@ pub fn load(dir: &Path, nodes: i64, device: Device) -> Result<TrainData, TrainEr
         source: e,
     })?;
     let meta: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(&meta_path, e.to_string()))?;
-    let scaling = Scaling::from_meta(&meta).map_err(|e| bad(&meta_path, e))?;
+    let scaling = Scaling::from_meta(&meta).map_err(|e| bad(&meta_path, e.to_string()))?;
     let meta_nodes = meta["nodes"].as_i64().ok_or_else(|| bad(&meta_path, "no nodes"))?;
     if meta_nodes != nodes {
         return Err(TrainError::Config(format!(

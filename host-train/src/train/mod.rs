@@ -120,9 +120,9 @@ pub fn load_run(run_dir: &Path, device: Device) -> Result<LoadedRun, TrainError>
         path: scaling_path.clone(),
         message: e.to_string(),
     })?;
-    let scaling = Scaling::from_meta(&value).map_err(|m| TrainError::Checkpoint {
+    let scaling = Scaling::from_meta(&value).map_err(|e| TrainError::Checkpoint {
         path: scaling_path.clone(),
-        message: m,
+        message: e.to_string(),
     })?;
     let mut vs = nn::VarStore::new(device);
     let model = Ncsnv2::new(&vs.root(), &config.model);
