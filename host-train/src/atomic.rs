@@ -2,10 +2,12 @@
 //! never a torn write.
 //!
 //! The bytes go to a temporary file in the target's own directory (same filesystem, so the
-//! final `rename` is atomic on POSIX), named `.<name>.tmp-<pid>-<counter>`, created with
-//! `create_new` so two writers never share one. The file is flushed and `sync_all`ed before
-//! the rename, and the directory is synced after it (best effort). On any error, or a panic
-//! in the caller's writer, the temporary file is removed and the target is left untouched.
+//! final `rename` is atomic on POSIX), named `.<name>.tmp-<random>`: the `tempfile` crate
+//! creates it exclusively (so two writers never share one) and removes it when its handle is
+//! dropped unless it was persisted. The file is flushed and `sync_all`ed before the rename,
+//! and the directory is synced after it (best effort; `tempfile` does not sync directories).
+//! On any error, or a panic in the caller's writer, the temporary file is removed and the
+//! target is left untouched.
 //!
 //! A command that writes several files that belong together (a dataset's arrays and metadata,
 //! guesses and their report) wraps them in a [`Group`]: while one is open on a thread, each
@@ -20,16 +22,14 @@
 
 use std::cell::RefCell;
 use std::ffi::OsString;
-use std::fs::{self, File, OpenOptions};
+use std::fs::{self, File};
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+
+use tempfile::TempPath;
 
 /// Buffer size of the writer handed to [`write_atomic_with`]: 1 MiB.
 const BUF_BYTES: usize = 1 << 20;
-
-/// Distinguishes temporary files of one process.
-static COUNTER: AtomicU64 = AtomicU64::new(0);
 
 /// Replaces `path` with `bytes`, atomically.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
@@ -45,16 +45,19 @@ where
     F: FnOnce(&mut BufWriter<File>) -> io::Result<()>,
 {
     let (dir, name) = split_target(path)?;
-    let tmp = temp_path(&dir, &name);
-    let file = OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&tmp)
-        .map_err(|e| context(e, "creating temporary file", &tmp))?;
-    // From here on the guard removes `tmp` unless the rename succeeded.
-    let mut guard = TempGuard {
-        path: Some(tmp.clone()),
-    };
+    let mut prefix = OsString::from(".");
+    prefix.push(&name);
+    prefix.push(".tmp-");
+    // From here on dropping `tmp` removes the file, unless it was renamed onto the target.
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(&prefix).rand_bytes(8);
+    // `tempfile` makes owner-only files by default; an output gets File::create's mode.
+    #[cfg(unix)]
+    builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666));
+    let (file, tmp) = builder
+        .tempfile_in(&dir)
+        .map_err(|e| context(e, "creating a temporary file for", path))?
+        .into_parts();
 
     let mut writer = BufWriter::with_capacity(BUF_BYTES, file);
     write(&mut writer)?;
@@ -64,29 +67,29 @@ where
     file.sync_all().map_err(|e| context(e, "syncing", path))?;
     drop(file);
 
-    let grouped = GROUP.with(|g| {
-        g.borrow_mut().as_mut().map(|pending| {
+    // The group renames it at its commit, or removes it by dropping it.
+    let ungrouped = GROUP.with(|g| match g.borrow_mut().as_mut() {
+        Some(pending) => {
             pending.push(Pending {
-                tmp: tmp.clone(),
+                tmp,
                 target: path.to_path_buf(),
                 dir: dir.clone(),
-            })
-        })
+            });
+            None
+        }
+        None => Some(tmp),
     });
-    if grouped.is_some() {
-        // The group renames it at its commit, or removes it.
-        guard.path = None;
-        return Ok(());
+    if let Some(tmp) = ungrouped {
+        tmp.persist(path)
+            .map_err(|e| context(e.error, "renaming temporary file onto", path))?;
+        sync_dir(&dir);
     }
-    fs::rename(&tmp, path).map_err(|e| context(e, "renaming temporary file onto", path))?;
-    guard.path = None;
-    sync_dir(&dir);
     Ok(())
 }
 
-/// A complete temporary file waiting for its group's commit.
+/// A complete temporary file waiting for its group's commit (removed if dropped).
 struct Pending {
-    tmp: PathBuf,
+    tmp: TempPath,
     target: PathBuf,
     dir: PathBuf,
 }
@@ -142,31 +145,24 @@ impl Group {
             return Ok(());
         }
         let pending = GROUP.with(|g| g.borrow_mut().take()).unwrap_or_default();
-        let mut first_error = None;
+        // Dropping a pending file removes it: the rest after a failed rename, and the failed
+        // one (its `PathPersistError` hands it back).
         for p in pending {
-            if first_error.is_some() {
-                let _ = fs::remove_file(&p.tmp);
-                continue;
-            }
-            match fs::rename(&p.tmp, &p.target) {
-                Ok(()) => sync_dir(&p.dir),
-                Err(e) => {
-                    let _ = fs::remove_file(&p.tmp);
-                    first_error = Some(context(e, "renaming temporary file onto", &p.target));
-                }
-            }
+            p.tmp
+                .persist(&p.target)
+                .map_err(|e| context(e.error, "renaming temporary file onto", &p.target))?;
+            sync_dir(&p.dir);
         }
-        first_error.map_or(Ok(()), Err)
+        Ok(())
     }
 }
 
 impl Drop for Group {
     fn drop(&mut self) {
         if self.outer {
-            // Committed groups have taken their list already; otherwise nothing is renamed.
-            for p in GROUP.with(|g| g.borrow_mut().take()).unwrap_or_default() {
-                let _ = fs::remove_file(&p.tmp);
-            }
+            // Committed groups have taken their list already; otherwise dropping the list
+            // removes every file of it and renames nothing.
+            drop(GROUP.with(|g| g.borrow_mut().take()));
         }
     }
 }
@@ -212,15 +208,6 @@ fn split_target(path: &Path) -> io::Result<(PathBuf, OsString)> {
     }
 }
 
-/// `<dir>/.<name>.tmp-<pid>-<counter>`.
-fn temp_path(dir: &Path, name: &OsString) -> PathBuf {
-    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-    let mut tmp_name = OsString::from(".");
-    tmp_name.push(name);
-    tmp_name.push(format!(".tmp-{}-{n}", std::process::id()));
-    dir.join(tmp_name)
-}
-
 /// Makes the rename durable. Best effort: some filesystems refuse to sync a directory, and
 /// by now the data itself is synced and in place.
 fn sync_dir(dir: &Path) {
@@ -237,31 +224,19 @@ fn context(e: io::Error, doing: &str, path: &Path) -> io::Error {
     io::Error::new(e.kind(), format!("{doing} {}: {e}", path.display()))
 }
 
-/// Removes the temporary file on every exit path that did not rename it.
-struct TempGuard {
-    path: Option<PathBuf>,
-}
-
-impl Drop for TempGuard {
-    fn drop(&mut self) {
-        if let Some(p) = self.path.take() {
-            let _ = fs::remove_file(p);
-        }
-    }
-}
-
 /// Helpers for the tests of this crate's file-writing modules.
 #[cfg(test)]
 pub(crate) mod testutil {
     use super::*;
 
-    /// A fresh, empty directory under the system temp dir, unique to this call.
+    /// A fresh, empty directory under the system temp dir, unique to this call (the test
+    /// removes it).
     pub(crate) fn scratch_dir(tag: &str) -> PathBuf {
-        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let d = std::env::temp_dir().join(format!("traj-test-{tag}-{}-{n}", std::process::id()));
-        let _ = fs::remove_dir_all(&d);
-        fs::create_dir_all(&d).unwrap();
-        d
+        tempfile::Builder::new()
+            .prefix(&format!("traj-test-{tag}-"))
+            .tempdir()
+            .unwrap()
+            .keep()
     }
 }
 
@@ -434,14 +409,32 @@ mod tests {
         assert_eq!(err.kind(), io::ErrorKind::InvalidInput);
     }
 
+    #[cfg(unix)]
+    #[test]
+    fn the_file_gets_the_mode_file_create_gives() {
+        use std::os::unix::fs::PermissionsExt;
+        let d = scratch_dir("mode");
+        File::create(d.join("plain")).unwrap();
+        write_atomic(&d.join("atomic"), b"x").unwrap();
+        let mode = |name: &str| fs::metadata(d.join(name)).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode("atomic"), mode("plain"));
+        fs::remove_dir_all(d).unwrap();
+    }
+
     #[test]
     fn temp_names_are_unique_and_hidden() {
-        let d = Path::new("/x");
-        let name = OsString::from("f.npy");
-        let a = temp_path(d, &name);
-        let b = temp_path(d, &name);
-        assert_ne!(a, b);
-        let a = a.file_name().unwrap().to_string_lossy().into_owned();
-        assert!(a.starts_with(".f.npy.tmp-"), "{a}");
+        // Two pending writes of one target in an open group: two hidden temporary files
+        // beside it, removed when the group is dropped uncommitted.
+        let d = scratch_dir("tempnames");
+        let group = Group::begin();
+        write_atomic(&d.join("f.npy"), b"1").unwrap();
+        write_atomic(&d.join("f.npy"), b"2").unwrap();
+        let names = entries(&d);
+        assert_eq!(names.len(), 2, "{names:?}");
+        assert_ne!(names[0], names[1]);
+        assert!(names.iter().all(|n| n.starts_with(".f.npy.tmp-")), "{names:?}");
+        drop(group);
+        assert!(entries(&d).is_empty());
+        fs::remove_dir_all(d).unwrap();
     }
 }
