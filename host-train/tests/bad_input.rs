@@ -22,11 +22,9 @@ fn traj(args: &[&str]) -> Output {
         .expect("run traj")
 }
 
+/// A fresh, empty folder for one test.
 fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("traj-bad-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    traj_test_support::scratch_dir(&format!("bad-{name}"))
 }
 
 fn s(p: &Path) -> &str {

@@ -23,10 +23,9 @@ fn json_of(out: &Output) -> Value {
     serde_json::from_str(&text).expect("valid JSON")
 }
 
+/// A path for one test's output folder, not created (the command creates it).
 fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("traj-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+    traj_test_support::scratch_dir(&format!("cli-{name}")).join("out")
 }
 
 #[test]

@@ -45,11 +45,9 @@ fn python_with_torch() -> Option<PathBuf> {
     None
 }
 
+/// A fresh, empty folder for one test.
 fn scratch_dir(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("model-vs-pytorch-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    traj_test_support::scratch_dir(&format!("model-vs-pytorch-{name}"))
 }
 
 /// Builds the Rust model, moves the IN++ parameters away from their init (so that alpha,

@@ -264,11 +264,9 @@ fn python_with_onnx() -> Result<PathBuf, String> {
     ))
 }
 
+/// A fresh, empty folder for one test.
 fn scratch_dir(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("onnx-export-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    traj_test_support::scratch_dir(&format!("onnx-export-{name}"))
 }
 
 /// Writes the model and, per input set, x, sigma and the tch score; runs onnx_check.py;

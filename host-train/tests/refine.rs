@@ -26,10 +26,9 @@ fn json_of(out: &Output) -> Value {
     serde_json::from_slice(&out.stdout).expect("one JSON object")
 }
 
+/// A path for one test's output folder, not created (the command creates it).
 fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("traj-refine-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+    traj_test_support::scratch_dir(&format!("refine-{name}")).join("out")
 }
 
 fn p(path: &Path) -> &str {

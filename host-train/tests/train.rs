@@ -25,10 +25,9 @@ fn ok(out: Output) -> Output {
     out
 }
 
+/// A path for one test's output folder, not created (the command creates it).
 fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("traj-train-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+    traj_test_support::scratch_dir(&format!("train-{name}")).join("out")
 }
 
 /// The 16-node dataset, generated once per test process by the binary itself.

@@ -6,6 +6,8 @@
 //! can opt out with `TRAJ_ALLOW_SKIP=1` (never set in CI): the test then writes a `SKIPPED`
 //! line straight to stdout (past libtest's capture) and returns, and `cargo xtask test`
 //! counts it as skipped, not passed.
+//!
+//! It also makes the tests' scratch folders ([`scratch_dir`]).
 
 use std::io::Write;
 
@@ -33,4 +35,15 @@ pub fn missing_tool(test: &str, why: &str) {
     let mut out = std::io::stdout().lock();
     let _ = writeln!(out, "{SKIPPED}{test}: {why}");
     let _ = out.flush();
+}
+
+/// A fresh, empty folder for a test's files, unique to this call (a random name under the
+/// system temp dir that starts `traj-<tag>-`). It is kept after the test, for a look at what a
+/// failing test wrote; a test that passes may remove it.
+pub fn scratch_dir(tag: &str) -> std::path::PathBuf {
+    tempfile::Builder::new()
+        .prefix(&format!("traj-{tag}-"))
+        .tempdir()
+        .unwrap_or_else(|e| panic!("a scratch folder under {}: {e}", std::env::temp_dir().display()))
+        .keep()
 }
