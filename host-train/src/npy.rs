@@ -1111,27 +1111,4 @@ print("numpy", np.__version__, "ok")
         assert!(matches!(read_f64(&d.join("np_u1.npy")), Err(NpyError::UnsupportedDtype(s)) if s == "|u1"));
         std::fs::remove_dir_all(d).unwrap();
     }
-
-    /// Dataset-sized write and read (26019 x 5 x 1024 f64, 1.07 GB). Run with
-    /// `cargo test --release -p traj-host --lib npy -- --ignored --nocapture`.
-    #[test]
-    #[ignore = "writes 1 GB"]
-    fn throughput_dataset_size() {
-        let d = scratch_dir("npy-big");
-        let shape = [26019, 5, 1024];
-        let x = ramp(shape.iter().product());
-        let p = d.join("big.npy");
-        let t = std::time::Instant::now();
-        write_f64(&p, &shape, &x).unwrap();
-        let w = t.elapsed();
-        let t = std::time::Instant::now();
-        let a = read_f64(&p).unwrap();
-        let r = t.elapsed();
-        assert!(a.data == x);
-        println!(
-            "26019x5x1024 f64 ({} MB): write {w:.2?} (incl. fsync), read {r:.2?}",
-            x.len() * 8 / 1_000_000
-        );
-        std::fs::remove_dir_all(d).unwrap();
-    }
 }

@@ -8,15 +8,14 @@
 //! The python is `$TRAJ_PYTHON`, else `<repo>/.venv/bin/python`; when neither imports torch
 //! the tests fail (`TRAJ_ALLOW_SKIP=1` skips them instead: `traj_test_support`).
 //!
-//! `cargo test -p traj-host --test model_vs_pytorch -- --ignored --nocapture timing` prints
-//! CPU timings (2 threads) of the Rust model next to PyTorch's.
+//! The timings of the tch model against PyTorch's are benchmarks, not tests:
+//! `cargo bench -p traj-host --bench peers -- forward train`, and `--bench parts` for where a
+//! training step's time goes.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Mutex;
-use std::time::Instant;
 
-use tch::nn::OptimizerConfig;
 use tch::{Device, Kind, Tensor, nn};
 use traj_host::model::{ModelConfig, Ncsnv2, parameter_count};
 
@@ -178,90 +177,4 @@ fn pytorch_rejects_a_renamed_variable() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("3_2_conv.weight"), "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// Seconds per call of `f`: the fastest of five rounds of `reps` calls each, after one
-/// warm-up call (the fastest round is the least disturbed by other work on the machine).
-fn time_per_call(reps: usize, mut f: impl FnMut()) -> f64 {
-    f();
-    (0..5)
-        .map(|_| {
-            let start = Instant::now();
-            for _ in 0..reps {
-                f();
-            }
-            start.elapsed().as_secs_f64() / reps as f64
-        })
-        .fold(f64::INFINITY, f64::min)
-}
-
-/// Forward at batch 1 / 32 / 100 and a DSM training step (forward, backward, Adam) at batch
-/// 128, ngf 8, n 64, on the CPU with two threads; then the same in PyTorch.
-#[test]
-#[ignore = "timing; run with --ignored --nocapture"]
-fn timing() {
-    tch::set_num_threads(2);
-    tch::manual_seed(0);
-    let (ngf, nodes) = (8, 64);
-    let vs = nn::VarStore::new(Device::Cpu);
-    let net = Ncsnv2::new(&vs.root(), &ModelConfig { ngf, nodes });
-    for (batch, reps) in [(1i64, 50), (32, 8), (100, 3)] {
-        let x = Tensor::rand([batch, 1, 6, nodes], (Kind::Float, Device::Cpu));
-        let sigma = Tensor::full([batch], 0.5, (Kind::Float, Device::Cpu));
-        let t = time_per_call(reps, || {
-            let _ = tch::no_grad(|| net.forward(&x, &sigma));
-        });
-        println!("rust forward, batch {batch}: {:.2} ms", 1e3 * t);
-    }
-
-    let sigmas = Tensor::from_slice(
-        &(0..260)
-            .map(|i| (10f64.ln() + (0.01f64.ln() - 10f64.ln()) * i as f64 / 259.0).exp() as f32)
-            .collect::<Vec<_>>(),
-    );
-    let mut opt = nn::Adam::default().build(&vs, 1e-4).unwrap();
-    let data = Tensor::rand([128, 1, 6, nodes], (Kind::Float, Device::Cpu));
-    let t = time_per_call(3, || {
-        let labels = Tensor::randint(260, [128], (Kind::Int64, Device::Cpu));
-        let sigma = sigmas.index_select(0, &labels);
-        let used = sigma.view([128, 1, 1, 1]);
-        let noise = Tensor::randn_like(&data) * &used;
-        let target = -&noise / used.square();
-        let scores = net.forward(&(&data + &noise), &sigma);
-        let per_sample = (scores - target)
-            .square()
-            .sum_dim_intlist([1i64, 2, 3].as_slice(), false, Kind::Float);
-        let loss = (per_sample * 0.5 * sigma.square()).mean(Kind::Float);
-        opt.zero_grad();
-        loss.backward();
-        opt.step();
-    });
-    println!("rust training step, batch 128: {t:.3} s");
-    {
-        let labels = Tensor::randint(260, [128], (Kind::Int64, Device::Cpu));
-        let sigma = sigmas.index_select(0, &labels);
-        let xin = &data + Tensor::randn_like(&data) * sigma.view([128, 1, 1, 1]);
-        let tf = time_per_call(3, || {
-            let _ = net.forward(&xin, &sigma);
-        });
-        let tfb = time_per_call(3, || {
-            let loss = net.forward(&xin, &sigma).square().mean(Kind::Float);
-            opt.zero_grad();
-            loss.backward();
-        });
-        let ts = time_per_call(3, || opt.step());
-        println!("  breakdown: forward with grad {tf:.3} s, forward+backward {tfb:.3} s, adam step {ts:.4} s");
-    }
-
-    match python_with_torch() {
-        Some(python) => {
-            let out = Command::new(python)
-                .arg(SCRIPT)
-                .args(["--bench", &ngf.to_string(), &nodes.to_string()])
-                .output()
-                .unwrap();
-            println!("pytorch: {}", String::from_utf8_lossy(&out.stdout).trim());
-        }
-        None => println!("pytorch: skipped: no python with torch"),
-    }
 }

@@ -527,36 +527,6 @@ fn generate_unscales_batches() {
     ));
 }
 
-/// Timing for the report (not run by default): ngf 8, n 64, batch 32, the full 1,301
-/// evaluations, 2 threads, CPU. `cargo test --release --test sample -- --ignored --nocapture`.
-#[test]
-#[ignore]
-fn timing_ngf8_n64_batch32() {
-    let _lock = TCH_RNG.lock().unwrap_or_else(|e| e.into_inner());
-    tch::set_num_threads(2);
-    tch::manual_seed(0);
-    let vs = nn::VarStore::new(Device::Cpu);
-    let model = Ncsnv2::new(&vs.root(), &ModelConfig { ngf: 8, nodes: 64 });
-    let cfg = SamplerConfig::new(&NoiseSchedule::paper(64), LangevinConfig::default());
-    assert_eq!(cfg.evaluations().unwrap(), 1301);
-    let start = std::time::Instant::now();
-    let out = sample::sample_ncsnv2(
-        &model,
-        32,
-        Device::Cpu,
-        &cfg,
-        &mut PortableNoise::new(0, 0, Device::Cpu),
-    )
-    .unwrap();
-    let s = start.elapsed().as_secs_f64();
-    assert_eq!(out.evaluations, 1301);
-    eprintln!(
-        "{s:.1} s per batch of 32, {:.3} s per trajectory, {:.1} ms per batched evaluation",
-        s / 32.0,
-        s / 1301.0 * 1e3
-    );
-}
-
 /// `traj sample` end to end on a tiny run (16-node dataset, ngf 2, 2 training steps): output
 /// shapes, the JSON report, batch independence with portable noise, and bad arguments.
 #[test]
