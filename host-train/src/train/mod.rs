@@ -298,8 +298,10 @@ fn write_json(path: &Path, v: &serde_json::Value) -> Result<(), TrainError> {
 /// Runs (or resumes) training in `out`. `stop_at`: stop after this step with a checkpoint,
 /// as Ctrl-C would, while the learning-rate schedule still runs to the configuration's
 /// `steps` (a later `--resume` continues the same schedule). `quiet` silences progress output.
-pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Result<TrainSummary, TrainError> {
-    let t_setup = Instant::now();
+/// The configuration a [`Start`] trains with in `out`, where its schedule comes from, and
+/// whether it resumes: a new run's (refused over an existing run) or the saved one with the
+/// resume's overrides; the noise levels set unless `--sigmas auto` derives them from the data.
+fn resolve_config(out: &Path, start: Start) -> Result<(TrainConfig, ScheduleSpec, bool), TrainError> {
     let resuming = matches!(start, Start::Resume { .. });
     let (mut cfg, spec) = match start {
         Start::New { config, schedule } => {
@@ -342,6 +344,164 @@ pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Res
     } else {
         cfg.validate()?;
     }
+    Ok((cfg, spec, resuming))
+}
+
+/// Restores a resumed run's weights, EMA and Adam state from `ckpt`, or a fine-tune's start
+/// from its `init_from` run (both the model and its EMA from the source's EMA weights, Adam's
+/// moments with `init_adam`). Returns the step reached and the wall time spent before, s.
+fn restore_state(
+    out: &Path,
+    cfg: &TrainConfig,
+    ckpt: Option<&checkpoint::Checkpoint>,
+    names: &[String],
+    params: &mut [Tensor],
+    ema: &mut ema::Ema,
+    adam: &mut adam::Adam,
+) -> Result<(u64, f64), TrainError> {
+    let (mut step, mut wall_before) = (0u64, 0.0);
+    if let Some(ck) = ckpt {
+        let path = out.join(checkpoint::WEIGHTS);
+        copy_into(names, params, ck, "model", &path)?;
+        copy_into(names, &mut ema.shadow, ck, "ema", &path)?;
+        copy_into(names, &mut adam.m, ck, "adam_m", &path)?;
+        copy_into(names, &mut adam.v, ck, "adam_v", &path)?;
+        adam.t = ck.adam_t;
+        step = ck.step;
+        wall_before = std::fs::read_to_string(out.join(checkpoint::SUMMARY))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|v| v["wall_s"].as_f64())
+            .unwrap_or(0.0);
+    }
+    if let (None, Some(src)) = (ckpt, &cfg.init_from) {
+        // Fine-tuning: both the model and its EMA start from the source run's EMA weights.
+        let source = checkpoint::load(src)?;
+        let path = src.join(checkpoint::WEIGHTS);
+        copy_into(names, params, &source, "ema", &path)?;
+        copy_into(names, &mut ema.shadow, &source, "ema", &path)?;
+        if cfg.init_adam {
+            copy_into(names, &mut adam.m, &source, "adam_m", &path)?;
+            copy_into(names, &mut adam.v, &source, "adam_v", &path)?;
+            adam.t = source.adam_t;
+        }
+    }
+    Ok((step, wall_before))
+}
+
+/// What a run folder records besides the checkpoint: `run.json` (provenance; on resume a
+/// `resumes` entry), `config.toml` (the resolved configuration, rewritten on resume: `--steps`
+/// may have changed the total) and `scaling.json` (new runs).
+struct RunFiles<'a> {
+    out: &'a Path,
+    cfg: &'a TrainConfig,
+    resuming: bool,
+    step: u64,
+    start_unix: f64,
+    device_name: &'a str,
+    parameters: i64,
+    auto: Option<&'a sigmas::AutoSchedule>,
+    scaling_json: &'a serde_json::Value,
+}
+
+impl RunFiles<'_> {
+    fn write(&self) -> Result<(), TrainError> {
+        let (out, cfg) = (self.out, self.cfg);
+        let run_json = out.join("run.json");
+        if self.resuming {
+            let mut v: serde_json::Value = std::fs::read_to_string(&run_json)
+                .ok()
+                .and_then(|t| serde_json::from_str(&t).ok())
+                .unwrap_or_else(|| json!({}));
+            let entry = json!({ "at_unix": self.start_unix, "at": iso_utc(self.start_unix), "from_step": self.step, "to_steps": cfg.steps,
+                                "device": self.device_name, "threads": cfg.threads, "git_commit": git_commit() });
+            if let Some(a) = v
+                .as_object_mut()
+                .and_then(|obj| obj.entry("resumes").or_insert_with(|| json!([])).as_array_mut())
+            {
+                a.push(entry);
+            }
+            write_json(&run_json, &v)?;
+        }
+        let cfg_path = out.join("config.toml");
+        let header = "# Resolved training configuration written by `traj train` (noise levels explicit).\n";
+        crate::atomic::write_atomic(&cfg_path, format!("{header}{}", cfg.to_toml()).as_bytes())
+            .map_err(io(&cfg_path))?;
+        if !self.resuming {
+            let v = json!({
+                "seed": cfg.seed,
+                "git_commit": git_commit(),
+                "git_dirty": git_dirty(),
+                "traj_version": env!("CARGO_PKG_VERSION"),
+                "libtorch": crate::torch_info::libtorch_summary(),
+                "device": self.device_name,
+                "threads": cfg.threads,
+                "parameters": self.parameters,
+                "started_unix": self.start_unix,
+                "started": iso_utc(self.start_unix),
+                "command_line": std::env::args().collect::<Vec<_>>(),
+                "auto_schedule": self.auto.map(|a| json!({ "sigma_max": a.schedule.sigma_max, "levels": a.schedule.levels,
+                    "gamma_technique2": a.gamma, "eps_technique4": a.eps, "variance_ratio": a.variance_ratio, "farthest_pair_train_positions": [a.pair.0, a.pair.1] })),
+                "resumes": [],
+            });
+            write_json(&run_json, &v)?;
+            write_json(&out.join("scaling.json"), self.scaling_json)?;
+        }
+        Ok(())
+    }
+}
+
+/// The held-out batch the EMA model's test loss is measured on: the first `n` test
+/// transfers with a fixed draw of noise and levels (`data::eval_draw`).
+struct EvalSet {
+    x: Tensor,
+    z: Tensor,
+    sigma: Tensor,
+    n: i64,
+}
+
+impl EvalSet {
+    /// `None` when the configuration asks for no evaluation or there are no test transfers.
+    fn new(cfg: &TrainConfig, data: &data::TrainData, sigmas: &Tensor, device: Device) -> Option<EvalSet> {
+        let nodes = cfg.model.nodes;
+        let n = cfg.eval_batch.min(data.test.size()[0] as usize);
+        (cfg.eval_every > 0 && n > 0).then(|| {
+            let d = data::eval_draw(cfg.seed, n, cfg.schedule.levels, 6 * nodes as usize);
+            EvalSet {
+                x: data.test.narrow(0, 0, n as i64),
+                z: data::to_image(&d.noise, n, nodes, device),
+                sigma: sigmas.index_select(0, &Tensor::from_slice(&d.labels).to_device(device)),
+                n: n as i64,
+            }
+        })
+    }
+
+    /// The mean DSM loss of `m` on the set, in chunks of 256 to bound memory.
+    fn loss(&self, m: &Ncsnv2) -> f64 {
+        tch::no_grad(|| {
+            let mut total = 0.0;
+            let mut at = 0i64;
+            while at < self.n {
+                let len = 256.min(self.n - at);
+                let l = dsm_loss(
+                    m,
+                    &self.x.narrow(0, at, len),
+                    &self.z.narrow(0, at, len),
+                    &self.sigma.narrow(0, at, len),
+                );
+                total += l.double_value(&[]) * len as f64;
+                at += len;
+            }
+            total / self.n as f64
+        })
+    }
+}
+
+/// Trains (module docs): a new run or a resumed one, to `stop_at` steps at most (then it
+/// stops with a checkpoint, to be resumed), quiet without the progress bar.
+pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Result<TrainSummary, TrainError> {
+    let t_setup = Instant::now();
+    let (mut cfg, spec, resuming) = resolve_config(out, start)?;
     let device = config::parse_device(&cfg.device)?;
     tch::set_num_threads(cfg.threads as i32);
     let ckpt = if resuming { Some(checkpoint::load(out)?) } else { None };
@@ -378,78 +538,22 @@ pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Res
         o.eps,
     );
     let mut ema = ema::Ema::new(ema_vars, &params, cfg.ema_rate);
-    let mut step = 0u64;
-    let mut wall_before = 0.0;
-    if let Some(ck) = &ckpt {
-        let path = out.join(checkpoint::WEIGHTS);
-        copy_into(&names, &mut params, ck, "model", &path)?;
-        copy_into(&names, &mut ema.shadow, ck, "ema", &path)?;
-        copy_into(&names, &mut adam.m, ck, "adam_m", &path)?;
-        copy_into(&names, &mut adam.v, ck, "adam_v", &path)?;
-        adam.t = ck.adam_t;
-        step = ck.step;
-        wall_before = std::fs::read_to_string(out.join(checkpoint::SUMMARY))
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-            .and_then(|v| v["wall_s"].as_f64())
-            .unwrap_or(0.0);
-    }
-    if let (None, Some(src)) = (&ckpt, &cfg.init_from) {
-        // Fine-tuning: both the model and its EMA start from the source run's EMA weights.
-        let source = checkpoint::load(src)?;
-        let path = src.join(checkpoint::WEIGHTS);
-        copy_into(&names, &mut params, &source, "ema", &path)?;
-        copy_into(&names, &mut ema.shadow, &source, "ema", &path)?;
-        if cfg.init_adam {
-            copy_into(&names, &mut adam.m, &source, "adam_m", &path)?;
-            copy_into(&names, &mut adam.v, &source, "adam_v", &path)?;
-            adam.t = source.adam_t;
-        }
-    }
+    let (mut step, wall_before) = restore_state(out, &cfg, ckpt.as_ref(), &names, &mut params, &mut ema, &mut adam)?;
     let start_step = step;
 
-    // Run files.
     let device_name = format!("{device:?}");
-    let run_json = out.join("run.json");
-    if resuming {
-        let mut v: serde_json::Value = std::fs::read_to_string(&run_json)
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok())
-            .unwrap_or_else(|| json!({}));
-        let entry = json!({ "at_unix": start_unix, "at": iso_utc(start_unix), "from_step": step, "to_steps": cfg.steps,
-                            "device": device_name, "threads": cfg.threads, "git_commit": git_commit() });
-        if let Some(a) = v
-            .as_object_mut()
-            .and_then(|obj| obj.entry("resumes").or_insert_with(|| json!([])).as_array_mut())
-        {
-            a.push(entry);
-        }
-        write_json(&run_json, &v)?;
+    RunFiles {
+        out,
+        cfg: &cfg,
+        resuming,
+        step,
+        start_unix,
+        device_name: &device_name,
+        parameters,
+        auto: auto.as_ref(),
+        scaling_json: &data.scaling_json,
     }
-    // Rewritten on resume too: `--steps` may have changed the total.
-    let cfg_path = out.join("config.toml");
-    let header = "# Resolved training configuration written by `traj train` (noise levels explicit).\n";
-    crate::atomic::write_atomic(&cfg_path, format!("{header}{}", cfg.to_toml()).as_bytes()).map_err(io(&cfg_path))?;
-    if !resuming {
-        let v = json!({
-            "seed": cfg.seed,
-            "git_commit": git_commit(),
-            "git_dirty": git_dirty(),
-            "traj_version": env!("CARGO_PKG_VERSION"),
-            "libtorch": crate::torch_info::libtorch_summary(),
-            "device": device_name,
-            "threads": cfg.threads,
-            "parameters": parameters,
-            "started_unix": start_unix,
-            "started": iso_utc(start_unix),
-            "command_line": std::env::args().collect::<Vec<_>>(),
-            "auto_schedule": auto.map(|a| json!({ "sigma_max": a.schedule.sigma_max, "levels": a.schedule.levels,
-                "gamma_technique2": a.gamma, "eps_technique4": a.eps, "variance_ratio": a.variance_ratio, "farthest_pair_train_positions": [a.pair.0, a.pair.1] })),
-            "resumes": [],
-        });
-        write_json(&run_json, &v)?;
-        write_json(&out.join("scaling.json"), &data.scaling_json)?;
-    }
+    .write()?;
     let mut metrics = progress::Metrics::open(&out.join("metrics.csv"), resuming.then_some(step))?;
 
     // Fixed tensors.
@@ -460,29 +564,7 @@ pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Res
     let levels = cfg.schedule.levels;
     let n_train = data.train.size()[0] as usize;
     let mut batcher = data::Batcher::new(cfg.seed, n_train);
-    let n_eval = cfg.eval_batch.min(data.test.size()[0] as usize);
-    let eval = (cfg.eval_every > 0 && n_eval > 0).then(|| {
-        let d = data::eval_draw(cfg.seed, n_eval, levels, per_sample);
-        let x = data.test.narrow(0, 0, n_eval as i64);
-        let z = data::to_image(&d.noise, n_eval, nodes, device);
-        let sig = sigmas_t.index_select(0, &Tensor::from_slice(&d.labels).to_device(device));
-        (x, z, sig)
-    });
-    let eval_loss = |m: &Ncsnv2| -> Option<f64> {
-        let (x, z, sig) = eval.as_ref()?;
-        Some(tch::no_grad(|| {
-            // In chunks of 256 to bound memory.
-            let mut total = 0.0;
-            let mut at = 0i64;
-            while at < n_eval as i64 {
-                let len = 256.min(n_eval as i64 - at);
-                let l = dsm_loss(m, &x.narrow(0, at, len), &z.narrow(0, at, len), &sig.narrow(0, at, len));
-                total += l.double_value(&[]) * len as f64;
-                at += len;
-            }
-            total / n_eval as f64
-        }))
-    };
+    let eval = EvalSet::new(&cfg, &data, &sigmas_t, device);
 
     // The first Ctrl-C checkpoints and stops after the current step (`crate::interrupt`).
     crate::interrupt::install();
@@ -537,7 +619,7 @@ pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Res
         }
         last_loss = Some(loss_v);
         let evaluated = (cfg.eval_every > 0 && step.is_multiple_of(cfg.eval_every))
-            .then(|| eval_loss(&ema_model))
+            .then(|| eval.as_ref().map(|e| e.loss(&ema_model)))
             .flatten();
         if evaluated.is_some() {
             last_eval = evaluated;
