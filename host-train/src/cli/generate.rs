@@ -141,8 +141,24 @@ fn hold_name(hold: HoldArg) -> &'static str {
     }
 }
 
-/// Runs `traj generate`; progress on stderr.
-pub fn run(args: &Args) -> Result<Report, CliError> {
+/// What `traj generate` will do, resolved from its arguments and the weights.
+struct Plan {
+    n: usize,
+    tof_s: f64,
+    depart_mjd2000: f64,
+    ends: Ends,
+    target: Target,
+    few_step: bool,
+    hold: HoldArg,
+    guidance: f32,
+    settings: SamplerSettings,
+    request: Request,
+    evaluations: u64,
+}
+
+/// Checks the arguments that need no weights (the date, the time of flight, the count, the
+/// output folder, the threads); returns the date and the thread count.
+fn check_args(args: &Args) -> Result<(CalendarDate, usize), CliError> {
     let date =
         CalendarDate::parse(&args.depart).map_err(|e| CliError::Usage(format!("--depart {:?}: {e}", args.depart)))?;
     let tof_days = args.tof_days;
@@ -158,17 +174,14 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         Some(t) => t,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
-    let weights = args
-        .weights
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(traj_models::F32_TRAJW));
-    let raw = std::fs::read(&weights).map_err(|source| CliError::Io {
-        path: weights.clone(),
-        source,
-    })?;
-    let bytes = traj_export::flat::AlignedBytes::copy_from(&raw);
-    let view = WeightsView::from_bytes(bytes.as_slice())
-        .map_err(|e| CliError::Compute(format!("{}: not a valid weight file: {e}", weights.display())))?;
+    Ok((date, threads))
+}
+
+/// The sampler and the request for `args` with the weights `view`: the defaults (few-step
+/// with the end shift when both ends are held, else the paper's Langevin with guidance), and
+/// the combinations that are refused.
+fn plan(args: &Args, date: CalendarDate, threads: usize, view: &WeightsView<'_>) -> Result<Plan, CliError> {
+    let tof_days = args.tof_days;
     let h = *view.header();
     let n = h.nodes as usize;
     let tof_s = tof_days * DAY_S;
@@ -192,7 +205,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         } else {
             ScheduleArg::Paper
         });
-    let settings = sampler_settings(args, chosen, &view)?;
+    let settings = sampler_settings(args, chosen, view)?;
     let few_step = chosen == ScheduleArg::FewStep && args.levels_every.is_none();
     if few_step && ends != Ends::Both {
         return Err(CliError::Usage(
@@ -243,6 +256,62 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         CoreSampler::Edm(e) => e.inpainted_evaluations(guidance),
         _ => settings.inpainted_evaluations(h.schedule.levels, guidance),
     };
+    Ok(Plan {
+        n,
+        tof_s,
+        depart_mjd2000,
+        ends,
+        target,
+        few_step,
+        hold,
+        guidance,
+        settings,
+        request,
+        evaluations,
+    })
+}
+
+/// The report's `sampler` object.
+fn sampler_json(plan: &Plan) -> Value {
+    let (hold, guidance, evaluations, settings) =
+        (hold_name(plan.hold), plan.guidance, plan.evaluations, &plan.settings);
+    if plan.few_step {
+        json!({ "kind": "few-step", "start": "polar", "steps": EdmSettings::FROM_GUESS.steps, "sigma_max": EdmSettings::FROM_GUESS.sigma_max,
+                "hold": hold, "guidance": guidance, "evaluations": evaluations })
+    } else {
+        json!({ "kind": "langevin", "level_every": settings.level_every, "steps_per_level": settings.steps_per_level,
+                "eps": settings.eps, "denoise": settings.denoise, "hold": hold, "guidance": guidance, "evaluations": evaluations })
+    }
+}
+
+/// Runs `traj generate`; progress on stderr.
+pub fn run(args: &Args) -> Result<Report, CliError> {
+    let (date, threads) = check_args(args)?;
+    let tof_days = args.tof_days;
+    let weights = args
+        .weights
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(traj_models::F32_TRAJW));
+    let raw = std::fs::read(&weights).map_err(|source| CliError::Io {
+        path: weights.clone(),
+        source,
+    })?;
+    let bytes = traj_export::flat::AlignedBytes::copy_from(&raw);
+    let view = WeightsView::from_bytes(bytes.as_slice())
+        .map_err(|e| CliError::Compute(format!("{}: not a valid weight file: {e}", weights.display())))?;
+    let plan = plan(args, date, threads, &view)?;
+    let Plan {
+        n,
+        tof_s,
+        depart_mjd2000,
+        ends,
+        target,
+        hold,
+        guidance,
+        evaluations,
+        request,
+        ..
+    } = plan;
     eprintln!(
         "generating {} guesses for {} + {tof_days} d ({} ends held, transfer angle {:.1} deg) from {}: {evaluations} evaluations each, {threads} threads",
         args.count,
@@ -320,7 +389,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         Some(path)
     };
 
-    let summary = summarise(&checks, &refined);
+    let summary = GuessSummary::of(&checks, &refined);
     let per_guess: Vec<Value> = checks
         .iter()
         .enumerate()
@@ -337,14 +406,8 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let report = json!({
         "depart": args.depart, "depart_mjd2000": depart_mjd2000, "tof_days": tof_days, "ends": ends_name(ends),
         "transfer_angle_deg": target.angle_deg, "count": args.count, "nodes": n, "weights": weights,
-        "seed": args.seed, "sampler": if few_step {
-            json!({ "kind": "few-step", "start": "polar", "steps": EdmSettings::FROM_GUESS.steps, "sigma_max": EdmSettings::FROM_GUESS.sigma_max,
-                    "hold": hold_name(hold), "guidance": guidance, "evaluations": evaluations })
-        } else {
-            json!({ "kind": "langevin", "level_every": settings.level_every, "steps_per_level": settings.steps_per_level,
-                    "eps": settings.eps, "denoise": settings.denoise, "hold": hold_name(hold), "guidance": guidance, "evaluations": evaluations })
-        },
-        "seconds": drawn.seconds, "threads": threads, "kernels": kernels_name(drawn.kernels), "isa": drawn.kernels.isa_name(), "summary": summary,
+        "seed": args.seed, "sampler": sampler_json(&plan),
+        "seconds": drawn.seconds, "threads": threads, "kernels": kernels_name(drawn.kernels), "isa": drawn.kernels.isa_name(), "summary": summary.to_json(),
         "guesses": guesses_path, "refined": refined_data.as_ref().map(|(_, p)| p), "figure": figure,
         "generate_json": json_path, "per_guess": per_guess,
     });
@@ -366,8 +429,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         ends_name(ends),
         drawn.seconds
     );
-    let s = &report["summary"];
-    let f = |k: &str| s[k]["mean"].as_f64().unwrap_or(f64::NAN);
+    let f = |k: &str| summary.mean(k);
     text += &format!(
         "mean DRN {:.3e}, Earth miss {:.0} km, Mars miss {:.3e} km, dv vs the requested Lambert arc {:.3e} / {:.3e} (scaled)\n",
         f("drn"),
@@ -376,13 +438,10 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         f("target_dv1_scaled"),
         f("target_dv2_scaled")
     );
-    if args.refine {
+    if let Some(r) = &summary.refined {
         text += &format!(
             "refined: {}/{} converged, {:.2} iterations on average, {} on the Lambert arc (dv <= 1e-6)\n",
-            s["refined"]["converged"],
-            args.count,
-            s["refined"]["iterations_mean"].as_f64().unwrap_or(f64::NAN),
-            s["refined"]["lambert_agree_1e-6"]
+            r.converged, args.count, r.iterations_mean, r.on_lambert
         );
     }
     text += &format!("wrote {}, {}", guesses_path.display(), json_path.display());
@@ -406,30 +465,97 @@ fn default_out(depart: &str, tof_days: f64) -> PathBuf {
     PathBuf::from("runs/generate").join(format!("{depart}-{tof_days}d"))
 }
 
-/// Mean, spread and extremes of each check, and the refinement's totals.
-pub(crate) fn summarise(checks: &[GuessCheck], refined: &[Refined]) -> Value {
-    let stat = |f: &dyn Fn(&GuessCheck) -> f64| {
-        let v: Vec<f64> = checks.iter().map(f).collect();
-        let s = Summary::of(&v);
-        json!({ "mean": s.mean, "std": s.std, "min": s.min, "max": s.max })
-    };
-    let mut out = json!({
-        "earth_miss_km": stat(&|c| c.earth_miss_km), "mars_miss_km": stat(&|c| c.mars_miss_km),
-        "tof_error_s": stat(&|c| c.tof_error_s), "drn": stat(&|c| c.drn),
-        "dv1_scaled": stat(&|c| c.dv1_scaled), "dv2_scaled": stat(&|c| c.dv2_scaled),
-        "target_dv1_scaled": stat(&|c| c.target_dv1_scaled), "target_dv2_scaled": stat(&|c| c.target_dv2_scaled),
-    });
-    if !refined.is_empty() {
-        let conv: Vec<&Refined> = refined.iter().filter(|r| r.converged).collect();
-        let iters: Vec<f64> = conv.iter().map(|r| f64::from(r.iterations)).collect();
-        out["refined"] = json!({
-            "converged": conv.len(), "converged_fraction": conv.len() as f64 / refined.len() as f64,
-            "iterations_mean": Summary::of(&iters).mean,
-            "iterations_max": iters.iter().copied().fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v)))),
-            "lambert_agree_1e-6": conv.iter().filter(|r| r.lambert_dv_scaled.is_some_and(|d| d <= 1e-6)).count(),
+/// The checks of every guess summarised: mean, spread and extremes of each, and the
+/// refinement's totals when the guesses were refined.
+struct GuessSummary {
+    /// (check name, its summary), in the JSON's order.
+    checks: Vec<(&'static str, Summary)>,
+    refined: Option<RefinedTotals>,
+}
+
+/// How the refinements of the guesses ended.
+struct RefinedTotals {
+    converged: usize,
+    guesses: usize,
+    /// Mean Newton iterations of the converged ones (NaN when none converged).
+    iterations_mean: f64,
+    iterations_max: Option<f64>,
+    /// Converged ones within 1e-6 (scaled) of the Lambert arc's velocities.
+    on_lambert: usize,
+}
+
+/// A check's name in the JSON and how to read it from a [`GuessCheck`].
+type CheckField = (&'static str, fn(&GuessCheck) -> f64);
+
+/// The checks summarised, in the JSON's order.
+const CHECK_FIELDS: [CheckField; 8] = [
+    ("earth_miss_km", |c| c.earth_miss_km),
+    ("mars_miss_km", |c| c.mars_miss_km),
+    ("tof_error_s", |c| c.tof_error_s),
+    ("drn", |c| c.drn),
+    ("dv1_scaled", |c| c.dv1_scaled),
+    ("dv2_scaled", |c| c.dv2_scaled),
+    ("target_dv1_scaled", |c| c.target_dv1_scaled),
+    ("target_dv2_scaled", |c| c.target_dv2_scaled),
+];
+
+impl GuessSummary {
+    fn of(checks: &[GuessCheck], refined: &[Refined]) -> GuessSummary {
+        let checks = CHECK_FIELDS
+            .iter()
+            .map(|&(name, f)| (name, Summary::of(&checks.iter().map(f).collect::<Vec<f64>>())))
+            .collect();
+        let refined = (!refined.is_empty()).then(|| {
+            let conv: Vec<&Refined> = refined.iter().filter(|r| r.converged).collect();
+            let iters: Vec<f64> = conv.iter().map(|r| f64::from(r.iterations)).collect();
+            RefinedTotals {
+                converged: conv.len(),
+                guesses: refined.len(),
+                iterations_mean: Summary::of(&iters).mean,
+                iterations_max: iters
+                    .iter()
+                    .copied()
+                    .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v)))),
+                on_lambert: conv
+                    .iter()
+                    .filter(|r| r.lambert_dv_scaled.is_some_and(|d| d <= 1e-6))
+                    .count(),
+            }
         });
+        GuessSummary { checks, refined }
     }
-    out
+
+    /// The mean of the check `name` (NaN if there is no such check).
+    fn mean(&self, name: &str) -> f64 {
+        self.checks
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map_or(f64::NAN, |(_, s)| s.mean)
+    }
+
+    fn to_json(&self) -> Value {
+        let mut out: serde_json::Map<String, Value> = self
+            .checks
+            .iter()
+            .map(|(name, s)| {
+                (
+                    (*name).to_owned(),
+                    json!({ "mean": s.mean, "std": s.std, "min": s.min, "max": s.max }),
+                )
+            })
+            .collect();
+        if let Some(r) = &self.refined {
+            out.insert(
+                "refined".into(),
+                json!({
+                    "converged": r.converged, "converged_fraction": r.converged as f64 / r.guesses as f64,
+                    "iterations_mean": r.iterations_mean, "iterations_max": r.iterations_max,
+                    "lambert_agree_1e-6": r.on_lambert,
+                }),
+            );
+        }
+        Value::Object(out)
+    }
 }
 
 /// What the figure's titles say.
