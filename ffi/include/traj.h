@@ -120,7 +120,7 @@ enum traj_method
   TRAJ_METHOD_FEW_STEP = 0,
   /*
    Annealed Langevin over the weights' whole schedule (the paper's sampler): 1,736
-   evaluations per guess for the shipped model, 3,472 for a condition.
+   evaluations per guess for the shipped model, 3,471 for a condition.
    */
   TRAJ_METHOD_FULL = 1,
 };
