@@ -21,7 +21,7 @@ use serde_json::{Value, json};
 use traj_core::conditioning::{Condition, Ends};
 use traj_core::constants::DAY_S;
 use traj_core::corrector::{Boundary, Settings};
-use traj_core::edm::{EdmSettings, Phase, Step};
+use traj_core::edm::EdmSettings;
 use traj_core::langevin::{Known, SamplerSettings};
 use traj_core::time::CalendarDate;
 use traj_core::weights::WeightsView;
@@ -85,21 +85,19 @@ const FROM_GUESS_80: Sampler = Sampler::Edm(
     },
     Start::Polar,
 );
-const FROM_GUESS_HEUN: Sampler = Sampler::Edm(
-    EdmSettings {
-        steps: 10,
-        high: Phase {
-            step: Step::Heun,
-            churn: 0.6,
+/// `EdmSettings::FROM_GUESS` stepped with Heun over `steps` levels (the phases of
+/// `EdmSettings::FEW_STEP`).
+const fn from_guess_heun(steps: u32) -> Sampler {
+    Sampler::Edm(
+        EdmSettings {
+            steps,
+            high: EdmSettings::FEW_STEP.high,
+            low: EdmSettings::FEW_STEP.low,
+            ..EdmSettings::FROM_GUESS
         },
-        low: Phase {
-            step: Step::Heun,
-            churn: 0.0,
-        },
-        ..EdmSettings::FROM_GUESS
-    },
-    Start::Polar,
-);
+        Start::Polar,
+    )
+}
 
 /// The modes, selectable by index with `--modes 0,4`.
 const MODES: [Mode; 20] = [
@@ -184,7 +182,7 @@ const MODES: [Mode; 20] = [
         name: "few-step Heun (10 levels) from the polar guess, guided (w 4)",
         ends: Ends::Both,
         guidance: 4.0,
-        sampler: FROM_GUESS_HEUN,
+        sampler: from_guess_heun(10),
         shift: false,
     },
     Mode {
@@ -225,20 +223,7 @@ const MODES: [Mode; 20] = [
         name: "few-step Heun (20 levels) from the polar guess, end shift (w 0)",
         ends: Ends::Both,
         guidance: 0.0,
-        sampler: Sampler::Edm(
-            EdmSettings {
-                high: Phase {
-                    step: Step::Heun,
-                    churn: 0.6,
-                },
-                low: Phase {
-                    step: Step::Heun,
-                    churn: 0.0,
-                },
-                ..EdmSettings::FROM_GUESS
-            },
-            Start::Polar,
-        ),
+        sampler: from_guess_heun(20),
         shift: true,
     },
     Mode {

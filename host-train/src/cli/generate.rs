@@ -133,25 +133,17 @@ fn sampler_settings(args: &Args, chosen: ScheduleArg, view: &WeightsView<'_>) ->
     })
 }
 
-/// The `--hold` value's name in the JSON report and the figure.
-fn hold_name(hold: HoldArg) -> &'static str {
-    match hold {
-        HoldArg::Shift => "shift",
-        HoldArg::Replace => "replace",
-    }
+/// The `--hold` value's name in the JSON report and the figure, from whether the request
+/// shifts its ends.
+fn hold_name(shift: bool) -> &'static str {
+    if shift { "shift" } else { "replace" }
 }
 
-/// What `traj generate` will do, resolved from its arguments and the weights.
+/// What `traj generate` will do, resolved from its arguments and the weights: the request
+/// (its condition, sampler, guidance and hold), the requested ends' Lambert arc and the
+/// evaluations per guess.
 struct Plan {
-    n: usize,
-    tof_s: f64,
-    depart_mjd2000: f64,
-    ends: Ends,
     target: Target,
-    few_step: bool,
-    hold: HoldArg,
-    guidance: f32,
-    settings: SamplerSettings,
     request: Request,
     evaluations: u64,
 }
@@ -183,7 +175,6 @@ fn check_args(args: &Args) -> Result<(CalendarDate, usize), CliError> {
 fn plan(args: &Args, date: CalendarDate, threads: usize, view: &WeightsView<'_>) -> Result<Plan, CliError> {
     let tof_days = args.tof_days;
     let h = *view.header();
-    let n = h.nodes as usize;
     let tof_s = tof_days * DAY_S;
     if tof_s > h.scaling.t_max_s {
         return Err(CliError::Usage(format!(
@@ -257,15 +248,7 @@ fn plan(args: &Args, date: CalendarDate, threads: usize, view: &WeightsView<'_>)
         _ => settings.inpainted_evaluations(h.schedule.levels, guidance),
     };
     Ok(Plan {
-        n,
-        tof_s,
-        depart_mjd2000,
-        ends,
         target,
-        few_step,
-        hold,
-        guidance,
-        settings,
         request,
         evaluations,
     })
@@ -273,14 +256,17 @@ fn plan(args: &Args, date: CalendarDate, threads: usize, view: &WeightsView<'_>)
 
 /// The report's `sampler` object.
 fn sampler_json(plan: &Plan) -> Value {
-    let (hold, guidance, evaluations, settings) =
-        (hold_name(plan.hold), plan.guidance, plan.evaluations, &plan.settings);
-    if plan.few_step {
-        json!({ "kind": "few-step", "start": "polar", "steps": EdmSettings::FROM_GUESS.steps, "sigma_max": EdmSettings::FROM_GUESS.sigma_max,
-                "hold": hold, "guidance": guidance, "evaluations": evaluations })
-    } else {
-        json!({ "kind": "langevin", "level_every": settings.level_every, "steps_per_level": settings.steps_per_level,
-                "eps": settings.eps, "denoise": settings.denoise, "hold": hold, "guidance": guidance, "evaluations": evaluations })
+    let r = &plan.request;
+    let (hold, guidance, evaluations) = (hold_name(r.shift), r.guidance, plan.evaluations);
+    match r.sampler {
+        CoreSampler::Langevin(settings) => {
+            json!({ "kind": "langevin", "level_every": settings.level_every, "steps_per_level": settings.steps_per_level,
+                    "eps": settings.eps, "denoise": settings.denoise, "hold": hold, "guidance": guidance, "evaluations": evaluations })
+        }
+        _ => {
+            json!({ "kind": "few-step", "start": "polar", "steps": EdmSettings::FROM_GUESS.steps, "sigma_max": EdmSettings::FROM_GUESS.sigma_max,
+                     "hold": hold, "guidance": guidance, "evaluations": evaluations })
+        }
     }
 }
 
@@ -301,17 +287,16 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         .map_err(|e| CliError::Compute(format!("{}: not a valid weight file: {e}", weights.display())))?;
     let plan = plan(args, date, threads, &view)?;
     let Plan {
-        n,
-        tof_s,
-        depart_mjd2000,
-        ends,
         target,
-        hold,
-        guidance,
-        evaluations,
         request,
-        ..
+        evaluations,
     } = plan;
+    let Condition {
+        depart_mjd2000,
+        tof_s,
+        ends,
+    } = request.condition;
+    let (guidance, n) = (request.guidance, view.header().nodes as usize);
     eprintln!(
         "generating {} guesses for {} + {tof_days} d ({} ends held, transfer angle {:.1} deg) from {}: {evaluations} evaluations each, {threads} threads",
         args.count,
@@ -377,7 +362,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         let method = format!(
             "{} ends held ({}), w {guidance}, {evaluations} evaluations",
             ends_name(ends),
-            hold_name(hold)
+            hold_name(request.shift)
         );
         let labels = FigureLabels {
             model: &model,
