@@ -54,6 +54,7 @@
 //!   kepler (exact, universal variables) ◄── metrics ──┘  (DRN, EDRN, Lambert dv, endpoints)
 //!   rk     (fixed-step RK4 / RK8, any f(t, y))  ◄──┘
 //!
+//!   arch (the NCSNv2 tables) ──► weights::layout, nn
 //!   weights (flat file, in place) ──► nn (NCSNv2 forward) ──► langevin, edm ◄── rng
 //!   ephemeris ──► conditioning (known entries for a date and TOF) ──┘ (inpainting)
 //!                                                                │
@@ -69,7 +70,11 @@
 //! - [`rk`]: fixed-step Runge-Kutta (RK4 and the 8th-order DOP853 propagation formula) for
 //!   any dynamics `f(t, y)`, with two-body dynamics supplied.
 //! - [`lambert`]: planar Izzo (2015) Lambert solver with the orbit normal fixed to +z.
-//! - [`metrics`]: the paper's DRN and EDRN, the Lambert comparison and endpoint misses.
+//! - [`metrics`]: the paper's DRN and EDRN (one midpoint defect, which the corrector shares),
+//!   the Lambert comparison and endpoint misses.
+//! - [`arch`]: the NCSNv2 architecture described once (stages, channels in units of ngf,
+//!   resampling, dilation); the weight layout, the network here, the ONNX graph and the host's
+//!   training model are derived from it.
 //! - [`weights`]: the versioned, checksummed flat weight format, read in place without copying.
 //! - [`nn`]: the NCSNv2 score network and its kernels, f32 arithmetic on f32 or f16 weights, in
 //!   caller-supplied memory.
@@ -98,6 +103,7 @@
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod arch;
 pub mod conditioning;
 pub mod constants;
 pub mod corrector;

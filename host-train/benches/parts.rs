@@ -10,8 +10,11 @@
 //! 2 warm-up steps.
 //!
 //! **npy**: writing and reading a dataset-sized `.npy` file (26,019 x 5 x 1,024 f64, the
-//! 1,024-node dataset, 1.07 GB) with `traj_host::npy` in the system temp folder; the write
-//! includes the fsync of the atomic write. Needs 1.1 GB of free disk.
+//! 1,024-node dataset, 1.07 GB) in the system temp folder, with `traj_host::npy` and, side
+//! by side, with the `npyz` crate (its builder writer through a `BufWriter`, followed by an
+//! fsync like ours; its `NpyFile::into_vec` reader through a `BufReader`). It also reports
+//! where each writer puts the data (numpy 1.23+ aligns them to 64 bytes) and whether each
+//! reader reads the other's file. Needs 2.2 GB of free disk.
 
 use std::time::Instant;
 
@@ -63,25 +66,81 @@ fn train_step() {
 }
 
 fn npy_dataset_size() {
+    use npyz::WriterBuilder;
+    use std::io::{BufReader, BufWriter};
     let dir = tempfile::Builder::new()
         .prefix("traj-bench-npy-")
         .tempdir()
         .expect("a scratch folder in the system temp folder");
     let shape = [26019, 5, 1024];
     let values: Vec<f64> = (0..shape.iter().product::<usize>()).map(|i| i as f64 * 0.5).collect();
-    let path = dir.path().join("big.npy");
+    let ours = dir.path().join("ours.npy");
+    let theirs = dir.path().join("npyz.npy");
+
     let t = Instant::now();
-    write_f64(&path, &shape, &values).expect("write");
-    let w = t.elapsed().as_secs_f64();
+    write_f64(&ours, &shape, &values).expect("write");
+    let w_ours = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let back = read_f64(&path).expect("read");
-    let r = t.elapsed().as_secs_f64();
+    let back = read_f64(&ours).expect("read");
+    let r_ours = t.elapsed().as_secs_f64();
     assert!(back.data == values, "the file reads back as written");
+    drop(back);
+
+    let t = Instant::now();
+    {
+        let file = std::fs::File::create(&theirs).expect("create");
+        let shape_u64: Vec<u64> = shape.iter().map(|&d| d as u64).collect();
+        let mut w = npyz::WriteOptions::new()
+            .default_dtype()
+            .shape(&shape_u64)
+            .writer(BufWriter::new(file))
+            .begin_nd()
+            .expect("npyz header");
+        w.extend(values.iter().copied()).expect("npyz write");
+        w.finish().expect("npyz finish");
+        std::fs::File::open(&theirs).and_then(|f| f.sync_all()).expect("fsync");
+    }
+    let w_npyz = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let file = std::fs::File::open(&theirs).expect("open");
+    let back: Vec<f64> = npyz::NpyFile::new(BufReader::new(file))
+        .expect("npyz header")
+        .into_vec()
+        .expect("npyz read");
+    let r_npyz = t.elapsed().as_secs_f64();
+    assert!(back == values, "npyz reads back its own file");
+    drop(back);
+
+    // Where the data start (the header length), and whether each reads the other's file.
+    let data_offset = |path: &std::path::Path| {
+        let bytes = std::fs::metadata(path).expect("stat").len();
+        bytes - (values.len() * 8) as u64
+    };
+    let npyz_reads_ours = npyz::NpyFile::new(BufReader::new(std::fs::File::open(&ours).expect("open")))
+        .and_then(|f| f.into_vec::<f64>())
+        .is_ok_and(|v| v == values);
+    let ours_reads_npyz = read_f64(&theirs).is_ok_and(|a| a.data == values);
     let mb = (values.len() * 8) as f64 / 1e6;
     println!("## npy: 26,019 x 5 x 1,024 f64 ({mb:.0} MB)\n");
-    println!("| operation | s | MB/s |\n| --- | ---: | ---: |");
-    println!("| write (with fsync) | {w:.2} | {:.0} |", mb / w);
-    println!("| read | {r:.2} | {:.0} |\n", mb / r);
+    println!("| operation | traj_host::npy s | MB/s | npyz s | MB/s | npyz / ours |");
+    println!("| --- | ---: | ---: | ---: | ---: | ---: |");
+    println!(
+        "| write (with fsync) | {w_ours:.2} | {:.0} | {w_npyz:.2} | {:.0} | {:.2} |",
+        mb / w_ours,
+        mb / w_npyz,
+        w_npyz / w_ours
+    );
+    println!(
+        "| read | {r_ours:.2} | {:.0} | {r_npyz:.2} | {:.0} | {:.2} |\n",
+        mb / r_ours,
+        mb / r_npyz,
+        r_npyz / r_ours
+    );
+    println!(
+        "data offset (header bytes): traj_host::npy {}, npyz {}; npyz reads ours: {npyz_reads_ours}; ours reads npyz's: {ours_reads_npyz}\n",
+        data_offset(&ours),
+        data_offset(&theirs)
+    );
 }
 
 fn main() {

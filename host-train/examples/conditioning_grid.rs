@@ -25,6 +25,7 @@ use traj_core::edm::EdmSettings;
 use traj_core::langevin::{Known, SamplerSettings};
 use traj_core::time::CalendarDate;
 use traj_core::weights::WeightsView;
+use traj_host::evaluate::PAPER_BAR;
 use traj_host::generate::Start;
 use traj_host::generate::{self, GuessCheck, Request, Target};
 use traj_host::refine::refine_all;
@@ -540,7 +541,7 @@ fn figure(rows: &[Value]) -> Result<(), String> {
     series.push((
         "the paper's bar (unconditioned)",
         plot::RGBColor(0, 0, 0),
-        vec![(lo, 2.83e-3), (hi, 2.83e-3)],
+        vec![(lo, PAPER_BAR.mean_drn), (hi, PAPER_BAR.mean_drn)],
     ));
     let png = Path::new("docs/conditioning-vs-evaluations.png");
     let title = format!(

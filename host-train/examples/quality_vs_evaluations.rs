@@ -21,6 +21,7 @@ use traj_core::edm::{EdmSettings, NoiseLevel, Phase, Step};
 use traj_core::langevin::{OdeMethod, SamplerSettings};
 use traj_core::metrics::{self, DATASET_DEPARTURE_WINDOW_MJD2000, Propagator, TrajectoryView};
 use traj_core::weights::WeightsView;
+use traj_host::evaluate::PAPER_BAR;
 use traj_host::plot::{self, PALETTE};
 use traj_host::refine::refine_all;
 use traj_host::sample::core_engine::{CoreSampler, Kernels, sample_core_with};
@@ -57,7 +58,7 @@ fn draw(root: &Path, count: u64, points: &[(String, f64, f64)]) -> Result<(), St
     series.push((
         "the paper's bar (mean DRN 2.83e-3, ngf 32, 1,301 evaluations)",
         plot::RGBColor(0, 0, 0),
-        vec![(lo, 2.83e-3), (hi, 2.83e-3)],
+        vec![(lo, PAPER_BAR.mean_drn), (hi, PAPER_BAR.mean_drn)],
     ));
     let png = root.join("docs/quality-vs-evaluations.png");
     let title = format!(

@@ -19,6 +19,7 @@ use traj_core::metrics::{self, Propagator, TrajectoryView};
 use traj_core::time::CalendarDate;
 use traj_core::weights::WeightsView;
 use traj_export::flat::AlignedBytes;
+use traj_host::evaluate::PAPER_BAR;
 use traj_host::generate::{self, Request, Start, Target};
 use traj_host::refine::refine_all;
 use traj_host::sample::core_engine::{CoreSampler, CoreSamples, Kernels, sample_core_with};
@@ -69,7 +70,7 @@ fn few_step_samples_reach_the_paper_bar_where_the_ode_fails() {
     let d = drns(&few);
     let off = d.iter().filter(|&&v| v.is_nan() || v >= 0.05).count();
     eprintln!("few-step: mean DRN {:.3e}, {off} of 200 above 0.05", mean(&d));
-    assert!(mean(&d) <= 2.83e-3, "mean DRN {:e}", mean(&d));
+    assert!(mean(&d) <= PAPER_BAR.mean_drn, "mean DRN {:e}", mean(&d));
     assert_eq!(off, 0);
 
     // The same path stepped with the nominal level and no churn (the probability-flow ODE,
@@ -147,7 +148,7 @@ fn few_step_guesses_from_the_polar_guess_reach_the_bar_beat_it_and_hold_the_ends
         "few-step from polar, 20 evaluations: mean DRN {drn:.3e} with the end shift, {drn_replaced:.3e} replacing the ends alone"
     );
     // The paper's bar, and the shift's gain over replacement (which leaves a kink at the ends).
-    assert!(drn <= 2.83e-3, "mean DRN {drn:e}");
+    assert!(drn <= PAPER_BAR.mean_drn, "mean DRN {drn:e}");
     assert!(
         drn < 0.5 * drn_replaced,
         "shift {drn:e} vs replacement {drn_replaced:e}"

@@ -284,6 +284,84 @@ fn load_run_gives_the_ema_weights() {
     assert!(traj_host::train::load_run(Path::new("/nonexistent/run"), tch::Device::Cpu).is_err());
 }
 
+/// `--keep-every` keeps whole run folders of the steps it names, the last one the run's own
+/// final checkpoint, and records itself in config.toml.
+#[test]
+fn keep_every_keeps_loadable_run_folders() {
+    let dir = temp_dir("keep");
+    let mut args = tiny(30, &dir);
+    args.extend(["--keep-every".to_string(), "15".to_string()]);
+    ok(run(&args));
+    let kept = dir.join("kept");
+    let mut names: Vec<String> = std::fs::read_dir(&kept)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["step-0000015", "step-0000030"]);
+    let early = traj_host::train::load_run(&kept.join("step-0000015"), tch::Device::Cpu).unwrap();
+    assert_eq!(early.step, 15);
+    let last = traj_host::train::load_run(&kept.join("step-0000030"), tch::Device::Cpu).unwrap();
+    assert_eq!(last.step, 30);
+    let bytes = |p: PathBuf| std::fs::read(p).unwrap();
+    assert_eq!(
+        bytes(kept.join("step-0000030/checkpoint.safetensors")),
+        bytes(dir.join("checkpoint.safetensors"))
+    );
+    let differs = early
+        .vs
+        .variables()
+        .iter()
+        .any(|(name, t)| !t.equal(&last.vs.variables()[name]));
+    assert!(differs, "the step-15 copy holds the step-30 weights");
+    let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(cfg.contains("keep_every = 15"), "{cfg}");
+
+    // `traj curve` samples and evaluates each kept checkpoint with the same seed.
+    let out = dir.join("curve");
+    let o = ok(traj(&[
+        "curve",
+        "--run",
+        dir.to_str().unwrap(),
+        "--count",
+        "4",
+        "--threads",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]));
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let points = v["points"].as_array().unwrap();
+    let steps: Vec<u64> = points.iter().map(|p| p["step"].as_u64().unwrap()).collect();
+    assert_eq!(steps, [15, 30]);
+    for p in points {
+        let drn = p["mean_drn"].as_f64().unwrap();
+        assert!(drn.is_finite() && drn > 0.0, "{p}");
+        assert!(p["wall_s"].as_f64().unwrap() > 0.0, "{p}");
+    }
+    assert_eq!(v["evaluations_per_sample"], 39);
+    assert_ne!(
+        bytes(out.join("step-0000015.npy")),
+        bytes(out.join("step-0000030.npy")),
+        "two checkpoints drew the same samples"
+    );
+    let csv = std::fs::read_to_string(out.join("curve.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+    assert!(out.join("drn-vs-steps.png").is_file());
+    assert_eq!(json_file(&out.join("curve.json"))["points"], v["points"]);
+}
+
+/// `traj curve` on a run without kept checkpoints says how to get them.
+#[test]
+fn curve_without_kept_checkpoints_says_how_to_keep_them() {
+    let (dir, _) = reference();
+    let o = traj(&["curve", "--run", dir.to_str().unwrap(), "--count", "2"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--keep-every"), "{err}");
+}
+
 #[test]
 fn init_from_starts_at_the_source_runs_ema_weights() {
     let (src, _) = reference();
@@ -391,10 +469,19 @@ fn sigmas_auto_finds_the_largest_pairwise_distance() {
 #[test]
 fn configs_in_the_repository_parse() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("configs");
-    for f in ["default.toml", "smoke.toml"] {
-        let (cfg, _) = traj_host::train::config::read_toml(&root.join(f)).unwrap();
-        cfg.validate().unwrap();
+    // Every training configuration (the recipes, recipe-*.toml, have their own format).
+    let mut parsed = 0;
+    for entry in std::fs::read_dir(&root).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        if !name.ends_with(".toml") || name.starts_with("recipe-") {
+            continue;
+        }
+        let (cfg, _) = traj_host::train::config::read_toml(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+        cfg.validate().unwrap_or_else(|e| panic!("{name}: {e}"));
+        parsed += 1;
     }
+    assert!(parsed >= 6, "{parsed} configurations");
     let (d, _) = traj_host::train::config::read_toml(&root.join("default.toml")).unwrap();
     assert_eq!(
         (d.model.ngf, d.model.nodes, d.batch, d.optimizer.lr, d.ema_rate),

@@ -47,7 +47,7 @@ pub fn traj(args: &[String]) -> Result<ExitCode, String> {
     Ok(exit_code(status))
 }
 
-/// Whether `traj ARGS` needs the libtorch build: `train`, `train-and-export`, `export --run`,
+/// Whether `traj ARGS` needs the libtorch build: `train`, `curve`, `train-and-export`, `export --run`,
 /// `info`, `sample` with `--run` or `--engine tch`, and no command at all (`--help` lists
 /// every command).
 pub fn needs_torch(args: &[String]) -> bool {
@@ -55,7 +55,7 @@ pub fn needs_torch(args: &[String]) -> bool {
         return true;
     };
     match args[at].as_str() {
-        "train" | "train-and-export" | "info" | "help" => true,
+        "train" | "curve" | "train-and-export" | "info" | "help" => true,
         "export" => args[at + 1..].iter().any(|a| a == "--run" || a.starts_with("--run=")),
         "sample" => {
             let rest = &args[at + 1..];
@@ -514,6 +514,7 @@ mod tests {
         let v = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
         assert!(needs_torch(&v(MAIN_JOB_ARGS)));
         assert!(needs_torch(&v(&["--json", "train", "--config", "c.toml"])));
+        assert!(needs_torch(&v(&["curve", "--run", "r"])));
         assert!(needs_torch(&v(&["export", "--run", "r"])));
         assert!(needs_torch(&v(&["sample", "--run", "r", "--count", "2"])));
         assert!(needs_torch(&v(&["sample", "--engine", "tch"])));

@@ -35,7 +35,9 @@ pub use dynamics::{Dynamics, Mat4, State4, TwoBody, propagate_with_stm};
 
 use crate::constants::{DAY_S, DRN_POSITION_SCALE_KM, DRN_VELOCITY_SCALE_KM_S};
 use crate::ephemeris::{self, Body, EphemerisError};
+use crate::metrics::{self, TrajectoryView};
 use crate::rk::{self, Method, RkError};
+use crate::state::{PlanarState, Vec2};
 use band::{BandError, BandMatrix, band_width};
 
 /// Lower and upper bandwidth of the Jacobian (module docs).
@@ -224,23 +226,41 @@ const fn free_components(k: usize, nodes: usize) -> core::ops::Range<usize> {
     if k == 0 || k + 1 == nodes { 2..4 } else { 0..4 }
 }
 
-fn node_state(traj: &[f64], n: usize, k: usize) -> State4 {
-    State4::new(traj[n + k], traj[2 * n + k], traj[3 * n + k], traj[4 * n + k])
+fn state4(state: &PlanarState) -> State4 {
+    State4::new(state.r.x, state.r.y, state.v.x, state.v.y)
 }
 
-fn propagate<D: Dynamics>(d: &D, s: &Settings, t0: f64, y: &State4, dt: f64) -> Result<State4, RkError> {
-    rk::integrate(s.method, |t, y: &State4| d.derivative(t, y), t0, *y, dt, s.steps)
+fn planar(y: &State4) -> PlanarState {
+    PlanarState {
+        r: Vec2::new(y[0], y[1]),
+        v: Vec2::new(y[2], y[3]),
+    }
 }
 
-/// The scaled defects into `out` (`4 (n - 1)` values) and the DRN.
-fn defects<D: Dynamics>(d: &D, s: &Settings, traj: &[f64], n: usize, out: &mut [f64]) -> Result<f64, RkError> {
+/// The nodes of `traj` through the metrics' view; a NaN or infinity, which a trial step can
+/// produce, is the propagation error the RK would report for it.
+fn view(traj: &[f64], n: usize) -> Result<TrajectoryView<'_>, RkError> {
+    TrajectoryView::new(traj, n).map_err(|_| RkError::NonFinite)
+}
+
+/// The scaled defects into `out` (`4 (n - 1)` values) and the DRN: the metrics' midpoint
+/// defect ([`metrics::midpoint_defect`]) under `dynamics`.
+fn defects<D: Dynamics>(dynamics: &D, s: &Settings, traj: &[f64], n: usize, out: &mut [f64]) -> Result<f64, RkError> {
+    let nodes = view(traj, n)?;
     let mut sum = 0.0;
     for k in 0..n - 1 {
-        let half = 0.5 * (traj[k + 1] - traj[k]);
-        let fwd = propagate(d, s, traj[k], &node_state(traj, n, k), half)?;
-        let bwd = propagate(d, s, traj[k + 1], &node_state(traj, n, k + 1), -half)?;
-        for i in 0..4 {
-            let v = (fwd[i] - bwd[i]) / SCALE[i];
+        let d = metrics::midpoint_defect(&nodes.node(k), &nodes.node(k + 1), |node, dt_s| {
+            let y = rk::integrate(
+                s.method,
+                |t, y: &State4| dynamics.derivative(t, y),
+                node.t_s,
+                state4(&node.state),
+                dt_s,
+                s.steps,
+            )?;
+            Ok::<_, RkError>(planar(&y))
+        })?;
+        for (i, v) in d.into_iter().enumerate() {
             out[4 * k + i] = v;
             sum += v * v;
         }
@@ -250,7 +270,7 @@ fn defects<D: Dynamics>(d: &D, s: &Settings, traj: &[f64], n: usize, out: &mut [
 
 /// Defects (negated, the Newton right-hand side) and the scaled Jacobian into `jac`.
 fn linearise<D: Dynamics>(
-    d: &D,
+    dynamics: &D,
     s: &Settings,
     traj: &[f64],
     n: usize,
@@ -258,13 +278,24 @@ fn linearise<D: Dynamics>(
     rhs: &mut [f64],
 ) -> Result<(), CorrectorError> {
     let band = |r: Result<(), BandError>| r.map_err(|_| CorrectorError::BadShape);
+    let nodes = view(traj, n)?;
     for k in 0..n - 1 {
-        let half = 0.5 * (traj[k + 1] - traj[k]);
-        let (fwd, phi_f) = propagate_with_stm(d, s.method, s.steps, traj[k], &node_state(traj, n, k), half)?;
-        let (bwd, phi_b) = propagate_with_stm(d, s.method, s.steps, traj[k + 1], &node_state(traj, n, k + 1), -half)?;
-        for i in 0..4 {
+        // The state transition matrices of the forward and the backward half, in the order
+        // `midpoint_defect` propagates them.
+        let mut phis = [Mat4::zeros(); 2];
+        let mut half = 0;
+        let d = metrics::midpoint_defect(&nodes.node(k), &nodes.node(k + 1), |node, dt_s| {
+            let (y, phi) = propagate_with_stm(dynamics, s.method, s.steps, node.t_s, &state4(&node.state), dt_s)?;
+            if let Some(slot) = phis.get_mut(half) {
+                *slot = phi;
+            }
+            half += 1;
+            Ok::<_, RkError>(planar(&y))
+        })?;
+        let [phi_f, phi_b] = phis;
+        for (i, &di) in d.iter().enumerate() {
             let row = 4 * k + i;
-            rhs[row] = -(fwd[i] - bwd[i]) / SCALE[i];
+            rhs[row] = -di;
             for (node, phi, sign) in [(k, &phi_f, 1.0), (k + 1, &phi_b, -1.0)] {
                 let (c0, _) = columns(node, n);
                 for (c, j) in free_components(node, n).enumerate() {

@@ -50,19 +50,37 @@ impl Propagator {
     }
 }
 
-/// The scaled midpoint defect `[dx/AU, dy/AU, dvx/(30 km/s), dvy/(30 km/s)]` between two
-/// consecutive nodes; [`MetricError::NonFinite`] when a propagation of finite but extreme
-/// nodes overflows (fixed-step RK does not report that itself).
-fn defect(a: &Node, b: &Node, propagator: &Propagator) -> Result<[f64; 4], MetricError> {
+/// The scaled midpoint defect of the segment from node `a` to node `b`, the one definition
+/// the DRN and the corrector share:
+///
+/// ```text
+///   h = (t_b - t_a) / 2,   d = S (propagate(a, +h) - propagate(b, -h)),
+///   S = diag(1/AU, 1/AU, 1/(30 km/s), 1/(30 km/s))
+/// ```
+///
+/// `propagate(node, dt_s)` moves a node's state (km, km/s) by `dt_s` seconds; it is called
+/// for `a` first, then for `b`. Returns `[dx, dy, dvx, dvy]` (dimensionless), not checked
+/// for finiteness.
+pub fn midpoint_defect<E>(
+    a: &Node,
+    b: &Node,
+    mut propagate: impl FnMut(&Node, f64) -> Result<PlanarState, E>,
+) -> Result<[f64; 4], E> {
     let half = 0.5 * (b.t_s - a.t_s);
-    let fwd = propagator.propagate(&a.state, half)?;
-    let bwd = propagator.propagate(&b.state, -half)?;
-    let d = [
+    let fwd = propagate(a, half)?;
+    let bwd = propagate(b, -half)?;
+    Ok([
         (fwd.r.x - bwd.r.x) / DRN_POSITION_SCALE_KM,
         (fwd.r.y - bwd.r.y) / DRN_POSITION_SCALE_KM,
         (fwd.v.x - bwd.v.x) / DRN_VELOCITY_SCALE_KM_S,
         (fwd.v.y - bwd.v.y) / DRN_VELOCITY_SCALE_KM_S,
-    ];
+    ])
+}
+
+/// [`midpoint_defect`] under `propagator`; [`MetricError::NonFinite`] when a propagation of
+/// finite but extreme nodes overflows (fixed-step RK does not report that itself).
+fn defect(a: &Node, b: &Node, propagator: &Propagator) -> Result<[f64; 4], MetricError> {
+    let d = midpoint_defect(a, b, |node, dt_s| propagator.propagate(&node.state, dt_s))?;
     if d.iter().all(|v| v.is_finite()) {
         Ok(d)
     } else {

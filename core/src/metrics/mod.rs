@@ -14,7 +14,7 @@ pub mod endpoints;
 pub mod lambert_check;
 mod trajectory;
 
-pub use drn::{DEFAULT_RK, Propagator, drn, edrn, segment_defects};
+pub use drn::{DEFAULT_RK, Propagator, drn, edrn, midpoint_defect, segment_defects};
 pub use endpoints::{DATASET_DEPARTURE_WINDOW_MJD2000, EndpointMiss, endpoint_miss};
 pub use lambert_check::{LambertComparison, lambert_comparison};
 pub use trajectory::{Node, TrajectoryView};

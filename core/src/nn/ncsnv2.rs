@@ -63,10 +63,11 @@ use super::kernels::pool::max_pool5x5_padded;
 use super::kernels::upsample::upsample_bilinear;
 use super::kernels::{Store, Taps, elu_in_place};
 use super::{NnError, Shape, check_len, check_scratch};
+use crate::arch::{self, Dim, REFINE_STAGES, RES_STAGES, TensorName as Name};
+use crate::weights::layout;
 use crate::weights::{Tensor, TensorData};
 
-/// Image rows: t, x, y, vx, vy and a zero row.
-pub const ROWS: usize = 6;
+pub use crate::arch::ROWS;
 
 /// A resolved convolution: its weights in place and its geometry.
 #[derive(Clone, Copy, Debug)]
@@ -132,13 +133,23 @@ pub struct Ncsnv2<'a> {
     end_conv: Conv<'a>,
 }
 
+/// The layout's spelling of `name` (`&'static`: the layout is static), for errors.
+fn static_name(name: &Name) -> &'static str {
+    name.as_str()
+        .and_then(layout::index_of)
+        .and_then(|i| layout::LAYOUT.get(i))
+        .map_or("(a name NCSNv2 does not have)", |e| e.name())
+}
+
 /// Resolves `name` through `get` and checks its shape against `dims`.
 fn tensor<'a>(
     get: &impl Fn(&str) -> Option<Tensor<'a>>,
-    name: &'static str,
+    name: Name,
     dims: &[usize],
 ) -> Result<TensorData<'a>, NnError> {
-    let t = get(name).ok_or(NnError::MissingTensor { name })?;
+    let t = name.as_str().and_then(get).ok_or_else(|| NnError::MissingTensor {
+        name: static_name(&name),
+    })?;
     let same_dims = t.shape.dims().len() == dims.len()
         && t.shape
             .dims()
@@ -147,230 +158,142 @@ fn tensor<'a>(
             .all(|(&a, &b)| usize::try_from(a).ok() == Some(b));
     let numel = dims.iter().try_fold(1usize, |n, &d| n.checked_mul(d));
     if !same_dims || numel != Some(t.len()) {
-        return Err(NnError::TensorShape { name });
+        return Err(NnError::TensorShape {
+            name: static_name(&name),
+        });
     }
     Ok(t.data)
 }
 
-/// A 3 x 3 or 1 x 1 convolution `prefix.weight` (+ `prefix.bias`).
-macro_rules! conv {
-    ($get:expr, $prefix:expr, $c_in:expr, $c_out:expr, $taps:expr, bias) => {
-        conv!(@ $get, $prefix, $c_in, $c_out, $taps,
-              Some(tensor($get, concat!($prefix, ".bias"), &[$c_out])?))
-    };
-    ($get:expr, $prefix:expr, $c_in:expr, $c_out:expr, $taps:expr, nobias) => {
-        conv!(@ $get, $prefix, $c_in, $c_out, $taps, None)
-    };
-    (@ $get:expr, $prefix:expr, $c_in:expr, $c_out:expr, $taps:expr, $bias:expr) => {{
-        let taps: Taps = $taps;
+/// The tensors of one network, resolved through `get` for `f` filters.
+struct Resolver<'g, G> {
+    get: &'g G,
+    f: usize,
+    unsupported: NnError,
+}
+
+const TAPS3: Taps = Taps::Three { dilation: 1 };
+
+impl<'a, G: Fn(&str) -> Option<Tensor<'a>>> Resolver<'_, G> {
+    fn ch(&self, d: Dim) -> Result<usize, NnError> {
+        d.channels(self.f).ok_or(self.unsupported)
+    }
+
+    /// A convolution `p.weight` `[c_out, c_in, k, k]` (+ `p.bias` `[c_out]`).
+    fn conv(&self, p: Name, c_in: usize, c_out: usize, taps: Taps, bias: bool) -> Result<Conv<'a>, NnError> {
         let k = taps.k();
-        Conv {
-            weight: tensor($get, concat!($prefix, ".weight"), &[$c_out, $c_in, k, k])?,
-            bias: $bias,
-            c_in: $c_in,
-            c_out: $c_out,
+        Ok(Conv {
+            weight: tensor(self.get, p.seg(b"weight"), &[c_out, c_in, k, k])?,
+            bias: if bias {
+                Some(tensor(self.get, p.seg(b"bias"), &[c_out])?)
+            } else {
+                None
+            },
+            c_in,
+            c_out,
             taps,
-        }
-    }};
-}
+        })
+    }
 
-/// InstanceNorm++ `prefix.{alpha,gamma,beta}` over `c` channels.
-macro_rules! norm {
-    ($get:expr, $prefix:expr, $c:expr) => {
-        Norm {
-            alpha: tensor($get, concat!($prefix, ".alpha"), &[$c])?,
-            gamma: tensor($get, concat!($prefix, ".gamma"), &[$c])?,
-            beta: tensor($get, concat!($prefix, ".beta"), &[$c])?,
-        }
-    };
-}
+    /// InstanceNorm++ `p.{alpha,gamma,beta}` over `c` channels.
+    fn norm(&self, p: Name, c: usize) -> Result<Norm<'a>, NnError> {
+        Ok(Norm {
+            alpha: tensor(self.get, p.seg(b"alpha"), &[c])?,
+            gamma: tensor(self.get, p.seg(b"gamma"), &[c])?,
+            beta: tensor(self.get, p.seg(b"beta"), &[c])?,
+        })
+    }
 
-/// A residual block `prefix` (`res1.0`, ...), as the host's `ResidualBlock::new`.
-macro_rules! res_block {
-    ($get:expr, $p:expr, $c_in:expr, $c_out:expr, plain, $d:expr) => {
-        ResBlock {
-            norm1: norm!($get, concat!($p, ".normalize1"), $c_in),
-            conv1: conv!(
-                $get,
-                concat!($p, ".conv1"),
-                $c_in,
-                $c_out,
-                Taps::Three { dilation: $d },
-                bias
-            ),
-            norm2: norm!($get, concat!($p, ".normalize2"), $c_out),
-            conv2: conv!(
-                $get,
-                concat!($p, ".conv2"),
-                $c_out,
-                $c_out,
-                Taps::Three { dilation: $d },
-                bias
-            ),
-            shortcut: None,
-            pool: false,
-        }
-    };
-    // 'down' without dilation: ConvMeanPool for conv2 (3 x 3) and the shortcut (1 x 1).
-    ($get:expr, $p:expr, $c_in:expr, $c_out:expr, down_pool) => {
-        ResBlock {
-            norm1: norm!($get, concat!($p, ".normalize1"), $c_in),
-            conv1: conv!(
-                $get,
-                concat!($p, ".conv1"),
-                $c_in,
-                $c_in,
-                Taps::Three { dilation: 1 },
-                bias
-            ),
-            norm2: norm!($get, concat!($p, ".normalize2"), $c_in),
-            conv2: conv!(
-                $get,
-                concat!($p, ".conv2.conv"),
-                $c_in,
-                $c_out,
-                Taps::Three { dilation: 1 },
-                bias
-            ),
-            shortcut: Some(conv!(
-                $get,
-                concat!($p, ".shortcut.conv"),
-                $c_in,
-                $c_out,
-                Taps::One,
-                bias
-            )),
-            pool: true,
-        }
-    };
-    // 'down' with dilation: no pooling, dilated conv2 and a dilated 3 x 3 shortcut.
-    ($get:expr, $p:expr, $c_in:expr, $c_out:expr, down_dilated, $d:expr) => {
-        ResBlock {
-            norm1: norm!($get, concat!($p, ".normalize1"), $c_in),
-            conv1: conv!(
-                $get,
-                concat!($p, ".conv1"),
-                $c_in,
-                $c_in,
-                Taps::Three { dilation: $d },
-                bias
-            ),
-            norm2: norm!($get, concat!($p, ".normalize2"), $c_in),
-            conv2: conv!(
-                $get,
-                concat!($p, ".conv2"),
-                $c_in,
-                $c_out,
-                Taps::Three { dilation: $d },
-                bias
-            ),
-            shortcut: Some(conv!(
-                $get,
-                concat!($p, ".shortcut"),
-                $c_in,
-                $c_out,
-                Taps::Three { dilation: $d },
-                bias
-            )),
-            pool: false,
-        }
-    };
-}
+    /// The residual block `p` ([`arch::ResBlock`]).
+    fn res_block(&self, p: Name, b: arch::ResBlock) -> Result<ResBlock<'a>, NnError> {
+        let (c_in, mid, c_out) = (self.ch(b.c_in)?, self.ch(b.mid())?, self.ch(b.c_out)?);
+        let taps = Taps::Three {
+            dilation: usize::from(b.conv_dilation()),
+        };
+        let pooled = b.pooled();
+        let deeper = |n: Name| if pooled { n.seg(b"conv") } else { n };
+        let shortcut = match b.shortcut_kernel() {
+            None => None,
+            Some(1) => Some(self.conv(deeper(p.seg(b"shortcut")), c_in, c_out, Taps::One, true)?),
+            Some(_) => Some(self.conv(deeper(p.seg(b"shortcut")), c_in, c_out, taps, true)?),
+        };
+        Ok(ResBlock {
+            norm1: self.norm(p.seg(b"normalize1"), c_in)?,
+            conv1: self.conv(p.seg(b"conv1"), c_in, mid, taps, true)?,
+            norm2: self.norm(p.seg(b"normalize2"), mid)?,
+            conv2: self.conv(deeper(p.seg(b"conv2")), mid, c_out, taps, true)?,
+            shortcut,
+            pool: pooled,
+        })
+    }
 
-/// One RCU unit `prefix.{b}_1_conv`, `prefix.{b}_2_conv` over `c` channels.
-macro_rules! rcu_unit {
-    ($get:expr, $p:expr, $b:literal, $c:expr) => {
-        Some([
-            conv!(
-                $get,
-                concat!($p, ".", $b, "_1_conv"),
-                $c,
-                $c,
-                Taps::Three { dilation: 1 },
-                nobias
-            ),
-            conv!(
-                $get,
-                concat!($p, ".", $b, "_2_conv"),
-                $c,
-                $c,
-                Taps::Three { dilation: 1 },
-                nobias
-            ),
-        ])
-    };
-}
+    /// An RCU `p` of `units` units (`p.{u}_1_conv`, `p.{u}_2_conv`) over `c` channels.
+    fn rcu(&self, p: Name, c: usize, units: u8) -> Result<Rcu<'a>, NnError> {
+        let mut blocks = [None; 3];
+        if usize::from(units) > blocks.len() {
+            return Err(NnError::BadShape {
+                what: "an RCU of more than 3 units",
+            });
+        }
+        for (u, slot) in (0u8..).zip(blocks.iter_mut().take(usize::from(units))) {
+            let leaf = |j: u8| [b'1' + u, b'_', b'1' + j, b'_', b'c', b'o', b'n', b'v'];
+            *slot = Some([
+                self.conv(p.seg(&leaf(0)), c, c, TAPS3, false)?,
+                self.conv(p.seg(&leaf(1)), c, c, TAPS3, false)?,
+            ]);
+        }
+        Ok(Rcu { blocks })
+    }
 
-/// An RCU of 1, 2 or 3 units.
-macro_rules! rcu {
-    ($get:expr, $p:expr, $c:expr, 1) => {
-        Rcu {
-            blocks: [rcu_unit!($get, $p, "1", $c), None, None],
+    /// The refine block of `stage` ([`arch::RefineStage`]).
+    fn refine(&self, stage: &arch::RefineStage) -> Result<Refine<'a>, NnError> {
+        let p = Name::ROOT.seg(stage.name.as_bytes());
+        let features = self.ch(stage.features)?;
+        let mut adapt = [None; 2];
+        let mut msf = [None; 2];
+        if stage.in_planes.len() > adapt.len() {
+            return Err(NnError::BadShape {
+                what: "a refine block of more than 2 inputs",
+            });
         }
-    };
-    ($get:expr, $p:expr, $c:expr, 2) => {
-        Rcu {
-            blocks: [rcu_unit!($get, $p, "1", $c), rcu_unit!($get, $p, "2", $c), None],
+        for (i, &planes) in stage.in_planes.iter().enumerate() {
+            let c = self.ch(planes)?;
+            if let Some(slot) = adapt.get_mut(i) {
+                *slot = Some(self.rcu(p.seg(b"adapt_convs").idx(i), c, arch::ADAPT_RCU_UNITS)?);
+            }
+            if !stage.start()
+                && let Some(slot) = msf.get_mut(i)
+            {
+                *slot = Some(self.conv(p.seg(b"msf").seg(b"convs").idx(i), c, features, TAPS3, true)?);
+            }
         }
-    };
-    ($get:expr, $p:expr, $c:expr, 3) => {
-        Rcu {
-            blocks: [
-                rcu_unit!($get, $p, "1", $c),
-                rcu_unit!($get, $p, "2", $c),
-                rcu_unit!($get, $p, "3", $c),
+        let msf = match msf {
+            [Some(a), Some(b)] => Some([a, b]),
+            _ => None,
+        };
+        let crp = p.seg(b"crp").seg(b"convs");
+        Ok(Refine {
+            adapt,
+            msf,
+            crp: [
+                self.conv(crp.idx(0), features, features, TAPS3, false)?,
+                self.conv(crp.idx(1), features, features, TAPS3, false)?,
             ],
-        }
-    };
+            output: self.rcu(p.seg(b"output_convs"), features, stage.output_rcu_units)?,
+        })
+    }
+
+    /// Block `b` of residual stage `s`.
+    fn res(&self, s: usize, b: usize) -> Result<ResBlock<'a>, NnError> {
+        let stage = RES_STAGES.get(s).ok_or(self.unsupported)?;
+        self.res_block(Name::ROOT.seg(stage.name.as_bytes()).idx(b), stage.block(b))
+    }
 }
 
-/// CRP `prefix.crp.convs.{0,1}` over `c` channels.
-macro_rules! crp {
-    ($get:expr, $p:expr, $c:expr) => {
-        [
-            conv!(
-                $get,
-                concat!($p, ".crp.convs.0"),
-                $c,
-                $c,
-                Taps::Three { dilation: 1 },
-                nobias
-            ),
-            conv!(
-                $get,
-                concat!($p, ".crp.convs.1"),
-                $c,
-                $c,
-                Taps::Three { dilation: 1 },
-                nobias
-            ),
-        ]
-    };
-}
-
-/// MSF `prefix.msf.convs.{0,1}`: inputs of `c_in` channels to `c_out`.
-macro_rules! msf {
-    ($get:expr, $p:expr, $c_in:expr, $c_out:expr) => {
-        Some([
-            conv!(
-                $get,
-                concat!($p, ".msf.convs.0"),
-                $c_in,
-                $c_out,
-                Taps::Three { dilation: 1 },
-                bias
-            ),
-            conv!(
-                $get,
-                concat!($p, ".msf.convs.1"),
-                $c_in,
-                $c_out,
-                Taps::Three { dilation: 1 },
-                bias
-            ),
-        ])
-    };
-}
+// The forward pass's scratch plan (module docs) is written for these counts, and the
+// resolved network holds exactly them.
+const _: () = assert!(RES_STAGES.len() * arch::BLOCKS_PER_STAGE == 8 && REFINE_STAGES.len() == 4);
+const _: () = assert!(arch::RCU_CONVS == 2 && arch::CRP_STAGES == 2);
 
 impl<'a> Ncsnv2<'a> {
     /// Resolves every tensor of the network from a weights file, with `ngf` and the node
@@ -397,61 +320,36 @@ impl<'a> Ncsnv2<'a> {
         if ngf < 2 || nodes < 2 || !nodes.is_multiple_of(2) || Self::scratch_len(ngf, nodes) == usize::MAX {
             return Err(unsupported);
         }
-        let (f, f2) = (ngf, 2 * ngf);
-        let g = &get;
+        let r = Resolver {
+            get: &get,
+            f: ngf,
+            unsupported,
+        };
         let res = [
-            res_block!(g, "res1.0", f, f, plain, 1),
-            res_block!(g, "res1.1", f, f, plain, 1),
-            res_block!(g, "res2.0", f, f2, down_pool),
-            res_block!(g, "res2.1", f2, f2, plain, 1),
-            res_block!(g, "res3.0", f2, f2, down_dilated, 2),
-            res_block!(g, "res3.1", f2, f2, plain, 2),
-            res_block!(g, "res4.0", f2, f2, down_dilated, 4),
-            res_block!(g, "res4.1", f2, f2, plain, 4),
+            r.res(0, 0)?,
+            r.res(0, 1)?,
+            r.res(1, 0)?,
+            r.res(1, 1)?,
+            r.res(2, 0)?,
+            r.res(2, 1)?,
+            r.res(3, 0)?,
+            r.res(3, 1)?,
         ];
         let refine = [
-            Refine {
-                adapt: [Some(rcu!(g, "refine1.adapt_convs.0", f2, 2)), None],
-                msf: None,
-                crp: crp!(g, "refine1", f2),
-                output: rcu!(g, "refine1.output_convs", f2, 1),
-            },
-            Refine {
-                adapt: [
-                    Some(rcu!(g, "refine2.adapt_convs.0", f2, 2)),
-                    Some(rcu!(g, "refine2.adapt_convs.1", f2, 2)),
-                ],
-                msf: msf!(g, "refine2", f2, f2),
-                crp: crp!(g, "refine2", f2),
-                output: rcu!(g, "refine2.output_convs", f2, 1),
-            },
-            Refine {
-                adapt: [
-                    Some(rcu!(g, "refine3.adapt_convs.0", f2, 2)),
-                    Some(rcu!(g, "refine3.adapt_convs.1", f2, 2)),
-                ],
-                msf: msf!(g, "refine3", f2, f),
-                crp: crp!(g, "refine3", f),
-                output: rcu!(g, "refine3.output_convs", f, 1),
-            },
-            Refine {
-                adapt: [
-                    Some(rcu!(g, "refine4.adapt_convs.0", f, 2)),
-                    Some(rcu!(g, "refine4.adapt_convs.1", f, 2)),
-                ],
-                msf: msf!(g, "refine4", f, f),
-                crp: crp!(g, "refine4", f),
-                output: rcu!(g, "refine4.output_convs", f, 3),
-            },
+            r.refine(&REFINE_STAGES[0])?,
+            r.refine(&REFINE_STAGES[1])?,
+            r.refine(&REFINE_STAGES[2])?,
+            r.refine(&REFINE_STAGES[3])?,
         ];
+        let (image, f) = (r.ch(arch::IMAGE)?, r.ch(arch::F1)?);
         Ok(Ncsnv2 {
             ngf,
             nodes,
-            begin_conv: conv!(g, "begin_conv", 1, f, Taps::Three { dilation: 1 }, bias),
+            begin_conv: r.conv(Name::ROOT.seg(arch::BEGIN_CONV.as_bytes()), image, f, TAPS3, true)?,
             res,
             refine,
-            normalizer: norm!(g, "normalizer", f),
-            end_conv: conv!(g, "end_conv", f, 1, Taps::Three { dilation: 1 }, bias),
+            normalizer: r.norm(Name::ROOT.seg(arch::NORMALIZER.as_bytes()), f)?,
+            end_conv: r.conv(Name::ROOT.seg(arch::END_CONV.as_bytes()), f, image, TAPS3, true)?,
         })
     }
 

@@ -5,8 +5,8 @@
 //! `begin_conv.weight`, `end_conv.bias`, ..., `res4.1.normalize2.gamma`), so a file needs no
 //! names: table entry `i` is [`LAYOUT`]`[i]`, and a name is found by binary search.
 //!
-//! The table is generated at compile time by walking the architecture the same way the host's
-//! `Ncsnv2::new` builds it (`begin_conv`, `res1`..`res4`, `refine1`..`refine4`, `normalizer`,
+//! The table is generated at compile time by walking the architecture's tables
+//! ([`crate::arch`]: `begin_conv`, `res1`..`res4`, `refine1`..`refine4`, `normalizer`,
 //! `end_conv`, with the reference's residual, RCU, MSF and CRP blocks), then sorted. Shapes are
 //! kept in units of the filter count `f = ngf` ([`Dim`]), so one table serves every `ngf`.
 //!
@@ -15,31 +15,16 @@
 /// The number of variables NCSNv2 has (independent of `ngf`).
 pub const TENSOR_COUNT: usize = 153;
 
-/// The longest variable name, in bytes (`refine2.adapt_convs.1.1_1_conv.weight` is 37).
-pub const MAX_NAME_LEN: usize = 40;
+pub use crate::arch::MAX_NAME_LEN;
 
 /// The most dimensions a variable has (convolution weights: `[out, in, k, k]`).
 pub const MAX_RANK: usize = 4;
 
-/// One dimension of a variable, in units of the filter count `f = ngf`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[cfg_attr(feature = "defmt", derive(defmt::Format))]
-pub enum Dim {
-    /// A size that does not depend on `ngf` (a kernel size, the one image channel).
-    Fixed(u8),
-    /// `k * ngf` channels.
-    Ngf(u8),
-}
-
-impl Dim {
-    /// The size for `ngf` filters, or `None` when it does not fit a `u32`.
-    pub const fn at(self, ngf: u32) -> Option<u32> {
-        match self {
-            Dim::Fixed(n) => Some(n as u32),
-            Dim::Ngf(k) => (k as u32).checked_mul(ngf),
-        }
-    }
-}
+pub use crate::arch::Dim;
+use crate::arch::{
+    ADAPT_RCU_UNITS, BEGIN_CONV, BLOCKS_PER_STAGE, CRP_STAGES, END_CONV, F1, IMAGE, NORMALIZER, RCU_CONVS,
+    REFINE_STAGES, RES_STAGES, ResBlock, TensorName as Name,
+};
 
 /// The dimensions of a tensor, outermost first (`[out, in, k, k]` for a convolution weight,
 /// `[c]` for a bias or a normalisation parameter).
@@ -101,8 +86,7 @@ impl LayoutEntry {
 
     /// The name as bytes (ASCII).
     pub fn name_bytes(&self) -> &[u8] {
-        let len = self.name.len.min(MAX_NAME_LEN);
-        &self.name.bytes[..len]
+        self.name.as_bytes()
     }
 
     /// The dimensions in units of `ngf`.
@@ -141,74 +125,22 @@ pub fn param_count(ngf: u32) -> Option<u64> {
 // Compile-time construction. Everything below runs in const evaluation; an `assert!` here is a
 // build error, never a run-time panic.
 
-/// A name being assembled from `.`-separated segments.
-#[derive(Clone, Copy, Debug)]
-struct Name {
-    bytes: [u8; MAX_NAME_LEN],
-    len: usize,
-}
-
-impl Name {
-    const EMPTY: Name = Name {
-        bytes: [0; MAX_NAME_LEN],
-        len: 0,
-    };
-
-    /// Appends bytes without a separator.
-    const fn raw(mut self, s: &[u8]) -> Name {
-        let mut i = 0;
-        while i < s.len() {
-            assert!(self.len < MAX_NAME_LEN, "layout: name longer than MAX_NAME_LEN");
-            assert!(s[i].is_ascii_graphic(), "layout: names are printable ASCII");
-            self.bytes[self.len] = s[i];
-            self.len += 1;
-            i += 1;
-        }
-        self
-    }
-
-    /// Appends `.segment` (or just `segment` at the start).
-    const fn seg(self, s: &[u8]) -> Name {
-        let this = if self.len > 0 { self.raw(b".") } else { self };
-        this.raw(s)
-    }
-
-    /// Appends `.i` for a module index `i < 10`.
-    const fn idx(self, i: usize) -> Name {
-        assert!(i < 10, "layout: module indices are single digits");
-        self.seg(&[b'0' + i as u8])
-    }
-
-    /// Byte-wise comparison (`<`), the order of a Rust `str` and of Python's sorted().
-    const fn less(&self, other: &Name) -> bool {
-        let mut i = 0;
-        while i < self.len && i < other.len {
-            if self.bytes[i] != other.bytes[i] {
-                return self.bytes[i] < other.bytes[i];
-            }
-            i += 1;
-        }
-        self.len < other.len
-    }
-}
-
 /// The layout being assembled, in architecture order.
 struct Builder {
     entries: [LayoutEntry; TENSOR_COUNT],
     len: usize,
 }
 
-const F1: Dim = Dim::Ngf(1);
-const F2: Dim = Dim::Ngf(2);
-/// The one image channel (`CHANNELS` in the host model).
-const IMAGE: Dim = Dim::Fixed(1);
 const K3: Dim = Dim::Fixed(3);
-const K1: Dim = Dim::Fixed(1);
 /// Filler for unused trailing dimensions.
 const NONE: Dim = Dim::Fixed(0);
 
 impl Builder {
     const fn var(&mut self, name: Name, dims: &[Dim]) {
+        assert!(
+            name.is_valid(),
+            "layout: a name longer than MAX_NAME_LEN or not printable ASCII"
+        );
         assert!(self.len < TENSOR_COUNT, "layout: more variables than TENSOR_COUNT");
         assert!(dims.len() <= MAX_RANK);
         let mut d = [NONE; MAX_RANK];
@@ -240,41 +172,41 @@ impl Builder {
         self.var(p.seg(b"gamma"), &[c]);
     }
 
-    /// The reference's `ResidualBlock(c_in, c_out, resample, dilation)` (host
-    /// `layers::ResidualBlock::new`): undilated 'down' blocks use `ConvMeanPool`, whose
-    /// convolution sits one level deeper (`conv2.conv.*`, `shortcut.conv.*`).
-    const fn residual(&mut self, p: Name, c_in: Dim, c_out: Dim, down: bool, dilated: bool) {
-        self.norm(p.seg(b"normalize1"), c_in);
-        let mid = if down { c_in } else { c_out };
-        self.conv(p.seg(b"conv1"), c_in, mid, K3, true);
+    /// The reference's `ResidualBlock(c_in, c_out, resample, dilation)` ([`ResBlock`]):
+    /// undilated 'down' blocks use `ConvMeanPool`, whose convolution sits one level deeper
+    /// (`conv2.conv.*`, `shortcut.conv.*`).
+    const fn residual(&mut self, p: Name, b: ResBlock) {
+        self.norm(p.seg(b"normalize1"), b.c_in);
+        let mid = b.mid();
+        self.conv(p.seg(b"conv1"), b.c_in, mid, K3, true);
         self.norm(p.seg(b"normalize2"), mid);
-        let pooled = down && !dilated;
-        let conv2 = if pooled {
+        let conv2 = if b.pooled() {
             p.seg(b"conv2").seg(b"conv")
         } else {
             p.seg(b"conv2")
         };
-        self.conv(conv2, mid, c_out, K3, true);
-        let c_differ = !matches!((c_in, c_out), (Dim::Ngf(a), Dim::Ngf(b)) if a == b);
-        if down || c_differ {
-            if pooled {
-                self.conv(p.seg(b"shortcut").seg(b"conv"), c_in, c_out, K1, true);
-            } else if dilated {
-                self.conv(p.seg(b"shortcut"), c_in, c_out, K3, true);
-            } else {
-                self.conv(p.seg(b"shortcut"), c_in, c_out, K1, true);
+        self.conv(conv2, mid, b.c_out, K3, true);
+        match b.shortcut_kernel() {
+            None => {}
+            Some(k) => {
+                let name = if b.pooled() {
+                    p.seg(b"shortcut").seg(b"conv")
+                } else {
+                    p.seg(b"shortcut")
+                };
+                self.conv(name, b.c_in, b.c_out, Dim::Fixed(k), true);
             }
         }
     }
 
     /// `RCUBlock(features, n_blocks, n_stages)`: convolutions `{i+1}_{j+1}_conv` without bias.
-    const fn rcu(&mut self, p: Name, features: Dim, n_blocks: usize, n_stages: usize) {
+    const fn rcu(&mut self, p: Name, features: Dim, n_blocks: u8, n_stages: u8) {
         let mut i = 0;
         while i < n_blocks {
             let mut j = 0;
             while j < n_stages {
                 assert!(i < 9 && j < 9);
-                let leaf = [b'1' + i as u8, b'_', b'1' + j as u8];
+                let leaf = [b'1' + i, b'_', b'1' + j];
                 self.conv(p.seg(&leaf).raw(b"_conv"), features, features, K3, false);
                 j += 1;
             }
@@ -282,13 +214,12 @@ impl Builder {
         }
     }
 
-    /// `RefineBlock(in_planes, features, start, end)`: an RCU (2 blocks x 2 stages) per input,
-    /// an MSF (one 3 x 3 convolution with bias per input) unless `start`, a 2-stage CRP, and
-    /// an output RCU of 3 blocks at the `end`, else 1.
-    const fn refine(&mut self, p: Name, in_planes: &[Dim], features: Dim, start: bool, end: bool) {
+    /// `RefineBlock(in_planes, features, start, end)`: an RCU per input, an MSF (one 3 x 3
+    /// convolution with bias per input) unless `start`, a CRP, and the output RCU.
+    const fn refine(&mut self, p: Name, in_planes: &[Dim], features: Dim, start: bool, output_units: u8) {
         let mut i = 0;
         while i < in_planes.len() {
-            self.rcu(p.seg(b"adapt_convs").idx(i), in_planes[i], 2, 2);
+            self.rcu(p.seg(b"adapt_convs").idx(i), in_planes[i], ADAPT_RCU_UNITS, RCU_CONVS);
             i += 1;
         }
         if !start {
@@ -299,18 +230,18 @@ impl Builder {
             }
         }
         let mut s = 0;
-        while s < 2 {
+        while s < CRP_STAGES as usize {
             self.conv(p.seg(b"crp").seg(b"convs").idx(s), features, features, K3, false);
             s += 1;
         }
-        self.rcu(p.seg(b"output_convs"), features, if end { 3 } else { 1 }, 2);
+        self.rcu(p.seg(b"output_convs"), features, output_units, RCU_CONVS);
     }
 }
 
-/// Walks NCSNv2 (host `Ncsnv2::new`) and sorts the variables by name.
+/// Walks NCSNv2 ([`crate::arch`]) and sorts the variables by name.
 const fn build() -> [LayoutEntry; TENSOR_COUNT] {
     let placeholder = LayoutEntry {
-        name: Name::EMPTY,
+        name: Name::ROOT,
         rank: 0,
         dims: [NONE; MAX_RANK],
     };
@@ -318,29 +249,33 @@ const fn build() -> [LayoutEntry; TENSOR_COUNT] {
         entries: [placeholder; TENSOR_COUNT],
         len: 0,
     };
-    let root = Name::EMPTY;
+    let root = Name::ROOT;
 
-    b.conv(root.seg(b"begin_conv"), IMAGE, F1, K3, true);
-    // (stage, in, out, 'down', dilated) for block 0; block 1 is out -> out, not down.
-    let stages: [(&[u8], Dim, Dim, bool, bool); 4] = [
-        (b"res1", F1, F1, false, false),
-        (b"res2", F1, F2, true, false),
-        (b"res3", F2, F2, true, true),
-        (b"res4", F2, F2, true, true),
-    ];
+    b.conv(root.seg(BEGIN_CONV.as_bytes()), IMAGE, F1, K3, true);
     let mut s = 0;
-    while s < stages.len() {
-        let (name, c_in, c_out, down, dilated) = stages[s];
-        b.residual(root.seg(name).idx(0), c_in, c_out, down, dilated);
-        b.residual(root.seg(name).idx(1), c_out, c_out, false, dilated);
+    while s < RES_STAGES.len() {
+        let stage = &RES_STAGES[s];
+        let mut i = 0;
+        while i < BLOCKS_PER_STAGE {
+            b.residual(root.seg(stage.name.as_bytes()).idx(i), stage.block(i));
+            i += 1;
+        }
         s += 1;
     }
-    b.refine(root.seg(b"refine1"), &[F2], F2, true, false);
-    b.refine(root.seg(b"refine2"), &[F2, F2], F2, false, false);
-    b.refine(root.seg(b"refine3"), &[F2, F2], F1, false, false);
-    b.refine(root.seg(b"refine4"), &[F1, F1], F1, false, true);
-    b.norm(root.seg(b"normalizer"), F1);
-    b.conv(root.seg(b"end_conv"), F1, IMAGE, K3, true);
+    let mut r = 0;
+    while r < REFINE_STAGES.len() {
+        let stage = &REFINE_STAGES[r];
+        b.refine(
+            root.seg(stage.name.as_bytes()),
+            stage.in_planes,
+            stage.features,
+            stage.start(),
+            stage.output_rcu_units,
+        );
+        r += 1;
+    }
+    b.norm(root.seg(NORMALIZER.as_bytes()), F1);
+    b.conv(root.seg(END_CONV.as_bytes()), F1, IMAGE, K3, true);
     assert!(b.len == TENSOR_COUNT, "layout: fewer variables than TENSOR_COUNT");
 
     // Insertion sort by name (153 entries, compile time only).

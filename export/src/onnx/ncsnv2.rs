@@ -1,11 +1,14 @@
-//! The NCSNv2 architecture as ONNX nodes: the same layers, in the same order and with the
-//! same variable names, as the tch model in `host-train/src/model/{ncsnv2,layers,norm}.rs`
-//! (itself ermongroup/ncsnv2 `models/ncsnv2.py` for a `1 x 6 x n` input).
+//! The NCSNv2 architecture as ONNX nodes: the stages of traj-core's one description
+//! ([`traj_core::arch`]) walked in order, with the same layers, order and variable names as
+//! the tch model in `host-train/src/model/{ncsnv2,layers,norm}.rs` (itself ermongroup/ncsnv2
+//! `models/ncsnv2.py` for a `1 x 6 x n` input).
 //!
 //! The walk only needs the configuration: it records every weight it uses as a
 //! [`TensorSpec`] (name and shape) and refers to it by name, so that the same walk both lists
 //! the tensors a model needs ([`super::tensor_specs`]) and builds the graph
 //! ([`super::ncsnv2_model`]), which then fills the initializers in from the caller's tensors.
+
+use traj_core::arch::{self, BLOCKS_PER_STAGE, Dim, REFINE_STAGES, RES_STAGES, ResStage};
 
 use super::TensorSpec;
 use super::proto::{Attr, GraphBuilder};
@@ -68,35 +71,26 @@ pub(crate) fn walk(ngf: usize, nodes: usize) -> Walk {
     let h = w.graph.node("input", "Sub", &[&scaled, &one], vec![]);
     let h = Value { name: h, ..x };
 
-    let output = w.conv(&h, "begin_conv", f, 3, 1, true);
-    let layer1 = w.stage(&output, "res1", [(f, Resample::None), (f, Resample::None)], None);
-    let layer2 = w.stage(
-        &layer1,
-        "res2",
-        [(2 * f, Resample::Down), (2 * f, Resample::None)],
-        None,
-    );
-    let layer3 = w.stage(
-        &layer2,
-        "res3",
-        [(2 * f, Resample::Down), (2 * f, Resample::None)],
-        Some(2),
-    );
-    let layer4 = w.stage(
-        &layer3,
-        "res4",
-        [(2 * f, Resample::Down), (2 * f, Resample::None)],
-        Some(4),
-    );
+    let ch = |d: Dim| d.channels(f).expect("the caller validated ngf");
+    let mut h = w.conv(&h, arch::BEGIN_CONV, ch(arch::F1), 3, 1, true);
+    // layer1 .. layer4, the skips of the refine blocks.
+    let mut layers: Vec<Value> = Vec::with_capacity(RES_STAGES.len());
+    for stage in &RES_STAGES {
+        h = w.stage(&h, stage, f);
+        layers.push(h.clone());
+    }
+    let mut previous: Option<Value> = None;
+    for stage in &REFINE_STAGES {
+        let xs: Vec<Value> = std::iter::once(layers[stage.skip].clone())
+            .chain(previous.take())
+            .collect();
+        previous = Some(w.refine_block(&xs, stage.name, ch(stage.features), stage.start(), stage.end()));
+    }
+    let output = previous.expect("NCSNv2 has refine blocks");
 
-    let ref1 = w.refine_block(std::slice::from_ref(&layer4), "refine1", 2 * f, true, false);
-    let ref2 = w.refine_block(&[layer3, ref1], "refine2", 2 * f, false, false);
-    let ref3 = w.refine_block(&[layer2, ref2], "refine3", f, false, false);
-    let output = w.refine_block(&[layer1, ref3], "refine4", f, false, true);
-
-    let normed = w.instance_norm_plus(&output, "normalizer");
-    let act = w.elu(&normed, "normalizer");
-    let out = w.conv(&act, "end_conv", 1, 3, 1, true);
+    let normed = w.instance_norm_plus(&output, arch::NORMALIZER);
+    let act = w.elu(&normed, arch::NORMALIZER);
+    let out = w.conv(&act, arch::END_CONV, ch(arch::IMAGE), 3, 1, true);
 
     // score = out / sigma.view(B, 1, 1, 1).
     let shape = w.graph.vector_i64("const/shape_b111", &[-1, 1, 1, 1]);
@@ -246,11 +240,15 @@ impl Walk {
         Value { name, ..x.clone() }
     }
 
-    /// `res{k}`: two residual blocks `{scope}.0`, `{scope}.1`.
-    fn stage(&mut self, x: &Value, scope: &str, blocks: [(usize, Resample); 2], dilation: Option<usize>) -> Value {
+    /// A residual stage ([`ResStage`]): its blocks `{name}.0`, `{name}.1`, ...
+    fn stage(&mut self, x: &Value, stage: &ResStage, f: usize) -> Value {
         let mut h = x.clone();
-        for (i, (c_out, resample)) in blocks.into_iter().enumerate() {
-            h = self.residual_block(&h, &format!("{scope}.{i}"), c_out, resample, dilation);
+        for i in 0..BLOCKS_PER_STAGE {
+            let b = stage.block(i);
+            let c_out = b.c_out.channels(f).expect("the caller validated ngf");
+            let resample = if b.down { Resample::Down } else { Resample::None };
+            let dilation = b.dilation.map(usize::from);
+            h = self.residual_block(&h, &format!("{}.{i}", stage.name), c_out, resample, dilation);
         }
         h
     }

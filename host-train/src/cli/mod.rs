@@ -4,6 +4,8 @@
 //! `--json`) and the same facts as text for people. Errors are [`CliError`]s, printed on
 //! stderr by `main` with exit status 2.
 
+#[cfg(feature = "torch")]
+mod curve;
 mod dataset;
 mod drn;
 mod ephem;
@@ -150,6 +152,10 @@ pub enum Command {
     /// `--resume RUN_DIR`).
     Train(train::Args),
     #[cfg(feature = "torch")]
+    /// Sample quality against training steps: the run's kept checkpoints (`--keep-every`),
+    /// each sampled and evaluated alike; table, curve.json, curve.csv, drn-vs-steps.png.
+    Curve(curve::Args),
+    #[cfg(feature = "torch")]
     /// The main job: dataset, the shipped model's chain of training stages (each resumable),
     /// sampling, evaluation, export (flat f16 and f32, ONNX). `--preset smoke` runs the whole
     /// pipeline on a tiny model in under a minute.
@@ -184,9 +190,20 @@ fn run_command(cli: &Cli) -> Result<Report, CliError> {
         #[cfg(feature = "torch")]
         Command::Train(a) => train::run(a, cli.json),
         #[cfg(feature = "torch")]
+        Command::Curve(a) => curve::run(a),
+        #[cfg(feature = "torch")]
         Command::TrainAndExport(a) => train_and_export::run(a),
         Command::Info(a) => info::run(a),
     }
+}
+
+/// Runs one subcommand from its argument list and returns its JSON report; its progress
+/// still goes to stderr (the stage runs as without `--json`).
+#[cfg(feature = "torch")]
+pub(crate) fn stage(args: &[String]) -> Result<serde_json::Value, CliError> {
+    let argv = std::iter::once("traj".to_string()).chain(args.iter().cloned());
+    let cli = Cli::try_parse_from(argv).map_err(|e| CliError::Usage(format!("internal stage {args:?}: {e}")))?;
+    run(&cli).map(|r| r.json)
 }
 
 /// Reads a trajectories file (`traj sample`'s and `traj generate`'s output, the dataset's

@@ -62,6 +62,10 @@ pub struct Args {
     /// Checkpoint every N steps.
     #[arg(long, conflicts_with = "resume")]
     pub checkpoint_every: Option<u64>,
+    /// Keep a copy of the checkpoint every N steps in RUN_DIR/kept/step-NNNNNNN, a run folder
+    /// `traj sample --run` reads (for a quality-vs-steps curve; 0: never).
+    #[arg(long, conflicts_with = "resume")]
+    pub keep_every: Option<u64>,
     /// Evaluate the EMA test loss every N steps (0: never).
     #[arg(long, conflicts_with = "resume")]
     pub eval_every: Option<u64>,
@@ -150,6 +154,9 @@ fn apply(a: &Args, cfg: &mut TrainConfig, spec: &mut ScheduleSpec) {
     }
     if let Some(v) = a.checkpoint_every {
         cfg.checkpoint_every = v;
+    }
+    if let Some(v) = a.keep_every {
+        cfg.keep_every = v;
     }
     if let Some(v) = a.eval_every {
         cfg.eval_every = v;

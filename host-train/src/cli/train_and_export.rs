@@ -13,10 +13,10 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use clap::{Parser, ValueEnum};
+use clap::ValueEnum;
 use serde_json::{Value, json};
 
-use super::{Cli, CliError, Report};
+use super::{CliError, Report, stage};
 use crate::train::recipe::{self, Recipe, RecipeError, Stage};
 
 /// A built-in recipe.
@@ -93,14 +93,6 @@ pub struct Args {
     /// export); the same command without it continues from there.
     #[arg(long)]
     pub stop_after: Option<String>,
-}
-
-/// Runs one subcommand from its argument list and returns its JSON report; its progress
-/// still goes to stderr (the stage runs as without `--json`).
-fn stage(args: &[String]) -> Result<Value, CliError> {
-    let argv = std::iter::once("traj".to_string()).chain(args.iter().cloned());
-    let cli = Cli::try_parse_from(argv).map_err(|e| CliError::Usage(format!("internal stage {args:?}: {e}")))?;
-    super::run(&cli).map(|r| r.json)
 }
 
 fn path_arg(p: &Path) -> String {
@@ -531,6 +523,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
 mod tests {
     use super::*;
     use crate::train::ScheduleSpec;
+    use clap::Parser;
 
     /// The default recipe's last stage, resolved as `traj train` resolves it, is the shipped
     /// model's configuration (`models/ncsnv2-ngf8-n64/config.toml`), up to the paths of the
@@ -556,7 +549,7 @@ mod tests {
             Some(Path::new("prev")),
         )
         .unwrap();
-        let cli = Cli::try_parse_from(std::iter::once("traj".to_string()).chain(argv)).unwrap();
+        let cli = super::super::Cli::try_parse_from(std::iter::once("traj".to_string()).chain(argv)).unwrap();
         let super::super::Command::Train(a) = &cli.command else {
             panic!("not a train command")
         };

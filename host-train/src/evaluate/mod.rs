@@ -39,6 +39,32 @@ use distance::wasserstein1;
 use metrics::{FIELDS, MetricOptions, TrajectoryMetrics, all_metrics};
 pub use reference::Reference;
 
+/// The paper's bar for 64-node samples (Presser et al., ngf 32, 1,301 score evaluations per
+/// sample, 1,000 samples): the means a model must reach or beat, dimensionless.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PaperBar {
+    /// Mean DRN.
+    pub mean_drn: f64,
+    /// Mean scaled Lambert dv at departure.
+    pub dv1_scaled: f64,
+    /// Mean scaled Lambert dv at arrival.
+    pub dv2_scaled: f64,
+}
+
+/// The paper's bar: mean DRN 2.83e-3, scaled dv1 / dv2 3.69e-3 / 3.02e-3.
+pub const PAPER_BAR: PaperBar = PaperBar {
+    mean_drn: 2.83e-3,
+    dv1_scaled: 3.69e-3,
+    dv2_scaled: 3.02e-3,
+};
+
+impl PaperBar {
+    /// Whether means (DRN, scaled dv1, scaled dv2) reach the bar (each at most the bar's).
+    pub fn met_by(&self, mean_drn: f64, dv1_scaled: f64, dv2_scaled: f64) -> bool {
+        mean_drn <= self.mean_drn && dv1_scaled <= self.dv1_scaled && dv2_scaled <= self.dv2_scaled
+    }
+}
+
 /// Units of the rows t, x, y, vx, vy.
 pub const ROW_UNITS: [&str; 5] = ["s", "km", "km", "km/s", "km/s"];
 

@@ -1,17 +1,19 @@
 //! The NCSNv2 score network (ermongroup/ncsnv2 `models/ncsnv2.py`, class `NCSNv2`, the
-//! branch for images other than 28 x 28) for a `1 x 6 x n` input.
+//! branch for images other than 28 x 28) for a `1 x 6 x n` input, built from traj-core's one
+//! description of the architecture ([`traj_core::arch`]).
 
 use tch::{Tensor, nn};
+use traj_core::arch::{self, BLOCKS_PER_STAGE, Dim, REFINE_STAGES, RES_STAGES};
 
 use super::ModelConfig;
 use super::layers::{Conv2d, RefineBlock, Resample, ResidualBlock};
 use super::norm::InstanceNorm2dPlus;
 
 /// The height of the image: five data rows and a zero padding row (traj-core's
-/// `nn::ncsnv2::ROWS`, as tch's `i64`).
-pub const ROWS: i64 = traj_core::nn::ncsnv2::ROWS as i64;
-/// The number of image channels.
-pub const CHANNELS: i64 = 1;
+/// `arch::ROWS`, as tch's `i64`).
+pub const ROWS: i64 = arch::ROWS as i64;
+/// The number of image channels (traj-core's `arch::IMAGE_CHANNELS`).
+pub const CHANNELS: i64 = arch::IMAGE_CHANNELS as i64;
 
 /// NCSNv2 with `f = ngf` filters: `begin_conv`, `res1`..`res4`, `refine1`..`refine4`,
 /// `normalizer`, `end_conv`.
@@ -37,14 +39,10 @@ pub const CHANNELS: i64 = 1;
 pub struct Ncsnv2 {
     cfg: ModelConfig,
     begin_conv: Conv2d,
-    res1: Vec<ResidualBlock>,
-    res2: Vec<ResidualBlock>,
-    res3: Vec<ResidualBlock>,
-    res4: Vec<ResidualBlock>,
-    refine1: RefineBlock,
-    refine2: RefineBlock,
-    refine3: RefineBlock,
-    refine4: RefineBlock,
+    /// The blocks of each of [`RES_STAGES`].
+    res: Vec<Vec<ResidualBlock>>,
+    /// One per [`REFINE_STAGES`].
+    refine: Vec<RefineBlock>,
     normalizer: InstanceNorm2dPlus,
     end_conv: Conv2d,
 }
@@ -64,38 +62,48 @@ impl Ncsnv2 {
             cfg.nodes
         );
         let f = cfg.ngf;
-        let block = |name: &str, i: usize, c_in, c_out, resample, dilation| {
-            ResidualBlock::new(&(vs / name / i), c_in, c_out, resample, dilation)
+        let ch = |d: Dim| {
+            d.channels(usize::try_from(f).expect("ngf is positive"))
+                .and_then(|c| i64::try_from(c).ok())
+                .expect("the channel count fits an i64")
         };
-        let res1 = vec![
-            block("res1", 0, f, f, Resample::None, None),
-            block("res1", 1, f, f, Resample::None, None),
-        ];
-        let res2 = vec![
-            block("res2", 0, f, 2 * f, Resample::Down, None),
-            block("res2", 1, 2 * f, 2 * f, Resample::None, None),
-        ];
-        let res3 = vec![
-            block("res3", 0, 2 * f, 2 * f, Resample::Down, Some(2)),
-            block("res3", 1, 2 * f, 2 * f, Resample::None, Some(2)),
-        ];
-        let res4 = vec![
-            block("res4", 0, 2 * f, 2 * f, Resample::Down, Some(4)),
-            block("res4", 1, 2 * f, 2 * f, Resample::None, Some(4)),
-        ];
+        // The variables are created, and their initial values drawn, in this fixed order: the
+        // residual stages, begin_conv, the refine blocks, normalizer, end_conv. A seed's
+        // initial weights depend on it.
+        let res = RES_STAGES
+            .iter()
+            .map(|stage| {
+                (0..BLOCKS_PER_STAGE)
+                    .map(|i| {
+                        let b = stage.block(i);
+                        let resample = if b.down { Resample::Down } else { Resample::None };
+                        let path = vs / stage.name / i;
+                        ResidualBlock::new(&path, ch(b.c_in), ch(b.c_out), resample, b.dilation.map(i64::from))
+                    })
+                    .collect()
+            })
+            .collect();
+        let begin_conv = Conv2d::conv3x3(&(vs / arch::BEGIN_CONV), CHANNELS, ch(arch::F1), true);
+        let refine = REFINE_STAGES
+            .iter()
+            .map(|stage| {
+                let planes: Vec<i64> = stage.in_planes.iter().map(|&d| ch(d)).collect();
+                RefineBlock::new(
+                    &(vs / stage.name),
+                    &planes,
+                    ch(stage.features),
+                    stage.start(),
+                    stage.end(),
+                )
+            })
+            .collect();
         Ncsnv2 {
             cfg: *cfg,
-            begin_conv: Conv2d::conv3x3(&(vs / "begin_conv"), CHANNELS, f, true),
-            res1,
-            res2,
-            res3,
-            res4,
-            refine1: RefineBlock::new(&(vs / "refine1"), &[2 * f], 2 * f, true, false),
-            refine2: RefineBlock::new(&(vs / "refine2"), &[2 * f, 2 * f], 2 * f, false, false),
-            refine3: RefineBlock::new(&(vs / "refine3"), &[2 * f, 2 * f], f, false, false),
-            refine4: RefineBlock::new(&(vs / "refine4"), &[f, f], f, false, true),
-            normalizer: InstanceNorm2dPlus::new(&(vs / "normalizer"), f),
-            end_conv: Conv2d::conv3x3(&(vs / "end_conv"), f, CHANNELS, true),
+            begin_conv,
+            res,
+            refine,
+            normalizer: InstanceNorm2dPlus::new(&(vs / arch::NORMALIZER), ch(arch::F1)),
+            end_conv: Conv2d::conv3x3(&(vs / arch::END_CONV), ch(arch::F1), CHANNELS, true),
         }
     }
 
@@ -123,22 +131,24 @@ impl Ncsnv2 {
         assert_eq!(sigma.size(), [b], "Ncsnv2::forward: sigma must be [B] = [{b}]");
 
         let h = x * 2.0 - 1.0;
-        let output = self.begin_conv.forward(&h);
-        let run =
-            |blocks: &[ResidualBlock], x: &Tensor| blocks.iter().fold(x.shallow_clone(), |h, block| block.forward(&h));
-        let layer1 = run(&self.res1, &output);
-        let layer2 = run(&self.res2, &layer1);
-        let layer3 = run(&self.res3, &layer2);
-        let layer4 = run(&self.res4, &layer3);
-
+        let mut h = self.begin_conv.forward(&h);
+        // layer1 .. layer4, the skips of the refine blocks.
+        let mut layers = Vec::with_capacity(self.res.len());
+        for blocks in &self.res {
+            h = blocks.iter().fold(h, |h, block| block.forward(&h));
+            layers.push(h.shallow_clone());
+        }
         let hw = |t: &Tensor| {
             let s = t.size();
             [s[2], s[3]]
         };
-        let ref1 = self.refine1.forward(&[layer4.shallow_clone()], hw(&layer4));
-        let ref2 = self.refine2.forward(&[layer3.shallow_clone(), ref1], hw(&layer3));
-        let ref3 = self.refine3.forward(&[layer2.shallow_clone(), ref2], hw(&layer2));
-        let output = self.refine4.forward(&[layer1.shallow_clone(), ref3], hw(&layer1));
+        let mut previous: Option<Tensor> = None;
+        for (stage, block) in REFINE_STAGES.iter().zip(&self.refine) {
+            let skip = &layers[stage.skip];
+            let xs: Vec<Tensor> = std::iter::once(skip.shallow_clone()).chain(previous.take()).collect();
+            previous = Some(block.forward(&xs, hw(skip)));
+        }
+        let output = previous.expect("NCSNv2 has refine blocks");
 
         let output = self.end_conv.forward(&self.normalizer.forward(&output).elu());
         output / sigma.view([b, 1, 1, 1])

@@ -24,6 +24,36 @@ pub const WEIGHTS: &str = "checkpoint.safetensors";
 pub const SUMMARY: &str = "checkpoint.json";
 /// The checkpoint format version.
 pub const FORMAT: u32 = 1;
+/// The folder of a run's kept checkpoints (`keep_every`).
+pub const KEPT: &str = "kept";
+
+/// The folder [`keep`] writes for `step`: `RUN_DIR/kept/step-NNNNNNN`.
+pub fn kept_dir(run_dir: &Path, step: u64) -> PathBuf {
+    run_dir.join(KEPT).join(format!("step-{step:07}"))
+}
+
+/// Copies the run's current checkpoint (of `step`) with its `config.toml` and `scaling.json`
+/// into [`kept_dir`], a run folder of its own. The copy is made in a temporary folder beside it
+/// and renamed into place, so a kept folder is whole or absent; an existing one is replaced.
+pub fn keep(run_dir: &Path, step: u64) -> Result<PathBuf, TrainError> {
+    let dest = kept_dir(run_dir, step);
+    let parent = run_dir.join(KEPT);
+    fs::create_dir_all(&parent).map_err(io(&parent))?;
+    let tmp = tempfile::Builder::new()
+        .prefix(".step-")
+        .tempdir_in(&parent)
+        .map_err(io(&parent))?;
+    for name in ["config.toml", "scaling.json", WEIGHTS, SUMMARY] {
+        let from = run_dir.join(name);
+        fs::copy(&from, tmp.path().join(name)).map_err(io(&from))?;
+    }
+    if dest.exists() {
+        fs::remove_dir_all(&dest).map_err(io(&dest))?;
+    }
+    let kept = tmp.keep();
+    fs::rename(&kept, &dest).map_err(io(&dest))?;
+    Ok(dest)
+}
 
 /// The tensors of one checkpoint, by group.
 pub struct Checkpoint {

@@ -82,6 +82,10 @@ impl OptimConfig {
     }
 }
 
+fn is_zero(v: &u64) -> bool {
+    *v == 0
+}
+
 /// A resolved training configuration (what `config.toml` of a run holds).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -96,6 +100,11 @@ pub struct TrainConfig {
     pub ema_rate: f64,
     /// Write a checkpoint every this many steps (also at the end and on Ctrl-C).
     pub checkpoint_every: u64,
+    /// Also keep a copy of the checkpoint every this many steps, in `RUN_DIR/kept/step-NNNNNNN`
+    /// (each a run folder of its own that `traj sample --run` reads), for a quality-vs-steps
+    /// curve (0: never, the default).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub keep_every: u64,
     /// Evaluate the EMA model's loss on the fixed held-out batch every this many steps (0: never).
     pub eval_every: u64,
     /// Size of the fixed held-out batch (at most the test split).
@@ -158,6 +167,7 @@ impl Default for TrainConfig {
             batch: 128,
             ema_rate: 0.999,
             checkpoint_every: 1000,
+            keep_every: 0,
             eval_every: 500,
             eval_batch: 512,
             log_every: 50,
@@ -288,6 +298,7 @@ pub fn parse_toml(text: &str, origin: &Path) -> Result<(TrainConfig, ScheduleSpe
     let mut known = base.clone();
     known.insert("init_from".into(), toml::Value::String(String::new()));
     known.insert("init_adam".into(), toml::Value::Boolean(false));
+    known.insert("keep_every".into(), toml::Value::Integer(0));
     let focus = toml::Table::try_from(LevelFocus::default()).expect("a level focus serialises");
     known.insert("level_focus".into(), toml::Value::Table(focus));
     unknown_keys(&known, &user, "").map_err(bad)?;

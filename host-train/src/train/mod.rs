@@ -634,8 +634,12 @@ pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Res
         } else if let progress::Progress::Bar(b) = &display {
             b.set_position(step);
         }
-        if step.is_multiple_of(cfg.checkpoint_every) && step < end {
+        let keep = cfg.keep_every > 0 && step.is_multiple_of(cfg.keep_every);
+        if (step.is_multiple_of(cfg.checkpoint_every) || keep) && step < end {
             save(step, "periodic", &params, &ema, &adam, last_loss)?;
+            if keep {
+                checkpoint::keep(out, step)?;
+            }
         }
     }
     let reason = if interrupted {
@@ -647,6 +651,9 @@ pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Res
     };
     if step > start_step || ckpt.is_none() {
         save(step, reason, &params, &ema, &adam, last_loss)?;
+        if cfg.keep_every > 0 && step.is_multiple_of(cfg.keep_every) {
+            checkpoint::keep(out, step)?;
+        }
     }
     display.finish();
     let train_s = t0.elapsed().as_secs_f64();
