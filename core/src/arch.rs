@@ -157,7 +157,7 @@ impl ResBlock {
     /// The shortcut convolution's kernel size, or `None` for the identity: 1 x 1 when pooled
     /// or plain, 3 x 3 (dilated) for a dilated 'down' block.
     pub const fn shortcut_kernel(&self) -> Option<u8> {
-        if !(self.down || !self.c_in.same(self.c_out)) {
+        if !self.down && self.c_in.same(self.c_out) {
             None
         } else if self.pooled() || self.dilation.is_none() {
             Some(1)

@@ -50,12 +50,14 @@ impl<'a> TrajectoryView<'a> {
     pub fn node(&self, k: usize) -> Node {
         let k = k.min(self.nodes - 1);
         let n = self.nodes;
-        let d = self.data;
+        // `new` checked `len == 5 n`, so every read is in bounds; `get` keeps the bounds
+        // checks (panic sites in the firmware) out of this hot accessor.
+        let at = |row: usize| self.data.get(row * n + k).copied().unwrap_or(f64::NAN);
         Node {
-            t_s: d[k],
+            t_s: at(0),
             state: PlanarState {
-                r: Vec2::new(d[n + k], d[2 * n + k]),
-                v: Vec2::new(d[3 * n + k], d[4 * n + k]),
+                r: Vec2::new(at(1), at(2)),
+                v: Vec2::new(at(3), at(4)),
             },
         }
     }
