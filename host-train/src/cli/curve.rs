@@ -11,7 +11,7 @@ use serde::Serialize;
 use serde_json::{Value, json};
 
 use super::sample::{SamplerArg, sampler_name};
-use super::{CliError, Report};
+use super::{CliError, Report, path_arg};
 use crate::evaluate::PAPER_BAR;
 use crate::train::{self, checkpoint};
 
@@ -108,10 +108,6 @@ fn mean_of(evaluation: &Value, field: &str) -> Result<f64, CliError> {
 fn wall_s(kept: &Path) -> Option<f64> {
     let text = std::fs::read_to_string(kept.join(checkpoint::SUMMARY)).ok()?;
     serde_json::from_str::<Value>(&text).ok()?["wall_s"].as_f64()
-}
-
-fn path_arg(p: &Path) -> String {
-    p.to_string_lossy().into_owned()
 }
 
 /// Runs `traj curve`.

@@ -206,6 +206,12 @@ pub(crate) fn stage(args: &[String]) -> Result<serde_json::Value, CliError> {
     run(&cli).map(|r| r.json)
 }
 
+/// A path as a [`stage`] argument.
+#[cfg(feature = "torch")]
+pub(crate) fn path_arg(p: &Path) -> String {
+    p.to_string_lossy().into_owned()
+}
+
 /// Reads a trajectories file (`traj sample`'s and `traj generate`'s output, the dataset's
 /// `trajectories.npy`): float `[B, 5, n]` with `B >= 1`, `n >= 2`, rows t (s), x, y (km), vx,
 /// vy (km/s), every value finite unless `allow_nonfinite`. traj's samplers never write NaN or

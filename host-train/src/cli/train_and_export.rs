@@ -16,7 +16,7 @@ use std::time::Instant;
 use clap::ValueEnum;
 use serde_json::{Value, json};
 
-use super::{CliError, Report, stage};
+use super::{CliError, Report, path_arg, stage};
 use crate::train::recipe::{self, Recipe, RecipeError, Stage};
 
 /// A built-in recipe.
@@ -93,10 +93,6 @@ pub struct Args {
     /// export); the same command without it continues from there.
     #[arg(long)]
     pub stop_after: Option<String>,
-}
-
-fn path_arg(p: &Path) -> String {
-    p.to_string_lossy().into_owned()
 }
 
 fn dataset_ready(dir: &Path, nodes: usize) -> bool {
