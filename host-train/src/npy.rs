@@ -10,6 +10,12 @@
 //! anything is allocated for the data, so a corrupted shape cannot ask for terabytes, and
 //! no input makes a reader panic: every fault is an [`NpyError`].
 //!
+//! Why not a crate: the well-kept `npyz` reads and writes the same files (each reads the
+//! other's, with the data at the same offset), but it is slower in both directions on a
+//! dataset-sized file, measured side by side in one run of
+//! `cargo bench -p traj-host --bench parts -- npy` (the ratios are in `docs/benchmarks.md`).
+//! Datasets and samples are the largest files the tool moves, so this module stays.
+//!
 //! ```no_run
 //! # fn main() -> Result<(), traj_host::npy::NpyError> {
 //! use std::path::Path;
