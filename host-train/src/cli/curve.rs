@@ -279,6 +279,10 @@ fn draw(
         return Ok(());
     };
     let (first, last) = (first.step.max(1) as f64, last.step.max(1) as f64);
+    let bar_label = format!(
+        "the paper's bar (mean DRN {:.2e}, ngf 32, 1,301 evaluations)",
+        PAPER_BAR.mean_drn
+    );
     let series: Vec<plot::Series<'_>> = vec![
         (
             "mean DRN",
@@ -286,7 +290,7 @@ fn draw(
             points.iter().map(|p| (p.step as f64, p.mean_drn)).collect(),
         ),
         (
-            "the paper's bar (mean DRN 2.83e-3, ngf 32, 1,301 evaluations)",
+            &bar_label,
             RGBColor(0, 0, 0),
             vec![(first, PAPER_BAR.mean_drn), (last, PAPER_BAR.mean_drn)],
         ),

@@ -319,6 +319,11 @@ pub fn read_toml(path: &Path) -> Result<(TrainConfig, ScheduleSpec), TrainError>
 }
 
 impl TrainConfig {
+    /// Whether the checkpoint of `step` is also kept (`keep_every`; never when 0).
+    pub fn keeps(&self, step: u64) -> bool {
+        self.keep_every > 0 && step.is_multiple_of(self.keep_every)
+    }
+
     /// The resolved configuration as TOML.
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a TrainConfig serialises to TOML")

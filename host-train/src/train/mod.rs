@@ -634,7 +634,7 @@ pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Res
         } else if let progress::Progress::Bar(b) = &display {
             b.set_position(step);
         }
-        let keep = cfg.keep_every > 0 && step.is_multiple_of(cfg.keep_every);
+        let keep = cfg.keeps(step);
         if (step.is_multiple_of(cfg.checkpoint_every) || keep) && step < end {
             save(step, "periodic", &params, &ema, &adam, last_loss)?;
             if keep {
@@ -651,7 +651,7 @@ pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Res
     };
     if step > start_step || ckpt.is_none() {
         save(step, reason, &params, &ema, &adam, last_loss)?;
-        if cfg.keep_every > 0 && step.is_multiple_of(cfg.keep_every) {
+        if cfg.keeps(step) {
             checkpoint::keep(out, step)?;
         }
     }
