@@ -274,33 +274,12 @@ fn draw(
     count: usize,
     points: &[CurvePoint],
 ) -> Result<(), CliError> {
-    use crate::plot::{self, PALETTE, RGBColor};
-    let (Some(first), Some(last)) = (points.first(), points.last()) else {
-        return Ok(());
-    };
-    let (first, last) = (first.step.max(1) as f64, last.step.max(1) as f64);
-    let bar_label = format!(
-        "the paper's bar (mean DRN {:.2e}, ngf 32, 1,301 evaluations)",
-        PAPER_BAR.mean_drn
-    );
-    let series: Vec<plot::Series<'_>> = vec![
-        (
-            "mean DRN",
-            PALETTE[0],
-            points.iter().map(|p| (p.step as f64, p.mean_drn)).collect(),
-        ),
-        (
-            &bar_label,
-            RGBColor(0, 0, 0),
-            vec![(first, PAPER_BAR.mean_drn), (last, PAPER_BAR.mean_drn)],
-        ),
-    ];
     let evals = evaluations.map_or(String::new(), |e| format!(", {e} evaluations"));
     let title = format!(
         "{}: mean DRN of {count} samples ({sampler}{evals}) against training steps",
         run.file_name()
             .map_or_else(|| run.display().to_string(), |n| n.to_string_lossy().into_owned())
     );
-    plot::draw_log_log_series(png, &title, "optimiser steps", "mean DRN", &series, (1100, 750))
-        .map_err(|e| CliError::Compute(format!("{}: {e}", png.display())))
+    let drn: Vec<(u64, f64)> = points.iter().map(|p| (p.step, p.mean_drn)).collect();
+    Ok(crate::figures::drn_vs_steps(png, &title, &drn)?)
 }

@@ -1,7 +1,7 @@
 //! The project's figures, built from its data types on top of [`crate::plot`] (the drawing
 //! layer: raster, panels, legends): the dataset figure here, the evaluation's figures in
-//! [`evaluation`], and the planets' orbits and colours that the `generate` and `refine`
-//! figures share.
+//! [`evaluation`], the quality-vs-steps curve of `traj curve`, and the planets' orbits and
+//! colours that the `generate` and `refine` figures share.
 
 pub mod evaluation;
 
@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 use traj_core::ephemeris::{self, Body, EphemerisError};
 
 use crate::dataset::{Dataset, SplitMix64};
-use crate::plot::{self, OrbitFigure, PlotError, RGBColor};
+use crate::evaluate::PAPER_BAR;
+use crate::plot::{self, OrbitFigure, PALETTE, PlotError, RGBColor};
 
 /// A figure that could not be made.
 #[derive(Debug)]
@@ -52,6 +53,33 @@ impl From<EphemerisError> for FigureError {
     fn from(e: EphemerisError) -> Self {
         FigureError::Ephemeris(e)
     }
+}
+
+/// Mean DRN (dimensionless) against optimiser steps, `(step, mean DRN)` in step order, on
+/// log-log axes with the paper's bar as a line across the steps; nothing is drawn for no points.
+pub fn drn_vs_steps(png: &Path, title: &str, drn: &[(u64, f64)]) -> Result<(), FigureError> {
+    let (Some(&(first, _)), Some(&(last, _))) = (drn.first(), drn.last()) else {
+        return Ok(());
+    };
+    let (first, last) = (first.max(1) as f64, last.max(1) as f64);
+    let bar_label = format!(
+        "the paper's bar (mean DRN {:.2e}, ngf 32, 1,301 evaluations)",
+        PAPER_BAR.mean_drn
+    );
+    let series: Vec<plot::Series<'_>> = vec![
+        (
+            "mean DRN",
+            PALETTE[0],
+            drn.iter().map(|&(s, d)| (s as f64, d)).collect(),
+        ),
+        (
+            &bar_label,
+            RGBColor(0, 0, 0),
+            vec![(first, PAPER_BAR.mean_drn), (last, PAPER_BAR.mean_drn)],
+        ),
+    ];
+    plot::draw_log_log_series(png, title, "optimiser steps", "mean DRN", &series, (1100, 750))
+        .map_err(FigureError::draw(png))
 }
 
 /// A planet's planar position (km) at `mjd2000` (days), as a plot point.
