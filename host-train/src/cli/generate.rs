@@ -2,7 +2,7 @@
 //! with traj-core's sampler (the firmware's code), checked against the requested boundary
 //! conditions and optionally refined into converged transfers.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use serde_json::{Value, json};
 use traj_core::conditioning::{Condition, Ends};
@@ -14,9 +14,7 @@ use traj_core::time::CalendarDate;
 use traj_core::weights::WeightsView;
 
 use super::{CliError, Report};
-use crate::figures::{EARTH, MARS, orbit_polyline};
 use crate::generate::{self, GuessCheck, Request, Target, ends_name};
-use crate::plot::{self, OrbitFigure, RGBColor};
 use crate::refine::{Refined, refine_all};
 use crate::sample::core_engine::{CoreSampler, Kernels};
 use crate::stats::Summary;
@@ -364,13 +362,13 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
             ends_name(ends),
             hold_name(request.shift)
         );
-        let labels = FigureLabels {
+        let labels = crate::figures::transfers::GuessLabels {
             model: &model,
             method: &method,
             depart: &args.depart,
             tof_days,
         };
-        draw(&path, &drawn.trajectories, highlight, n, &target, &labels)?;
+        crate::figures::transfers::guesses(&path, &drawn.trajectories, highlight, n, &target, &labels)?;
         Some(path)
     };
 
@@ -541,103 +539,6 @@ impl GuessSummary {
         }
         Value::Object(out)
     }
-}
-
-/// What the figure's titles say.
-struct FigureLabels<'a> {
-    /// The weights (file stem).
-    model: &'a str,
-    /// The sampler: ends held, guidance, evaluations.
-    method: &'a str,
-    depart: &'a str,
-    tof_days: f64,
-}
-
-/// Left: the guesses (grey arcs), one refined transfer (black), the planets' orbits and the
-/// requested ends. Right, with a refined transfer: each guess's distance from it node by
-/// node (median and range over the guesses, log y), since at this scale the guesses lie
-/// under the refined transfer.
-fn draw(
-    path: &Path,
-    guesses: &[f64],
-    refined: Option<&[f64]>,
-    n: usize,
-    target: &Target,
-    labels: &FigureLabels<'_>,
-) -> Result<(), CliError> {
-    let earth = orbit_polyline(traj_core::ephemeris::Body::Earth, 1827.0)?;
-    let mars = orbit_polyline(traj_core::ephemeris::Body::Mars, 1827.0)?;
-    let orbits = [
-        ("Earth orbit", EARTH, earth.as_slice()),
-        ("Mars orbit", MARS, mars.as_slice()),
-    ];
-    let markers = [
-        ("Earth at departure", EARTH, (target.r1_km.x, target.r1_km.y)),
-        ("Mars at arrival", MARS, (target.r2_km.x, target.r2_km.y)),
-    ];
-    let highlights: Vec<(&str, RGBColor, &[f64])> = refined
-        .map(|r| ("refined transfer", RGBColor(20, 20, 20), r))
-        .into_iter()
-        .collect();
-    let count = guesses.len() / (5 * n);
-    let title = format!(
-        "{}: {count} guesses for {} + {} d",
-        labels.model, labels.depart, labels.tof_days
-    );
-    let fig = OrbitFigure {
-        title: &title,
-        trajectories: guesses,
-        nodes: n,
-        orbits: &orbits,
-        markers: &markers,
-        arc_alpha: 0.6,
-        highlights: &highlights,
-    };
-    let err = |e: plot::PlotError| CliError::Compute(format!("{}: {e}", path.display()));
-    let Some(best) = refined else {
-        let title = format!("{title} ({})", labels.method);
-        return plot::draw_orbit_figure(path, &OrbitFigure { title: &title, ..fig }, (1100, 950)).map_err(err);
-    };
-    // Distance of guess j's node k from the refined transfer's node k (km).
-    let per = 5 * n;
-    let distance = |j: usize, k: usize| {
-        let g = &guesses[j * per..(j + 1) * per];
-        (g[n + k] - best[n + k]).hypot(g[2 * n + k] - best[2 * n + k])
-    };
-    // Median, smallest and largest distance at each node.
-    let bands: Vec<Vec<f64>> = (0..n)
-        .map(|k| {
-            crate::stats::quantiles(
-                &(0..count).map(|j| distance(j, k)).collect::<Vec<f64>>(),
-                &[0.5, 0.0, 1.0],
-            )
-        })
-        .collect();
-    let edge = |j: usize| bands.iter().map(|b| b[j]).collect::<Vec<f64>>();
-    let days: Vec<f64> = (0..n).map(|k| best[k] / DAY_S).collect();
-    let (median, low, high) = (edge(0), edge(1), edge(2));
-    let band = plot::Band {
-        center: &median,
-        low: &low,
-        high: &high,
-        center_label: "median over the guesses",
-        band_label: "smallest to largest",
-    };
-    let right = format!("Distance from the refined transfer ({})", labels.method);
-    plot::draw_panels(path, 2, 2, (1000, 860), |i, tile, size| match i {
-        0 => plot::draw_orbit_figure(tile, &fig, size),
-        _ => plot::draw_line_with_band(
-            tile,
-            &right,
-            "time since departure (days)",
-            "distance at the node (km)",
-            &days,
-            &band,
-            true,
-            size,
-        ),
-    })
-    .map_err(err)
 }
 
 /// The JSON name of the network code that ran.

@@ -3,7 +3,7 @@
 //! guesses (straight line, polar interpolation, nearest dataset transfer): the table of
 //! convergence rate and iterations per guess kind, the refined trajectories, and a figure.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use serde_json::{Value, json};
 use traj_core::constants::DAY_S;
@@ -13,8 +13,6 @@ use traj_core::time::CalendarDate;
 
 use super::{CliError, Report};
 use crate::evaluate::Reference;
-use crate::figures::{EARTH, MARS, orbit_polyline};
-use crate::plot::{self, OrbitFigure, RGBColor};
 use crate::refine::{Ends, GuessKind, Refined, nearest_dataset, polar, refine_all, straight_line};
 use crate::stats::Summary;
 use crate::{atomic, npy};
@@ -226,7 +224,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     } else {
         let j = args.figure_sample.min(count - 1);
         let path = out.join("refine.png");
-        draw(
+        crate::figures::transfers::refined(
             &path,
             &originals[0][j * per..(j + 1) * per],
             &kinds[0].1[j * per..(j + 1) * per],
@@ -262,34 +260,4 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         o.remove("per_guess");
     }
     Ok(Report { json: summary, text })
-}
-
-/// One guess, its refined transfer and the planets' orbits.
-fn draw(path: &Path, guess: &[f64], refined: &[f64], n: usize, j: usize) -> Result<(), CliError> {
-    let depart = 1827.0; // orbits drawn from the 2005 window's first departure
-    let earth = orbit_polyline(traj_core::ephemeris::Body::Earth, depart)?;
-    let mars = orbit_polyline(traj_core::ephemeris::Body::Mars, depart)?;
-    let orbits = [
-        ("Earth orbit", EARTH, earth.as_slice()),
-        ("Mars orbit", MARS, mars.as_slice()),
-    ];
-    let markers = [
-        ("departure", EARTH, (refined[n], refined[2 * n])),
-        ("arrival", MARS, (refined[2 * n - 1], refined[3 * n - 1])),
-    ];
-    let highlights = [
-        ("guess", RGBColor(150, 150, 150), guess),
-        ("refined transfer", RGBColor(20, 20, 20), refined),
-    ];
-    let title = format!("Guess {j} and its refined transfer");
-    let fig = OrbitFigure {
-        title: &title,
-        trajectories: &[],
-        nodes: n,
-        orbits: &orbits,
-        markers: &markers,
-        arc_alpha: 1.0,
-        highlights: &highlights,
-    };
-    plot::draw_orbit_figure(path, &fig, (1100, 950)).map_err(|e| CliError::Compute(format!("{}: {e}", path.display())))
 }

@@ -1,9 +1,10 @@
 //! The project's figures, built from its data types on top of [`crate::plot`] (the drawing
 //! layer: raster, panels, legends): the dataset figure here, the evaluation's figures in
-//! [`evaluation`], the quality-vs-steps curve of `traj curve`, and the planets' orbits and
-//! colours that the `generate` and `refine` figures share.
+//! [`evaluation`], the transfer figures of `generate` and `refine` in [`transfers`], the
+//! quality-vs-steps curve of `traj curve`, and the planets' orbits and colours they share.
 
 pub mod evaluation;
+pub mod transfers;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
