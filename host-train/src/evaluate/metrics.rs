@@ -1,5 +1,6 @@
 //! Per-trajectory metrics, shared by `traj drn` and `traj evaluate`: DRN, EDRN, Lambert
-//! dv, endpoint misses, time of flight and the scaled defect per segment.
+//! dv, endpoint misses, time of flight, the scaled defect per segment and how those defects
+//! add up along the arc ([`SegmentDefects`]).
 //!
 //! Each metric is computed on its own, so a trajectory whose Lambert problem has no
 //! solution still gets its DRN; failures are kept as messages, never fatal. Trajectories
@@ -45,9 +46,8 @@ pub struct TrajectoryMetrics {
     pub endpoints: Result<EndpointMiss, MetricError>,
     /// Last time minus first time, days (when the time row is finite).
     pub tof_days: Option<f64>,
-    /// `|[dx/AU, dy/AU, dvx/(30 km/s), dvy/(30 km/s)]|` per segment (`n - 1` values),
-    /// when asked for.
-    pub defects: Option<Result<Vec<f64>, MetricError>>,
+    /// The scaled defect of every segment and their coherence, when asked for.
+    pub defects: Option<Result<SegmentDefects, MetricError>>,
 }
 
 impl TrajectoryMetrics {
@@ -135,13 +135,56 @@ impl TrajectoryMetrics {
     }
 }
 
-/// The scaled defect norm of each of the `n - 1` segments.
-pub fn defect_norms(view: &TrajectoryView<'_>, propagator: &Propagator) -> Result<Vec<f64>, MetricError> {
-    let mut out = Vec::with_capacity(view.len() - 1);
-    metrics::segment_defects(view, propagator, |_, d| {
-        out.push(d.iter().map(|c| c * c).sum::<f64>().sqrt())
-    })?;
-    Ok(out)
+/// A trajectory's scaled segment defects `d_k = [dx/AU, dy/AU, dvx/(30 km/s), dvy/(30 km/s)]`
+/// (the DRN's midpoint defects, dimensionless) and how they add up along the arc.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SegmentDefects {
+    /// `|d_k|` for each of the `n - 1` segments.
+    pub norms: Vec<f64>,
+    /// The coherence of the defects (dimensionless; `None` when every defect is 0):
+    ///
+    /// ```text
+    ///   c = |sum_k L_k d_k| / sqrt(sum_k |d_k|^2)
+    /// ```
+    ///
+    /// `L_k` turns the position and the velocity part of `d_k` into the radial /
+    /// along-track frame of segment k's first node, so that a defect that keeps its
+    /// direction relative to the orbit counts as alike all along the arc. `c` is about 1
+    /// when the defects are independent (they add up like a random walk, to `sqrt(n - 1)`
+    /// times one of them), `sqrt(n - 1)` when they are all alike, and below 1 when
+    /// neighbours cancel (independent errors on the nodes, which leave the arc between the
+    /// ends as it was). It tells why a small DRN can come with a large Lambert dv.
+    pub coherence: Option<f64>,
+}
+
+impl SegmentDefects {
+    /// The defects of every segment of `view` under `propagator`.
+    pub fn of(view: &TrajectoryView<'_>, propagator: &Propagator) -> Result<SegmentDefects, MetricError> {
+        let mut norms = Vec::with_capacity(view.len() - 1);
+        let mut local_sum = [0.0f64; 4];
+        let mut squares = 0.0;
+        metrics::segment_defects(view, propagator, |k, d| {
+            let r = view.node(k).state.r;
+            let r_km = r.norm();
+            // Radial unit vector (cos, sin); along-track is (-sin, cos) for prograde motion.
+            let (cos, sin) = if r_km > 0.0 { (r.x / r_km, r.y / r_km) } else { (1.0, 0.0) };
+            let local = [
+                d[0] * cos + d[1] * sin,
+                -d[0] * sin + d[1] * cos,
+                d[2] * cos + d[3] * sin,
+                -d[2] * sin + d[3] * cos,
+            ];
+            for (sum, l) in local_sum.iter_mut().zip(local) {
+                *sum += l;
+            }
+            let square = d.iter().map(|c| c * c).sum::<f64>();
+            squares += square;
+            norms.push(square.sqrt());
+        })?;
+        let sum_norm = local_sum.iter().map(|c| c * c).sum::<f64>().sqrt();
+        let coherence = (squares > 0.0).then(|| sum_norm / squares.sqrt());
+        Ok(SegmentDefects { norms, coherence })
+    }
 }
 
 /// The metrics of one trajectory, `rows` = `[5, n]` values (t s, x y km, vx vy km/s).
@@ -168,7 +211,7 @@ pub fn trajectory_metrics(rows: &[f64], n: usize, opts: &MetricOptions) -> Traje
         lambert: metrics::lambert_comparison(&view),
         endpoints: metrics::endpoint_miss(&view, opts.window_mjd2000),
         tof_days,
-        defects: opts.defects.then(|| defect_norms(&view, &opts.propagator)),
+        defects: opts.defects.then(|| SegmentDefects::of(&view, &opts.propagator)),
     }
 }
 
@@ -250,8 +293,8 @@ mod tests {
         assert!((m.field("departure_mjd2000").unwrap() - 1827.0).abs() < 1e-6);
         assert!((m.tof_days.unwrap() - 200.0).abs() < 1e-9);
         let d = m.defects.as_ref().unwrap().as_ref().unwrap();
-        assert_eq!(d.len(), n - 1);
-        assert!(d.iter().all(|x| *x < 1e-13));
+        assert_eq!(d.norms.len(), n - 1);
+        assert!(d.norms.iter().all(|x| *x < 1e-13));
         // The NaN trajectory fails everything, with a message, and does not disturb order.
         assert_eq!(all[1].errors().len(), 5);
         assert!(all[1].drn_json()["error"].as_str().unwrap().contains("not finite"));
@@ -276,5 +319,63 @@ mod tests {
             assert!(j["errors"]["lambert"].is_string());
             assert!(j.get("dv1_m_s").is_none());
         }
+    }
+
+    /// The mean coherence of `trials` copies of the 64-node exact arc, each disturbed by
+    /// `disturb(rows, trial)`.
+    fn mean_coherence(trials: u64, disturb: impl Fn(&mut [f64], u64)) -> f64 {
+        let n = 64;
+        let mut sum = 0.0;
+        for trial in 0..trials {
+            let mut rows = exact(n);
+            disturb(&mut rows, trial);
+            let view = TrajectoryView::new(&rows, n).unwrap();
+            sum += SegmentDefects::of(&view, &Propagator::Kepler).unwrap().coherence.unwrap();
+        }
+        sum / trials as f64
+    }
+
+    #[test]
+    fn coherence_tells_alike_independent_and_cancelling_defects_apart() {
+        let n = 64;
+        let alike_bound = ((n - 1) as f64).sqrt();
+        // All alike: the time row stretched by 1e-4, so every segment is too long by the
+        // same fraction and its defect points the same way in the orbit's frame.
+        let alike = mean_coherence(1, |rows, _| {
+            let t0 = rows[0];
+            for t in &mut rows[..n] {
+                *t = t0 + (*t - t0) * (1.0 + 1e-4);
+            }
+        });
+        assert!(alike > 0.9 * alike_bound && alike <= alike_bound + 1e-9, "{alike}");
+        // Independent: every node after the first carries its own velocity kick, on an arc
+        // re-propagated from kicked node to kicked node, so segment k's defect is kick k.
+        let independent = mean_coherence(200, |rows, trial| {
+            let mut noise = traj_core::rng::NoiseStream::new(11, trial);
+            let dt = rows[1] - rows[0];
+            let mut s = PlanarState::new(rows[n], rows[2 * n], rows[3 * n], rows[4 * n]);
+            for k in 1..n {
+                s = kepler::propagate(&s, dt, MU_SUN_KM3_S2).unwrap();
+                let (a, b) = noise.gaussian_pair();
+                s.v.x += 1e-4 * f64::from(a);
+                s.v.y += 1e-4 * f64::from(b);
+                rows[n + k] = s.r.x;
+                rows[2 * n + k] = s.r.y;
+                rows[3 * n + k] = s.v.x;
+                rows[4 * n + k] = s.v.y;
+            }
+        });
+        assert!((0.7..1.3).contains(&independent), "{independent}");
+        // Cancelling: independent errors on the node positions, so neighbouring defects
+        // share each error with opposite signs and the sum telescopes.
+        let cancelling = mean_coherence(200, |rows, trial| {
+            let mut noise = traj_core::rng::NoiseStream::new(12, trial);
+            for k in 0..n {
+                let (a, b) = noise.gaussian_pair();
+                rows[n + k] += 100.0 * f64::from(a);
+                rows[2 * n + k] += 100.0 * f64::from(b);
+            }
+        });
+        assert!(cancelling < 0.5, "{cancelling}");
     }
 }

@@ -13,7 +13,8 @@
 //!   between the row's values pooled over all nodes, physical and divided by the row's
 //!   dataset range ([`distance`]);
 //! - the scaled defect `|[dx/AU, dy/AU, dvx/30, dvy/30]|` per segment: mean and std over
-//!   samples;
+//!   samples, and the defects' coherence (whether they add up along the arc,
+//!   [`metrics::SegmentDefects::coherence`]);
 //! - the paper-style figures ([`crate::figures::evaluation`]).
 //!
 //! Coverage and distances come with a **baseline**: the same statistic for as many random
@@ -184,6 +185,11 @@ pub struct DefectProfile {
     pub p90: Vec<f64>,
     /// Mean over samples and segments.
     pub overall_mean: f64,
+    /// [`metrics::SegmentDefects::coherence`] over the samples (dimensionless; about 1 for
+    /// independent defects, `sqrt(segments)` for defects all alike).
+    pub coherence: Summary,
+    /// Median of the coherence over the samples.
+    pub coherence_median: f64,
 }
 
 /// Everything `traj evaluate` measures (figures and paths are added by the caller).
@@ -377,10 +383,12 @@ pub fn evaluate(samples: &[f64], reference: &Reference, options: &EvalOptions) -
         baseline_mean_scaled,
     };
 
-    let defect_rows: Vec<&Vec<f64>> = per_sample
+    let defect_samples: Vec<&metrics::SegmentDefects> = per_sample
         .iter()
         .filter_map(|m| m.defects.as_ref()?.as_ref().ok())
         .collect();
+    let defect_rows: Vec<&Vec<f64>> = defect_samples.iter().map(|d| &d.norms).collect();
+    let coherences: Vec<f64> = defect_samples.iter().filter_map(|d| d.coherence).collect();
     let segments = n.saturating_sub(1);
     let column = |i: usize| defect_rows.iter().map(|d| d[i]).collect::<Vec<_>>();
     let per_segment: Vec<Summary> = (0..segments).map(|i| Summary::of(&column(i))).collect();
@@ -400,6 +408,8 @@ pub fn evaluate(samples: &[f64], reference: &Reference, options: &EvalOptions) -
         p10: quantile(1),
         p90: quantile(2),
         overall_mean: Summary::of(&all).mean,
+        coherence: Summary::of(&coherences),
+        coherence_median: crate::stats::quantile(&coherences, 0.5),
     };
 
     Evaluation {
@@ -525,6 +535,14 @@ impl Evaluation {
                 d.mean[d.segments - 1],
                 d.std[d.segments - 1],
             );
+            if d.coherence.count > 0 {
+                t += &format!(
+                    "defect coherence |sum of defects in the orbit frame| / sqrt(sum of squares): mean {:.2}, median {:.2} (independent ~1, all alike {:.2})\n",
+                    d.coherence.mean,
+                    d.coherence_median,
+                    (d.segments as f64).sqrt(),
+                );
+            }
         }
         t
     }
@@ -578,6 +596,9 @@ mod tests {
         assert!(b > 0.0 && b < 0.05, "{b}");
         assert!(e.coverage.tof.baseline_fraction.unwrap() > 0.9);
         assert_eq!(e.defect_per_segment.mean.len(), 11);
+        // Exact arcs' defects are rounding noise, so only their count is checked here (the
+        // coherence itself is tested on built defects in `metrics`).
+        assert_eq!(e.defect_per_segment.coherence.count, e.count);
         let j = e.to_json(serde_json::Map::new());
         assert_eq!(j["per_sample"].as_array().unwrap().len(), e.count);
         assert_eq!(j["coverage"]["tof"]["bins"], 76);
