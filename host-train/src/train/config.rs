@@ -139,6 +139,10 @@ pub struct TrainConfig {
     /// all levels, the paper's).
     #[serde(default, skip_serializing_if = "LevelFocus::is_off")]
     pub level_focus: LevelFocus,
+    /// Train the large sigmas alone for the first steps (absent: every level from the first
+    /// step, the paper's).
+    #[serde(default, skip_serializing_if = "LevelCurriculum::is_off")]
+    pub level_curriculum: LevelCurriculum,
 }
 
 /// A fraction `fraction` of each batch's noise levels drawn uniformly from
@@ -156,6 +160,32 @@ impl LevelFocus {
     /// Whether the focus is off (`fraction == 0`).
     pub fn is_off(&self) -> bool {
         self.fraction == 0.0
+    }
+}
+
+/// For optimiser steps `1..=steps`, every noise level is drawn uniformly from the `levels`
+/// largest sigmas (indices `0..levels`; no focus); from step `steps + 1` on, from all L
+/// levels as usual (with the focus, if any). The arcs' coarse shape is learnt first, before
+/// the small sigmas take their share of each batch, as a base run at a larger sigma_L and a
+/// fine-tune to the small one would do, in one run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LevelCurriculum {
+    /// Optimiser steps at the start that train the large sigmas alone (0: off).
+    pub steps: u64,
+    /// How many of the largest sigmas they train, in `1..L`.
+    pub levels: usize,
+}
+
+impl LevelCurriculum {
+    /// Whether the curriculum is off (`steps == 0`).
+    pub fn is_off(&self) -> bool {
+        self.steps == 0
+    }
+
+    /// The number of levels step `step` (1-based) draws from, of `levels` in the schedule.
+    pub fn levels_at(&self, step: u64, levels: usize) -> usize {
+        if step <= self.steps { self.levels.min(levels) } else { levels }
     }
 }
 
@@ -181,6 +211,7 @@ impl Default for TrainConfig {
             init_from: None,
             init_adam: false,
             level_focus: LevelFocus::default(),
+            level_curriculum: LevelCurriculum::default(),
         }
     }
 }
@@ -301,6 +332,8 @@ pub fn parse_toml(text: &str, origin: &Path) -> Result<(TrainConfig, ScheduleSpe
     known.insert("keep_every".into(), toml::Value::Integer(0));
     let focus = toml::Table::try_from(LevelFocus::default()).expect("a level focus serialises");
     known.insert("level_focus".into(), toml::Value::Table(focus));
+    let curriculum = toml::Table::try_from(LevelCurriculum::default()).expect("a level curriculum serialises");
+    known.insert("level_curriculum".into(), toml::Value::Table(curriculum));
     unknown_keys(&known, &user, "").map_err(bad)?;
     merge(&mut base, user);
     let cfg: TrainConfig = toml::Value::Table(base)
@@ -369,6 +402,21 @@ impl TrainConfig {
                 "level_focus.min_level {} is not below the {} levels",
                 f.min_level, self.schedule.levels
             ));
+        }
+        let c = self.level_curriculum;
+        if !c.is_off() {
+            if c.levels == 0 || c.levels >= self.schedule.levels {
+                return bad(format!(
+                    "level_curriculum.levels must be in 1..{} (fewer than the schedule's levels), got {}",
+                    self.schedule.levels, c.levels
+                ));
+            }
+            if c.steps >= self.steps {
+                return bad(format!(
+                    "level_curriculum.steps {} leaves none of the {} steps to the smallest levels",
+                    c.steps, self.steps
+                ));
+            }
         }
         if self.threads == 0 || self.threads > 1024 {
             return bad(format!("threads must be in 1..=1024, got {}", self.threads));
@@ -543,6 +591,35 @@ mod tests {
             )
             .is_err()
         );
+    }
+
+    #[test]
+    fn a_level_curriculum_is_read_checked_and_written() {
+        let (c, _) = parse_toml(
+            "steps = 30000\n[level_curriculum]\nsteps = 10000\nlevels = 200\n",
+            Path::new("x.toml"),
+        )
+        .unwrap();
+        assert_eq!(c.level_curriculum, LevelCurriculum { steps: 10_000, levels: 200 });
+        c.validate().unwrap();
+        assert!(c.to_toml().contains("[level_curriculum]"));
+        assert!(!TrainConfig::default().to_toml().contains("level_curriculum"), "off is left out");
+        let (back, _) = parse_toml(&c.to_toml(), Path::new("config.toml")).unwrap();
+        assert_eq!(back.level_curriculum, c.level_curriculum);
+        assert_eq!(c.level_curriculum.levels_at(10_000, 260), 200);
+        assert_eq!(c.level_curriculum.levels_at(10_001, 260), 260);
+        for (steps, levels, why) in [
+            (10_000, 260, "every level of the schedule"),
+            (10_000, 0, "no level"),
+            (30_000, 200, "the whole run"),
+        ] {
+            let bad = TrainConfig {
+                level_curriculum: LevelCurriculum { steps, levels },
+                ..c.clone()
+            };
+            assert!(bad.validate().is_err(), "a curriculum over {why} is refused");
+        }
+        assert!(parse_toml("[level_curriculum]\nsteps = 3\nlevel = 2\n", Path::new("x.toml")).is_err());
     }
 
     #[test]

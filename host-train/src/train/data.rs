@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
 
 use super::TrainError;
-use super::config::LevelFocus;
+use super::config::{LevelCurriculum, LevelFocus};
 use crate::dataset::{Scaling, SplitMix64};
 
 /// Domain tags of the streams.
@@ -80,9 +80,24 @@ pub fn draw(r: &mut SplitMix64, batch: usize, levels: usize, per_sample: usize, 
     Draw { labels, noise }
 }
 
-/// The level/noise draw of step `step` (1-based), levels drawn as `focus` says.
-pub fn step_draw(seed: u64, step: u64, batch: usize, levels: usize, per_sample: usize, focus: LevelFocus) -> Draw {
-    draw(&mut stream(seed, TAG_STEP, step), batch, levels, per_sample, focus)
+/// The level/noise draw of step `step` (1-based): inside the `curriculum`, uniform over its
+/// large sigmas; after it, over all `levels` as `focus` says.
+pub fn step_draw(
+    seed: u64,
+    step: u64,
+    batch: usize,
+    levels: usize,
+    per_sample: usize,
+    focus: LevelFocus,
+    curriculum: LevelCurriculum,
+) -> Draw {
+    let r = &mut stream(seed, TAG_STEP, step);
+    let active = curriculum.levels_at(step, levels);
+    if active < levels {
+        draw(r, batch, active, per_sample, LevelFocus::default())
+    } else {
+        draw(r, batch, levels, per_sample, focus)
+    }
 }
 
 /// The fixed draw of the held-out batch (levels uniform over all `levels`, whatever the
@@ -258,14 +273,14 @@ mod tests {
         let m: f64 = z.iter().map(|&v| f64::from(v)).sum::<f64>() / z.len() as f64;
         let v: f64 = z.iter().map(|&v| (f64::from(v) - m).powi(2)).sum::<f64>() / z.len() as f64;
         assert!(m.abs() < 0.01 && (v - 1.0).abs() < 0.02, "{m} {v}");
-        let off = LevelFocus::default();
+        let (off, none) = (LevelFocus::default(), LevelCurriculum::default());
         assert_eq!(
-            step_draw(5, 9, 4, 10, 3, off).noise,
-            step_draw(5, 9, 4, 10, 3, off).noise
+            step_draw(5, 9, 4, 10, 3, off, none).noise,
+            step_draw(5, 9, 4, 10, 3, off, none).noise
         );
         assert_ne!(
-            step_draw(5, 9, 4, 10, 3, off).noise,
-            step_draw(5, 10, 4, 10, 3, off).noise
+            step_draw(5, 9, 4, 10, 3, off, none).noise,
+            step_draw(5, 10, 4, 10, 3, off, none).noise
         );
     }
 
@@ -275,7 +290,7 @@ mod tests {
             min_level: 75,
             fraction: 0.5,
         };
-        let d = step_draw(3, 1, 20_000, 100, 1, focus);
+        let d = step_draw(3, 1, 20_000, 100, 1, focus, LevelCurriculum::default());
         // Half the batch from 75..100, half uniform over 0..100: P(label >= 75) = 0.5 + 0.5/4.
         let high = d.labels.iter().filter(|&&l| l >= 75).count() as f64 / 20_000.0;
         assert!((high - 0.625).abs() < 0.015, "{high}");
@@ -285,5 +300,28 @@ mod tests {
         let mut r = stream(3, TAG_STEP, 1);
         let uniform: Vec<i64> = (0..64).map(|_| r.below(100) as i64).collect();
         assert_eq!(plain.labels, uniform);
+    }
+
+    #[test]
+    fn a_level_curriculum_trains_the_large_sigmas_first() {
+        let curriculum = LevelCurriculum { steps: 10, levels: 30 };
+        let focus = LevelFocus {
+            min_level: 90,
+            fraction: 0.5,
+        };
+        // Inside: uniform over the 30 largest sigmas only, the focus not applied.
+        for step in [1, 10] {
+            let d = step_draw(4, step, 5_000, 100, 1, focus, curriculum);
+            assert!(d.labels.iter().all(|&l| (0..30).contains(&l)), "step {step}");
+            assert!(d.labels.iter().any(|&l| l == 29));
+        }
+        // After: all 100 levels with the focus, the same draw as a run without a curriculum.
+        let after = step_draw(4, 11, 5_000, 100, 1, focus, curriculum);
+        assert_eq!(
+            after.labels,
+            step_draw(4, 11, 5_000, 100, 1, focus, LevelCurriculum::default()).labels
+        );
+        let high = after.labels.iter().filter(|&&l| l >= 90).count() as f64 / 5_000.0;
+        assert!((high - 0.55).abs() < 0.03, "{high}");
     }
 }

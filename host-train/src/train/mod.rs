@@ -328,8 +328,8 @@ fn resolve_config(out: &Path, start: Start) -> Result<(TrainConfig, ScheduleSpec
             (c, ScheduleSpec::Explicit(s))
         }
     };
-    // Checked before the data load; the focus is checked against the levels only once they
-    // are known (`--sigmas auto` derives L from the data below).
+    // Checked before the data load; the focus and the curriculum are checked against the
+    // levels only once they are known (`--sigmas auto` derives L from the data below).
     match spec {
         ScheduleSpec::Paper => cfg.schedule = crate::schedule::NoiseSchedule::paper(cfg.model.nodes as usize),
         ScheduleSpec::Explicit(s) => cfg.schedule = s,
@@ -338,6 +338,7 @@ fn resolve_config(out: &Path, start: Start) -> Result<(TrainConfig, ScheduleSpec
     if matches!(spec, ScheduleSpec::Auto) {
         TrainConfig {
             level_focus: config::LevelFocus::default(),
+            level_curriculum: config::LevelCurriculum::default(),
             ..cfg.clone()
         }
         .validate()?;
@@ -604,7 +605,15 @@ pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Res
         let k = step + 1;
         let idx = batcher.indices(k, cfg.batch);
         let x = data.train.index_select(0, &Tensor::from_slice(&idx).to_device(device));
-        let d = data::step_draw(cfg.seed, k, cfg.batch, levels, per_sample, cfg.level_focus);
+        let d = data::step_draw(
+            cfg.seed,
+            k,
+            cfg.batch,
+            levels,
+            per_sample,
+            cfg.level_focus,
+            cfg.level_curriculum,
+        );
         let z = data::to_image(&d.noise, cfg.batch, nodes, device);
         let sig = sigmas_t.index_select(0, &Tensor::from_slice(&d.labels).to_device(device));
         let loss = dsm_loss(&model, &x, &z, &sig);
