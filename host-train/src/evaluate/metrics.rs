@@ -167,7 +167,11 @@ impl SegmentDefects {
             let r = view.node(k).state.r;
             let r_km = r.norm();
             // Radial unit vector (cos, sin); along-track is (-sin, cos) for prograde motion.
-            let (cos, sin) = if r_km > 0.0 { (r.x / r_km, r.y / r_km) } else { (1.0, 0.0) };
+            let (cos, sin) = if r_km > 0.0 {
+                (r.x / r_km, r.y / r_km)
+            } else {
+                (1.0, 0.0)
+            };
             let local = [
                 d[0] * cos + d[1] * sin,
                 -d[0] * sin + d[1] * cos,
@@ -330,7 +334,10 @@ mod tests {
             let mut rows = exact(n);
             disturb(&mut rows, trial);
             let view = TrajectoryView::new(&rows, n).unwrap();
-            sum += SegmentDefects::of(&view, &Propagator::Kepler).unwrap().coherence.unwrap();
+            sum += SegmentDefects::of(&view, &Propagator::Kepler)
+                .unwrap()
+                .coherence
+                .unwrap();
         }
         sum / trials as f64
     }

@@ -185,7 +185,11 @@ impl LevelCurriculum {
 
     /// The number of levels step `step` (1-based) draws from, of `levels` in the schedule.
     pub fn levels_at(&self, step: u64, levels: usize) -> usize {
-        if step <= self.steps { self.levels.min(levels) } else { levels }
+        if step <= self.steps {
+            self.levels.min(levels)
+        } else {
+            levels
+        }
     }
 }
 
@@ -600,10 +604,19 @@ mod tests {
             Path::new("x.toml"),
         )
         .unwrap();
-        assert_eq!(c.level_curriculum, LevelCurriculum { steps: 10_000, levels: 200 });
+        assert_eq!(
+            c.level_curriculum,
+            LevelCurriculum {
+                steps: 10_000,
+                levels: 200
+            }
+        );
         c.validate().unwrap();
         assert!(c.to_toml().contains("[level_curriculum]"));
-        assert!(!TrainConfig::default().to_toml().contains("level_curriculum"), "off is left out");
+        assert!(
+            !TrainConfig::default().to_toml().contains("level_curriculum"),
+            "off is left out"
+        );
         let (back, _) = parse_toml(&c.to_toml(), Path::new("config.toml")).unwrap();
         assert_eq!(back.level_curriculum, c.level_curriculum);
         assert_eq!(c.level_curriculum.levels_at(10_000, 260), 200);

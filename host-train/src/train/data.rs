@@ -313,7 +313,7 @@ mod tests {
         for step in [1, 10] {
             let d = step_draw(4, step, 5_000, 100, 1, focus, curriculum);
             assert!(d.labels.iter().all(|&l| (0..30).contains(&l)), "step {step}");
-            assert!(d.labels.iter().any(|&l| l == 29));
+            assert!(d.labels.contains(&29));
         }
         // After: all 100 levels with the focus, the same draw as a run without a curriculum.
         let after = step_draw(4, 11, 5_000, 100, 1, focus, curriculum);
