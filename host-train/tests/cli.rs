@@ -133,53 +133,62 @@ fn drn_rejects_wrong_shapes() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// `traj export --weights` converts the shipped f32 flat file (no training run, no tch
-/// reference) into exactly the shipped f16 file and the shipped ONNX, and refuses a file that
-/// is not a weight file.
+/// `traj export --weights` converts each shipped model's f32 flat file (no training run, no
+/// tch reference) into exactly its shipped f16 file and its shipped ONNX, and refuses a file
+/// that is not a weight file.
 #[test]
 fn export_from_a_flat_file_reproduces_the_shipped_exports() {
     let dir = temp_dir("export-from-flat");
     std::fs::create_dir_all(&dir).unwrap();
-    let f16 = dir.join("f16.trajw");
-    let onnx = dir.join("model.onnx");
-    let out = traj(&[
-        "--json",
-        "export",
-        "--weights",
-        traj_models::F32_TRAJW,
-        "--format",
-        "flat",
-        "--dtype",
-        "f16",
-        "--out",
-        f16.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert_eq!(json_of(&out)["source"], "traj-core");
-    assert_eq!(
-        std::fs::read(&f16).unwrap(),
-        std::fs::read(traj_models::F16_TRAJW).unwrap()
-    );
-    let out = traj(&[
-        "--json",
-        "export",
-        "--weights",
-        traj_models::F32_TRAJW,
-        "--format",
-        "onnx",
-        "--dtype",
-        "f32",
-        "--out",
-        onnx.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let report = json_of(&out);
-    assert_eq!(report["check"]["reference"], "traj-core");
-    assert!(report["check"]["max_rel_error"].as_f64().unwrap() <= 1e-4, "{report}");
-    assert_eq!(
-        std::fs::read(&onnx).unwrap(),
-        std::fs::read(traj_models::F32_ONNX).unwrap()
-    );
+    for (f32_file, f16_file, onnx_file) in [
+        (traj_models::F32_TRAJW, traj_models::F16_TRAJW, traj_models::F32_ONNX),
+        (
+            traj_models::size2::F32_TRAJW,
+            traj_models::size2::F16_TRAJW,
+            traj_models::size2::F32_ONNX,
+        ),
+    ] {
+        let f16 = dir.join("f16.trajw");
+        let onnx = dir.join("model.onnx");
+        let out = traj(&[
+            "--json",
+            "export",
+            "--weights",
+            f32_file,
+            "--format",
+            "flat",
+            "--dtype",
+            "f16",
+            "--out",
+            f16.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert_eq!(json_of(&out)["source"], "traj-core");
+        assert!(
+            std::fs::read(&f16).unwrap() == std::fs::read(f16_file).unwrap(),
+            "{f16_file}"
+        );
+        let out = traj(&[
+            "--json",
+            "export",
+            "--weights",
+            f32_file,
+            "--format",
+            "onnx",
+            "--dtype",
+            "f32",
+            "--out",
+            onnx.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let report = json_of(&out);
+        assert_eq!(report["check"]["reference"], "traj-core");
+        assert!(report["check"]["max_rel_error"].as_f64().unwrap() <= 1e-4, "{report}");
+        assert!(
+            std::fs::read(&onnx).unwrap() == std::fs::read(onnx_file).unwrap(),
+            "{onnx_file}"
+        );
+    }
 
     let bad = dir.join("bad.trajw");
     std::fs::write(&bad, b"not weights").unwrap();

@@ -1,6 +1,6 @@
 //! traj-core's allocation-free NCSNv2 forward (`traj_core::nn::Ncsnv2`) against the tch model
 //! on the same trained weights: the shipped model (`traj_models::RUN_DIR`, ngf 8, 64
-//! nodes, EMA weights), written to a flat weights file by `traj_export::flat::write` and read
+//! nodes, EMA weights) and model size 2 (`traj_models::size2::RUN_DIR`, ngf 16), written to a flat weights file by `traj_export::flat::write` and read
 //! back with `WeightsView`, as the firmware would.
 //!
 //! Inputs are fresh each run (seeded): x = u + sigma z, u ~ U[0, 1], z ~ N(0, 1), batch 1, at
@@ -31,10 +31,6 @@ const SIGMAS: [f32; 9] = [10.0, 3.0, 1.0, 0.3, 0.1, 0.03, 0.01, 0.003, 0.001];
 
 /// Inputs per noise level.
 const PER_SIGMA: usize = 3;
-
-fn run_dir() -> PathBuf {
-    PathBuf::from(traj_models::RUN_DIR)
-}
 
 /// Rounds every variable of the run to f16 and back, in place (what the f16 file stores).
 fn round_to_f16(run: &LoadedRun) {
@@ -108,10 +104,18 @@ fn compare(run: &LoadedRun, dtype: Dtype, seed: i64) -> f64 {
     worst
 }
 
-#[test]
-fn core_forward_matches_tch_with_f32_and_f16_weights() {
-    let run = load_run(&run_dir(), Device::Cpu).expect("the shipped run loads");
-    assert_eq!((run.config.model.ngf, run.config.model.nodes), (8, 64));
+/// Checks the run folder `dir` (of width `ngf` at 64 nodes): its shipped flat files are its EMA
+/// weights byte for byte, and traj-core on f32 and f16 weights matches tch.
+fn check_run(dir: &str, ngf: i64, f32_file: &str, f16_file: &str) {
+    let run = load_run(&PathBuf::from(dir), Device::Cpu).expect("the run loads");
+    assert_eq!((run.config.model.ngf, run.config.model.nodes), (ngf, 64));
+    let tensors = named_tensors(&run.vs).expect("the run's variables");
+    let header = flat_header(&run).expect("the run's header");
+    for (dtype, file) in [(Dtype::F32, f32_file), (Dtype::F16, f16_file)] {
+        let bytes = flat::write(&header, &tensors, dtype).expect("flat file");
+        let shipped = std::fs::read(file).expect("the shipped flat file");
+        assert!(bytes == shipped, "{file} is not the EMA weights of {dir} in {dtype:?}");
+    }
     let worst32 = compare(&run, Dtype::F32, 5);
     // The f16 file holds the weights rounded once to f16; tch gets the same rounding, which
     // must visibly change its output (else the f16 comparison would repeat the f32 one).
@@ -126,4 +130,15 @@ fn core_forward_matches_tch_with_f32_and_f16_weights() {
     assert!(change > 1e-5, "rounding to f16 changed tch's output by only {change:e}");
     let worst16 = compare(&run, Dtype::F16, 6);
     eprintln!("largest relative error: f32 weights {worst32:.3e}, f16 weights {worst16:.3e}");
+}
+
+#[test]
+fn core_forward_matches_tch_with_f32_and_f16_weights() {
+    check_run(traj_models::RUN_DIR, 8, traj_models::F32_TRAJW, traj_models::F16_TRAJW);
+}
+
+#[test]
+fn core_forward_matches_tch_for_model_size_2() {
+    use traj_models::size2;
+    check_run(size2::RUN_DIR, 16, size2::F32_TRAJW, size2::F16_TRAJW);
 }

@@ -9,6 +9,10 @@
 //! The paths are absolute paths into the checkout this crate was built from
 //! (`CARGO_MANIFEST_DIR` is `models/`), so a `traj` binary finds the shipped files from any
 //! working directory. The index of the folders is `models/README.md`.
+//!
+//! Model size 2 ([`size2`], NCSNv2 ngf 16) ships beside the default model with the same
+//! files. No default uses it: pass its paths with `--run` or `--weights`, or embed its f16
+//! file in the firmware with `TRAJ_WEIGHTS` on a part with 2 MiB of flash.
 #![no_std]
 
 /// The shipped model's folder name under `models/`, as a string literal (so that it can go
@@ -64,4 +68,45 @@ static F16: Aligned16<F16_LEN> = Aligned16(*include_bytes!(shipped_path!("/", sh
 /// firmware embeds, for comparing host traj-core with it bit for bit.
 pub fn f16_bytes() -> &'static [u8] {
     &F16.0
+}
+
+/// Model size 2 at 64 nodes: NCSNv2 ngf 16 (465,873 parameters), trained with the one-run
+/// recipe of the default job (`configs/scratch-sigma-0.001-curriculum-focus-40k.toml` with
+/// `--ngf 16`), 347 noise levels from sigma 10 to 0.001. Its files are named like the
+/// shipped model's; its card is `models/ncsnv2-ngf16-n64/README.md`. Its f16 file is
+/// 936,916 bytes, too large for a 1 MiB-flash part with the firmware beside it.
+pub mod size2 {
+    /// The folder name under `models/`, as a string literal.
+    macro_rules! size2_name {
+        () => {
+            "ncsnv2-ngf16-n64"
+        };
+    }
+
+    /// `concat!` of the folder's absolute path and `$part`s.
+    macro_rules! size2_path {
+        ($($part:expr),*) => {
+            concat!(env!("CARGO_MANIFEST_DIR"), "/", size2_name!() $(, $part)*)
+        };
+    }
+
+    /// The folder name, `ncsnv2-ngf16-n64` (NCSNv2, ngf 16, 64 nodes).
+    pub const NAME: &str = size2_name!();
+
+    /// The folder relative to the repository root: `models/ncsnv2-ngf16-n64`.
+    pub const REPO_PATH: &str = concat!("models/", size2_name!());
+
+    /// Absolute path of the run folder (checkpoint with EMA weights and Adam state, configuration,
+    /// metrics, scaling, the card, `evaluation/` and the exports below), for `--run`.
+    pub const RUN_DIR: &str = size2_path!();
+
+    /// Absolute path of the flat weights in f16 (version 1 of `core/src/weights/FORMAT.md`).
+    pub const F16_TRAJW: &str = size2_path!("/", size2_name!(), "-f16.trajw");
+
+    /// Absolute path of the flat weights in f32, bit-identical to the trained EMA tensors.
+    pub const F32_TRAJW: &str = size2_path!("/", size2_name!(), "-f32.trajw");
+
+    /// Absolute path of the ONNX export (opset 17, f32; inputs `x` `[B, 1, 6, n]` and `sigma`
+    /// `[B]`).
+    pub const F32_ONNX: &str = size2_path!("/", size2_name!(), "-f32.onnx");
 }

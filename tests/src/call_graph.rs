@@ -328,6 +328,11 @@ impl Program {
 /// The RAM goal of docs/firmware.md, bytes: statics plus stack.
 pub const RAM_GOAL_BYTES: u64 = 128_000;
 
+/// The largest block of SRAM of the STM32F427/429/437/439, bytes: SRAM1 + SRAM2 + SRAM3 =
+/// 112 + 16 + 64 KiB (ST's reference manual RM0090), the RAM budget of a build with model
+/// size 2 for such a 2 MiB-flash part.
+pub const RAM_STM32F42X_BYTES: u64 = 192 * 1024;
+
 /// Bytes of RAM the ELF's statics take (`.data`, `.bss`, `.uninit`), from `llvm-size` beside
 /// `objdump`.
 pub fn statics_bytes(objdump: &Path, elf: &Path) -> u64 {
@@ -359,9 +364,9 @@ pub fn logged_high_water(lines: &[String]) -> Option<u64> {
 /// Checks the firmware `elf` whose run logged `lines`: the static stack bound (the deepest
 /// chain from the reset handler, panic paths left out: the listed sites cannot be reached, and
 /// the handler's formatting makes indirect calls a static bound cannot follow) covers the
-/// measured high-water mark, and statics plus bound fit [`RAM_GOAL_BYTES`]. Prints the
-/// figures; `build` names the build in them.
-pub fn check_stack_bound(objdump: &Path, elf: &Path, lines: &[String], build: &str) {
+/// measured high-water mark, and statics plus bound fit `ram_goal_bytes` ([`RAM_GOAL_BYTES`]
+/// for the shipped model). Prints the figures; `build` names the build in them.
+pub fn check_stack_bound(objdump: &Path, elf: &Path, lines: &[String], build: &str, ram_goal_bytes: u64) {
     let program = read(objdump, elf);
     let root = if program.functions.contains_key("Reset") {
         "Reset"
@@ -383,8 +388,8 @@ pub fn check_stack_bound(objdump: &Path, elf: &Path, lines: &[String], build: &s
         "{build}: the static bound {bound} B is below the measured {measured} B"
     );
     assert!(
-        statics + bound <= RAM_GOAL_BYTES,
-        "{build}: statics {statics} B + stack bound {bound} B exceed the {RAM_GOAL_BYTES} B goal"
+        statics + bound <= ram_goal_bytes,
+        "{build}: statics {statics} B + stack bound {bound} B exceed the {ram_goal_bytes} B goal"
     );
 }
 

@@ -25,6 +25,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use traj_test_support::missing_tool;
+use traj_tests::call_graph::{RAM_GOAL_BYTES, RAM_STM32F42X_BYTES};
 use traj_tests::qemu::{build_firmware, build_firmware_with, failed_firmware_build, have_qemu, hex, run_qemu};
 
 /// Whether QEMU is there for `test`; without it the test fails (or, where skipping is allowed,
@@ -240,12 +241,11 @@ fn host_run(weights: &[u8], sampler: &fw_config::Sampler, count: u32) -> (String
     (probe, records, refined)
 }
 
-/// Builds the firmware with `features`, runs it, and compares it with the host.
-/// The static stack bound of `elf` against the high-water mark its run logged, and the RAM
-/// goal (`call_graph::check_stack_bound`).
-fn stack_bound(elf: &Path, lines: &[String], build: &str) {
+/// The static stack bound of `elf` against the high-water mark its run logged, and statics
+/// plus bound against `ram_goal_bytes` (`call_graph::check_stack_bound`).
+fn stack_bound(elf: &Path, lines: &[String], build: &str, ram_goal_bytes: u64) {
     match traj_tests::call_graph::llvm_objdump() {
-        Some(objdump) => traj_tests::call_graph::check_stack_bound(&objdump, elf, lines, build),
+        Some(objdump) => traj_tests::call_graph::check_stack_bound(&objdump, elf, lines, build, ram_goal_bytes),
         None => traj_test_support::missing_tool(
             "the static stack bound",
             "llvm-objdump from the toolchain's llvm-tools component (`rustup component add llvm-tools`)",
@@ -254,10 +254,19 @@ fn stack_bound(elf: &Path, lines: &[String], build: &str) {
 }
 
 /// Builds the firmware with `features`, embedding the weight file `weights` (`TRAJ_WEIGHTS`;
-/// `None`: the shipped f16 file), runs it, and compares it with the host's run of the same
-/// file.
-fn check_against_host(features: &[&str], weights: Option<&str>, name: &str, full: bool) {
-    let vars: Vec<(&str, &str)> = weights.map(|w| ("TRAJ_WEIGHTS", w)).into_iter().collect();
+/// `None`: the shipped f16 file) with the build variables `extra` (e.g. `TRAJ_FLASH_KIB`),
+/// runs it, checks its RAM against `ram_goal_bytes`, and compares it with the host's run of the
+/// same file.
+fn check_against_host(
+    features: &[&str],
+    weights: Option<&str>,
+    extra: &[(&str, &str)],
+    ram_goal_bytes: u64,
+    name: &str,
+    full: bool,
+) {
+    let mut vars: Vec<(&str, &str)> = weights.map(|w| ("TRAJ_WEIGHTS", w)).into_iter().collect();
+    vars.extend_from_slice(extra);
     let aligned = weights.map(|w| {
         let bytes = std::fs::read(w).unwrap_or_else(|e| panic!("read {w}: {e}"));
         traj_export::flat::AlignedBytes::copy_from(&bytes)
@@ -270,7 +279,7 @@ fn check_against_host(features: &[&str], weights: Option<&str>, name: &str, full
         println!("  {line}");
     }
     assert_eq!(run.code, Some(0), "the firmware must exit 0; log: {:#?}", run.lines);
-    stack_bound(&elf, &run.lines, name);
+    stack_bound(&elf, &run.lines, name, ram_goal_bytes);
 
     let view = WeightsView::from_bytes(weights).expect("valid weights");
     let h = view.header();
@@ -346,7 +355,7 @@ fn firmware_matches_host_bit_for_bit() {
     if !qemu_present("firmware_matches_host_bit_for_bit") {
         return;
     }
-    check_against_host(&[], None, "few-step", false);
+    check_against_host(&[], None, &[], RAM_GOAL_BYTES, "few-step", false);
 }
 
 /// Other weights embedded at build time (`TRAJ_WEIGHTS`): the shipped model's f32 file, whose
@@ -356,12 +365,39 @@ fn firmware_with_f32_weights_matches_host_bit_for_bit() {
     if !qemu_present("firmware_with_f32_weights_matches_host_bit_for_bit") {
         return;
     }
-    check_against_host(&[], Some(traj_models::F32_TRAJW), "f32-weights", false);
+    check_against_host(
+        &[],
+        Some(traj_models::F32_TRAJW),
+        &[],
+        RAM_GOAL_BYTES,
+        "f32-weights",
+        false,
+    );
+}
+
+/// Model size 2 (ngf 16): its f16 file does not fit the 1 MiB part with the program beside it,
+/// so it is built for a 2 MiB part (`TRAJ_FLASH_KIB=2048`, as on an STM32F427/429); its statics
+/// and stack must fit that part's 192 KiB SRAM block, and it must give the host's run bit for
+/// bit, its three guesses refined onboard.
+#[test]
+fn firmware_with_model_size_2_matches_host_bit_for_bit() {
+    if !qemu_present("firmware_with_model_size_2_matches_host_bit_for_bit") {
+        return;
+    }
+    check_against_host(
+        &[],
+        Some(traj_models::size2::F16_TRAJW),
+        &[("TRAJ_FLASH_KIB", "2048")],
+        RAM_STM32F42X_BYTES,
+        "size-2",
+        false,
+    );
 }
 
 /// The build refuses what it cannot embed or fit, with a message: weights that cannot be read
 /// or are not a weight file, a memory size that is not one, and a part whose flash is too
-/// small for the program (the linker's check against `TRAJ_FLASH_KIB`).
+/// small for the program (the linker's check against `TRAJ_FLASH_KIB`, and model size 2 on the
+/// default 1 MiB).
 #[test]
 fn firmware_build_refuses_bad_weights_and_budgets() {
     let missing = "/nonexistent/weights.trajw";
@@ -382,6 +418,9 @@ fn firmware_build_refuses_bad_weights_and_budgets() {
     assert!(err.contains("TRAJ_RAM_KIB=\"0\" is not a size in KiB"), "{err}");
     let err = failed_firmware_build(&[("TRAJ_FLASH_KIB", "256")]);
     assert!(err.contains("will not fit in region 'FLASH'"), "{err}");
+    // Model size 2's f16 weights (936,916 bytes) and the program overflow the 1 MiB default.
+    let err = failed_firmware_build(&[("TRAJ_WEIGHTS", traj_models::size2::F16_TRAJW)]);
+    assert!(err.contains("will not fit in region 'FLASH'"), "{err}");
 }
 
 /// The full schedule (every level at the header's T, one trajectory): minutes under QEMU, so not
@@ -392,7 +431,7 @@ fn full_schedule_firmware_matches_host_bit_for_bit() {
     if !qemu_present("full_schedule_firmware_matches_host_bit_for_bit") {
         return;
     }
-    check_against_host(&["full-schedule"], None, "full-schedule", true);
+    check_against_host(&["full-schedule"], None, &[], RAM_GOAL_BYTES, "full-schedule", true);
 }
 
 #[test]
@@ -533,7 +572,7 @@ fn conditioned_firmware_matches_host_bit_for_bit() {
         println!("  {line}");
     }
     assert_eq!(run.code, Some(0), "the firmware must exit 0; log: {:#?}", run.lines);
-    stack_bound(&elf, &run.lines, "conditioned");
+    stack_bound(&elf, &run.lines, "conditioned", RAM_GOAL_BYTES);
 
     let view = WeightsView::from_bytes(traj_models::f16_bytes()).expect("valid weights");
     let h = *view.header();
