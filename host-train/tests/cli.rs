@@ -1,6 +1,6 @@
 //! The `traj` binary end to end: JSON output, files written, and errors with exit status 2.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use serde_json::Value;
@@ -150,36 +150,28 @@ fn export_from_a_flat_file_reproduces_the_shipped_exports() {
     ] {
         let f16 = dir.join("f16.trajw");
         let onnx = dir.join("model.onnx");
-        let out = traj(&[
-            "--json",
-            "export",
-            "--weights",
-            f32_file,
-            "--format",
-            "flat",
-            "--dtype",
-            "f16",
-            "--out",
-            f16.to_str().unwrap(),
-        ]);
+        let export = |format: &str, dtype: &str, out: &Path| {
+            traj(&[
+                "--json",
+                "export",
+                "--weights",
+                f32_file,
+                "--format",
+                format,
+                "--dtype",
+                dtype,
+                "--out",
+                out.to_str().unwrap(),
+            ])
+        };
+        let out = export("flat", "f16", &f16);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         assert_eq!(json_of(&out)["source"], "traj-core");
         assert!(
             std::fs::read(&f16).unwrap() == std::fs::read(f16_file).unwrap(),
             "{f16_file}"
         );
-        let out = traj(&[
-            "--json",
-            "export",
-            "--weights",
-            f32_file,
-            "--format",
-            "onnx",
-            "--dtype",
-            "f32",
-            "--out",
-            onnx.to_str().unwrap(),
-        ]);
+        let out = export("onnx", "f32", &onnx);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let report = json_of(&out);
         assert_eq!(report["check"]["reference"], "traj-core");

@@ -25,44 +25,53 @@ macro_rules! shipped_name {
     };
 }
 
-/// `concat!` of the shipped folder's absolute path and `$suffix`.
-macro_rules! shipped_path {
-    ($($part:expr),*) => {
-        concat!(env!("CARGO_MANIFEST_DIR"), "/", shipped_name!() $(, $part)*)
+/// `concat!` of the absolute path of the file `<name><suffix>` in the model folder `<name>`.
+macro_rules! folder_file {
+    ($suffix:literal, $($name:tt)+) => {
+        concat!(env!("CARGO_MANIFEST_DIR"), "/", $($name)+, "/", $($name)+, $suffix)
     };
 }
 
-/// The shipped model's folder name, `ncsnv2-ngf8-n64` (NCSNv2, ngf 8, 64 nodes).
-pub const NAME: &str = shipped_name!();
+/// The paths of one model folder under `models/` whose name `$name` is a string literal (or
+/// a macro that expands to one): the files every model folder has, named as `traj
+/// train-and-export` writes them.
+macro_rules! model_files {
+    ($($name:tt)+) => {
+        /// The folder name under `models/`.
+        pub const NAME: &str = $($name)+;
 
-/// The folder relative to the repository root, for messages and docs: `models/<name>`.
-pub const REPO_PATH: &str = concat!("models/", shipped_name!());
+        /// The folder relative to the repository root, for messages and docs: `models/<name>`.
+        pub const REPO_PATH: &str = concat!("models/", $($name)+);
 
-/// Absolute path of the shipped run folder: `checkpoint.safetensors` (weights, EMA, Adam
-/// state), `config.toml`, `run.json`, `scaling.json`, `metrics.csv`, the model card
-/// `README.md`, `evaluation/` and the exports below. `traj sample --run` and `traj export
-/// --run` take it.
-pub const RUN_DIR: &str = shipped_path!();
+        /// Absolute path of the run folder: `checkpoint.safetensors` (at least the EMA
+        /// weights), `config.toml`, `run.json`, `scaling.json`, `metrics.csv`, the model card
+        /// `README.md`, `evaluation/` and the exports below. `traj sample --run` and `traj
+        /// export --run` take it.
+        pub const RUN_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/", $($name)+);
 
-/// Absolute path of the flat weights in f16 (the firmware's): version 1 of the format in
-/// `core/src/weights/FORMAT.md`.
-pub const F16_TRAJW: &str = shipped_path!("/", shipped_name!(), "-f16.trajw");
+        /// Absolute path of the flat weights in f16 (what the firmware embeds): version 1 of
+        /// the format in `core/src/weights/FORMAT.md`.
+        pub const F16_TRAJW: &str  = folder_file!("-f16.trajw", $($name)+);
 
-/// Absolute path of the flat weights in f32 (the host's default for `traj generate` and
-/// `traj sample`).
-pub const F32_TRAJW: &str = shipped_path!("/", shipped_name!(), "-f32.trajw");
+        /// Absolute path of the flat weights in f32, bit-identical to the trained EMA tensors
+        /// (what `traj generate` and `traj sample` read).
+        pub const F32_TRAJW: &str  = folder_file!("-f32.trajw", $($name)+);
 
-/// Absolute path of the ONNX export (opset 17, f32; inputs `x` `[B, 1, 6, n]` and `sigma`
-/// `[B]`).
-pub const F32_ONNX: &str = shipped_path!("/", shipped_name!(), "-f32.onnx");
+        /// Absolute path of the ONNX export (opset 17, f32; inputs `x` `[B, 1, 6, n]` and
+        /// `sigma` `[B]`).
+        pub const F32_ONNX: &str  = folder_file!("-f32.onnx", $($name)+);
+    };
+}
+
+model_files!(shipped_name!());
 
 /// A byte array aligned to 16 bytes, as `traj_core::weights::WeightsView::from_bytes` wants
 /// its input.
 #[repr(C, align(16))]
 struct Aligned16<const N: usize>([u8; N]);
 
-const F16_LEN: usize = include_bytes!(shipped_path!("/", shipped_name!(), "-f16.trajw")).len();
-static F16: Aligned16<F16_LEN> = Aligned16(*include_bytes!(shipped_path!("/", shipped_name!(), "-f16.trajw")));
+const F16_LEN: usize = include_bytes!(folder_file!("-f16.trajw", shipped_name!())).len();
+static F16: Aligned16<F16_LEN> = Aligned16(*include_bytes!(folder_file!("-f16.trajw", shipped_name!())));
 
 /// The bytes of [`F16_TRAJW`], embedded at build time and aligned to 16 bytes: the file the
 /// firmware embeds, for comparing host traj-core with it bit for bit.
@@ -76,37 +85,5 @@ pub fn f16_bytes() -> &'static [u8] {
 /// shipped model's; its card is `models/ncsnv2-ngf16-n64/README.md`. Its f16 file is
 /// 936,916 bytes, too large for a 1 MiB-flash part with the firmware beside it.
 pub mod size2 {
-    /// The folder name under `models/`, as a string literal.
-    macro_rules! size2_name {
-        () => {
-            "ncsnv2-ngf16-n64"
-        };
-    }
-
-    /// `concat!` of the folder's absolute path and `$part`s.
-    macro_rules! size2_path {
-        ($($part:expr),*) => {
-            concat!(env!("CARGO_MANIFEST_DIR"), "/", size2_name!() $(, $part)*)
-        };
-    }
-
-    /// The folder name, `ncsnv2-ngf16-n64` (NCSNv2, ngf 16, 64 nodes).
-    pub const NAME: &str = size2_name!();
-
-    /// The folder relative to the repository root: `models/ncsnv2-ngf16-n64`.
-    pub const REPO_PATH: &str = concat!("models/", size2_name!());
-
-    /// Absolute path of the run folder (checkpoint with EMA weights and Adam state, configuration,
-    /// metrics, scaling, the card, `evaluation/` and the exports below), for `--run`.
-    pub const RUN_DIR: &str = size2_path!();
-
-    /// Absolute path of the flat weights in f16 (version 1 of `core/src/weights/FORMAT.md`).
-    pub const F16_TRAJW: &str = size2_path!("/", size2_name!(), "-f16.trajw");
-
-    /// Absolute path of the flat weights in f32, bit-identical to the trained EMA tensors.
-    pub const F32_TRAJW: &str = size2_path!("/", size2_name!(), "-f32.trajw");
-
-    /// Absolute path of the ONNX export (opset 17, f32; inputs `x` `[B, 1, 6, n]` and `sigma`
-    /// `[B]`).
-    pub const F32_ONNX: &str = size2_path!("/", size2_name!(), "-f32.onnx");
+    model_files!("ncsnv2-ngf16-n64");
 }

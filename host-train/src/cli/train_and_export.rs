@@ -124,6 +124,15 @@ struct Loaded {
 }
 
 impl Loaded {
+    /// A built-in recipe, its configurations the embedded ones.
+    fn built_in(preset: Preset) -> Result<Loaded, RecipeError> {
+        Ok(Loaded {
+            recipe: Recipe::parse(preset.recipe_toml())?,
+            name: preset.name().into(),
+            dir: None,
+        })
+    }
+
     fn config_text(&self, file: &str) -> Result<String, CliError> {
         match &self.dir {
             Some(dir) => {
@@ -140,7 +149,6 @@ impl Loaded {
 }
 
 fn load(args: &Args) -> Result<Loaded, CliError> {
-    let usage = |e: RecipeError| CliError::Usage(e.to_string());
     match &args.recipe {
         Some(path) => {
             let text = std::fs::read_to_string(path).map_err(|source| CliError::Io {
@@ -158,11 +166,7 @@ fn load(args: &Args) -> Result<Loaded, CliError> {
                 dir: Some(dir),
             })
         }
-        None => Ok(Loaded {
-            recipe: Recipe::parse(args.preset.recipe_toml()).map_err(usage)?,
-            name: args.preset.name().into(),
-            dir: None,
-        }),
+        None => Loaded::built_in(args.preset).map_err(|e| CliError::Usage(e.to_string())),
     }
 }
 
@@ -537,11 +541,7 @@ mod tests {
     /// dataset and the run it starts from.
     #[test]
     fn the_shipped_recipe_ends_in_the_shipped_configuration() {
-        let loaded = Loaded {
-            recipe: Recipe::parse(Preset::Shipped.recipe_toml()).unwrap(),
-            name: "shipped".into(),
-            dir: None,
-        };
+        let loaded = Loaded::built_in(Preset::Shipped).unwrap();
         let last = loaded.recipe.stages.last().unwrap();
         let tmp = std::env::temp_dir().join(format!("traj-recipe-{}", std::process::id()));
         std::fs::create_dir_all(&tmp).unwrap();
@@ -575,11 +575,7 @@ mod tests {
     #[test]
     fn every_built_in_recipe_names_built_in_configurations() {
         for &preset in Preset::value_variants() {
-            let loaded = Loaded {
-                recipe: Recipe::parse(preset.recipe_toml()).unwrap(),
-                name: preset.name().into(),
-                dir: None,
-            };
+            let loaded = Loaded::built_in(preset).unwrap();
             for s in &loaded.recipe.stages {
                 if let Some(c) = &s.config {
                     let text = loaded.config_text(c).unwrap();
@@ -593,11 +589,7 @@ mod tests {
     /// weights or moments carried in, no early stop.
     #[test]
     fn the_default_recipe_is_one_run_from_fresh_weights() {
-        let loaded = Loaded {
-            recipe: Recipe::parse(Preset::Default.recipe_toml()).unwrap(),
-            name: "default".into(),
-            dir: None,
-        };
+        let loaded = Loaded::built_in(Preset::Default).unwrap();
         let recipe = &loaded.recipe;
         assert_eq!(recipe.stages.len(), 1);
         let s = &recipe.stages[0];
