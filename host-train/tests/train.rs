@@ -517,8 +517,8 @@ fn fails_with(o: &Output, needle: &str) {
 }
 
 /// The bad-input table's training rows (docs/bad-input.md): a truncated or corrupted
-/// checkpoint, and a run folder whose configuration is not the checkpoint's, are refused on
-/// `--resume` with one line, and the checkpoint is left as it was.
+/// checkpoint, a run folder whose configuration is not the checkpoint's, and an EMA-only
+/// checkpoint are refused on `--resume` with one line, and the checkpoint is left as it was.
 #[test]
 fn resume_refuses_a_damaged_or_foreign_checkpoint() {
     let truncated = copy_of_reference("ck-truncated");
@@ -567,6 +567,28 @@ fn resume_refuses_a_damaged_or_foreign_checkpoint() {
     assert_eq!(std::fs::read(foreign.join("checkpoint.safetensors")).unwrap(), before);
     let metrics = std::fs::read_to_string(foreign.join("metrics.csv")).unwrap();
     assert_eq!(metrics.lines().count(), 41, "metrics.csv changed");
+
+    // An EMA-only checkpoint (as model size 2 ships): it exports, but `--resume` refuses it.
+    let ema_only = copy_of_reference("ck-ema-only");
+    let ck = ema_only.join("checkpoint.safetensors");
+    let kept: Vec<(String, tch::Tensor)> = tch::Tensor::read_safetensors(&ck)
+        .unwrap()
+        .into_iter()
+        .filter(|(name, _)| name.starts_with("ema.") || name.starts_with("meta."))
+        .collect();
+    tch::Tensor::write_safetensors(&kept, &ck).unwrap();
+    let before = std::fs::read(&ck).unwrap();
+    fails_with(&resume(&ema_only, 60), "an EMA-only checkpoint");
+    assert_eq!(std::fs::read(&ck).unwrap(), before);
+    let exported = ema_only.join("w.trajw");
+    let o = traj(&[
+        "export",
+        "--run",
+        ema_only.to_str().unwrap(),
+        "--out",
+        exported.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
 #[test]

@@ -159,6 +159,15 @@ fn copy_into(
     path: &Path,
 ) -> Result<(), TrainError> {
     let count = ckpt.groups.get(group).map_or(0, |g| g.len());
+    if count == 0 {
+        return Err(TrainError::Checkpoint {
+            path: path.to_path_buf(),
+            message: format!(
+                "no {group:?} tensors: an EMA-only checkpoint samples, exports and starts a fine-tune \
+                 (--init-from), but cannot be resumed or carry Adam moments"
+            ),
+        });
+    }
     if count != names.len() {
         return Err(TrainError::Checkpoint {
             path: path.to_path_buf(),
