@@ -112,6 +112,7 @@ pub mod ephemeris;
 mod facade;
 pub mod kepler;
 pub mod lambert;
+pub mod lowthrust;
 pub mod langevin;
 pub mod metrics;
 pub mod nn;

@@ -76,7 +76,7 @@ impl core::error::Error for RkError {}
 // DOP853 nodes c_i, coupling a_ij (row i, i = 1..11) and 8th-order weights b_i.
 // The published coefficients carry more digits than f64 holds; they are kept as printed.
 #[allow(clippy::excessive_precision)]
-const C: [f64; 12] = [
+pub(crate) const C: [f64; 12] = [
     0.0,
     0.526001519587677318785587544488e-1,
     0.789002279381515978178381316732e-1,
@@ -92,7 +92,7 @@ const C: [f64; 12] = [
 ];
 
 #[allow(clippy::excessive_precision)]
-const A: [[f64; 11]; 12] = [
+pub(crate) const A: [[f64; 11]; 12] = [
     [0.0; 11],
     [
         5.26001519587677318785587544488e-2,
@@ -240,7 +240,7 @@ const A: [[f64; 11]; 12] = [
 ];
 
 #[allow(clippy::excessive_precision)]
-const B: [f64; 12] = [
+pub(crate) const B: [f64; 12] = [
     5.42937341165687622380535766363e-2,
     0.0,
     0.0,

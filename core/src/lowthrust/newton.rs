@@ -1,0 +1,205 @@
+//! A trust-region Newton method for `F(x) = 0` with an exact Jacobian: Powell's dogleg
+//! (MINPACK's `hybrj` step), with the Jacobian recomputed at every accepted point rather than
+//! updated by Broyden's formula, since one variational propagation gives `F` and `J` together.
+//!
+//! Step: the Gauss-Newton step `-J^-1 F` if it lies in the trust region, else the dogleg
+//! between it and the Cauchy point along `-J^T F`. Ratio of actual to predicted reduction of
+//! `|F|^2`: below 0.25 the region halves, above 0.75 it doubles; a step is taken when the
+//! ratio exceeds 1e-4.
+
+use super::shooting::MAX_UNKNOWNS;
+
+type Vector = [f64; MAX_UNKNOWNS];
+type Matrix = [[f64; MAX_UNKNOWNS]; MAX_UNKNOWNS];
+
+/// Why the iteration stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum NewtonStop {
+    /// `max |F| <= tol`.
+    Converged,
+    /// The iteration limit.
+    IterationLimit,
+    /// The trust region collapsed without progress (a local minimum of `|F|` that is not a
+    /// root, or a Jacobian too poorly conditioned).
+    Stalled,
+    /// `F` could not be evaluated at the start.
+    Failed,
+}
+
+/// Outcome of one solve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NewtonOutcome {
+    /// How it stopped.
+    pub stop: NewtonStop,
+    /// Evaluations of `F` and `J` (one propagation each).
+    pub evaluations: u32,
+    /// Accepted steps.
+    pub iterations: u32,
+    /// `max |F|` at the returned point.
+    pub residual: f64,
+}
+
+fn max_abs(v: &[f64]) -> f64 {
+    v.iter().fold(0.0, |m, x| libm::fmax(m, libm::fabs(*x)))
+}
+
+fn norm(v: &[f64]) -> f64 {
+    libm::sqrt(v.iter().map(|x| x * x).sum())
+}
+
+/// Solves `J p = -F` (first `n` rows) by Gaussian elimination with partial pivoting; `None`
+/// when `J` is singular to working precision.
+fn newton_step(n: usize, j: &Matrix, f: &Vector) -> Option<Vector> {
+    let mut a = *j;
+    let mut b = [0.0; MAX_UNKNOWNS];
+    for i in 0..n {
+        b[i] = -f[i];
+    }
+    let scale = (0..n).map(|i| max_abs(&a[i][..n])).fold(0.0, libm::fmax);
+    if scale == 0.0 || !scale.is_finite() {
+        return None;
+    }
+    for c in 0..n {
+        let pivot = (c..n).max_by(|&p, &q| libm::fabs(a[p][c]).total_cmp(&libm::fabs(a[q][c])))?;
+        if libm::fabs(a[pivot][c]) <= 1e-14 * scale {
+            return None;
+        }
+        a.swap(c, pivot);
+        b.swap(c, pivot);
+        for r in c + 1..n {
+            let k = a[r][c] / a[c][c];
+            for cc in c..n {
+                a[r][cc] -= k * a[c][cc];
+            }
+            b[r] -= k * b[c];
+        }
+    }
+    let mut x = [0.0; MAX_UNKNOWNS];
+    for c in (0..n).rev() {
+        let s: f64 = (c + 1..n).map(|k| a[c][k] * x[k]).sum();
+        x[c] = (b[c] - s) / a[c][c];
+    }
+    if x[..n].iter().all(|v| v.is_finite()) { Some(x) } else { None }
+}
+
+fn mul(n: usize, j: &Matrix, p: &Vector) -> Vector {
+    let mut out = [0.0; MAX_UNKNOWNS];
+    for i in 0..n {
+        out[i] = (0..n).map(|k| j[i][k] * p[k]).sum();
+    }
+    out
+}
+
+/// The dogleg step for trust radius `delta`.
+fn dogleg(n: usize, j: &Matrix, f: &Vector, gn: Option<&Vector>, delta: f64) -> Vector {
+    if let Some(gn) = gn {
+        if norm(&gn[..n]) <= delta {
+            return *gn;
+        }
+    }
+    // Gradient of |F|^2 / 2: g = J^T F; Cauchy point -t g with t = |g|^2 / |J g|^2.
+    let mut g = [0.0; MAX_UNKNOWNS];
+    for k in 0..n {
+        g[k] = (0..n).map(|i| j[i][k] * f[i]).sum();
+    }
+    let gnorm = norm(&g[..n]);
+    let jg = mul(n, j, &g);
+    let jgn2: f64 = jg[..n].iter().map(|v| v * v).sum();
+    let mut out = [0.0; MAX_UNKNOWNS];
+    if gnorm == 0.0 || jgn2 == 0.0 {
+        return out;
+    }
+    let t = gnorm * gnorm / jgn2;
+    if t * gnorm >= delta || gn.is_none() {
+        let s = libm::fmin(t, delta / gnorm);
+        for k in 0..n {
+            out[k] = -s * g[k];
+        }
+        return out;
+    }
+    // Between the Cauchy point c and the Newton point q: c + beta (q - c), |.| = delta.
+    let gn = gn.unwrap_or(&out);
+    let mut c = [0.0; MAX_UNKNOWNS];
+    let mut d = [0.0; MAX_UNKNOWNS];
+    for k in 0..n {
+        c[k] = -t * g[k];
+        d[k] = gn[k] - c[k];
+    }
+    let dd: f64 = d[..n].iter().map(|v| v * v).sum();
+    let cd: f64 = (0..n).map(|k| c[k] * d[k]).sum();
+    let cc: f64 = c[..n].iter().map(|v| v * v).sum();
+    let disc = libm::sqrt(libm::fmax(cd * cd - dd * (cc - delta * delta), 0.0));
+    let beta = if dd > 0.0 { (-cd + disc) / dd } else { 0.0 };
+    for k in 0..n {
+        out[k] = c[k] + beta * d[k];
+    }
+    out
+}
+
+/// Solves `F(x) = 0` for the first `n` entries of `x` from its value on entry. `eval(x)`
+/// returns `F` and `J` (first `n` entries, rows), or `None` where they cannot be evaluated
+/// (the step is then rejected). `x` holds the best point found on return.
+pub fn solve<E>(n: usize, x: &mut Vector, tol: f64, max_evaluations: u32, mut eval: E) -> NewtonOutcome
+where
+    E: FnMut(&Vector) -> Option<(Vector, Matrix)>,
+{
+    let mut out = NewtonOutcome { stop: NewtonStop::Failed, evaluations: 1, iterations: 0, residual: f64::INFINITY };
+    let Some((mut f, mut j)) = eval(x) else {
+        return out;
+    };
+    out.residual = max_abs(&f[..n]);
+    // pykep's scipy call: factor 1, unit diagonal scaling, so the first region is |x|.
+    let mut delta = libm::fmax(norm(&x[..n]), 1e-3);
+    loop {
+        if out.residual <= tol {
+            out.stop = NewtonStop::Converged;
+            return out;
+        }
+        if out.evaluations >= max_evaluations {
+            out.stop = NewtonStop::IterationLimit;
+            return out;
+        }
+        let gn = newton_step(n, &j, &f);
+        let p = dogleg(n, &j, &f, gn.as_ref(), delta);
+        let pnorm = norm(&p[..n]);
+        if pnorm <= 1e-15 * libm::fmax(norm(&x[..n]), 1.0) {
+            out.stop = NewtonStop::Stalled;
+            return out;
+        }
+        let mut trial = *x;
+        for k in 0..n {
+            trial[k] += p[k];
+        }
+        let f2: f64 = f[..n].iter().map(|v| v * v).sum();
+        let jp = mul(n, &j, &p);
+        let predicted = f2 - (0..n).map(|k| (f[k] + jp[k]) * (f[k] + jp[k])).sum::<f64>();
+        out.evaluations += 1;
+        let next = eval(&trial);
+        let ratio = match &next {
+            Some((ft, _)) if ft[..n].iter().all(|v| v.is_finite()) => {
+                let actual = f2 - ft[..n].iter().map(|v| v * v).sum::<f64>();
+                if predicted > 0.0 { actual / predicted } else if actual > 0.0 { 1.0 } else { -1.0 }
+            }
+            _ => -1.0,
+        };
+        if ratio < 0.25 {
+            delta = 0.5 * libm::fmin(delta, pnorm);
+        } else if ratio > 0.75 {
+            delta = libm::fmax(delta, 2.0 * pnorm);
+        }
+        if ratio > 1e-4 {
+            if let Some((ft, jt)) = next {
+                *x = trial;
+                f = ft;
+                j = jt;
+                out.iterations += 1;
+                out.residual = max_abs(&f[..n]);
+            }
+        }
+        if delta <= 1e-14 * libm::fmax(norm(&x[..n]), 1.0) {
+            out.stop = NewtonStop::Stalled;
+            return out;
+        }
+    }
+}

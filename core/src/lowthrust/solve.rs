@@ -1,0 +1,400 @@
+//! From a costate guess to a checked optimal transfer: the smoothing continuation, the
+//! checks a solution must pass, the trajectory's nodes, and pykep's random starts.
+
+use super::dop853::{self, PropagationError, StepStats, Tolerances};
+use super::dynamics::{self, DIM, Objective};
+use super::newton::{self, NewtonStop};
+use super::problem::{Problem, ProblemError};
+use super::shooting::{MAX_UNKNOWNS, Shooting};
+use crate::rng::SplitMix64;
+
+/// How hard and how far to solve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolveOptions {
+    /// The smoothing the fuel continuation ends at (dimensionless).
+    pub eps_final: f64,
+    /// The smoothing it starts at: 1 (minimum energy) from a random start; `eps_final` for a
+    /// start that already solves a nearby request.
+    pub eps_start: f64,
+    /// A solution's `max |F|` (non-dimensional) must not exceed this.
+    pub residual_tol: f64,
+    /// Propagations allowed per smoothing level.
+    pub evaluations_per_level: u32,
+    /// Integrator tolerances.
+    pub tol: Tolerances,
+}
+
+impl Default for SolveOptions {
+    fn default() -> Self {
+        SolveOptions {
+            eps_final: 1e-5,
+            eps_start: 1.0,
+            residual_tol: 1e-9,
+            evaluations_per_level: 30,
+            tol: Tolerances::default(),
+        }
+    }
+}
+
+/// A solution's Hamiltonian may vary along the arc by at most this, relative to `max(1, |H|)`.
+pub const HAMILTONIAN_TOL: f64 = 1e-8;
+
+/// Outside the smoothing layer (`|rho| > 1000 eps`) the throttle must lie within this of the
+/// bang-bang law (1 where `rho < 0`, else 0).
+pub const THROTTLE_TOL: f64 = 1e-3;
+
+/// Nodes at which the checks sample a solution.
+pub const CHECK_NODES: usize = 65;
+
+/// Why a start did not give a solution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Failure {
+    /// Newton's method did not converge at smoothing level `eps` (the continuation could not
+    /// go on).
+    NotConverged,
+    /// The propagation failed (non-finite state, step limit).
+    Propagation(PropagationError),
+    /// `lambda0 <= 0`: the costates maximise the cost.
+    Multiplier,
+    /// The Hamiltonian drifts along the arc by more than [`HAMILTONIAN_TOL`].
+    Hamiltonian,
+    /// The throttle disagrees with the switching function (not bang-bang outside the layer).
+    Throttle,
+}
+
+impl Failure {
+    /// A short reason for reports.
+    pub const fn reason(self) -> &'static str {
+        match self {
+            Failure::NotConverged => "newton did not converge",
+            Failure::Propagation(PropagationError::NonFinite) => "propagation became non-finite",
+            Failure::Propagation(PropagationError::StepLimit) => "propagation reached the step limit",
+            Failure::Propagation(PropagationError::StepTooSmall) => "propagation step too small",
+            Failure::Multiplier => "lambda0 <= 0 (a maximum, not a minimum)",
+            Failure::Hamiltonian => "hamiltonian not constant along the arc",
+            Failure::Throttle => "throttle disagrees with the switching function",
+        }
+    }
+}
+
+/// The result of solving from one start.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Solution {
+    /// Whether every check passed.
+    pub converged: bool,
+    /// Why not, if not.
+    pub failure: Option<Failure>,
+    /// The decision vector `[lambda_r, lambda_v, lambda_m, lambda0 (, tf)]`, non-dimensional.
+    pub x: [f64; MAX_UNKNOWNS],
+    /// Its length: 8, or 9 for minimum time.
+    pub unknowns: usize,
+    /// Final mass, kg.
+    pub m_final_kg: f64,
+    /// Time of flight, s.
+    pub tof_s: f64,
+    /// `max |F|` at the end (non-dimensional).
+    pub residual: f64,
+    /// Maximal intervals with `rho < 0` (full-throttle arcs; 1 for minimum time).
+    pub thrust_arcs: u32,
+    /// The smoothing reached.
+    pub eps: f64,
+    /// Accepted Newton steps over all levels.
+    pub iterations: u32,
+    /// Smoothing levels solved.
+    pub levels: u32,
+    /// Propagations (each with the variational equations).
+    pub propagations: u32,
+    /// Integrator counts over every propagation.
+    pub integrator: StepStats,
+    /// Largest `|H - H(0)| / max(1, |H(0)|)` over the check nodes.
+    pub hamiltonian_drift: f64,
+    /// Largest throttle deviation from bang-bang outside the smoothing layer.
+    pub throttle_deviation: f64,
+}
+
+impl Solution {
+    fn empty(n: usize, x: &[f64; MAX_UNKNOWNS]) -> Solution {
+        Solution {
+            converged: false,
+            failure: None,
+            x: *x,
+            unknowns: n,
+            m_final_kg: f64::NAN,
+            tof_s: f64::NAN,
+            residual: f64::INFINITY,
+            thrust_arcs: 0,
+            eps: f64::NAN,
+            iterations: 0,
+            levels: 0,
+            propagations: 0,
+            integrator: StepStats::default(),
+            hamiltonian_drift: f64::NAN,
+            throttle_deviation: f64::NAN,
+        }
+    }
+}
+
+/// One sampled point of a solution.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Node {
+    /// Time since departure, s.
+    pub t_s: f64,
+    /// Position, m.
+    pub r_m: [f64; 3],
+    /// Velocity, m/s.
+    pub v_m_s: [f64; 3],
+    /// Mass, kg.
+    pub m_kg: f64,
+    /// Throttle in [0, 1].
+    pub throttle: f64,
+    /// Thrust direction (unit vector).
+    pub direction: [f64; 3],
+    /// Switching function (dimensionless).
+    pub rho: f64,
+    /// Hamiltonian (non-dimensional).
+    pub hamiltonian: f64,
+}
+
+/// Fills `nodes` at equal times from departure to arrival along the solution `x` at smoothing
+/// `eps`; returns the integrator counts and the thrust arcs met.
+pub fn sample(shooting: &Shooting, x: &[f64], eps: f64, nodes: &mut [Node]) -> Result<(StepStats, u32), PropagationError> {
+    let p = shooting.params(x, eps);
+    let u = &shooting.units;
+    let mut y = shooting.initial(x);
+    let tf = shooting.final_time(x);
+    let count = nodes.len();
+    let mut total = StepStats::default();
+    let mut h = 0.0;
+    let mut arcs = u32::from(dynamics::switching(&y, &p) < 0.0 || p.objective == Objective::Time);
+    let mut t = 0.0;
+    for (k, node) in nodes.iter_mut().enumerate() {
+        let tk = if count > 1 { tf * k as f64 / (count - 1) as f64 } else { 0.0 };
+        let (stats, h_next) = dop853::propagate(
+            &mut y,
+            tk - t,
+            |s: &[f64; DIM], o: &mut [f64; DIM]| dynamics::rhs(s, &p, o),
+            super::shooting::switch_event(&p),
+            DIM,
+            &shooting.tol,
+            h,
+        )?;
+        if stats.steps > 0 {
+            h = h_next;
+        }
+        t = tk;
+        total.add(&stats);
+        arcs += stats.falls;
+        let c = dynamics::control(&y, &p);
+        let mut dir = [0.0; 3];
+        if c.lv_norm > 0.0 {
+            for i in 0..3 {
+                dir[i] = -y[10 + i] / c.lv_norm;
+            }
+        }
+        *node = Node {
+            t_s: tk * u.time_s,
+            r_m: [y[0] * u.length_m, y[1] * u.length_m, y[2] * u.length_m],
+            v_m_s: [y[3] * u.speed_m_s, y[4] * u.speed_m_s, y[5] * u.speed_m_s],
+            m_kg: y[6] * u.mass_kg,
+            throttle: c.u,
+            direction: dir,
+            rho: c.rho,
+            hamiltonian: dynamics::hamiltonian(&y, &p),
+        };
+    }
+    Ok((total, arcs))
+}
+
+/// Solves `problem` from the decision vector `start` (see [`Shooting`]): the fuel objective
+/// continues its smoothing from `options.eps_start` down to `options.eps_final`, the energy
+/// objective solves at `eps = 1`, the time objective at full throttle. A start that does not
+/// lead to a checked solution is a result (`converged: false` with the reason), not an error.
+pub fn solve_from(problem: &Problem, start: &[f64; MAX_UNKNOWNS], options: &SolveOptions) -> Result<Solution, ProblemError> {
+    let shooting = Shooting::new(problem, options.tol)?;
+    Ok(solve_shooting(&shooting, start, options))
+}
+
+/// [`solve_from`] on a prepared [`Shooting`].
+pub fn solve_shooting(shooting: &Shooting, start: &[f64; MAX_UNKNOWNS], options: &SolveOptions) -> Solution {
+    let n = shooting.unknowns();
+    let mut x = *start;
+    let mut sol = Solution::empty(n, &x);
+    let (eps_first, eps_last) = match shooting.problem.objective {
+        Objective::Fuel => (libm::fmax(options.eps_start, options.eps_final), options.eps_final),
+        Objective::Energy => (1.0, 1.0),
+        Objective::Time => (1.0, 1.0),
+    };
+    let mut last_error = None;
+    let mut level = |x: &mut [f64; MAX_UNKNOWNS], eps: f64, sol: &mut Solution| {
+        let outcome = newton::solve(n, x, options.residual_tol, options.evaluations_per_level, |xt| {
+            match shooting.evaluate(xt, eps) {
+                Ok(e) => {
+                    sol.integrator.add(&e.stats);
+                    Some((e.f, e.jac))
+                }
+                Err(err) => {
+                    last_error = Some(err);
+                    None
+                }
+            }
+        });
+        sol.propagations += outcome.evaluations;
+        sol.iterations += outcome.iterations;
+        sol.residual = outcome.residual;
+        outcome.stop == NewtonStop::Converged
+    };
+    // Continuation: shrink eps by `factor`; a failed level is retried from the last solved one
+    // with a gentler factor, a quick one lets the next step grow.
+    let mut eps = eps_first;
+    let mut solved_eps = f64::NAN;
+    let mut factor: f64 = 0.1;
+    loop {
+        let mut trial = x;
+        let ok = level(&mut trial, eps, &mut sol);
+        if ok {
+            x = trial;
+            solved_eps = eps;
+            sol.levels += 1;
+            if eps <= eps_last {
+                break;
+            }
+            if sol.iterations > 0 && factor > 1e-2 {
+                factor = libm::fmax(factor * factor, 1e-2);
+            }
+            eps = libm::fmax(eps * factor, eps_last);
+        } else {
+            if solved_eps.is_nan() {
+                sol.x = trial;
+                sol.failure = Some(last_error.map_or(Failure::NotConverged, Failure::Propagation));
+                return sol;
+            }
+            factor = libm::sqrt(factor);
+            if factor > 0.9 {
+                sol.x = x;
+                sol.eps = solved_eps;
+                sol.failure = Some(Failure::NotConverged);
+                return sol;
+            }
+            eps = libm::fmax(solved_eps * factor, eps_last);
+        }
+    }
+    sol.x = x;
+    sol.eps = solved_eps;
+    finish(shooting, &mut sol);
+    sol
+}
+
+/// Final mass, time and the checks of a converged decision vector.
+fn finish(shooting: &Shooting, sol: &mut Solution) {
+    let mut nodes = [Node::default(); CHECK_NODES];
+    let (stats, arcs) = match sample(shooting, &sol.x, sol.eps, &mut nodes) {
+        Ok(v) => v,
+        Err(e) => {
+            sol.failure = Some(Failure::Propagation(e));
+            return;
+        }
+    };
+    sol.integrator.add(&stats);
+    sol.thrust_arcs = arcs;
+    let last = nodes[CHECK_NODES - 1];
+    sol.m_final_kg = last.m_kg;
+    sol.tof_s = last.t_s;
+    let h0 = nodes[0].hamiltonian;
+    sol.hamiltonian_drift =
+        nodes.iter().map(|n| libm::fabs(n.hamiltonian - h0)).fold(0.0, libm::fmax) / libm::fmax(1.0, libm::fabs(h0));
+    let fuel = shooting.problem.objective == Objective::Fuel;
+    sol.throttle_deviation = if fuel {
+        nodes
+            .iter()
+            .filter(|n| libm::fabs(n.rho) > 1e3 * sol.eps)
+            .map(|n| libm::fabs(n.throttle - if n.rho < 0.0 { 1.0 } else { 0.0 }))
+            .fold(0.0, libm::fmax)
+    } else {
+        0.0
+    };
+    sol.failure = if sol.x[7] <= 0.0 {
+        Some(Failure::Multiplier)
+    } else if !(sol.hamiltonian_drift <= HAMILTONIAN_TOL) {
+        Some(Failure::Hamiltonian)
+    } else if !(sol.throttle_deviation <= THROTTLE_TOL) {
+        Some(Failure::Throttle)
+    } else {
+        None
+    };
+    sol.converged = sol.failure.is_none();
+}
+
+/// A uniform draw in [0, 1) with 53 random bits.
+fn unit(rng: &mut SplitMix64) -> f64 {
+    (rng.next_u64() >> 11) as f64 * (1.0 / 9_007_199_254_740_992.0)
+}
+
+/// A random start drawn as pykep's Pontryagin problems bound it: `lambda_r, lambda_v` uniform
+/// in [-1, 1], `lambda_m, lambda0` in [0, 1], normalised to unit length; for minimum time the
+/// final time uniform in [tof / 2, 2 tof] (units).
+pub fn random_start(shooting: &Shooting, rng: &mut SplitMix64) -> [f64; MAX_UNKNOWNS] {
+    let mut x = [0.0; MAX_UNKNOWNS];
+    for v in x.iter_mut().take(6) {
+        *v = 2.0 * unit(rng) - 1.0;
+    }
+    x[6] = unit(rng);
+    x[7] = unit(rng);
+    let n = libm::sqrt(x[..8].iter().map(|v| v * v).sum());
+    for v in x.iter_mut().take(8) {
+        *v /= n;
+    }
+    if shooting.problem.objective == Objective::Time {
+        x[8] = shooting.tof * (0.5 + 1.5 * unit(rng));
+    }
+    x
+}
+
+/// What a run of random starts found.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Restarts {
+    /// Starts tried.
+    pub tried: u32,
+    /// Starts that gave a checked solution.
+    pub converged: u32,
+    /// The converged solution of largest final mass (minimum time: shortest flight), if any.
+    pub best: Option<Solution>,
+    /// Propagations over all starts.
+    pub propagations: u64,
+}
+
+/// Whether `a` is a better solution than `b` for the problem's objective.
+pub fn better(objective: Objective, a: &Solution, b: &Solution) -> bool {
+    match objective {
+        Objective::Time => a.tof_s < b.tof_s,
+        _ => a.m_final_kg > b.m_final_kg,
+    }
+}
+
+/// Solves from `starts` random starts (seeded `seed`) with the same solver and checks as any
+/// other start; `each` sees every start's solution.
+pub fn random_restarts<F: FnMut(u32, &Solution)>(
+    problem: &Problem,
+    starts: u32,
+    seed: u64,
+    options: &SolveOptions,
+    mut each: F,
+) -> Result<Restarts, ProblemError> {
+    let shooting = Shooting::new(problem, options.tol)?;
+    let mut rng = SplitMix64::new(seed);
+    let mut out = Restarts { tried: 0, converged: 0, best: None, propagations: 0 };
+    for k in 0..starts {
+        let x0 = random_start(&shooting, &mut rng);
+        let sol = solve_shooting(&shooting, &x0, options);
+        out.tried += 1;
+        out.propagations += u64::from(sol.propagations);
+        if sol.converged {
+            out.converged += 1;
+            if out.best.as_ref().is_none_or(|b| better(problem.objective, &sol, b)) {
+                out.best = Some(sol);
+            }
+        }
+        each(k, &sol);
+    }
+    Ok(out)
+}
