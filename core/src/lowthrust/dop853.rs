@@ -70,7 +70,7 @@ pub struct Tolerances {
 
 impl Default for Tolerances {
     fn default() -> Self {
-        Tolerances { rtol: 1e-13, atol: 1e-13, max_steps: 100_000 }
+        Tolerances { rtol: 1e-12, atol: 1e-12, max_steps: 100_000 }
     }
 }
 

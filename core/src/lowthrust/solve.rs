@@ -18,10 +18,15 @@ pub struct SolveOptions {
     pub eps_start: f64,
     /// A solution's `max |F|` (non-dimensional) must not exceed this.
     pub residual_tol: f64,
+    /// `max |F|` at which an intermediate smoothing level counts as solved (the next level
+    /// starts from it, so it need not be tight).
+    pub level_residual_tol: f64,
     /// Propagations allowed per smoothing level.
     pub evaluations_per_level: u32,
-    /// Integrator tolerances.
+    /// Integrator tolerances of the final level and of the checks.
     pub tol: Tolerances,
+    /// Integrator tolerances of the intermediate levels.
+    pub level_tol: Tolerances,
 }
 
 impl Default for SolveOptions {
@@ -30,8 +35,10 @@ impl Default for SolveOptions {
             eps_final: 1e-5,
             eps_start: 1.0,
             residual_tol: 1e-9,
-            evaluations_per_level: 30,
+            level_residual_tol: 1e-6,
+            evaluations_per_level: 80,
             tol: Tolerances::default(),
+            level_tol: Tolerances { rtol: 1e-10, atol: 1e-10, ..Tolerances::default() },
         }
     }
 }
@@ -226,8 +233,12 @@ pub fn solve_shooting(shooting: &Shooting, start: &[f64; MAX_UNKNOWNS], options:
         Objective::Time => (1.0, 1.0),
     };
     let mut last_error = None;
+    let coarse = Shooting { tol: options.level_tol, ..*shooting };
+    let fine = Shooting { tol: options.tol, ..*shooting };
     let mut level = |x: &mut [f64; MAX_UNKNOWNS], eps: f64, sol: &mut Solution| {
-        let outcome = newton::solve(n, x, options.residual_tol, options.evaluations_per_level, |xt| {
+        let last = eps <= eps_last;
+        let (shooting, tol) = if last { (&fine, options.residual_tol) } else { (&coarse, options.level_residual_tol) };
+        let outcome = newton::solve(n, x, tol, options.evaluations_per_level, |xt| {
             match shooting.evaluate(xt, eps) {
                 Ok(e) => {
                     sol.integrator.add(&e.stats);
@@ -281,7 +292,7 @@ pub fn solve_shooting(shooting: &Shooting, start: &[f64; MAX_UNKNOWNS], options:
     }
     sol.x = x;
     sol.eps = solved_eps;
-    finish(shooting, &mut sol);
+    finish(&fine, &mut sol);
     sol
 }
 

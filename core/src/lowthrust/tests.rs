@@ -124,20 +124,146 @@ fn shooting_jacobian_matches_finite_differences() {
     check_jacobian(&s, &x, 1.0);
 }
 
+/// pykep 3.0.1's final masses (kg): its Pontryagin classes with scipy `root` (`hybr`) and a
+/// 26-step smoothing continuation to eps 1e-5 (`tests/data/low_thrust/README.md`).
+const PYKEP_CASE_A_KG: f64 = 1259.9008822030;
+const PYKEP_CASE_C_KG: f64 = 1049.4338611857;
+const PYKEP_CASE_C_TOF_DAYS: f64 = 255.702802384;
+const PYKEP_LITERATURE_KG: f64 = 603.9324784654;
+/// Agreement asked of a final mass, kg.
+const MASS_TOL_KG: f64 = 1e-3;
+
+fn literature_case() -> Problem {
+    // Taheri and co-authors' Earth->Mars case (m0 1000 kg, T 0.5 N, Isp 2000 s, 348.795 d).
+    Problem {
+        mu_m3_s2: problem::MU_SUN_PYKEP_M3_S2,
+        g0_m_s2: problem::G0_M_S2,
+        craft: Spacecraft { m0_kg: 1000.0, thrust_n: 0.5, isp_s: 2000.0 },
+        tof_s: 348.795 * 86_400.0,
+        objective: Objective::Fuel,
+        r0_m: [-140699693e3, -51614428e3, 980e3],
+        v0_m_s: [9.774596e3, -28.07828e3, 4.337725e-1],
+        rf_m: [-172682023e3, 176959469e3, 7948912e3],
+        vf_m_s: [-16.427384e3, -14.860506e3, 9.21486e1],
+        arrival: Arrival::Fixed,
+    }
+}
+
+fn best_of(problem: &Problem, starts: u32, seed: u64) -> (Restarts, Solution) {
+    let r = random_restarts(problem, starts, seed, &SolveOptions::default(), |_, _| {}).unwrap();
+    let best = r.best.expect("at least one start converges");
+    (r, best)
+}
+
 #[test]
-fn case_a_from_random_starts() {
-    let options = SolveOptions::default();
-    let mut n = 0;
-    let r = random_restarts(&case_a(), 20, 1, &options, |k, s| {
-        n += 1;
-        std::println!(
-            "start {k}: conv {} {:?} m {:.7} res {:.1e} arcs {} eps {:.1e} it {} lev {} prop {} steps {} H {:.1e} thr {:.1e}",
-            s.converged, s.failure, s.m_final_kg, s.residual, s.thrust_arcs, s.eps, s.iterations, s.levels, s.propagations,
-            s.integrator.steps, s.hamiltonian_drift, s.throttle_deviation
-        );
+fn case_a_matches_pykep() {
+    let (r, best) = best_of(&case_a(), 20, 1);
+    assert!(r.converged >= 10, "{} of 20", r.converged);
+    assert!((best.m_final_kg - PYKEP_CASE_A_KG).abs() < MASS_TOL_KG, "{}", best.m_final_kg);
+    assert!(best.residual <= 1e-9 && best.eps <= 1e-5);
+    assert_eq!(best.thrust_arcs, 2);
+}
+
+#[test]
+fn case_c_minimum_time_matches_pykep() {
+    let p = Problem::between_bodies(
+        crate::ephemeris::Body::Earth,
+        crate::ephemeris::Body::Mars,
+        400.0,
+        250.0 * 86_400.0,
+        Spacecraft::DEFAULT,
+        Objective::Time,
+    )
+    .unwrap();
+    let (_, best) = best_of(&p, 20, 3);
+    assert!((best.m_final_kg - PYKEP_CASE_C_KG).abs() < MASS_TOL_KG, "{}", best.m_final_kg);
+    // 1e-3 kg of propellant is 49 s of flight at full throttle.
+    assert!((best.tof_s / 86_400.0 - PYKEP_CASE_C_TOF_DAYS).abs() < 49.0 / 86_400.0);
+    assert_eq!(best.thrust_arcs, 1);
+}
+
+#[test]
+fn literature_case_matches_pykep() {
+    let (_, best) = best_of(&literature_case(), 20, 2);
+    assert!((best.m_final_kg - PYKEP_LITERATURE_KG).abs() < MASS_TOL_KG, "{}", best.m_final_kg);
+}
+
+/// The Pontryagin system written out again, independently of [`dynamics`], for the check below.
+fn independent_rhs(y: &[f64; 14], c1: f64, c2: f64, eps: f64, l0: f64) -> [f64; 14] {
+    let (r, v, m) = ([y[0], y[1], y[2]], [y[3], y[4], y[5]], y[6]);
+    let (lr, lv, lm) = ([y[7], y[8], y[9]], [y[10], y[11], y[12]], y[13]);
+    let rn = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
+    let lvn = (lv[0] * lv[0] + lv[1] * lv[1] + lv[2] * lv[2]).sqrt();
+    let rho = 1.0 - c2 * lvn / m / l0 - lm / l0;
+    let u = 2.0 * eps / (rho + 2.0 * eps + (rho * rho + 4.0 * eps * eps).sqrt());
+    let rl = r[0] * lv[0] + r[1] * lv[1] + r[2] * lv[2];
+    let mut d = [0.0; 14];
+    for i in 0..3 {
+        d[i] = v[i];
+        d[3 + i] = -r[i] / rn.powi(3) - c1 * u / m * lv[i] / lvn;
+        d[7 + i] = lv[i] / rn.powi(3) - 3.0 * rl * r[i] / rn.powi(5);
+        d[10 + i] = -lr[i];
+    }
+    d[6] = -c1 / c2 * u;
+    d[13] = -c1 * u * lvn / (m * m);
+    d
+}
+
+#[test]
+fn converged_case_a_meets_the_target_under_an_independent_integrator() {
+    let (_, best) = best_of(&case_a(), 4, 1);
+    let s = Shooting::new(&case_a(), SolveOptions::default().tol).unwrap();
+    let p = s.params(&best.x, best.eps);
+    let mut y = s.initial(&best.x);
+    // Classical RK4 with 4 million equal steps: about ten steps across each throttle switch.
+    let steps = 4_000_000;
+    let h = s.tof / steps as f64;
+    let f = |y: &[f64; 14]| independent_rhs(y, p.c1, p.c2, p.eps, p.l0);
+    let add = |y: &[f64; 14], k: &[f64; 14], a: f64| core::array::from_fn::<f64, 14, _>(|i| y[i] + a * k[i]);
+    for _ in 0..steps {
+        let k1 = f(&y);
+        let k2 = f(&add(&y, &k1, h / 2.0));
+        let k3 = f(&add(&y, &k2, h / 2.0));
+        let k4 = f(&add(&y, &k3, h));
+        for i in 0..14 {
+            y[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+    }
+    let miss = (0..3).map(|i| (y[i] - s.rf[i]).abs().max((y[3 + i] - s.vf[i]).abs())).fold(0.0, f64::max);
+    // 1e-8 of an AU is 1.5 km; of the speed unit, 0.3 mm/s.
+    assert!(miss < 1e-8, "miss {miss:e}");
+    assert!((y[6] * 1500.0 - best.m_final_kg).abs() < 1e-6, "{} vs {}", y[6] * 1500.0, best.m_final_kg);
+    assert!(y[13].abs() < 1e-8);
+}
+
+#[test]
+fn a_hopeless_request_is_a_result_not_an_error() {
+    // 20 days to Mars: no start converges, each reports why.
+    let mut p = case_a();
+    p.tof_s = 20.0 * 86_400.0;
+    let mut reasons = 0;
+    let r = random_restarts(&p, 3, 1, &SolveOptions::default(), |_, s| {
+        assert!(!s.converged);
+        reasons += usize::from(s.failure.is_some());
     })
     .unwrap();
-    std::println!("{} of {} converged; best {:?}", r.converged, r.tried, r.best.map(|b| b.m_final_kg));
-    let best = r.best.expect("a converged start");
-    assert!((best.m_final_kg - 1259.9008822).abs() < 1e-3, "{}", best.m_final_kg);
+    assert_eq!((r.converged, reasons), (0, 3));
+    assert!(r.best.is_none());
+}
+
+#[test]
+fn bad_problems_are_refused_with_the_field() {
+    let mut p = case_a();
+    p.craft.thrust_n = -1.0;
+    assert_eq!(p.validate(), Err(ProblemError::Thrust));
+    let mut p = case_a();
+    p.r0_m[1] = f64::NAN;
+    assert_eq!(solve_from(&p, &[0.0; 9], &SolveOptions::default()), Err(ProblemError::State));
+    let mut p = case_a();
+    p.craft.isp_s = 0.0;
+    assert_eq!(p.validate(), Err(ProblemError::Isp));
+    assert_eq!(
+        Problem::between_bodies(crate::ephemeris::Body::Earth, crate::ephemeris::Body::Mars, 20_000.0, 1e7, Spacecraft::DEFAULT, Objective::Fuel),
+        Err(ProblemError::Epoch)
+    );
 }
