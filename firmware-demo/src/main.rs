@@ -8,13 +8,22 @@
 //!   (`TRAJ_DEPART`, `TRAJ_TOF_DAYS`: the conditioned mode) (shared with the host test).
 //! - [`run`]: the run itself. [`exit`](mod@exit): exit codes. [`stack`]: the stack high-water mark.
 //! - [`marks`]: phase marks for the instruction-counting QEMU plugin.
+//! - `low_thrust`, `run_low_thrust` (the `low-thrust` feature only): pykep's case A solved
+//!   onboard by `traj_core::lowthrust` from a stored costate guess, instead of the demo above.
 #![no_std]
 #![no_main]
 
+// The low-thrust build runs only the solver: the demo's modules stay compiled but unused.
+#![cfg_attr(feature = "low-thrust", allow(dead_code, unused_imports))]
+
 mod config;
 mod exit;
+#[cfg(feature = "low-thrust")]
+mod low_thrust;
 mod marks;
 mod run;
+#[cfg(feature = "low-thrust")]
+mod run_low_thrust;
 mod stack;
 
 use core::panic::PanicInfo;
@@ -35,6 +44,7 @@ static WEIGHTS: &[u8] = traj_core::include_weights!(concat!(env!("OUT_DIR"), "/w
 /// exit with [`ExitCode::BufferTooSmall`]), else 0.
 const SCRATCH_SHORT: usize = cfg!(feature = "test-small-scratch") as usize;
 
+#[cfg(not(feature = "low-thrust"))]
 #[entry]
 fn main() -> ! {
     // cortex-m-rt turns these `static mut`s into `&'static mut` references that only this
@@ -72,6 +82,30 @@ fn main() -> ! {
         Err(failure) => {
             let code = failure.exit_code();
             defmt::error!("failed: {}; exit code {} ({=u8})", failure, code, code as u8);
+            code
+        }
+    };
+    exit(code)
+}
+
+/// The low-thrust mode (`low-thrust` feature): pykep's case A solved from the stored guess
+/// (`src/run_low_thrust.rs`); no weights, no buffers of the demo. Its only failure is a request
+/// the solver refuses (exit code 5, `Other`).
+#[cfg(feature = "low-thrust")]
+#[entry]
+fn main() -> ! {
+    stack::paint();
+    let result = run_low_thrust::run();
+    defmt::info!(
+        "stack: high-water {=usize} bytes of {=usize} (the RAM left after the statics)",
+        stack::run_high_water_bytes(),
+        stack::region_bytes()
+    );
+    let code = match result {
+        Ok(()) => ExitCode::Success,
+        Err(e) => {
+            let code = ExitCode::Other;
+            defmt::error!("failed: LowThrust({}); exit code {} ({=u8})", e, code, code as u8);
             code
         }
     };

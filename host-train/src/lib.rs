@@ -13,6 +13,7 @@ pub mod export;
 pub mod figures;
 pub mod generate;
 pub mod interrupt;
+pub mod low_thrust;
 #[cfg(feature = "torch")]
 pub mod model;
 pub mod npy;

@@ -15,7 +15,11 @@ use crate::rk::{A, B};
 
 // DOP853's embedded error weights (E3 = B - bhh at stages 1, 9, 12; E5 as published).
 #[allow(clippy::excessive_precision)]
-const BHH: [f64; 3] = [0.244094488188976377952755905512, 0.733846688281611857341361741547, 0.220588235294117647058823529412e-1];
+const BHH: [f64; 3] = [
+    0.244094488188976377952755905512,
+    0.733846688281611857341361741547,
+    0.220588235294117647058823529412e-1,
+];
 #[allow(clippy::excessive_precision)]
 const E5: [f64; 12] = [
     0.1312004499419488073250102996e-1,
@@ -70,7 +74,11 @@ pub struct Tolerances {
 
 impl Default for Tolerances {
     fn default() -> Self {
-        Tolerances { rtol: 1e-12, atol: 1e-12, max_steps: 100_000 }
+        Tolerances {
+            rtol: 1e-12,
+            atol: 1e-12,
+            max_steps: 100_000,
+        }
     }
 }
 
@@ -205,7 +213,11 @@ where
             d0 += (y[i] / sk) * (y[i] / sk);
             d1 += (k0[i] / sk) * (k0[i] / sk);
         }
-        if d0 < 1e-10 || d1 < 1e-10 { 1e-6 } else { 0.01 * libm::sqrt(d0 / d1) }
+        if d0 < 1e-10 || d1 < 1e-10 {
+            1e-6
+        } else {
+            0.01 * libm::sqrt(d0 / d1)
+        }
     };
     h = libm::fmin(h, span);
     let mut t = 0.0;
@@ -298,7 +310,11 @@ where
         if !finite(&k0) {
             return Err(PropagationError::NonFinite);
         }
-        let grow = if err == 0.0 { 6.0 } else { (0.9 * libm::pow(err, -1.0 / 8.0)).clamp(0.333, 6.0) };
+        let grow = if err == 0.0 {
+            6.0
+        } else {
+            (0.9 * libm::pow(err, -1.0 / 8.0)).clamp(0.333, 6.0)
+        };
         let grow = if last_rejected { libm::fmin(grow, 1.0) } else { grow };
         last_rejected = false;
         let h_next = taken * grow;

@@ -101,7 +101,11 @@ pub struct Control {
 #[inline]
 pub fn smoothed_throttle(rho: f64, eps: f64) -> (f64, f64) {
     let s = libm::sqrt(rho * rho + 4.0 * eps * eps);
-    let p = if rho >= 0.0 { s + rho } else { 4.0 * eps * eps / (s - rho) };
+    let p = if rho >= 0.0 {
+        s + rho
+    } else {
+        4.0 * eps * eps / (s - rho)
+    };
     let u = 2.0 * eps / (2.0 * eps + p);
     (u, -u * u * p / (2.0 * eps * s))
 }
@@ -122,10 +126,20 @@ pub fn control(y: &[f64; DIM], p: &Params) -> Control {
     let lv_norm = norm(&y[10..13]);
     let rho = switching(y, p);
     match p.objective {
-        Objective::Time => Control { u: 1.0, du_drho: 0.0, rho, lv_norm },
+        Objective::Time => Control {
+            u: 1.0,
+            du_drho: 0.0,
+            rho,
+            lv_norm,
+        },
         _ => {
             let (u, du_drho) = smoothed_throttle(rho, p.eps);
-            Control { u, du_drho, rho, lv_norm }
+            Control {
+                u,
+                du_drho,
+                rho,
+                lv_norm,
+            }
         }
     }
 }
@@ -148,7 +162,11 @@ fn rhs_with(y: &[f64; DIM], p: &Params, c: &Control, out: &mut [f64]) {
     let r5 = r3 * r2;
     let rl = dot(r, lv);
     // Thrust acceleration c1 u / m along -lv / |lv|.
-    let k = if c.lv_norm > 0.0 { p.c1 * c.u / (m * c.lv_norm) } else { 0.0 };
+    let k = if c.lv_norm > 0.0 {
+        p.c1 * c.u / (m * c.lv_norm)
+    } else {
+        0.0
+    };
     for i in 0..3 {
         out[i] = y[3 + i];
         out[3 + i] = -p.mu * r[i] / r3 - k * lv[i];
@@ -232,13 +250,16 @@ pub fn tangent(state: &[f64], p: &Params, l0_column: Option<usize>, out: &mut [f
             // G dr with G = -mu (I / r^3 - 3 r r^T / r^5).
             let g_dr = -p.mu * (dr[i] / r3 - 3.0 * r[i] * rdr / r5);
             let g_dlv = -p.mu * (dlv[i] / r3 - 3.0 * r[i] * dot(r, dlv) / r5);
-            let dihat = if q > 0.0 { (dlv[i] - ihat[i] * ihat_dlv) / q } else { 0.0 };
+            let dihat = if q > 0.0 {
+                (dlv[i] - ihat[i] * ihat_dlv) / q
+            } else {
+                0.0
+            };
             o[i] = dv[i];
             o[3 + i] = g_dr - p.c1 / m * ((du - c.u * dm / m) * ihat[i] + c.u * dihat);
             o[7 + i] = -g_dlv
                 + p.mu
-                    * (-3.0 * lv[i] * rdr / r5 - 3.0 * (dr[i] * rl + r[i] * lvdr) / r5
-                        + 15.0 * r[i] * rl * rdr / r7);
+                    * (-3.0 * lv[i] * rdr / r5 - 3.0 * (dr[i] * rl + r[i] * lvdr) / r5 + 15.0 * r[i] * rl * rdr / r7);
             o[10 + i] = -dlr[i];
         }
         o[6] = -p.c1 / p.c2 * du;

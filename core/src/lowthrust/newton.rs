@@ -80,7 +80,11 @@ fn newton_step(n: usize, j: &Matrix, f: &Vector) -> Option<Vector> {
         let s: f64 = (c + 1..n).map(|k| a[c][k] * x[k]).sum();
         x[c] = (b[c] - s) / a[c][c];
     }
-    if x[..n].iter().all(|v| v.is_finite()) { Some(x) } else { None }
+    if x[..n].iter().all(|v| v.is_finite()) {
+        Some(x)
+    } else {
+        None
+    }
 }
 
 fn mul(n: usize, j: &Matrix, p: &Vector) -> Vector {
@@ -144,7 +148,12 @@ pub fn solve<E>(n: usize, x: &mut Vector, tol: f64, max_evaluations: u32, mut ev
 where
     E: FnMut(&Vector) -> Option<(Vector, Matrix)>,
 {
-    let mut out = NewtonOutcome { stop: NewtonStop::Failed, evaluations: 1, iterations: 0, residual: f64::INFINITY };
+    let mut out = NewtonOutcome {
+        stop: NewtonStop::Failed,
+        evaluations: 1,
+        iterations: 0,
+        residual: f64::INFINITY,
+    };
     let Some((mut f, mut j)) = eval(x) else {
         return out;
     };
@@ -179,7 +188,13 @@ where
         let ratio = match &next {
             Some((ft, _)) if ft[..n].iter().all(|v| v.is_finite()) => {
                 let actual = f2 - ft[..n].iter().map(|v| v * v).sum::<f64>();
-                if predicted > 0.0 { actual / predicted } else if actual > 0.0 { 1.0 } else { -1.0 }
+                if predicted > 0.0 {
+                    actual / predicted
+                } else if actual > 0.0 {
+                    1.0
+                } else {
+                    -1.0
+                }
             }
             _ => -1.0,
         };

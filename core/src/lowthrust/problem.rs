@@ -27,7 +27,11 @@ pub struct Spacecraft {
 
 impl Spacecraft {
     /// The craft of pykep's Pontryagin notebooks and of the dataset: 1500 kg, 0.6 N, 3000 s.
-    pub const DEFAULT: Spacecraft = Spacecraft { m0_kg: 1500.0, thrust_n: 0.6, isp_s: 3000.0 };
+    pub const DEFAULT: Spacecraft = Spacecraft {
+        m0_kg: 1500.0,
+        thrust_n: 0.6,
+        isp_s: 3000.0,
+    };
 }
 
 /// What the spacecraft must meet at the end.
@@ -128,8 +132,8 @@ impl Problem {
             return Err(ProblemError::TimeOfFlight);
         }
         let s0 = ephemeris::state(from, depart_mjd2000).map_err(|_| ProblemError::Epoch)?;
-        let sf = ephemeris::state(to, depart_mjd2000 + tof_s / crate::constants::DAY_S)
-            .map_err(|_| ProblemError::Epoch)?;
+        let sf =
+            ephemeris::state(to, depart_mjd2000 + tof_s / crate::constants::DAY_S).map_err(|_| ProblemError::Epoch)?;
         let p = Problem {
             mu_m3_s2: MU_SUN_PYKEP_M3_S2,
             g0_m_s2: G0_M_S2,
@@ -140,7 +144,10 @@ impl Problem {
             v0_m_s: s0.v_m_s.into(),
             rf_m: sf.r_m.into(),
             vf_m_s: sf.v_m_s.into(),
-            arrival: Arrival::Body { body: to, depart_mjd2000 },
+            arrival: Arrival::Body {
+                body: to,
+                depart_mjd2000,
+            },
         };
         p.validate()?;
         Ok(p)
@@ -205,7 +212,12 @@ impl Units {
     /// The units for `mu_m3_s2` and a mass unit of `mass_kg`.
     pub fn new(mu_m3_s2: f64, mass_kg: f64) -> Units {
         let time_s = libm::sqrt(AU_M * AU_M * AU_M / mu_m3_s2);
-        Units { length_m: AU_M, time_s, speed_m_s: AU_M / time_s, mass_kg }
+        Units {
+            length_m: AU_M,
+            time_s,
+            speed_m_s: AU_M / time_s,
+            mass_kg,
+        }
     }
 
     /// The system's constants for `problem` at smoothing `eps` and multiplier `l0`.

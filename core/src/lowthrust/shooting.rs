@@ -66,12 +66,25 @@ impl Shooting {
         let units = problem.units();
         let (r0, v0) = units.scale_state(&problem.r0_m, &problem.v0_m_s);
         let (rf, vf) = units.scale_state(&problem.rf_m, &problem.vf_m_s);
-        Ok(Shooting { problem: *problem, units, r0, v0, rf, vf, tof: problem.tof_s / units.time_s, tol })
+        Ok(Shooting {
+            problem: *problem,
+            units,
+            r0,
+            v0,
+            rf,
+            vf,
+            tof: problem.tof_s / units.time_s,
+            tol,
+        })
     }
 
     /// Number of unknowns and residuals: 8, or 9 for minimum time.
     pub fn unknowns(&self) -> usize {
-        if self.problem.objective == Objective::Time { 9 } else { 8 }
+        if self.problem.objective == Objective::Time {
+            9
+        } else {
+            8
+        }
     }
 
     /// The system's constants at smoothing `eps` for decision `x`.
@@ -81,7 +94,11 @@ impl Shooting {
 
     /// The final time of decision `x`, units.
     pub fn final_time(&self, x: &[f64]) -> f64 {
-        if self.problem.objective == Objective::Time { x[8] } else { self.tof }
+        if self.problem.objective == Objective::Time {
+            x[8]
+        } else {
+            self.tof
+        }
     }
 
     /// The state-costate at departure for decision `x`.
@@ -153,10 +170,12 @@ impl Shooting {
             &mut s,
             tf,
             |st: &[f64; VAR_DIM], o: &mut [f64; VAR_DIM]| dynamics::tangent(st, &p, Some(7), o),
-            switch_event(&p).map(|g| move |st: &[f64; VAR_DIM]| {
-                let mut y = [0.0; DIM];
-                y.copy_from_slice(&st[..DIM]);
-                g(&y)
+            switch_event(&p).map(|g| {
+                move |st: &[f64; VAR_DIM]| {
+                    let mut y = [0.0; DIM];
+                    y.copy_from_slice(&st[..DIM]);
+                    g(&y)
+                }
             }),
             DIM,
             &self.tol,
@@ -165,7 +184,12 @@ impl Shooting {
         let mut y = [0.0; DIM];
         y.copy_from_slice(&s[..DIM]);
         let (rt, vt, vr, ar) = self.target(tf)?;
-        let mut e = Evaluation { f: [0.0; MAX_UNKNOWNS], jac: [[0.0; MAX_UNKNOWNS]; MAX_UNKNOWNS], y_final: y, stats };
+        let mut e = Evaluation {
+            f: [0.0; MAX_UNKNOWNS],
+            jac: [[0.0; MAX_UNKNOWNS]; MAX_UNKNOWNS],
+            y_final: y,
+            stats,
+        };
         for i in 0..3 {
             e.f[i] = y[i] - rt[i];
             e.f[3 + i] = y[3 + i] - vt[i];
@@ -227,5 +251,9 @@ impl Shooting {
 
 /// The switching function as the integrator's event, where the throttle can switch.
 pub(crate) fn switch_event(p: &Params) -> Option<impl Fn(&[f64; DIM]) -> f64 + Copy + '_> {
-    if p.objective == Objective::Time { None } else { Some(move |y: &[f64; DIM]| dynamics::switching(y, p)) }
+    if p.objective == Objective::Time {
+        None
+    } else {
+        Some(move |y: &[f64; DIM]| dynamics::switching(y, p))
+    }
 }

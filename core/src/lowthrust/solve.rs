@@ -38,7 +38,11 @@ impl Default for SolveOptions {
             level_residual_tol: 1e-6,
             evaluations_per_level: 80,
             tol: Tolerances::default(),
-            level_tol: Tolerances { rtol: 1e-10, atol: 1e-10, ..Tolerances::default() },
+            level_tol: Tolerances {
+                rtol: 1e-10,
+                atol: 1e-10,
+                ..Tolerances::default()
+            },
         }
     }
 }
@@ -165,7 +169,12 @@ pub struct Node {
 
 /// Fills `nodes` at equal times from departure to arrival along the solution `x` at smoothing
 /// `eps`; returns the integrator counts and the thrust arcs met.
-pub fn sample(shooting: &Shooting, x: &[f64], eps: f64, nodes: &mut [Node]) -> Result<(StepStats, u32), PropagationError> {
+pub fn sample(
+    shooting: &Shooting,
+    x: &[f64],
+    eps: f64,
+    nodes: &mut [Node],
+) -> Result<(StepStats, u32), PropagationError> {
     let p = shooting.params(x, eps);
     let u = &shooting.units;
     let mut y = shooting.initial(x);
@@ -176,7 +185,11 @@ pub fn sample(shooting: &Shooting, x: &[f64], eps: f64, nodes: &mut [Node]) -> R
     let mut arcs = u32::from(dynamics::switching(&y, &p) < 0.0 || p.objective == Objective::Time);
     let mut t = 0.0;
     for (k, node) in nodes.iter_mut().enumerate() {
-        let tk = if count > 1 { tf * k as f64 / (count - 1) as f64 } else { 0.0 };
+        let tk = if count > 1 {
+            tf * k as f64 / (count - 1) as f64
+        } else {
+            0.0
+        };
         let (stats, h_next) = dop853::propagate(
             &mut y,
             tk - t,
@@ -217,7 +230,11 @@ pub fn sample(shooting: &Shooting, x: &[f64], eps: f64, nodes: &mut [Node]) -> R
 /// continues its smoothing from `options.eps_start` down to `options.eps_final`, the energy
 /// objective solves at `eps = 1`, the time objective at full throttle. A start that does not
 /// lead to a checked solution is a result (`converged: false` with the reason), not an error.
-pub fn solve_from(problem: &Problem, start: &[f64; MAX_UNKNOWNS], options: &SolveOptions) -> Result<Solution, ProblemError> {
+pub fn solve_from(
+    problem: &Problem,
+    start: &[f64; MAX_UNKNOWNS],
+    options: &SolveOptions,
+) -> Result<Solution, ProblemError> {
     let shooting = Shooting::new(problem, options.tol)?;
     Ok(solve_shooting(&shooting, start, options))
 }
@@ -233,11 +250,21 @@ pub fn solve_shooting(shooting: &Shooting, start: &[f64; MAX_UNKNOWNS], options:
         Objective::Time => (1.0, 1.0),
     };
     let mut last_error = None;
-    let coarse = Shooting { tol: options.level_tol, ..*shooting };
-    let fine = Shooting { tol: options.tol, ..*shooting };
+    let coarse = Shooting {
+        tol: options.level_tol,
+        ..*shooting
+    };
+    let fine = Shooting {
+        tol: options.tol,
+        ..*shooting
+    };
     let mut level = |x: &mut [f64; MAX_UNKNOWNS], eps: f64, sol: &mut Solution| {
         let last = eps <= eps_last;
-        let (shooting, tol) = if last { (&fine, options.residual_tol) } else { (&coarse, options.level_residual_tol) };
+        let (shooting, tol) = if last {
+            (&fine, options.residual_tol)
+        } else {
+            (&coarse, options.level_residual_tol)
+        };
         let outcome = newton::solve(n, x, tol, options.evaluations_per_level, |xt| {
             match shooting.evaluate(xt, eps) {
                 Ok(e) => {
@@ -312,8 +339,11 @@ fn finish(shooting: &Shooting, sol: &mut Solution) {
     sol.m_final_kg = last.m_kg;
     sol.tof_s = last.t_s;
     let h0 = nodes[0].hamiltonian;
-    sol.hamiltonian_drift =
-        nodes.iter().map(|n| libm::fabs(n.hamiltonian - h0)).fold(0.0, libm::fmax) / libm::fmax(1.0, libm::fabs(h0));
+    sol.hamiltonian_drift = nodes
+        .iter()
+        .map(|n| libm::fabs(n.hamiltonian - h0))
+        .fold(0.0, libm::fmax)
+        / libm::fmax(1.0, libm::fabs(h0));
     let fuel = shooting.problem.objective == Objective::Fuel;
     sol.throttle_deviation = if fuel {
         nodes
@@ -393,7 +423,12 @@ pub fn random_restarts<F: FnMut(u32, &Solution)>(
 ) -> Result<Restarts, ProblemError> {
     let shooting = Shooting::new(problem, options.tol)?;
     let mut rng = SplitMix64::new(seed);
-    let mut out = Restarts { tried: 0, converged: 0, best: None, propagations: 0 };
+    let mut out = Restarts {
+        tried: 0,
+        converged: 0,
+        best: None,
+        propagations: 0,
+    };
     for k in 0..starts {
         let x0 = random_start(&shooting, &mut rng);
         let sol = solve_shooting(&shooting, &x0, options);

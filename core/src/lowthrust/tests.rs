@@ -34,7 +34,14 @@ fn tangent_matches_finite_differences_of_the_dynamics() {
     let mut rng = SplitMix64::new(3);
     for objective in [Objective::Fuel, Objective::Time] {
         for _ in 0..20 {
-            let p = Params { mu: 1.0, c1: 0.05, c2: 5.0, eps: 0.05, l0: 0.3, objective };
+            let p = Params {
+                mu: 1.0,
+                c1: 0.05,
+                c2: 5.0,
+                eps: 0.05,
+                l0: 0.3,
+                objective,
+            };
             let y = sample_state(&mut rng);
             // Columns: the 14 unit directions, then d/dl0.
             let mut st = [0.0; DIM * 16];
@@ -60,7 +67,10 @@ fn tangent_matches_finite_differences_of_the_dynamics() {
                 for i in 0..DIM {
                     let fd = (fp[i] - fm[i]) / (2.0 * h);
                     let an = out[DIM * (j + 1) + i];
-                    assert!((fd - an).abs() <= 1e-6 * (1.0 + fd.abs()), "{objective:?} d f{i} / d y{j}: {an} vs {fd}");
+                    assert!(
+                        (fd - an).abs() <= 1e-6 * (1.0 + fd.abs()),
+                        "{objective:?} d f{i} / d y{j}: {an} vs {fd}"
+                    );
                 }
             }
         }
@@ -72,7 +82,14 @@ fn hamiltonian_gradient_is_the_dynamics() {
     // dH/dlambda = f_state and dH/dstate = -f_costate (with u optimal, by the envelope theorem).
     let mut rng = SplitMix64::new(5);
     for objective in [Objective::Fuel, Objective::Time] {
-        let p = Params { mu: 1.0, c1: 0.05, c2: 5.0, eps: 0.05, l0: 0.3, objective };
+        let p = Params {
+            mu: 1.0,
+            c1: 0.05,
+            c2: 5.0,
+            eps: 0.05,
+            l0: 0.3,
+            objective,
+        };
         let y = sample_state(&mut rng);
         let mut f = [0.0; DIM];
         dynamics::rhs(&y, &p, &mut f);
@@ -83,7 +100,10 @@ fn hamiltonian_gradient_is_the_dynamics() {
             ym[j] -= h;
             let fd = (dynamics::hamiltonian(&yp, &p) - dynamics::hamiltonian(&ym, &p)) / (2.0 * h);
             let expect = if j < 7 { -f[j + 7] } else { f[j - 7] };
-            assert!((fd - expect).abs() <= 1e-6 * (1.0 + fd.abs()), "{objective:?} dH/dy{j}: {fd} vs {expect}");
+            assert!(
+                (fd - expect).abs() <= 1e-6 * (1.0 + fd.abs()),
+                "{objective:?} dH/dy{j}: {fd} vs {expect}"
+            );
         }
     }
 }
@@ -108,14 +128,21 @@ fn check_jacobian(shooting: &Shooting, x: &[f64; 9], eps: f64) {
 
 #[test]
 fn shooting_jacobian_matches_finite_differences() {
-    let tol = dop853::Tolerances { rtol: 1e-13, atol: 1e-13, max_steps: 100_000 };
+    let tol = dop853::Tolerances {
+        rtol: 1e-13,
+        atol: 1e-13,
+        max_steps: 100_000,
+    };
     let s = Shooting::new(&case_a(), tol).unwrap();
     let mut rng = SplitMix64::new(11);
     let x = random_start(&s, &mut rng);
     check_jacobian(&s, &x, 0.5);
     let mut time = case_a();
     time.objective = Objective::Time;
-    time.arrival = Arrival::Body { body: crate::ephemeris::Body::Mars, depart_mjd2000: 400.0 };
+    time.arrival = Arrival::Body {
+        body: crate::ephemeris::Body::Mars,
+        depart_mjd2000: 400.0,
+    };
     let s = Shooting::new(&time, tol).unwrap();
     let x = random_start(&s, &mut rng);
     check_jacobian(&s, &x, 1.0);
@@ -138,7 +165,11 @@ fn literature_case() -> Problem {
     Problem {
         mu_m3_s2: problem::MU_SUN_PYKEP_M3_S2,
         g0_m_s2: problem::G0_M_S2,
-        craft: Spacecraft { m0_kg: 1000.0, thrust_n: 0.5, isp_s: 2000.0 },
+        craft: Spacecraft {
+            m0_kg: 1000.0,
+            thrust_n: 0.5,
+            isp_s: 2000.0,
+        },
         tof_s: 348.795 * 86_400.0,
         objective: Objective::Fuel,
         r0_m: [-140699693e3, -51614428e3, 980e3],
@@ -159,7 +190,11 @@ fn best_of(problem: &Problem, starts: u32, seed: u64) -> (Restarts, Solution) {
 fn case_a_matches_pykep() {
     let (r, best) = best_of(&case_a(), 20, 1);
     assert!(r.converged >= 10, "{} of 20", r.converged);
-    assert!((best.m_final_kg - PYKEP_CASE_A_KG).abs() < MASS_TOL_KG, "{}", best.m_final_kg);
+    assert!(
+        (best.m_final_kg - PYKEP_CASE_A_KG).abs() < MASS_TOL_KG,
+        "{}",
+        best.m_final_kg
+    );
     assert!(best.residual <= 1e-9 && best.eps <= 1e-5);
     assert_eq!(best.thrust_arcs, 2);
 }
@@ -176,7 +211,11 @@ fn case_c_minimum_time_matches_pykep() {
     )
     .unwrap();
     let (_, best) = best_of(&p, 20, 3);
-    assert!((best.m_final_kg - PYKEP_CASE_C_KG).abs() < MASS_TOL_KG, "{}", best.m_final_kg);
+    assert!(
+        (best.m_final_kg - PYKEP_CASE_C_KG).abs() < MASS_TOL_KG,
+        "{}",
+        best.m_final_kg
+    );
     // 1e-3 kg of propellant is 49 s of flight at full throttle.
     assert!((best.tof_s / 86_400.0 - PYKEP_CASE_C_TOF_DAYS).abs() < 49.0 / 86_400.0);
     assert_eq!(best.thrust_arcs, 1);
@@ -185,7 +224,11 @@ fn case_c_minimum_time_matches_pykep() {
 #[test]
 fn literature_case_matches_pykep() {
     let (_, best) = best_of(&literature_case(), 20, 2);
-    assert!((best.m_final_kg - PYKEP_LITERATURE_KG).abs() < MASS_TOL_KG, "{}", best.m_final_kg);
+    assert!(
+        (best.m_final_kg - PYKEP_LITERATURE_KG).abs() < MASS_TOL_KG,
+        "{}",
+        best.m_final_kg
+    );
 }
 
 /// The Pontryagin system written out again, independently of [`dynamics`], for the check below.
@@ -229,10 +272,17 @@ fn converged_case_a_meets_the_target_under_an_independent_integrator() {
             y[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
     }
-    let miss = (0..3).map(|i| (y[i] - s.rf[i]).abs().max((y[3 + i] - s.vf[i]).abs())).fold(0.0, f64::max);
+    let miss = (0..3)
+        .map(|i| (y[i] - s.rf[i]).abs().max((y[3 + i] - s.vf[i]).abs()))
+        .fold(0.0, f64::max);
     // 1e-8 of an AU is 1.5 km; of the speed unit, 0.3 mm/s.
     assert!(miss < 1e-8, "miss {miss:e}");
-    assert!((y[6] * 1500.0 - best.m_final_kg).abs() < 1e-6, "{} vs {}", y[6] * 1500.0, best.m_final_kg);
+    assert!(
+        (y[6] * 1500.0 - best.m_final_kg).abs() < 1e-6,
+        "{} vs {}",
+        y[6] * 1500.0,
+        best.m_final_kg
+    );
     assert!(y[13].abs() < 1e-8);
 }
 
@@ -258,12 +308,22 @@ fn bad_problems_are_refused_with_the_field() {
     assert_eq!(p.validate(), Err(ProblemError::Thrust));
     let mut p = case_a();
     p.r0_m[1] = f64::NAN;
-    assert_eq!(solve_from(&p, &[0.0; 9], &SolveOptions::default()), Err(ProblemError::State));
+    assert_eq!(
+        solve_from(&p, &[0.0; 9], &SolveOptions::default()),
+        Err(ProblemError::State)
+    );
     let mut p = case_a();
     p.craft.isp_s = 0.0;
     assert_eq!(p.validate(), Err(ProblemError::Isp));
     assert_eq!(
-        Problem::between_bodies(crate::ephemeris::Body::Earth, crate::ephemeris::Body::Mars, 20_000.0, 1e7, Spacecraft::DEFAULT, Objective::Fuel),
+        Problem::between_bodies(
+            crate::ephemeris::Body::Earth,
+            crate::ephemeris::Body::Mars,
+            20_000.0,
+            1e7,
+            Spacecraft::DEFAULT,
+            Objective::Fuel
+        ),
         Err(ProblemError::Epoch)
     );
 }

@@ -14,6 +14,7 @@ mod export;
 mod generate;
 mod info;
 mod lambert;
+mod low_thrust;
 mod refine;
 mod sample;
 #[cfg(feature = "torch")]
@@ -161,6 +162,10 @@ pub enum Command {
     /// from fresh weights; `--preset shipped` runs the shipped model's six-stage chain;
     /// `--preset smoke` runs the whole pipeline on a tiny model in under a minute.
     TrainAndExport(train_and_export::Args),
+    /// Low-thrust transfers by the indirect method (Pontryagin, single shooting on the
+    /// costates): `solve` one rendezvous from a problem file.
+    #[command(subcommand)]
+    LowThrust(low_thrust::LowThrustCommand),
     /// Build and runtime facts: versions, libtorch, CUDA.
     Info(info::Args),
 }
@@ -194,6 +199,7 @@ fn run_command(cli: &Cli) -> Result<Report, CliError> {
         Command::Curve(a) => curve::run(a),
         #[cfg(feature = "torch")]
         Command::TrainAndExport(a) => train_and_export::run(a),
+        Command::LowThrust(c) => low_thrust::run(c),
         Command::Info(a) => info::run(a),
     }
 }

@@ -1,9 +1,11 @@
 //! The project's figures, built from its data types on top of [`crate::plot`] (the drawing
 //! layer: raster, panels, legends): the dataset figure here, the evaluation's figures in
 //! [`evaluation`], the transfer figures of `generate` and `refine` in [`transfers`], the
-//! quality-vs-steps curve of `traj curve`, and the planets' orbits and colours they share.
+//! quality-vs-steps curve of `traj curve`, the low-thrust transfer of `traj low-thrust solve`
+//! in [`low_thrust`], and the planets' orbits and colours they share.
 
 pub mod evaluation;
+pub mod low_thrust;
 pub mod transfers;
 
 use std::fmt;

@@ -16,6 +16,8 @@
 //! | [`draw_orbit_figure`] | arcs in the ecliptic plane, AU, equal scale, legend column |
 //! | [`draw_histograms`] | overlaid densities on common bins |
 //! | [`draw_line_with_band`] | a curve with a band (e.g. median and percentiles) against x, linear or log y |
+//! | [`draw_log_log_series`] | lines with dots on log-log axes |
+//! | [`draw_line_series`] | lines on linear axes (e.g. throttle and mass against time) |
 
 mod legend;
 mod orbit;
@@ -38,7 +40,7 @@ use crate::atomic::write_atomic;
 pub use orbit::{Highlight, Marker, Orbit, OrbitFigure, draw_orbit_figure};
 pub use panels::draw_panels;
 pub use plotters::style::RGBColor;
-pub use stats::{Band, Series, draw_histograms, draw_line_with_band, draw_log_log_series};
+pub use stats::{Band, Series, draw_histograms, draw_line_series, draw_line_with_band, draw_log_log_series};
 
 /// km per astronomical unit: the DRN position scale, 1.495978707e8 km.
 pub const KM_PER_AU: f64 = traj_core::constants::DRN_POSITION_SCALE_KM;

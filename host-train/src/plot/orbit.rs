@@ -18,7 +18,8 @@ pub type Orbit<'a> = (&'a str, RGBColor, &'a [(f64, f64)]);
 /// A marked point: label, colour, position (km).
 pub type Marker<'a> = (&'a str, RGBColor, (f64, f64));
 /// One trajectory drawn on top in its own colour with a legend entry: label, colour,
-/// `[5, nodes]` values (rows t, x, y, vx, vy; km).
+/// `[5, nodes]` values (rows t, x, y, vx, vy; km); non-finite points break it into pieces
+/// (e.g. the thrust arcs of a low-thrust transfer, NaN on its coasts).
 pub type Highlight<'a> = (&'a str, RGBColor, &'a [f64]);
 
 /// Many transfer arcs in the ecliptic plane around the Sun.
@@ -69,11 +70,7 @@ pub fn draw_orbit_figure(path: &Path, fig: &OrbitFigure, size_px: (u32, u32)) ->
     if fig.highlights.iter().any(|h| h.2.len() != row) {
         return Err(invalid(format!("a highlighted trajectory is not [5, {}]", fig.nodes)));
     }
-    let highlighted: Vec<Vec<(f64, f64)>> = fig
-        .highlights
-        .iter()
-        .map(|h| arc_polylines(h.2, fig.nodes).into_iter().flatten().collect())
-        .collect();
+    let highlighted: Vec<Vec<Vec<(f64, f64)>>> = fig.highlights.iter().map(|h| arc_polylines(h.2, fig.nodes)).collect();
 
     let orbit_pts = fig.orbits.iter().flat_map(|o| o.2.iter().map(|&p| au(p)));
     let marker_pts = fig.markers.iter().map(|m| au(m.2));
@@ -83,7 +80,7 @@ pub fn draw_orbit_figure(path: &Path, fig: &OrbitFigure, size_px: (u32, u32)) ->
         .copied()
         .chain(orbit_pts)
         .chain(marker_pts)
-        .chain(highlighted.iter().flatten().copied())
+        .chain(highlighted.iter().flatten().flatten().copied())
         .chain([(0.0, 0.0)])
         .collect();
     let (x0, x1) = finite_range(pts.iter().map(|p| p.0)).unwrap_or((-1.0, 1.0));
@@ -156,8 +153,10 @@ pub fn draw_orbit_figure(path: &Path, fig: &OrbitFigure, size_px: (u32, u32)) ->
             let closed = pts.iter().chain(pts.first()).map(|&p| map.map(au(p)));
             cov.stroke(root, closed, orbit_w / 2.0, color)?;
         }
-        for (pts, &(_, color, _)) in highlighted.iter().zip(fig.highlights) {
-            cov.stroke(root, pts.iter().map(|&p| map.map(p)), orbit_w / 2.0, color)?;
+        for (pieces, &(_, color, _)) in highlighted.iter().zip(fig.highlights) {
+            for pts in pieces {
+                cov.stroke(root, pts.iter().map(|&p| map.map(p)), orbit_w / 2.0, color)?;
+            }
         }
         cov.dot(root, map.map((0.0, 0.0)), r_sun, SUN_COLOR, false)?;
         for &(_, color, p) in fig.markers {

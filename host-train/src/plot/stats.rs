@@ -1,4 +1,5 @@
-//! Distribution and per-node summary figures: overlaid histograms, mean with a ±std band.
+//! Distribution and per-node summary figures: overlaid histograms, mean with a ±std band,
+//! series on log-log or linear axes.
 
 use std::path::Path;
 
@@ -280,6 +281,73 @@ pub fn draw_log_log_series(
             chart.plotting_area().get_pixel_range().0,
             chart.plotting_area().get_pixel_range().1,
         );
+        let entries: Vec<Entry> = kept
+            .iter()
+            .map(|(l, c, _)| Entry::new(*l, *c, Sample::Line(theme.line)))
+            .collect();
+        legend::draw(
+            root,
+            theme,
+            &entries,
+            px.end - 1 - theme.margin as i32,
+            py.start + theme.margin as i32,
+        )
+    })
+}
+
+/// Lines on linear axes, e.g. a throttle and a mass fraction against time, one series per
+/// (label, colour, points), anti-aliased; points that are not finite in both coordinates are
+/// left out. `y_range` fixes the y axis (else it spans the points with a margin); legend in
+/// the upper right.
+pub fn draw_line_series(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series<'_>],
+    y_range: Option<(f64, f64)>,
+    size_px: (u32, u32),
+) -> Result<(), PlotError> {
+    let ok = |&(x, y): &(f64, f64)| x.is_finite() && y.is_finite();
+    let kept: Vec<Series<'_>> = series
+        .iter()
+        .map(|(l, c, p)| (*l, *c, p.iter().copied().filter(ok).collect::<Vec<_>>()))
+        .filter(|s| !s.2.is_empty())
+        .collect();
+    let all = || kept.iter().flat_map(|s| s.2.iter().copied());
+    let (Some((mut x0, mut x1)), Some((mut y0, mut y1))) =
+        (finite_range(all().map(|p| p.0)), finite_range(all().map(|p| p.1)))
+    else {
+        return Err(invalid("no finite point"));
+    };
+    if x1 <= x0 {
+        (x0, x1) = (x0 - 0.5, x1 + 0.5);
+    }
+    match y_range {
+        Some((lo, hi)) if lo.is_finite() && hi.is_finite() && lo < hi => (y0, y1) = (lo, hi),
+        Some(r) => return Err(invalid(format!("y range {r:?} (need finite lo < hi)"))),
+        None => {
+            let pad = ((y1 - y0) * 0.06).max(y1.abs().max(y0.abs()) * 1e-6).max(1e-300);
+            (y0, y1) = (y0 - pad, y1 + pad);
+        }
+    }
+    render_png(path, size_px, |root, theme| {
+        root.fill(&WHITE).map_err(draw_err)?;
+        let area = titled(root, theme, title)?;
+        let mut chart = ChartBuilder::on(&area)
+            .margin(theme.margin)
+            .x_label_area_size(theme.x_label_area())
+            .y_label_area_size(theme.y_label_area())
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(draw_err)?;
+        let fmt = |v: &f64| tick_label(*v);
+        style_mesh(&mut chart, theme, x_label, y_label, &fmt, &fmt)?;
+        let (px, py) = chart.plotting_area().get_pixel_range();
+        let map = PixelMap::new(px.clone(), py.clone(), (x0, x1), (y0, y1), false);
+        let mut cov = Coverage::new(px.start + 1, py.start + 1, px.end - 1, py.end - 1);
+        for (_, color, pts) in &kept {
+            cov.stroke(root, pts.iter().map(|&p| map.map(p)), theme.line / 2.0, *color)?;
+        }
         let entries: Vec<Entry> = kept
             .iter()
             .map(|(l, c, _)| Entry::new(*l, *c, Sample::Line(theme.line)))

@@ -1,0 +1,204 @@
+//! `traj low-thrust dataset`: minimum-fuel Earth->Mars rendezvous transfers over a grid of
+//! departures and times of flight ([`crate::low_thrust::dataset`]), checkpointed and
+//! resumable.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+use serde_json::json;
+use traj_core::time::CalendarDate;
+
+use super::{CliError, Report};
+use crate::atomic;
+use crate::low_thrust::dataset::{self, COLUMNS, DatasetError, GridSpec, Progress};
+
+/// Arguments of `traj low-thrust dataset`.
+#[derive(clap::Args, Debug)]
+#[command(after_help = "\
+Each cell is a minimum-fuel rendezvous from Earth to Mars (states from JPL's approximate
+ephemeris, 3-D), solved to eps 1e-5 by continuation from its solved neighbours, with random
+starts only where that fails, and checked (residual <= 1e-9, constant Hamiltonian, bang-bang
+throttle). Cells without a solution are kept in infeasible.csv with the reason.
+
+Files in --out: transfers.npy (float64 [N, 33], one row per converged transfer; the columns
+are listed in transfers.json), transfers.json (grid, spacecraft, columns and units, counts,
+time), infeasible.csv, min_time.csv (each departure's minimum time of flight at full
+thrust; shorter cells get no random starts), and the checkpoint cells.jsonl with grid.json. Run the same command
+again to resume after a stop; another grid in the same folder is refused.")]
+pub struct Args {
+    /// First departure date (YYYY-MM-DD).
+    #[arg(long, default_value = "2005-01-01")]
+    pub first_depart: String,
+    /// Last departure date (YYYY-MM-DD), included.
+    #[arg(long, default_value = "2006-12-31")]
+    pub last_depart: String,
+    /// Departure step, days (> 0).
+    #[arg(long, default_value_t = 1.0)]
+    pub depart_step_days: f64,
+    /// Shortest time of flight, days.
+    #[arg(long, default_value_t = 250.0)]
+    pub tof_min_days: f64,
+    /// Longest time of flight, days.
+    #[arg(long, default_value_t = 500.0)]
+    pub tof_max_days: f64,
+    /// Time-of-flight step, days (> 0).
+    #[arg(long, default_value_t = 2.5)]
+    pub tof_step_days: f64,
+    /// Initial mass, kg.
+    #[arg(long, default_value_t = 1500.0)]
+    pub m0_kg: f64,
+    /// Maximum thrust, N.
+    #[arg(long, default_value_t = 0.6)]
+    pub thrust_n: f64,
+    /// Specific impulse, s.
+    #[arg(long, default_value_t = 3000.0)]
+    pub isp_s: f64,
+    /// Random starts where no neighbour's costates lead to a solution (0..=1000).
+    #[arg(long, default_value_t = 8)]
+    pub restarts: u32,
+    /// Seed of the random starts.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Worker threads (bands of departures), 1..=256.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Output folder (also the checkpoint).
+    #[arg(long, default_value = "runs/low-thrust-dataset")]
+    pub out: PathBuf,
+}
+
+fn date(key: &str, text: &str) -> Result<f64, CliError> {
+    CalendarDate::parse(text)
+        .map(|d| d.to_mjd2000())
+        .map_err(|e| CliError::Usage(format!("--{key}: {e}")))
+}
+
+fn from_dataset(e: DatasetError) -> CliError {
+    match e {
+        DatasetError::Io { path, source } => CliError::Io { path, source },
+        DatasetError::Interrupted => CliError::Interrupted(e.to_string()),
+        other => CliError::Usage(other.to_string()),
+    }
+}
+
+/// Runs `traj low-thrust dataset`.
+pub fn run(a: &Args) -> Result<Report, CliError> {
+    if a.restarts > 1000 {
+        return Err(CliError::Usage("--restarts: at most 1000".into()));
+    }
+    if !(1..=256).contains(&a.threads) {
+        return Err(CliError::Usage("--threads: 1 to 256".into()));
+    }
+    let spec = GridSpec {
+        first_depart_mjd2000: date("first-depart", &a.first_depart)?,
+        last_depart_mjd2000: date("last-depart", &a.last_depart)?,
+        depart_step_days: a.depart_step_days,
+        tof_min_days: a.tof_min_days,
+        tof_max_days: a.tof_max_days,
+        tof_step_days: a.tof_step_days,
+        m0_kg: a.m0_kg,
+        thrust_n: a.thrust_n,
+        isp_s: a.isp_s,
+        restarts: a.restarts,
+        seed: a.seed,
+    };
+    spec.validate().map_err(from_dataset)?;
+    crate::interrupt::install();
+    let tty = std::io::stderr().is_terminal();
+    let started = std::time::Instant::now();
+    let progress = move |p: Progress| {
+        let elapsed = started.elapsed().as_secs_f64();
+        let eta = if p.rows_done > 0 {
+            elapsed / p.rows_done as f64 * (p.rows - p.rows_done) as f64
+        } else {
+            f64::NAN
+        };
+        let line = format!(
+            "low-thrust dataset: {}/{} departures, {} converged, {} infeasible, {:.0} s, about {:.0} s left",
+            p.rows_done, p.rows, p.converged, p.infeasible, elapsed, eta
+        );
+        if tty {
+            eprint!("\r{line}   ");
+        } else if p.rows_done % 20 == 0 || p.rows_done == p.rows {
+            eprintln!("{line}");
+        }
+    };
+    let summary =
+        dataset::build(&spec, &a.out, a.threads, &progress, &crate::interrupt::requested).map_err(from_dataset)?;
+    if tty {
+        eprintln!();
+    }
+    let rows = dataset::table(&spec, &summary.cells).map_err(|e| CliError::Usage(e.to_string()))?;
+    let converged = rows.len() / COLUMNS.len();
+    let infeasible: Vec<_> = summary.cells.iter().filter(|c| !c.converged).collect();
+    let from_restarts = summary
+        .cells
+        .iter()
+        .filter(|c| c.source.as_deref() == Some("restart"))
+        .count();
+    let several_optima = summary.cells.iter().filter(|c| c.optima.len() > 1).count();
+    let npy = a.out.join("transfers.npy");
+    crate::npy::write_f64(&npy, &[converged, COLUMNS.len()], &rows).map_err(|source| CliError::Npy {
+        path: npy.clone(),
+        source,
+    })?;
+    let mut csv = String::from("depart_mjd2000,tof_days,starts,reason\n");
+    for c in &infeasible {
+        csv.push_str(&format!(
+            "{},{},{},\"{}\"\n",
+            c.depart_mjd2000,
+            c.tof_days,
+            c.starts,
+            c.reason.as_deref().unwrap_or("")
+        ));
+    }
+    let csv_path = a.out.join("infeasible.csv");
+    atomic::write_atomic(&csv_path, csv.as_bytes()).map_err(|source| CliError::Io {
+        path: csv_path.clone(),
+        source,
+    })?;
+    let mut mt = String::from("depart_mjd2000,min_time_days\n");
+    for (d, t) in &summary.min_time_days {
+        mt.push_str(&format!("{d},{}\n", t.map_or(String::from("nan"), |t| t.to_string())));
+    }
+    let mt_path = a.out.join("min_time.csv");
+    atomic::write_atomic(&mt_path, mt.as_bytes()).map_err(|source| CliError::Io {
+        path: mt_path.clone(),
+        source,
+    })?;
+    let json = json!({
+        "grid": spec,
+        "cells": summary.cells.len(),
+        "converged": converged,
+        "infeasible": infeasible.len(),
+        "from_random_restarts": from_restarts,
+        "cells_with_several_optima": several_optima,
+        "columns": COLUMNS.to_vec(),
+        "units": "SI; costates non-dimensional in the units of columns length_unit_m, time_unit_s, speed_unit_m_s and the initial mass, normalised with lambda0 to unit length",
+        "wall_s": summary.wall_s,
+        "resumed_departures": summary.resumed_rows,
+        "threads": a.threads,
+        "files": ["transfers.npy", "transfers.json", "infeasible.csv", "min_time.csv", "cells.jsonl", "grid.json"],
+        "out": a.out,
+    });
+    let meta = a.out.join("transfers.json");
+    atomic::write_atomic(
+        &meta,
+        serde_json::to_string_pretty(&json).expect("serialises").as_bytes(),
+    )
+    .map_err(|source| CliError::Io {
+        path: meta.clone(),
+        source,
+    })?;
+    let text = format!(
+        "{} cells: {} converged ({} from random starts), {} infeasible, {:.0} s ({} departures resumed)\nwrote {}",
+        summary.cells.len(),
+        converged,
+        from_restarts,
+        infeasible.len(),
+        summary.wall_s,
+        summary.resumed_rows,
+        a.out.display()
+    );
+    Ok(Report { json, text })
+}

@@ -1,0 +1,7 @@
+//! Low-thrust transfers on the host: the dataset of optimal Earth->Mars rendezvous built by
+//! continuation along a departure / time-of-flight grid ([`dataset`]).
+//!
+//! The solver itself is `traj_core::lowthrust`; this module adds what needs files, threads and
+//! a progress report.
+
+pub mod dataset;
