@@ -9,9 +9,11 @@
 //! - [`problem`]: a request in SI units, its validation, and the non-dimensional units
 //!   (1 AU, `mu` = 1, the initial mass).
 //! - [`shooting`]: boundary residuals and their exact Jacobian from the variational equations.
+//! - [`multiple`]: multiple shooting (up to four segments) for long flights, with each
+//!   segment's full state-transition matrix.
 //! - [`newton`]: Powell's dogleg trust-region Newton method.
-//! - [`solve`]: the smoothing continuation, the checks, the sampled trajectory and pykep-style
-//!   random starts.
+//! - [`solve`]: the smoothing continuation, the checks and the sampled trajectory.
+//! - [`restarts`]: pykep-style random starts through the same solver (the baseline).
 //!
 //! A solution counts as converged when `max |F| <= 1e-9` (non-dimensional), `lambda0 > 0`, the
 //! Hamiltonian is constant along the arc to [`solve::HAMILTONIAN_TOL`] and the throttle is
@@ -19,8 +21,10 @@
 
 pub mod dop853;
 pub mod dynamics;
+pub mod multiple;
 pub mod newton;
 pub mod problem;
+pub mod restarts;
 pub mod shooting;
 pub mod solve;
 
@@ -29,5 +33,6 @@ mod tests;
 
 pub use dynamics::Objective;
 pub use problem::{Arrival, Problem, ProblemError, Spacecraft};
+pub use restarts::{Restarts, RestartsError, random_restarts, random_start, solve_start};
 pub use shooting::Shooting;
-pub use solve::{Node, Restarts, Solution, SolveOptions, random_restarts, random_start, sample, solve_from};
+pub use solve::{Node, Solution, SolveOptions, sample, solve_from};

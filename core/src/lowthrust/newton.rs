@@ -7,10 +7,8 @@
 //! `|F|^2`: below 0.25 the region halves, above 0.75 it doubles; a step is taken when the
 //! ratio exceeds 1e-4.
 
-use super::shooting::MAX_UNKNOWNS;
-
-type Vector = [f64; MAX_UNKNOWNS];
-type Matrix = [[f64; MAX_UNKNOWNS]; MAX_UNKNOWNS];
+type Vector<const N: usize> = [f64; N];
+type Matrix<const N: usize> = [[f64; N]; N];
 
 /// Why the iteration stopped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -50,9 +48,9 @@ fn norm(v: &[f64]) -> f64 {
 
 /// Solves `J p = -F` (first `n` rows) by Gaussian elimination with partial pivoting; `None`
 /// when `J` is singular to working precision.
-fn newton_step(n: usize, j: &Matrix, f: &Vector) -> Option<Vector> {
+fn newton_step<const N: usize>(n: usize, j: &Matrix<N>, f: &Vector<N>) -> Option<Vector<N>> {
     let mut a = *j;
-    let mut b = [0.0; MAX_UNKNOWNS];
+    let mut b = [0.0; N];
     for i in 0..n {
         b[i] = -f[i];
     }
@@ -75,7 +73,7 @@ fn newton_step(n: usize, j: &Matrix, f: &Vector) -> Option<Vector> {
             b[r] -= k * b[c];
         }
     }
-    let mut x = [0.0; MAX_UNKNOWNS];
+    let mut x = [0.0; N];
     for c in (0..n).rev() {
         let s: f64 = (c + 1..n).map(|k| a[c][k] * x[k]).sum();
         x[c] = (b[c] - s) / a[c][c];
@@ -87,8 +85,8 @@ fn newton_step(n: usize, j: &Matrix, f: &Vector) -> Option<Vector> {
     }
 }
 
-fn mul(n: usize, j: &Matrix, p: &Vector) -> Vector {
-    let mut out = [0.0; MAX_UNKNOWNS];
+fn mul<const N: usize>(n: usize, j: &Matrix<N>, p: &Vector<N>) -> Vector<N> {
+    let mut out = [0.0; N];
     for i in 0..n {
         out[i] = (0..n).map(|k| j[i][k] * p[k]).sum();
     }
@@ -96,21 +94,21 @@ fn mul(n: usize, j: &Matrix, p: &Vector) -> Vector {
 }
 
 /// The dogleg step for trust radius `delta`.
-fn dogleg(n: usize, j: &Matrix, f: &Vector, gn: Option<&Vector>, delta: f64) -> Vector {
+fn dogleg<const N: usize>(n: usize, j: &Matrix<N>, f: &Vector<N>, gn: Option<&Vector<N>>, delta: f64) -> Vector<N> {
     if let Some(gn) = gn {
         if norm(&gn[..n]) <= delta {
             return *gn;
         }
     }
     // Gradient of |F|^2 / 2: g = J^T F; Cauchy point -t g with t = |g|^2 / |J g|^2.
-    let mut g = [0.0; MAX_UNKNOWNS];
+    let mut g = [0.0; N];
     for k in 0..n {
         g[k] = (0..n).map(|i| j[i][k] * f[i]).sum();
     }
     let gnorm = norm(&g[..n]);
     let jg = mul(n, j, &g);
     let jgn2: f64 = jg[..n].iter().map(|v| v * v).sum();
-    let mut out = [0.0; MAX_UNKNOWNS];
+    let mut out = [0.0; N];
     if gnorm == 0.0 || jgn2 == 0.0 {
         return out;
     }
@@ -124,8 +122,8 @@ fn dogleg(n: usize, j: &Matrix, f: &Vector, gn: Option<&Vector>, delta: f64) -> 
     }
     // Between the Cauchy point c and the Newton point q: c + beta (q - c), |.| = delta.
     let gn = gn.unwrap_or(&out);
-    let mut c = [0.0; MAX_UNKNOWNS];
-    let mut d = [0.0; MAX_UNKNOWNS];
+    let mut c = [0.0; N];
+    let mut d = [0.0; N];
     for k in 0..n {
         c[k] = -t * g[k];
         d[k] = gn[k] - c[k];
@@ -144,9 +142,15 @@ fn dogleg(n: usize, j: &Matrix, f: &Vector, gn: Option<&Vector>, delta: f64) -> 
 /// Solves `F(x) = 0` for the first `n` entries of `x` from its value on entry. `eval(x)`
 /// returns `F` and `J` (first `n` entries, rows), or `None` where they cannot be evaluated
 /// (the step is then rejected). `x` holds the best point found on return.
-pub fn solve<E>(n: usize, x: &mut Vector, tol: f64, max_evaluations: u32, mut eval: E) -> NewtonOutcome
+pub fn solve<const N: usize, E>(
+    n: usize,
+    x: &mut Vector<N>,
+    tol: f64,
+    max_evaluations: u32,
+    mut eval: E,
+) -> NewtonOutcome
 where
-    E: FnMut(&Vector) -> Option<(Vector, Matrix)>,
+    E: FnMut(&Vector<N>) -> Option<(Vector<N>, Matrix<N>)>,
 {
     let mut out = NewtonOutcome {
         stop: NewtonStop::Failed,

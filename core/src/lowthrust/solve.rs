@@ -6,7 +6,6 @@ use super::dynamics::{self, DIM, Objective};
 use super::newton::{self, NewtonStop};
 use super::problem::{Problem, ProblemError};
 use super::shooting::{MAX_UNKNOWNS, Shooting};
-use crate::rng::SplitMix64;
 
 /// How hard and how far to solve.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -27,6 +26,10 @@ pub struct SolveOptions {
     pub tol: Tolerances,
     /// Integrator tolerances of the intermediate levels.
     pub level_tol: Tolerances,
+    /// Shooting segments: 1 (single shooting) to [`MAX_SEGMENTS`](super::multiple::MAX_SEGMENTS)
+    /// (multiple shooting, fixed time of flight only), for starts solved through
+    /// [`solve_start`](super::restarts::solve_start).
+    pub segments: usize,
 }
 
 impl Default for SolveOptions {
@@ -43,6 +46,7 @@ impl Default for SolveOptions {
                 atol: 1e-10,
                 ..Tolerances::default()
             },
+            segments: 1,
         }
     }
 }
@@ -125,7 +129,7 @@ pub struct Solution {
 }
 
 impl Solution {
-    fn empty(n: usize, x: &[f64; MAX_UNKNOWNS]) -> Solution {
+    pub(crate) fn empty(n: usize, x: &[f64; MAX_UNKNOWNS]) -> Solution {
         Solution {
             converged: false,
             failure: None,
@@ -244,12 +248,6 @@ pub fn solve_shooting(shooting: &Shooting, start: &[f64; MAX_UNKNOWNS], options:
     let n = shooting.unknowns();
     let mut x = *start;
     let mut sol = Solution::empty(n, &x);
-    let (eps_first, eps_last) = match shooting.problem.objective {
-        Objective::Fuel => (libm::fmax(options.eps_start, options.eps_final), options.eps_final),
-        Objective::Energy => (1.0, 1.0),
-        Objective::Time => (1.0, 1.0),
-    };
-    let mut last_error = None;
     let coarse = Shooting {
         tol: options.level_tol,
         ..*shooting
@@ -258,18 +256,64 @@ pub fn solve_shooting(shooting: &Shooting, start: &[f64; MAX_UNKNOWNS], options:
         tol: options.tol,
         ..*shooting
     };
-    let mut level = |x: &mut [f64; MAX_UNKNOWNS], eps: f64, sol: &mut Solution| {
+    let reached = continuation(
+        shooting.problem.objective,
+        options,
+        n,
+        &mut x,
+        &mut sol,
+        |xt, eps, last| {
+            if last {
+                fine.evaluate(xt, eps)
+            } else {
+                coarse.evaluate(xt, eps)
+            }
+            .map(|e| (e.f, e.jac, e.stats))
+        },
+    );
+    sol.x = x;
+    match reached {
+        Ok(eps) => {
+            sol.eps = eps;
+            finish(&fine, &mut sol);
+        }
+        Err(failure) => sol.failure = Some(failure),
+    }
+    sol
+}
+
+/// The smoothing continuation on any shooting formulation with `n` unknowns in `z`:
+/// `eval(z, eps, last)` gives the residuals, their Jacobian and the integrator's counts
+/// (`last`: the final level, at the tight tolerances). Returns the smoothing reached, with
+/// `z` at its solution.
+pub(crate) fn continuation<const N: usize, E>(
+    objective: Objective,
+    options: &SolveOptions,
+    n: usize,
+    z: &mut [f64; N],
+    sol: &mut Solution,
+    mut eval: E,
+) -> Result<f64, Failure>
+where
+    E: FnMut(&[f64; N], f64, bool) -> Result<([f64; N], [[f64; N]; N], StepStats), PropagationError>,
+{
+    let (eps_first, eps_last) = match objective {
+        Objective::Fuel => (libm::fmax(options.eps_start, options.eps_final), options.eps_final),
+        Objective::Energy | Objective::Time => (1.0, 1.0),
+    };
+    let mut last_error = None;
+    let mut level = |z: &mut [f64; N], eps: f64, sol: &mut Solution| {
         let last = eps <= eps_last;
-        let (shooting, tol) = if last {
-            (&fine, options.residual_tol)
+        let tol = if last {
+            options.residual_tol
         } else {
-            (&coarse, options.level_residual_tol)
+            options.level_residual_tol
         };
-        let outcome = newton::solve(n, x, tol, options.evaluations_per_level, |xt| {
-            match shooting.evaluate(xt, eps) {
-                Ok(e) => {
-                    sol.integrator.add(&e.stats);
-                    Some((e.f, e.jac))
+        let outcome = newton::solve(n, z, tol, options.evaluations_per_level, |zt| {
+            match eval(zt, eps, last) {
+                Ok((f, j, stats)) => {
+                    sol.integrator.add(&stats);
+                    Some((f, j))
                 }
                 Err(err) => {
                     last_error = Some(err);
@@ -282,20 +326,19 @@ pub fn solve_shooting(shooting: &Shooting, start: &[f64; MAX_UNKNOWNS], options:
         sol.residual = outcome.residual;
         outcome.stop == NewtonStop::Converged
     };
-    // Continuation: shrink eps by `factor`; a failed level is retried from the last solved one
-    // with a gentler factor, a quick one lets the next step grow.
+    // Shrink eps by `factor`; a failed level is retried from the last solved one with a
+    // gentler factor, a quick one lets the next step grow.
     let mut eps = eps_first;
     let mut solved_eps = f64::NAN;
     let mut factor: f64 = 0.1;
     loop {
-        let mut trial = x;
-        let ok = level(&mut trial, eps, &mut sol);
-        if ok {
-            x = trial;
+        let mut trial = *z;
+        if level(&mut trial, eps, sol) {
+            *z = trial;
             solved_eps = eps;
             sol.levels += 1;
             if eps <= eps_last {
-                break;
+                return Ok(solved_eps);
             }
             if sol.iterations > 0 && factor > 1e-2 {
                 factor = libm::fmax(factor * factor, 1e-2);
@@ -303,28 +346,21 @@ pub fn solve_shooting(shooting: &Shooting, start: &[f64; MAX_UNKNOWNS], options:
             eps = libm::fmax(eps * factor, eps_last);
         } else {
             if solved_eps.is_nan() {
-                sol.x = trial;
-                sol.failure = Some(last_error.map_or(Failure::NotConverged, Failure::Propagation));
-                return sol;
+                *z = trial;
+                return Err(last_error.map_or(Failure::NotConverged, Failure::Propagation));
             }
             factor = libm::sqrt(factor);
             if factor > 0.9 {
-                sol.x = x;
                 sol.eps = solved_eps;
-                sol.failure = Some(Failure::NotConverged);
-                return sol;
+                return Err(Failure::NotConverged);
             }
             eps = libm::fmax(solved_eps * factor, eps_last);
         }
     }
-    sol.x = x;
-    sol.eps = solved_eps;
-    finish(&fine, &mut sol);
-    sol
 }
 
 /// Final mass, time and the checks of a converged decision vector.
-fn finish(shooting: &Shooting, sol: &mut Solution) {
+pub(crate) fn finish(shooting: &Shooting, sol: &mut Solution) {
     let mut nodes = [Node::default(); CHECK_NODES];
     let (stats, arcs) = match sample(shooting, &sol.x, sol.eps, &mut nodes) {
         Ok(v) => v,
@@ -364,83 +400,4 @@ fn finish(shooting: &Shooting, sol: &mut Solution) {
         None
     };
     sol.converged = sol.failure.is_none();
-}
-
-/// A uniform draw in [0, 1) with 53 random bits.
-fn unit(rng: &mut SplitMix64) -> f64 {
-    (rng.next_u64() >> 11) as f64 * (1.0 / 9_007_199_254_740_992.0)
-}
-
-/// A random start drawn as pykep's Pontryagin problems bound it: `lambda_r, lambda_v` uniform
-/// in [-1, 1], `lambda_m, lambda0` in [0, 1], normalised to unit length; for minimum time the
-/// final time uniform in [tof / 2, 2 tof] (units).
-pub fn random_start(shooting: &Shooting, rng: &mut SplitMix64) -> [f64; MAX_UNKNOWNS] {
-    let mut x = [0.0; MAX_UNKNOWNS];
-    for v in x.iter_mut().take(6) {
-        *v = 2.0 * unit(rng) - 1.0;
-    }
-    x[6] = unit(rng);
-    x[7] = unit(rng);
-    let n = libm::sqrt(x[..8].iter().map(|v| v * v).sum());
-    for v in x.iter_mut().take(8) {
-        *v /= n;
-    }
-    if shooting.problem.objective == Objective::Time {
-        x[8] = shooting.tof * (0.5 + 1.5 * unit(rng));
-    }
-    x
-}
-
-/// What a run of random starts found.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Restarts {
-    /// Starts tried.
-    pub tried: u32,
-    /// Starts that gave a checked solution.
-    pub converged: u32,
-    /// The converged solution of largest final mass (minimum time: shortest flight), if any.
-    pub best: Option<Solution>,
-    /// Propagations over all starts.
-    pub propagations: u64,
-}
-
-/// Whether `a` is a better solution than `b` for the problem's objective.
-pub fn better(objective: Objective, a: &Solution, b: &Solution) -> bool {
-    match objective {
-        Objective::Time => a.tof_s < b.tof_s,
-        _ => a.m_final_kg > b.m_final_kg,
-    }
-}
-
-/// Solves from `starts` random starts (seeded `seed`) with the same solver and checks as any
-/// other start; `each` sees every start's solution.
-pub fn random_restarts<F: FnMut(u32, &Solution)>(
-    problem: &Problem,
-    starts: u32,
-    seed: u64,
-    options: &SolveOptions,
-    mut each: F,
-) -> Result<Restarts, ProblemError> {
-    let shooting = Shooting::new(problem, options.tol)?;
-    let mut rng = SplitMix64::new(seed);
-    let mut out = Restarts {
-        tried: 0,
-        converged: 0,
-        best: None,
-        propagations: 0,
-    };
-    for k in 0..starts {
-        let x0 = random_start(&shooting, &mut rng);
-        let sol = solve_shooting(&shooting, &x0, options);
-        out.tried += 1;
-        out.propagations += u64::from(sol.propagations);
-        if sol.converged {
-            out.converged += 1;
-            if out.best.as_ref().is_none_or(|b| better(problem.objective, &sol, b)) {
-                out.best = Some(sol);
-            }
-        }
-        each(k, &sol);
-    }
-    Ok(out)
 }

@@ -2,6 +2,7 @@ use super::dynamics::{self, DIM, Objective, Params};
 use super::shooting::Shooting;
 use super::*;
 use crate::rng::SplitMix64;
+use core::ops::ControlFlow;
 
 /// pykep's case A (the Cartesian mass-optimal notebook's default request).
 pub(crate) fn case_a() -> Problem {
@@ -181,7 +182,10 @@ fn literature_case() -> Problem {
 }
 
 fn best_of(problem: &Problem, starts: u32, seed: u64) -> (Restarts, Solution) {
-    let r = random_restarts(problem, starts, seed, &SolveOptions::default(), |_, _| {}).unwrap();
+    let r = random_restarts(problem, starts, seed, &SolveOptions::default(), |_, _| {
+        ControlFlow::Continue(())
+    })
+    .unwrap();
     let best = r.best.expect("at least one start converges");
     (r, best)
 }
@@ -295,10 +299,84 @@ fn a_hopeless_request_is_a_result_not_an_error() {
     let r = random_restarts(&p, 3, 1, &SolveOptions::default(), |_, s| {
         assert!(!s.converged);
         reasons += usize::from(s.failure.is_some());
+        ControlFlow::Continue(())
     })
     .unwrap();
     assert_eq!((r.converged, reasons), (0, 3));
     assert!(r.best.is_none());
+}
+
+#[test]
+fn multiple_shooting_jacobian_matches_finite_differences() {
+    let s = Shooting::new(
+        &case_a(),
+        dop853::Tolerances {
+            rtol: 1e-13,
+            atol: 1e-13,
+            max_steps: 100_000,
+        },
+    )
+    .unwrap();
+    let mut rng = SplitMix64::new(17);
+    let x = random_start(&s, &mut rng);
+    let z = multiple::tests_support::start(&s, 3, &x, 0.5);
+    let n = 8 + 14 * 2;
+    let (_, jac, _) = multiple::tests_support::evaluate(&s, 3, &z, 0.5);
+    for c in 0..n {
+        let h = 1e-7;
+        let (mut zp, mut zm) = (z, z);
+        zp[c] += h;
+        zm[c] -= h;
+        let (fp, _, _) = multiple::tests_support::evaluate(&s, 3, &zp, 0.5);
+        let (fm, _, _) = multiple::tests_support::evaluate(&s, 3, &zm, 0.5);
+        for r in 0..n {
+            let fd = (fp[r] - fm[r]) / (2.0 * h);
+            assert!(
+                (fd - jac[r][c]).abs() <= 1e-5 * (1.0 + fd.abs()),
+                "dF{r}/dz{c}: {} vs {fd}",
+                jac[r][c]
+            );
+        }
+    }
+}
+
+#[test]
+fn multiple_shooting_reaches_single_shootings_optimum() {
+    let options = SolveOptions::default();
+    let s = Shooting::new(&case_a(), options.tol).unwrap();
+    let (_, single) = best_of(&case_a(), 4, 1);
+    let mut converged = 0;
+    for seed in 1..=4 {
+        let x = random_start(&s, &mut SplitMix64::new(seed));
+        let m = multiple::solve_multiple(&s, 3, &x, &options).unwrap();
+        if m.converged {
+            converged += 1;
+            assert!(
+                (m.m_final_kg - single.m_final_kg).abs() < 1e-6,
+                "{} vs {}",
+                m.m_final_kg,
+                single.m_final_kg
+            );
+        }
+    }
+    assert!(converged >= 2, "{converged} of 4");
+    assert_eq!(
+        multiple::solve_multiple(&s, 5, &single.x, &options),
+        Err(multiple::MultipleShootingError::Segments)
+    );
+}
+
+#[test]
+fn restarts_stop_when_asked() {
+    let r = random_restarts(&case_a(), 10, 1, &SolveOptions::default(), |k, _| {
+        if k == 2 {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    })
+    .unwrap();
+    assert_eq!(r.tried, 3);
 }
 
 #[test]

@@ -18,6 +18,7 @@
 use std::collections::BTreeMap;
 use std::fs::{self, OpenOptions};
 use std::io::{self, BufRead, Write};
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -25,7 +26,8 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 use traj_core::ephemeris::Body;
-use traj_core::lowthrust::solve::{Failure, better};
+use traj_core::lowthrust::restarts::{RestartsError, better};
+use traj_core::lowthrust::solve::Failure;
 use traj_core::lowthrust::{Objective, Problem, ProblemError, SolveOptions, Spacecraft, random_restarts, solve_from};
 
 /// The grid and the spacecraft of a dataset.
@@ -64,7 +66,7 @@ pub enum DatasetError {
     /// The grid is empty, too large or has a non-positive step; the message says which.
     Grid(String),
     /// The spacecraft or a date is out of range.
-    Problem(ProblemError),
+    Problem(RestartsError),
     /// The folder holds a checkpoint of another grid.
     OtherGrid(PathBuf),
     /// A file could not be read or written.
@@ -160,7 +162,7 @@ impl GridSpec {
             (self.first_depart_mjd2000, self.tof_min_days),
             (self.last_depart_mjd2000, self.tof_max_days),
         ] {
-            problem_for(self, dep, tof).map_err(DatasetError::Problem)?;
+            problem_for(self, dep, tof).map_err(|e| DatasetError::Problem(e.into()))?;
         }
         Ok(())
     }
@@ -221,7 +223,7 @@ pub fn minimum_time(
     depart: f64,
     previous: Option<[f64; 9]>,
     seed: u64,
-) -> Result<Option<([f64; 9], f64)>, ProblemError> {
+) -> Result<Option<([f64; 9], f64)>, RestartsError> {
     let guess_days = previous.map_or(300.0, |x| x[8] * spec_units(spec).time_s / 86_400.0);
     let problem = Problem::between_bodies(
         Body::Earth,
@@ -244,7 +246,9 @@ pub fn minimum_time(
             return Ok(Some((s.x, s.tof_s / 86_400.0)));
         }
     }
-    let r = random_restarts(&problem, 20, seed, &SolveOptions::default(), |_, _| {})?;
+    let r = random_restarts(&problem, 20, seed, &SolveOptions::default(), |_, _| {
+        ControlFlow::Continue(())
+    })?;
     Ok(r.best.map(|b| (b.x, b.tof_s / 86_400.0)))
 }
 
@@ -261,7 +265,7 @@ fn solve_cell(
     neighbours: &[[f64; 8]],
     restarts: bool,
     cell_seed: u64,
-) -> Result<Cell, ProblemError> {
+) -> Result<Cell, RestartsError> {
     let problem = problem_for(spec, depart, tof)?;
     let direct = SolveOptions {
         eps_start: 1e-5,
@@ -312,7 +316,8 @@ fn solve_cell(
         source = "restart";
         let mut collected = Vec::new();
         random_restarts(&problem, spec.restarts, cell_seed, &SolveOptions::default(), |_, s| {
-            collected.push(*s)
+            collected.push(*s);
+            ControlFlow::Continue(())
         })?;
         for s in collected {
             starts += 1;
@@ -371,7 +376,7 @@ pub struct Row {
 /// Solves one departure's row from the previous departure's: first its minimum time of flight
 /// at full thrust; then the cells, longest time of flight first. Cells shorter than the
 /// minimum time are tried from their neighbours only, without random starts.
-pub fn solve_row(spec: &GridSpec, dep_index: usize, previous: Option<&Row>) -> Result<Row, ProblemError> {
+pub fn solve_row(spec: &GridSpec, dep_index: usize, previous: Option<&Row>) -> Result<Row, RestartsError> {
     let depart = spec.departures()[dep_index];
     let tofs = spec.tofs();
     let seed = spec.seed ^ (dep_index as u64 + 1).wrapping_mul(0xD1B5_4A32_D192_ED03);
@@ -727,13 +732,13 @@ mod tests {
         spec.thrust_n = -0.6;
         assert!(matches!(
             spec.validate(),
-            Err(DatasetError::Problem(ProblemError::Thrust))
+            Err(DatasetError::Problem(RestartsError::Problem(ProblemError::Thrust)))
         ));
         let mut spec = small();
         spec.last_depart_mjd2000 = 19_000.0;
         assert!(matches!(
             spec.validate(),
-            Err(DatasetError::Problem(ProblemError::Epoch))
+            Err(DatasetError::Problem(RestartsError::Problem(ProblemError::Epoch)))
         ));
     }
 }

@@ -3,6 +3,7 @@
 //! is reported and written as a trajectory of 400 nodes (CSV), a figure and its summary.
 
 use std::fmt::Write as _;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -68,6 +69,11 @@ pub struct Args {
     /// Seed of the random starts (the same seed draws the same starts).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Shooting segments: 1 is single shooting; 2 to 4 cut the flight into that many arcs
+    /// joined by continuity conditions (multiple shooting, for long flights; fuel and energy
+    /// only).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=4))]
+    pub segments: u64,
 }
 
 /// `runs/low-thrust/<file stem>`.
@@ -202,8 +208,13 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let out = args.out.clone().unwrap_or_else(|| default_out(&args.problem));
     super::super::check_out_folder(&out)?;
     let problem = &file.problem;
-    let options = SolveOptions::default();
+    let options = SolveOptions {
+        segments: args.segments as usize,
+        ..SolveOptions::default()
+    };
     let shooting = Shooting::new(problem, options.tol).map_err(|e| CliError::Usage(e.to_string()))?;
+    traj_core::lowthrust::multiple::check(&shooting, options.segments)
+        .map_err(|e| CliError::Usage(format!("--segments {}: {e}", args.segments)))?;
 
     eprintln!(
         "low-thrust solve {}: {}, {} d, {} random starts (seed {})",
@@ -226,6 +237,12 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
             failures.add(sol.failure.map_or("not converged", |f| f.reason()));
         }
         progress.start(k, sol, converged);
+        // Ctrl-C stops after the start in progress; nothing is written then.
+        if crate::interrupt::requested() {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
     })
     .map_err(|e| CliError::Usage(e.to_string()))?;
     let solve_s = started.elapsed().as_secs_f64();
@@ -290,6 +307,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         "starts_tried": restarts.tried,
         "starts_converged": restarts.converged,
         "seed": args.seed,
+        "segments": args.segments,
         "iterations": best.map(|b| b.iterations),
         "levels": best.map(|b| b.levels),
         "propagations": best.map(|b| b.propagations),
