@@ -12,7 +12,6 @@
 //!   onboard by `traj_core::lowthrust` from a stored costate guess, instead of the demo above.
 #![no_std]
 #![no_main]
-
 // The low-thrust build runs only the solver: the demo's modules stay compiled but unused.
 #![cfg_attr(feature = "low-thrust", allow(dead_code, unused_imports))]
 

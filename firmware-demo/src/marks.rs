@@ -6,6 +6,7 @@
 //! order (see `run`: 0 before the score probe, 1 after it, per trajectory 2 before sampling,
 //! 3 after it, 4 after the DRN, 6 before the refinement (uniform times and `corrector::refine`)
 //! and 7 after it, and 5 at the end), which `tools/count-insns.sh` relies on.
+//! The `low-thrust` build passes two: 0 before the solve and 1 after it (`src/run_low_thrust.rs`).
 //! Without the plugin a mark costs a few instructions.
 
 use core::sync::atomic::{AtomicU32, Ordering};

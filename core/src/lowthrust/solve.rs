@@ -42,8 +42,8 @@ impl Default for SolveOptions {
             evaluations_per_level: 80,
             tol: Tolerances::default(),
             level_tol: Tolerances {
-                rtol: 1e-10,
-                atol: 1e-10,
+                rtol: 1e-8,
+                atol: 1e-8,
                 ..Tolerances::default()
             },
             segments: 1,

@@ -405,3 +405,4 @@ fn bad_problems_are_refused_with_the_field() {
         Err(ProblemError::Epoch)
     );
 }
+
