@@ -17,7 +17,9 @@ use traj_core::lowthrust::{Arrival, Objective, Problem, Shooting, SolveOptions, 
 const MASS_TOL_KG: f64 = 1e-3;
 
 fn data(name: &str) -> Value {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/low_thrust").join(name);
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("data/low_thrust")
+        .join(name);
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).expect("valid JSON")
 }
@@ -47,8 +49,11 @@ struct Outcome {
 fn from_pykep_starts(label: &str, problem: &Problem, starts: &[Value]) -> Outcome {
     let options = SolveOptions::default();
     let shooting = Shooting::new(problem, options.tol).expect("a valid problem");
-    let pykep_optima: Vec<f64> =
-        starts.iter().filter(|s| s["converged"].as_bool() == Some(true)).map(|s| s["m_final_kg"].as_f64().unwrap()).collect();
+    let pykep_optima: Vec<f64> = starts
+        .iter()
+        .filter(|s| s["converged"].as_bool() == Some(true))
+        .map(|s| s["m_final_kg"].as_f64().unwrap())
+        .collect();
     let mut out = Outcome {
         converged: 0,
         pykep_converged: pykep_optima.len(),
@@ -67,7 +72,11 @@ fn from_pykep_starts(label: &str, problem: &Problem, starts: &[Value]) -> Outcom
             // or a better one.
             let same = pykep_optima.iter().any(|m| (m - sol.m_final_kg).abs() < MASS_TOL_KG);
             let better = pykep_optima.iter().all(|m| sol.m_final_kg > m - MASS_TOL_KG);
-            assert!(same || better, "{label} start {k}: traj {} kg, pykep's optima {pykep_optima:?}", sol.m_final_kg);
+            assert!(
+                same || better,
+                "{label} start {k}: traj {} kg, pykep's optima {pykep_optima:?}",
+                sol.m_final_kg
+            );
         }
     }
     eprintln!(
@@ -80,8 +89,13 @@ fn from_pykep_starts(label: &str, problem: &Problem, starts: &[Value]) -> Outcom
         out.pykep_best_kg
     );
     if let Some(pb) = out.pykep_best_kg {
-        let best = out.best_kg.unwrap_or_else(|| panic!("{label}: pykep converged, traj did not"));
-        assert!(best >= pb - MASS_TOL_KG, "{label}: traj's best {best} kg, pykep's {pb} kg");
+        let best = out
+            .best_kg
+            .unwrap_or_else(|| panic!("{label}: pykep converged, traj did not"));
+        assert!(
+            best >= pb - MASS_TOL_KG,
+            "{label}: traj's best {best} kg, pykep's {pb} kg"
+        );
     }
     out
 }
@@ -91,7 +105,11 @@ fn fixed(case: &Value, m0: f64, thrust: f64, isp: f64) -> Problem {
     Problem {
         mu_m3_s2: MU_SUN_PYKEP_M3_S2,
         g0_m_s2: G0_M_S2,
-        craft: Spacecraft { m0_kg: m0, thrust_n: thrust, isp_s: isp },
+        craft: Spacecraft {
+            m0_kg: m0,
+            thrust_n: thrust,
+            isp_s: isp,
+        },
         tof_s: p["tof_days"].as_f64().unwrap() * 86_400.0,
         objective: Objective::Fuel,
         r0_m: vec3(&p["r0_m"]),
@@ -121,13 +139,23 @@ fn literature_case_from_pykeps_starts() {
 #[test]
 fn case_c_minimum_time_from_pykeps_starts() {
     let case = data("case_c.json");
-    let problem = Problem::between_bodies(Body::Earth, Body::Mars, 400.0, 250.0 * 86_400.0, Spacecraft::DEFAULT, Objective::Time)
-        .expect("a valid problem");
+    let problem = Problem::between_bodies(
+        Body::Earth,
+        Body::Mars,
+        400.0,
+        250.0 * 86_400.0,
+        Spacecraft::DEFAULT,
+        Objective::Time,
+    )
+    .expect("a valid problem");
     // pykep's states come from its own jpl_lp; ours from the same Standish elements.
     for (ours, key) in [(problem.r0_m, "r0_m"), (problem.v0_m_s, "v0_m_s")] {
         let theirs = vec3(&case[key]);
         let scale = if key == "r0_m" { 100.0 } else { 1e-3 };
-        assert!((0..3).all(|i| (ours[i] - theirs[i]).abs() < scale), "{key}: {ours:?} vs {theirs:?}");
+        assert!(
+            (0..3).all(|i| (ours[i] - theirs[i]).abs() < scale),
+            "{key}: {ours:?} vs {theirs:?}"
+        );
     }
     let out = from_pykep_starts("case C", &problem, case["starts"].as_array().unwrap());
     assert!((out.best_kg.unwrap() - case["m_final_kg"].as_f64().unwrap()).abs() < MASS_TOL_KG);
@@ -145,12 +173,20 @@ fn earth_mars_grid_from_pykeps_starts() {
     let (mut solved_by_both, mut solved_by_pykep) = (0, 0);
     for r in grid["requests"].as_array().unwrap() {
         let (dep, tof) = (r["dep_mjd2000"].as_f64().unwrap(), r["tof_days"].as_f64().unwrap());
-        let problem = Problem::between_bodies(Body::Earth, Body::Mars, dep, tof * 86_400.0, craft, Objective::Fuel).unwrap();
+        let problem =
+            Problem::between_bodies(Body::Earth, Body::Mars, dep, tof * 86_400.0, craft, Objective::Fuel).unwrap();
         for (ours, key) in [(problem.r0_m, "r0_m"), (problem.rf_m, "rf_m")] {
             let theirs = vec3(&r[key]);
-            assert!((0..3).all(|i| (ours[i] - theirs[i]).abs() < 100.0), "{key} at {dep}: {ours:?} vs {theirs:?}");
+            assert!(
+                (0..3).all(|i| (ours[i] - theirs[i]).abs() < 100.0),
+                "{key} at {dep}: {ours:?} vs {theirs:?}"
+            );
         }
-        let out = from_pykep_starts(&format!("MJD2000 {dep}, {tof} d"), &problem, r["starts"].as_array().unwrap());
+        let out = from_pykep_starts(
+            &format!("MJD2000 {dep}, {tof} d"),
+            &problem,
+            r["starts"].as_array().unwrap(),
+        );
         solved_by_both += usize::from(out.best_kg.is_some() && out.pykep_best_kg.is_some());
         solved_by_pykep += usize::from(out.pykep_best_kg.is_some());
     }

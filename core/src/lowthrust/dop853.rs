@@ -110,6 +110,9 @@ impl StepStats {
 }
 
 /// One DOP853 step of size `h` from `y`: the 8th-order result in `out` and the error norm.
+// The arguments are the step's state, its scratch and the caller's tolerances: a struct would
+// only rename them.
+#[allow(clippy::too_many_arguments)]
 fn step<const D: usize, F: FnMut(&[f64; D], &mut [f64; D])>(
     f: &mut F,
     y: &[f64; D],

@@ -2,7 +2,7 @@
 //!
 //! State `y = [r (3), v (3), m, lambda_r (3), lambda_v (3), lambda_m]` (pykep's order), with
 //! the parameters `mu`, `c1 = T_max`, `c2 = Isp g0`, the smoothing `eps` and the cost
-//! multiplier `lambda0`, all in the units of [`Units`](super::Units).
+//! multiplier `lambda0`, all in the units of [`Units`](super::problem::Units).
 //!
 //! ```text
 //!   r' = v                    v' = -mu r / |r|^3 + c1 u / m * i        m' = -c1 / c2 u

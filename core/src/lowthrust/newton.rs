@@ -67,8 +67,9 @@ fn newton_step<const N: usize>(n: usize, j: &Matrix<N>, f: &Vector<N>) -> Option
         b.swap(c, pivot);
         for r in c + 1..n {
             let k = a[r][c] / a[c][c];
-            for cc in c..n {
-                a[r][cc] -= k * a[c][cc];
+            let (upper, lower) = a.split_at_mut(r);
+            for (arc, acc) in lower[0][c..n].iter_mut().zip(&upper[c][c..n]) {
+                *arc -= k * acc;
             }
             b[r] -= k * b[c];
         }
@@ -95,10 +96,8 @@ fn mul<const N: usize>(n: usize, j: &Matrix<N>, p: &Vector<N>) -> Vector<N> {
 
 /// The dogleg step for trust radius `delta`.
 fn dogleg<const N: usize>(n: usize, j: &Matrix<N>, f: &Vector<N>, gn: Option<&Vector<N>>, delta: f64) -> Vector<N> {
-    if let Some(gn) = gn {
-        if norm(&gn[..n]) <= delta {
-            return *gn;
-        }
+    if let Some(gn) = gn.filter(|gn| norm(&gn[..n]) <= delta) {
+        return *gn;
     }
     // Gradient of |F|^2 / 2: g = J^T F; Cauchy point -t g with t = |g|^2 / |J g|^2.
     let mut g = [0.0; N];
@@ -207,14 +206,12 @@ where
         } else if ratio > 0.75 {
             delta = libm::fmax(delta, 2.0 * pnorm);
         }
-        if ratio > 1e-4 {
-            if let Some((ft, jt)) = next {
-                *x = trial;
-                f = ft;
-                j = jt;
-                out.iterations += 1;
-                out.residual = max_abs(&f[..n]);
-            }
+        if let Some((ft, jt)) = next.filter(|_| ratio > 1e-4) {
+            *x = trial;
+            f = ft;
+            j = jt;
+            out.iterations += 1;
+            out.residual = max_abs(&f[..n]);
         }
         if delta <= 1e-14 * libm::fmax(norm(&x[..n]), 1.0) {
             out.stop = NewtonStop::Stalled;

@@ -180,10 +180,10 @@ impl Problem {
         {
             return Err(ProblemError::State);
         }
-        if let Arrival::Body { depart_mjd2000, .. } = self.arrival {
-            if !(ephemeris::FIRST_MJD2000..=ephemeris::LAST_MJD2000).contains(&depart_mjd2000) {
-                return Err(ProblemError::Epoch);
-            }
+        if let Arrival::Body { depart_mjd2000, .. } = self.arrival
+            && !(ephemeris::FIRST_MJD2000..=ephemeris::LAST_MJD2000).contains(&depart_mjd2000)
+        {
+            return Err(ProblemError::Epoch);
         }
         Ok(())
     }

@@ -46,6 +46,10 @@ pub struct Shooting {
     pub tol: Tolerances,
 }
 
+/// The target at the final time, units: position, velocity, and the velocity and acceleration
+/// that the transversality condition sees (zero for a fixed target).
+pub type Target = ([f64; 3], [f64; 3], [f64; 3], [f64; 3]);
+
 /// One evaluation of the residuals.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Evaluation {
@@ -119,7 +123,7 @@ impl Shooting {
     /// Target position and velocity at final time `tf` (units), and its velocity and
     /// two-body acceleration as seen by the transversality condition (zero for a fixed
     /// target).
-    pub fn target(&self, tf: f64) -> Result<([f64; 3], [f64; 3], [f64; 3], [f64; 3]), PropagationError> {
+    pub fn target(&self, tf: f64) -> Result<Target, PropagationError> {
         let (r, v) = match (self.moving_target(), self.problem.arrival) {
             (true, Arrival::Body { body, depart_mjd2000 }) => {
                 let s = ephemeris::state(body, depart_mjd2000 + tf * self.units.time_s / DAY_S)
@@ -199,8 +203,8 @@ impl Shooting {
         // Rows 0..6 and 6 (lambda_m) from the sensitivity columns.
         for j in 0..8 {
             let col = &s[DIM * (j + 1)..DIM * (j + 2)];
-            for i in 0..6 {
-                e.jac[i][j] = col[i];
+            for (i, c) in col.iter().take(6).enumerate() {
+                e.jac[i][j] = *c;
             }
             e.jac[6][j] = col[13];
             e.jac[7][j] = 2.0 * x[j];

@@ -392,9 +392,9 @@ pub(crate) fn finish(shooting: &Shooting, sol: &mut Solution) {
     };
     sol.failure = if sol.x[7] <= 0.0 {
         Some(Failure::Multiplier)
-    } else if !(sol.hamiltonian_drift <= HAMILTONIAN_TOL) {
+    } else if sol.hamiltonian_drift.is_nan() || sol.hamiltonian_drift > HAMILTONIAN_TOL {
         Some(Failure::Hamiltonian)
-    } else if !(sol.throttle_deviation <= THROTTLE_TOL) {
+    } else if sol.throttle_deviation.is_nan() || sol.throttle_deviation > THROTTLE_TOL {
         Some(Failure::Throttle)
     } else {
         None

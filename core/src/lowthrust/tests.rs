@@ -405,4 +405,3 @@ fn bad_problems_are_refused_with_the_field() {
         Err(ProblemError::Epoch)
     );
 }
-

@@ -298,18 +298,18 @@ fn solve_cell(
     }
     // Where no neighbour converges directly at the final smoothing, the nearest one is
     // continued from eps 1e-2, which widens Newton's basin near the throttle switches.
-    if best.is_none() {
-        if let Some(x8) = neighbours.first() {
-            let mut x = [0.0; 9];
-            x[..8].copy_from_slice(x8);
-            starts += 1;
-            let gentle = SolveOptions {
-                eps_start: 1e-2,
-                evaluations_per_level: 25,
-                ..SolveOptions::default()
-            };
-            consider(solve_from(&problem, &x, &gentle)?, &mut best);
-        }
+    if best.is_none()
+        && let Some(x8) = neighbours.first()
+    {
+        let mut x = [0.0; 9];
+        x[..8].copy_from_slice(x8);
+        starts += 1;
+        let gentle = SolveOptions {
+            eps_start: 1e-2,
+            evaluations_per_level: 25,
+            ..SolveOptions::default()
+        };
+        consider(solve_from(&problem, &x, &gentle)?, &mut best);
     }
     let mut source = "neighbour";
     if best.is_none() && restarts && spec.restarts > 0 {
@@ -386,10 +386,10 @@ pub fn solve_row(spec: &GridSpec, dep_index: usize, previous: Option<&Row>) -> R
     for j in (0..tofs.len()).rev() {
         let mut neighbours = Vec::new();
         let mut push = |c: Option<&Cell>| {
-            if let Some(x) = c.and_then(|c| c.x) {
-                if !neighbours.contains(&x) {
-                    neighbours.push(x);
-                }
+            if let Some(x) = c.and_then(|c| c.x)
+                && !neighbours.contains(&x)
+            {
+                neighbours.push(x);
             }
         };
         push(row.get(j + 1).and_then(|c| c.as_ref()));
@@ -484,10 +484,11 @@ pub fn build(
         for line in io::BufReader::new(file).lines() {
             let line = line.map_err(io_err(&ck_path))?;
             // A torn last line (a run killed mid-write) does not parse: that row is redone.
-            if let Ok(row) = serde_json::from_str::<Row>(&line) {
-                if row.dep_index < rows && row.cells.len() == spec.tofs().len() {
-                    done.insert(row.dep_index, row);
-                }
+            if let Ok(row) = serde_json::from_str::<Row>(&line)
+                && row.dep_index < rows
+                && row.cells.len() == spec.tofs().len()
+            {
+                done.insert(row.dep_index, row);
             }
         }
     }

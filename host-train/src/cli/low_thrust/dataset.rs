@@ -119,7 +119,7 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
         );
         if tty {
             eprint!("\r{line}   ");
-        } else if p.rows_done % 20 == 0 || p.rows_done == p.rows {
+        } else if p.rows_done.is_multiple_of(20) || p.rows_done == p.rows {
             eprintln!("{line}");
         }
     };
