@@ -5,26 +5,13 @@
 //! (`tests/tests/firmware_low_thrust.rs`) includes it with `#[path]` and solves exactly what the
 //! firmware solves: one definition, no copy to drift.
 
-use traj_core::lowthrust::problem::{G0_M_S2, MU_SUN_PYKEP_M3_S2};
-use traj_core::lowthrust::{Arrival, Objective, Problem, SolveOptions, Spacecraft};
+use traj_core::lowthrust::{Problem, SolveOptions};
 
-/// pykep's case A (its Cartesian mass-optimal notebook's default request, the same states as
-/// `case_a()` in `core/src/lowthrust/tests.rs` and `tests/data/low_thrust/case_a.json`): a
-/// minimum-fuel rendezvous in 250 days, fixed final state, m0 1500 kg, T 0.6 N, Isp 3000 s
-/// ([`Spacecraft::DEFAULT`]), pykep's `mu` and `g0`.
+/// pykep's case A ([`Problem::PYKEP_CASE_A`], the same states as
+/// `tests/data/low_thrust/case_a.json`): a minimum-fuel rendezvous in 250 days, fixed final
+/// state, m0 1500 kg, T 0.6 N, Isp 3000 s, pykep's `mu` and `g0`.
 pub fn case_a() -> Problem {
-    Problem {
-        mu_m3_s2: MU_SUN_PYKEP_M3_S2,
-        g0_m_s2: G0_M_S2,
-        craft: Spacecraft::DEFAULT,
-        tof_s: 250.0 * 86_400.0,
-        objective: Objective::Fuel,
-        r0_m: [34110913367.783306, -139910016918.87585, -14037825669.025244],
-        v0_m_s: [29090.9902134693, 10000.390168313803, 1003.3858682643288],
-        rf_m: [-159018773159.22266, -18832495968.945133, 15781467087.350443],
-        vf_m_s: [2781.182556622003, -28898.40730995848, -483.4533989771214],
-        arrival: Arrival::Fixed,
-    }
+    Problem::PYKEP_CASE_A
 }
 
 /// The relative perturbation of the stored guess: component `k` of pykep's converged decision

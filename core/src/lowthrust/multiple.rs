@@ -194,14 +194,7 @@ pub fn solve_multiple(
     check(shooting, segments)?;
     let n = unknowns(segments);
     let mut sol = Solution::empty(8, start);
-    let coarse = Shooting {
-        tol: options.level_tol,
-        ..*shooting
-    };
-    let fine = Shooting {
-        tol: options.tol,
-        ..*shooting
-    };
+    let (coarse, fine) = options.shootings(shooting);
     let eps0 = match shooting.problem.objective {
         Objective::Fuel => libm::fmax(options.eps_start, options.eps_final),
         _ => 1.0,

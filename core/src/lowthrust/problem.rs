@@ -118,6 +118,23 @@ fn positive(x: f64) -> bool {
 }
 
 impl Problem {
+    /// pykep's case A, the default request of its Cartesian mass-optimal notebook (pykep
+    /// 3.0.1's `pontryagin_cartesian_mass`): minimum fuel in 250 days to a fixed state,
+    /// [`Spacecraft::DEFAULT`], pykep's `mu` and `g0`. pykep's best final mass is
+    /// 1259.9008822 kg.
+    pub const PYKEP_CASE_A: Problem = Problem {
+        mu_m3_s2: MU_SUN_PYKEP_M3_S2,
+        g0_m_s2: G0_M_S2,
+        craft: Spacecraft::DEFAULT,
+        tof_s: 250.0 * 86_400.0,
+        objective: Objective::Fuel,
+        r0_m: [34110913367.783306, -139910016918.87585, -14037825669.025244],
+        v0_m_s: [29090.9902134693, 10000.390168313803, 1003.3858682643288],
+        rf_m: [-159018773159.22266, -18832495968.945133, 15781467087.350443],
+        vf_m_s: [2781.182556622003, -28898.40730995848, -483.4533989771214],
+        arrival: Arrival::Fixed,
+    };
+
     /// A rendezvous with `to` after leaving `from` at `depart_mjd2000` (days) with time of
     /// flight `tof_s`, both states from the ephemeris (3-D), pykep's `mu` and `g0`.
     pub fn between_bodies(

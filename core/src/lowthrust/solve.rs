@@ -32,6 +32,22 @@ pub struct SolveOptions {
     pub segments: usize,
 }
 
+impl SolveOptions {
+    /// `shooting` with the intermediate levels' tolerances and with the final level's.
+    pub fn shootings(&self, shooting: &Shooting) -> (Shooting, Shooting) {
+        (
+            Shooting {
+                tol: self.level_tol,
+                ..*shooting
+            },
+            Shooting {
+                tol: self.tol,
+                ..*shooting
+            },
+        )
+    }
+}
+
 impl Default for SolveOptions {
     fn default() -> Self {
         SolveOptions {
@@ -248,14 +264,7 @@ pub fn solve_shooting(shooting: &Shooting, start: &[f64; MAX_UNKNOWNS], options:
     let n = shooting.unknowns();
     let mut x = *start;
     let mut sol = Solution::empty(n, &x);
-    let coarse = Shooting {
-        tol: options.level_tol,
-        ..*shooting
-    };
-    let fine = Shooting {
-        tol: options.tol,
-        ..*shooting
-    };
+    let (coarse, fine) = options.shootings(shooting);
     let reached = continuation(
         shooting.problem.objective,
         options,

@@ -4,20 +4,9 @@ use super::*;
 use crate::rng::SplitMix64;
 use core::ops::ControlFlow;
 
-/// pykep's case A (the Cartesian mass-optimal notebook's default request).
+/// pykep's case A.
 pub(crate) fn case_a() -> Problem {
-    Problem {
-        mu_m3_s2: problem::MU_SUN_PYKEP_M3_S2,
-        g0_m_s2: problem::G0_M_S2,
-        craft: Spacecraft::DEFAULT,
-        tof_s: 250.0 * 86_400.0,
-        objective: Objective::Fuel,
-        r0_m: [34110913367.783306, -139910016918.87585, -14037825669.025244],
-        v0_m_s: [29090.9902134693, 10000.390168313803, 1003.3858682643288],
-        rf_m: [-159018773159.22266, -18832495968.945133, 15781467087.350443],
-        vf_m_s: [2781.182556622003, -28898.40730995848, -483.4533989771214],
-        arrival: Arrival::Fixed,
-    }
+    Problem::PYKEP_CASE_A
 }
 
 fn sample_state(rng: &mut SplitMix64) -> [f64; DIM] {

@@ -1,12 +1,15 @@
 //! The low-thrust dataset: minimum-fuel Earth->Mars rendezvous transfers over a grid of
 //! departures and times of flight, every one checked by `traj_core::lowthrust`.
 //!
-//! **Continuation along the grid.** The grid is split into bands of departures, one per
-//! thread. Each band is swept departure by departure; within a departure, from the longest
-//! time of flight to the shortest. A cell is solved directly at the final smoothing from the
-//! costates of its solved neighbours (the same departure one step longer, and the previous
-//! departure at the same, the next longer and the next shorter time of flight); the best of
-//! the local optima they reach is kept. Only where no neighbour leads to a solution are
+//! **Continuation along the grid.** Each departure first gets its minimum time of flight at
+//! full thrust (from the previous departure's, else from random starts). The grid is split
+//! into chunks of [`CHUNK_DEPARTURES`] departures, which the threads take in turn; each chunk
+//! is swept departure by departure, and within a departure from the longest time of flight to
+//! the shortest. A cell is solved directly at the final smoothing from the costates of its
+//! solved neighbours (the same departure one step longer, and the previous departure at the
+//! same, the next longer and the next shorter time of flight); the best of the local optima
+//! they reach is kept. Where none converges, the nearest is continued from a smoothing of
+//! 1e-2; only where that fails too, and the time of flight is not below the minimum time, are
 //! random starts tried (drawn as pykep draws them, with the full smoothing continuation). A
 //! cell with no solution is recorded as infeasible with the reason.
 //!
@@ -445,9 +448,13 @@ pub struct Summary {
 }
 
 const CHECKPOINT: &str = "cells.jsonl";
+
+/// Departures per chunk: the unit of work a thread takes, swept in order from a fresh start.
+/// Fixed, so that the cells do not depend on the number of threads or their timing.
+pub const CHUNK_DEPARTURES: usize = 30;
 const SPEC: &str = "grid.json";
 
-/// Builds (or resumes) the dataset in `dir` with `threads` bands of departures; `progress`
+/// Builds (or resumes) the dataset in `dir` with `threads` threads taking chunks of departures; `progress`
 /// sees each finished departure; `stop()` is polled between cells' rows.
 pub fn build(
     spec: &GridSpec,
@@ -513,7 +520,8 @@ pub fn build(
     ));
     let rows_done = AtomicUsize::new(resumed_rows);
     let failed: Mutex<Option<DatasetError>> = Mutex::new(None);
-    let band = rows.div_ceil(threads);
+    let chunks = rows.div_ceil(CHUNK_DEPARTURES);
+    let next_chunk = AtomicUsize::new(0);
     let report = |state: &BTreeMap<usize, Row>| {
         let cells = state.values().flat_map(|r| r.cells.iter());
         let converged = cells.clone().filter(|c| c.converged).count();
@@ -527,45 +535,52 @@ pub fn build(
     };
     report(&out.lock().expect("not poisoned").0);
     std::thread::scope(|scope| {
-        for t in 0..threads {
-            let (lo, hi) = (t * band, ((t + 1) * band).min(rows));
+        for _ in 0..threads {
+            let next_chunk = &next_chunk;
             let out = &out;
             let failed = &failed;
             let rows_done = &rows_done;
             let report = &report;
             let ck_path = &ck_path;
             scope.spawn(move || {
-                let mut previous: Option<Row> = None;
-                for i in lo..hi {
-                    if stop() || failed.lock().expect("not poisoned").is_some() {
+                loop {
+                    let chunk = next_chunk.fetch_add(1, Ordering::Relaxed);
+                    if chunk >= chunks {
                         return;
                     }
-                    let stored = out.lock().expect("not poisoned").0.get(&i).cloned();
-                    let row = match stored {
-                        Some(r) => r,
-                        None => match solve_row(spec, i, previous.as_ref()) {
-                            Ok(r) => {
-                                let mut guard = out.lock().expect("not poisoned");
-                                let line = serde_json::to_string(&r).expect("serialises");
-                                if let Err(e) = writeln!(guard.1, "{line}").and_then(|_| guard.1.flush()) {
-                                    *failed.lock().expect("not poisoned") = Some(DatasetError::Io {
-                                        path: ck_path.clone(),
-                                        source: e,
-                                    });
+                    let (lo, hi) = (chunk * CHUNK_DEPARTURES, ((chunk + 1) * CHUNK_DEPARTURES).min(rows));
+                    let mut previous: Option<Row> = None;
+                    for i in lo..hi {
+                        if stop() || failed.lock().expect("not poisoned").is_some() {
+                            return;
+                        }
+                        let stored = out.lock().expect("not poisoned").0.get(&i).cloned();
+                        let row = match stored {
+                            Some(r) => r,
+                            None => match solve_row(spec, i, previous.as_ref()) {
+                                Ok(r) => {
+                                    let mut guard = out.lock().expect("not poisoned");
+                                    let line = serde_json::to_string(&r).expect("serialises");
+                                    if let Err(e) = writeln!(guard.1, "{line}").and_then(|_| guard.1.flush()) {
+                                        *failed.lock().expect("not poisoned") = Some(DatasetError::Io {
+                                            path: ck_path.clone(),
+                                            source: e,
+                                        });
+                                        return;
+                                    }
+                                    guard.0.insert(i, r.clone());
+                                    rows_done.fetch_add(1, Ordering::Relaxed);
+                                    report(&guard.0);
+                                    r
+                                }
+                                Err(e) => {
+                                    *failed.lock().expect("not poisoned") = Some(DatasetError::Problem(e));
                                     return;
                                 }
-                                guard.0.insert(i, r.clone());
-                                rows_done.fetch_add(1, Ordering::Relaxed);
-                                report(&guard.0);
-                                r
-                            }
-                            Err(e) => {
-                                *failed.lock().expect("not poisoned") = Some(DatasetError::Problem(e));
-                                return;
-                            }
-                        },
-                    };
-                    previous = Some(row);
+                            },
+                        };
+                        previous = Some(row);
+                    }
                 }
             });
         }

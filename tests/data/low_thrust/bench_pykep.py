@@ -17,8 +17,8 @@ as in make_oracles.py. Random starts as in make_oracles.py (numpy default_rng(se
 Prints one JSON line: per config the converged count, total, per-start and per-converged
 seconds, and the best final mass.
 
-    /work/pykep-venv/bin/python bench_pykep.py --case a --starts 40 --config fd-direct-notebook
-    /work/pykep-venv/bin/python bench_pykep.py --case lit --starts 40 --config all --seed 2
+    /tmp/pykep-venv/bin/python bench_pykep.py --case a --starts 40 --config fd-direct-notebook
+    /tmp/pykep-venv/bin/python bench_pykep.py --case lit --starts 40 --config all --seed 2
 """
 
 import argparse

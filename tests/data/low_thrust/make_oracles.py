@@ -7,8 +7,8 @@ regularisation eps) and pykep.trajopt.pontryagin_cartesian_time (minimum time).
 
 Usage (see README.md for the venv):
 
-    /work/pykep-venv/bin/python make_oracles.py all
-    /work/pykep-venv/bin/python make_oracles.py case_a case_c literature grid timing
+    /tmp/pykep-venv/bin/python make_oracles.py all
+    /tmp/pykep-venv/bin/python make_oracles.py case_a case_c literature grid timing
 
 Each case writes one JSON file next to this script (or into --out).
 """
