@@ -92,6 +92,8 @@ pub enum Failure {
     Hamiltonian,
     /// The throttle disagrees with the switching function (not bang-bang outside the layer).
     Throttle,
+    /// Minimum time: the free final time converged to zero or below.
+    TimeOfFlight,
 }
 
 impl Failure {
@@ -105,6 +107,7 @@ impl Failure {
             Failure::Multiplier => "lambda0 <= 0 (a maximum, not a minimum)",
             Failure::Hamiltonian => "hamiltonian not constant along the arc",
             Failure::Throttle => "throttle disagrees with the switching function",
+            Failure::TimeOfFlight => "the free time of flight is not positive",
         }
     }
 }
@@ -401,6 +404,8 @@ pub(crate) fn finish(shooting: &Shooting, sol: &mut Solution) {
     };
     sol.failure = if sol.x[7] <= 0.0 {
         Some(Failure::Multiplier)
+    } else if shooting.final_time(&sol.x) <= 0.0 {
+        Some(Failure::TimeOfFlight)
     } else if sol.hamiltonian_drift.is_nan() || sol.hamiltonian_drift > HAMILTONIAN_TOL {
         Some(Failure::Hamiltonian)
     } else if sol.throttle_deviation.is_nan() || sol.throttle_deviation > THROTTLE_TOL {
