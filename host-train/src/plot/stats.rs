@@ -277,22 +277,31 @@ pub fn draw_log_log_series(
                 .draw_series(pts.iter().map(|&p| Circle::new(p, stroke * 3, color.filled())))
                 .map_err(draw_err)?;
         }
-        let (px, py) = (
-            chart.plotting_area().get_pixel_range().0,
-            chart.plotting_area().get_pixel_range().1,
-        );
-        let entries: Vec<Entry> = kept
-            .iter()
-            .map(|(l, c, _)| Entry::new(*l, *c, Sample::Line(theme.line)))
-            .collect();
-        legend::draw(
-            root,
-            theme,
-            &entries,
-            px.end - 1 - theme.margin as i32,
-            py.start + theme.margin as i32,
-        )
+        let (px, py) = chart.plotting_area().get_pixel_range();
+        series_legend(root, theme, &kept, px, py)
     })
+}
+
+/// The legend of line series, one line sample each, in the upper right of the plotting area
+/// whose pixel ranges are `px`, `py`.
+fn series_legend(
+    root: &super::Area<'_>,
+    theme: &super::Theme,
+    kept: &[Series<'_>],
+    px: std::ops::Range<i32>,
+    py: std::ops::Range<i32>,
+) -> Result<(), PlotError> {
+    let entries: Vec<Entry> = kept
+        .iter()
+        .map(|(l, c, _)| Entry::new(*l, *c, Sample::Line(theme.line)))
+        .collect();
+    legend::draw(
+        root,
+        theme,
+        &entries,
+        px.end - 1 - theme.margin as i32,
+        py.start + theme.margin as i32,
+    )
 }
 
 /// Lines on linear axes, e.g. a throttle and a mass fraction against time, one series per
@@ -348,17 +357,7 @@ pub fn draw_line_series(
         for (_, color, pts) in &kept {
             cov.stroke(root, pts.iter().map(|&p| map.map(p)), theme.line / 2.0, *color)?;
         }
-        let entries: Vec<Entry> = kept
-            .iter()
-            .map(|(l, c, _)| Entry::new(*l, *c, Sample::Line(theme.line)))
-            .collect();
-        legend::draw(
-            root,
-            theme,
-            &entries,
-            px.end - 1 - theme.margin as i32,
-            py.start + theme.margin as i32,
-        )
+        series_legend(root, theme, &kept, px, py)
     })
 }
 
