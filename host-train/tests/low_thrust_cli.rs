@@ -249,3 +249,59 @@ fn bad_problem_files_name_the_key_and_write_nothing() {
     assert!(!out.exists());
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn dataset_builds_a_small_grid_writes_its_files_and_refuses_bad_grids() {
+    let dir = traj_test_support::scratch_dir("lt-dataset");
+    let out = dir.join("grid");
+    let grid = [
+        "--first-depart",
+        "2005-06-01",
+        "--last-depart",
+        "2005-06-03",
+        "--tof-min-days",
+        "390",
+        "--tof-max-days",
+        "400",
+        "--tof-step-days",
+        "5",
+    ];
+    let mut args = vec!["--json", "low-thrust", "dataset"];
+    args.extend_from_slice(&grid);
+    args.extend_from_slice(&["--out", s(&out)]);
+    let v = json_of(&traj(&args));
+    assert_eq!(v["cells"], 9);
+    assert_eq!(v["converged"].as_u64().unwrap() + v["infeasible"].as_u64().unwrap(), 9);
+    assert!(v["converged"].as_u64().unwrap() >= 6, "{v}");
+    for f in [
+        "transfers.npy",
+        "transfers.json",
+        "transfers.png",
+        "infeasible.csv",
+        "min_time.csv",
+        "cells.jsonl",
+        "grid.json",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    // Run again: everything comes from the checkpoint.
+    let again = json_of(&traj(&args));
+    assert_eq!(again["resumed_departures"], 3);
+    assert_eq!(again["converged"], v["converged"]);
+    // Another spacecraft in the same folder, and bad steps: exit 2, one line.
+    let mut other = args.clone();
+    other.extend_from_slice(&["--thrust-n", "0.5"]);
+    let refused = traj(&other);
+    assert_eq!(refused.status.code(), Some(2));
+    assert_eq!(String::from_utf8_lossy(&refused.stderr).trim().lines().count(), 1);
+    let bad = traj(&[
+        "low-thrust",
+        "dataset",
+        "--tof-step-days",
+        "0",
+        "--out",
+        s(&dir.join("bad")),
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(!dir.join("bad").exists(), "nothing written for a refused grid");
+}

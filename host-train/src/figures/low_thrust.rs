@@ -139,3 +139,32 @@ pub fn transfer(path: &Path, nodes: &[Node], labels: &TransferLabels<'_>) -> Res
     })
     .map_err(FigureError::draw(path))
 }
+
+/// The dataset's map: final mass (kg) over departure date and time of flight (days), the
+/// infeasible cells in grey. `cells` are `(depart_mjd2000, tof_days, m_final_kg)`; the
+/// departure axis is in days since the first departure.
+pub fn dataset_map(
+    path: &Path,
+    cells: &[(f64, f64, Option<f64>)],
+    steps_days: (f64, f64),
+    first_depart: &str,
+) -> Result<(), FigureError> {
+    let first = cells.iter().map(|c| c.0).fold(f64::INFINITY, f64::min);
+    let shifted: Vec<_> = cells.iter().map(|&(d, t, m)| (d - first, t, m)).collect();
+    let feasible = cells.iter().filter(|c| c.2.is_some()).count();
+    let title = format!(
+        "minimum-fuel Earth->Mars transfers: {feasible} of {} requests converged (grey: infeasible)",
+        cells.len()
+    );
+    plot::draw_grid_map(
+        path,
+        &title,
+        &format!("departure, days after {first_depart}"),
+        "time of flight (days)",
+        "final mass (kg)",
+        &shifted,
+        steps_days,
+        (1600, 800),
+    )
+    .map_err(FigureError::draw(path))
+}

@@ -20,6 +20,7 @@
 //! | [`draw_line_series`] | lines on linear axes (e.g. throttle and mass against time) |
 
 mod legend;
+mod map;
 mod orbit;
 mod panels;
 mod raster;
@@ -37,6 +38,7 @@ use plotters::style::FontStyle;
 
 use crate::atomic::write_atomic;
 
+pub use map::draw_grid_map;
 pub use orbit::{Highlight, Marker, Orbit, OrbitFigure, draw_orbit_figure};
 pub use panels::draw_panels;
 pub use plotters::style::RGBColor;

@@ -22,7 +22,8 @@ throttle). Cells without a solution are kept in infeasible.csv with the reason.
 
 Files in --out: transfers.npy (float64 [N, 33], one row per converged transfer; the columns
 are listed in transfers.json), transfers.json (grid, spacecraft, columns and units, counts,
-time), infeasible.csv, min_time.csv (each departure's minimum time of flight at full
+time), transfers.png (final mass over departure and time of flight, infeasible cells
+in grey), infeasible.csv, min_time.csv (each departure's minimum time of flight at full
 thrust; shorter cells get no random starts), and the checkpoint cells.jsonl with grid.json. Run the same command
 again to resume after a stop; another grid in the same folder is refused.")]
 pub struct Args {
@@ -157,6 +158,18 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
         path: csv_path.clone(),
         source,
     })?;
+    let map_cells: Vec<_> = summary
+        .cells
+        .iter()
+        .map(|c| (c.depart_mjd2000, c.tof_days, c.m_final_kg.filter(|_| c.converged)))
+        .collect();
+    let map_path = a.out.join("transfers.png");
+    crate::figures::low_thrust::dataset_map(
+        &map_path,
+        &map_cells,
+        (a.depart_step_days, a.tof_step_days),
+        &a.first_depart,
+    )?;
     let mut mt = String::from("depart_mjd2000,min_time_days\n");
     for (d, t) in &summary.min_time_days {
         mt.push_str(&format!("{d},{}\n", t.map_or(String::from("nan"), |t| t.to_string())));
@@ -178,7 +191,7 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
         "wall_s": summary.wall_s,
         "resumed_departures": summary.resumed_rows,
         "threads": a.threads,
-        "files": ["transfers.npy", "transfers.json", "infeasible.csv", "min_time.csv", "cells.jsonl", "grid.json"],
+        "files": ["transfers.npy", "transfers.json", "transfers.png", "infeasible.csv", "min_time.csv", "cells.jsonl", "grid.json"],
         "out": a.out,
     });
     let meta = a.out.join("transfers.json");
