@@ -61,6 +61,10 @@
 //!                                       guesses [5, n] (s, km, km/s) ──► metrics
 //!                                                                │
 //!                                            corrector (multiple shooting, rk + STM) ──► converged transfer
+//!
+//!   ephemeris (3-D) ──► lowthrust::problem ──► shooting (DOP853 + STM) ──► newton ──► solve (continuation,
+//!                                                  ▲                                     checks) ──► optimal
+//!                                   costate guess ─┘ (restarts: pykep-style random starts)     low-thrust transfer
 //! ```
 //!
 //! - [`time`]: calendar dates and MJD2000 (days since 2000-01-01 00:00).
@@ -91,6 +95,10 @@
 //!   guess of those ends.
 //! - [`corrector`]: multiple shooting that refines a guess into a converged transfer (damped
 //!   Newton on the DRN's defects, banded Jacobian from RK state transition matrices).
+//! - [`lowthrust`]: low-thrust transfers by the indirect method: the 3-D Pontryagin system
+//!   (minimum fuel, energy or time), adaptive DOP853 with the variational equations, single
+//!   and multiple shooting with a dogleg Newton and pykep's smoothing continuation, and the
+//!   random-start baseline; SI requests, f64, checked against pykep.
 //!
 //! ## Conventions
 //! Every function states its units. Kepler, RK and Lambert work in any consistent units
