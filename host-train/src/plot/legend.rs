@@ -43,6 +43,24 @@ pub(super) fn box_width(area: &Area<'_>, theme: &Theme, entries: &[Entry]) -> Re
     Ok(widest + (theme.legend * 3.4) as u32)
 }
 
+/// Draws the legend box in the upper right of a plotting area whose pixel ranges are `px`,
+/// `py`, one margin in from its corner.
+pub(super) fn draw_upper_right(
+    root: &Area<'_>,
+    theme: &Theme,
+    entries: &[Entry],
+    px: std::ops::Range<i32>,
+    py: std::ops::Range<i32>,
+) -> Result<(), PlotError> {
+    draw(
+        root,
+        theme,
+        entries,
+        px.end - 1 - theme.margin as i32,
+        py.start + theme.margin as i32,
+    )
+}
+
 /// Draws the legend box with its top-right corner at absolute pixel (`right`, `top`), on a
 /// white ground so that it stays legible over data. Nothing without text.
 pub(super) fn draw(root: &Area<'_>, theme: &Theme, entries: &[Entry], right: i32, top: i32) -> Result<(), PlotError> {

@@ -82,13 +82,7 @@ pub fn draw_histograms(
             .iter()
             .map(|s| Entry::new(s.0, s.1, Sample::Patch(FILL_ALPHA + 0.2, true)))
             .collect();
-        legend::draw(
-            root,
-            theme,
-            &entries,
-            px.end - 1 - theme.margin as i32,
-            py.start + theme.margin as i32,
-        )
+        legend::draw_upper_right(root, theme, &entries, px, py)
     })
 }
 
@@ -217,13 +211,7 @@ pub fn draw_line_with_band(
             Entry::new(band.center_label, color, Sample::Line(theme.line)),
             Entry::new(band.band_label, color, Sample::Patch(BAND_ALPHA, false)),
         ];
-        legend::draw(
-            root,
-            theme,
-            &entries,
-            px.end - 1 - theme.margin as i32,
-            py.start + theme.margin as i32,
-        )
+        legend::draw_upper_right(root, theme, &entries, px, py)
     })
 }
 
@@ -295,13 +283,7 @@ fn series_legend(
         .iter()
         .map(|(l, c, _)| Entry::new(*l, *c, Sample::Line(theme.line)))
         .collect();
-    legend::draw(
-        root,
-        theme,
-        &entries,
-        px.end - 1 - theme.margin as i32,
-        py.start + theme.margin as i32,
-    )
+    legend::draw_upper_right(root, theme, &entries, px, py)
 }
 
 /// Lines on linear axes, e.g. a throttle and a mass fraction against time, one series per
