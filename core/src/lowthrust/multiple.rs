@@ -212,7 +212,9 @@ pub fn solve_multiple(
         n,
         &mut z,
         &mut sol,
-        |zt, eps, last| evaluate(if last { &fine } else { &coarse }, segments, zt, eps),
+        |zt, eps, last, _| {
+            evaluate(if last { &fine } else { &coarse }, segments, zt, eps).map(|(f, j, s)| (f, Some(j), s))
+        },
     );
     sol.x = [0.0; MAX_UNKNOWNS];
     sol.x[..8].copy_from_slice(&z[..8]);

@@ -1,6 +1,7 @@
-//! A trust-region Newton method for `F(x) = 0` with an exact Jacobian: Powell's dogleg
-//! (MINPACK's `hybrj` step), with the Jacobian recomputed at every accepted point rather than
-//! updated by Broyden's formula, since one variational propagation gives `F` and `J` together.
+//! A trust-region Newton method for `F(x) = 0`: Powell's dogleg (MINPACK's `hybrj` step) with
+//! an exact Jacobian at the start and Broyden's updates after it, re-evaluated exactly when
+//! the steps stop reducing `|F|`. A propagation without the variational equations costs about
+//! a sixth of one with them, so most steps are taken on the updated Jacobian.
 //!
 //! Step: the Gauss-Newton step `-J^-1 F` if it lies in the trust region, else the dogleg
 //! between it and the Cauchy point along `-J^T F`. Ratio of actual to predicted reduction of
@@ -30,8 +31,10 @@ pub enum NewtonStop {
 pub struct NewtonOutcome {
     /// How it stopped.
     pub stop: NewtonStop,
-    /// Evaluations of `F` and `J` (one propagation each).
+    /// Evaluations of `F` (one propagation each).
     pub evaluations: u32,
+    /// Of those, the evaluations that also gave `J` (with the variational equations).
+    pub jacobians: u32,
     /// Accepted steps.
     pub iterations: u32,
     /// `max |F|` at the returned point.
@@ -138,46 +141,74 @@ fn dogleg<const N: usize>(n: usize, j: &Matrix<N>, f: &Vector<N>, gn: Option<&Ve
     out
 }
 
-/// Solves `F(x) = 0` for the first `n` entries of `x` from its value on entry. `eval(x)`
-/// returns `F` and `J` (first `n` entries, rows), or `None` where they cannot be evaluated
-/// (the step is then rejected). `x` holds the best point found on return.
+/// Solves `F(x) = 0` for the first `n` entries of `x` from its value on entry. `eval(x, jac)`
+/// returns `F` and, when `jac` is true, `J` (first `n` entries, rows); it may return `J` when
+/// not asked. `None` means `F` cannot be evaluated there (the step is then rejected). `x` holds
+/// the best point found on return.
+///
+/// As MINPACK's `hybrj`: `J` is exact at the start (or `jacobian`, when given: a nearby
+/// problem's) and is then kept by Broyden's rank-one update `J += (dF - J p) p^T / (p^T p)`
+/// after every trial step, which costs one plain propagation instead of one with the
+/// variational equations; it is evaluated exactly again after two consecutive steps whose
+/// reduction ratio is below 0.1, or when the trust region collapses on an updated `J`. On
+/// return `jacobian` holds the last `J`.
 pub fn solve<const N: usize, E>(
     n: usize,
     x: &mut Vector<N>,
+    jacobian: &mut Option<Matrix<N>>,
     tol: f64,
     max_evaluations: u32,
     mut eval: E,
 ) -> NewtonOutcome
 where
-    E: FnMut(&Vector<N>) -> Option<(Vector<N>, Matrix<N>)>,
+    E: FnMut(&Vector<N>, bool) -> Option<(Vector<N>, Option<Matrix<N>>)>,
 {
     let mut out = NewtonOutcome {
         stop: NewtonStop::Failed,
         evaluations: 1,
+        jacobians: u32::from(jacobian.is_none()),
         iterations: 0,
         residual: f64::INFINITY,
     };
-    let Some((mut f, mut j)) = eval(x) else {
-        return out;
+    let (mut f, mut j) = match (eval(x, jacobian.is_none()), *jacobian) {
+        (Some((f, Some(j))), _) | (Some((f, None)), Some(j)) => (f, j),
+        _ => return out,
     };
     out.residual = max_abs(&f[..n]);
     // pykep's scipy call: factor 1, unit diagonal scaling, so the first region is |x|.
     let mut delta = libm::fmax(norm(&x[..n]), 1e-3);
-    loop {
+    // Consecutive poor steps, and whether `j` is exact (no update since its evaluation).
+    let mut failures = 0u32;
+    let mut fresh = out.jacobians == 1;
+    out.stop = loop {
         if out.residual <= tol {
-            out.stop = NewtonStop::Converged;
-            return out;
+            break NewtonStop::Converged;
         }
         if out.evaluations >= max_evaluations {
-            out.stop = NewtonStop::IterationLimit;
-            return out;
+            break NewtonStop::IterationLimit;
+        }
+        if failures >= 2 {
+            out.evaluations += 1;
+            out.jacobians += 1;
+            let Some((fx, Some(jx))) = eval(x, true) else {
+                break NewtonStop::Failed;
+            };
+            f = fx;
+            j = jx;
+            out.residual = max_abs(&f[..n]);
+            failures = 0;
+            fresh = true;
+            continue;
         }
         let gn = newton_step(n, &j, &f);
         let p = dogleg(n, &j, &f, gn.as_ref(), delta);
         let pnorm = norm(&p[..n]);
         if pnorm <= 1e-15 * libm::fmax(norm(&x[..n]), 1.0) {
-            out.stop = NewtonStop::Stalled;
-            return out;
+            if fresh {
+                break NewtonStop::Stalled;
+            }
+            failures = 2;
+            continue;
         }
         let mut trial = *x;
         for k in 0..n {
@@ -187,9 +218,9 @@ where
         let jp = mul(n, &j, &p);
         let predicted = f2 - (0..n).map(|k| (f[k] + jp[k]) * (f[k] + jp[k])).sum::<f64>();
         out.evaluations += 1;
-        let next = eval(&trial);
+        let next = eval(&trial, false).filter(|(ft, _)| ft[..n].iter().all(|v| v.is_finite()));
         let ratio = match &next {
-            Some((ft, _)) if ft[..n].iter().all(|v| v.is_finite()) => {
+            Some((ft, _)) => {
                 let actual = f2 - ft[..n].iter().map(|v| v * v).sum::<f64>();
                 if predicted > 0.0 {
                     actual / predicted
@@ -199,23 +230,52 @@ where
                     -1.0
                 }
             }
-            _ => -1.0,
+            None => -1.0,
         };
         if ratio < 0.25 {
             delta = 0.5 * libm::fmin(delta, pnorm);
         } else if ratio > 0.75 {
             delta = libm::fmax(delta, 2.0 * pnorm);
         }
-        if let Some((ft, jt)) = next.filter(|_| ratio > 1e-4) {
-            *x = trial;
-            f = ft;
-            j = jt;
-            out.iterations += 1;
-            out.residual = max_abs(&f[..n]);
+        failures = if ratio < 0.1 { failures + 1 } else { 0 };
+        if let Some((ft, jt)) = next {
+            if let Some(jt) = jt.filter(|_| ratio > 1e-4) {
+                j = jt;
+                fresh = true;
+            } else {
+                broyden(n, &mut j, &p, &f, &ft);
+                fresh = false;
+            }
+            if ratio > 1e-4 {
+                *x = trial;
+                f = ft;
+                out.iterations += 1;
+                out.residual = max_abs(&f[..n]);
+            }
         }
         if delta <= 1e-14 * libm::fmax(norm(&x[..n]), 1.0) {
-            out.stop = NewtonStop::Stalled;
-            return out;
+            if fresh {
+                break NewtonStop::Stalled;
+            }
+            failures = 2;
+        }
+    };
+    *jacobian = Some(j);
+    out
+}
+
+/// Broyden's rank-one update of `j` from the step `p` and the residuals before (`f`) and after
+/// (`ft`) it.
+fn broyden<const N: usize>(n: usize, j: &mut Matrix<N>, p: &Vector<N>, f: &Vector<N>, ft: &Vector<N>) {
+    let pp: f64 = p[..n].iter().map(|v| v * v).sum();
+    if pp == 0.0 {
+        return;
+    }
+    let jp = mul(n, j, p);
+    for i in 0..n {
+        let k = (ft[i] - f[i] - jp[i]) / pp;
+        for c in 0..n {
+            j[i][c] += k * p[c];
         }
     }
 }

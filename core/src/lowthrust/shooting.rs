@@ -160,6 +160,31 @@ impl Shooting {
         Ok((y, stats))
     }
 
+    /// The residuals at decision `x` and smoothing `eps` from a propagation without the
+    /// variational equations (for quasi-Newton steps), and the integrator's counts.
+    pub fn residuals(&self, x: &[f64], eps: f64) -> Result<([f64; MAX_UNKNOWNS], StepStats), PropagationError> {
+        let (y, stats) = self.propagate(x, eps)?;
+        Ok((self.residuals_at(x, &y, &self.params(x, eps))?, stats))
+    }
+
+    /// The residuals of decision `x` whose propagation ended at `y`.
+    fn residuals_at(&self, x: &[f64], y: &[f64; DIM], p: &Params) -> Result<[f64; MAX_UNKNOWNS], PropagationError> {
+        let (rt, vt, vr, ar) = self.target(self.final_time(x))?;
+        let mut f = [0.0; MAX_UNKNOWNS];
+        for i in 0..3 {
+            f[i] = y[i] - rt[i];
+            f[3 + i] = y[3 + i] - vt[i];
+        }
+        f[6] = y[13];
+        f[7] = x[..8].iter().map(|v| v * v).sum::<f64>() - 1.0;
+        if self.unknowns() == 9 {
+            // Transversality: H(tf) - lr.vT - lv.aT = 0 (vT, aT zero for a fixed target).
+            let dot3 = |a: &[f64], b: &[f64]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+            f[8] = dynamics::hamiltonian(y, p) - dot3(&y[7..10], &vr) - dot3(&y[10..13], &ar);
+        }
+        Ok(f)
+    }
+
     /// Residuals and their Jacobian at decision `x` (`unknowns()` entries) and smoothing `eps`.
     pub fn evaluate(&self, x: &[f64], eps: f64) -> Result<Evaluation, PropagationError> {
         let n = self.unknowns();
@@ -187,19 +212,13 @@ impl Shooting {
         )?;
         let mut y = [0.0; DIM];
         y.copy_from_slice(&s[..DIM]);
-        let (rt, vt, vr, ar) = self.target(tf)?;
+        let (rt, _, vr, ar) = self.target(tf)?;
         let mut e = Evaluation {
-            f: [0.0; MAX_UNKNOWNS],
+            f: self.residuals_at(x, &y, &p)?,
             jac: [[0.0; MAX_UNKNOWNS]; MAX_UNKNOWNS],
             y_final: y,
             stats,
         };
-        for i in 0..3 {
-            e.f[i] = y[i] - rt[i];
-            e.f[3 + i] = y[3 + i] - vt[i];
-        }
-        e.f[6] = y[13];
-        e.f[7] = x[..8].iter().map(|v| v * v).sum::<f64>() - 1.0;
         // Rows 0..6 and 6 (lambda_m) from the sensitivity columns.
         for j in 0..8 {
             let col = &s[DIM * (j + 1)..DIM * (j + 2)];
@@ -213,9 +232,7 @@ impl Shooting {
             let mut f = [0.0; DIM];
             dynamics::rhs(&y, &p, &mut f);
             // Transversality: H(tf) - lr.vT - lv.aT = 0 (vT, aT zero for a fixed target).
-            let h = dynamics::hamiltonian(&y, &p);
             let dot3 = |a: &[f64], b: &[f64]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-            e.f[8] = h - dot3(&y[7..10], &vr) - dot3(&y[10..13], &ar);
             // dH/dy = [-lr', -lv', -lm', r', v', m'] (the costate order of y).
             let mut grad = [0.0; DIM];
             for i in 0..7 {

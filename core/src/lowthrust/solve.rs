@@ -54,12 +54,12 @@ impl Default for SolveOptions {
             eps_final: 1e-5,
             eps_start: 1.0,
             residual_tol: 1e-9,
-            level_residual_tol: 1e-6,
-            evaluations_per_level: 80,
+            level_residual_tol: 1e-4,
+            evaluations_per_level: 150,
             tol: Tolerances::default(),
             level_tol: Tolerances {
-                rtol: 1e-8,
-                atol: 1e-8,
+                rtol: 1e-6,
+                atol: 1e-6,
                 ..Tolerances::default()
             },
             segments: 1,
@@ -137,8 +137,10 @@ pub struct Solution {
     pub iterations: u32,
     /// Smoothing levels solved.
     pub levels: u32,
-    /// Propagations (each with the variational equations).
+    /// Propagations of the shooting problem.
     pub propagations: u32,
+    /// Of those, the ones with the variational equations (for an exact Jacobian).
+    pub jacobians: u32,
     /// Integrator counts over every propagation.
     pub integrator: StepStats,
     /// Largest `|H - H(0)| / max(1, |H(0)|)` over the check nodes.
@@ -162,6 +164,7 @@ impl Solution {
             iterations: 0,
             levels: 0,
             propagations: 0,
+            jacobians: 0,
             integrator: StepStats::default(),
             hamiltonian_drift: f64::NAN,
             throttle_deviation: f64::NAN,
@@ -274,13 +277,13 @@ pub fn solve_shooting(shooting: &Shooting, start: &[f64; MAX_UNKNOWNS], options:
         n,
         &mut x,
         &mut sol,
-        |xt, eps, last| {
-            if last {
-                fine.evaluate(xt, eps)
+        |xt, eps, last, jac| {
+            let s = if last { &fine } else { &coarse };
+            if jac {
+                s.evaluate(xt, eps).map(|e| (e.f, Some(e.jac), e.stats))
             } else {
-                coarse.evaluate(xt, eps)
+                s.residuals(xt, eps).map(|(f, stats)| (f, None, stats))
             }
-            .map(|e| (e.f, e.jac, e.stats))
         },
     );
     sol.x = x;
@@ -295,9 +298,9 @@ pub fn solve_shooting(shooting: &Shooting, start: &[f64; MAX_UNKNOWNS], options:
 }
 
 /// The smoothing continuation on any shooting formulation with `n` unknowns in `z`:
-/// `eval(z, eps, last)` gives the residuals, their Jacobian and the integrator's counts
-/// (`last`: the final level, at the tight tolerances). Returns the smoothing reached, with
-/// `z` at its solution.
+/// `eval(z, eps, last, jac)` gives the residuals, their Jacobian when `jac` (it may give it
+/// unasked) and the integrator's counts (`last`: the final level, at the tight tolerances).
+/// Returns the smoothing reached, with `z` at its solution.
 pub(crate) fn continuation<const N: usize, E>(
     objective: Objective,
     options: &SolveOptions,
@@ -307,22 +310,26 @@ pub(crate) fn continuation<const N: usize, E>(
     mut eval: E,
 ) -> Result<f64, Failure>
 where
-    E: FnMut(&[f64; N], f64, bool) -> Result<([f64; N], [[f64; N]; N], StepStats), PropagationError>,
+    E: FnMut(&[f64; N], f64, bool, bool) -> Result<([f64; N], Option<[[f64; N]; N]>, StepStats), PropagationError>,
 {
     let (eps_first, eps_last) = match objective {
         Objective::Fuel => (libm::fmax(options.eps_start, options.eps_final), options.eps_final),
         Objective::Energy | Objective::Time => (1.0, 1.0),
     };
     let mut last_error = None;
-    let mut level = |z: &mut [f64; N], eps: f64, sol: &mut Solution| {
-        let last = eps <= eps_last;
+    let mut level = |z: &mut [f64; N], eps: f64, last: bool, sol: &mut Solution| {
         let tol = if last {
             options.residual_tol
         } else {
             options.level_residual_tol
         };
-        let outcome = newton::solve(n, z, tol, options.evaluations_per_level, |zt| {
-            match eval(zt, eps, last) {
+        let outcome = newton::solve(
+            n,
+            z,
+            &mut None,
+            tol,
+            options.evaluations_per_level,
+            |zt, jac| match eval(zt, eps, last, jac) {
                 Ok((f, j, stats)) => {
                     sol.integrator.add(&stats);
                     Some((f, j))
@@ -331,9 +338,10 @@ where
                     last_error = Some(err);
                     None
                 }
-            }
-        });
+            },
+        );
         sol.propagations += outcome.evaluations;
+        sol.jacobians += outcome.jacobians;
         sol.iterations += outcome.iterations;
         sol.residual = outcome.residual;
         outcome.stop == NewtonStop::Converged
@@ -345,7 +353,7 @@ where
     let mut factor: f64 = 0.1;
     loop {
         let mut trial = *z;
-        if level(&mut trial, eps, sol) {
+        if level(&mut trial, eps, eps <= eps_last, sol) {
             *z = trial;
             solved_eps = eps;
             sol.levels += 1;
