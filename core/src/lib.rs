@@ -118,6 +118,7 @@ pub mod corrector;
 pub mod edm;
 pub mod ephemeris;
 mod facade;
+pub mod family;
 pub mod kepler;
 pub mod lambert;
 pub mod langevin;

@@ -9,8 +9,8 @@
 use std::fmt;
 
 use half::f16;
-use traj_core::weights::format::{self, CRC_LEN, ENTRY_LEN, HEADER_LEN};
-use traj_core::weights::{FormatError, Header, LAYOUT, TENSOR_COUNT, TensorData, WeightsView, crc, layout};
+use traj_core::weights::format::{self, CRC_LEN, ENTRY_LEN};
+use traj_core::weights::{Family, FormatError, Header, LAYOUT, TENSOR_COUNT, TensorData, WeightsView, crc, layout};
 
 pub use traj_core::weights::Dtype;
 
@@ -117,17 +117,18 @@ impl fmt::Display for FlatError {
 
 impl std::error::Error for FlatError {}
 
-/// The size of a canonical file for `ngf` filters in `dtype`, bytes (header, table, payloads
-/// each padded to a 16-byte boundary, CRC), or `None` when it does not fit the format.
-pub fn file_len(ngf: u32, dtype: Dtype) -> Option<u64> {
-    let spans = spans(ngf, dtype)?;
-    let end = spans.last().map_or(table_end(), |s| s.1);
+/// The size of a canonical file of the `family` for `ngf` filters in `dtype`, bytes (header
+/// with the family's row table, tensor table, payloads each padded to a 16-byte boundary,
+/// CRC), or `None` when it does not fit the format.
+pub fn file_len(family: Family, ngf: u32, dtype: Dtype) -> Option<u64> {
+    let spans = spans(family, ngf, dtype)?;
+    let end = spans.last().map_or(table_end(family), |s| s.1);
     end.checked_add(CRC_LEN as u64)
 }
 
 /// Where each payload goes: `(start, end)` byte offsets in layout order.
-fn spans(ngf: u32, dtype: Dtype) -> Option<Vec<(u64, u64)>> {
-    let mut end = table_end();
+fn spans(family: Family, ngf: u32, dtype: Dtype) -> Option<Vec<(u64, u64)>> {
+    let mut end = table_end(family);
     LAYOUT
         .iter()
         .map(|e| {
@@ -139,8 +140,12 @@ fn spans(ngf: u32, dtype: Dtype) -> Option<Vec<(u64, u64)>> {
         .collect()
 }
 
-fn table_end() -> u64 {
-    (HEADER_LEN + TENSOR_COUNT * ENTRY_LEN) as u64
+fn header_len(family: Family) -> usize {
+    format::header_len(family.rows().len() as u32)
+}
+
+fn table_end(family: Family) -> u64 {
+    (header_len(family) + TENSOR_COUNT * ENTRY_LEN) as u64
 }
 
 /// The tensors in layout order, after checking that they are exactly the layout's for `ngf`.
@@ -190,20 +195,19 @@ pub fn write(header: &Header, tensors: &[NamedTensor], dtype: Dtype) -> Result<V
     header.validate().map_err(FlatError::Header)?;
     let ordered = in_layout_order(tensors, header.ngf)?;
     let too_large = |bytes| FlatError::TooLarge { bytes };
-    let spans = spans(header.ngf, dtype).ok_or(too_large(u64::MAX))?;
-    let len = file_len(header.ngf, dtype).ok_or(too_large(u64::MAX))?;
+    let spans = spans(header.family, header.ngf, dtype).ok_or(too_large(u64::MAX))?;
+    let len = file_len(header.family, header.ngf, dtype).ok_or(too_large(u64::MAX))?;
     let len32 = u32::try_from(len).map_err(|_| too_large(len))?;
 
     let mut out = vec![0u8; len as usize];
-    let mut hb = [0u8; HEADER_LEN];
-    format::encode_header(header, dtype, TENSOR_COUNT as u32, len32, &mut hb);
-    out[..HEADER_LEN].copy_from_slice(&hb);
+    let hl = header_len(header.family);
+    format::encode_header(header, dtype, TENSOR_COUNT as u32, len32, &mut out[..hl]).map_err(FlatError::Header)?;
     for (i, ((t, e), &(start, end))) in ordered.iter().zip(LAYOUT.iter()).zip(&spans).enumerate() {
         let shape = e.shape(header.ngf).ok_or(too_large(len))?;
         let mut eb = [0u8; ENTRY_LEN];
         // Offsets fit u32: every span ends before `len`, which does.
         format::encode_entry(dtype, &shape, start as u32, (end - start) as u32, &mut eb);
-        out[HEADER_LEN + i * ENTRY_LEN..][..ENTRY_LEN].copy_from_slice(&eb);
+        out[hl + i * ENTRY_LEN..][..ENTRY_LEN].copy_from_slice(&eb);
         let payload = &mut out[start as usize..end as usize];
         let non_finite = |index: usize, value: f32| FlatError::NonFinite {
             name: t.name.clone(),
@@ -369,13 +373,13 @@ pub struct SizeLine {
     pub params: u64,
     /// Payload bytes (params x dtype size).
     pub payload: u64,
-    /// Whole file, bytes (payload + 256 header + 153 x 32 table + padding + 4 CRC).
+    /// Whole file, bytes (payload + header + 153 x 32 table + padding + 4 CRC).
     pub file: u64,
 }
 
-/// File sizes for each `ngf` in both dtypes (f16 first), or `None` for an `ngf` the format
-/// cannot hold.
-pub fn size_report(ngfs: &[u32]) -> Option<Vec<SizeLine>> {
+/// File sizes of the `family` for each `ngf` in both dtypes (f16 first), or `None` for an
+/// `ngf` the format cannot hold.
+pub fn size_report(family: Family, ngfs: &[u32]) -> Option<Vec<SizeLine>> {
     let mut lines = Vec::new();
     for &ngf in ngfs {
         for dtype in [Dtype::F16, Dtype::F32] {
@@ -385,7 +389,7 @@ pub fn size_report(ngfs: &[u32]) -> Option<Vec<SizeLine>> {
                 dtype,
                 params,
                 payload: params * dtype.size() as u64,
-                file: file_len(ngf, dtype)?,
+                file: file_len(family, ngf, dtype)?,
             });
         }
     }

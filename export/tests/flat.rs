@@ -1,7 +1,7 @@
 //! The flat writer: round trips through the `traj-core` reader for ngf 1, 8 and 16 in f32 and
 //! f16, file sizes, and the writer's refusals.
 
-use traj_core::weights::{Architecture, Header, LAYOUT, Range, Scaling, Schedule, WeightsView, layout};
+use traj_core::weights::{Architecture, Family, Header, LAYOUT, Range, Scaling, Schedule, WeightsView, layout};
 use traj_export::NamedTensor;
 use traj_export::flat::{self, AlignedBytes, Dtype, FlatError};
 
@@ -31,6 +31,7 @@ impl SplitMix {
 
 fn header(ngf: u32, nodes: u32) -> Header {
     Header {
+        family: Family::BallisticPlanar,
         architecture: Architecture::Ncsnv2,
         ngf,
         channels: 1,
@@ -91,7 +92,10 @@ fn round_trips_for_ngf_1_8_16() {
         let h = header(ngf, 64);
         for dtype in [Dtype::F32, Dtype::F16] {
             let bytes = flat::write(&h, &ts, dtype).unwrap();
-            assert_eq!(bytes.len() as u64, flat::file_len(ngf, dtype).unwrap());
+            assert_eq!(
+                bytes.len() as u64,
+                flat::file_len(Family::BallisticPlanar, ngf, dtype).unwrap()
+            );
             let report = flat::verify(&bytes, &ts).unwrap();
             let params = layout::param_count(ngf).unwrap() as usize;
             assert_eq!(report.values, params);
@@ -150,7 +154,7 @@ fn f16_rounds_to_nearest_even_once() {
 
 #[test]
 fn sizes_for_ngf_8_and_16() {
-    let lines = flat::size_report(&[8, 16]).unwrap();
+    let lines = flat::size_report(Family::BallisticPlanar, &[8, 16]).unwrap();
     for l in &lines {
         println!(
             "ngf {:2} {:?}: {:7} params, payload {:7} B, file {:7} B (overhead {} B)",

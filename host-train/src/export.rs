@@ -113,6 +113,7 @@ pub fn flat_header(run: &LoadedRun) -> Result<Header, FlatHeaderError> {
     let steps_per_level = field(cfg.langevin.steps_per_level, "Langevin steps per level")?;
     let ranges = run.scaling.ranges.map(|r| Range { min: r.min, max: r.max });
     let header = Header {
+        family: traj_core::weights::Family::BallisticPlanar,
         architecture: Architecture::Ncsnv2,
         ngf: field(cfg.model.ngf, "ngf")?,
         channels: 1,

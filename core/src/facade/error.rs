@@ -5,6 +5,7 @@ use core::fmt;
 use crate::conditioning::ConditionError;
 use crate::corrector::CorrectorError;
 use crate::ephemeris::EphemerisError;
+use crate::family::WrongFamily;
 use crate::langevin::SampleError;
 use crate::metrics::MetricError;
 use crate::nn::NnError;
@@ -20,6 +21,8 @@ pub enum Error {
     Weights(FormatError),
     /// The network could not be set up from the file, or a forward pass failed.
     Network(NnError),
+    /// The model is of another problem family than the call needs.
+    Family(WrongFamily),
     /// The model has `model` nodes, the buffers are for `buffers`.
     Nodes {
         /// Nodes of the model's header.
@@ -54,6 +57,7 @@ impl fmt::Display for Error {
         match self {
             Error::Weights(e) => write!(f, "the weight file is not usable: {e}"),
             Error::Network(e) => write!(f, "the network failed: {e}"),
+            Error::Family(e) => e.fmt(f),
             Error::Nodes { model, buffers } => {
                 write!(f, "the model has {model} nodes but the buffers are for {buffers}")
             }
@@ -74,6 +78,7 @@ impl core::error::Error for Error {
         match self {
             Error::Weights(e) => Some(e),
             Error::Network(e) => Some(e),
+            Error::Family(e) => Some(e),
             Error::Condition(e) => Some(e),
             Error::Sample(e) => Some(e),
             Error::Metric(e) => Some(e),
@@ -97,6 +102,7 @@ macro_rules! from {
 from!(
     FormatError => Weights,
     NnError => Network,
+    WrongFamily => Family,
     ConditionError => Condition,
     SampleError => Sample,
     MetricError => Metric,

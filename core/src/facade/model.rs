@@ -1,5 +1,6 @@
 //! A checked weight file and the network read from it.
 
+use crate::family::Family;
 use crate::nn::Ncsnv2;
 use crate::weights::{Header, WeightsView};
 
@@ -28,6 +29,11 @@ impl<'w> Model<'w> {
     /// The file's header: architecture, `ngf`, nodes, noise schedule, scaling, training steps.
     pub fn header(&self) -> &Header {
         self.view.header()
+    }
+
+    /// The problem family the model generates for (what its image rows are).
+    pub fn family(&self) -> Family {
+        self.view.header().family
     }
 
     /// Filters of the first layer (`ngf`).

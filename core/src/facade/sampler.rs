@@ -3,6 +3,7 @@
 
 use crate::conditioning::{self, Condition};
 use crate::edm::{self, EdmSettings};
+use crate::family::Family;
 use crate::langevin::{self, Known, SampleStats, SamplerSettings};
 use crate::rng::NoiseStream;
 
@@ -65,9 +66,11 @@ impl<'m, 'w, 's, const N: usize> Sampler<'m, 'w, 's, N> {
 
     /// A sampler of `model` with `method`, working in `scratch`.
     ///
-    /// Errors: [`Error::Nodes`] when the model's node count is not `N`,
-    /// [`Error::BufferTooSmall`] for a scratch shorter than [`Sampler::scratch_len`].
+    /// Errors: [`Error::Family`] for a model that is not of the ballistic planar family (the
+    /// facade's trajectories are ballistic), [`Error::Nodes`] when the model's node count is not
+    /// `N`, [`Error::BufferTooSmall`] for a scratch shorter than [`Sampler::scratch_len`].
     pub fn new(model: &'m Model<'w>, method: Method, scratch: &'s mut [f32]) -> Result<Self, Error> {
+        model.family().expect(Family::BallisticPlanar)?;
         if model.nodes() != N {
             return Err(Error::Nodes {
                 model: model.nodes(),

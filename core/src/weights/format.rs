@@ -13,6 +13,7 @@
 use super::error::FormatError;
 use super::layout::{MAX_RANK, Shape};
 use super::{Architecture, Dtype, Header, MAX_NGF, Range, Scaling, Schedule};
+use crate::family::{Family, ROW_NAME_LEN, ROW_UNIT_LEN, RowSpec};
 
 /// A format version. Readers reject an unknown `major` and accept any `minor` (a higher minor
 /// only adds fields in space that older readers skip: reserved bytes, a longer header, longer
@@ -26,16 +27,13 @@ pub struct Version {
     pub minor: u16,
 }
 
-/// The version this crate writes and reads (1.0).
-pub const VERSION: Version = Version { major: 1, minor: 0 };
+/// The version this crate writes (1.1: the problem family and the row table); it reads 1.0 and
+/// 1.1, and any later 1.x.
+pub const VERSION: Version = Version { major: 1, minor: 1 };
 
 impl Version {
     /// Whether this reader knows every field of a file of this version (same major, minor at
     /// most ours): then reserved bytes must be zero and the header and entry lengths exact.
-    #[allow(
-        clippy::absurd_extreme_comparisons,
-        reason = "VERSION.minor is 0 today; the comparison is for later minors"
-    )]
     pub const fn fully_known(self) -> bool {
         self.major == VERSION.major && self.minor <= VERSION.minor
     }
@@ -48,8 +46,18 @@ pub const MAGIC: [u8; 8] = *b"\x89TRJW\r\n\x1a";
 /// Written as a little-endian u32; a big-endian writer's file shows it byte-swapped.
 pub const ENDIAN_MARKER: u32 = 0x0A0B_0C0D;
 
-/// Header bytes in version 1.0 (readers accept more from a higher minor).
-pub const HEADER_LEN: usize = 256;
+/// Bytes of the header's fixed part (all of a 1.0 header; in 1.1 the row table follows it).
+pub const FIXED_HEADER_LEN: usize = 256;
+
+/// Bytes per row of the row table (1.1): name, unit, scale code, range index, reserved.
+pub const ROW_ENTRY_LEN: usize = 24;
+
+/// The header length of a 1.1 file with `rows` image rows: the fixed part and the row table,
+/// rounded up to 16 bytes.
+pub const fn header_len(rows: u32) -> usize {
+    let n = FIXED_HEADER_LEN + ROW_ENTRY_LEN * rows as usize;
+    n.div_ceil(ALIGN) * ALIGN
+}
 
 /// Bytes per table entry in version 1.0 (readers accept more from a higher minor).
 pub const ENTRY_LEN: usize = 32;
@@ -71,7 +79,8 @@ pub mod field {
     pub const MINOR: usize = 10;
     /// u32 [`ENDIAN_MARKER`](super::ENDIAN_MARKER).
     pub const ENDIAN: usize = 12;
-    /// u32 header length, bytes (multiple of 16, >= 256).
+    /// u32 header length, bytes (multiple of 16; 256 in 1.0, [`header_len`](super::header_len)
+    /// in 1.1).
     pub const HEADER_LEN: usize = 16;
     /// u32 table entry length, bytes (multiple of 4, >= 32).
     pub const ENTRY_LEN: usize = 20;
@@ -87,7 +96,7 @@ pub mod field {
     pub const NGF: usize = 36;
     /// u32 image channels (1).
     pub const CHANNELS: usize = 40;
-    /// u32 image rows (6).
+    /// u32 image rows (the family's row count).
     pub const ROWS: usize = 44;
     /// u32 image columns, the nodes n.
     pub const NODES: usize = 48;
@@ -105,12 +114,32 @@ pub mod field {
     pub const DENOISE: usize = 84;
     /// f64 t_max, seconds.
     pub const T_MAX_S: usize = 88;
-    /// 5 x (f64 min, f64 max) for t (s), x (km), y (km), vx (km/s), vy (km/s).
+    /// 5 x (f64 min, f64 max): the family's scaling ranges (ballistic: t (s), x (km), y (km),
+    /// vx (km/s), vy (km/s)).
     pub const RANGES: usize = 96;
     /// u64 training steps.
     pub const TRAIN_STEPS: usize = 176;
-    /// Reserved (zero) from here to [`HEADER_LEN`](super::HEADER_LEN).
-    pub const RESERVED: usize = 184;
+    /// u16 problem family (1.1; zero in 1.0, whose files are all ballistic planar).
+    pub const FAMILY: usize = 184;
+    /// Reserved (zero) from here to [`FIXED_HEADER_LEN`](super::FIXED_HEADER_LEN).
+    pub const RESERVED: usize = 186;
+    /// The row table (1.1), one [`ROW_ENTRY_LEN`](super::ROW_ENTRY_LEN)-byte entry per image
+    /// row.
+    pub const ROW_TABLE: usize = 256;
+}
+
+/// Byte offsets within a row-table entry.
+pub mod row {
+    /// `[u8; 12]` ASCII name, NUL-padded.
+    pub const NAME: usize = 0;
+    /// `[u8; 8]` ASCII unit, NUL-padded.
+    pub const UNIT: usize = 12;
+    /// u8 scale code (0 zero, 1 time, 2 min-max).
+    pub const SCALE: usize = 20;
+    /// u8 range index (min-max rows; 0 otherwise).
+    pub const RANGE: usize = 21;
+    /// Reserved (zero) from here to [`ROW_ENTRY_LEN`](super::ROW_ENTRY_LEN).
+    pub const RESERVED: usize = 22;
 }
 
 /// Byte offsets within a table entry (all little-endian).
@@ -175,7 +204,7 @@ impl Header {
         if self.channels != 1 {
             return bad("channels");
         }
-        if self.rows != 6 {
+        if self.rows as usize != self.family.rows().len() {
             return bad("rows");
         }
         if self.nodes < 2 || !self.nodes.is_multiple_of(2) {
@@ -209,16 +238,41 @@ impl Header {
     }
 }
 
-/// Encodes a version-1.0 header into `out` (fields at [`field`], reserved bytes zeroed).
+/// The row-table entry of `spec`.
+fn encode_row(spec: &RowSpec) -> [u8; ROW_ENTRY_LEN] {
+    let mut e = [0u8; ROW_ENTRY_LEN];
+    let name = spec.name.as_bytes();
+    let unit = spec.unit.as_bytes();
+    put(&mut e, row::NAME, &name[..name.len().min(ROW_NAME_LEN)]);
+    put(&mut e, row::UNIT, &unit[..unit.len().min(ROW_UNIT_LEN)]);
+    e[row::SCALE] = spec.scale.code();
+    e[row::RANGE] = spec.scale.range();
+    e
+}
+
+/// Encodes a version-1.1 header (the fixed part and the family's row table) into `out`, which
+/// must be [`header_len`]`(h.rows)` bytes (fields at [`field`], reserved bytes zeroed).
 /// `tensor_count` and `file_len` (bytes, including the CRC) are the writer's; the CRC is not
-/// part of the header.
-pub fn encode_header(h: &Header, dtype: Dtype, tensor_count: u32, file_len: u32, out: &mut [u8; HEADER_LEN]) {
+/// part of the header. Checks `h` first ([`Header::validate`]); a buffer of another length is
+/// `BadHeader { field: "header_len" }`.
+pub fn encode_header(
+    h: &Header,
+    dtype: Dtype,
+    tensor_count: u32,
+    file_len: u32,
+    out: &mut [u8],
+) -> Result<(), FormatError> {
+    h.validate()?;
+    let len = header_len(h.rows);
+    if out.len() != len {
+        return Err(FormatError::BadHeader { field: "header_len" });
+    }
     out.fill(0);
     put(out, field::MAGIC, &MAGIC);
     put(out, field::MAJOR, &VERSION.major.to_le_bytes());
     put(out, field::MINOR, &VERSION.minor.to_le_bytes());
     put(out, field::ENDIAN, &ENDIAN_MARKER.to_le_bytes());
-    put(out, field::HEADER_LEN, &(HEADER_LEN as u32).to_le_bytes());
+    put(out, field::HEADER_LEN, &(len as u32).to_le_bytes());
     put(out, field::ENTRY_LEN, &(ENTRY_LEN as u32).to_le_bytes());
     put(out, field::TENSOR_COUNT, &tensor_count.to_le_bytes());
     put(out, field::FILE_LEN, &file_len.to_le_bytes());
@@ -240,9 +294,14 @@ pub fn encode_header(h: &Header, dtype: Dtype, tensor_count: u32, file_len: u32,
         put(out, field::RANGES + 16 * i + 8, &r.max.to_le_bytes());
     }
     put(out, field::TRAIN_STEPS, &h.train_steps.to_le_bytes());
+    put(out, field::FAMILY, &h.family.code().to_le_bytes());
+    for (i, spec) in h.family.rows().iter().enumerate() {
+        put(out, field::ROW_TABLE + ROW_ENTRY_LEN * i, &encode_row(spec));
+    }
+    Ok(())
 }
 
-/// Encodes a version-1.0 table entry into `out` (reserved bytes and unused dimensions zeroed).
+/// Encodes a table entry (the same in 1.0 and 1.1) into `out` (reserved bytes and unused dimensions zeroed).
 pub fn encode_entry(dtype: Dtype, shape: &Shape, offset: u32, len: u32, out: &mut [u8; ENTRY_LEN]) {
     out.fill(0);
     put(out, entry::DTYPE, &dtype.code().to_le_bytes());
@@ -291,11 +350,12 @@ pub(crate) fn read_preamble(b: &[u8]) -> Result<Preamble, FormatError> {
     let entry_len = u32_at(b, field::ENTRY_LEN).ok_or(truncated(24))?;
     let tensor_count = u32_at(b, field::TENSOR_COUNT).ok_or(truncated(28))?;
     let file_len = u32_at(b, field::FILE_LEN).ok_or(truncated(32))?;
-    // A file of this reader's minor has exactly the 1.0 sizes; a higher minor may grow them.
+    // A file of this reader's minor has exactly its sizes (a 1.1 header's length depends on
+    // its rows and is checked with them); a higher minor may grow them.
     let same_minor = Version { major, minor }.fully_known();
-    if (header_len as usize) < HEADER_LEN
+    if (header_len as usize) < FIXED_HEADER_LEN
         || !(header_len as usize).is_multiple_of(ALIGN)
-        || (same_minor && header_len as usize != HEADER_LEN)
+        || (minor == 0 && header_len as usize != FIXED_HEADER_LEN)
     {
         return Err(FormatError::BadHeader { field: "header_len" });
     }
@@ -314,11 +374,12 @@ pub(crate) fn read_preamble(b: &[u8]) -> Result<Preamble, FormatError> {
     })
 }
 
-/// Decodes the model fields of a header whose buffer holds at least [`HEADER_LEN`] bytes, and
-/// validates them ([`Header::validate`], the architecture and dtype codes, reserved bytes).
-pub(crate) fn decode_header(b: &[u8], version: Version) -> Result<(Header, Dtype), FormatError> {
+/// Decodes the model fields of a header of `header_len` bytes (the buffer holds at least that
+/// many) and validates them ([`Header::validate`], the architecture, dtype and family codes,
+/// the row table against the family's, reserved bytes).
+pub(crate) fn decode_header(b: &[u8], version: Version, header_len: usize) -> Result<(Header, Dtype), FormatError> {
     let short = FormatError::Truncated {
-        needed: HEADER_LEN as u64,
+        needed: header_len.max(FIXED_HEADER_LEN) as u64,
         actual: b.len() as u64,
     };
     let u16f = |o| u16_at(b, o).ok_or(short);
@@ -338,8 +399,15 @@ pub(crate) fn decode_header(b: &[u8], version: Version) -> Result<(Header, Dtype
         r.min = f64f(field::RANGES + 16 * i)?;
         r.max = f64f(field::RANGES + 16 * i + 8)?;
     }
+    // 1.0 files have no family field (its bytes were reserved): they are all ballistic.
+    let family = if version.minor == 0 {
+        Family::BallisticPlanar
+    } else {
+        Family::from_code(u16f(field::FAMILY)?).ok_or(FormatError::BadHeader { field: "family" })?
+    };
     let header = Header {
         architecture,
+        family,
         ngf: u32f(field::NGF)?,
         channels: u32f(field::CHANNELS)?,
         rows: u32f(field::ROWS)?,
@@ -361,14 +429,53 @@ pub(crate) fn decode_header(b: &[u8], version: Version) -> Result<(Header, Dtype
     header.validate()?;
     // Reserved bytes are zero in files of this reader's minor; a higher minor may use them.
     if version.fully_known() {
-        let reserved = [field::DENOISE + 1..field::T_MAX_S, field::RESERVED..HEADER_LEN];
+        let tail = if version.minor == 0 {
+            field::FAMILY
+        } else {
+            field::RESERVED
+        };
+        let reserved = [field::DENOISE + 1..field::T_MAX_S, tail..FIXED_HEADER_LEN];
         for r in reserved {
             if b.get(r).is_none_or(|s| s.iter().any(|&x| x != 0)) {
                 return Err(FormatError::BadHeader { field: "reserved" });
             }
         }
     }
+    if version.minor >= 1 {
+        check_row_table(b, &header, version, header_len)?;
+    }
     Ok((header, dtype))
+}
+
+/// The row table of a 1.1 (or later) header must be the family's, entry for entry; a 1.1
+/// header ends right after it (rounded to 16 bytes), a later minor may grow its entries.
+fn check_row_table(b: &[u8], header: &Header, version: Version, header_len: usize) -> Result<(), FormatError> {
+    let bad = FormatError::BadHeader { field: "row table" };
+    let rows = header.family.rows();
+    if version.fully_known() && header_len != self::header_len(header.rows) {
+        return Err(FormatError::BadHeader { field: "header_len" });
+    }
+    if header_len < self::header_len(header.rows) {
+        return Err(FormatError::BadHeader { field: "header_len" });
+    }
+    for (i, spec) in rows.iter().enumerate() {
+        let off = field::ROW_TABLE + ROW_ENTRY_LEN * i;
+        let stored = b.get(off..off + ROW_ENTRY_LEN).ok_or(bad)?;
+        let expected = encode_row(spec);
+        let known = if version.fully_known() {
+            ROW_ENTRY_LEN
+        } else {
+            row::RESERVED
+        };
+        if stored[..known] != expected[..known] {
+            return Err(bad);
+        }
+    }
+    let end = field::ROW_TABLE + ROW_ENTRY_LEN * rows.len();
+    if version.fully_known() && b.get(end..header_len).is_none_or(|s| s.iter().any(|&x| x != 0)) {
+        return Err(FormatError::BadHeader { field: "reserved" });
+    }
+    Ok(())
 }
 
 /// One table entry as read (no checks yet).

@@ -3,8 +3,8 @@
 //!
 //! The byte layout, the versioning rules and what a reader must check are specified in
 //! `core/src/weights/FORMAT.md`, beside this file, rendered here as [`spec`]. In short: a
-//! 256-byte little-endian header (magic, version,
-//! the architecture and `ngf`, the image size, the noise schedule, the dataset scaling), a table
+//! little-endian header (magic, version, the architecture and `ngf`, the problem family and
+//! its row table, the image size, the noise schedule, the dataset scaling), a table
 //! of one 32-byte entry per variable in the fixed [`layout`] order (dtype, shape, offset,
 //! length), the payloads (f32 or f16, each 16-byte aligned), and a trailing CRC-32 over
 //! everything before it.
@@ -36,6 +36,8 @@ pub use error::FormatError;
 pub use format::{VERSION, Version};
 pub use layout::{Dim, LAYOUT, LayoutEntry, Shape, TENSOR_COUNT};
 pub use view::WeightsView;
+
+pub use crate::family::Family;
 
 /// Embeds the weight file at `path` (relative to the invoking source file, as for
 /// `include_bytes!`) with the 16-byte alignment [`WeightsView::from_bytes`] requires, and
@@ -167,15 +169,17 @@ pub struct Range {
     pub max: f64,
 }
 
-/// How the dataset maps trajectories to the image (host `dataset::Scaling`): row 0 is
-/// `t / t_max_s`, rows 1-4 are `(v - min) / (max - min)` for x, y, vx, vy, row 5 is zero.
+/// How the dataset maps trajectories to the image: the time scale and the family's five ranges
+/// (which rows use which range is the family's row table, [`Family::rows`]). For the ballistic
+/// family (host `dataset::Scaling`): row 0 is `t / t_max_s`, rows 1-4 are
+/// `(v - min) / (max - min)` for x, y, vx, vy, row 5 is zero.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Scaling {
     /// The time of flight that maps to 1 in row 0, seconds (> 0).
     pub t_max_s: f64,
-    /// The ranges for t (s), x (km), y (km), vx (km/s), vy (km/s), in that order
-    /// ([`Scaling::T`] .. [`Scaling::VY`]).
+    /// The family's ranges ([`Family::ranges`]); ballistic: t (s), x (km), y (km), vx (km/s),
+    /// vy (km/s), in that order ([`Scaling::T`] .. [`Scaling::VY`]).
     pub ranges: [Range; 5],
 }
 
@@ -199,11 +203,15 @@ impl Scaling {
 pub struct Header {
     /// The network architecture.
     pub architecture: Architecture,
+    /// The problem family: what the image's rows are ([`Family::rows`]); 1.0 files are all
+    /// [`Family::BallisticPlanar`].
+    pub family: Family,
     /// The filter count f (>= 1, at most [`MAX_NGF`]).
     pub ngf: u32,
     /// Image channels (1).
     pub channels: u32,
-    /// Image rows (6: t, x, y, vx, vy and a zero row).
+    /// Image rows: the family's row count (6 for ballistic planar: t, x, y, vx, vy and a zero
+    /// row).
     pub rows: u32,
     /// Image columns, the trajectory nodes n (even, >= 2).
     pub nodes: u32,

@@ -1,7 +1,7 @@
 //! Reader tests on files built here with the shared encoders (the writer proper lives in
 //! `traj-export`; `export/tests/flat.rs` checks that it produces the committed test file).
 
-use super::format::{self, ALIGN, CRC_LEN, ENTRY_LEN, HEADER_LEN, entry, field};
+use super::format::{self, ALIGN, CRC_LEN, ENTRY_LEN, FIXED_HEADER_LEN, entry, field};
 use super::*;
 use proptest::prelude::*;
 
@@ -9,6 +9,7 @@ use proptest::prelude::*;
 fn header(ngf: u32, nodes: u32) -> Header {
     Header {
         architecture: Architecture::Ncsnv2,
+        family: Family::BallisticPlanar,
         ngf,
         channels: 1,
         rows: 6,
@@ -50,9 +51,28 @@ fn value(i: usize, j: usize) -> f32 {
     (z >> 40) as f32 / (1u64 << 23) as f32 - 1.0
 }
 
+/// Header bytes of the test files: a 1.1 ballistic header (fixed part and six-row table).
+fn hl() -> usize {
+    format::header_len(6)
+}
+
 /// Builds a canonical file: header, table, payloads packed at the next 16-byte boundary, CRC.
 fn build(h: &Header, dtype: Dtype) -> Vec<u8> {
-    let table_end = (HEADER_LEN + TENSOR_COUNT * ENTRY_LEN) as u64;
+    build_as(h, dtype, VERSION)
+}
+
+/// [`build`] for version 1.0 (no family field, no row table: a 256-byte header) or 1.1.
+fn build_as(h: &Header, dtype: Dtype, version: Version) -> Vec<u8> {
+    let mut hb = vec![0u8; format::header_len(h.rows)];
+    format::encode_header(h, dtype, TENSOR_COUNT as u32, 0, &mut hb).unwrap();
+    if version.minor == 0 {
+        hb.truncate(FIXED_HEADER_LEN);
+        hb[field::MINOR..][..2].copy_from_slice(&0u16.to_le_bytes());
+        hb[field::HEADER_LEN..][..4].copy_from_slice(&(FIXED_HEADER_LEN as u32).to_le_bytes());
+        hb[field::FAMILY..][..2].fill(0);
+    }
+    let header_len = hb.len();
+    let table_end = (header_len + TENSOR_COUNT * ENTRY_LEN) as u64;
     let mut spans = Vec::new();
     let mut end = table_end;
     for e in LAYOUT.iter() {
@@ -63,14 +83,13 @@ fn build(h: &Header, dtype: Dtype) -> Vec<u8> {
     }
     let file_len = end as usize + CRC_LEN;
     let mut out = vec![0u8; file_len];
-    let mut hb = [0u8; HEADER_LEN];
-    format::encode_header(h, dtype, TENSOR_COUNT as u32, file_len as u32, &mut hb);
-    out[..HEADER_LEN].copy_from_slice(&hb);
+    hb[field::FILE_LEN..][..4].copy_from_slice(&(file_len as u32).to_le_bytes());
+    out[..header_len].copy_from_slice(&hb);
     for (i, (e, &(start, end))) in LAYOUT.iter().zip(&spans).enumerate() {
         let shape = e.shape(h.ngf).unwrap();
         let mut eb = [0u8; ENTRY_LEN];
         format::encode_entry(dtype, &shape, start as u32, (end - start) as u32, &mut eb);
-        out[HEADER_LEN + i * ENTRY_LEN..][..ENTRY_LEN].copy_from_slice(&eb);
+        out[header_len + i * ENTRY_LEN..][..ENTRY_LEN].copy_from_slice(&eb);
         let payload = &mut out[start as usize..end as usize];
         for (j, chunk) in payload.chunks_exact_mut(dtype.size()).enumerate() {
             match dtype {
@@ -126,7 +145,7 @@ fn edited(edit: impl FnOnce(&mut [u8])) -> Result<(), FormatError> {
 }
 
 fn entry_at(i: usize, off: usize) -> usize {
-    HEADER_LEN + i * ENTRY_LEN + off
+    hl() + i * ENTRY_LEN + off
 }
 
 #[test]
@@ -178,7 +197,7 @@ fn round_trip_f32_is_bitwise_and_f16_is_the_rounding() {
 fn sizes_are_header_table_padded_payload_and_crc() {
     let f16 = build(&header(8, 64), Dtype::F16);
     let f32 = build(&header(8, 64), Dtype::F32);
-    let table = HEADER_LEN + TENSOR_COUNT * ENTRY_LEN + CRC_LEN;
+    let table = hl() + TENSOR_COUNT * ENTRY_LEN + CRC_LEN;
     assert!(f16.len() >= 117_033 * 2 + table && f16.len() < 117_033 * 2 + table + TENSOR_COUNT * ALIGN);
     assert!(f16.len() <= 240_000, "ngf 8 f16 is {} bytes", f16.len());
     assert!(f32.len() >= 117_033 * 4 + table && f32.len() < 117_033 * 4 + table + TENSOR_COUNT * ALIGN);
@@ -294,11 +313,11 @@ fn magic_version_endianness() {
     assert_eq!(edited(|b| b[7] ^= 0x20), Err(FormatError::BadMagic));
     assert_eq!(
         edited(|b| b[field::MAJOR..][..2].copy_from_slice(&2u16.to_le_bytes())),
-        Err(FormatError::UnsupportedVersion { major: 2, minor: 0 })
+        Err(FormatError::UnsupportedVersion { major: 2, minor: 1 })
     );
     assert_eq!(
         edited(|b| b[field::MAJOR..][..2].copy_from_slice(&0u16.to_le_bytes())),
-        Err(FormatError::UnsupportedVersion { major: 0, minor: 0 })
+        Err(FormatError::UnsupportedVersion { major: 0, minor: 1 })
     );
     assert_eq!(
         edited(|b| b[field::ENDIAN..][..4].reverse()),
@@ -343,6 +362,7 @@ fn set_f64(b: &mut [u8], off: usize, v: f64) {
 #[test]
 fn header_fields_out_of_range() {
     let bad = |field| Err(FormatError::BadHeader { field });
+    assert_eq!(edited(|b| set_u32(b, field::HEADER_LEN, 416)), bad("header_len"));
     assert_eq!(edited(|b| set_u32(b, field::HEADER_LEN, 272)), bad("header_len"));
     assert_eq!(edited(|b| set_u32(b, field::HEADER_LEN, 8)), bad("header_len"));
     assert_eq!(edited(|b| set_u32(b, field::ENTRY_LEN, 36)), bad("entry_len"));
@@ -411,9 +431,9 @@ fn tensor_count_and_table_bounds() {
             found: 152
         })
     );
-    // A 1.0-compatible higher minor with entries so long that the table leaves the file.
+    // A higher minor with entries so long that the table leaves the file.
     let r = edited(|b| {
-        b[field::MINOR] = 1;
+        b[field::MINOR] = 2;
         set_u32(b, field::ENTRY_LEN, 4096);
     });
     assert_eq!(r, Err(FormatError::TableOutOfBounds));
@@ -611,10 +631,17 @@ fn committed_test_files_are_current() {
     major[field::MAJOR] = 2;
     let mut swapped = small.clone();
     swapped[field::ENDIAN..][..4].reverse();
-    let mut files: Vec<(std::path::PathBuf, Vec<u8>)> = vec![(
-        root.join("src/weights/testdata/ngf1-n4-f16.trajw"),
-        build(&header(1, 4), Dtype::F16),
-    )];
+    let v10 = Version { major: 1, minor: 0 };
+    let mut files: Vec<(std::path::PathBuf, Vec<u8>)> = vec![
+        (
+            root.join("src/weights/testdata/ngf1-n4-f16.trajw"),
+            build(&header(1, 4), Dtype::F16),
+        ),
+        (
+            root.join("src/weights/testdata/ngf1-n4-f16-v1.0.trajw"),
+            build_as(&header(1, 4), Dtype::F16, v10),
+        ),
+    ];
     let corpus = root.join("fuzz/corpus/from_bytes");
     let mut seed = |name: &str, bytes: Vec<u8>| files.push((corpus.join(name), bytes));
     seed("ngf1-n2-f16", small.clone());
@@ -622,8 +649,18 @@ fn committed_test_files_are_current() {
     seed("ngf1-n2-f16-minor3", minor);
     seed("ngf1-n2-f16-major2", major);
     seed("ngf1-n2-f16-bigendian", swapped);
-    let table_end = HEADER_LEN + TENSOR_COUNT * ENTRY_LEN;
-    for n in [16, 32, HEADER_LEN, table_end, small.len() - 4, small.len() - 1] {
+    seed("ngf1-n2-f16-v1.0", build_as(&header(1, 2), Dtype::F16, v10));
+    seed("ngf1-n2-f16-low-thrust", build(&low_thrust_header(1, 2), Dtype::F16));
+    let table_end = hl() + TENSOR_COUNT * ENTRY_LEN;
+    for n in [
+        16,
+        32,
+        FIXED_HEADER_LEN,
+        hl(),
+        table_end,
+        small.len() - 4,
+        small.len() - 1,
+    ] {
         seed(&format!("ngf1-n2-f16-truncated-{n}"), small[..n].to_vec());
     }
     let regen = std::env::var_os("TRAJ_REGEN_TESTDATA").is_some();
@@ -640,4 +677,119 @@ fn committed_test_files_are_current() {
             );
         }
     }
+}
+
+/// A low-thrust header (16 rows) that passes every check.
+fn low_thrust_header(ngf: u32, nodes: u32) -> Header {
+    let mut h = header(ngf, nodes);
+    h.family = Family::LowThrust;
+    h.rows = 16;
+    h
+}
+
+#[test]
+fn version_1_0_files_load_as_ballistic_and_keep_their_header() {
+    let h = header(1, 4);
+    let v10 = Version { major: 1, minor: 0 };
+    let buf = Aligned::new(&build_as(&h, Dtype::F16, v10));
+    let v = check(buf.bytes()).unwrap();
+    assert_eq!(v.version(), v10);
+    assert_eq!(*v.header(), h);
+    assert_eq!(v.header().family, Family::BallisticPlanar);
+    // Same tensors as the 1.1 file of the same header.
+    let new = Aligned::new(&build(&h, Dtype::F16));
+    let w = check(new.bytes()).unwrap();
+    assert_eq!(w.version(), VERSION);
+    for i in 0..TENSOR_COUNT {
+        assert_eq!(v.tensor(i), w.tensor(i));
+    }
+    // In 1.0 the family bytes were reserved: they must be zero, and the header exactly 256.
+    let mut b = build_as(&h, Dtype::F16, v10);
+    b[field::FAMILY] = 2;
+    reseal(&mut b);
+    let buf = Aligned::new(&b);
+    assert_eq!(
+        check(buf.bytes()).unwrap_err(),
+        FormatError::BadHeader { field: "reserved" }
+    );
+    let mut b = build_as(&h, Dtype::F16, v10);
+    set_u32(&mut b, field::HEADER_LEN, hl() as u32);
+    reseal(&mut b);
+    let buf = Aligned::new(&b);
+    assert_eq!(
+        check(buf.bytes()).unwrap_err(),
+        FormatError::BadHeader { field: "header_len" }
+    );
+    // The committed 1.0 file still loads.
+    static OLD: &[u8] = crate::include_weights!("testdata/ngf1-n4-f16-v1.0.trajw");
+    let v = check(OLD).unwrap();
+    assert_eq!((v.version(), v.header().family), (v10, Family::BallisticPlanar));
+}
+
+#[test]
+fn the_family_and_its_row_table_are_checked() {
+    let bad = |field| Err(FormatError::BadHeader { field });
+    assert_eq!(edited(|b| b[field::FAMILY] = 0), bad("family"));
+    assert_eq!(edited(|b| b[field::FAMILY] = 3), bad("family"));
+    // A low-thrust family code on a six-row image.
+    assert_eq!(edited(|b| b[field::FAMILY] = 2), bad("rows"));
+    // Any byte of the row table: a name, a unit, a scale code, a range index, reserved.
+    let row = |i: usize, off: usize| field::ROW_TABLE + format::ROW_ENTRY_LEN * i + off;
+    assert_eq!(edited(|b| b[row(1, format::row::NAME)] = b'q'), bad("row table"));
+    assert_eq!(edited(|b| b[row(3, format::row::UNIT + 3)] = b'x'), bad("row table"));
+    assert_eq!(edited(|b| b[row(5, format::row::SCALE)] = 2), bad("row table"));
+    assert_eq!(edited(|b| b[row(2, format::row::RANGE)] = 1), bad("row table"));
+    assert_eq!(edited(|b| b[row(0, format::row::RESERVED)] = 1), bad("row table"));
+    // The last byte of the table (the header ends there: 24 bytes times an even row count
+    // is a multiple of 16, so there is no padding).
+    assert_eq!(hl(), field::ROW_TABLE + format::ROW_ENTRY_LEN * 6);
+    assert_eq!(edited(|b| b[hl() - 1] = 1), bad("row table"));
+    // A later minor may use the reserved bytes of a row entry.
+    assert_eq!(
+        edited(|b| {
+            b[field::MINOR] = 2;
+            b[row(0, format::row::RESERVED)] = 1;
+        }),
+        Ok(())
+    );
+}
+
+#[test]
+fn a_low_thrust_file_round_trips() {
+    let h = low_thrust_header(1, 4);
+    let bytes = build(&h, Dtype::F32);
+    let buf = Aligned::new(&bytes);
+    let v = check(buf.bytes()).unwrap();
+    assert_eq!(*v.header(), h);
+    assert_eq!(v.header().family.rows().len(), 16);
+    assert_eq!(
+        format::u32_at(&bytes, field::HEADER_LEN),
+        Some(format::header_len(16) as u32)
+    );
+    // The row table names every row.
+    let name = |i: usize| {
+        let o = field::ROW_TABLE + format::ROW_ENTRY_LEN * i;
+        let raw = &bytes[o..o + crate::family::ROW_NAME_LEN];
+        std::str::from_utf8(raw).unwrap().trim_end_matches('\0').to_string()
+    };
+    assert_eq!(name(0), "t");
+    assert_eq!(name(8), "lambda_rx");
+    assert_eq!(name(15), "lambda0");
+}
+
+#[test]
+fn the_writer_refuses_a_header_no_reader_accepts() {
+    let mut h = header(1, 4);
+    h.rows = 16;
+    let mut out = vec![0u8; format::header_len(16)];
+    assert_eq!(
+        format::encode_header(&h, Dtype::F16, TENSOR_COUNT as u32, 0, &mut out),
+        Err(FormatError::BadHeader { field: "rows" })
+    );
+    let h = header(1, 4);
+    let mut short = vec![0u8; FIXED_HEADER_LEN];
+    assert_eq!(
+        format::encode_header(&h, Dtype::F16, TENSOR_COUNT as u32, 0, &mut short),
+        Err(FormatError::BadHeader { field: "header_len" })
+    );
 }

@@ -73,7 +73,7 @@ impl<'a> WeightsView<'a> {
         if actual < u64::from(pre.header_len) + CRC_LEN as u64 {
             return Err(FormatError::BadHeader { field: "file_len" });
         }
-        let (header, dtype) = format::decode_header(bytes, pre.version)?;
+        let (header, dtype) = format::decode_header(bytes, pre.version, header_len)?;
         if pre.tensor_count as usize != TENSOR_COUNT {
             return Err(FormatError::TensorCount {
                 expected: TENSOR_COUNT as u32,
