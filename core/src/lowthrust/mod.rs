@@ -35,4 +35,4 @@ pub use dynamics::Objective;
 pub use problem::{Arrival, Problem, ProblemError, Spacecraft};
 pub use restarts::{Restarts, RestartsError, random_restarts, random_start, solve_start};
 pub use shooting::Shooting;
-pub use solve::{Node, Solution, SolveOptions, sample, solve_from};
+pub use solve::{Node, Solution, SolveOptions, for_each_node, sample, solve_from};

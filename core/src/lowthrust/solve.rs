@@ -201,16 +201,34 @@ pub fn sample(
     eps: f64,
     nodes: &mut [Node],
 ) -> Result<(StepStats, u32), PropagationError> {
+    let count = nodes.len();
+    for_each_node(shooting, x, eps, count, |k, node, _| {
+        if let Some(n) = nodes.get_mut(k) {
+            *n = *node;
+        }
+    })
+}
+
+/// Calls `each(k, node, y)` at `count` equal times from departure to arrival along the
+/// solution `x` at smoothing `eps`, with `y` the state-costate there in the solver's units
+/// (`[r, v, m, lambda_r, lambda_v, lambda_m]`); returns the integrator counts and the thrust
+/// arcs met.
+pub fn for_each_node(
+    shooting: &Shooting,
+    x: &[f64],
+    eps: f64,
+    count: usize,
+    mut each: impl FnMut(usize, &Node, &[f64; DIM]),
+) -> Result<(StepStats, u32), PropagationError> {
     let p = shooting.params(x, eps);
     let u = &shooting.units;
     let mut y = shooting.initial(x);
     let tf = shooting.final_time(x);
-    let count = nodes.len();
     let mut total = StepStats::default();
     let mut h = 0.0;
     let mut arcs = u32::from(dynamics::switching(&y, &p) < 0.0 || p.objective == Objective::Time);
     let mut t = 0.0;
-    for (k, node) in nodes.iter_mut().enumerate() {
+    for k in 0..count {
         let tk = if count > 1 {
             tf * k as f64 / (count - 1) as f64
         } else {
@@ -238,7 +256,7 @@ pub fn sample(
                 dir[i] = -y[10 + i] / c.lv_norm;
             }
         }
-        *node = Node {
+        let node = Node {
             t_s: tk * u.time_s,
             r_m: [y[0] * u.length_m, y[1] * u.length_m, y[2] * u.length_m],
             v_m_s: [y[3] * u.speed_m_s, y[4] * u.speed_m_s, y[5] * u.speed_m_s],
@@ -248,6 +266,7 @@ pub fn sample(
             rho: c.rho,
             hamiltonian: dynamics::hamiltonian(&y, &p),
         };
+        each(k, &node, &y);
     }
     Ok((total, arcs))
 }

@@ -11,6 +11,7 @@ use traj_core::time::CalendarDate;
 use super::{CliError, Report};
 use crate::atomic;
 use crate::low_thrust::dataset::{self, COLUMNS, DatasetError, GridSpec, Progress};
+use crate::low_thrust::images;
 
 /// Arguments of `traj low-thrust dataset`.
 #[derive(clap::Args, Debug)]
@@ -25,7 +26,13 @@ are listed in transfers.json), transfers.json (grid, spacecraft, columns and uni
 time), transfers.png (final mass over departure and time of flight, infeasible cells
 in grey), infeasible.csv, min_time.csv (each departure's minimum time of flight at full
 thrust; shorter cells get no random starts), and the checkpoint cells.jsonl with grid.json. Run the same command
-again to resume after a stop; another grid in the same folder is refused.")]
+again to resume after a stop; another grid in the same folder is refused.
+
+For training (`traj train-and-export --family low-thrust`): scaled.npy (float32
+[N, 1, 16, nodes]: each transfer sampled at --nodes equal times, the rows t, x, y, z, vx, vy,
+vz, m, the seven costates and lambda0, min-max scaled) and meta.json (the family, the
+scaling ranges, the train / test split: every 20th transfer is in the test split, and each
+image's request). Rerunning on a finished folder only rewrites the outputs.")]
 pub struct Args {
     /// First departure date (YYYY-MM-DD).
     #[arg(long, default_value = "2005-01-01")]
@@ -63,6 +70,9 @@ pub struct Args {
     /// Worker threads (bands of departures), 1..=256.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
+    /// Image columns of the training images (even, >= 4).
+    #[arg(long, default_value_t = images::DEFAULT_NODES)]
+    pub nodes: usize,
     /// Output folder (also the checkpoint).
     #[arg(long, default_value = "runs/low-thrust-dataset")]
     pub out: PathBuf,
@@ -89,6 +99,9 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
     }
     if !(1..=256).contains(&a.threads) {
         return Err(CliError::Usage("--threads: 1 to 256".into()));
+    }
+    if a.nodes < 4 || !a.nodes.is_multiple_of(2) || a.nodes > 4096 {
+        return Err(CliError::Usage("--nodes: an even number from 4 to 4096".into()));
     }
     let spec = GridSpec {
         first_depart_mjd2000: date("first-depart", &a.first_depart)?,
@@ -143,6 +156,7 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
         path: npy.clone(),
         source,
     })?;
+    let training = write_training_images(&spec, &summary.cells, a)?;
     let mut csv = String::from("depart_mjd2000,tof_days,starts,reason\n");
     for c in &infeasible {
         csv.push_str(&format!(
@@ -191,7 +205,8 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
         "wall_s": summary.wall_s,
         "resumed_departures": summary.resumed_rows,
         "threads": a.threads,
-        "files": ["transfers.npy", "transfers.json", "transfers.png", "infeasible.csv", "min_time.csv", "cells.jsonl", "grid.json"],
+        "training_images": training,
+        "files": ["transfers.npy", "transfers.json", "transfers.png", "infeasible.csv", "min_time.csv", "scaled.npy", "meta.json", "cells.jsonl", "grid.json"],
         "out": a.out,
     });
     let meta = a.out.join("transfers.json");
@@ -214,4 +229,51 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
         a.out.display()
     );
     Ok(Report { json, text })
+}
+
+/// Writes `scaled.npy` and `meta.json` (the trainer's dataset files) for the converged cells;
+/// returns what the summary says of them.
+fn write_training_images(spec: &GridSpec, cells: &[dataset::Cell], a: &Args) -> Result<serde_json::Value, CliError> {
+    let set = images::build(spec, cells, a.nodes).map_err(|e| CliError::Usage(format!("training images: {e}")))?;
+    let t_max_s = spec.tof_max_days * 86_400.0;
+    let ranges = images::ranges(&set, t_max_s);
+    let scaled = images::scaled(&set, t_max_s, &ranges);
+    let count = set.len();
+    let npy = a.out.join("scaled.npy");
+    crate::npy::write_f32(&npy, &[count, 1, images::ROWS, a.nodes], &scaled).map_err(|source| CliError::Npy {
+        path: npy.clone(),
+        source,
+    })?;
+    let (test, train): (Vec<usize>, Vec<usize>) = (0..count).partition(|i| i % 20 == 19);
+    let names = images::FAMILY.ranges();
+    let ranges_json: serde_json::Map<String, serde_json::Value> = names
+        .iter()
+        .zip(ranges.iter())
+        .map(|((name, _), r)| ((*name).to_string(), json!([r.min, r.max])))
+        .collect();
+    let units: serde_json::Map<String, serde_json::Value> =
+        names.iter().map(|(name, unit)| ((*name).to_string(), json!(unit))).collect();
+    let meta = json!({
+        "family": images::FAMILY.name(),
+        "rows": images::ROWS,
+        "row_names": traj_core::family::LOW_THRUST_ROWS.iter().map(|r| r.name).collect::<Vec<_>>(),
+        "nodes": a.nodes,
+        "count": count,
+        "t_max_s": t_max_s,
+        "ranges": ranges_json,
+        "range_units": units,
+        "split": {"train": train, "test": test},
+        "requests": set.requests.iter().map(|(d, t)| json!([d, t])).collect::<Vec<_>>(),
+        "spacecraft": {"m0_kg": spec.m0_kg, "thrust_n": spec.thrust_n, "isp_s": spec.isp_s},
+        "window": {"first_depart_mjd2000": spec.first_depart_mjd2000, "last_depart_mjd2000": spec.last_depart_mjd2000,
+                   "tof_min_days": spec.tof_min_days, "tof_max_days": spec.tof_max_days},
+    });
+    let path = a.out.join("meta.json");
+    atomic::write_atomic(&path, serde_json::to_string(&meta).expect("serialises").as_bytes()).map_err(|source| {
+        CliError::Io {
+            path: path.clone(),
+            source,
+        }
+    })?;
+    Ok(json!({"count": count, "nodes": a.nodes, "train": train.len(), "test": test.len()}))
 }
