@@ -186,6 +186,14 @@ impl Family {
         }
     }
 
+    /// The key of each scaling range in a dataset's `meta.json`: the quantity and its unit.
+    pub const fn range_keys(self) -> [&'static str; RANGES] {
+        match self {
+            Family::BallisticPlanar => ["t_s", "x_km", "y_km", "vx_km_s", "vy_km_s"],
+            Family::LowThrust => ["t_s", "position_km", "velocity_km_s", "mass_kg", "costates"],
+        }
+    }
+
     /// `Ok` when `self` is `expected`, else the [`WrongFamily`] that names both.
     pub const fn expect(self, expected: Family) -> Result<(), WrongFamily> {
         if self.code() == expected.code() {

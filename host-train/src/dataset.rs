@@ -26,7 +26,7 @@ pub const GENERATOR_VERSION: u32 = 1;
 pub const T_MAX_S: f64 = 270.0 * DAY_S;
 
 /// Rows of a trajectory: t (s), x, y (km), vx, vy (km/s).
-pub const ROW_NAMES: [&str; 5] = ["t_s", "x_km", "y_km", "vx_km_s", "vy_km_s"];
+pub const ROW_NAMES: [&str; 5] = traj_core::family::Family::BallisticPlanar.range_keys();
 
 /// What to generate.
 #[derive(Clone, Debug, PartialEq)]
@@ -312,6 +312,8 @@ pub enum ScalingError {
     NotARange(&'static str),
     /// A time scale that is not positive, or a range with `max <= min` (or NaN).
     Degenerate,
+    /// `family` names no problem family this build knows.
+    UnknownFamily,
 }
 
 impl fmt::Display for ScalingError {
@@ -320,18 +322,41 @@ impl fmt::Display for ScalingError {
             ScalingError::NoTimeScale => write!(f, "meta.json: no t_max_s"),
             ScalingError::NotARange(name) => write!(f, "meta.json: ranges.{name} is not [min, max]"),
             ScalingError::Degenerate => write!(f, "meta.json: degenerate scaling ranges"),
+            ScalingError::UnknownFamily => write!(
+                f,
+                "meta.json: family is not one of {}",
+                traj_core::family::Family::ALL
+                    .map(|f| format!("\"{}\"", f.name()))
+                    .join(", ")
+            ),
         }
     }
 }
 
 impl std::error::Error for ScalingError {}
 
+/// The problem family a dataset's `meta.json` (or a run's `scaling.json`) names: its `family`
+/// key, ballistic planar when absent (the files written before families had names).
+pub fn family_of(meta: &serde_json::Value) -> Result<traj_core::family::Family, ScalingError> {
+    use traj_core::family::Family;
+    match &meta["family"] {
+        serde_json::Value::Null => Ok(Family::BallisticPlanar),
+        serde_json::Value::String(name) => Family::ALL
+            .into_iter()
+            .find(|f| f.name() == name)
+            .ok_or(ScalingError::UnknownFamily),
+        _ => Err(ScalingError::UnknownFamily),
+    }
+}
+
 impl Scaling {
-    /// Reads the scaling from a dataset's `meta.json` (`t_max_s` and `ranges`).
+    /// Reads the scaling from a dataset's `meta.json` (`t_max_s` and `ranges`, keyed as the
+    /// family's [`range_keys`](traj_core::family::Family::range_keys)).
     pub fn from_meta(meta: &serde_json::Value) -> Result<Scaling, ScalingError> {
         let t_max_s = meta["t_max_s"].as_f64().ok_or(ScalingError::NoTimeScale)?;
+        let names = family_of(meta)?.range_keys();
         let mut ranges = [Range { min: 0.0, max: 0.0 }; 5];
-        for (range, name) in ranges.iter_mut().zip(ROW_NAMES) {
+        for (range, name) in ranges.iter_mut().zip(names) {
             let pair = &meta["ranges"][name];
             let (Some(min), Some(max)) = (pair[0].as_f64(), pair[1].as_f64()) else {
                 return Err(ScalingError::NotARange(name));

@@ -113,11 +113,11 @@ pub fn flat_header(run: &LoadedRun) -> Result<Header, FlatHeaderError> {
     let steps_per_level = field(cfg.langevin.steps_per_level, "Langevin steps per level")?;
     let ranges = run.scaling.ranges.map(|r| Range { min: r.min, max: r.max });
     let header = Header {
-        family: traj_core::weights::Family::BallisticPlanar,
+        family: run.family,
         architecture: Architecture::Ncsnv2,
         ngf: field(cfg.model.ngf, "ngf")?,
         channels: 1,
-        rows: 6,
+        rows: field(run.family.rows().len(), "rows")?,
         nodes: field(cfg.model.nodes, "nodes")?,
         schedule: Schedule {
             sigma_max: cfg.schedule.sigma_max,

@@ -222,8 +222,10 @@ mod tests {
     fn an_image_holds_the_transfer_and_its_first_column_restarts_the_solver() {
         // pykep's case A, solved from random starts.
         let p = Problem::PYKEP_CASE_A;
-        let r = random_restarts(&p, 6, 1, &SolveOptions::default(), |_, _| std::ops::ControlFlow::Continue(()))
-            .unwrap();
+        let r = random_restarts(&p, 6, 1, &SolveOptions::default(), |_, _| {
+            std::ops::ControlFlow::Continue(())
+        })
+        .unwrap();
         let best = r.best.unwrap();
         let shooting = Shooting::new(&p, SolveOptions::default().tol).unwrap();
         let img = transfer_image(&shooting, &best.x, best.eps, 8).unwrap();

@@ -114,17 +114,19 @@ impl Ncsnv2 {
 
     /// The score `s(x, sigma)`.
     ///
-    /// - `x`: `[B, 1, 6, nodes]`, the (noisy) scaled image, data in [0, 1]; mapped to
-    ///   `2x - 1` inside.
+    /// - `x`: `[B, 1, rows, nodes]`, the (noisy) scaled image, data in [0, 1]; mapped to
+    ///   `2x - 1` inside (rows even: 6 for the ballistic family, 16 for low-thrust).
     /// - `sigma`: `[B]`, each sample's noise level (> 0).
     ///
-    /// Returns `[B, 1, 6, nodes]`: the network output divided by `sigma`. Inputs must be on the
+    /// Returns `[B, 1, rows, nodes]`: the network output divided by `sigma`. Inputs must be on the
     /// VarStore's device and of its kind.
     pub fn forward(&self, x: &Tensor, sigma: &Tensor) -> Tensor {
         let size = x.size();
+        // The network is fully convolutional: any even row count (the family's) works; the
+        // ballistic family's is ROWS.
         assert!(
-            size.len() == 4 && size[1] == CHANNELS && size[2] == ROWS && size[3] == self.cfg.nodes,
-            "Ncsnv2::forward: x must be [B, {CHANNELS}, {ROWS}, {}], got {size:?}",
+            size.len() == 4 && size[1] == CHANNELS && size[2] >= 2 && size[2] % 2 == 0 && size[3] == self.cfg.nodes,
+            "Ncsnv2::forward: x must be [B, {CHANNELS}, rows (even, e.g. {ROWS}), {}], got {size:?}",
             self.cfg.nodes
         );
         let b = size[0];

@@ -58,7 +58,7 @@ pub fn normals(r: &mut SplitMix64, count: usize) -> Vec<f32> {
 pub struct Draw {
     /// Level index per sample.
     pub labels: Vec<i64>,
-    /// Standard normal noise, `[B, 1, 6, n]` flattened.
+    /// Standard normal noise, `[B, 1, rows, n]` flattened.
     pub noise: Vec<f32>,
 }
 
@@ -163,14 +163,18 @@ impl Batcher {
 
 /// A dataset folder loaded for training.
 pub struct TrainData {
-    /// Training images `[N_train, 1, 6, n]` (f32, on the device).
+    /// Training images `[N_train, 1, rows, n]` (f32, on the device).
     pub train: Tensor,
-    /// Test images `[N_test, 1, 6, n]` (f32, on the device).
+    /// Test images `[N_test, 1, rows, n]` (f32, on the device).
     pub test: Tensor,
-    /// `t_max_s` and `ranges` of meta.json, as they were.
+    /// `t_max_s`, `ranges`, `nodes`, `family` and `rows` of meta.json, as they were.
     pub scaling_json: serde_json::Value,
     /// The scaling.
     pub scaling: Scaling,
+    /// The problem family of the images.
+    pub family: traj_core::family::Family,
+    /// Image rows (the family's).
+    pub rows: i64,
 }
 
 fn bad(path: &Path, m: impl Into<String>) -> TrainError {
@@ -195,6 +199,11 @@ pub fn load(dir: &Path, nodes: i64, device: Device) -> Result<TrainData, TrainEr
     })?;
     let meta: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(&meta_path, e.to_string()))?;
     let scaling = Scaling::from_meta(&meta).map_err(|e| bad(&meta_path, e.to_string()))?;
+    let family = crate::dataset::family_of(&meta).map_err(|e| bad(&meta_path, e.to_string()))?;
+    let rows = family.rows().len();
+    if meta["rows"].as_u64().is_some_and(|r| r != rows as u64) {
+        return Err(bad(&meta_path, format!("rows must be {rows} for the {family} family")));
+    }
     let meta_nodes = meta["nodes"].as_i64().ok_or_else(|| bad(&meta_path, "no nodes"))?;
     if meta_nodes != nodes {
         return Err(TrainError::Config(format!(
@@ -217,10 +226,10 @@ pub fn load(dir: &Path, nodes: i64, device: Device) -> Result<TrainData, TrainEr
     let npy_path: PathBuf = dir.join("scaled.npy");
     let arr = crate::npy::read_f32(&npy_path).map_err(|e| bad(&npy_path, e.to_string()))?;
     let n = nodes as usize;
-    if arr.shape.len() != 4 || arr.shape[1..] != [1, 6, n] {
+    if arr.shape.len() != 4 || arr.shape[1..] != [1, rows, n] {
         return Err(bad(
             &npy_path,
-            format!("expected shape [count, 1, 6, {n}], got {:?}", arr.shape),
+            format!("expected shape [count, 1, {rows}, {n}], got {:?}", arr.shape),
         ));
     }
     let count = arr.shape[0] as i64;
@@ -230,21 +239,29 @@ pub fn load(dir: &Path, nodes: i64, device: Device) -> Result<TrainData, TrainEr
             format!("split indices must be in 0..{count} and the training split non-empty"),
         ));
     }
-    let all = Tensor::from_slice(&arr.data).reshape([count, 1, 6, nodes]);
+    let rows = rows as i64;
+    let all = Tensor::from_slice(&arr.data).reshape([count, 1, rows, nodes]);
     let take = |idx: &[i64]| all.index_select(0, &Tensor::from_slice(idx)).to_device(device);
-    let scaling_json = serde_json::json!({ "t_max_s": meta["t_max_s"], "ranges": meta["ranges"], "nodes": nodes });
+    let mut scaling_json = serde_json::json!({ "t_max_s": meta["t_max_s"], "ranges": meta["ranges"], "nodes": nodes });
+    // Ballistic runs keep the scaling.json they always had; others name their family.
+    if family != traj_core::family::Family::BallisticPlanar {
+        scaling_json["family"] = family.name().into();
+        scaling_json["rows"] = rows.into();
+    }
     Ok(TrainData {
         train: take(&train_idx),
         test: take(&test_idx),
         scaling_json,
         scaling,
+        family,
+        rows,
     })
 }
 
-/// `[B, 1, 6, n]` f32 on `device` from host data.
-pub fn to_image(data: &[f32], batch: usize, nodes: i64, device: Device) -> Tensor {
+/// `[B, 1, rows, n]` f32 on `device` from host data.
+pub fn to_image(data: &[f32], batch: usize, rows: i64, nodes: i64, device: Device) -> Tensor {
     Tensor::from_slice(data)
-        .reshape([batch as i64, 1, 6, nodes])
+        .reshape([batch as i64, 1, rows, nodes])
         .to_device(device)
         .to_kind(Kind::Float)
 }

@@ -85,6 +85,8 @@ pub struct LoadedRun {
     pub step: u64,
     /// The dataset's scaling (from the run's scaling.json).
     pub scaling: Scaling,
+    /// The problem family of the run's images (scaling.json's `family`, ballistic when absent).
+    pub family: traj_core::family::Family,
 }
 
 /// Reads a run's resolved `config.toml`.
@@ -124,6 +126,10 @@ pub fn load_run(run_dir: &Path, device: Device) -> Result<LoadedRun, TrainError>
         path: scaling_path.clone(),
         message: e.to_string(),
     })?;
+    let family = crate::dataset::family_of(&value).map_err(|e| TrainError::Checkpoint {
+        path: scaling_path.clone(),
+        message: e.to_string(),
+    })?;
     let mut vs = nn::VarStore::new(device);
     let model = Ncsnv2::new(&vs.root(), &config.model);
     copy_group(&vs, &ckpt, "ema", &run_dir.join(checkpoint::WEIGHTS))?;
@@ -134,6 +140,7 @@ pub fn load_run(run_dir: &Path, device: Device) -> Result<LoadedRun, TrainError>
         config,
         step: ckpt.step,
         scaling,
+        family,
     })
 }
 
@@ -476,10 +483,10 @@ impl EvalSet {
         let nodes = cfg.model.nodes;
         let n = cfg.eval_batch.min(data.test.size()[0] as usize);
         (cfg.eval_every > 0 && n > 0).then(|| {
-            let d = data::eval_draw(cfg.seed, n, cfg.schedule.levels, 6 * nodes as usize);
+            let d = data::eval_draw(cfg.seed, n, cfg.schedule.levels, (data.rows * nodes) as usize);
             EvalSet {
                 x: data.test.narrow(0, 0, n as i64),
-                z: data::to_image(&d.noise, n, nodes, device),
+                z: data::to_image(&d.noise, n, data.rows, nodes, device),
                 sigma: sigmas.index_select(0, &Tensor::from_slice(&d.labels).to_device(device)),
                 n: n as i64,
             }
@@ -568,7 +575,7 @@ pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Res
 
     // Fixed tensors.
     let nodes = cfg.model.nodes;
-    let per_sample = 6 * nodes as usize;
+    let per_sample = (data.rows * nodes) as usize;
     let sigmas_t =
         Tensor::from_slice(&cfg.schedule.sigmas().iter().map(|&s| s as f32).collect::<Vec<_>>()).to_device(device);
     let levels = cfg.schedule.levels;
@@ -623,7 +630,7 @@ pub fn train(out: &Path, start: Start, stop_at: Option<u64>, quiet: bool) -> Res
             cfg.level_focus,
             cfg.level_curriculum,
         );
-        let z = data::to_image(&d.noise, cfg.batch, nodes, device);
+        let z = data::to_image(&d.noise, cfg.batch, data.rows, nodes, device);
         let sig = sigmas_t.index_select(0, &Tensor::from_slice(&d.labels).to_device(device));
         let loss = dsm_loss(&model, &x, &z, &sig);
         let grads = Tensor::run_backward(&[&loss], &params, false, false);

@@ -245,14 +245,12 @@ fn write_training_images(spec: &GridSpec, cells: &[dataset::Cell], a: &Args) -> 
         source,
     })?;
     let (test, train): (Vec<usize>, Vec<usize>) = (0..count).partition(|i| i % 20 == 19);
-    let names = images::FAMILY.ranges();
-    let ranges_json: serde_json::Map<String, serde_json::Value> = names
+    let ranges_json: serde_json::Map<String, serde_json::Value> = images::FAMILY
+        .range_keys()
         .iter()
         .zip(ranges.iter())
-        .map(|((name, _), r)| ((*name).to_string(), json!([r.min, r.max])))
+        .map(|(key, r)| ((*key).to_string(), json!([r.min, r.max])))
         .collect();
-    let units: serde_json::Map<String, serde_json::Value> =
-        names.iter().map(|(name, unit)| ((*name).to_string(), json!(unit))).collect();
     let meta = json!({
         "family": images::FAMILY.name(),
         "rows": images::ROWS,
@@ -261,7 +259,6 @@ fn write_training_images(spec: &GridSpec, cells: &[dataset::Cell], a: &Args) -> 
         "count": count,
         "t_max_s": t_max_s,
         "ranges": ranges_json,
-        "range_units": units,
         "split": {"train": train, "test": test},
         "requests": set.requests.iter().map(|(d, t)| json!([d, t])).collect::<Vec<_>>(),
         "spacecraft": {"m0_kg": spec.m0_kg, "thrust_n": spec.thrust_n, "isp_s": spec.isp_s},
