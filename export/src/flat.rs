@@ -18,6 +18,7 @@ use crate::NamedTensor;
 
 /// Why a flat file could not be written or did not verify.
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub enum FlatError {
     /// The header would not pass the reader's checks (the field is named inside).
     Header(FormatError),

@@ -100,6 +100,7 @@ pub struct TensorSpec {
 
 /// Why a model could not be built or run.
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub enum OnnxError {
     /// `ngf`, `nodes` or a batch size out of range (the message says which and why).
     InvalidConfig(String),

@@ -39,6 +39,7 @@ const E5: [f64; 12] = [
 /// Why a propagation stopped early.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
 pub enum PropagationError {
     /// The state or its derivative became NaN or infinite (for example a radius of zero or
     /// a mass that reached zero).

@@ -33,6 +33,7 @@ type Matrix = [[f64; MAX_MS_UNKNOWNS]; MAX_MS_UNKNOWNS];
 /// Why a multiple-shooting request cannot be set up.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
 pub enum MultipleShootingError {
     /// The segment count is 0 or more than [`MAX_SEGMENTS`].
     Segments,

@@ -77,6 +77,7 @@ pub struct Problem {
 /// Which field of a [`Problem`] is wrong.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
 pub enum ProblemError {
     /// `mu_m3_s2` is not a positive finite number.
     Mu,

@@ -52,6 +52,7 @@ pub fn random_start(shooting: &Shooting, rng: &mut SplitMix64) -> [f64; MAX_UNKN
 /// Why a run of random starts cannot begin.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
 pub enum RestartsError {
     /// A field of the problem.
     Problem(ProblemError),

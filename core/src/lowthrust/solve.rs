@@ -80,6 +80,7 @@ pub const CHECK_NODES: usize = 65;
 /// Why a start did not give a solution.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
 pub enum Failure {
     /// Newton's method did not converge at smoothing level `eps` (the continuation could not
     /// go on).
