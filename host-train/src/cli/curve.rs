@@ -11,7 +11,7 @@ use serde::Serialize;
 use serde_json::{Value, json};
 
 use super::sample::{SamplerArg, sampler_name};
-use super::{CliError, Report, path_arg};
+use super::{CheckError, CliError, Report, path_arg};
 use crate::evaluate::PAPER_BAR;
 use crate::train::{self, checkpoint};
 
@@ -99,10 +99,10 @@ pub fn kept_checkpoints(run: &Path) -> Result<Vec<(u64, PathBuf)>, CliError> {
     Ok(kept)
 }
 
-fn mean_of(evaluation: &Value, field: &str) -> Result<f64, CliError> {
+fn mean_of(evaluation: &Value, field: &'static str) -> Result<f64, CliError> {
     evaluation["summary"][field]["mean"]
         .as_f64()
-        .ok_or_else(|| CliError::Compute(format!("the evaluation has no mean {field} (every sample failed?)")))
+        .ok_or(CliError::Check(CheckError::NoMean { field }))
 }
 
 fn wall_s(kept: &Path) -> Option<f64> {
@@ -226,7 +226,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         "seconds": t.elapsed().as_secs_f64(),
     });
     let json_path = out.join("curve.json");
-    let bytes = serde_json::to_vec_pretty(&json).map_err(|e| CliError::Compute(e.to_string()))?;
+    let bytes = serde_json::to_vec_pretty(&json).map_err(CliError::Json)?;
     crate::atomic::write_atomic(&json_path, &bytes).map_err(|source| CliError::Io {
         path: json_path.clone(),
         source,

@@ -7,9 +7,12 @@ use serde_json::json;
 use traj_core::constants::{AU_EPHEMERIS_M, MU_SUN_KM3_S2};
 use traj_core::metrics::{self, Propagator, TrajectoryView};
 
-use super::{CliError, Report};
+use super::{CheckError, CliError, Report};
 use crate::dataset::{self, Dataset, DatasetConfig, GENERATOR_VERSION, ROW_NAMES, T_MAX_S};
 use crate::{atomic, npy};
+
+/// The largest DRN the generated dataset may show (its arcs are exact, so this bounds rounding).
+const MAX_DRN: f64 = 1e-12;
 
 /// Arguments of `traj dataset`.
 #[derive(clap::Args, Debug)]
@@ -34,9 +37,12 @@ pub fn max_drn(ds: &Dataset) -> Result<f64, CliError> {
     let mut worst = 0.0_f64;
     for i in 0..ds.count() {
         crate::interrupt::check()?;
-        let view = TrajectoryView::new(ds.trajectory(i), ds.nodes).map_err(|e| CliError::Compute(e.to_string()))?;
-        let d =
-            metrics::drn(&view, &Propagator::Kepler).map_err(|e| CliError::Compute(format!("transfer {i}: {e}")))?;
+        let view = TrajectoryView::new(ds.trajectory(i), ds.nodes)
+            .map_err(|source| CliError::Metric { transfer: None, source })?;
+        let d = metrics::drn(&view, &Propagator::Kepler).map_err(|source| CliError::Metric {
+            transfer: Some(i),
+            source,
+        })?;
         worst = worst.max(d);
     }
     Ok(worst)
@@ -112,7 +118,7 @@ pub fn write(ds: &Dataset, cfg: &DatasetConfig, out: &Path) -> Result<(), CliErr
         source,
     })?;
     let meta_path = out.join("meta.json");
-    let meta = serde_json::to_vec_pretty(&meta_json(ds, cfg)).map_err(|e| CliError::Compute(e.to_string()))?;
+    let meta = serde_json::to_vec_pretty(&meta_json(ds, cfg)).map_err(CliError::Json)?;
     atomic::write_atomic(&meta_path, &meta).map_err(|e| io(&meta_path, e))?;
     Ok(())
 }
@@ -142,10 +148,11 @@ pub fn run(args: &Args, quiet: bool) -> Result<Report, CliError> {
     } else {
         let t = Instant::now();
         let d = max_drn(&ds)?;
-        if d > 1e-12 {
-            return Err(CliError::Compute(format!(
-                "dataset check failed: max DRN {d:e} > 1e-12"
-            )));
+        if d > MAX_DRN {
+            return Err(CliError::Check(CheckError::DatasetDrn {
+                max_drn: d,
+                limit: MAX_DRN,
+            }));
         }
         (Some(d), t.elapsed().as_secs_f64())
     };

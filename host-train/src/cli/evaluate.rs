@@ -164,7 +164,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     extra.insert("figures".into(), json!(figures));
     extra.insert("traj_version".into(), json!(env!("CARGO_PKG_VERSION")));
     let report = eval.to_json(extra);
-    let bytes = serde_json::to_vec_pretty(&report).map_err(|e| CliError::Compute(e.to_string()))?;
+    let bytes = serde_json::to_vec_pretty(&report).map_err(CliError::Json)?;
     atomic::write_atomic(&json_path, &bytes).map_err(|source| CliError::Io {
         path: json_path.clone(),
         source,

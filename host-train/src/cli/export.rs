@@ -20,7 +20,7 @@ use traj_core::weights::{Dtype, Header, WeightsView};
 use traj_export::flat::AlignedBytes;
 use traj_export::{NamedTensor, flat, onnx};
 
-use super::{CliError, Report};
+use super::{CheckError, CliError, Report};
 use crate::dataset::SplitMix64;
 #[cfg(feature = "torch")]
 use crate::train::{LoadedRun, load_run};
@@ -124,9 +124,11 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
 
 #[cfg(feature = "torch")]
 fn from_run(run: &Path) -> Result<Source, CliError> {
-    let loaded = load_run(run, tch::Device::Cpu).map_err(|e| CliError::Compute(e.to_string()))?;
-    let tensors =
-        crate::export::named_tensors(&loaded.vs).map_err(|e| CliError::Compute(format!("reading the weights: {e}")))?;
+    let loaded = load_run(run, tch::Device::Cpu).map_err(|source| CliError::Train { run: None, source })?;
+    let tensors = crate::export::named_tensors(&loaded.vs).map_err(|source| CliError::Tch {
+        what: Some("reading the weights"),
+        source,
+    })?;
     let header = header_for(&loaded)?;
     Ok(Source {
         header,
@@ -149,13 +151,17 @@ fn from_flat(path: &Path) -> Result<Source, CliError> {
         source,
     })?;
     let bytes = AlignedBytes::copy_from(&raw);
-    let view = WeightsView::from_bytes(bytes.as_slice())
-        .map_err(|e| CliError::Compute(format!("{}: not a valid weight file: {e}", path.display())))?;
+    let view = WeightsView::from_bytes(bytes.as_slice()).map_err(|source| CliError::Weights {
+        file: path.display().to_string(),
+        source,
+    })?;
     let mut tensors = Vec::new();
     for (name, t) in view.tensors() {
         let mut data = vec![0.0f32; t.len()];
-        t.widen_into(&mut data)
-            .map_err(|e| CliError::Compute(format!("{name}: {e}")))?;
+        t.widen_into(&mut data).map_err(|source| CliError::Tensor {
+            name: name.to_owned(),
+            source,
+        })?;
         let shape = t.shape.dims().iter().map(|&d| d as usize).collect();
         tensors.push(NamedTensor {
             name: name.to_owned(),
@@ -174,7 +180,7 @@ fn from_flat(path: &Path) -> Result<Source, CliError> {
 /// [`crate::export::flat_header`] as a CLI error.
 #[cfg(feature = "torch")]
 pub fn header_for(run: &LoadedRun) -> Result<Header, CliError> {
-    crate::export::flat_header(run).map_err(|e| CliError::Compute(e.to_string()))
+    crate::export::flat_header(run).map_err(CliError::FlatHeader)
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<(), CliError> {
@@ -197,9 +203,14 @@ fn export_flat(args: &Args, source: &Source) -> Result<Report, CliError> {
         DtypeArg::F16 => Dtype::F16,
         DtypeArg::F32 => Dtype::F32,
     };
-    let bytes = flat::write(&header, tensors, dtype).map_err(|e| CliError::Compute(format!("flat export: {e}")))?;
-    let check = flat::verify(&bytes, tensors)
-        .map_err(|e| CliError::Compute(format!("flat export failed its reload check: {e}")))?;
+    let bytes = flat::write(&header, tensors, dtype).map_err(|source| CliError::Flat {
+        what: "flat export",
+        source,
+    })?;
+    let check = flat::verify(&bytes, tensors).map_err(|source| CliError::Flat {
+        what: "flat export failed its reload check",
+        source,
+    })?;
     write_file(&args.out, &bytes)?;
     let dtype_name = if dtype == Dtype::F16 { "f16" } else { "f32" };
     let json = json!({
@@ -247,17 +258,24 @@ fn reference_forward(
 ) -> Result<Vec<f32>, CliError> {
     match reference {
         #[cfg(feature = "torch")]
-        Reference::Tch(loaded) => crate::export::tch_forward_f32(&loaded.model, x, sigma, batch, nodes)
-            .map_err(|e| CliError::Compute(format!("tch forward: {e}"))),
+        Reference::Tch(loaded) => {
+            crate::export::tch_forward_f32(&loaded.model, x, sigma, batch, nodes).map_err(|source| CliError::Tch {
+                what: Some("tch forward"),
+                source,
+            })
+        }
         Reference::Core(bytes) => {
-            let compute = |e: &dyn std::fmt::Display| CliError::Compute(format!("traj-core forward: {e}"));
-            let view = WeightsView::from_bytes(bytes.as_slice()).map_err(|e| compute(&e))?;
-            let net = Ncsnv2::new(&view).map_err(|e| compute(&e))?;
+            let forward = |e: traj_core::Error| CliError::Network {
+                what: "traj-core forward",
+                source: e,
+            };
+            let view = WeightsView::from_bytes(bytes.as_slice()).map_err(|e| forward(e.into()))?;
+            let net = Ncsnv2::new(&view).map_err(|e| forward(e.into()))?;
             let mut scratch = vec![0.0f32; Ncsnv2::scratch_len(net.ngf(), nodes)];
             let len = 6 * nodes;
             let mut out = vec![0.0f32; batch * len];
             for ((x, out), &s) in x.chunks_exact(len).zip(out.chunks_exact_mut(len)).zip(sigma) {
-                net.forward(x, s, &mut scratch, out).map_err(|e| compute(&e))?;
+                net.forward(x, s, &mut scratch, out).map_err(|e| forward(e.into()))?;
             }
             Ok(out)
         }
@@ -271,7 +289,7 @@ fn check_onnx(source: &Source, model_bytes: &[u8], batches: usize, seed: u64) ->
     const BATCH: usize = 4;
     let nodes = source.header.nodes as usize;
     let tract =
-        onnx::TractModel::load(model_bytes, BATCH, nodes).map_err(|e| CliError::Compute(format!("tract: {e}")))?;
+        onnx::TractModel::load(model_bytes, BATCH, nodes).map_err(|source| CliError::Onnx { what: "tract", source })?;
     let schedule = &source.header.schedule;
     let (lo, hi) = (schedule.sigma_min.ln(), schedule.sigma_max.ln());
     let mut rng = SplitMix64::new(seed);
@@ -283,14 +301,14 @@ fn check_onnx(source: &Source, model_bytes: &[u8], batches: usize, seed: u64) ->
         let want = reference_forward(&source.reference, &x, &sigma, BATCH, nodes)?;
         let got = tract
             .run(&x, &sigma)
-            .map_err(|e| CliError::Compute(format!("tract: {e}")))?;
+            .map_err(|source| CliError::Onnx { what: "tract", source })?;
         let scale = want.iter().fold(0.0f64, |m, v| m.max(f64::from(v.abs())));
         let diff = want
             .iter()
             .zip(&got)
             .fold(0.0f64, |m, (a, b)| m.max(f64::from((a - b).abs())));
         if !(diff.is_finite() && scale > 0.0) {
-            return Err(CliError::Compute("ONNX check: non-finite or all-zero output".into()));
+            return Err(CliError::Check(CheckError::OnnxOutput));
         }
         worst_rel = worst_rel.max(diff / scale);
         worst_abs = worst_abs.max(diff);
@@ -306,14 +324,20 @@ fn export_onnx(args: &Args, source: &Source) -> Result<Report, CliError> {
     }
     let h = &source.header;
     let cfg = onnx::OnnxConfig::new(h.ngf as usize, h.nodes as usize);
-    let model = onnx::ncsnv2_model(cfg, &source.tensors).map_err(|e| CliError::Compute(format!("ONNX export: {e}")))?;
-    let bytes = onnx::write(&model).map_err(|e| CliError::Compute(format!("ONNX export: {e}")))?;
+    let onnx_export = |e| CliError::Onnx {
+        what: "ONNX export",
+        source: e,
+    };
+    let model = onnx::ncsnv2_model(cfg, &source.tensors).map_err(onnx_export)?;
+    let bytes = onnx::write(&model).map_err(onnx_export)?;
     let (rel, abs) = check_onnx(source, &bytes, args.check_batches, args.check_seed)?;
     let reference = source.reference.name();
     if rel > ONNX_MAX_REL_ERROR {
-        return Err(CliError::Compute(format!(
-            "ONNX export failed its check: tract differs from {reference} by {rel:.3e} (relative), more than {ONNX_MAX_REL_ERROR:e}; nothing written"
-        )));
+        return Err(CliError::Check(CheckError::OnnxDiffers {
+            reference,
+            rel,
+            limit: ONNX_MAX_REL_ERROR,
+        }));
     }
     write_file(&args.out, &bytes)?;
     let json: Value = json!({

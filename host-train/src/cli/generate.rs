@@ -281,8 +281,10 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         source,
     })?;
     let bytes = traj_export::flat::AlignedBytes::copy_from(&raw);
-    let view = WeightsView::from_bytes(bytes.as_slice())
-        .map_err(|e| CliError::Compute(format!("{}: not a valid weight file: {e}", weights.display())))?;
+    let view = WeightsView::from_bytes(bytes.as_slice()).map_err(|source| CliError::Weights {
+        file: weights.display().to_string(),
+        source,
+    })?;
     let plan = plan(args, date, threads, &view)?;
     let Plan {
         target,
@@ -309,13 +311,16 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
             eprintln!("  {done}/{count} guesses, {seconds:.1} s");
         }
     };
-    let drawn = generate::generate(&view, &request, &progress).map_err(|e| CliError::Compute(e.to_string()))?;
+    let drawn =
+        generate::generate(&view, &request, &progress).map_err(|source| CliError::Generate { guess: None, source })?;
     let per = 5 * n;
     let checks: Vec<GuessCheck> = drawn
         .trajectories
         .chunks_exact(per)
         .enumerate()
-        .map(|(j, g)| generate::check(g, n, &target, tof_s).map_err(|e| CliError::Compute(format!("guess {j}: {e}"))))
+        .map(|(j, g)| {
+            generate::check(g, n, &target, tof_s).map_err(|source| CliError::Generate { guess: Some(j), source })
+        })
         .collect::<Result<_, _>>()?;
 
     let out = args.out.clone().unwrap_or_else(|| default_out(&args.depart, tof_days));
@@ -394,7 +399,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         "guesses": guesses_path, "refined": refined_data.as_ref().map(|(_, p)| p), "figure": figure,
         "generate_json": json_path, "per_guess": per_guess,
     });
-    let bytes = serde_json::to_vec_pretty(&report).map_err(|e| CliError::Compute(e.to_string()))?;
+    let bytes = serde_json::to_vec_pretty(&report).map_err(CliError::Json)?;
     atomic::write_atomic(&json_path, &bytes).map_err(|source| CliError::Io {
         path: json_path.clone(),
         source,

@@ -59,7 +59,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         };
         lambert::solve_multi_rev(r1, r2, args.tof_s, args.mu, direction, args.revs, branch)
     }
-    .map_err(|e| CliError::Compute(e.to_string()))?;
+    .map_err(CliError::Lambert)?;
     let angle_deg = lambert::transfer_angle_rad(r1, r2, direction) / RAD_PER_DEG;
     Ok(Report {
         json: json!({

@@ -9,6 +9,7 @@ mod curve;
 mod dataset;
 mod drn;
 mod ephem;
+mod error;
 mod evaluate;
 mod export;
 mod generate;
@@ -22,10 +23,10 @@ mod train;
 #[cfg(feature = "torch")]
 mod train_and_export;
 
-use std::fmt;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use clap::{Parser, Subcommand};
+pub use error::{CheckError, CliError};
 
 /// What a subcommand produced.
 pub struct Report {
@@ -34,69 +35,6 @@ pub struct Report {
     /// The same result for people.
     pub text: String,
 }
-
-/// Why a subcommand failed.
-#[derive(Debug)]
-pub enum CliError {
-    /// The arguments are wrong (the message says how).
-    Usage(String),
-    /// A file could not be read or written.
-    Io { path: PathBuf, source: std::io::Error },
-    /// A .npy file is malformed or of the wrong shape.
-    Npy {
-        path: PathBuf,
-        source: crate::npy::NpyError,
-    },
-    /// Dataset generation failed.
-    Dataset(crate::dataset::DatasetError),
-    /// A computation in traj-core failed.
-    Compute(String),
-    /// Ctrl-C stopped the command ([`crate::interrupt`]); the message says what was kept.
-    Interrupted(String),
-}
-
-impl From<crate::interrupt::Interrupted> for CliError {
-    fn from(_: crate::interrupt::Interrupted) -> Self {
-        CliError::Interrupted("stopped before writing its outputs; nothing was changed".into())
-    }
-}
-
-impl From<crate::figures::FigureError> for CliError {
-    fn from(e: crate::figures::FigureError) -> Self {
-        CliError::Compute(e.to_string())
-    }
-}
-
-impl From<crate::evaluate::reference::ReferenceError> for CliError {
-    fn from(e: crate::evaluate::reference::ReferenceError) -> Self {
-        use crate::evaluate::reference::ReferenceError;
-        match e {
-            ReferenceError::Io { path, source } => CliError::Io { path, source },
-            ReferenceError::Npy { path, source } => CliError::Npy { path, source },
-            e @ ReferenceError::NotADataset { .. } => CliError::Usage(e.to_string()),
-        }
-    }
-}
-
-impl fmt::Display for CliError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            CliError::Usage(m) => write!(f, "{m}"),
-            CliError::Io { path, source } => write!(f, "{}: {source}", path.display()),
-            // The reader's I/O errors already name the file.
-            CliError::Npy {
-                source: source @ crate::npy::NpyError::Io(_),
-                ..
-            } => write!(f, "{source}"),
-            CliError::Npy { path, source } => write!(f, "{}: {source}", path.display()),
-            CliError::Dataset(e) => write!(f, "{e}"),
-            CliError::Compute(m) => write!(f, "{m}"),
-            CliError::Interrupted(m) => write!(f, "{}: {m}", crate::interrupt::Interrupted),
-        }
-    }
-}
-
-impl std::error::Error for CliError {}
 
 /// Initial guesses for ballistic Earth->Mars transfers: astrodynamics, the paper's dataset,
 /// and (with later releases) diffusion-model training, sampling and evaluation.

@@ -240,7 +240,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         "threads": threads, "dataset": dataset_used, "table": table, "per_guess": all,
         "refined": refined_path, "figure": figure, "refine_json": json_path,
     });
-    let bytes = serde_json::to_vec_pretty(&report).map_err(|e| CliError::Compute(e.to_string()))?;
+    let bytes = serde_json::to_vec_pretty(&report).map_err(CliError::Json)?;
     atomic::write_atomic(&json_path, &bytes).map_err(|source| CliError::Io {
         path: json_path.clone(),
         source,

@@ -107,7 +107,7 @@ fn cli_error(e: TrainError) -> CliError {
     match e {
         TrainError::Io { path, source } => CliError::Io { path, source },
         TrainError::Config(_) => CliError::Usage(e.to_string()),
-        other => CliError::Compute(other.to_string()),
+        source => CliError::Train { run: None, source },
     }
 }
 

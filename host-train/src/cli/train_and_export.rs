@@ -16,7 +16,7 @@ use std::time::Instant;
 use clap::ValueEnum;
 use serde_json::{Value, json};
 
-use super::{CliError, Report, path_arg, stage};
+use super::{CheckError, CliError, Report, path_arg, stage};
 use crate::train::recipe::{self, Recipe, RecipeError, Stage};
 
 /// A built-in recipe.
@@ -288,8 +288,12 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         let text = loaded.config_text(config_file)?;
         std::fs::create_dir_all(&configs_dir).map_err(|e| io(&configs_dir, e))?;
         crate::atomic::write_atomic(&config_path, text.as_bytes()).map_err(|e| io(&config_path, e))?;
-        let state =
-            |dir: &Path| recipe::run_state(dir).map_err(|e| CliError::Compute(format!("{}: {e}", dir.display())));
+        let state = |dir: &Path| {
+            recipe::run_state(dir).map_err(|source| CliError::Train {
+                run: Some(dir.to_path_buf()),
+                source,
+            })
+        };
         let mut before = state(&dir)?;
         for (j, seg) in segments.iter().enumerate() {
             let index = first + j;
@@ -331,12 +335,11 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
                 };
                 let after = state(&dir)?;
                 if after.is_none_or(|a| a.step != seg.end_step()) {
-                    return Err(CliError::Compute(format!(
-                        "stage {}: the run in {} did not reach step {}",
-                        seg.name,
-                        dir.display(),
-                        seg.end_step()
-                    )));
+                    return Err(CliError::Check(CheckError::StageStep {
+                        stage: seg.name.clone(),
+                        dir: dir.clone(),
+                        step: seg.end_step(),
+                    }));
                 }
                 entry["ran"] = json!(true);
                 entry["step"] = v["step"].clone();
@@ -374,7 +377,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         });
     }
     let model = crate::train::read_run_config(&train_dir)
-        .map_err(|e| CliError::Compute(e.to_string()))?
+        .map_err(|source| CliError::Train { run: None, source })?
         .model;
     // The exports' file stem, as `models/<stem>/<stem>-f16.trajw` names the shipped ones.
     let stem = format!("ncsnv2-ngf{}-n{}", model.ngf, model.nodes);

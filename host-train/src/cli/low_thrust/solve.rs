@@ -251,8 +251,10 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let nodes = match &restarts.best {
         Some(best) => {
             let mut nodes = vec![Node::default(); NODES];
-            sample(&shooting, &best.x, best.eps, &mut nodes)
-                .map_err(|e| CliError::Compute(format!("sampling the converged transfer: {e}")))?;
+            sample(&shooting, &best.x, best.eps, &mut nodes).map_err(|source| CliError::LowThrust {
+                what: "sampling the converged transfer",
+                source,
+            })?;
             Some(nodes)
         }
         None => None,
@@ -333,7 +335,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     if best.is_none() {
         report["reason"] = json!(reason);
     }
-    let bytes = serde_json::to_vec_pretty(&report).map_err(|e| CliError::Compute(e.to_string()))?;
+    let bytes = serde_json::to_vec_pretty(&report).map_err(CliError::Json)?;
     atomic::write_atomic(&json_path, &bytes).map_err(io_error(&json_path))?;
     // Every output above is renamed into place only now (`atomic::Group`).
     group.commit().map_err(io_error(&out))?;

@@ -38,12 +38,17 @@ fn load_weights(args: &Args) -> Result<(AlignedBytes, String), CliError> {
         )),
         #[cfg(feature = "torch")]
         (None, Some(run_dir)) => {
-            let loaded = train::load_run(run_dir, tch::Device::Cpu)
-                .map_err(|e| CliError::Compute(format!("{}: {e}", run_dir.display())))?;
+            let loaded = train::load_run(run_dir, tch::Device::Cpu).map_err(|source| CliError::Train {
+                run: Some(run_dir.clone()),
+                source,
+            })?;
             let header = crate::cli::export::header_for(&loaded)?;
-            let tensors = crate::export::named_tensors(&loaded.vs).map_err(|e| CliError::Compute(e.to_string()))?;
-            let file = traj_export::flat::write(&header, &tensors, Dtype::F32)
-                .map_err(|e| CliError::Compute(format!("converting the run's weights: {e}")))?;
+            let tensors =
+                crate::export::named_tensors(&loaded.vs).map_err(|source| CliError::Tch { what: None, source })?;
+            let file = traj_export::flat::write(&header, &tensors, Dtype::F32).map_err(|source| CliError::Flat {
+                what: "converting the run's weights",
+                source,
+            })?;
             Ok((
                 AlignedBytes::copy_from(&file),
                 format!("{} (EMA, f32)", run_dir.display()),
@@ -176,8 +181,10 @@ pub(super) fn run(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
         ));
     }
     let (bytes, source) = load_weights(args)?;
-    let view = WeightsView::from_bytes(bytes.as_slice())
-        .map_err(|e| CliError::Compute(format!("{source}: not a valid weight file: {e}")))?;
+    let view = WeightsView::from_bytes(bytes.as_slice()).map_err(|e| CliError::Weights {
+        file: source.clone(),
+        source: e,
+    })?;
     let h = *view.header();
     let settings = langevin_settings(args, &h.schedule)?;
     let threads = match args.threads {
@@ -208,7 +215,7 @@ pub(super) fn run(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
     let drawn = sample_core_with(
         &view, &sampler, None, None, args.seed, args.count, threads, kernels, &progress,
     )
-    .map_err(|e| CliError::Compute(e.to_string()))?;
+    .map_err(CliError::Sampling)?;
     crate::interrupt::check()?;
     npy::write_f64(&args.out, &[args.count, 5, drawn.nodes], &drawn.trajectories).map_err(|source| CliError::Npy {
         path: args.out.clone(),

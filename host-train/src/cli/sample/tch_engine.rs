@@ -14,7 +14,7 @@ use crate::train::{self, LoadedRun};
 fn sample_error(e: SampleError) -> CliError {
     match e {
         SampleError::Config(m) => CliError::Usage(m),
-        other => CliError::Compute(other.to_string()),
+        other => CliError::TchSampling(other),
     }
 }
 
@@ -60,8 +60,7 @@ fn write_outputs(args: &Args, generated: &Generated, cfg: &SamplerConfig) -> Res
         // Which state each snapshot is, for `traj evaluate`'s panel titles.
         let labels = cfg.snapshot_labels().map_err(sample_error)?;
         let sidecar = snapshot_labels_path(path);
-        let text =
-            serde_json::to_vec_pretty(&json!({ "labels": labels })).map_err(|e| CliError::Compute(e.to_string()))?;
+        let text = serde_json::to_vec_pretty(&json!({ "labels": labels })).map_err(CliError::Json)?;
         crate::atomic::write_atomic(&sidecar, &text).map_err(|source| CliError::Io {
             path: sidecar.clone(),
             source,
@@ -146,7 +145,10 @@ pub(super) fn run(args: &Args) -> Result<Report, CliError> {
         }
         tch::set_num_threads(t as i32);
     }
-    let run = train::load_run(run_dir, device).map_err(|e| CliError::Compute(format!("{}: {e}", run_dir.display())))?;
+    let run = train::load_run(run_dir, device).map_err(|source| CliError::Train {
+        run: Some(run_dir.to_path_buf()),
+        source,
+    })?;
     let cfg = sampler_config(args, &run);
     let evaluations = cfg.evaluations().map_err(sample_error)?;
     let levels = cfg.visited_levels().map_err(sample_error)?.len();
