@@ -49,6 +49,8 @@ fn bits(t: &traj_trajectory) -> Vec<u64> {
 fn every_status_has_its_own_sentence() {
     let mut seen = std::collections::HashSet::new();
     for code in 0..=14u32 {
+        // SAFETY: `traj_error_message` returns a pointer to a static, NUL-terminated string for
+        // every status value, valid for the whole program and never written.
         let text = unsafe { CStr::from_ptr(traj_error_message(code)) }
             .to_str()
             .unwrap()
@@ -56,6 +58,7 @@ fn every_status_has_its_own_sentence() {
         assert!(text.len() > 6 && text != "unknown status code", "{code}: {text}");
         assert!(seen.insert(text), "status {code} repeats a message");
     }
+    // SAFETY: as above (unknown values get a static sentence too).
     let unknown = unsafe { CStr::from_ptr(traj_error_message(15)) };
     assert_eq!(unknown.to_str().unwrap(), "unknown status code");
     assert_eq!(traj_version(), 0x00_01_00);

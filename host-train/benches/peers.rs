@@ -165,6 +165,7 @@ fn two_core_peak_avx512() -> f64 {
     std::thread::scope(|s| {
         // SAFETY: the CPU has AVX-512F and FMA (checked above).
         let a = s.spawn(|| unsafe { peak_avx512_fma() });
+        // SAFETY: as for `a`.
         let b = s.spawn(|| unsafe { peak_avx512_fma() });
         a.join().expect("peak thread") + b.join().expect("peak thread")
     })
