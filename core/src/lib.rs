@@ -110,6 +110,9 @@
 #![cfg_attr(not(any(test, feature = "host-simd")), no_std)]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
+// A library reports through its return values: it never prints or ends the process (its unit
+// tests may print).
+#![cfg_attr(not(test), deny(clippy::print_stdout, clippy::print_stderr, clippy::exit))]
 
 pub mod arch;
 pub mod conditioning;

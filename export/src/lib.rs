@@ -14,6 +14,9 @@
 //! from a training run and checks what was written against the tch forward pass.
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
+// A library reports through its return values: it never prints or ends the process (its unit
+// tests may print).
+#![cfg_attr(not(test), deny(clippy::print_stdout, clippy::print_stderr, clippy::exit))]
 
 pub mod flat;
 pub mod onnx;

@@ -28,7 +28,9 @@
 //! start-up is reported, never sampled from.
 //!
 //! The `unsafe` here is the boundary itself: turning the caller's pointers into references
-//! after checking them for null, as every C interface must.
+//! after checking them for null, as every C interface must. Each `#[unsafe(no_mangle)]`
+//! exports a function under its C name; every name starts with `traj_`, this library's
+//! prefix, so none clashes with another symbol of the program.
 #![cfg_attr(target_os = "none", no_std)]
 #![allow(non_camel_case_types)]
 // The `extern "C"` functions are the C boundary: each pointer is checked for null before it is
@@ -36,6 +38,9 @@
 // functions are not `unsafe fn` for Rust callers either.
 #![allow(clippy::not_unsafe_ptr_arg_deref)]
 #![warn(missing_docs)]
+// A library reports through its return values: it never prints or ends the process (its unit
+// tests may print).
+#![cfg_attr(not(test), deny(clippy::print_stdout, clippy::print_stderr, clippy::exit))]
 
 use core::ffi::c_char;
 

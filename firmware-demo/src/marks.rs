@@ -16,6 +16,8 @@ use core::sync::atomic::{AtomicU32, Ordering};
 static PASSED: AtomicU32 = AtomicU32::new(0);
 
 /// A phase boundary (`id` names it in the code; the plugin sees only the order).
+// Exported unmangled (an unsafe attribute): sound because nothing else in the firmware
+// defines a `traj_fw_mark` symbol.
 #[unsafe(no_mangle)]
 #[inline(never)]
 pub extern "C" fn traj_fw_mark(id: u32) {

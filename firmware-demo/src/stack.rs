@@ -20,6 +20,8 @@ const MARGIN: usize = 256;
 /// The deepest high-water mark of the phases ended so far ([`end_phase`] repaints).
 static DEEPEST: AtomicUsize = AtomicUsize::new(0);
 
+// The declarations are sound: cortex-m-rt's `link.x` defines both symbols, and their type is
+// never relied on, because only their addresses are taken (`&raw const`), never their values.
 unsafe extern "C" {
     /// Top of the stack (exclusive), from cortex-m-rt's `link.x`.
     static _stack_start: u32;

@@ -285,6 +285,10 @@ pub(crate) const MAX_HALO: usize = 8;
 /// With `FUSED` (the AVX2 and AVX-512 builds) as two AVX `vmaxps`: written as a loop, LLVM
 /// vectorises the pooling loops across values with gathers and scatters (3x slower).
 #[inline(always)]
+#[allow(
+    clippy::multiple_unsafe_ops_per_block,
+    reason = "the loads, maxima and stores of the two halves share one justification"
+)]
 fn max_assign<const FUSED: bool>(a: &mut Lanes, b: &Lanes) {
     #[cfg(target_arch = "x86_64")]
     if FUSED {
