@@ -179,8 +179,9 @@ pub fn test(args: &[String]) -> Result<ExitCode, String> {
 }
 
 /// `cargo fmt --check` and, with warnings denied, clippy (all targets) and rustdoc (no
-/// dependencies) over the workspace, the inference-only `traj-host`, `firmware-demo` and
-/// `traj-ffi`. Every check runs; the step fails if any did.
+/// dependencies) over the workspace, the inference-only `traj-host`, `firmware-demo` (with
+/// its default features and with all of them: `low-thrust` compiles other modules) and
+/// `traj-ffi`: every target with `unsafe` code. Every check runs; the step fails if any did.
 fn lints() -> Result<Outcome, String> {
     let deny = ["--", "-D", "warnings"];
     let ffi = ["--manifest-path", "ffi/Cargo.toml"];
@@ -209,6 +210,13 @@ fn lints() -> Result<Outcome, String> {
             false,
         ),
         (true, [&["clippy", "--release"][..], &deny].concat(), false),
+        // With every feature: the `low-thrust` build's own `main` and modules (seconds: the
+        // dependencies are checked already).
+        (
+            true,
+            [&["clippy", "--release", "--all-features"][..], &deny].concat(),
+            false,
+        ),
         (false, [&["clippy", "--all-targets"][..], &ffi, &deny].concat(), false),
         (false, vec!["doc", "--workspace", "--no-deps"], true),
         (true, vec!["doc", "--release", "--no-deps"], true),
@@ -599,5 +607,36 @@ mod tests {
     #[test]
     fn main_job_is_train_and_export() {
         assert_eq!(MAIN_JOB_ARGS.first(), Some(&"train-and-export"));
+    }
+
+    /// `ffi/` and `firmware-demo/` are their own workspaces, so their manifests repeat the
+    /// root's `[workspace.lints]`: the three must not drift apart.
+    #[test]
+    fn the_three_workspaces_have_the_same_lints() {
+        let root = lint_levels("Cargo.toml", "workspace.lints");
+        assert!(root.contains(&r#"clippy.undocumented_unsafe_blocks = "deny""#.to_owned()));
+        for manifest in ["ffi/Cargo.toml", "firmware-demo/Cargo.toml"] {
+            assert_eq!(lint_levels(manifest, "lints"), root, "{manifest}");
+        }
+    }
+
+    /// `group.lint = "level"` for each line of the `[PREFIX.group]` tables of `manifest`
+    /// (relative to the repository root), sorted, without comments.
+    fn lint_levels(manifest: &str, prefix: &str) -> Vec<String> {
+        let text = std::fs::read_to_string(paths::repo_root().join(manifest)).unwrap();
+        let mut group = None;
+        let mut levels = Vec::new();
+        for line in text.lines().map(str::trim) {
+            if let Some(header) = line.strip_prefix('[').and_then(|l| l.strip_suffix(']')) {
+                group = header.strip_prefix(prefix).and_then(|g| g.strip_prefix('.'));
+            } else if let Some(group) = group
+                && !line.is_empty()
+                && !line.starts_with('#')
+            {
+                levels.push(format!("{group}.{line}"));
+            }
+        }
+        levels.sort();
+        levels
     }
 }
