@@ -245,10 +245,9 @@ mod tests {
         // lambda0 constant; the first column is the decision vector.
         assert!((0..n).all(|k| at(15, k) == best.x[7]));
         let mut x = [0.0; 9];
-        for j in 0..7 {
-            x[j] = at(8 + j, 0);
+        for (j, v) in x.iter_mut().take(8).enumerate() {
+            *v = at(8 + j, 0);
         }
-        x[7] = at(15, 0);
         assert_eq!(&x[..8], &best.x[..8]);
         let again = traj_core::lowthrust::solve_from(
             &p,
