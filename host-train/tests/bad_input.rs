@@ -715,3 +715,82 @@ fn ctrl_c_stops_each_long_command_without_writing() {
     assert_eq!(std::fs::read(&before).unwrap(), b"an earlier result");
     assert_eq!(listing(&keep), ["samples.npy"]);
 }
+
+/// A valid weight file of the low-thrust family (ngf 2, 8 nodes, zero weights).
+fn low_thrust_weights(dir: &Path) -> PathBuf {
+    use traj_core::weights::{Architecture, Family, Header, LAYOUT, Range, Scaling, Schedule};
+    let header = Header {
+        architecture: Architecture::Ncsnv2,
+        family: Family::LowThrust,
+        ngf: 2,
+        channels: 1,
+        rows: 16,
+        nodes: 8,
+        schedule: Schedule {
+            sigma_max: 7.0,
+            sigma_min: 0.001,
+            levels: 10,
+            steps_per_level: 1,
+            eps: 1e-7,
+            denoise: true,
+        },
+        scaling: Scaling {
+            t_max_s: 4.32e7,
+            ranges: [Range { min: 0.0, max: 1.0 }; 5],
+        },
+        train_steps: 0,
+    };
+    let tensors: Vec<traj_export::NamedTensor> = LAYOUT
+        .iter()
+        .map(|e| {
+            let shape: Vec<usize> = e.shape(2).unwrap().dims().iter().map(|&d| d as usize).collect();
+            traj_export::NamedTensor {
+                name: e.name().to_string(),
+                data: vec![0.0; shape.iter().product()],
+                shape,
+            }
+        })
+        .collect();
+    let bytes = traj_export::flat::write(&header, &tensors, traj_export::flat::Dtype::F32).unwrap();
+    let path = dir.join("low-thrust.trajw");
+    std::fs::write(&path, bytes).unwrap();
+    path
+}
+
+#[test]
+fn a_model_of_another_family_is_refused_naming_both() {
+    let dir = temp_dir("family");
+    let w = low_thrust_weights(&dir);
+    let out_npy = dir.join("samples.npy");
+    let needle = "the model is of the low-thrust family; this needs a ballistic planar model";
+    fails_with(
+        &traj(&["sample", "--weights", s(&w), "--count", "1", "--out", s(&out_npy)]),
+        needle,
+    );
+    fails_with(
+        &traj(&[
+            "generate",
+            "--weights",
+            s(&w),
+            "--depart",
+            "2005-08-15",
+            "--tof-days",
+            "200",
+        ]),
+        needle,
+    );
+    assert!(!out_npy.exists(), "nothing written");
+    // The library says the same: traj-core's facade samples ballistic trajectories only.
+    let bytes = traj_export::flat::AlignedBytes::copy_from(&std::fs::read(&w).unwrap());
+    let model = traj_core::Model::from_bytes(bytes.as_slice()).unwrap();
+    assert_eq!(model.family(), traj_core::family::Family::LowThrust);
+    let mut scratch = vec![0.0f32; traj_core::Sampler::<8>::scratch_len(traj_core::Method::FewStep, 2)];
+    let err = traj_core::Sampler::<8>::new(&model, traj_core::Method::FewStep, &mut scratch).unwrap_err();
+    assert_eq!(
+        err,
+        traj_core::Error::Family(traj_core::family::WrongFamily {
+            expected: traj_core::family::Family::BallisticPlanar,
+            found: traj_core::family::Family::LowThrust,
+        })
+    );
+}

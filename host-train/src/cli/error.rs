@@ -43,6 +43,13 @@ pub enum CliError {
         /// Why the reader refused it.
         source: traj_core::weights::FormatError,
     },
+    /// A weight file holds a model of another problem family than the command needs.
+    Family {
+        /// The file as the message names it.
+        file: String,
+        /// The two families.
+        source: traj_core::family::WrongFamily,
+    },
     /// A tensor of a weight file could not be widened to f32.
     Tensor {
         /// The tensor's name.
@@ -226,6 +233,7 @@ impl fmt::Display for CliError {
             CliError::Json(e) => write!(f, "{e}"),
             CliError::Lambert(e) => write!(f, "{e}"),
             CliError::Weights { file, source } => write!(f, "{file}: not a valid weight file: {source}"),
+            CliError::Family { file, source } => write!(f, "{file}: {source}"),
             CliError::Tensor { name, source } => write!(f, "{name}: {source}"),
             CliError::Flat { what, source } => write!(f, "{what}: {source}"),
             CliError::Onnx { what, source } => write!(f, "{what}: {source}"),
@@ -277,6 +285,7 @@ impl std::error::Error for CliError {
             CliError::Json(e) => Some(e),
             CliError::Lambert(e) => Some(e),
             CliError::Weights { source, .. } => Some(source),
+            CliError::Family { source, .. } => Some(source),
             CliError::Tensor { source, .. } => Some(source),
             CliError::Flat { source, .. } => Some(source),
             CliError::Onnx { source, .. } => Some(source),

@@ -285,6 +285,13 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         file: weights.display().to_string(),
         source,
     })?;
+    view.header()
+        .family
+        .expect(traj_core::family::Family::BallisticPlanar)
+        .map_err(|e| CliError::Family {
+            file: weights.display().to_string(),
+            source: e,
+        })?;
     let plan = plan(args, date, threads, &view)?;
     let Plan {
         target,

@@ -185,6 +185,13 @@ pub(super) fn run(args: &Args, kernels: Kernels) -> Result<Report, CliError> {
         file: source.clone(),
         source: e,
     })?;
+    view.header()
+        .family
+        .expect(traj_core::family::Family::BallisticPlanar)
+        .map_err(|e| CliError::Family {
+            file: source.clone(),
+            source: e,
+        })?;
     let h = *view.header();
     let settings = langevin_settings(args, &h.schedule)?;
     let threads = match args.threads {
