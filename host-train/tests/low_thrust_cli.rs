@@ -281,9 +281,53 @@ fn dataset_builds_a_small_grid_writes_its_files_and_refuses_bad_grids() {
         "min_time.csv",
         "cells.jsonl",
         "grid.json",
+        "scaled.npy",
+        "meta.json",
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
+    // The training images: one per converged transfer, 16 rows of 32 nodes, all in [0, 1].
+    let images = traj_host::npy::read_f32(&out.join("scaled.npy")).unwrap();
+    let converged = v["converged"].as_u64().unwrap() as usize;
+    assert_eq!(images.shape, vec![converged, 1, 16, 32]);
+    assert!(images.data.iter().all(|x| (0.0..=1.0).contains(x)));
+    let meta: Value = serde_json::from_slice(&std::fs::read(out.join("meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["family"], "low-thrust");
+    assert_eq!(meta["ranges"]["costates"].as_array().unwrap().len(), 2);
+    // The benchmark on held-out requests of this grid: every feasible request's best known
+    // comes from some method, the CSV has a line per drawn request.
+    let bench = dir.join("bench");
+    let b = json_of(&traj(&[
+        "--json",
+        "low-thrust",
+        "benchmark",
+        "--dataset",
+        s(&out),
+        "--requests",
+        "3",
+        "--guesses",
+        "2",
+        "--best-of",
+        "4",
+        "--out",
+        s(&bench),
+    ]));
+    assert_eq!(b["requests_drawn"], 3);
+    let random = &b["methods"]["random_restarts"];
+    assert!(random["solved"].as_u64().unwrap() <= random["requests"].as_u64().unwrap());
+    let csv = std::fs::read_to_string(bench.join("requests.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 4);
+    // A folder that is no finished dataset: exit 2, one line, nothing written.
+    let refused = traj(&[
+        "low-thrust",
+        "benchmark",
+        "--dataset",
+        s(&dir),
+        "--out",
+        s(&dir.join("b2")),
+    ]);
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(!dir.join("b2").exists());
     // Run again: everything comes from the checkpoint.
     let again = json_of(&traj(&args));
     assert_eq!(again["resumed_departures"], 3);

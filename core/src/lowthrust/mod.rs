@@ -14,6 +14,8 @@
 //! - [`newton`]: Powell's dogleg trust-region Newton method.
 //! - [`solve`]: the smoothing continuation, the checks and the sampled trajectory.
 //! - [`restarts`]: pykep-style random starts through the same solver (the baseline).
+//! - [`guess`]: the low-thrust model's image and the solver: what a request fixes in it, and
+//!   the start its first column gives.
 //!
 //! A solution counts as converged when `max |F| <= 1e-9` (non-dimensional), `lambda0 > 0`, the
 //! Hamiltonian is constant along the arc to [`solve::HAMILTONIAN_TOL`] and the throttle is
@@ -21,6 +23,7 @@
 
 pub mod dop853;
 pub mod dynamics;
+pub mod guess;
 pub mod multiple;
 pub mod newton;
 pub mod problem;

@@ -604,6 +604,35 @@ pub fn build(
     })
 }
 
+/// Reads a finished dataset folder: its grid and every cell (by departure, then time of
+/// flight). A folder that is not a finished dataset is [`DatasetError::Grid`] with what is
+/// missing.
+pub fn load(dir: &Path) -> Result<(GridSpec, Vec<Cell>), DatasetError> {
+    let spec_path = dir.join(SPEC);
+    let text = fs::read_to_string(&spec_path).map_err(io_err(&spec_path))?;
+    let spec: GridSpec = serde_json::from_str(&text)
+        .map_err(|e| DatasetError::Grid(format!("{}: not a grid ({e})", spec_path.display())))?;
+    let ck_path = dir.join(CHECKPOINT);
+    let file = fs::File::open(&ck_path).map_err(io_err(&ck_path))?;
+    let mut rows: BTreeMap<usize, Row> = BTreeMap::new();
+    for line in io::BufReader::new(file).lines() {
+        let line = line.map_err(io_err(&ck_path))?;
+        if let Ok(row) = serde_json::from_str::<Row>(&line) {
+            rows.insert(row.dep_index, row);
+        }
+    }
+    let departures = spec.departures().len();
+    if rows.len() != departures {
+        return Err(DatasetError::Grid(format!(
+            "{}: {} of {departures} departures done; finish it with `traj low-thrust dataset --out {}`",
+            dir.display(),
+            rows.len(),
+            dir.display()
+        )));
+    }
+    Ok((spec, rows.into_values().flat_map(|r| r.cells).collect()))
+}
+
 /// Column names of `transfers.npy`, in order, with units.
 pub const COLUMNS: [&str; 33] = [
     "depart_mjd2000",

@@ -5,5 +5,6 @@
 //! The solver itself is `traj_core::lowthrust`; this module adds what needs files, threads and
 //! a progress report.
 
+pub mod benchmark;
 pub mod dataset;
 pub mod images;

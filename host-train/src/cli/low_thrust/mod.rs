@@ -1,6 +1,7 @@
 //! `traj low-thrust`: low-thrust transfers by the indirect method (traj-core's
 //! [`traj_core::lowthrust`]), one module per subcommand, and the problem file they read.
 
+mod benchmark;
 mod dataset;
 mod problem_file;
 mod solve;
@@ -18,6 +19,9 @@ pub enum LowThrustCommand {
     /// Build the minimum-fuel Earth->Mars dataset over a grid of departures and times of
     /// flight (continuation along the grid, checkpointed, resumable).
     Dataset(dataset::Args),
+    /// Measure guesses on held-out requests (off the dataset's grid): random restarts against
+    /// the nearest training transfers' costates, same solver and checks.
+    Benchmark(benchmark::Args),
 }
 
 /// Runs a `traj low-thrust` subcommand.
@@ -25,5 +29,6 @@ pub fn run(command: &LowThrustCommand) -> Result<Report, CliError> {
     match command {
         LowThrustCommand::Solve(a) => solve::run(a),
         LowThrustCommand::Dataset(a) => dataset::run(a),
+        LowThrustCommand::Benchmark(a) => benchmark::run(a),
     }
 }

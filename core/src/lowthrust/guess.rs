@@ -1,0 +1,217 @@
+//! Between a low-thrust model's image and the solver: the image entries a request fixes (for
+//! sampling by inpainting), and the start a sampled image gives.
+//!
+//! The image is the low-thrust family's ([`crate::family::LOW_THRUST_ROWS`]): `[16, n]` with
+//! the time, the state `(r km, v km/s, m kg)` and the costates at `n` equal times. A request
+//! fixes the time row, the whole departure state (Earth's position and velocity, the initial
+//! mass) and the arrival position and velocity (Mars's); the model fills in the rest, and the
+//! first column's costates, with `lambda0`, are the solver's start once normalised to unit
+//! length.
+
+use crate::family::{LOW_THRUST_ROWS, RowScale};
+use crate::weights::Scaling;
+
+use super::shooting::{MAX_UNKNOWNS, Shooting};
+
+/// Rows of a low-thrust image.
+pub const ROWS: usize = LOW_THRUST_ROWS.len();
+
+/// Why the known entries or a start could not be built.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum GuessError {
+    /// The buffers are not `16 n` long with `n >= 2`.
+    Length {
+        /// Entries of the image buffer.
+        image: usize,
+        /// Entries expected.
+        expected: usize,
+    },
+    /// A scaling range is not finite with `max > min`, or the time scale is not positive.
+    Scaling,
+    /// The sampled first column is not finite, or all zero.
+    NotFinite,
+}
+
+impl core::fmt::Display for GuessError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            GuessError::Length { image, expected } => {
+                write!(f, "low-thrust image: {image} entries, expected {expected}")
+            }
+            GuessError::Scaling => f.write_str("low-thrust image: the model's scaling is degenerate"),
+            GuessError::NotFinite => f.write_str("low-thrust image: the first column is not finite"),
+        }
+    }
+}
+
+impl core::error::Error for GuessError {}
+
+/// `v` in row `row`'s scaled units (`None` for a degenerate range).
+fn scale(scaling: &Scaling, row: usize, v: f64) -> Option<f64> {
+    match LOW_THRUST_ROWS.get(row)?.scale {
+        RowScale::Zero => Some(0.0),
+        RowScale::Time => (scaling.t_max_s > 0.0).then(|| v / scaling.t_max_s),
+        RowScale::MinMax { range } => {
+            let r = scaling.ranges.get(usize::from(range))?;
+            let w = r.max - r.min;
+            (w > 0.0 && w.is_finite()).then(|| (v - r.min) / w)
+        }
+    }
+}
+
+/// Row `row`'s value of scaled entry `s`, in the row's unit.
+fn unscale(scaling: &Scaling, row: usize, s: f64) -> Option<f64> {
+    match LOW_THRUST_ROWS.get(row)?.scale {
+        RowScale::Zero => Some(0.0),
+        RowScale::Time => Some(s * scaling.t_max_s),
+        RowScale::MinMax { range } => {
+            let r = scaling.ranges.get(usize::from(range))?;
+            Some(r.min + s * (r.max - r.min))
+        }
+    }
+}
+
+/// Fills `values` and `known` (each `16 n`, row-major) with what `shooting`'s request fixes:
+/// the time row at every node, the departure state at node 0 and the arrival position and
+/// velocity at node `n - 1`, scaled with `scaling`, each rounded once to f32. Every other
+/// entry is unknown (and zero in `values`).
+pub fn known_entries(
+    shooting: &Shooting,
+    scaling: &Scaling,
+    values: &mut [f32],
+    known: &mut [bool],
+) -> Result<(), GuessError> {
+    let n = values.len() / ROWS;
+    if n < 2 || values.len() != ROWS * n || known.len() != values.len() {
+        return Err(GuessError::Length {
+            image: values.len(),
+            expected: ROWS * n.max(2),
+        });
+    }
+    values.fill(0.0);
+    known.fill(false);
+    let p = &shooting.problem;
+    let mut set = |row: usize, k: usize, v: f64| -> Result<(), GuessError> {
+        let s = scale(scaling, row, v)
+            .filter(|s| s.is_finite())
+            .ok_or(GuessError::Scaling)?;
+        values[row * n + k] = s as f32;
+        known[row * n + k] = true;
+        Ok(())
+    };
+    for k in 0..n {
+        set(0, k, p.tof_s * k as f64 / (n - 1) as f64)?;
+    }
+    for i in 0..3 {
+        set(1 + i, 0, p.r0_m[i] / 1e3)?;
+        set(4 + i, 0, p.v0_m_s[i] / 1e3)?;
+        set(1 + i, n - 1, p.rf_m[i] / 1e3)?;
+        set(4 + i, n - 1, p.vf_m_s[i] / 1e3)?;
+    }
+    set(7, 0, p.craft.m0_kg)?;
+    Ok(())
+}
+
+/// The solver's start from a sampled image (`16 n` scaled entries): the first column's seven
+/// costates and `lambda0` unscaled, normalised to unit length (the decision vector of
+/// [`Shooting`]); for the time objective the final time is the request's.
+pub fn start_from_image(
+    shooting: &Shooting,
+    scaling: &Scaling,
+    image: &[f32],
+) -> Result<[f64; MAX_UNKNOWNS], GuessError> {
+    let n = image.len() / ROWS;
+    if n < 2 || image.len() != ROWS * n {
+        return Err(GuessError::Length {
+            image: image.len(),
+            expected: ROWS * n.max(2),
+        });
+    }
+    let mut x = [0.0; MAX_UNKNOWNS];
+    for (j, v) in x.iter_mut().take(8).enumerate() {
+        let row = 8 + j;
+        *v = unscale(scaling, row, f64::from(image[row * n])).ok_or(GuessError::Scaling)?;
+    }
+    let norm = libm::sqrt(x[..8].iter().map(|v| v * v).sum());
+    if !norm.is_finite() || norm == 0.0 {
+        return Err(GuessError::NotFinite);
+    }
+    for v in x.iter_mut().take(8) {
+        *v /= norm;
+    }
+    x[8] = shooting.tof;
+    Ok(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lowthrust::Problem;
+    use crate::lowthrust::solve::SolveOptions;
+    use crate::weights::Range;
+
+    fn scaling() -> Scaling {
+        Scaling {
+            t_max_s: 4.32e7,
+            ranges: [
+                Range { min: 0.0, max: 4.32e7 },
+                Range {
+                    min: -2.8e8,
+                    max: 2.4e8,
+                },
+                Range { min: -47.0, max: 44.0 },
+                Range {
+                    min: 600.0,
+                    max: 1500.0,
+                },
+                Range { min: -1.2, max: 1.6 },
+            ],
+        }
+    }
+
+    #[test]
+    fn a_request_fixes_time_departure_and_arrival() {
+        let s = Shooting::new(&Problem::PYKEP_CASE_A, SolveOptions::default().tol).unwrap();
+        let n = 8;
+        let mut v = [0.0f32; ROWS * 8];
+        let mut k = [false; ROWS * 8];
+        known_entries(&s, &scaling(), &mut v, &mut k).unwrap();
+        assert_eq!(k.iter().filter(|b| **b).count(), 8 + 7 + 6);
+        assert_eq!(v[0], 0.0);
+        assert!((f64::from(v[n - 1]) - 2.16e7 / 4.32e7).abs() < 1e-7);
+        // x at departure, m0 at departure, vz at arrival.
+        assert!((f64::from(v[n]) - (3.411e7 + 2.8e8) / 5.2e8).abs() < 1e-3);
+        assert!(k[7 * n] && (v[7 * n] - 1.0).abs() < 1e-7);
+        assert!(k[6 * n + n - 1] && !k[6 * n + 1] && !k[8 * n]);
+        assert!(matches!(
+            known_entries(&s, &scaling(), &mut v[..17], &mut k[..17]),
+            Err(GuessError::Length { .. })
+        ));
+        let mut flat = scaling();
+        flat.ranges[1].max = flat.ranges[1].min;
+        assert_eq!(known_entries(&s, &flat, &mut v, &mut k), Err(GuessError::Scaling));
+    }
+
+    #[test]
+    fn the_first_column_gives_a_unit_decision_vector() {
+        let s = Shooting::new(&Problem::PYKEP_CASE_A, SolveOptions::default().tol).unwrap();
+        let sc = scaling();
+        let n = 4;
+        let want = [0.1, -0.2, 0.3, 0.05, -0.4, 0.6, 0.2, 0.5];
+        let mut img = [0.0f32; ROWS * 4];
+        for (j, w) in want.iter().enumerate() {
+            img[(8 + j) * n] = scale(&sc, 8 + j, *w).unwrap() as f32;
+        }
+        let x = start_from_image(&s, &sc, &img).unwrap();
+        let norm: f64 = want.iter().map(|v| v * v).sum::<f64>().sqrt();
+        for j in 0..8 {
+            assert!((x[j] - want[j] / norm).abs() < 1e-6, "{j}");
+        }
+        assert!((x[..8].iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-12);
+        let mut bad = img;
+        bad[8 * n] = f32::NAN;
+        assert_eq!(start_from_image(&s, &sc, &bad), Err(GuessError::NotFinite));
+    }
+}
