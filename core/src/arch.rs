@@ -20,7 +20,13 @@
 //! [`ADAPT_RCU_UNITS`] units per input, a multi-scale fusion (one 3 x 3 convolution per input,
 //! upsampling to the first input's size) unless it has one input, a chained residual pooling
 //! of [`CRP_STAGES`] stages, and an output RCU ([`RefineStage`]). Every RCU unit is
-//! [`RCU_CONVS`] bias-free 3 x 3 convolutions.
+//! [`RCU_CONVS`] bias-free 3 x 3 convolutions. Every InstanceNorm++ uses the variance floor
+//! [`NORM_EPS`].
+//!
+//! Each consumer writes out the layers of these blocks in its own terms (const tensor names
+//! here, resolved tensors in the no_std network, ONNX nodes, tch modules), but takes every
+//! choice that varies between blocks from here: the channels, [`Resample`], the dilation, and
+//! [`ResBlock`]'s rules for conv1's width, the mean pool and the shortcut.
 
 /// Image rows: t, x, y, vx, vy and a zero row.
 pub const ROWS: usize = 6;
@@ -39,6 +45,22 @@ pub const RCU_CONVS: u8 = 2;
 
 /// Convolutions of a chained residual pooling (`crp.convs.{0..}`), each after a 5 x 5 max pool.
 pub const CRP_STAGES: u8 = 2;
+
+/// The variance floor of InstanceNorm++, for the spatial variance of each channel and for the
+/// variance of the channel means across channels (the reference's 1e-5 in both places).
+///
+/// An f64 because libtorch takes its `instance_norm` epsilon as one (the training model);
+/// the no_std network and the ONNX graph use [`NORM_EPS_F32`], and the batched host engine,
+/// which accumulates in f64, widens that f32 back (so that it adds the same epsilon as the
+/// f32 kernels it is checked against).
+pub const NORM_EPS: f64 = 1e-5;
+
+/// [`NORM_EPS`] rounded to f32 (`1e-5_f32`, bits `0x3727_c5ac`), for the f32 computations.
+pub const NORM_EPS_F32: f32 = NORM_EPS as f32;
+
+// The f64 constant rounds to the f32 that the literal `1e-5_f32` is: both widths are the
+// reference's 1e-5, and the f32 one is the constant the shipped ONNX graph holds.
+const _: () = assert!(NORM_EPS_F32.to_bits() == 0x3727_c5ac);
 
 /// One dimension of a variable, in units of the filter count `f = ngf`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -83,8 +105,20 @@ pub const F2: Dim = Dim::Ngf(2);
 /// The one image channel.
 pub const IMAGE: Dim = Dim::Fixed(IMAGE_CHANNELS);
 
-/// A stage of [`BLOCKS_PER_STAGE`] residual blocks: the first maps `c_in` to `c_out` (and
-/// halves the resolution when `down`), the others keep `c_out`.
+/// The reference's `resample` argument of a residual block.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Resample {
+    /// `resample=None`: the block keeps its input's resolution.
+    None,
+    /// `resample='down'`: conv1 keeps the input's channels; without dilation conv2 and the
+    /// shortcut are `ConvMeanPool` and halve the resolution, with dilation they are dilated
+    /// 3 x 3 convolutions and the resolution stays ([`ResBlock::pooled`]).
+    Down,
+}
+
+/// A stage of [`BLOCKS_PER_STAGE`] residual blocks: the first maps `c_in` to `c_out` with the
+/// stage's `resample`, the others keep `c_out` and the resolution.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ResStage {
     /// The `state_dict` prefix (`res1`).
@@ -93,8 +127,8 @@ pub struct ResStage {
     pub c_in: Dim,
     /// Output channels.
     pub c_out: Dim,
-    /// Whether the first block is the reference's `resample='down'`.
-    pub down: bool,
+    /// The first block's `resample` (the other blocks have [`Resample::None`]).
+    pub resample: Resample,
     /// The reference's `dilation` argument (`None`: plain convolutions).
     pub dilation: Option<u8>,
 }
@@ -106,14 +140,14 @@ impl ResStage {
             ResBlock {
                 c_in: self.c_in,
                 c_out: self.c_out,
-                down: self.down,
+                resample: self.resample,
                 dilation: self.dilation,
             }
         } else {
             ResBlock {
                 c_in: self.c_out,
                 c_out: self.c_out,
-                down: false,
+                resample: Resample::None,
                 dilation: self.dilation,
             }
         }
@@ -127,13 +161,18 @@ pub struct ResBlock {
     pub c_in: Dim,
     /// Output channels.
     pub c_out: Dim,
-    /// `resample='down'`.
-    pub down: bool,
+    /// The reference's `resample`.
+    pub resample: Resample,
     /// The reference's `dilation`.
     pub dilation: Option<u8>,
 }
 
 impl ResBlock {
+    /// Whether the block is `resample='down'`.
+    pub const fn down(&self) -> bool {
+        matches!(self.resample, Resample::Down)
+    }
+
     /// The dilation of the 3 x 3 convolutions (1 when plain).
     pub const fn conv_dilation(&self) -> u8 {
         match self.dilation {
@@ -144,20 +183,21 @@ impl ResBlock {
 
     /// conv1's output channels: `c_in` for a 'down' block, else `c_out`.
     pub const fn mid(&self) -> Dim {
-        if self.down { self.c_in } else { self.c_out }
+        if self.down() { self.c_in } else { self.c_out }
     }
 
     /// Whether conv2 and the shortcut are `ConvMeanPool` (a 'down' block without dilation):
     /// their convolutions sit one level deeper (`conv2.conv`, `shortcut.conv`) and a 2 x 2
     /// mean pool follows them.
     pub const fn pooled(&self) -> bool {
-        self.down && self.dilation.is_none()
+        self.down() && self.dilation.is_none()
     }
 
-    /// The shortcut convolution's kernel size, or `None` for the identity: 1 x 1 when pooled
-    /// or plain, 3 x 3 (dilated) for a dilated 'down' block.
+    /// The shortcut convolution's kernel size, or `None` for the identity (a block that keeps
+    /// its resolution and channels): 1 x 1 when pooled or undilated, 3 x 3 for a dilated
+    /// block. The shortcut has [`ResBlock::conv_dilation`] too (1 for every 1 x 1 one).
     pub const fn shortcut_kernel(&self) -> Option<u8> {
-        if !self.down && self.c_in.same(self.c_out) {
+        if !self.down() && self.c_in.same(self.c_out) {
             None
         } else if self.pooled() || self.dilation.is_none() {
             Some(1)
@@ -173,28 +213,28 @@ pub const RES_STAGES: [ResStage; 4] = [
         name: "res1",
         c_in: F1,
         c_out: F1,
-        down: false,
+        resample: Resample::None,
         dilation: None,
     },
     ResStage {
         name: "res2",
         c_in: F1,
         c_out: F2,
-        down: true,
+        resample: Resample::Down,
         dilation: None,
     },
     ResStage {
         name: "res3",
         c_in: F2,
         c_out: F2,
-        down: true,
+        resample: Resample::Down,
         dilation: Some(2),
     },
     ResStage {
         name: "res4",
         c_in: F2,
         c_out: F2,
-        down: true,
+        resample: Resample::Down,
         dilation: Some(4),
     },
 ];
@@ -386,7 +426,8 @@ mod tests {
     #[test]
     fn blocks_follow_the_reference() {
         let res2 = RES_STAGES[1].block(0);
-        assert!(res2.pooled());
+        assert!(res2.down() && res2.pooled());
+        assert_eq!(RES_STAGES[1].block(1).resample, Resample::None);
         assert_eq!(res2.shortcut_kernel(), Some(1));
         assert_eq!(res2.mid(), F1);
         let res3 = RES_STAGES[2].block(0);

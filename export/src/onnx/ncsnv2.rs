@@ -1,24 +1,22 @@
 //! The NCSNv2 architecture as ONNX nodes: the stages of traj-core's one description
 //! ([`traj_core::arch`]) walked in order, with the same layers, order and variable names as
 //! the tch model in `host-train/src/model/{ncsnv2,layers,norm}.rs` (itself ermongroup/ncsnv2
-//! `models/ncsnv2.py` for a `1 x 6 x n` input).
+//! `models/ncsnv2.py` for a `1 x 6 x n` input). Every choice that differs between blocks
+//! (channels, resampling, dilation, the shortcut, the number of RCU units and CRP stages) and
+//! the InstanceNorm++ epsilon come from `arch`; this file only spells the blocks as operators.
 //!
 //! The walk only needs the configuration: it records every weight it uses as a
 //! [`TensorSpec`] (name and shape) and refers to it by name, so that the same walk both lists
 //! the tensors a model needs ([`super::tensor_specs`]) and builds the graph
 //! ([`super::ncsnv2_model`]), which then fills the initializers in from the caller's tensors.
 
-use traj_core::arch::{self, BLOCKS_PER_STAGE, Dim, REFINE_STAGES, RES_STAGES, ResStage};
+use traj_core::arch::{self, BLOCKS_PER_STAGE, Dim, REFINE_STAGES, RES_STAGES, RefineStage, ResBlock, ResStage};
 
 use super::TensorSpec;
 use super::proto::{Attr, GraphBuilder};
 
-/// The variance floor of InstanceNorm++ (`host-train/src/model/norm.rs`, `EPS`), for the
-/// spatial variance and for the cross-channel variance of the channel means.
-const NORM_EPS: f32 = 1e-5;
-
 /// Image rows: five data rows and a zero padding row (traj-core's one definition).
-pub(crate) use traj_core::nn::ncsnv2::ROWS;
+pub(crate) use traj_core::arch::ROWS;
 
 /// The graph input holding the scaled image `[B, 1, 6, n]`.
 pub(crate) const INPUT_X: &str = "x";
@@ -34,13 +32,6 @@ struct Value {
     c: usize,
     h: usize,
     w: usize,
-}
-
-/// The shortcut and resolution rule of a residual block (`Resample` in `layers.rs`).
-#[derive(Clone, Copy, PartialEq, Eq)]
-enum Resample {
-    None,
-    Down,
 }
 
 /// The nodes of the network and the weights they use, in order of first use.
@@ -84,7 +75,7 @@ pub(crate) fn walk(ngf: usize, nodes: usize) -> Walk {
         let xs: Vec<Value> = std::iter::once(layers[stage.skip].clone())
             .chain(previous.take())
             .collect();
-        previous = Some(w.refine_block(&xs, stage.name, ch(stage.features), stage.start(), stage.end()));
+        previous = Some(w.refine_block(&xs, stage, f));
     }
     let output = previous.expect("NCSNv2 has refine blocks");
 
@@ -197,7 +188,7 @@ impl Walk {
     fn instance_norm_plus(&mut self, x: &Value, scope: &str) -> Value {
         let c = x.c;
         let g = &mut self.graph;
-        let eps = g.scalar_f32("const/norm_eps", NORM_EPS);
+        let eps = g.scalar_f32("const/norm_eps", arch::NORM_EPS_F32);
         let hw = || vec![("axes", Attr::Ints(vec![2, 3])), ("keepdims", Attr::Int(1))];
 
         // Per-channel spatial statistics, [B, C, 1, 1].
@@ -244,26 +235,19 @@ impl Walk {
     fn stage(&mut self, x: &Value, stage: &ResStage, f: usize) -> Value {
         let mut h = x.clone();
         for i in 0..BLOCKS_PER_STAGE {
-            let b = stage.block(i);
-            let c_out = b.c_out.channels(f).expect("the caller validated ngf");
-            let resample = if b.down { Resample::Down } else { Resample::None };
-            let dilation = b.dilation.map(usize::from);
-            h = self.residual_block(&h, &format!("{}.{i}", stage.name), c_out, resample, dilation);
+            h = self.residual_block(&h, &format!("{}.{i}", stage.name), &stage.block(i), f);
         }
         h
     }
 
     /// `ResidualBlock` (layers.rs): `IN++ -> ELU -> conv1 -> IN++ -> ELU -> conv2`, plus the
-    /// shortcut, with the reference's layer choice for `resample` and `dilation`.
-    fn residual_block(
-        &mut self,
-        x: &Value,
-        scope: &str,
-        c_out: usize,
-        resample: Resample,
-        dilation: Option<usize>,
-    ) -> Value {
-        let c_in = x.c;
+    /// shortcut, with the layers [`ResBlock`]'s rules choose: conv1's width, `ConvMeanPool`
+    /// (the convolution one scope deeper, then a 2 x 2 mean pool) when pooled, the shortcut's
+    /// kernel, and the dilation of every 3 x 3 convolution.
+    fn residual_block(&mut self, x: &Value, scope: &str, b: &ResBlock, f: usize) -> Value {
+        let ch = |d: Dim| d.channels(f).expect("the caller validated ngf");
+        let (mid, c_out) = (ch(b.mid()), ch(b.c_out));
+        let d = usize::from(b.conv_dilation());
         let n1 = self.instance_norm_plus(x, &format!("{scope}.normalize1"));
         let a1 = self.elu(&n1, &format!("{scope}.normalize1"));
         let (conv1, conv2, shortcut) = (
@@ -271,36 +255,25 @@ impl Walk {
             format!("{scope}.conv2"),
             format!("{scope}.shortcut"),
         );
-        match (resample, dilation) {
-            (Resample::Down, Some(d)) => {
-                let h = self.conv(&a1, &conv1, c_in, 3, d, true);
-                let h = self.post_conv1(&h, scope);
-                let h = self.conv(&h, &conv2, c_out, 3, d, true);
-                let s = self.conv(x, &shortcut, c_out, 3, d, true);
-                self.add(&s, &h, scope)
-            }
-            (Resample::Down, None) => {
-                let h = self.conv(&a1, &conv1, c_in, 3, 1, true);
-                let h = self.post_conv1(&h, scope);
-                let h = self.conv(&h, &format!("{conv2}.conv"), c_out, 3, 1, true);
-                let h = self.mean_pool(&h, &conv2);
-                let s = self.conv(x, &format!("{shortcut}.conv"), c_out, 1, 1, true);
-                let s = self.mean_pool(&s, &shortcut);
-                self.add(&s, &h, scope)
-            }
-            (Resample::None, dilation) => {
-                let d = dilation.unwrap_or(1);
-                let h = self.conv(&a1, &conv1, c_out, 3, d, true);
-                let h = self.post_conv1(&h, scope);
-                let h = self.conv(&h, &conv2, c_out, 3, d, true);
-                if c_in == c_out {
-                    self.add(x, &h, scope)
+        let h = self.conv(&a1, &conv1, mid, 3, d, true);
+        let h = self.post_conv1(&h, scope);
+        let h = if b.pooled() {
+            let h = self.conv(&h, &format!("{conv2}.conv"), c_out, 3, d, true);
+            self.mean_pool(&h, &conv2)
+        } else {
+            self.conv(&h, &conv2, c_out, 3, d, true)
+        };
+        match b.shortcut_kernel() {
+            None => self.add(x, &h, scope),
+            Some(k) => {
+                let k = usize::from(k);
+                let s = if b.pooled() {
+                    let s = self.conv(x, &format!("{shortcut}.conv"), c_out, k, d, true);
+                    self.mean_pool(&s, &shortcut)
                 } else {
-                    // A 1 x 1 shortcut without dilation, a dilated 3 x 3 one with.
-                    let k = if dilation.is_some() { 3 } else { 1 };
-                    let s = self.conv(x, &shortcut, c_out, k, d, true);
-                    self.add(&s, &h, scope)
-                }
+                    self.conv(x, &shortcut, c_out, k, d, true)
+                };
+                self.add(&s, &h, scope)
             }
         }
     }
@@ -311,13 +284,13 @@ impl Walk {
         self.elu(&n2, &format!("{scope}.normalize2"))
     }
 
-    /// `RCUBlock(features, n_blocks, 2)`: per block, twice `ELU -> 3 x 3 conv without bias`
-    /// (`{scope}.{i}_{j}_conv`, 1-based), plus the block's input.
-    fn rcu(&mut self, x: &Value, scope: &str, n_blocks: usize) -> Value {
+    /// `RCUBlock(features, n_blocks, RCU_CONVS)`: per block, [`arch::RCU_CONVS`] times `ELU ->
+    /// 3 x 3 conv without bias` (`{scope}.{i}_{j}_conv`, 1-based), plus the block's input.
+    fn rcu(&mut self, x: &Value, scope: &str, n_blocks: u8) -> Value {
         let mut x = x.clone();
         for i in 1..=n_blocks {
             let residual = x.clone();
-            for j in 1..=2 {
+            for j in 1..=arch::RCU_CONVS {
                 let conv = format!("{scope}.{i}_{j}_conv");
                 let a = self.elu(&x, &conv);
                 x = self.conv(&a, &conv, residual.c, 3, 1, false);
@@ -372,12 +345,13 @@ impl Walk {
         sum.expect("an MSF block has at least one input")
     }
 
-    /// `CRPBlock(features, 2)`: ELU, then twice 5 x 5 max pool (stride 1, padding 2), 3 x 3
-    /// conv without bias (`{scope}.convs.{i}`), added to the running sum.
+    /// `CRPBlock(features, CRP_STAGES)`: ELU, then [`arch::CRP_STAGES`] times 5 x 5 max pool
+    /// (stride 1, padding 2), 3 x 3 conv without bias (`{scope}.convs.{i}`), added to the
+    /// running sum.
     fn crp(&mut self, x: &Value, scope: &str) -> Value {
         let mut x = self.elu(x, scope);
         let mut path = x.clone();
-        for i in 0..2 {
+        for i in 0..arch::CRP_STAGES {
             let conv = format!("{scope}.convs.{i}");
             let pooled = self.graph.node(
                 &conv,
@@ -399,21 +373,24 @@ impl Walk {
         x
     }
 
-    /// `RefineBlock`: an RCU (2 blocks) per input, MSF to the first input's size unless
-    /// `start`, CRP, output RCU (3 blocks when `end`, else 1).
-    fn refine_block(&mut self, xs: &[Value], scope: &str, features: usize, start: bool, end: bool) -> Value {
+    /// `RefineBlock` of `stage` ([`RefineStage`]): an RCU of [`arch::ADAPT_RCU_UNITS`] units
+    /// per input, MSF to the first input's size unless `start`, CRP, and the output RCU of
+    /// `stage.output_rcu_units` units.
+    fn refine_block(&mut self, xs: &[Value], stage: &RefineStage, f: usize) -> Value {
+        let scope = stage.name;
+        let features = stage.features.channels(f).expect("the caller validated ngf");
         let hs: Vec<Value> = xs
             .iter()
             .enumerate()
-            .map(|(i, x)| self.rcu(x, &format!("{scope}.adapt_convs.{i}"), 2))
+            .map(|(i, x)| self.rcu(x, &format!("{scope}.adapt_convs.{i}"), arch::ADAPT_RCU_UNITS))
             .collect();
         let (h, w) = (xs[0].h, xs[0].w);
-        let fused = if start {
+        let fused = if stage.start() {
             hs[0].clone()
         } else {
             self.msf(&hs, &format!("{scope}.msf"), features, h, w)
         };
         let pooled = self.crp(&fused, &format!("{scope}.crp"));
-        self.rcu(&pooled, &format!("{scope}.output_convs"), if end { 3 } else { 1 })
+        self.rcu(&pooled, &format!("{scope}.output_convs"), stage.output_rcu_units)
     }
 }

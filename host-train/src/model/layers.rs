@@ -2,9 +2,13 @@
 //! residual block, and RefineNet's RCU / MSF / CRP / RefineBlock.
 //!
 //! Every variable lives under the same path as the parameter of the PyTorch module, so that a
-//! PyTorch `state_dict` and a [`tch::nn::VarStore`] share their names.
+//! PyTorch `state_dict` and a [`tch::nn::VarStore`] share their names. The blocks are built
+//! from traj-core's description of the architecture ([`traj_core::arch`]): a residual block
+//! from an [`arch::ResBlock`] (its resampling, dilation and shortcut rules), a refine block
+//! from an [`arch::RefineStage`] (with the RCU and CRP sizes defined there).
 
 use tch::{Tensor, nn};
+use traj_core::arch::{self, Dim};
 
 use super::norm::InstanceNorm2dPlus;
 
@@ -85,17 +89,6 @@ impl ConvOp {
     }
 }
 
-/// Resampling of a [`ResidualBlock`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Resample {
-    /// Same resolution.
-    None,
-    /// `'down'`: halves H and W with `ConvMeanPool` when the block has no dilation; with
-    /// dilation it keeps the resolution (dilated convolutions and a dilated 3 x 3 shortcut,
-    /// no pooling), exactly as the reference.
-    Down,
-}
-
 /// `ResidualBlock`: `IN++ -> ELU -> conv1 -> IN++ -> ELU -> conv2`, plus the shortcut.
 ///
 /// Variables: `normalize1.*`, `conv1.*`, `normalize2.*`, `conv2.*` (or `conv2.conv.*` for
@@ -111,37 +104,34 @@ pub struct ResidualBlock {
     shortcut: Option<ConvOp>,
 }
 
+/// The channel count of `d` for `ngf` filters, as tch's `i64`.
+pub(crate) fn channels(d: Dim, ngf: i64) -> i64 {
+    usize::try_from(ngf)
+        .ok()
+        .and_then(|f| d.channels(f))
+        .and_then(|c| i64::try_from(c).ok())
+        .expect("ngf is positive and the channel count fits an i64")
+}
+
 impl ResidualBlock {
-    /// A block `c_in -> c_out` with the reference's choice of layers for `resample` and
-    /// `dilation` (`None`: ordinary 3 x 3 convolutions).
-    pub fn new(p: &nn::Path, c_in: i64, c_out: i64, resample: Resample, dilation: Option<i64>) -> Self {
-        let dilated = |name: &str, a: i64, b: i64, d: i64| ConvOp::Plain(Conv2d::new(&(p / name), a, b, 3, d, true));
-        let (conv1, normalize2, conv2, shortcut) = match (resample, dilation) {
-            (Resample::Down, Some(d)) => (
-                Conv2d::new(&(p / "conv1"), c_in, c_in, 3, d, true),
-                InstanceNorm2dPlus::new(&(p / "normalize2"), c_in),
-                dilated("conv2", c_in, c_out, d),
-                Some(dilated("shortcut", c_in, c_out, d)),
-            ),
-            (Resample::Down, None) => (
-                Conv2d::conv3x3(&(p / "conv1"), c_in, c_in, true),
-                InstanceNorm2dPlus::new(&(p / "normalize2"), c_in),
-                ConvOp::conv_mean_pool(&(p / "conv2"), c_in, c_out, 3),
-                Some(ConvOp::conv_mean_pool(&(p / "shortcut"), c_in, c_out, 1)),
-            ),
-            (Resample::None, Some(d)) => (
-                Conv2d::new(&(p / "conv1"), c_in, c_out, 3, d, true),
-                InstanceNorm2dPlus::new(&(p / "normalize2"), c_out),
-                dilated("conv2", c_out, c_out, d),
-                (c_in != c_out).then(|| dilated("shortcut", c_in, c_out, d)),
-            ),
-            (Resample::None, None) => (
-                Conv2d::conv3x3(&(p / "conv1"), c_in, c_out, true),
-                InstanceNorm2dPlus::new(&(p / "normalize2"), c_out),
-                ConvOp::Plain(Conv2d::conv3x3(&(p / "conv2"), c_out, c_out, true)),
-                (c_in != c_out).then(|| ConvOp::Plain(Conv2d::new(&(p / "shortcut"), c_in, c_out, 1, 1, true))),
-            ),
+    /// The block `b` with `ngf` filters: the reference's choice of layers for its `resample`
+    /// and `dilation`, as [`arch::ResBlock`]'s rules state it.
+    pub fn new(p: &nn::Path, b: &arch::ResBlock, ngf: i64) -> Self {
+        let (c_in, mid, c_out) = (channels(b.c_in, ngf), channels(b.mid(), ngf), channels(b.c_out, ngf));
+        let d = i64::from(b.conv_dilation());
+        // Created (and their initial values drawn) in this order: conv1, normalize2, conv2,
+        // the shortcut, normalize1. A seed's initial weights depend on it.
+        let conv1 = Conv2d::new(&(p / "conv1"), c_in, mid, 3, d, true);
+        let normalize2 = InstanceNorm2dPlus::new(&(p / "normalize2"), mid);
+        let conv_op = |name: &str, c: i64, k: i64| {
+            if b.pooled() {
+                ConvOp::conv_mean_pool(&(p / name), c, c_out, k)
+            } else {
+                ConvOp::Plain(Conv2d::new(&(p / name), c, c_out, k, d, true))
+            }
         };
+        let conv2 = conv_op("conv2", mid, 3);
+        let shortcut = b.shortcut_kernel().map(|k| conv_op("shortcut", c_in, i64::from(k)));
         let normalize1 = InstanceNorm2dPlus::new(&(p / "normalize1"), c_in);
         ResidualBlock {
             normalize1,
@@ -273,9 +263,10 @@ impl CrpBlock {
     }
 }
 
-/// `RefineBlock(in_planes, features, start, end)`: an RCU (2 blocks x 2 stages) per input,
-/// MSF when there is more than one input, CRP, and an output RCU (3 blocks at the end, else 1)
-/// x 2 stages. No normalisation inside.
+/// `RefineBlock(in_planes, features, start, end)`: an RCU ([`arch::ADAPT_RCU_UNITS`] blocks x
+/// [`arch::RCU_CONVS`] stages) per input, MSF when there is more than one input, CRP
+/// ([`arch::CRP_STAGES`]), and an output RCU (3 blocks at the end, else 1) x
+/// [`arch::RCU_CONVS`] stages. No normalisation inside.
 ///
 /// Variables: `adapt_convs.{i}.*`, `msf.convs.{i}.*` (not for a start block), `crp.convs.*`,
 /// `output_convs.*`.
@@ -288,17 +279,22 @@ pub struct RefineBlock {
 }
 
 impl RefineBlock {
-    /// `start`: the first block (no MSF; the reference also never calls it with one input);
-    /// `end`: the last (three output RCUs).
-    pub fn new(p: &nn::Path, in_planes: &[i64], features: i64, start: bool, end: bool) -> Self {
+    /// The refine block of `stage` with `ngf` filters: `start` (the first block) has no MSF
+    /// (the reference also never calls it with one input); `end` (the last) has three output
+    /// RCUs.
+    pub fn new(p: &nn::Path, stage: &arch::RefineStage, ngf: i64) -> Self {
+        let in_planes: Vec<i64> = stage.in_planes.iter().map(|&d| channels(d, ngf)).collect();
+        let features = channels(stage.features, ngf);
+        let (units, convs) = (usize::from(arch::ADAPT_RCU_UNITS), usize::from(arch::RCU_CONVS));
         let adapt_convs = in_planes
             .iter()
             .enumerate()
-            .map(|(i, &c)| RcuBlock::new(&(p / "adapt_convs" / i), c, 2, 2))
+            .map(|(i, &c)| RcuBlock::new(&(p / "adapt_convs" / i), c, units, convs))
             .collect();
-        let msf = (!start).then(|| MsfBlock::new(&(p / "msf"), in_planes, features));
-        let output_convs = RcuBlock::new(&(p / "output_convs"), features, if end { 3 } else { 1 }, 2);
-        let crp = CrpBlock::new(&(p / "crp"), features, 2);
+        let msf = (!stage.start()).then(|| MsfBlock::new(&(p / "msf"), &in_planes, features));
+        let output_units = usize::from(stage.output_rcu_units);
+        let output_convs = RcuBlock::new(&(p / "output_convs"), features, output_units, convs);
+        let crp = CrpBlock::new(&(p / "crp"), features, usize::from(arch::CRP_STAGES));
         RefineBlock {
             adapt_convs,
             msf,

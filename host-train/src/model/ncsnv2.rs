@@ -3,10 +3,10 @@
 //! description of the architecture ([`traj_core::arch`]).
 
 use tch::{Tensor, nn};
-use traj_core::arch::{self, BLOCKS_PER_STAGE, Dim, REFINE_STAGES, RES_STAGES};
+use traj_core::arch::{self, BLOCKS_PER_STAGE, REFINE_STAGES, RES_STAGES};
 
 use super::ModelConfig;
-use super::layers::{Conv2d, RefineBlock, Resample, ResidualBlock};
+use super::layers::{Conv2d, RefineBlock, ResidualBlock, channels};
 use super::norm::InstanceNorm2dPlus;
 
 /// The height of the image: five data rows and a zero padding row (traj-core's
@@ -62,11 +62,7 @@ impl Ncsnv2 {
             cfg.nodes
         );
         let f = cfg.ngf;
-        let ch = |d: Dim| {
-            d.channels(usize::try_from(f).expect("ngf is positive"))
-                .and_then(|c| i64::try_from(c).ok())
-                .expect("the channel count fits an i64")
-        };
+        let ch = |d| channels(d, f);
         // The variables are created, and their initial values drawn, in this fixed order: the
         // residual stages, begin_conv, the refine blocks, normalizer, end_conv. A seed's
         // initial weights depend on it.
@@ -74,28 +70,14 @@ impl Ncsnv2 {
             .iter()
             .map(|stage| {
                 (0..BLOCKS_PER_STAGE)
-                    .map(|i| {
-                        let b = stage.block(i);
-                        let resample = if b.down { Resample::Down } else { Resample::None };
-                        let path = vs / stage.name / i;
-                        ResidualBlock::new(&path, ch(b.c_in), ch(b.c_out), resample, b.dilation.map(i64::from))
-                    })
+                    .map(|i| ResidualBlock::new(&(vs / stage.name / i), &stage.block(i), f))
                     .collect()
             })
             .collect();
         let begin_conv = Conv2d::conv3x3(&(vs / arch::BEGIN_CONV), CHANNELS, ch(arch::F1), true);
         let refine = REFINE_STAGES
             .iter()
-            .map(|stage| {
-                let planes: Vec<i64> = stage.in_planes.iter().map(|&d| ch(d)).collect();
-                RefineBlock::new(
-                    &(vs / stage.name),
-                    &planes,
-                    ch(stage.features),
-                    stage.start(),
-                    stage.end(),
-                )
-            })
+            .map(|stage| RefineBlock::new(&(vs / stage.name), stage, f))
             .collect();
         Ncsnv2 {
             cfg: *cfg,

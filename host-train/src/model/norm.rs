@@ -1,10 +1,13 @@
-//! InstanceNorm++ (`InstanceNorm2dPlus` of ermongroup/ncsnv2, `bias=True`).
+//! InstanceNorm++ (`InstanceNorm2dPlus` of ermongroup/ncsnv2, `bias=True`), with the variance
+//! floor of traj-core's architecture ([`traj_core::arch::NORM_EPS`]).
+//!
+//! The tests evaluate the formula again in plain f64 loops and by hand: an independent
+//! oracle, not a second definition.
 
 use tch::{Kind, Tensor, nn};
-
-/// The variance floor of InstanceNorm++, both for the per-channel spatial variance and for the
-/// cross-channel variance of the channel means (the reference's 1e-5 in both places).
-pub const EPS: f64 = 1e-5;
+// The variance floor of both variances, defined with the architecture (an f64, as libtorch's
+// `instance_norm` takes it).
+use traj_core::arch::NORM_EPS;
 
 /// InstanceNorm++ over `C` channels.
 ///
@@ -53,7 +56,7 @@ impl InstanceNorm2dPlus {
         let means = x.mean_dim([2i64, 3].as_slice(), false, None::<Kind>); // [B, C]
         let m = means.mean_dim([-1i64].as_slice(), true, None::<Kind>); // [B, 1]
         let v = means.var_dim([-1i64].as_slice(), true, true); // [B, 1], unbiased
-        let standardised = (means - m) / (v + EPS).sqrt(); // [B, C]
+        let standardised = (means - m) / (v + NORM_EPS).sqrt(); // [B, C]
         let h = x.instance_norm(
             Some(&self.gamma),
             Some(&self.beta),
@@ -61,7 +64,7 @@ impl InstanceNorm2dPlus {
             None::<&Tensor>,
             true,
             0.1,
-            EPS,
+            NORM_EPS,
             true,
         );
         let shift = (standardised * (&self.gamma * &self.alpha)).view([b, c, 1, 1]);
@@ -87,9 +90,9 @@ mod tests {
             let mu_var = mu.iter().map(|m| (m - mu_mean).powi(2)).sum::<f64>() / (c as f64 - 1.0);
             for (k, ch) in sample.iter().enumerate() {
                 let var = ch.iter().map(|v| (v - mu[k]).powi(2)).sum::<f64>() / ch.len() as f64;
-                let m = (mu[k] - mu_mean) / (mu_var + EPS).sqrt();
+                let m = (mu[k] - mu_mean) / (mu_var + NORM_EPS).sqrt();
                 for v in ch {
-                    let h = (v - mu[k]) / (var + EPS).sqrt();
+                    let h = (v - mu[k]) / (var + NORM_EPS).sqrt();
                     out.push(gamma[k] * (h + alpha[k] * m) + beta[k]);
                 }
             }

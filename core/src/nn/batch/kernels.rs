@@ -407,7 +407,7 @@ fn norm_body<const FUSED: bool>(
         }
     }
     let vm = vm.map(|v| v / (c as f64 - 1.0));
-    let eps = f64::from(super::super::kernels::norm::EPS);
+    let eps = f64::from(crate::arch::NORM_EPS_F32);
     for k in 0..c {
         let (g, al, be) = (f64::from(gamma[k]), f64::from(alpha[k]), f64::from(beta[k]));
         for l in 0..LANES {

@@ -22,10 +22,8 @@
 //! PyTorch, `C = 1` gives NaN.
 
 use super::super::{NnError, Params, Shape, Weight, check_len, check_scratch};
-
-/// The variance floor, both for the spatial variance and the cross-channel variance of the
-/// channel means (the reference's 1e-5 in both places).
-pub const EPS: f32 = 1e-5;
+// The variance floor of both variances (the `1e-5` above), defined with the architecture.
+use crate::arch::NORM_EPS_F32;
 
 /// Writes the per-channel affine coefficients of InstanceNorm++ of `x` (`shape`) into
 /// `coeffs`: `coeffs[c] = a_c`, `coeffs[C + c] = b_c` (so at least `2 C` values).
@@ -72,11 +70,11 @@ pub(crate) fn coefficients<V: Params>(
     }
     let mm = sum8(mean, |m| m) / c as f32;
     let vm = sum8(mean, |m| (m - mm) * (m - mm)) / (c as f32 - 1.0);
-    let denom = libm::sqrtf(vm + EPS);
+    let denom = libm::sqrtf(vm + NORM_EPS_F32);
     for (k, (m_k, v_k)) in mean.iter_mut().zip(var.iter_mut()).enumerate() {
         let mu = *m_k;
         let g = gamma.at(k);
-        let a = g * (1.0 / libm::sqrtf(*v_k + EPS));
+        let a = g * (1.0 / libm::sqrtf(*v_k + NORM_EPS_F32));
         let standardised = (mu - mm) / denom;
         *m_k = a;
         *v_k = (beta.at(k) - mu * a) + standardised * (g * alpha.at(k));
