@@ -87,10 +87,10 @@ impl core::fmt::Display for ConditionError {
 impl core::error::Error for ConditionError {}
 
 /// Scales a physical value of row `row` (1-4: x, y km, vx, vy km/s) as the dataset does:
-/// `(v - min) / (max - min)`, in f64, rounded to f32.
+/// `(v - min) / (max - min)`, in f64, rounded to f32 ([`Scaling::scale`], of which this is
+/// another name).
 pub fn scale_value(scaling: &Scaling, row: usize, v: f64) -> f32 {
-    let r = scaling.ranges[row];
-    ((v - r.min) / (r.max - r.min)) as f32
+    scaling.scale(row, v)
 }
 
 /// Fills `values` (scaled image `[6, n]`) and `known` (`[6, n]`, true where fixed) for
@@ -134,12 +134,12 @@ pub fn known_entries(
         } else {
             tof_s * k as f64 / (n - 1) as f64
         };
-        values[k] = (t_s / scaling.t_max_s) as f32;
+        values[k] = scaling.scale(Scaling::T, t_s);
         known[k] = true;
         known[5 * n + k] = true;
     }
     let mut fix = |row: usize, k: usize, v: f64| {
-        values[row * n + k] = scale_value(scaling, row, v);
+        values[row * n + k] = scaling.scale(row, v);
         known[row * n + k] = true;
     };
     if condition.ends != Ends::Neither {
@@ -304,14 +304,14 @@ pub fn polar_guess(scaling: &Scaling, condition: &Condition, image: &mut [f32]) 
             tof_s * k as f64 / (n - 1) as f64
         };
         let state = polar_state(earth, mars, tof_s, t_s / tof_s);
-        image[k] = (t_s / scaling.t_max_s) as f32;
+        image[k] = scaling.scale(Scaling::T, t_s);
         for (row, v) in [
             (Scaling::X, state.r.x),
             (Scaling::Y, state.r.y),
             (Scaling::VX, state.v.x),
             (Scaling::VY, state.v.y),
         ] {
-            image[row * n + k] = scale_value(scaling, row, v);
+            image[row * n + k] = scaling.scale(row, v);
         }
     }
     if image.iter().any(|v| !v.is_finite()) {
@@ -540,7 +540,7 @@ mod tests {
         assert!(values[5 * n..].iter().all(|&v| v == 0.0));
         // Earth is about 1 AU from the Sun: its scaled position maps back to that radius.
         let s = scaling();
-        let unscale = |row: usize, v: f32| s.ranges[row].min + f64::from(v) * (s.ranges[row].max - s.ranges[row].min);
+        let unscale = |row: usize, v: f32| s.unscale(row, f64::from(v));
         let r_km = libm::hypot(unscale(1, values[n]), unscale(2, values[2 * n]));
         assert!((1.47e8..1.53e8).contains(&r_km), "{r_km}");
         let mars_km = libm::hypot(unscale(1, values[2 * n - 1]), unscale(2, values[3 * n - 1]));

@@ -784,8 +784,8 @@ fn guide<S: Score>(
 }
 
 /// Unscales an image `[6, n]` into a trajectory `[5, n]` in the dataset's units (t s, x y km,
-/// vx vy km/s), in f64: row 0 times `t_max_s`, rows 1-4 `min + v (max - min)`; the padding
-/// row is dropped. The host's `Scaling::unscale` does the same arithmetic.
+/// vx vy km/s), in f64, value by value with [`Scaling::unscale`]: row 0 times `t_max_s`, rows
+/// 1-4 `min + v (max - min)`; the padding row is dropped.
 pub fn unscale(scaling: &Scaling, image: &[f32], traj: &mut [f64]) -> Result<(), SampleError> {
     let n = image.len() / 6;
     if n == 0 || image.len() != 6 * n {
@@ -803,12 +803,11 @@ pub fn unscale(scaling: &Scaling, image: &[f32], traj: &mut [f64]) -> Result<(),
         });
     }
     for (k, t) in traj[..n].iter_mut().enumerate() {
-        *t = f64::from(image[k]) * scaling.t_max_s;
+        *t = scaling.unscale(Scaling::T, f64::from(image[k]));
     }
     for row in 1..5 {
-        let r = scaling.ranges[row];
         for k in 0..n {
-            traj[row * n + k] = r.min + f64::from(image[row * n + k]) * (r.max - r.min);
+            traj[row * n + k] = scaling.unscale(row, f64::from(image[row * n + k]));
         }
     }
     Ok(())

@@ -295,6 +295,11 @@ impl Dataset {
 
 /// How physical rows map to the network's [0, 1] image: row 0 is `t / t_max`, rows 1-4 are
 /// `(v - min) / (max - min)` with dataset-wide ranges, row 5 is zero.
+///
+/// The dataset's copy of the numbers, as `meta.json` and `scaling.json` hold them (with this
+/// module's [`Range`] and the reading errors of [`Scaling::from_meta`]); the arithmetic is
+/// traj-core's ([`Scaling::to_core`]), so that the dataset, the samplers and a weight file's
+/// header scale alike.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Scaling {
     /// Time normalisation, s.
@@ -349,32 +354,39 @@ impl Scaling {
         Ok(Scaling { t_max_s, ranges })
     }
 
-    /// Scales one trajectory `[5, n]` (physical) into one image `[6, n]` (f32).
-    pub fn scale(&self, traj: &[f64], img: &mut [f32]) {
-        let n = traj.len() / 5;
-        for k in 0..n {
-            img[k] = (traj[k] / self.t_max_s) as f32;
-            img[5 * n + k] = 0.0;
-        }
-        for row in 1..5 {
-            let Range { min, max } = self.ranges[row];
-            for k in 0..n {
-                img[row * n + k] = ((traj[row * n + k] - min) / (max - min)) as f32;
-            }
+    /// The same scaling as traj-core's [`traj_core::weights::Scaling`] (what a weight file's
+    /// header stores), whose methods are the one definition of the arithmetic.
+    pub fn to_core(&self) -> traj_core::weights::Scaling {
+        traj_core::weights::Scaling {
+            t_max_s: self.t_max_s,
+            ranges: self
+                .ranges
+                .map(|r| traj_core::weights::Range { min: r.min, max: r.max }),
         }
     }
 
+    /// Scales one trajectory `[5, n]` (physical) into one image `[6, n]` (f32), value by
+    /// value with [`traj_core::weights::Scaling::scale`]; the sixth row is zero.
+    pub fn scale(&self, traj: &[f64], img: &mut [f32]) {
+        let n = traj.len() / 5;
+        let core = self.to_core();
+        for row in 0..5 {
+            for k in 0..n {
+                img[row * n + k] = core.scale(row, traj[row * n + k]);
+            }
+        }
+        img[5 * n..6 * n].fill(0.0);
+    }
+
     /// Unscales one image `[6, n]` (any float, widened to f64) into a trajectory `[5, n]`
-    /// in physical units; the sixth row is dropped.
+    /// in physical units, value by value with [`traj_core::weights::Scaling::unscale`]; the
+    /// sixth row is dropped.
     pub fn unscale(&self, img: &[f64], traj: &mut [f64]) {
         let n = img.len() / 6;
-        for k in 0..n {
-            traj[k] = img[k] * self.t_max_s;
-        }
-        for row in 1..5 {
-            let Range { min, max } = self.ranges[row];
+        let core = self.to_core();
+        for row in 0..5 {
             for k in 0..n {
-                traj[row * n + k] = min + img[row * n + k] * (max - min);
+                traj[row * n + k] = core.unscale(row, img[row * n + k]);
             }
         }
     }

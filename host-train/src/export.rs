@@ -2,7 +2,7 @@
 //! [`NamedTensor`]s, and the tch forward pass on plain slices to check an export against.
 
 use tch::{Device, Kind, TchError, Tensor, nn};
-use traj_core::weights::{Architecture, Header, Range, Scaling, Schedule};
+use traj_core::weights::{Architecture, Header, Schedule};
 use traj_export::NamedTensor;
 
 use crate::model::Ncsnv2;
@@ -111,7 +111,6 @@ pub fn flat_header(run: &LoadedRun) -> Result<Header, FlatHeaderError> {
     }
     let levels = field(cfg.schedule.levels, "noise levels")?;
     let steps_per_level = field(cfg.langevin.steps_per_level, "Langevin steps per level")?;
-    let ranges = run.scaling.ranges.map(|r| Range { min: r.min, max: r.max });
     let header = Header {
         architecture: Architecture::Ncsnv2,
         ngf: field(cfg.model.ngf, "ngf")?,
@@ -126,10 +125,7 @@ pub fn flat_header(run: &LoadedRun) -> Result<Header, FlatHeaderError> {
             eps: cfg.langevin.eps,
             denoise: cfg.langevin.denoise,
         },
-        scaling: Scaling {
-            t_max_s: run.scaling.t_max_s,
-            ranges,
-        },
+        scaling: run.scaling.to_core(),
         train_steps: run.step,
     };
     header.validate().map_err(FlatHeaderError::Invalid)?;

@@ -367,4 +367,12 @@ fn unscale_inverts_the_scaling() {
         unscale(&scaling, &image, &mut traj[..9]),
         Err(SampleError::Length { .. })
     ));
+    // Value by value: the time row by t_max_s, rows 1-4 by their ranges, the padding row and
+    // rows past it zero.
+    for (row, v, image_v) in [(0, 50.0, 0.5f32), (1, -1.0, 0.25), (3, 2.5, 0.75), (4, 0.0, 0.0)] {
+        assert_eq!(scaling.scale(row, v), image_v, "row {row}");
+        assert_eq!(scaling.unscale(row, f64::from(image_v)), v, "row {row}");
+    }
+    assert_eq!((scaling.scale(5, 3.0), scaling.unscale(5, 3.0)), (0.0, 0.0));
+    assert_eq!((scaling.scale(9, 3.0), scaling.unscale(usize::MAX, 3.0)), (0.0, 0.0));
 }

@@ -190,6 +190,31 @@ impl Scaling {
     pub const VX: usize = 3;
     /// Index of the vy range (km/s).
     pub const VY: usize = 4;
+
+    /// The image value of the physical value `v` of row `row`: `v / t_max_s` for the time
+    /// row ([`Scaling::T`], `v` in s), `(v - min) / (max - min)` for rows 1-4 (km, km/s), in
+    /// f64 and then rounded to f32; 0 for any other row (the image's zero padding row).
+    ///
+    /// The one definition of the dataset's scaling: the dataset writer, the conditioning and
+    /// the samplers all scale through it.
+    pub fn scale(&self, row: usize, v: f64) -> f32 {
+        match (row, self.ranges.get(row)) {
+            (Self::T, _) => (v / self.t_max_s) as f32,
+            (_, Some(r)) => ((v - r.min) / (r.max - r.min)) as f32,
+            (_, None) => 0.0,
+        }
+    }
+
+    /// The physical value of the image value `v` of row `row`, the inverse of
+    /// [`Scaling::scale`] in f64: `v * t_max_s` for the time row (s), `min + v (max - min)`
+    /// for rows 1-4 (km, km/s); 0 for any other row.
+    pub fn unscale(&self, row: usize, v: f64) -> f64 {
+        match (row, self.ranges.get(row)) {
+            (Self::T, _) => v * self.t_max_s,
+            (_, Some(r)) => r.min + v * (r.max - r.min),
+            (_, None) => 0.0,
+        }
+    }
 }
 
 /// What a weight file says besides the weights: enough to build the network and sample from it
