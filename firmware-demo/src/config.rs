@@ -9,8 +9,9 @@ use traj_core::conditioning::{Condition, Ends};
 use traj_core::constants::DAY_S;
 use traj_core::corrector::{CorrectorError, Outcome};
 use traj_core::edm::{self, EdmSettings};
-use traj_core::ephemeris::{self, Body, EphemerisError};
+use traj_core::ephemeris::EphemerisError;
 use traj_core::langevin::{self, Known, SampleError, SampleStats, SamplerSettings};
+use traj_core::metrics::PlanetEnds;
 use traj_core::nn::Ncsnv2;
 use traj_core::rng::NoiseStream;
 use traj_core::time::{CalendarDate, TimeError};
@@ -250,16 +251,16 @@ pub fn parse_days(text: &str) -> Option<f64> {
 }
 
 /// How far the `[5, n]` trajectory's ends are from the planets: `|r_0 - r_Earth(d)|` and
-/// `|r_{n-1} - r_Mars(d + T)|` in km (planar ephemeris, as `traj generate` checks its
-/// guesses).
+/// `|r_{n-1} - r_Mars(d + T)|` in km (planar ephemeris, traj-core's
+/// [`PlanetEnds`], as `traj generate` checks its guesses).
 pub fn misses_km(traj: &[f64], n: usize, condition: &Condition) -> Result<(f64, f64), EphemerisError> {
-    let earth = ephemeris::position_planar_km(Body::Earth, condition.depart_mjd2000)?;
-    let mars = ephemeris::position_planar_km(Body::Mars, condition.depart_mjd2000 + condition.tof_s / DAY_S)?;
+    let ends = PlanetEnds::at(condition.depart_mjd2000, condition.tof_s)?;
     let at = |k: usize| {
         let v = |row: usize| traj.get(row * n + k).copied().unwrap_or(f64::NAN);
         Vec2::new(v(1), v(2))
     };
-    Ok(((at(0) - earth).norm(), (at(n.wrapping_sub(1)) - mars).norm()))
+    let miss = ends.miss(at(0), at(n.wrapping_sub(1)));
+    Ok((miss.earth_miss_km, miss.mars_miss_km))
 }
 
 /// What a refinement gave, in the fields the firmware logs and the host test compares.

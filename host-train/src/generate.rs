@@ -4,8 +4,9 @@
 //!
 //! For a request (departure `d`, MJD2000 days; time of flight `T`, s) and a guess `[5, n]`:
 //! - `earth_miss_km = |r_0 - r_Earth(d)|`, `mars_miss_km = |r_{n-1} - r_Mars(d + T)|`
-//!   (planar); with both ends held they are the f32 rounding of the scaled image (~10 km),
-//!   with the departure only the Mars miss says whether the model found Mars;
+//!   (planar, `traj_core::metrics::PlanetEnds`, the one endpoint check); with both ends held
+//!   they are the f32 rounding of the scaled image (~10 km), with the departure only the Mars
+//!   miss says whether the model found Mars;
 //! - `tof_error_s = t_{n-1} - t_0 - T`;
 //! - DRN (Kepler, the paper's metric) and the paper's Lambert dv of the guess's own ends;
 //! - `target_dv1_scaled`, `target_dv2_scaled`: the guess's end velocities against the Lambert
@@ -14,11 +15,11 @@
 use std::fmt;
 
 use traj_core::conditioning::{self, Condition, ConditionError, Ends};
-use traj_core::constants::{DAY_S, DRN_VELOCITY_SCALE_KM_S, MU_SUN_KM3_S2};
-use traj_core::ephemeris::{self, Body, EphemerisError};
+use traj_core::constants::{DRN_VELOCITY_SCALE_KM_S, MU_SUN_KM3_S2};
+use traj_core::ephemeris::EphemerisError;
 use traj_core::lambert::{self, Direction, LambertError};
 use traj_core::langevin::Known;
-use traj_core::metrics::{self, MetricError, Propagator, TrajectoryView};
+use traj_core::metrics::{self, MetricError, PlanetEnds, Propagator, TrajectoryView};
 use traj_core::state::Vec2;
 use traj_core::weights::WeightsView;
 
@@ -189,10 +190,8 @@ pub struct GuessCheck {
 /// (km/s) of the zero-revolution prograde arc between them.
 #[derive(Clone, Copy, Debug)]
 pub struct Target {
-    /// Earth at departure, km.
-    pub r1_km: Vec2,
-    /// Mars at arrival, km.
-    pub r2_km: Vec2,
+    /// Earth at departure and Mars at arrival, km.
+    pub ends: PlanetEnds,
     /// Lambert departure velocity, km/s.
     pub v1_km_s: Vec2,
     /// Lambert arrival velocity, km/s.
@@ -204,14 +203,13 @@ pub struct Target {
 impl Target {
     /// The requested ends of `depart_mjd2000` + `tof_s`.
     pub fn of(depart_mjd2000: f64, tof_s: f64) -> Result<Target, GenerateError> {
-        let r1_km = ephemeris::position_planar_km(Body::Earth, depart_mjd2000)?;
-        let r2_km = ephemeris::position_planar_km(Body::Mars, depart_mjd2000 + tof_s / DAY_S)?;
+        let ends = PlanetEnds::at(depart_mjd2000, tof_s)?;
+        let (r1_km, r2_km) = (ends.earth_km, ends.mars_km);
         let sol =
             lambert::solve(r1_km, r2_km, tof_s, MU_SUN_KM3_S2, Direction::Prograde).map_err(GenerateError::Lambert)?;
         let angle_deg = lambert::transfer_angle_rad(r1_km, r2_km, Direction::Prograde).to_degrees();
         Ok(Target {
-            r1_km,
-            r2_km,
+            ends,
             v1_km_s: sol.v1,
             v2_km_s: sol.v2,
             angle_deg,
@@ -232,9 +230,10 @@ pub fn check(traj: &[f64], n: usize, target: &Target, tof_s: f64) -> Result<Gues
         )
     };
     let ((r0, v0), (r1, v1)) = (node(0), node(n - 1));
+    let miss = target.ends.miss(r0, r1);
     Ok(GuessCheck {
-        earth_miss_km: (r0 - target.r1_km).norm(),
-        mars_miss_km: (r1 - target.r2_km).norm(),
+        earth_miss_km: miss.earth_miss_km,
+        mars_miss_km: miss.mars_miss_km,
         tof_error_s: traj[n - 1] - traj[0] - tof_s,
         drn,
         dv1_scaled: own.dv1_scaled,
@@ -256,6 +255,7 @@ pub fn ends_name(ends: Ends) -> &'static str {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use traj_core::constants::DAY_S;
 
     #[test]
     fn bad_requests_and_guesses_get_their_typed_errors() {

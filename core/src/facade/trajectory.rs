@@ -2,10 +2,8 @@
 
 use crate::Vec2;
 use crate::conditioning::Condition;
-use crate::constants::DAY_S;
 use crate::corrector;
-use crate::ephemeris::{self, Body};
-use crate::metrics::{self, DEFAULT_RK, MetricError, TrajectoryView};
+use crate::metrics::{self, DEFAULT_RK, MetricError, PlanetEnds, TrajectoryView};
 
 use super::Error;
 
@@ -106,22 +104,22 @@ impl<const N: usize> Trajectory<N> {
     }
 
     /// How far the ends are from Earth at `condition.depart_mjd2000` and Mars at the arrival
-    /// `depart_mjd2000 + tof_s / 86,400`, and the time-of-flight error.
+    /// `depart_mjd2000 + tof_s / 86,400` ([`crate::metrics::PlanetEnds`]), and the
+    /// time-of-flight error.
     ///
     /// Errors: [`Error::Ephemeris`] for dates outside 1800-2050; [`Error::Metric`] with
     /// [`MetricError::NonFinite`] when an end node or the time of flight is NaN or infinite,
     /// or a distance overflows.
     pub fn misses(&self, condition: &Condition) -> Result<Misses, Error> {
-        let depart = condition.depart_mjd2000;
-        let earth = ephemeris::position_planar_km(Body::Earth, depart)?;
-        let mars = ephemeris::position_planar_km(Body::Mars, depart + condition.tof_s / DAY_S)?;
+        let ends = PlanetEnds::at(condition.depart_mjd2000, condition.tof_s)?;
         let at = |k: usize| {
             let v = |row: usize| self.rows[row].get(k).copied().unwrap_or(f64::NAN);
             Vec2::new(v(1), v(2))
         };
+        let m = ends.miss(at(0), at(N.wrapping_sub(1)));
         let misses = Misses {
-            earth_km: (at(0) - earth).norm(),
-            mars_km: (at(N.wrapping_sub(1)) - mars).norm(),
+            earth_km: m.earth_miss_km,
+            mars_km: m.mars_miss_km,
             tof_error_s: self.tof_s() - condition.tof_s,
         };
         if [misses.earth_km, misses.mars_km, misses.tof_error_s]

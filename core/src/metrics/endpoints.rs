@@ -8,10 +8,15 @@
 //! after 365.256 days, so a first node near Earth just before a year-long window opens is
 //! also near Earth just after it closes: both ends are candidates, and only the arrival at
 //! Mars tells the two years apart.
+//!
+//! The check itself, for a known departure, is [`PlanetEnds`]: Earth at departure and Mars at
+//! arrival ([`PlanetEnds::at`]) and the planar distances of a trajectory's first and last
+//! positions from them ([`PlanetEnds::miss`], [`miss_km`]). The search above, the facade's
+//! [`crate::Trajectory::misses`] and the host's checks of conditioned guesses all go through it.
 
 use super::{MetricError, TrajectoryView};
 use crate::constants::DAY_S;
-use crate::ephemeris::{self, Body};
+use crate::ephemeris::{self, Body, EphemerisError};
 use crate::state::Vec2;
 
 /// The dataset's departure window, MJD2000 days: 2005-01-01 through 2006-01-01.
@@ -28,6 +33,48 @@ pub struct EndpointMiss {
     pub mars_miss_km: f64,
 }
 
+/// The planar distance of a node's position `node_km` from a planet's `planet_km`, km: how far
+/// an end misses the planet.
+pub fn miss_km(node_km: Vec2, planet_km: Vec2) -> f64 {
+    (node_km - planet_km).norm()
+}
+
+/// Where a transfer is asked to start and end: Earth at departure and Mars at arrival, from the
+/// planar ephemeris.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlanetEnds {
+    /// Departure epoch, MJD2000 days.
+    pub departure_mjd2000: f64,
+    /// Earth at departure, km (planar).
+    pub earth_km: Vec2,
+    /// Mars at arrival, km (planar).
+    pub mars_km: Vec2,
+}
+
+impl PlanetEnds {
+    /// Earth at `departure_mjd2000` and Mars at the arrival `departure_mjd2000 + tof_s /
+    /// 86,400` (`tof_s` in s).
+    ///
+    /// Errors: the ephemeris's, for dates outside 1800-2050 (Earth's date first).
+    pub fn at(departure_mjd2000: f64, tof_s: f64) -> Result<PlanetEnds, EphemerisError> {
+        Ok(PlanetEnds {
+            departure_mjd2000,
+            earth_km: ephemeris::position_planar_km(Body::Earth, departure_mjd2000)?,
+            mars_km: ephemeris::position_planar_km(Body::Mars, departure_mjd2000 + tof_s / DAY_S)?,
+        })
+    }
+
+    /// How far a trajectory whose first node is at `first_km` and last at `last_km` misses
+    /// these ends ([`miss_km`] of each).
+    pub fn miss(&self, first_km: Vec2, last_km: Vec2) -> EndpointMiss {
+        EndpointMiss {
+            departure_mjd2000: self.departure_mjd2000,
+            earth_miss_km: miss_km(first_km, self.earth_km),
+            mars_miss_km: miss_km(last_km, self.mars_km),
+        }
+    }
+}
+
 /// Endpoint misses with the departure searched in `window_mjd2000 = (first, last)` days.
 /// The window should be at most about a year long: Earth returns to the same place yearly,
 /// and only the best [`MAX_CANDIDATES`] local minima of the Earth miss are weighed.
@@ -36,9 +83,8 @@ pub fn endpoint_miss(view: &TrajectoryView<'_>, window_mjd2000: (f64, f64)) -> R
     if !(lo.is_finite() && hi.is_finite()) || hi < lo {
         return Err(MetricError::NonFinite);
     }
-    let r1 = view.first().state.r;
-    let miss =
-        |t: f64| -> Result<f64, MetricError> { Ok((ephemeris::position_planar_km(Body::Earth, t)? - r1).norm()) };
+    let (r1, r2) = (view.first().state.r, view.last().state.r);
+    let miss = |t: f64| -> Result<f64, MetricError> { Ok(miss_km(r1, ephemeris::position_planar_km(Body::Earth, t)?)) };
 
     // Coarse scan at 1-day steps, keeping the local minima (an end counts when its one
     // neighbour is no nearer).
@@ -54,22 +100,15 @@ pub fn endpoint_miss(view: &TrajectoryView<'_>, window_mjd2000: (f64, f64)) -> R
         (prev, here) = (here, next);
     }
 
-    let tof_days = view.tof_s() / DAY_S;
+    let tof_s = view.tof_s();
     let mut best: Option<(f64, EndpointMiss)> = None;
     for &(t, at_t) in minima.as_slice() {
-        let (departure, earth_miss_km) = refine_minimum(&miss, (t, at_t), (lo, hi))?;
-        let mars: Vec2 = ephemeris::position_planar_km(Body::Mars, departure + tof_days)?;
-        let mars_miss_km = (mars - view.last().state.r).norm();
-        let total = earth_miss_km + mars_miss_km;
+        // The refined epoch's Earth miss is `miss` there again, computed by `PlanetEnds::miss`.
+        let (departure, _) = refine_minimum(&miss, (t, at_t), (lo, hi))?;
+        let m = PlanetEnds::at(departure, tof_s)?.miss(r1, r2);
+        let total = m.earth_miss_km + m.mars_miss_km;
         if best.is_none_or(|(b, _)| total < b) {
-            best = Some((
-                total,
-                EndpointMiss {
-                    departure_mjd2000: departure,
-                    earth_miss_km,
-                    mars_miss_km,
-                },
-            ));
+            best = Some((total, m));
         }
     }
     // The scan always keeps the global minimum of its samples, so `best` is set.
@@ -184,6 +223,25 @@ mod tests {
         assert!((m.departure_mjd2000 - lo).abs() < 1e-3, "{m:?}");
         // 0.2 day of Earth's and Mars's motion: about 5e5 and 4e5 km.
         assert!(m.earth_miss_km < 1e6 && m.mars_miss_km < 1e6, "{m:?}");
+    }
+
+    #[test]
+    fn the_check_at_a_known_departure_is_the_searched_one_at_its_epoch() {
+        let data = earth_to_mars(1900.0, 200.0);
+        let view = TrajectoryView::new(&data, 2).unwrap();
+        let searched = endpoint_miss(&view, DATASET_DEPARTURE_WINDOW_MJD2000).unwrap();
+        let ends = PlanetEnds::at(searched.departure_mjd2000, view.tof_s()).unwrap();
+        assert_eq!(ends.miss(view.first().state.r, view.last().state.r), searched);
+        let exact = PlanetEnds::at(1900.0, 200.0 * DAY_S).unwrap();
+        let m = exact.miss(exact.earth_km, exact.mars_km);
+        assert_eq!(
+            (m.departure_mjd2000, m.earth_miss_km, m.mars_miss_km),
+            (1900.0, 0.0, 0.0)
+        );
+        assert_eq!(miss_km(Vec2::new(3.0, 0.0), Vec2::new(0.0, 4.0)), 5.0);
+        // 2060 lies outside the ephemeris, for the departure and for the arrival.
+        assert!(PlanetEnds::at(60.0 * 365.25, DAY_S).is_err());
+        assert!(PlanetEnds::at(18_200.0, 400.0 * DAY_S).is_err());
     }
 
     #[test]

@@ -7,7 +7,8 @@
 //! - [`lambert_check`]: the velocity differences to the Lambert solution of the same
 //!   endpoints and time of flight.
 //! - [`endpoints`]: how far the first node is from Earth and the last from Mars, which the
-//!   paper does not check.
+//!   paper does not check ([`PlanetEnds`] for a known departure, [`endpoint_miss`] searching
+//!   it).
 
 pub mod drn;
 pub mod endpoints;
@@ -15,7 +16,7 @@ pub mod lambert_check;
 mod trajectory;
 
 pub use drn::{DEFAULT_RK, Propagator, drn, edrn, midpoint_defect, segment_defects};
-pub use endpoints::{DATASET_DEPARTURE_WINDOW_MJD2000, EndpointMiss, endpoint_miss};
+pub use endpoints::{DATASET_DEPARTURE_WINDOW_MJD2000, EndpointMiss, PlanetEnds, endpoint_miss, miss_km};
 pub use lambert_check::{LambertComparison, lambert_comparison};
 pub use trajectory::{Node, TrajectoryView};
 

@@ -41,8 +41,12 @@ pub fn guesses(
         ("Mars orbit", MARS, mars.as_slice()),
     ];
     let markers = [
-        ("Earth at departure", EARTH, (target.r1_km.x, target.r1_km.y)),
-        ("Mars at arrival", MARS, (target.r2_km.x, target.r2_km.y)),
+        (
+            "Earth at departure",
+            EARTH,
+            (target.ends.earth_km.x, target.ends.earth_km.y),
+        ),
+        ("Mars at arrival", MARS, (target.ends.mars_km.x, target.ends.mars_km.y)),
     ];
     let highlights: Vec<(&str, RGBColor, &[f64])> = refined
         .map(|r| ("refined transfer", RGBColor(20, 20, 20), r))
