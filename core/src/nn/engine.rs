@@ -15,7 +15,7 @@
 
 use super::kernels::Store;
 use super::kernels::conv::Pool;
-use super::ncsnv2::{Conv, Norm, Rcu, Refine, ResBlock};
+use super::resolved::{Conv, Norm, Rcu, Refine, ResBlock};
 use super::{NnError, Shape};
 
 /// What runs on a convolution's input while it is copied into the padded buffer.

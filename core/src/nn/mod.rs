@@ -36,6 +36,7 @@ mod engine;
 pub mod host_simd;
 pub(crate) mod kernels;
 pub mod ncsnv2;
+mod resolved;
 
 pub use ncsnv2::Ncsnv2;
 

@@ -16,7 +16,8 @@ use super::super::Shape;
 use super::super::kernels::conv::Taps;
 use super::super::kernels::elu::elu_with;
 use super::super::kernels::{Store, mul_add};
-use super::{LANES, Lanes, winograd};
+use super::layout::{LaneLayout, OB};
+use super::{LANES, Lanes, madd, winograd};
 
 /// An instruction set the kernels are compiled for, known to be present on this CPU: made
 /// only by [`Isa::detect`], [`Isa::avx2`] (after their run-time checks) or as
@@ -104,36 +105,6 @@ macro_rules! simd_fn {
             $body::<false>($($a),*)
         }
     };
-}
-
-/// `acc + a * b` lane by lane, fused or not.
-#[inline(always)]
-pub(crate) fn madd<const FUSED: bool>(acc: &mut Lanes, a: &Lanes, b: f32) {
-    for (s, &x) in acc.0.iter_mut().zip(&a.0) {
-        *s = mul_add::<FUSED>(x, b, *s);
-    }
-}
-
-/// The geometry of a padded batched convolution input: `shape`, `halo` zero columns each
-/// side of each row (rows above and below are not stored).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) struct LaneLayout {
-    /// The logical shape.
-    pub(crate) shape: Shape,
-    /// Zero columns each side.
-    pub(crate) halo: usize,
-}
-
-impl LaneLayout {
-    /// Values per padded row: `w + 2 halo`.
-    pub(crate) const fn stride(&self) -> usize {
-        self.shape.w + 2 * self.halo
-    }
-
-    /// Values of the whole padded tensor, `c h (w + 2 halo)`.
-    pub(crate) const fn len(&self) -> usize {
-        self.shape.c * self.shape.h * self.stride()
-    }
 }
 
 /// The element-wise map of a padded copy.
@@ -550,8 +521,6 @@ fn mean_pool_body<const FUSED: bool>(x: &[Lanes], shape: Shape, store: Store, ou
     }
 }
 
-/// Output channels per block of the convolution.
-pub(crate) const OB: usize = 4;
 /// Output columns per block of the convolution.
 const CB: usize = 4;
 

@@ -22,17 +22,20 @@
 //! direct kernel: 4 output channels x 4 columns of 16-sample accumulators.
 
 mod kernels;
+mod layout;
 mod winograd;
 
 pub use kernels::Isa;
 
 use super::engine::{Engine, Pre};
-use super::kernels::Store;
 use super::kernels::conv::{Pool, Taps};
-use super::ncsnv2::{Conv, ROWS};
+use super::kernels::{Store, mul_add};
+use super::resolved::Conv;
 use super::{Ncsnv2, NnError, Params, Shape, check_len, check_scratch};
+use crate::arch::ROWS;
 use crate::weights::TensorData;
-use kernels::{ConvGeometry, LaneLayout, LaneMap};
+use kernels::{ConvGeometry, LaneMap};
+use layout::LaneLayout;
 
 /// Samples per batched forward pass: one AVX-512 register of f32.
 pub const LANES: usize = 16;
@@ -69,6 +72,14 @@ impl Lanes {
     #[inline(always)]
     fn add(&self, o: &Lanes) -> Lanes {
         self.zip(o, |a, b| a + b)
+    }
+}
+
+/// `acc + a * b` lane by lane, fused or not: the multiply-add of both convolution paths.
+#[inline(always)]
+pub(crate) fn madd<const FUSED: bool>(acc: &mut Lanes, a: &Lanes, b: f32) {
+    for (s, &x) in acc.0.iter_mut().zip(&a.0) {
+        *s = mul_add::<FUSED>(x, b, *s);
     }
 }
 

@@ -24,7 +24,7 @@
 
 use super::super::Shape;
 use super::super::kernels::{Store, mul_add};
-use super::kernels::{LaneLayout, OB};
+use super::layout::{LaneLayout, OB};
 use super::{LANES, Lanes};
 
 /// Outputs per row tile.
@@ -237,7 +237,7 @@ fn component_tile<const FUSED: bool, const P: usize>(
             let w_tap = &w_ic[ky * OB..][..OB];
             for (a, &wv) in acc.iter_mut().zip(w_tap) {
                 for (ac, vc) in a.iter_mut().zip(&v) {
-                    super::kernels::madd::<FUSED>(ac, vc, wv);
+                    super::madd::<FUSED>(ac, vc, wv);
                 }
             }
         }
