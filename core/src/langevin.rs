@@ -57,6 +57,7 @@ mod ode;
 pub use ode::{OdeMethod, ode_evaluations, sample_ode};
 
 use crate::conditioning::EndShift;
+use crate::arch::ROWS;
 use crate::nn::{Ncsnv2, NnError};
 use crate::rng::NoiseStream;
 use crate::weights::{Scaling, Schedule};
@@ -218,8 +219,16 @@ impl core::error::Error for SampleError {}
 /// The f32 scratch values [`sample_inpainted`] needs with guidance: [`scratch_len`] plus two
 /// more images (the shifted input and its score). 14,976 (59,904 bytes) for ngf 8, 64 nodes.
 pub const fn guided_scratch_len(ngf: usize, nodes: usize) -> usize {
-    let base = scratch_len(ngf, nodes);
-    match (6 * 2usize).checked_mul(nodes) {
+    guided_scratch_len_rows(ngf, ROWS, nodes)
+}
+
+/// [`guided_scratch_len`] for images of `rows` rows (the model's family's).
+pub const fn guided_scratch_len_rows(ngf: usize, rows: usize, nodes: usize) -> usize {
+    let base = scratch_len_rows(ngf, rows, nodes);
+    let Some(per) = rows.checked_mul(2) else {
+        return usize::MAX;
+    };
+    match per.checked_mul(nodes) {
         Some(images) if base != usize::MAX => match base.checked_add(images) {
             Some(total) => total,
             None => usize::MAX,
@@ -231,8 +240,16 @@ pub const fn guided_scratch_len(ngf: usize, nodes: usize) -> usize {
 /// The f32 scratch values [`sample`] needs: the network's scratch plus three images (x, the
 /// score, the noise) of `6 nodes` values. 14,208 (56,832 bytes) for ngf 8, 64 nodes.
 pub const fn scratch_len(ngf: usize, nodes: usize) -> usize {
-    let net = Ncsnv2::scratch_len(ngf, nodes);
-    match (6 * 3usize).checked_mul(nodes) {
+    scratch_len_rows(ngf, ROWS, nodes)
+}
+
+/// [`scratch_len`] for images of `rows` rows (the model's family's).
+pub const fn scratch_len_rows(ngf: usize, rows: usize, nodes: usize) -> usize {
+    let net = Ncsnv2::scratch_len_rows(ngf, rows, nodes);
+    let Some(per) = rows.checked_mul(3) else {
+        return usize::MAX;
+    };
+    match per.checked_mul(nodes) {
         Some(images) if net != usize::MAX => match net.checked_add(images) {
             Some(total) => total,
             None => usize::MAX,
@@ -424,7 +441,12 @@ pub trait Score {
     /// Image columns n (trajectory nodes).
     fn nodes(&self) -> usize;
 
-    /// `out = s(xs, sigma)` image by image; `xs` and `out` hold `k * 6 n` values.
+    /// Image rows (the family's; the ballistic family's six unless the model says otherwise).
+    fn rows(&self) -> usize {
+        ROWS
+    }
+
+    /// `out = s(xs, sigma)` image by image; `xs` and `out` hold `k * rows * n` values.
     fn score(&mut self, xs: &[f32], sigma: f32, out: &mut [f32]) -> Result<(), NnError>;
 }
 
@@ -442,8 +464,12 @@ impl Score for NetScore<'_, '_, '_> {
         self.net.nodes()
     }
 
+    fn rows(&self) -> usize {
+        self.net.rows()
+    }
+
     fn score(&mut self, xs: &[f32], sigma: f32, out: &mut [f32]) -> Result<(), NnError> {
-        let len = 6 * self.net.nodes();
+        let len = self.net.image_len();
         for (x, o) in xs.chunks(len).zip(out.chunks_mut(len)) {
             self.net.forward(x, sigma, self.scratch, o)?;
         }
@@ -455,8 +481,16 @@ impl Score for NetScore<'_, '_, '_> {
 /// columns: the score and the noise of each image, and with guidance (`guided`) the shifted
 /// input and its score. `usize::MAX` on overflow.
 pub const fn batch_buffers_len(nodes: usize, count: usize, guided: bool) -> usize {
-    let per = if guided { 4 } else { 2 };
-    match (6 * per as usize).checked_mul(nodes) {
+    batch_buffers_len_rows(ROWS, nodes, count, guided)
+}
+
+/// [`batch_buffers_len`] for images of `rows` rows.
+pub const fn batch_buffers_len_rows(rows: usize, nodes: usize, count: usize, guided: bool) -> usize {
+    let per: usize = if guided { 4 } else { 2 };
+    let Some(per_rows) = per.checked_mul(rows) else {
+        return usize::MAX;
+    };
+    match per_rows.checked_mul(nodes) {
         Some(v) => match v.checked_mul(count) {
             Some(t) => t,
             None => usize::MAX,
@@ -511,9 +545,9 @@ fn anneal_one(
 ) -> Result<SampleStats, SampleError> {
     let guided = known.is_some_and(|k| k.guidance > 0.0);
     let needed = if guided {
-        guided_scratch_len(net.ngf(), net.nodes())
+        guided_scratch_len_rows(net.ngf(), net.rows(), net.nodes())
     } else {
-        scratch_len(net.ngf(), net.nodes())
+        scratch_len_rows(net.ngf(), net.rows(), net.nodes())
     };
     let (mut score, buffers) = NetScore::split(net, scratch, needed)?;
     anneal(
@@ -543,7 +577,7 @@ impl<'n, 'a, 's> NetScore<'n, 'a, 's> {
                 got: scratch.len(),
             });
         }
-        let (net_scratch, buffers) = scratch.split_at_mut(Ncsnv2::scratch_len(net.ngf(), net.nodes()));
+        let (net_scratch, buffers) = scratch.split_at_mut(net.scratch_values());
         Ok((
             NetScore {
                 net,
@@ -587,7 +621,7 @@ fn anneal<S: Score>(
     let sigma_l = schedule
         .sigma(levels.wrapping_sub(1))
         .ok_or(SampleError::Settings("the schedule needs at least 2 levels"))?;
-    let len = 6 * net.nodes();
+    let len = net.rows() * net.nodes();
     let count = streams.len();
     let total = len * count;
     if count == 0 || images.len() != total {
@@ -615,7 +649,7 @@ fn anneal<S: Score>(
             return Err(SampleError::Settings("the end shift is for the few-step sampler only"));
         }
     }
-    let needed = batch_buffers_len(net.nodes(), count, guided.is_some());
+    let needed = batch_buffers_len_rows(net.rows(), net.nodes(), count, guided.is_some());
     if buffers.len() < needed {
         return Err(SampleError::Length {
             what: "sampler scratch",

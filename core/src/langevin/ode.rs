@@ -2,7 +2,7 @@
 //! (Euler or Heun steps over a schedule's levels): the noise-free counterpart of the annealed
 //! Langevin sampler, on the same network, scratch and noise stream.
 
-use super::{SampleError, SampleStats, SamplerSettings, scratch_len};
+use super::{SampleError, SampleStats, SamplerSettings, scratch_len_rows};
 use crate::nn::Ncsnv2;
 use crate::rng::NoiseStream;
 use crate::weights::Schedule;
@@ -49,7 +49,7 @@ pub const fn ode_evaluations(levels: u32, level_every: u32, method: OdeMethod) -
 /// x = x + sigma_L^2 score(x, sigma_L);  x = clamp(x, 0, 1)
 /// ```
 ///
-/// Arithmetic in f32 as [`sample`](super::sample); `scratch` as [`scratch_len`] (the noise image holds the
+/// Arithmetic in f32 as [`sample`](super::sample); `scratch` as [`scratch_len`](super::scratch_len) (the noise image holds the
 /// Heun trial state). The noise stream is used once, for the start.
 ///
 /// Errors: as [`sample`](super::sample).
@@ -69,7 +69,7 @@ pub fn sample_ode(
     let sigma_l = schedule
         .sigma(levels.wrapping_sub(1))
         .ok_or(SampleError::Settings("the schedule needs at least 2 levels"))?;
-    let len = 6 * net.nodes();
+    let len = net.image_len();
     if image.len() != len {
         return Err(SampleError::Length {
             what: "image",
@@ -77,7 +77,7 @@ pub fn sample_ode(
             got: image.len(),
         });
     }
-    let needed = scratch_len(net.ngf(), net.nodes());
+    let needed = scratch_len_rows(net.ngf(), net.rows(), net.nodes());
     if scratch.len() < needed {
         return Err(SampleError::Length {
             what: "sampler scratch",
@@ -85,7 +85,7 @@ pub fn sample_ode(
             got: scratch.len(),
         });
     }
-    let (net_scratch, rest) = scratch.split_at_mut(Ncsnv2::scratch_len(net.ngf(), net.nodes()));
+    let (net_scratch, rest) = scratch.split_at_mut(net.scratch_values());
     let (score, rest) = rest.split_at_mut(len);
     let (trial, rest) = rest.split_at_mut(len);
     let score2 = &mut rest[..len];

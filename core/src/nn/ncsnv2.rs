@@ -79,6 +79,8 @@ pub use crate::arch::ROWS;
 #[derive(Clone, Copy, Debug)]
 pub struct Ncsnv2<'a> {
     ngf: usize,
+    /// Image rows: the family's (6 for the ballistic family's [`ROWS`]).
+    rows: usize,
     nodes: usize,
     begin_conv: Conv<'a>,
     /// res1.0, res1.1, res2.0, res2.1, res3.0, res3.1, res4.0, res4.1.
@@ -260,8 +262,9 @@ impl<'a> Ncsnv2<'a> {
     pub fn new(view: &crate::weights::WeightsView<'a>) -> Result<Self, NnError> {
         let h = view.header();
         let ngf = usize::try_from(h.ngf).unwrap_or(usize::MAX);
+        let rows = usize::try_from(h.rows).unwrap_or(usize::MAX);
         let nodes = usize::try_from(h.nodes).unwrap_or(usize::MAX);
-        Self::from_tensors(ngf, nodes, |name| view.get(name))
+        Self::from_tensors_rows(ngf, rows, nodes, |name| view.get(name))
     }
 
     /// Resolves every tensor through `get` (name -> tensor, PyTorch `state_dict` names such
@@ -271,8 +274,25 @@ impl<'a> Ncsnv2<'a> {
     /// [`NnError::MissingTensor`] or [`NnError::TensorShape`] for a tensor that `ngf` does
     /// not match.
     pub fn from_tensors(ngf: usize, nodes: usize, get: impl Fn(&str) -> Option<Tensor<'a>>) -> Result<Self, NnError> {
+        Self::from_tensors_rows(ngf, ROWS, nodes, get)
+    }
+
+    /// [`from_tensors`](Ncsnv2::from_tensors) for images of `rows` rows (even, >= 2: the
+    /// family's; the network is fully convolutional, so its tensors do not depend on it).
+    pub fn from_tensors_rows(
+        ngf: usize,
+        rows: usize,
+        nodes: usize,
+        get: impl Fn(&str) -> Option<Tensor<'a>>,
+    ) -> Result<Self, NnError> {
         let unsupported = NnError::UnsupportedNetwork { ngf, nodes };
-        if ngf < 2 || nodes < 2 || !nodes.is_multiple_of(2) || Self::scratch_len(ngf, nodes) == usize::MAX {
+        if ngf < 2
+            || nodes < 2
+            || !nodes.is_multiple_of(2)
+            || rows < 2
+            || !rows.is_multiple_of(2)
+            || Self::scratch_len_rows(ngf, rows, nodes) == usize::MAX
+        {
             return Err(unsupported);
         }
         let r = Resolver {
@@ -299,6 +319,7 @@ impl<'a> Ncsnv2<'a> {
         let (image, f) = (r.ch(arch::IMAGE)?, r.ch(arch::F1)?);
         Ok(Ncsnv2 {
             ngf,
+            rows,
             nodes,
             begin_conv: r.conv(Name::ROOT.seg(arch::BEGIN_CONV.as_bytes()), image, f, TAPS3, true)?,
             res,
@@ -337,9 +358,25 @@ impl<'a> Ncsnv2<'a> {
         self.ngf
     }
 
-    /// The image columns n (trajectory nodes); inputs and outputs hold `6 n` values.
+    /// The image columns n (trajectory nodes); inputs and outputs hold `rows n` values.
     pub const fn nodes(&self) -> usize {
         self.nodes
+    }
+
+    /// The image rows (the family's: 6 for the ballistic family).
+    pub const fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Values of one image, `rows n`.
+    pub const fn image_len(&self) -> usize {
+        self.rows * self.nodes
+    }
+
+    /// The scratch [`forward`](Ncsnv2::forward) needs for this network
+    /// ([`scratch_len_rows`](Ncsnv2::scratch_len_rows) of its sizes).
+    pub const fn scratch_values(&self) -> usize {
+        Self::scratch_len_rows(self.ngf, self.rows, self.nodes)
     }
 
     /// The exact number of f32 scratch values [`forward`](Ncsnv2::forward) needs for `ngf`
@@ -347,7 +384,12 @@ impl<'a> Ncsnv2<'a> {
     /// with `F = 6 f n`. Saturates to `usize::MAX` when the size overflows (such a network is
     /// refused by [`Ncsnv2::new`]). 13,056 (52,224 bytes) for ngf 8, 64 nodes.
     pub const fn scratch_len(ngf: usize, nodes: usize) -> usize {
-        match Regions::new(ngf, nodes) {
+        Self::scratch_len_rows(ngf, ROWS, nodes)
+    }
+
+    /// [`scratch_len`](Ncsnv2::scratch_len) for images of `rows` rows.
+    pub const fn scratch_len_rows(ngf: usize, rows: usize, nodes: usize) -> usize {
+        match Regions::new(ngf, rows, nodes) {
             Some(r) => r.total,
             None => usize::MAX,
         }
@@ -379,19 +421,19 @@ impl<'a> Ncsnv2<'a> {
 
     /// The score `s(x, sigma)`: the network's output divided by `sigma`.
     ///
-    /// - `x`: `6 * nodes` values, the (noisy) scaled image `[6, n]` row-major, data in
+    /// - `x`: `rows * nodes` values, the (noisy) scaled image `[rows, n]` row-major, data in
     ///   [0, 1] (mapped to `2x - 1` inside).
     /// - `sigma`: the noise level (> 0, finite), in the same scaled units.
-    /// - `scratch`: at least [`scratch_len`](Ncsnv2::scratch_len) values; overwritten.
-    /// - `out`: `6 * nodes` values, the score `[6, n]`.
+    /// - `scratch`: at least [`scratch_values`](Ncsnv2::scratch_values) values; overwritten.
+    /// - `out`: `rows * nodes` values, the score `[rows, n]`.
     ///
     /// Errors: [`NnError::Length`] for `x` or `out`, [`NnError::ScratchTooSmall`],
     /// [`NnError::BadSigma`].
     pub fn forward(&self, x: &[f32], sigma: f32, scratch: &mut [f32], out: &mut [f32]) -> Result<(), NnError> {
-        let (f, n) = (self.ngf, self.nodes);
-        let regions = Regions::new(f, n).ok_or(NnError::UnsupportedNetwork { ngf: f, nodes: n })?;
-        check_len("network input", x.len(), ROWS * n)?;
-        check_len("network output", out.len(), ROWS * n)?;
+        let (f, rows, n) = (self.ngf, self.rows, self.nodes);
+        let regions = Regions::new(f, rows, n).ok_or(NnError::UnsupportedNetwork { ngf: f, nodes: n })?;
+        check_len("network input", x.len(), rows * n)?;
+        check_len("network output", out.len(), rows * n)?;
         check_scratch(scratch.len(), regions.total)?;
         if !(sigma.is_finite() && sigma > 0.0) {
             return Err(NnError::BadSigma);
@@ -415,15 +457,15 @@ impl<'a> Ncsnv2<'a> {
         tensors: &mut [K::E],
         out: &mut [K::E],
     ) -> Result<(), NnError> {
-        let (f, n) = (self.ngf, self.nodes);
-        let regions = Regions::new(f, n).ok_or(NnError::UnsupportedNetwork { ngf: f, nodes: n })?;
-        check_len("network input", x.len(), ROWS * n)?;
-        check_len("network output", out.len(), ROWS * n)?;
+        let (f, rows, n) = (self.ngf, self.rows, self.nodes);
+        let regions = Regions::new(f, rows, n).ok_or(NnError::UnsupportedNetwork { ngf: f, nodes: n })?;
+        check_len("network input", x.len(), rows * n)?;
+        check_len("network output", out.len(), rows * n)?;
         check_scratch(tensors.len(), regions.tensors)?;
-        let full = Shape::new(f, ROWS, n);
-        let half = Shape::new(2 * f, ROWS / 2, n / 2);
-        let quarter = Shape::new(f, ROWS / 2, n / 2);
-        let (q, hl) = (f * (ROWS / 2) * (n / 2), regions.half);
+        let full = Shape::new(f, rows, n);
+        let half = Shape::new(2 * f, rows / 2, n / 2);
+        let quarter = Shape::new(f, rows / 2, n / 2);
+        let (q, hl) = (f * (rows / 2) * (n / 2), regions.half);
 
         let (r1, rest) = tensors.split_at_mut(regions.full);
         let (r2, rest) = rest.split_at_mut(hl);
@@ -434,7 +476,7 @@ impl<'a> Ncsnv2<'a> {
         let l = k.pad_for(
             &self.begin_conv,
             x,
-            Shape::new(1, ROWS, n),
+            Shape::new(1, rows, n),
             Pre::Affine { a: 2.0, b: -1.0 },
         )?;
         k.conv(&self.begin_conv, l, Pool::None, Store::Write, r1)?;
@@ -499,7 +541,7 @@ impl<'a> Ncsnv2<'a> {
         let l = k.pad_for(m0, r1, full, Pre::Identity)?;
         k.conv(m0, l, Pool::None, Store::Write, r1)?;
         // tch: h0 + upsample(h1), the resize fused into the sum.
-        k.upsample_add(ref3, quarter, ROWS, n, r1)?;
+        k.upsample_add(ref3, quarter, rows, n, r1)?;
         k.crp_and_output(rf, r1, full, r34)?;
 
         // normalizer -> ELU -> end_conv, then / sigma.
@@ -549,23 +591,26 @@ const fn mul_add(a: usize, b: usize, c: usize) -> Option<usize> {
 }
 
 impl Regions {
-    const fn new(ngf: usize, nodes: usize) -> Option<Regions> {
+    const fn new(ngf: usize, rows: usize, nodes: usize) -> Option<Regions> {
         let Some(f2) = ngf.checked_mul(2) else {
             return None;
         };
-        let Some(full) = mul_add(ngf, ROWS * nodes, 0) else {
+        let Some(rn) = rows.checked_mul(nodes) else {
             return None;
         };
-        let Some(half) = mul_add(f2, (ROWS / 2) * (nodes / 2), 0) else {
+        let Some(full) = mul_add(ngf, rn, 0) else {
+            return None;
+        };
+        let Some(half) = mul_add(f2, (rows / 2) * (nodes / 2), 0) else {
             return None;
         };
         // Full resolution, f channels, 3 x 3 dilation 1 (res1, refine4, end_conv; begin_conv's
         // one channel and the 1 x 1 shortcut are smaller), and half resolution, 2f channels,
         // dilation up to 4 (res3, res4; dilation 1, 2 and refine3's f channels are smaller).
-        let Some(pad_full) = padded_len(ngf, ROWS, nodes, 1) else {
+        let Some(pad_full) = padded_len(ngf, rows, nodes, 1) else {
             return None;
         };
-        let Some(pad_half) = padded_len(f2, ROWS / 2, nodes / 2, 4) else {
+        let Some(pad_half) = padded_len(f2, rows / 2, nodes / 2, 4) else {
             return None;
         };
         let pad = if pad_full > pad_half { pad_full } else { pad_half };

@@ -510,7 +510,8 @@ impl Ncsnv2<'_> {
     ///
     /// Agrees with [`Ncsnv2::forward`] to rounding (module docs). Errors: as
     /// [`Ncsnv2::forward`], [`NnError::Length`] when `xs` is not 1 to 16 images, and
-    /// [`NnError::UnsupportedNetwork`] for ngf above 64 or more than 256 nodes.
+    /// [`NnError::UnsupportedNetwork`] for ngf above 64, more than 256 nodes, or a family
+    /// whose images do not have the ballistic family's six rows.
     #[allow(clippy::too_many_arguments)]
     pub fn forward_batch(
         &self,
@@ -522,6 +523,11 @@ impl Ncsnv2<'_> {
         out: &mut [f32],
     ) -> Result<(), NnError> {
         let (f, n) = (self.ngf(), self.nodes());
+        // The lane layout is planned for the ballistic family's six rows; other families run
+        // on the single-image path.
+        if self.rows() != ROWS {
+            return Err(NnError::UnsupportedNetwork { ngf: f, nodes: n });
+        }
         let image = ROWS * n;
         let count = xs.len() / image;
         if count == 0 || count > LANES || !xs.len().is_multiple_of(image) {
