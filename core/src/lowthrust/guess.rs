@@ -8,7 +8,7 @@
 //! first column's costates, with `lambda0`, are the solver's start once normalised to unit
 //! length.
 
-use crate::family::{LOW_THRUST_ROWS, RowScale};
+use crate::family::LOW_THRUST_ROWS;
 use crate::weights::Scaling;
 
 use super::shooting::{MAX_UNKNOWNS, Shooting};
@@ -48,29 +48,15 @@ impl core::fmt::Display for GuessError {
 
 impl core::error::Error for GuessError {}
 
-/// `v` in row `row`'s scaled units (`None` for a degenerate range).
+/// `v` in row `row`'s scaled units, `None` when not finite (a degenerate scaling).
 fn scale(scaling: &Scaling, row: usize, v: f64) -> Option<f64> {
-    match LOW_THRUST_ROWS.get(row)?.scale {
-        RowScale::Zero => Some(0.0),
-        RowScale::Time => (scaling.t_max_s > 0.0).then(|| v / scaling.t_max_s),
-        RowScale::MinMax { range } => {
-            let r = scaling.ranges.get(usize::from(range))?;
-            let w = r.max - r.min;
-            (w > 0.0 && w.is_finite()).then(|| (v - r.min) / w)
-        }
-    }
+    let s = scaling.scale_as(LOW_THRUST_ROWS.get(row)?.scale, v);
+    s.is_finite().then_some(s)
 }
 
 /// Row `row`'s value of scaled entry `s`, in the row's unit.
 fn unscale(scaling: &Scaling, row: usize, s: f64) -> Option<f64> {
-    match LOW_THRUST_ROWS.get(row)?.scale {
-        RowScale::Zero => Some(0.0),
-        RowScale::Time => Some(s * scaling.t_max_s),
-        RowScale::MinMax { range } => {
-            let r = scaling.ranges.get(usize::from(range))?;
-            Some(r.min + s * (r.max - r.min))
-        }
-    }
+    Some(scaling.unscale_as(LOW_THRUST_ROWS.get(row)?.scale, s))
 }
 
 /// Fills `values` and `known` (each `16 n`, row-major) with what `shooting`'s request fixes:

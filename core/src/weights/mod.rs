@@ -38,6 +38,7 @@ pub use layout::{Dim, LAYOUT, LayoutEntry, Shape, TENSOR_COUNT};
 pub use view::WeightsView;
 
 pub use crate::family::Family;
+use crate::family::{BALLISTIC_PLANAR_ROWS, RowScale};
 
 /// Embeds the weight file at `path` (relative to the invoking source file, as for
 /// `include_bytes!`) with the 16-byte alignment [`WeightsView::from_bytes`] requires, and
@@ -202,10 +203,9 @@ impl Scaling {
     /// The one definition of the dataset's scaling: the dataset writer, the conditioning and
     /// the samplers all scale through it.
     pub fn scale(&self, row: usize, v: f64) -> f32 {
-        match (row, self.ranges.get(row)) {
-            (Self::T, _) => (v / self.t_max_s) as f32,
-            (_, Some(r)) => ((v - r.min) / (r.max - r.min)) as f32,
-            (_, None) => 0.0,
+        match BALLISTIC_PLANAR_ROWS.get(row) {
+            Some(spec) => self.scale_as(spec.scale, v) as f32,
+            None => 0.0,
         }
     }
 
@@ -213,10 +213,35 @@ impl Scaling {
     /// [`Scaling::scale`] in f64: `v * t_max_s` for the time row (s), `min + v (max - min)`
     /// for rows 1-4 (km, km/s); 0 for any other row.
     pub fn unscale(&self, row: usize, v: f64) -> f64 {
-        match (row, self.ranges.get(row)) {
-            (Self::T, _) => v * self.t_max_s,
-            (_, Some(r)) => r.min + v * (r.max - r.min),
-            (_, None) => 0.0,
+        match BALLISTIC_PLANAR_ROWS.get(row) {
+            Some(spec) => self.unscale_as(spec.scale, v),
+            None => 0.0,
+        }
+    }
+
+    /// The image value, in f64, of the physical value `v` of a row that any family scales as
+    /// `scale` ([`Family::rows`]): 0, `v / t_max_s`, or `(v - min) / (max - min)` with the
+    /// row's range (0 for a range index past the five).
+    pub fn scale_as(&self, scale: RowScale, v: f64) -> f64 {
+        match scale {
+            RowScale::Zero => 0.0,
+            RowScale::Time => v / self.t_max_s,
+            RowScale::MinMax { range } => match self.ranges.get(usize::from(range)) {
+                Some(r) => (v - r.min) / (r.max - r.min),
+                None => 0.0,
+            },
+        }
+    }
+
+    /// The inverse of [`Scaling::scale_as`]: 0, `s * t_max_s` or `min + s (max - min)`.
+    pub fn unscale_as(&self, scale: RowScale, s: f64) -> f64 {
+        match scale {
+            RowScale::Zero => 0.0,
+            RowScale::Time => s * self.t_max_s,
+            RowScale::MinMax { range } => match self.ranges.get(usize::from(range)) {
+                Some(r) => r.min + s * (r.max - r.min),
+                None => 0.0,
+            },
         }
     }
 }

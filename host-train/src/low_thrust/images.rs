@@ -9,7 +9,7 @@
 
 use traj_core::family::{Family, LOW_THRUST_ROWS, RANGES, RowScale};
 use traj_core::lowthrust::{Shooting, SolveOptions, for_each_node};
-use traj_core::weights::Range;
+use traj_core::weights::{Range, Scaling};
 
 use super::dataset::{Cell, GridSpec, problem_for};
 
@@ -184,30 +184,23 @@ pub fn ranges(set: &ImageSet, t_max_s: f64) -> [Range; RANGES] {
     out
 }
 
-/// `set` scaled into the image the network sees, `[count, 1, ROWS, nodes]` row-major f32.
+/// `set` scaled into the image the network sees, `[count, 1, ROWS, nodes]` row-major f32
+/// (each value by [`Scaling::scale_as`], in f64, then rounded once).
 pub fn scaled(set: &ImageSet, t_max_s: f64, ranges: &[Range; RANGES]) -> Vec<f32> {
+    let scaling = Scaling {
+        t_max_s,
+        ranges: *ranges,
+    };
     let n = set.nodes;
     let mut out = Vec::with_capacity(set.values.len());
     for img in set.values.chunks_exact(ROWS * n) {
         for (row, spec) in LOW_THRUST_ROWS.iter().enumerate() {
             for v in &img[row * n..(row + 1) * n] {
-                out.push(scale_value(spec.scale, *v, t_max_s, ranges) as f32);
+                out.push(scaling.scale_as(spec.scale, *v) as f32);
             }
         }
     }
     out
-}
-
-/// One value of a row scaled as the row's [`RowScale`] says.
-pub fn scale_value(scale: RowScale, v: f64, t_max_s: f64, ranges: &[Range; RANGES]) -> f64 {
-    match scale {
-        RowScale::Zero => 0.0,
-        RowScale::Time => v / t_max_s,
-        RowScale::MinMax { range } => {
-            let r = ranges[usize::from(range)];
-            (v - r.min) / (r.max - r.min)
-        }
-    }
 }
 
 /// The family these images are for.
