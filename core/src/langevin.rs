@@ -56,8 +56,8 @@ mod ode;
 
 pub use ode::{OdeMethod, ode_evaluations, sample_ode};
 
-use crate::conditioning::EndShift;
 use crate::arch::ROWS;
+use crate::conditioning::EndShift;
 use crate::nn::{Ncsnv2, NnError};
 use crate::rng::NoiseStream;
 use crate::weights::{Scaling, Schedule};
