@@ -794,3 +794,36 @@ fn a_model_of_another_family_is_refused_naming_both() {
         })
     );
 }
+
+#[test]
+fn train_and_export_names_the_family_it_needs() {
+    let dir = temp_dir("tae-family");
+    fails_with(
+        &traj(&[
+            "train-and-export",
+            "--family",
+            "low-thrust",
+            "--out",
+            s(&dir.join("out")),
+        ]),
+        "--family low-thrust",
+    );
+    // A low-thrust dataset given to the ballistic chain.
+    let ds = dir.join("ds");
+    std::fs::create_dir_all(&ds).unwrap();
+    std::fs::write(ds.join("meta.json"), br#"{"family": "low-thrust", "nodes": 32}"#).unwrap();
+    fails_with(
+        &traj(&[
+            "train-and-export",
+            "--preset",
+            "smoke",
+            "--dataset",
+            s(&ds),
+            "--out",
+            s(&dir.join("out2")),
+        ]),
+        "a dataset of the low-thrust family; this needs one of the ballistic planar family",
+    );
+    assert!(!dir.join("out2").exists(), "nothing written");
+    fails_with(&traj(&["train-and-export", "--size", "5"]), "--size");
+}

@@ -54,6 +54,57 @@ impl Preset {
     }
 }
 
+/// The problem family to train for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum FamilyArg {
+    /// Ballistic planar Earth->Mars transfers (the paper's problem): dataset, training,
+    /// sampling, evaluation and export.
+    Ballistic,
+    /// Minimum-fuel low-thrust Earth->Mars rendezvous: not run by this command yet (its
+    /// sampling and evaluation are the ballistic family's); train with `traj low-thrust
+    /// dataset`, `traj train --config configs/low-thrust-ngf8-n32.toml` and `traj export`.
+    LowThrust,
+}
+
+impl FamilyArg {
+    /// The family.
+    pub fn family(self) -> traj_core::family::Family {
+        match self {
+            FamilyArg::Ballistic => traj_core::family::Family::BallisticPlanar,
+            FamilyArg::LowThrust => traj_core::family::Family::LowThrust,
+        }
+    }
+}
+
+/// A model size: the network's filter count.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ModelSize {
+    /// ngf 8 (117,033 parameters; the shipped model).
+    #[value(name = "1")]
+    One,
+    /// ngf 16 (465,873 parameters).
+    #[value(name = "2")]
+    Two,
+    /// ngf 32.
+    #[value(name = "3")]
+    Three,
+    /// ngf 64.
+    #[value(name = "4")]
+    Four,
+}
+
+impl ModelSize {
+    /// The filter count (ngf).
+    pub const fn ngf(self) -> u32 {
+        match self {
+            ModelSize::One => 8,
+            ModelSize::Two => 16,
+            ModelSize::Three => 32,
+            ModelSize::Four => 64,
+        }
+    }
+}
+
 /// The training configurations the built-in recipes name (files in `configs/`), embedded so
 /// that the presets run from any working directory.
 const CONFIGS: [(&str, &str); 6] = [
@@ -80,6 +131,13 @@ const CONFIGS: [(&str, &str); 6] = [
 /// Arguments of `traj train-and-export`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
+    /// The problem family: the dataset must be of it, and the model's weight file names it.
+    #[arg(long, value_enum, default_value_t = FamilyArg::Ballistic)]
+    pub family: FamilyArg,
+    /// The model size, over the recipe's configurations (fresh runs; a continued run keeps
+    /// its own): 1 = ngf 8, 2 = ngf 16, 3 = ngf 32, 4 = ngf 64.
+    #[arg(long, value_enum)]
+    pub size: Option<ModelSize>,
     /// Which built-in recipe to run.
     #[arg(long, value_enum, default_value_t = Preset::Default)]
     pub preset: Preset,
@@ -178,6 +236,7 @@ fn new_run_args(
     dir: &Path,
     dataset: &Path,
     previous: Option<&Path>,
+    size: Option<ModelSize>,
 ) -> Result<Vec<String>, CliError> {
     let mut a: Vec<String> = vec![
         "train".into(),
@@ -190,6 +249,9 @@ fn new_run_args(
         "--steps".into(),
         s.steps.to_string(),
     ];
+    if let Some(size) = size {
+        a.extend(["--ngf".into(), size.ngf().to_string()]);
+    }
     if let Some(v) = s.lr {
         a.extend(["--lr".into(), v.to_string()]);
     }
@@ -224,6 +286,14 @@ fn new_run_args(
 }
 
 pub fn run(args: &Args) -> Result<Report, CliError> {
+    if args.family == FamilyArg::LowThrust {
+        return Err(CliError::Usage(
+            "--family low-thrust: train-and-export runs the ballistic family's chain (its sampling and evaluation); \
+             for a low-thrust model run `traj low-thrust dataset`, `traj train --config configs/low-thrust-ngf8-n32.toml` \
+             and `traj export`"
+                .into(),
+        ));
+    }
     let loaded = load(args)?;
     let recipe = &loaded.recipe;
     let stop_after = match &args.stop_after {
@@ -248,6 +318,21 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         path: path.to_path_buf(),
         source,
     };
+    // A dataset of another family is refused before any work, naming both families.
+    if let Ok(text) = std::fs::read_to_string(dataset.join("meta.json"))
+        && let Ok(meta) = serde_json::from_str::<Value>(&text)
+    {
+        let found =
+            crate::dataset::family_of(&meta).map_err(|e| CliError::Usage(format!("{}: {e}", dataset.display())))?;
+        let wanted = args.family.family();
+        if found != wanted {
+            return Err(CliError::Usage(format!(
+                "{}: a dataset of the {found} family; this needs one of the {wanted} family",
+                dataset.display()
+            )));
+        }
+    }
+
     std::fs::create_dir_all(&out).map_err(|e| io(&out, e))?;
     let mut stages = serde_json::Map::new();
     let mut seconds = serde_json::Map::new();
@@ -302,7 +387,15 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
                 json!({ "stage": seg.name, "run_dir": dir, "steps": seg.steps, "end_step": seg.end_step() });
             if pending {
                 let mut train_args = if before.is_none() {
-                    new_run_args(&loaded, seg, &config_path, &dir, &dataset, previous.as_deref())?
+                    new_run_args(
+                        &loaded,
+                        seg,
+                        &config_path,
+                        &dir,
+                        &dataset,
+                        previous.as_deref(),
+                        args.size,
+                    )?
                 } else {
                     eprintln!("train-and-export: stage {} continues {}", seg.name, dir.display());
                     vec![
@@ -557,8 +650,20 @@ mod tests {
             &tmp.join("run"),
             Path::new("ds"),
             Some(Path::new("prev")),
+            None,
         )
         .unwrap();
+        let sized = new_run_args(
+            &loaded,
+            last,
+            &config,
+            &tmp.join("run"),
+            Path::new("ds"),
+            Some(Path::new("prev")),
+            Some(ModelSize::Two),
+        )
+        .unwrap();
+        assert!(sized.windows(2).any(|w| w[0] == "--ngf" && w[1] == "16"), "{sized:?}");
         let cli = super::super::Cli::try_parse_from(std::iter::once("traj".to_string()).chain(argv)).unwrap();
         let super::super::Command::Train(a) = &cli.command else {
             panic!("not a train command")
