@@ -54,8 +54,9 @@
 //!   kepler (exact, universal variables) ◄── metrics ──┘  (DRN, EDRN, Lambert dv, endpoints)
 //!   rk     (fixed-step RK4 / RK8, any f(t, y))  ◄──┘
 //!
+//!   family (what a model's image rows are) ──► weights (header: family + row table)
 //!   arch (the NCSNv2 tables) ──► weights::layout, nn
-//!   weights (flat file, in place) ──► nn (NCSNv2 forward) ──► langevin, edm ◄── rng
+//!   weights (flat file, in place) ──► nn (NCSNv2 forward, any family's rows) ──► langevin, edm ◄── rng
 //!   ephemeris ──► conditioning (known entries for a date and TOF) ──┘ (inpainting)
 //!                                                                │
 //!                                       guesses [5, n] (s, km, km/s) ──► metrics
@@ -65,6 +66,8 @@
 //!   ephemeris (3-D) ──► lowthrust::problem ──► shooting (DOP853 + STM) ──► newton ──► solve (continuation,
 //!                                                  ▲                                     checks) ──► optimal
 //!                                   costate guess ─┘ (restarts: pykep-style random starts)     low-thrust transfer
+//!                                         ▲
+//!        langevin (a low-thrust model) ───┘ lowthrust::guess (known entries, first column -> start)
 //! ```
 //!
 //! - [`time`]: calendar dates and MJD2000 (days since 2000-01-01 00:00).
@@ -76,6 +79,9 @@
 //! - [`lambert`]: planar Izzo (2015) Lambert solver with the orbit normal fixed to +z.
 //! - [`metrics`]: the paper's DRN and EDRN (one midpoint defect, which the corrector shares),
 //!   the Lambert comparison and endpoint misses.
+//! - [`family`]: the problem families (ballistic planar, low-thrust) and their images' rows:
+//!   name, unit, scaling and range; a weight file names its family, and code of one family
+//!   refuses another's model ([`family::WrongFamily`]).
 //! - [`arch`]: the NCSNv2 architecture described once (stages, channels in units of ngf,
 //!   resampling, dilation); the weight layout, the network here, the ONNX graph and the host's
 //!   training model are derived from it.
@@ -97,8 +103,9 @@
 //!   Newton on the DRN's defects, banded Jacobian from RK state transition matrices).
 //! - [`lowthrust`]: low-thrust transfers by the indirect method: the 3-D Pontryagin system
 //!   (minimum fuel, energy or time), adaptive DOP853 with the variational equations, single
-//!   and multiple shooting with a dogleg Newton and pykep's smoothing continuation, and the
-//!   random-start baseline; SI requests, f64, checked against pykep.
+//!   and multiple shooting with a dogleg Newton (Broyden's updates between exact Jacobians)
+//!   and pykep's smoothing continuation, the random-start baseline, and the bridge to a
+//!   low-thrust model's image ([`lowthrust::guess`]); SI requests, f64, checked against pykep.
 //!
 //! ## Conventions
 //! Every function states its units. Kepler, RK and Lambert work in any consistent units
