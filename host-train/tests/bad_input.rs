@@ -827,3 +827,101 @@ fn train_and_export_names_the_family_it_needs() {
     assert!(!dir.join("out2").exists(), "nothing written");
     fails_with(&traj(&["train-and-export", "--size", "5"]), "--size");
 }
+
+#[test]
+fn low_thrust_generate_checks_its_model_and_request() {
+    let dir = temp_dir("lt-generate");
+    let w = low_thrust_weights(&dir);
+    let out = dir.join("out");
+    // A model of the family runs; an untrained one's guesses are results, not errors.
+    let ok = traj(&[
+        "--json",
+        "low-thrust",
+        "generate",
+        "--weights",
+        s(&w),
+        "--depart",
+        "2005-06-21",
+        "--tof-days",
+        "400",
+        "--count",
+        "2",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(ok.status.code(), Some(0), "{}", String::from_utf8_lossy(&ok.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&ok.stdout).unwrap();
+    assert_eq!(v["guesses"].as_array().unwrap().len(), 2);
+    assert!(v["converged_fraction"].as_f64().is_some() && v["evaluations"].as_u64().unwrap() > 0);
+    assert_eq!(v["request"]["m0_kg"], 1500.0);
+    assert!(out.join("images.npy").is_file() && out.join("summary.json").is_file());
+    let ballistic = traj_models::F32_TRAJW;
+    fails_with(
+        &traj(&[
+            "low-thrust",
+            "generate",
+            "--weights",
+            ballistic,
+            "--depart",
+            "2005-06-21",
+            "--tof-days",
+            "400",
+        ]),
+        "the model is of the ballistic planar family; this needs a low-thrust model",
+    );
+    fails_with(
+        &traj(&[
+            "low-thrust",
+            "generate",
+            "--weights",
+            s(&w),
+            "--depart",
+            "2005-06-21",
+            "--tof-days",
+            "600",
+        ]),
+        "longer than the model's time scale",
+    );
+    fails_with(
+        &traj(&[
+            "low-thrust",
+            "generate",
+            "--weights",
+            s(&w),
+            "--depart",
+            "2005-13-01",
+            "--tof-days",
+            "400",
+        ]),
+        "--depart",
+    );
+    fails_with(
+        &traj(&[
+            "low-thrust",
+            "generate",
+            "--weights",
+            s(&w),
+            "--depart",
+            "2005-06-21",
+            "--tof-days",
+            "400",
+            "--count",
+            "0",
+        ]),
+        "--count",
+    );
+    fails_with(
+        &traj(&[
+            "low-thrust",
+            "generate",
+            "--weights",
+            s(&w),
+            "--depart",
+            "2005-06-21",
+            "--tof-days",
+            "400",
+            "--isp-s=-3",
+        ]),
+        "--isp-s",
+    );
+}

@@ -90,6 +90,8 @@ pub enum CliError {
     /// The libtorch sampler (`--engine tch`) failed.
     #[cfg(feature = "torch")]
     TchSampling(crate::sample::SampleError),
+    /// traj-core's annealed Langevin sampler failed (a value became NaN or infinite).
+    Langevin(traj_core::langevin::SampleError),
     /// Guesses for a boundary condition could not be made or checked.
     Generate {
         /// Which guess, when the message names it.
@@ -255,6 +257,7 @@ impl fmt::Display for CliError {
             CliError::Sampling(e) => write!(f, "{e}"),
             #[cfg(feature = "torch")]
             CliError::TchSampling(e) => write!(f, "{e}"),
+            CliError::Langevin(e) => write!(f, "{e}"),
             CliError::Generate { guess: Some(j), source } => write!(f, "guess {j}: {source}"),
             CliError::Generate { guess: None, source } => write!(f, "{source}"),
             CliError::LowThrust { what, source } => write!(f, "{what}: {source}"),
@@ -294,6 +297,7 @@ impl std::error::Error for CliError {
             CliError::Sampling(e) => Some(e),
             #[cfg(feature = "torch")]
             CliError::TchSampling(e) => Some(e),
+            CliError::Langevin(e) => Some(e),
             CliError::Generate { source, .. } => Some(source),
             CliError::LowThrust { source, .. } => Some(source),
             CliError::Figure(e) => Some(e),

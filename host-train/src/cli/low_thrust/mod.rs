@@ -3,6 +3,7 @@
 
 mod benchmark;
 mod dataset;
+mod generate;
 mod problem_file;
 mod solve;
 
@@ -22,6 +23,9 @@ pub enum LowThrustCommand {
     /// Measure guesses on held-out requests (off the dataset's grid): random restarts against
     /// the nearest training transfers' costates, same solver and checks.
     Benchmark(benchmark::Args),
+    /// Costate guesses for one Earth->Mars rendezvous from a low-thrust model, each solved
+    /// by the indirect method.
+    Generate(generate::Args),
 }
 
 /// Runs a `traj low-thrust` subcommand.
@@ -30,5 +34,6 @@ pub fn run(command: &LowThrustCommand) -> Result<Report, CliError> {
         LowThrustCommand::Solve(a) => solve::run(a),
         LowThrustCommand::Dataset(a) => dataset::run(a),
         LowThrustCommand::Benchmark(a) => benchmark::run(a),
+        LowThrustCommand::Generate(a) => generate::run(a),
     }
 }
