@@ -10,7 +10,9 @@ use std::fmt;
 
 use half::f16;
 use traj_core::weights::format::{self, CRC_LEN, ENTRY_LEN};
-use traj_core::weights::{Family, FormatError, Header, LAYOUT, TENSOR_COUNT, TensorData, WeightsView, crc, layout};
+use traj_core::weights::{
+    Family, FormatError, Header, LAYOUT, TENSOR_COUNT, TensorData, VERSION, Version, WeightsView, crc, layout,
+};
 
 pub use traj_core::weights::Dtype;
 
@@ -122,14 +124,19 @@ impl std::error::Error for FlatError {}
 /// with the family's row table, tensor table, payloads each padded to a 16-byte boundary,
 /// CRC), or `None` when it does not fit the format.
 pub fn file_len(family: Family, ngf: u32, dtype: Dtype) -> Option<u64> {
-    let spans = spans(family, ngf, dtype)?;
-    let end = spans.last().map_or(table_end(family), |s| s.1);
+    file_len_as(VERSION, family, ngf, dtype)
+}
+
+/// [`file_len`] of a file of format `version` (1.0 or 1.1).
+pub fn file_len_as(version: Version, family: Family, ngf: u32, dtype: Dtype) -> Option<u64> {
+    let spans = spans(version, family, ngf, dtype)?;
+    let end = spans.last().map_or(table_end(version, family), |s| s.1);
     end.checked_add(CRC_LEN as u64)
 }
 
 /// Where each payload goes: `(start, end)` byte offsets in layout order.
-fn spans(family: Family, ngf: u32, dtype: Dtype) -> Option<Vec<(u64, u64)>> {
-    let mut end = table_end(family);
+fn spans(version: Version, family: Family, ngf: u32, dtype: Dtype) -> Option<Vec<(u64, u64)>> {
+    let mut end = table_end(version, family);
     LAYOUT
         .iter()
         .map(|e| {
@@ -141,12 +148,12 @@ fn spans(family: Family, ngf: u32, dtype: Dtype) -> Option<Vec<(u64, u64)>> {
         .collect()
 }
 
-fn header_len(family: Family) -> usize {
-    format::header_len(family.rows().len() as u32)
+fn header_len(version: Version, family: Family) -> usize {
+    format::header_len_as(version, family.rows().len() as u32)
 }
 
-fn table_end(family: Family) -> u64 {
-    (header_len(family) + TENSOR_COUNT * ENTRY_LEN) as u64
+fn table_end(version: Version, family: Family) -> u64 {
+    (header_len(version, family) + TENSOR_COUNT * ENTRY_LEN) as u64
 }
 
 /// The tensors in layout order, after checking that they are exactly the layout's for `ngf`.
@@ -193,16 +200,28 @@ fn in_layout_order(tensors: &[NamedTensor], ngf: u32) -> Result<Vec<&NamedTensor
 ///
 /// Returns the whole file; its length is [`file_len`]`(header.ngf, dtype)`.
 pub fn write(header: &Header, tensors: &[NamedTensor], dtype: Dtype) -> Result<Vec<u8>, FlatError> {
+    write_as(VERSION, header, tensors, dtype)
+}
+
+/// [`write()`] in format `version`: 1.1, or 1.0 for a ballistic model (a 1.0 file re-exported
+/// stays byte for byte what it was; the reader reads both).
+pub fn write_as(
+    version: Version,
+    header: &Header,
+    tensors: &[NamedTensor],
+    dtype: Dtype,
+) -> Result<Vec<u8>, FlatError> {
     header.validate().map_err(FlatError::Header)?;
     let ordered = in_layout_order(tensors, header.ngf)?;
     let too_large = |bytes| FlatError::TooLarge { bytes };
-    let spans = spans(header.family, header.ngf, dtype).ok_or(too_large(u64::MAX))?;
-    let len = file_len(header.family, header.ngf, dtype).ok_or(too_large(u64::MAX))?;
+    let spans = spans(version, header.family, header.ngf, dtype).ok_or(too_large(u64::MAX))?;
+    let len = file_len_as(version, header.family, header.ngf, dtype).ok_or(too_large(u64::MAX))?;
     let len32 = u32::try_from(len).map_err(|_| too_large(len))?;
 
     let mut out = vec![0u8; len as usize];
-    let hl = header_len(header.family);
-    format::encode_header(header, dtype, TENSOR_COUNT as u32, len32, &mut out[..hl]).map_err(FlatError::Header)?;
+    let hl = header_len(version, header.family);
+    format::encode_header_as(header, dtype, TENSOR_COUNT as u32, len32, version, &mut out[..hl])
+        .map_err(FlatError::Header)?;
     for (i, ((t, e), &(start, end))) in ordered.iter().zip(LAYOUT.iter()).zip(&spans).enumerate() {
         let shape = e.shape(header.ngf).ok_or(too_large(len))?;
         let mut eb = [0u8; ENTRY_LEN];

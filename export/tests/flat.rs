@@ -360,4 +360,12 @@ fn writer_output_equals_the_committed_test_file() {
     assert_eq!(bytes.len(), committed.len());
     assert!(bytes == committed, "writer output differs from {path}");
     assert_eq!(flat::verify(&committed, &ts).unwrap().values, 1953);
+    // In format 1.0 (the shipped models' version) it makes the committed 1.0 file.
+    let v10 = traj_core::weights::Version { major: 1, minor: 0 };
+    let old = flat::write_as(v10, &h, &ts, Dtype::F16).unwrap();
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../core/src/weights/testdata/ngf1-n4-f16-v1.0.trajw"
+    );
+    assert!(old == std::fs::read(path).unwrap(), "writer output differs from {path}");
 }

@@ -112,7 +112,9 @@ fn check_run(dir: &str, ngf: i64, f32_file: &str, f16_file: &str) {
     let tensors = named_tensors(&run.vs).expect("the run's variables");
     let header = flat_header(&run).expect("the run's header");
     for (dtype, file) in [(Dtype::F32, f32_file), (Dtype::F16, f16_file)] {
-        let bytes = flat::write(&header, &tensors, dtype).expect("flat file");
+        // The shipped files are format 1.0; the writer makes the same bytes in that version.
+        let v10 = traj_core::weights::Version { major: 1, minor: 0 };
+        let bytes = flat::write_as(v10, &header, &tensors, dtype).expect("flat file");
         let shipped = std::fs::read(file).expect("the shipped flat file");
         assert!(bytes == shipped, "{file} is not the EMA weights of {dir} in {dtype:?}");
     }

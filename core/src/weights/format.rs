@@ -37,6 +37,12 @@ impl Version {
     pub const fn fully_known(self) -> bool {
         self.major == VERSION.major && self.minor <= VERSION.minor
     }
+
+    /// The version a writer of this crate uses to rewrite a file of this version: the same
+    /// (1.0 stays 1.0), or [`VERSION`] for a later minor this writer does not know.
+    pub const fn min_known(self) -> Version {
+        if self.fully_known() { self } else { VERSION }
+    }
 }
 
 /// The first 8 bytes: a non-ASCII byte (catches 7-bit transfers), `TRJW`, CR LF (catches
@@ -262,15 +268,49 @@ pub fn encode_header(
     file_len: u32,
     out: &mut [u8],
 ) -> Result<(), FormatError> {
+    encode_header_as(h, dtype, tensor_count, file_len, VERSION, out)
+}
+
+/// The header length of a file of `version` with `rows` image rows: 256 in 1.0, else
+/// [`header_len`].
+pub const fn header_len_as(version: Version, rows: u32) -> usize {
+    if version.minor == 0 {
+        FIXED_HEADER_LEN
+    } else {
+        header_len(rows)
+    }
+}
+
+/// [`encode_header`] for `version`: 1.1, or 1.0 (the 256-byte fixed part alone, no family
+/// field, no row table; ballistic planar models only, `BadHeader { field: "family" }`
+/// otherwise), so that a 1.0 file re-exported stays byte for byte what it was. Other versions
+/// are `UnsupportedVersion`.
+pub fn encode_header_as(
+    h: &Header,
+    dtype: Dtype,
+    tensor_count: u32,
+    file_len: u32,
+    version: Version,
+    out: &mut [u8],
+) -> Result<(), FormatError> {
+    if version.major != VERSION.major || version.minor > VERSION.minor {
+        return Err(FormatError::UnsupportedVersion {
+            major: version.major,
+            minor: version.minor,
+        });
+    }
     h.validate()?;
-    let len = header_len(h.rows);
+    if version.minor == 0 && h.family != Family::BallisticPlanar {
+        return Err(FormatError::BadHeader { field: "family" });
+    }
+    let len = header_len_as(version, h.rows);
     if out.len() != len {
         return Err(FormatError::BadHeader { field: "header_len" });
     }
     out.fill(0);
     put(out, field::MAGIC, &MAGIC);
-    put(out, field::MAJOR, &VERSION.major.to_le_bytes());
-    put(out, field::MINOR, &VERSION.minor.to_le_bytes());
+    put(out, field::MAJOR, &version.major.to_le_bytes());
+    put(out, field::MINOR, &version.minor.to_le_bytes());
     put(out, field::ENDIAN, &ENDIAN_MARKER.to_le_bytes());
     put(out, field::HEADER_LEN, &(len as u32).to_le_bytes());
     put(out, field::ENTRY_LEN, &(ENTRY_LEN as u32).to_le_bytes());
@@ -294,9 +334,11 @@ pub fn encode_header(
         put(out, field::RANGES + 16 * i + 8, &r.max.to_le_bytes());
     }
     put(out, field::TRAIN_STEPS, &h.train_steps.to_le_bytes());
-    put(out, field::FAMILY, &h.family.code().to_le_bytes());
-    for (i, spec) in h.family.rows().iter().enumerate() {
-        put(out, field::ROW_TABLE + ROW_ENTRY_LEN * i, &encode_row(spec));
+    if version.minor >= 1 {
+        put(out, field::FAMILY, &h.family.code().to_le_bytes());
+        for (i, spec) in h.family.rows().iter().enumerate() {
+            put(out, field::ROW_TABLE + ROW_ENTRY_LEN * i, &encode_row(spec));
+        }
     }
     Ok(())
 }

@@ -63,14 +63,8 @@ fn build(h: &Header, dtype: Dtype) -> Vec<u8> {
 
 /// [`build`] for version 1.0 (no family field, no row table: a 256-byte header) or 1.1.
 fn build_as(h: &Header, dtype: Dtype, version: Version) -> Vec<u8> {
-    let mut hb = vec![0u8; format::header_len(h.rows)];
-    format::encode_header(h, dtype, TENSOR_COUNT as u32, 0, &mut hb).unwrap();
-    if version.minor == 0 {
-        hb.truncate(FIXED_HEADER_LEN);
-        hb[field::MINOR..][..2].copy_from_slice(&0u16.to_le_bytes());
-        hb[field::HEADER_LEN..][..4].copy_from_slice(&(FIXED_HEADER_LEN as u32).to_le_bytes());
-        hb[field::FAMILY..][..2].fill(0);
-    }
+    let mut hb = vec![0u8; format::header_len_as(version, h.rows)];
+    format::encode_header_as(h, dtype, TENSOR_COUNT as u32, 0, version, &mut hb).unwrap();
     let header_len = hb.len();
     let table_end = (header_len + TENSOR_COUNT * ENTRY_LEN) as u64;
     let mut spans = Vec::new();
@@ -775,6 +769,24 @@ fn a_low_thrust_file_round_trips() {
     assert_eq!(name(0), "t");
     assert_eq!(name(8), "lambda_rx");
     assert_eq!(name(15), "lambda0");
+}
+
+#[test]
+fn version_1_0_is_written_for_ballistic_models_only() {
+    let v10 = Version { major: 1, minor: 0 };
+    let mut out = vec![0u8; FIXED_HEADER_LEN];
+    let h = low_thrust_header(1, 4);
+    assert_eq!(
+        format::encode_header_as(&h, Dtype::F16, TENSOR_COUNT as u32, 0, v10, &mut out),
+        Err(FormatError::BadHeader { field: "family" })
+    );
+    let later = Version { major: 1, minor: 2 };
+    assert!(matches!(
+        format::encode_header_as(&header(1, 4), Dtype::F16, TENSOR_COUNT as u32, 0, later, &mut out),
+        Err(FormatError::UnsupportedVersion { major: 1, minor: 2 })
+    ));
+    assert_eq!(v10.min_known(), v10);
+    assert_eq!(later.min_known(), VERSION);
 }
 
 #[test]

@@ -80,6 +80,9 @@ pub struct Args {
 /// ONNX file is checked against.
 struct Source {
     header: Header,
+    /// The format version to write: a flat file's own (re-exporting a file keeps its bytes),
+    /// the current one for a training run.
+    version: traj_core::weights::Version,
     tensors: Vec<NamedTensor>,
     reference: Reference,
 }
@@ -132,6 +135,7 @@ fn from_run(run: &Path) -> Result<Source, CliError> {
     let header = header_for(&loaded)?;
     Ok(Source {
         header,
+        version: traj_core::weights::VERSION,
         tensors,
         reference: Reference::Tch(Box::new(loaded)),
     })
@@ -170,8 +174,10 @@ fn from_flat(path: &Path) -> Result<Source, CliError> {
         });
     }
     let header = *view.header();
+    let version = view.version().min_known();
     Ok(Source {
         header,
+        version,
         tensors,
         reference: Reference::Core(bytes),
     })
@@ -203,7 +209,7 @@ fn export_flat(args: &Args, source: &Source) -> Result<Report, CliError> {
         DtypeArg::F16 => Dtype::F16,
         DtypeArg::F32 => Dtype::F32,
     };
-    let bytes = flat::write(&header, tensors, dtype).map_err(|source| CliError::Flat {
+    let bytes = flat::write_as(source.version, &header, tensors, dtype).map_err(|source| CliError::Flat {
         what: "flat export",
         source,
     })?;

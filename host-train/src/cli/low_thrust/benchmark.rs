@@ -209,15 +209,7 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
         },
         "out": a.out,
     });
-    let path = a.out.join("summary.json");
-    atomic::write_atomic(
-        &path,
-        serde_json::to_string_pretty(&json).map_err(CliError::Json)?.as_bytes(),
-    )
-    .map_err(|source| CliError::Io {
-        path: path.clone(),
-        source,
-    })?;
+    super::write_json(&a.out.join("summary.json"), &json)?;
     let line = |name: &str, s: &Summary| {
         format!(
             "{name:<18} solved {}/{} ({:.1} %), median converged {:.3}, within 0.1 kg {:.1} %, {:.4} s per solved request ({:.3}x random)\n",

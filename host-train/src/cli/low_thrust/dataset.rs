@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use serde_json::json;
 use traj_core::time::CalendarDate;
 
-use super::{CliError, Report};
+use super::{CliError, Report, SpacecraftArgs};
 use crate::atomic;
 use crate::low_thrust::dataset::{self, COLUMNS, DatasetError, GridSpec, Progress};
 use crate::low_thrust::images;
@@ -52,15 +52,8 @@ pub struct Args {
     /// Time-of-flight step, days (> 0).
     #[arg(long, default_value_t = 2.5)]
     pub tof_step_days: f64,
-    /// Initial mass, kg.
-    #[arg(long, default_value_t = 1500.0)]
-    pub m0_kg: f64,
-    /// Maximum thrust, N.
-    #[arg(long, default_value_t = 0.6)]
-    pub thrust_n: f64,
-    /// Specific impulse, s.
-    #[arg(long, default_value_t = 3000.0)]
-    pub isp_s: f64,
+    #[command(flatten)]
+    pub craft: SpacecraftArgs,
     /// Random starts where no neighbour's costates lead to a solution (0..=1000).
     #[arg(long, default_value_t = 8)]
     pub restarts: u32,
@@ -110,9 +103,9 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
         tof_min_days: a.tof_min_days,
         tof_max_days: a.tof_max_days,
         tof_step_days: a.tof_step_days,
-        m0_kg: a.m0_kg,
-        thrust_n: a.thrust_n,
-        isp_s: a.isp_s,
+        m0_kg: a.craft.m0_kg,
+        thrust_n: a.craft.thrust_n,
+        isp_s: a.craft.isp_s,
         restarts: a.restarts,
         seed: a.seed,
     };

@@ -11,15 +11,14 @@ use traj_core::ephemeris::Body;
 use traj_core::family::Family;
 use traj_core::langevin::{self, Known, SamplerSettings};
 use traj_core::lowthrust::guess;
-use traj_core::lowthrust::{Objective, Problem, Shooting, SolveOptions, Spacecraft};
+use traj_core::lowthrust::{Objective, Problem, Shooting, SolveOptions};
 use traj_core::nn::Ncsnv2;
 use traj_core::rng::NoiseStream;
 use traj_core::time::CalendarDate;
 use traj_core::weights::WeightsView;
 use traj_export::flat::AlignedBytes;
 
-use super::{CliError, Report};
-use crate::atomic;
+use super::{CliError, Report, SpacecraftArgs};
 use crate::low_thrust::benchmark;
 
 /// Arguments of `traj low-thrust generate`.
@@ -50,15 +49,9 @@ pub struct Args {
     /// Seed of the sampler's noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Initial mass, kg (the dataset's spacecraft by default).
-    #[arg(long, default_value_t = 1500.0)]
-    pub m0_kg: f64,
-    /// Maximum thrust, N.
-    #[arg(long, default_value_t = 0.6)]
-    pub thrust_n: f64,
-    /// Specific impulse, s.
-    #[arg(long, default_value_t = 3000.0)]
-    pub isp_s: f64,
+    /// The spacecraft (the dataset's by default).
+    #[command(flatten)]
+    pub craft: SpacecraftArgs,
     /// Output folder (nothing is written without it).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -74,9 +67,9 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
         .map_err(|e| CliError::Usage(format!("--depart: {e}")))?;
     for (key, v) in [
         ("tof-days", a.tof_days),
-        ("m0-kg", a.m0_kg),
-        ("thrust-n", a.thrust_n),
-        ("isp-s", a.isp_s),
+        ("m0-kg", a.craft.m0_kg),
+        ("thrust-n", a.craft.thrust_n),
+        ("isp-s", a.craft.isp_s),
     ] {
         if !(v.is_finite() && v > 0.0) {
             return Err(CliError::Usage(format!("--{key}: must be a positive number, not {v}")));
@@ -105,12 +98,7 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
             h.scaling.t_max_s / 86_400.0
         )));
     }
-    let craft = Spacecraft {
-        m0_kg: a.m0_kg,
-        thrust_n: a.thrust_n,
-        isp_s: a.isp_s,
-    };
-    let problem = Problem::between_bodies(Body::Earth, Body::Mars, depart, tof_s, craft, Objective::Fuel)
+    let problem = Problem::between_bodies(Body::Earth, Body::Mars, depart, tof_s, a.craft.craft(), Objective::Fuel)
         .map_err(|e| CliError::Usage(format!("the request: {e}")))?;
     let shooting = Shooting::new(&problem, SolveOptions::default().tol)
         .map_err(|e| CliError::Usage(format!("the request: {e}")))?;
@@ -162,7 +150,7 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
     let json = json!({
         "request": {"depart": a.depart, "depart_mjd2000": depart, "tof_days": a.tof_days,
                     "r0_m": problem.r0_m, "v0_m_s": problem.v0_m_s, "rf_m": problem.rf_m, "vf_m_s": problem.vf_m_s,
-                    "m0_kg": a.m0_kg, "thrust_n": a.thrust_n, "isp_s": a.isp_s},
+                    "m0_kg": a.craft.m0_kg, "thrust_n": a.craft.thrust_n, "isp_s": a.craft.isp_s},
         "weights": file,
         "guesses": guesses,
         "best_m_final_kg": best,
@@ -182,15 +170,7 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
                 source,
             }
         })?;
-        let path = out.join("summary.json");
-        atomic::write_atomic(
-            &path,
-            serde_json::to_string_pretty(&json).map_err(CliError::Json)?.as_bytes(),
-        )
-        .map_err(|source| CliError::Io {
-            path: path.clone(),
-            source,
-        })?;
+        super::write_json(&out.join("summary.json"), &json)?;
     }
     let text = format!(
         "{} guesses for {} + {} d: {} converged, best final mass {}, {} network evaluations, {:.2} s",

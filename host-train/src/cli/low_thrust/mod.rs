@@ -7,9 +7,45 @@ mod generate;
 mod problem_file;
 mod solve;
 
+use std::path::Path;
+
 use clap::Subcommand;
 
 use super::{CliError, Report};
+
+/// The spacecraft of a low-thrust command (the dataset's default craft: pykep's notebook's).
+#[derive(clap::Args, Clone, Copy, Debug)]
+pub struct SpacecraftArgs {
+    /// Initial mass, kg.
+    #[arg(long, default_value_t = 1500.0)]
+    pub m0_kg: f64,
+    /// Maximum thrust, N.
+    #[arg(long, default_value_t = 0.6)]
+    pub thrust_n: f64,
+    /// Specific impulse, s.
+    #[arg(long, default_value_t = 3000.0)]
+    pub isp_s: f64,
+}
+
+impl SpacecraftArgs {
+    /// The solver's spacecraft (checked by the problem it goes into).
+    pub fn craft(&self) -> traj_core::lowthrust::Spacecraft {
+        traj_core::lowthrust::Spacecraft {
+            m0_kg: self.m0_kg,
+            thrust_n: self.thrust_n,
+            isp_s: self.isp_s,
+        }
+    }
+}
+
+/// Writes `value` as pretty JSON to `path`, atomically.
+fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), CliError> {
+    let text = serde_json::to_string_pretty(value).map_err(CliError::Json)?;
+    crate::atomic::write_atomic(path, text.as_bytes()).map_err(|source| CliError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
 
 /// The subcommands of `traj low-thrust`.
 #[derive(Subcommand, Debug)]
