@@ -855,73 +855,30 @@ fn low_thrust_generate_checks_its_model_and_request() {
     assert!(v["converged_fraction"].as_f64().is_some() && v["evaluations"].as_u64().unwrap() > 0);
     assert_eq!(v["request"]["m0_kg"], 1500.0);
     assert!(out.join("images.npy").is_file() && out.join("summary.json").is_file());
-    let ballistic = traj_models::F32_TRAJW;
-    fails_with(
-        &traj(&[
+    // `traj low-thrust generate --weights W --depart D --tof-days T EXTRA...`
+    let generate = |weights: &str, depart: &str, tof: &str, extra: &[&str]| {
+        let mut args = vec![
             "low-thrust",
             "generate",
             "--weights",
-            ballistic,
+            weights,
             "--depart",
-            "2005-06-21",
+            depart,
             "--tof-days",
-            "400",
-        ]),
+            tof,
+        ];
+        args.extend_from_slice(extra);
+        traj(&args)
+    };
+    fails_with(
+        &generate(traj_models::F32_TRAJW, "2005-06-21", "400", &[]),
         "the model is of the ballistic planar family; this needs a low-thrust model",
     );
     fails_with(
-        &traj(&[
-            "low-thrust",
-            "generate",
-            "--weights",
-            s(&w),
-            "--depart",
-            "2005-06-21",
-            "--tof-days",
-            "600",
-        ]),
+        &generate(s(&w), "2005-06-21", "600", &[]),
         "longer than the model's time scale",
     );
-    fails_with(
-        &traj(&[
-            "low-thrust",
-            "generate",
-            "--weights",
-            s(&w),
-            "--depart",
-            "2005-13-01",
-            "--tof-days",
-            "400",
-        ]),
-        "--depart",
-    );
-    fails_with(
-        &traj(&[
-            "low-thrust",
-            "generate",
-            "--weights",
-            s(&w),
-            "--depart",
-            "2005-06-21",
-            "--tof-days",
-            "400",
-            "--count",
-            "0",
-        ]),
-        "--count",
-    );
-    fails_with(
-        &traj(&[
-            "low-thrust",
-            "generate",
-            "--weights",
-            s(&w),
-            "--depart",
-            "2005-06-21",
-            "--tof-days",
-            "400",
-            "--isp-s=-3",
-        ]),
-        "--isp-s",
-    );
+    fails_with(&generate(s(&w), "2005-13-01", "400", &[]), "--depart");
+    fails_with(&generate(s(&w), "2005-06-21", "400", &["--count", "0"]), "--count");
+    fails_with(&generate(s(&w), "2005-06-21", "400", &["--isp-s=-3"]), "--isp-s");
 }

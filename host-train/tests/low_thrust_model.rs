@@ -118,18 +118,21 @@ fn inpainted_sampling_holds_the_request_and_gives_a_unit_start() {
     guess::known_entries(&shooting, &h.scaling, &mut values, &mut known).unwrap();
     let settings = SamplerSettings::from_schedule(&h.schedule);
     let mut scratch = vec![0.0f32; langevin::guided_scratch_len_rows(net.ngf(), net.rows(), net.nodes())];
+    let mut draw = |image: &mut [f32]| {
+        let mut stream = NoiseStream::new(3, 0);
+        langevin::sample_inpainted(
+            &net,
+            &h.schedule,
+            &settings,
+            Known::guided(&values, &known),
+            &mut stream,
+            &mut scratch,
+            image,
+        )
+        .unwrap()
+    };
     let mut image = vec![0.0f32; len];
-    let mut stream = NoiseStream::new(3, 0);
-    let stats = langevin::sample_inpainted(
-        &net,
-        &h.schedule,
-        &settings,
-        Known::guided(&values, &known),
-        &mut stream,
-        &mut scratch,
-        &mut image,
-    )
-    .unwrap();
+    let stats = draw(&mut image);
     assert!(stats.evaluations > 0);
     for i in 0..len {
         assert!((0.0..=1.0).contains(&image[i]));
@@ -141,16 +144,6 @@ fn inpainted_sampling_holds_the_request_and_gives_a_unit_start() {
     assert!((x[..8].iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-12);
     // The same stream gives the same image.
     let mut again = vec![0.0f32; len];
-    let mut stream = NoiseStream::new(3, 0);
-    langevin::sample_inpainted(
-        &net,
-        &h.schedule,
-        &settings,
-        Known::guided(&values, &known),
-        &mut stream,
-        &mut scratch,
-        &mut again,
-    )
-    .unwrap();
+    draw(&mut again);
     assert_eq!(image, again);
 }
