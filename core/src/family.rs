@@ -156,6 +156,11 @@ impl Family {
         }
     }
 
+    /// The family named `name` ([`Family::name`]), or `None`.
+    pub fn from_name(name: &str) -> Option<Family> {
+        Family::ALL.into_iter().find(|f| f.name() == name)
+    }
+
     /// The name users read (`"ballistic planar"`, `"low-thrust"`).
     pub const fn name(self) -> &'static str {
         match self {

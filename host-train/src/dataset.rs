@@ -346,10 +346,7 @@ pub fn family_of(meta: &serde_json::Value) -> Result<traj_core::family::Family, 
     use traj_core::family::Family;
     match &meta["family"] {
         serde_json::Value::Null => Ok(Family::BallisticPlanar),
-        serde_json::Value::String(name) => Family::ALL
-            .into_iter()
-            .find(|f| f.name() == name)
-            .ok_or(ScalingError::UnknownFamily),
+        serde_json::Value::String(name) => Family::from_name(name).ok_or(ScalingError::UnknownFamily),
         _ => Err(ScalingError::UnknownFamily),
     }
 }

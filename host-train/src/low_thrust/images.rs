@@ -13,8 +13,7 @@ use traj_core::weights::{Range, Scaling};
 
 use super::dataset::{Cell, GridSpec, problem_for};
 
-/// Rows of a low-thrust image.
-pub const ROWS: usize = LOW_THRUST_ROWS.len();
+pub use traj_core::lowthrust::guess::ROWS;
 
 /// Image columns (nodes) by default: enough to follow four thrust arcs, and a multiple of 4 as
 /// the network's two resolutions need.
