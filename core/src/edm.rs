@@ -202,6 +202,12 @@ impl EdmSettings {
     }
 }
 
+/// The padding row of an image of `rows` rows: row 5 of the ballistic family's six-row
+/// images, none in other families' (whose rows all carry data).
+pub const fn padding_row(rows: usize) -> Option<usize> {
+    if rows == ROWS { Some(PADDING_ROW) } else { None }
+}
+
 /// The noise level of one image `[6, n]` measured on its padding row: `sqrt(mean(x_5k^2))`,
 /// scaled units. The row is 0 in the data, so this is the realised noise of its n values
 /// (relative spread about `1 / sqrt(2 n)` around the level: 9 % for 64 nodes).
@@ -212,13 +218,21 @@ pub fn padding_noise(image: &[f32]) -> f64 {
     libm::sqrt(sum / n.max(1) as f64)
 }
 
-/// The f32 values [`sample_batch`] needs besides the images for `count` images of `nodes`
-/// columns: the network output, the churn's noise (which also holds the Heun trial state),
-/// the trial's output, and with guidance (`guided`) the shifted input and its output.
-/// `usize::MAX` on overflow.
+/// The f32 values [`sample_batch`] needs besides the images for `count` six-row images of
+/// `nodes` columns: the network output, the churn's noise (which also holds the Heun trial
+/// state), the trial's output, and with guidance (`guided`) the shifted input and its
+/// output. `usize::MAX` on overflow.
 pub const fn buffers_len(nodes: usize, count: usize, guided: bool) -> usize {
-    let per = if guided { 5 } else { 3 };
-    match (per * ROWS).checked_mul(nodes) {
+    buffers_len_rows(ROWS, nodes, count, guided)
+}
+
+/// [`buffers_len`] for images of `rows` rows (the model's family's).
+pub const fn buffers_len_rows(rows: usize, nodes: usize, count: usize, guided: bool) -> usize {
+    let per: usize = if guided { 5 } else { 3 };
+    let Some(per_row) = per.checked_mul(rows) else {
+        return usize::MAX;
+    };
+    match per_row.checked_mul(nodes) {
         Some(v) => match v.checked_mul(count) {
             Some(t) => t,
             None => usize::MAX,
@@ -227,14 +241,19 @@ pub const fn buffers_len(nodes: usize, count: usize, guided: bool) -> usize {
     }
 }
 
-/// The f32 scratch of [`sample`]: the network's and [`buffers_len`] for one image.
+/// The f32 scratch of [`sample`]: the network's and [`buffers_len`] for one six-row image.
 pub const fn scratch_len(ngf: usize, nodes: usize, guided: bool) -> usize {
-    Ncsnv2::scratch_len(ngf, nodes).saturating_add(buffers_len(nodes, 1, guided))
+    scratch_len_rows(ngf, ROWS, nodes, guided)
+}
+
+/// [`scratch_len`] for a network of `rows` rows (the model's family's).
+pub const fn scratch_len_rows(ngf: usize, rows: usize, nodes: usize, guided: bool) -> usize {
+    Ncsnv2::scratch_len_rows(ngf, rows, nodes).saturating_add(buffers_len_rows(rows, nodes, 1, guided))
 }
 
 /// One sample along the path of `settings` (module docs) on the single-sample network, in
-/// caller memory: [`sample_batch`] with one image. `known` holds entries as
-/// [`sample_batch`] does; `scratch` holds at least [`scratch_len`] values.
+/// caller memory: [`sample_batch`] with one image of the network's rows. `known` holds
+/// entries as [`sample_batch`] does; `scratch` holds at least [`scratch_len_rows`] values.
 ///
 /// Errors: as [`sample_batch`].
 pub fn sample(
@@ -247,7 +266,8 @@ pub fn sample(
     image: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
     let guided = known.is_some_and(|k| k.guidance > 0.0);
-    let (mut score, buffers) = NetScore::split(net, scratch, scratch_len(net.ngf(), net.nodes(), guided))?;
+    let needed = scratch_len_rows(net.ngf(), net.rows(), net.nodes(), guided);
+    let (mut score, buffers) = NetScore::split(net, scratch, needed)?;
     sample_batch(
         &mut score,
         settings,
@@ -261,8 +281,9 @@ pub fn sample(
 
 /// Draws `streams.len()` samples together (sample `b` from `streams[b]`) along the path of
 /// `settings` (module docs), from noise (`x = 0.5 + sigma_0 z`) or, with `start` (a scaled
-/// image `[6, n]`, e.g. a cheap guess), from `x = start + sigma_0 z` (SDEdit, Meng et al.
-/// 2022).
+/// image `[rows, n]`, e.g. a cheap guess), from `x = start + sigma_0 z` (SDEdit, Meng et al.
+/// 2022). Images have the score's rows (`Score::rows`); [`NoiseLevel::Measured`] needs the
+/// ballistic family's padding row ([`padding_row`]), [`NoiseLevel::Nominal`] works for any.
 ///
 /// With `known`, the known entries `m` are held at `y` as the Langevin sampler holds them
 /// (`langevin` module docs), except the padding row, which measures the level and is set to
@@ -273,8 +294,9 @@ pub fn sample(
 /// `d = 0.1 g / max|r|`: the Langevin sampler's guided score times g, one more evaluation per
 /// evaluation.
 ///
-/// - `buffers`: at least [`buffers_len`]`(nodes, count, guided)` values; overwritten.
-/// - `images`: `count * 6 n` values, receives the clamped images `[count, 6, n]`.
+/// - `buffers`: at least [`buffers_len_rows`]`(rows, nodes, count, guided)` values;
+///   overwritten.
+/// - `images`: `count * rows * n` values, receives the clamped images `[count, rows, n]`.
 ///
 /// Errors: [`SampleError::Settings`], [`SampleError::Length`] for buffers or known entries of
 /// the wrong size, [`SampleError::NonFinite`] when a value is NaN or infinite after a step
@@ -289,7 +311,14 @@ pub fn sample_batch<S: Score>(
     images: &mut [f32],
 ) -> Result<SampleStats, SampleError> {
     settings.check()?;
-    let len = ROWS * score.nodes();
+    let rows = score.rows();
+    let padding = padding_row(rows);
+    if settings.level == NoiseLevel::Measured && padding.is_none() {
+        return Err(SampleError::Settings(
+            "the measured noise level needs a padding row (six-row images); use the nominal level",
+        ));
+    }
+    let len = rows * score.nodes();
     let count = streams.len();
     let total = len * count;
     if count == 0 || images.len() != total {
@@ -314,7 +343,7 @@ pub fn sample_batch<S: Score>(
         }
     }
     let guided = known.filter(|k| k.guidance > 0.0);
-    let needed = buffers_len(score.nodes(), count, guided.is_some());
+    let needed = buffers_len_rows(rows, score.nodes(), count, guided.is_some());
     if buffers.len() < needed {
         return Err(SampleError::Length {
             what: "sampler scratch",
@@ -330,7 +359,7 @@ pub fn sample_batch<S: Score>(
     let shifted_e = &mut rest[..shifted.len()];
     let x = images;
     // The padding row is the gauge of the measured level: it is never held while sampling.
-    let gauge = PADDING_ROW * score.nodes()..len;
+    let gauge = padding.map_or(len..len, |row| row * score.nodes()..(row + 1) * score.nodes());
     let is_known = |i: usize| known.is_some_and(|k| k.known[i]) && !gauge.contains(&i);
     let finite = |v: &[f32], i: u32| {
         if v.iter().all(|x| x.is_finite()) {

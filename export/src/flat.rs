@@ -127,7 +127,8 @@ pub fn file_len(family: Family, ngf: u32, dtype: Dtype) -> Option<u64> {
     file_len_as(VERSION, family, ngf, dtype)
 }
 
-/// [`file_len`] of a file of format `version` (1.0 or 1.1).
+/// [`file_len`] of a file of format `version` (1.0, 1.1 or 1.2; 1.1 and 1.2 have the same
+/// length).
 pub fn file_len_as(version: Version, family: Family, ngf: u32, dtype: Dtype) -> Option<u64> {
     let spans = spans(version, family, ngf, dtype)?;
     let end = spans.last().map_or(table_end(version, family), |s| s.1);
@@ -200,11 +201,12 @@ fn in_layout_order(tensors: &[NamedTensor], ngf: u32) -> Result<Vec<&NamedTensor
 ///
 /// Returns the whole file; its length is [`file_len`]`(header.ngf, dtype)`.
 pub fn write(header: &Header, tensors: &[NamedTensor], dtype: Dtype) -> Result<Vec<u8>, FlatError> {
-    write_as(VERSION, header, tensors, dtype)
+    write_as(format::version_for(header), header, tensors, dtype)
 }
 
-/// [`write()`] in format `version`: 1.1, or 1.0 for a ballistic model (a 1.0 file re-exported
-/// stays byte for byte what it was; the reader reads both).
+/// [`write()`] in format `version`: 1.2 (which a header with a window needs), 1.1, or 1.0 for
+/// a ballistic model (a file re-exported stays byte for byte what it was; the reader reads
+/// all three).
 pub fn write_as(
     version: Version,
     header: &Header,

@@ -62,6 +62,7 @@ fn header(ngf: u32, nodes: u32) -> Header {
             ],
         },
         train_steps: 12_345,
+        window: None,
     }
 }
 

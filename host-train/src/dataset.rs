@@ -351,6 +351,52 @@ pub fn family_of(meta: &serde_json::Value) -> Result<traj_core::family::Family, 
     }
 }
 
+/// The window of departures and times of flight a dataset's `meta.json` (or a run's
+/// `scaling.json`) spans: its `window` object (`first_depart_mjd2000`,
+/// `last_depart_mjd2000`, `tof_min_days`, `tof_max_days`, as `traj low-thrust dataset`
+/// writes it: the grid requested), or else the extent of its `requests`
+/// (`[depart_mjd2000, tof_days]` pairs); `None` when it has neither or they do not make a
+/// valid window.
+pub fn window_of(meta: &serde_json::Value) -> Option<traj_core::weights::Window> {
+    use traj_core::weights::Window;
+    let w = &meta["window"];
+    let window = if w.is_object() {
+        Window {
+            depart_first_mjd2000: w["first_depart_mjd2000"].as_f64()?,
+            depart_last_mjd2000: w["last_depart_mjd2000"].as_f64()?,
+            tof_min_s: w["tof_min_days"].as_f64()? * 86_400.0,
+            tof_max_s: w["tof_max_days"].as_f64()? * 86_400.0,
+        }
+    } else {
+        let requests = meta["requests"].as_array()?;
+        let mut window = Window {
+            depart_first_mjd2000: f64::INFINITY,
+            depart_last_mjd2000: f64::NEG_INFINITY,
+            tof_min_s: f64::INFINITY,
+            tof_max_s: f64::NEG_INFINITY,
+        };
+        for r in requests {
+            let (d, t) = (r.get(0)?.as_f64()?, r.get(1)?.as_f64()? * 86_400.0);
+            window.depart_first_mjd2000 = window.depart_first_mjd2000.min(d);
+            window.depart_last_mjd2000 = window.depart_last_mjd2000.max(d);
+            window.tof_min_s = window.tof_min_s.min(t);
+            window.tof_max_s = window.tof_max_s.max(t);
+        }
+        window
+    };
+    window.is_valid().then_some(window)
+}
+
+/// The JSON object [`window_of`] reads (the keys of `traj low-thrust dataset`'s `meta.json`).
+pub fn window_json(w: &traj_core::weights::Window) -> serde_json::Value {
+    serde_json::json!({
+        "first_depart_mjd2000": w.depart_first_mjd2000,
+        "last_depart_mjd2000": w.depart_last_mjd2000,
+        "tof_min_days": w.tof_min_s / 86_400.0,
+        "tof_max_days": w.tof_max_s / 86_400.0,
+    })
+}
+
 impl Scaling {
     /// Reads the scaling from a dataset's `meta.json` (`t_max_s` and `ranges`, keyed as the
     /// family's [`range_keys`](traj_core::family::Family::range_keys)).

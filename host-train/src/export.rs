@@ -128,6 +128,7 @@ pub fn flat_header(run: &LoadedRun) -> Result<Header, FlatHeaderError> {
         },
         scaling: run.scaling.to_core(),
         train_steps: run.step,
+        window: run.window,
     };
     header.validate().map_err(FlatHeaderError::Invalid)?;
     Ok(header)

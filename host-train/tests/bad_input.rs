@@ -739,6 +739,7 @@ fn low_thrust_weights(dir: &Path) -> PathBuf {
             ranges: [Range { min: 0.0, max: 1.0 }; 5],
         },
         train_steps: 0,
+        window: None,
     };
     let tensors: Vec<traj_export::NamedTensor> = LAYOUT
         .iter()
@@ -798,16 +799,21 @@ fn a_model_of_another_family_is_refused_naming_both() {
 #[test]
 fn train_and_export_names_the_family_it_needs() {
     let dir = temp_dir("tae-family");
+    // A ballistic recipe given for the low-thrust family.
+    let recipe = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/recipe-smoke.toml");
     fails_with(
         &traj(&[
             "train-and-export",
             "--family",
             "low-thrust",
+            "--recipe",
+            s(&recipe),
             "--out",
             s(&dir.join("out")),
         ]),
-        "--family low-thrust",
+        "the recipe is for the ballistic planar family; --family names the low-thrust family",
     );
+    assert!(!dir.join("out").exists(), "nothing written");
     // A low-thrust dataset given to the ballistic chain.
     let ds = dir.join("ds");
     std::fs::create_dir_all(&ds).unwrap();
@@ -846,6 +852,7 @@ fn low_thrust_generate_checks_its_model_and_request() {
         "400",
         "--count",
         "2",
+        "--refine",
         "--out",
         s(&out),
     ]);
@@ -854,7 +861,13 @@ fn low_thrust_generate_checks_its_model_and_request() {
     assert_eq!(v["guesses"].as_array().unwrap().len(), 2);
     assert!(v["converged_fraction"].as_f64().is_some() && v["evaluations"].as_u64().unwrap() > 0);
     assert_eq!(v["request"]["m0_kg"], 1500.0);
-    assert!(out.join("images.npy").is_file() && out.join("summary.json").is_file());
+    // A model that records no window takes any request.
+    assert!(v["window"].is_null() && v["inside_window"].is_null());
+    assert!(
+        ["guesses.npy", "starts.csv", "summary.json"]
+            .iter()
+            .all(|f| out.join(f).is_file())
+    );
     // `traj low-thrust generate --weights W --depart D --tof-days T EXTRA...`
     let generate = |weights: &str, depart: &str, tof: &str, extra: &[&str]| {
         let mut args = vec![
@@ -881,4 +894,13 @@ fn low_thrust_generate_checks_its_model_and_request() {
     fails_with(&generate(s(&w), "2005-13-01", "400", &[]), "--depart");
     fails_with(&generate(s(&w), "2005-06-21", "400", &["--count", "0"]), "--count");
     fails_with(&generate(s(&w), "2005-06-21", "400", &["--isp-s=-3"]), "--isp-s");
+    fails_with(&generate(s(&w), "2005-06-21", "400", &["--steps", "0"]), "--steps 0");
+    fails_with(
+        &generate(s(&w), "2005-06-21", "400", &["--guidance=-1"]),
+        "--guidance -1",
+    );
+    fails_with(
+        &generate(s(&w), "2005-06-21", "400", &["--sampler", "langevin", "--steps", "8"]),
+        "few-step options",
+    );
 }

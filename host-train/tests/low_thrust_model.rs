@@ -47,6 +47,7 @@ fn header() -> Header {
             ],
         },
         train_steps: 0,
+        window: None,
     }
 }
 

@@ -213,3 +213,60 @@ fn ctrl_c_in_a_stage_checkpoints_and_says_how_to_continue() {
     assert!(!out.join("samples.npy").exists());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The low-thrust chain on its smoke recipe (`configs/recipe-low-thrust-smoke.toml`): a 3 x 3
+/// grid of minimum-fuel transfers, a tiny model, the flat exports (which name the low-thrust
+/// family and record the training window) and the guess benchmark with the model beside the
+/// baselines.
+#[test]
+fn the_low_thrust_smoke_recipe_runs_dataset_training_export_and_benchmark() {
+    let dir = std::env::temp_dir().join(format!("traj-tae-lt-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = dir.join("main");
+    let dataset = dir.join("dataset");
+    let o = Command::new(env!("CARGO_BIN_EXE_traj"))
+        .args([
+            "train-and-export",
+            "--family",
+            "low-thrust",
+            "--preset",
+            "smoke",
+            "--json",
+            "--out",
+        ])
+        .arg(&out)
+        .arg("--dataset")
+        .arg(&dataset)
+        .output()
+        .expect("run traj");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
+    assert_eq!(v["family"], "low-thrust");
+    let meta: Value = serde_json::from_slice(&std::fs::read(dataset.join("meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["family"], "low-thrust");
+    for dtype in ["f16", "f32"] {
+        let path = out.join(format!("export/low-thrust-ngf4-n32-{dtype}.trajw"));
+        let bytes = traj_export::flat::AlignedBytes::copy_from(&std::fs::read(&path).unwrap());
+        let view = traj_core::weights::WeightsView::from_bytes(bytes.as_slice()).unwrap();
+        let h = view.header();
+        assert_eq!(h.family, traj_core::family::Family::LowThrust);
+        assert_eq!(view.version(), traj_core::weights::VERSION, "a window needs 1.2");
+        let w = h.window.expect("the window of the training data");
+        // The grid's departures (2005-06-01 to 06-03) and times of flight (380 to 400 d) that
+        // converged lie inside it.
+        assert!(
+            w.depart_first_mjd2000 >= 1978.0 && w.depart_last_mjd2000 <= 1980.0,
+            "{w:?}"
+        );
+        assert!(
+            w.tof_min_s >= 380.0 * 86_400.0 && w.tof_max_s <= 400.0 * 86_400.0,
+            "{w:?}"
+        );
+    }
+    let methods = &v["evaluation"]["methods"];
+    for m in ["random_restarts", "nearest_neighbour", "model"] {
+        assert!(methods[m]["requests"].as_u64().is_some(), "{m}: {}", methods[m]);
+    }
+    assert!(out.join("evaluation/summary.json").is_file() && out.join("evaluation/requests.csv").is_file());
+    std::fs::remove_dir_all(&dir).ok();
+}

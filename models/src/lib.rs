@@ -7,8 +7,11 @@
 //! re-measuring the figures in the docs.
 //!
 //! The paths are absolute paths into the checkout this crate was built from
-//! (`CARGO_MANIFEST_DIR` is `models/`), so a `traj` binary finds the shipped files from any
-//! working directory. The index of the folders is `models/README.md`.
+//! (`CARGO_MANIFEST_DIR` is `models/`), for the tests and the tools that read the files. The
+//! f16 and f32 weights are also embedded ([`f16_bytes`], [`f32_bytes`],
+//! [`low_thrust::f32_bytes`]): `traj` reads those when no `--weights` is given, so an
+//! installed binary works with the checkout moved or gone. The index of the folders is
+//! `models/README.md`.
 //!
 //! Model size 2 ([`size2`], NCSNv2 ngf 16) ships beside the default model with the same
 //! files. No default uses it: pass its paths with `--run` or `--weights`, or embed its f16
@@ -60,10 +63,30 @@ macro_rules! model_files {
         /// Absolute path of the ONNX export (opset 17, f32; inputs `x` `[B, 1, 6, n]` and
         /// `sigma` `[B]`).
         pub const F32_ONNX: &str  = folder_file!("-f32.onnx", $($name)+);
+
+        /// The f32 file relative to the repository root, as messages and reports name the
+        /// built-in copy: `models/<name>/<name>-f32.trajw`.
+        pub const F32_REPO_PATH: &str = concat!("models/", $($name)+, "/", $($name)+, "-f32.trajw");
+    };
+}
+
+/// A model's f32 weights embedded at build time, aligned to 16 bytes, with the accessor
+/// `f32_bytes()`: what `traj` reads when no `--weights` is given, so that an installed binary
+/// needs no checkout.
+macro_rules! embedded_f32 {
+    ($($name:tt)+) => {
+        const F32_LEN: usize = include_bytes!(folder_file!("-f32.trajw", $($name)+)).len();
+        static F32: $crate::Aligned16<F32_LEN> = $crate::Aligned16(*include_bytes!(folder_file!("-f32.trajw", $($name)+)));
+
+        /// The bytes of [`F32_TRAJW`], embedded at build time and aligned to 16 bytes.
+        pub fn f32_bytes() -> &'static [u8] {
+            &F32.0
+        }
     };
 }
 
 model_files!(shipped_name!());
+embedded_f32!(shipped_name!());
 
 /// A byte array aligned to 16 bytes, as `traj_core::weights::WeightsView::from_bytes` wants
 /// its input.
@@ -86,4 +109,14 @@ pub fn f16_bytes() -> &'static [u8] {
 /// 936,916 bytes, too large for a 1 MiB-flash part with the firmware beside it.
 pub mod size2 {
     model_files!("ncsnv2-ngf16-n64");
+}
+
+/// The low-thrust model: NCSNv2 ngf 8 on the low-thrust family's 16 x 32 images (the time,
+/// state and costates of minimum-fuel Earth->Mars rendezvous at 32 nodes), trained on the
+/// images of `traj low-thrust dataset` with `configs/low-thrust-ngf8-n32.toml`. Its weight
+/// files record the family and the training window (format 1.2); `traj low-thrust generate`
+/// reads its f32 file by default. Its card is `models/low-thrust-ngf8-n32/README.md`.
+pub mod low_thrust {
+    model_files!("low-thrust-ngf8-n32");
+    embedded_f32!("low-thrust-ngf8-n32");
 }

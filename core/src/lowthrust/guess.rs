@@ -8,13 +8,42 @@
 //! first column's costates, with `lambda0`, are the solver's start once normalised to unit
 //! length.
 
+use crate::edm::{EdmSettings, NoiseLevel, Phase, Step};
 use crate::family::LOW_THRUST_ROWS;
 use crate::weights::Scaling;
 
+use super::dynamics::DIM;
+use super::multiple::{MAX_MS_UNKNOWNS, MAX_SEGMENTS};
 use super::shooting::{MAX_UNKNOWNS, Shooting};
 
 /// Rows of a low-thrust image.
 pub const ROWS: usize = LOW_THRUST_ROWS.len();
+
+/// The few-step path for a low-thrust model's guesses ([`crate::edm`]): Heun along 24 levels
+/// from sigma 7 (the training schedule's largest) to 1e-3 (its smallest), rho 7, churn 0.3
+/// above sigma 0.05. The level is the nominal one: the family's images have no padding row
+/// to measure it on. Hold the request's entries ([`known_entries`]) with reconstruction
+/// guidance [`FEW_STEP_GUIDANCE`].
+pub const FEW_STEP: EdmSettings = EdmSettings {
+    steps: 24,
+    sigma_max: 7.0,
+    sigma_min: 1e-3,
+    rho: 7.0,
+    level: NoiseLevel::Nominal,
+    high: Phase {
+        step: Step::Heun,
+        churn: 0.3,
+    },
+    low: Phase {
+        step: Step::Heun,
+        churn: 0.0,
+    },
+    split: 0.05,
+};
+
+/// The reconstruction-guidance weight of [`FEW_STEP`] (0 would hold the entries by
+/// replacement alone).
+pub const FEW_STEP_GUIDANCE: f32 = 32.0;
 
 /// Why the known entries or a start could not be built.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -129,6 +158,70 @@ pub fn start_from_image(
     }
     x[8] = shooting.tof;
     Ok(x)
+}
+
+/// Row `row` of an image of `n` columns at fractional column `u` in `[0, n - 1]`: the
+/// Catmull-Rom cubic through the four nearest columns (the end columns repeated at the ends),
+/// so that a smooth row is read to third order between the columns.
+fn row_at(image: &[f32], n: usize, row: usize, u: f64) -> f64 {
+    let at = |j: isize| f64::from(image[row * n + j.clamp(0, n as isize - 1) as usize]);
+    let j = libm::floor(u) as isize;
+    let t = u - j as f64;
+    let (p0, p1, p2, p3) = (at(j - 1), at(j), at(j + 1), at(j + 2));
+    0.5 * (2.0 * p1
+        + (p2 - p0) * t
+        + (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) * t * t
+        + (3.0 * (p1 - p2) + p3 - p0) * t * t * t)
+}
+
+/// The multiple-shooting start from a sampled image ([`super::multiple::solve_multiple_from_nodes`]):
+/// the first column's decision vector as [`start_from_image`] gives it, then the
+/// state-costates `[r, v, m, lambda_r, lambda_v, lambda_m]` at the `segments - 1` inner
+/// segment boundaries (equal times), read from the image between its columns
+/// ([`row_at`]'s cubic) and put in the solver's units, the costates divided by the same norm
+/// as the first column's. A guess of the whole arc makes the inner nodes a better start than
+/// a propagation of the first column, which carries its error through the whole flight.
+pub fn multiple_start_from_image(
+    shooting: &Shooting,
+    scaling: &Scaling,
+    image: &[f32],
+    segments: usize,
+) -> Result<[f64; MAX_MS_UNKNOWNS], GuessError> {
+    let n = image.len() / ROWS;
+    if n < 2 || image.len() != ROWS * n || segments == 0 || segments > MAX_SEGMENTS {
+        return Err(GuessError::Length {
+            image: image.len(),
+            expected: ROWS * n.max(2),
+        });
+    }
+    let x = start_from_image(shooting, scaling, image)?;
+    // The norm start_from_image divided by.
+    let mut raw = [0.0; 8];
+    for (j, v) in raw.iter_mut().enumerate() {
+        *v = unscale(scaling, 8 + j, f64::from(image[(8 + j) * n])).ok_or(GuessError::Scaling)?;
+    }
+    let norm = libm::sqrt(raw.iter().map(|v| v * v).sum());
+    let mut z = [0.0; MAX_MS_UNKNOWNS];
+    z[..8].copy_from_slice(&x[..8]);
+    let u = &shooting.units;
+    let (km, km_s, kg) = (u.length_m / 1e3, u.speed_m_s / 1e3, u.mass_kg);
+    for k in 1..segments {
+        let col = (n - 1) as f64 * k as f64 / segments as f64;
+        let y = &mut z[8 + DIM * (k - 1)..8 + DIM * k];
+        let value = |row: usize| unscale(scaling, row, row_at(image, n, row, col)).ok_or(GuessError::Scaling);
+        for i in 0..3 {
+            y[i] = value(1 + i)? / km;
+            y[3 + i] = value(4 + i)? / km_s;
+        }
+        y[6] = value(7)? / kg;
+        for i in 0..7 {
+            y[7 + i] = value(8 + i)? / norm;
+        }
+        if y.iter().any(|v| !v.is_finite()) {
+            return Err(GuessError::NotFinite);
+        }
+    }
+    Ok(z)
 }
 
 #[cfg(test)]

@@ -185,7 +185,7 @@ pub fn check(shooting: &Shooting, segments: usize) -> Result<(), MultipleShootin
 
 /// Solves the shooting problem from `start` by multiple shooting with `segments` segments
 /// (1 is single shooting's system, solved the same way), with the same continuation and
-/// checks as [`solve::solve_shooting`].
+/// checks as [`solve::solve_shooting`]. The inner nodes start on the arc of `start`.
 pub fn solve_multiple(
     shooting: &Shooting,
     segments: usize,
@@ -193,20 +193,44 @@ pub fn solve_multiple(
     options: &SolveOptions,
 ) -> Result<Solution, MultipleShootingError> {
     check(shooting, segments)?;
-    let n = unknowns(segments);
-    let mut sol = Solution::empty(8, start);
-    let (coarse, fine) = options.shootings(shooting);
-    let eps0 = match shooting.problem.objective {
+    let (coarse, _) = options.shootings(shooting);
+    match start_nodes(&coarse, segments, start, first_eps(shooting, options)) {
+        Ok(z) => solve_multiple_from_nodes(shooting, segments, &z, options),
+        Err(e) => {
+            let mut sol = Solution::empty(8, start);
+            sol.failure = Some(Failure::Propagation(e));
+            Ok(sol)
+        }
+    }
+}
+
+/// The smoothing the continuation starts from.
+fn first_eps(shooting: &Shooting, options: &SolveOptions) -> f64 {
+    match shooting.problem.objective {
         Objective::Fuel => libm::fmax(options.eps_start, options.eps_final),
         _ => 1.0,
-    };
-    let mut z = match start_nodes(&coarse, segments, start, eps0) {
-        Ok(z) => z,
-        Err(e) => {
-            sol.failure = Some(Failure::Propagation(e));
-            return Ok(sol);
-        }
-    };
+    }
+}
+
+/// [`solve_multiple`] from given unknowns `z = [x (8), Y_1 (14), ..., Y_{K-1} (14)]` (module
+/// docs, the solver's units): the inner nodes from a guess of the whole arc (a low-thrust
+/// model's image, [`super::guess::multiple_start_from_image`]) rather than propagated from
+/// `x`. Entries past the `8 + 14 (K - 1)` unknowns are ignored.
+pub fn solve_multiple_from_nodes(
+    shooting: &Shooting,
+    segments: usize,
+    start: &[f64; MAX_MS_UNKNOWNS],
+    options: &SolveOptions,
+) -> Result<Solution, MultipleShootingError> {
+    check(shooting, segments)?;
+    let n = unknowns(segments);
+    let mut x = [0.0; MAX_UNKNOWNS];
+    x[..8].copy_from_slice(&start[..8]);
+    x[8] = shooting.tof;
+    let mut sol = Solution::empty(8, &x);
+    let (coarse, fine) = options.shootings(shooting);
+    let mut z = [0.0; MAX_MS_UNKNOWNS];
+    z[..n].copy_from_slice(&start[..n]);
     let reached = solve::continuation(
         shooting.problem.objective,
         options,

@@ -39,6 +39,39 @@ pub fn miss_km(node_km: Vec2, planet_km: Vec2) -> f64 {
     (node_km - planet_km).norm()
 }
 
+/// The hyperbolic excess of a transfer at its ends, the mission designer's measure of a launch
+/// and an arrival: `v_inf = |v - v_planet|` in the plane, Earth's velocity at departure and
+/// Mars's at arrival from the planar ephemeris, and the launch energy `C3 = v_inf_depart^2`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ExcessSpeeds {
+    /// Departure C3, km^2/s^2.
+    pub c3_km2_s2: f64,
+    /// Departure v-infinity (relative to Earth), km/s.
+    pub v_inf_depart_km_s: f64,
+    /// Arrival v-infinity (relative to Mars), km/s.
+    pub v_inf_arrive_km_s: f64,
+}
+
+/// [`ExcessSpeeds`] of a transfer whose first velocity is `first_km_s` and last `last_km_s`
+/// (km/s, planar), departing at `departure_mjd2000` (days) with time of flight `tof_s` (s).
+///
+/// Errors: the ephemeris's, for dates outside 1800-2050.
+pub fn excess_speeds(
+    first_km_s: Vec2,
+    last_km_s: Vec2,
+    departure_mjd2000: f64,
+    tof_s: f64,
+) -> Result<ExcessSpeeds, EphemerisError> {
+    let earth = ephemeris::state(Body::Earth, departure_mjd2000)?.planar_km();
+    let mars = ephemeris::state(Body::Mars, departure_mjd2000 + tof_s / DAY_S)?.planar_km();
+    let v_inf_depart_km_s = (first_km_s - earth.v).norm();
+    Ok(ExcessSpeeds {
+        c3_km2_s2: v_inf_depart_km_s * v_inf_depart_km_s,
+        v_inf_depart_km_s,
+        v_inf_arrive_km_s: (last_km_s - mars.v).norm(),
+    })
+}
+
 /// Where a transfer is asked to start and end: Earth at departure and Mars at arrival, from the
 /// planar ephemeris.
 #[derive(Clone, Copy, Debug, PartialEq)]

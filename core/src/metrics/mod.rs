@@ -16,7 +16,9 @@ pub mod lambert_check;
 mod trajectory;
 
 pub use drn::{DEFAULT_RK, Propagator, drn, edrn, midpoint_defect, segment_defects};
-pub use endpoints::{DATASET_DEPARTURE_WINDOW_MJD2000, EndpointMiss, PlanetEnds, endpoint_miss, miss_km};
+pub use endpoints::{
+    DATASET_DEPARTURE_WINDOW_MJD2000, EndpointMiss, ExcessSpeeds, PlanetEnds, endpoint_miss, excess_speeds, miss_km,
+};
 pub use lambert_check::{LambertComparison, lambert_comparison};
 pub use trajectory::{Node, TrajectoryView};
 

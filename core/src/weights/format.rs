@@ -12,7 +12,7 @@
 
 use super::error::FormatError;
 use super::layout::{MAX_RANK, Shape};
-use super::{Architecture, Dtype, Header, MAX_NGF, Range, Scaling, Schedule};
+use super::{Architecture, Dtype, Header, MAX_NGF, Range, Scaling, Schedule, Window};
 use crate::family::{Family, ROW_NAME_LEN, ROW_UNIT_LEN, RowSpec};
 
 /// A format version. Readers reject an unknown `major` and accept any `minor` (a higher minor
@@ -27,9 +27,17 @@ pub struct Version {
     pub minor: u16,
 }
 
-/// The version this crate writes (1.1: the problem family and the row table); it reads 1.0 and
-/// 1.1, and any later 1.x.
-pub const VERSION: Version = Version { major: 1, minor: 1 };
+/// The newest version this crate writes (1.2: the training window); it reads 1.0 to 1.2, and
+/// any later 1.x. A header without a window is written as 1.1 ([`version_for`]).
+pub const VERSION: Version = Version { major: 1, minor: 2 };
+
+/// The version 1.1 (the problem family and the row table).
+pub const VERSION_1_1: Version = Version { major: 1, minor: 1 };
+
+/// The oldest version that holds every field of `h`: 1.2 with a window, else 1.1.
+pub const fn version_for(h: &Header) -> Version {
+    if h.window.is_some() { VERSION } else { VERSION_1_1 }
+}
 
 impl Version {
     /// Whether this reader knows every field of a file of this version (same major, minor at
@@ -127,8 +135,14 @@ pub mod field {
     pub const TRAIN_STEPS: usize = 176;
     /// u16 problem family (1.1; zero in 1.0, whose files are all ballistic planar).
     pub const FAMILY: usize = 184;
-    /// Reserved (zero) from here to [`FIXED_HEADER_LEN`](super::FIXED_HEADER_LEN).
+    /// Reserved (zero) from here to [`WINDOW`] (in 1.1: to
+    /// [`FIXED_HEADER_LEN`](super::FIXED_HEADER_LEN)).
     pub const RESERVED: usize = 186;
+    /// 4 x f64 (1.2): the training window, first and last departure (MJD2000), shortest and
+    /// longest time of flight (s); all zero when not recorded.
+    pub const WINDOW: usize = 192;
+    /// Reserved (zero) from here to [`FIXED_HEADER_LEN`](super::FIXED_HEADER_LEN) (1.2).
+    pub const RESERVED_1_2: usize = 224;
     /// The row table (1.1), one [`ROW_ENTRY_LEN`](super::ROW_ENTRY_LEN)-byte entry per image
     /// row.
     pub const ROW_TABLE: usize = 256;
@@ -240,6 +254,9 @@ impl Header {
                 return bad("ranges");
             }
         }
+        if self.window.is_some_and(|w| !w.is_valid()) {
+            return bad("window");
+        }
         Ok(())
     }
 }
@@ -256,8 +273,9 @@ fn encode_row(spec: &RowSpec) -> [u8; ROW_ENTRY_LEN] {
     e
 }
 
-/// Encodes a version-1.1 header (the fixed part and the family's row table) into `out`, which
-/// must be [`header_len`]`(h.rows)` bytes (fields at [`field`], reserved bytes zeroed).
+/// Encodes a header of [`version_for`]`(h)` (the fixed part, with the window in 1.2, and the
+/// family's row table) into `out`, which must be [`header_len`]`(h.rows)` bytes (fields at
+/// [`field`], reserved bytes zeroed).
 /// `tensor_count` and `file_len` (bytes, including the CRC) are the writer's; the CRC is not
 /// part of the header. Checks `h` first ([`Header::validate`]); a buffer of another length is
 /// `BadHeader { field: "header_len" }`.
@@ -268,7 +286,7 @@ pub fn encode_header(
     file_len: u32,
     out: &mut [u8],
 ) -> Result<(), FormatError> {
-    encode_header_as(h, dtype, tensor_count, file_len, VERSION, out)
+    encode_header_as(h, dtype, tensor_count, file_len, version_for(h), out)
 }
 
 /// The header length of a file of `version` with `rows` image rows: 256 in 1.0, else
@@ -281,10 +299,10 @@ pub const fn header_len_as(version: Version, rows: u32) -> usize {
     }
 }
 
-/// [`encode_header`] for `version`: 1.1, or 1.0 (the 256-byte fixed part alone, no family
-/// field, no row table; ballistic planar models only, `BadHeader { field: "family" }`
-/// otherwise), so that a 1.0 file re-exported stays byte for byte what it was. Other versions
-/// are `UnsupportedVersion`.
+/// [`encode_header`] for `version`: 1.2, 1.1 (no window: `BadHeader { field: "window" }` for a
+/// header with one), or 1.0 (the 256-byte fixed part alone, no family field, no row table;
+/// ballistic planar models only, `BadHeader { field: "family" }` otherwise), so that a file
+/// re-exported stays byte for byte what it was. Other versions are `UnsupportedVersion`.
 pub fn encode_header_as(
     h: &Header,
     dtype: Dtype,
@@ -302,6 +320,9 @@ pub fn encode_header_as(
     h.validate()?;
     if version.minor == 0 && h.family != Family::BallisticPlanar {
         return Err(FormatError::BadHeader { field: "family" });
+    }
+    if version.minor < 2 && h.window.is_some() {
+        return Err(FormatError::BadHeader { field: "window" });
     }
     let len = header_len_as(version, h.rows);
     if out.len() != len {
@@ -338,6 +359,12 @@ pub fn encode_header_as(
         put(out, field::FAMILY, &h.family.code().to_le_bytes());
         for (i, spec) in h.family.rows().iter().enumerate() {
             put(out, field::ROW_TABLE + ROW_ENTRY_LEN * i, &encode_row(spec));
+        }
+    }
+    if let Some(w) = h.window {
+        let values = [w.depart_first_mjd2000, w.depart_last_mjd2000, w.tof_min_s, w.tof_max_s];
+        for (i, v) in values.iter().enumerate() {
+            put(out, field::WINDOW + 8 * i, &v.to_le_bytes());
         }
     }
     Ok(())
@@ -467,16 +494,38 @@ pub(crate) fn decode_header(b: &[u8], version: Version, header_len: usize) -> Re
             ranges,
         },
         train_steps: u64_at(b, field::TRAIN_STEPS).ok_or(short)?,
+        window: None,
     };
+    // 1.2 (and later) files may record the window; all zero means none.
+    let mut header = header;
+    if version.minor >= 2 {
+        let w = Window {
+            depart_first_mjd2000: f64f(field::WINDOW)?,
+            depart_last_mjd2000: f64f(field::WINDOW + 8)?,
+            tof_min_s: f64f(field::WINDOW + 16)?,
+            tof_max_s: f64f(field::WINDOW + 24)?,
+        };
+        let zero = b
+            .get(field::WINDOW..field::RESERVED_1_2)
+            .is_none_or(|s| s.iter().all(|&x| x == 0));
+        if !zero {
+            header.window = Some(w);
+        }
+    }
     header.validate()?;
     // Reserved bytes are zero in files of this reader's minor; a higher minor may use them.
     if version.fully_known() {
-        let tail = if version.minor == 0 {
-            field::FAMILY
-        } else {
-            field::RESERVED
+        let (tail, end) = match version.minor {
+            0 => (field::FAMILY, FIXED_HEADER_LEN),
+            1 => (field::RESERVED, FIXED_HEADER_LEN),
+            _ => (field::RESERVED, field::WINDOW),
         };
-        let reserved = [field::DENOISE + 1..field::T_MAX_S, tail..FIXED_HEADER_LEN];
+        let after_window = if version.minor >= 2 {
+            field::RESERVED_1_2..FIXED_HEADER_LEN
+        } else {
+            FIXED_HEADER_LEN..FIXED_HEADER_LEN
+        };
+        let reserved = [field::DENOISE + 1..field::T_MAX_S, tail..end, after_window];
         for r in reserved {
             if b.get(r).is_none_or(|s| s.iter().any(|&x| x != 0)) {
                 return Err(FormatError::BadHeader { field: "reserved" });

@@ -33,7 +33,7 @@ pub mod layout;
 mod view;
 
 pub use error::FormatError;
-pub use format::{VERSION, Version};
+pub use format::{VERSION, VERSION_1_1, Version, version_for};
 pub use layout::{Dim, LAYOUT, LayoutEntry, Shape, TENSOR_COUNT};
 pub use view::WeightsView;
 
@@ -271,6 +271,47 @@ pub struct Header {
     pub scaling: Scaling,
     /// Optimiser steps the weights were trained for (informational).
     pub train_steps: u64,
+    /// The requests the training data spanned (1.2; `None` in older files and where not
+    /// recorded): a command may refuse requests outside it.
+    pub window: Option<Window>,
+}
+
+/// The departures and times of flight a model's training data spanned.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Window {
+    /// The first departure, days since 2000-01-01 (MJD2000).
+    pub depart_first_mjd2000: f64,
+    /// The last departure, MJD2000 (>= the first).
+    pub depart_last_mjd2000: f64,
+    /// The shortest time of flight, s (> 0).
+    pub tof_min_s: f64,
+    /// The longest time of flight, s (>= the shortest).
+    pub tof_max_s: f64,
+}
+
+impl Window {
+    /// Whether the window is well formed: finite, ordered, times of flight positive.
+    pub fn is_valid(&self) -> bool {
+        let finite = [
+            self.depart_first_mjd2000,
+            self.depart_last_mjd2000,
+            self.tof_min_s,
+            self.tof_max_s,
+        ]
+        .iter()
+        .all(|v| v.is_finite());
+        finite
+            && self.depart_last_mjd2000 >= self.depart_first_mjd2000
+            && self.tof_min_s > 0.0
+            && self.tof_max_s >= self.tof_min_s
+    }
+
+    /// Whether a departure (MJD2000) and a time of flight (s) lie inside, ends included.
+    pub fn contains(&self, depart_mjd2000: f64, tof_s: f64) -> bool {
+        (self.depart_first_mjd2000..=self.depart_last_mjd2000).contains(&depart_mjd2000)
+            && (self.tof_min_s..=self.tof_max_s).contains(&tof_s)
+    }
 }
 
 /// The largest `ngf` a file may declare: keeps every shape and offset far inside `u32`

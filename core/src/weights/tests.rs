@@ -39,6 +39,7 @@ fn header(ngf: u32, nodes: u32) -> Header {
             ],
         },
         train_steps: 20_000,
+        window: None,
     }
 }
 
@@ -58,7 +59,7 @@ fn hl() -> usize {
 
 /// Builds a canonical file: header, table, payloads packed at the next 16-byte boundary, CRC.
 fn build(h: &Header, dtype: Dtype) -> Vec<u8> {
-    build_as(h, dtype, VERSION)
+    build_as(h, dtype, format::version_for(h))
 }
 
 /// [`build`] for version 1.0 (no family field, no row table: a 256-byte header) or 1.1.
@@ -151,7 +152,7 @@ fn round_trip_f32_is_bitwise_and_f16_is_the_rounding() {
             let v = check(buf.bytes()).unwrap();
             assert_eq!(*v.header(), h);
             assert_eq!(v.dtype(), dtype);
-            assert_eq!(v.version(), VERSION);
+            assert_eq!(v.version(), format::VERSION_1_1);
             assert_eq!(v.len(), buf.bytes().len());
             assert_eq!(v.as_bytes().as_ptr(), buf.bytes().as_ptr(), "zero copy");
             assert_eq!(
@@ -427,7 +428,7 @@ fn tensor_count_and_table_bounds() {
     );
     // A higher minor with entries so long that the table leaves the file.
     let r = edited(|b| {
-        b[field::MINOR] = 2;
+        b[field::MINOR] = 3;
         set_u32(b, field::ENTRY_LEN, 4096);
     });
     assert_eq!(r, Err(FormatError::TableOutOfBounds));
@@ -693,7 +694,7 @@ fn version_1_0_files_load_as_ballistic_and_keep_their_header() {
     // Same tensors as the 1.1 file of the same header.
     let new = Aligned::new(&build(&h, Dtype::F16));
     let w = check(new.bytes()).unwrap();
-    assert_eq!(w.version(), VERSION);
+    assert_eq!(w.version(), format::VERSION_1_1);
     for i in 0..TENSOR_COUNT {
         assert_eq!(v.tensor(i), w.tensor(i));
     }
@@ -741,7 +742,7 @@ fn the_family_and_its_row_table_are_checked() {
     // A later minor may use the reserved bytes of a row entry.
     assert_eq!(
         edited(|b| {
-            b[field::MINOR] = 2;
+            b[field::MINOR] = 3;
             b[row(0, format::row::RESERVED)] = 1;
         }),
         Ok(())
@@ -780,13 +781,62 @@ fn version_1_0_is_written_for_ballistic_models_only() {
         format::encode_header_as(&h, Dtype::F16, TENSOR_COUNT as u32, 0, v10, &mut out),
         Err(FormatError::BadHeader { field: "family" })
     );
-    let later = Version { major: 1, minor: 2 };
+    let later = Version { major: 1, minor: 3 };
     assert!(matches!(
         format::encode_header_as(&header(1, 4), Dtype::F16, TENSOR_COUNT as u32, 0, later, &mut out),
-        Err(FormatError::UnsupportedVersion { major: 1, minor: 2 })
+        Err(FormatError::UnsupportedVersion { major: 1, minor: 3 })
     ));
     assert_eq!(v10.min_known(), v10);
     assert_eq!(later.min_known(), VERSION);
+}
+
+#[test]
+fn version_1_2_records_the_training_window() {
+    let window = super::Window {
+        depart_first_mjd2000: 1827.0,
+        depart_last_mjd2000: 2556.0,
+        tof_min_s: 250.0 * 86_400.0,
+        tof_max_s: 500.0 * 86_400.0,
+    };
+    let mut h = low_thrust_header(1, 4);
+    h.window = Some(window);
+    assert_eq!(format::version_for(&h), VERSION);
+    let buf = Aligned::new(&build(&h, Dtype::F16));
+    let v = check(buf.bytes()).unwrap();
+    assert_eq!(v.version(), Version { major: 1, minor: 2 });
+    assert_eq!(v.header().window, Some(window));
+    assert!(window.contains(2000.5, 400.0 * 86_400.0) && !window.contains(2600.0, 400.0 * 86_400.0));
+    assert!(!window.contains(2000.5, 200.0 * 86_400.0));
+    // Without a window the writer keeps 1.1, and a 1.1 file cannot carry one.
+    let plain = low_thrust_header(1, 4);
+    assert_eq!(format::version_for(&plain), format::VERSION_1_1);
+    let mut out = vec![0u8; format::header_len(16)];
+    assert_eq!(
+        format::encode_header_as(&h, Dtype::F16, TENSOR_COUNT as u32, 0, format::VERSION_1_1, &mut out),
+        Err(FormatError::BadHeader { field: "window" })
+    );
+    // A window that is not one is refused on both sides; bytes set in a 1.1 file's reserved
+    // window field are refused by the reader.
+    let mut bad = h;
+    bad.window = Some(super::Window {
+        tof_min_s: -1.0,
+        ..window
+    });
+    assert_eq!(bad.validate(), Err(FormatError::BadHeader { field: "window" }));
+    let mut v11 = build(&plain, Dtype::F16);
+    v11[field::WINDOW] = 1;
+    reseal(&mut v11);
+    assert_eq!(
+        check(Aligned::new(&v11).bytes()).unwrap_err(),
+        FormatError::BadHeader { field: "reserved" }
+    );
+    let mut v12 = build(&h, Dtype::F16);
+    v12[field::WINDOW..field::WINDOW + 8].copy_from_slice(&f64::NAN.to_le_bytes());
+    reseal(&mut v12);
+    assert_eq!(
+        check(Aligned::new(&v12).bytes()).unwrap_err(),
+        FormatError::BadHeader { field: "window" }
+    );
 }
 
 #[test]

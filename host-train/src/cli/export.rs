@@ -135,7 +135,7 @@ fn from_run(run: &Path) -> Result<Source, CliError> {
     let header = header_for(&loaded)?;
     Ok(Source {
         header,
-        version: traj_core::weights::VERSION,
+        version: traj_core::weights::version_for(&header),
         tensors,
         reference: Reference::Tch(Box::new(loaded)),
     })

@@ -272,15 +272,11 @@ fn sampler_json(plan: &Plan) -> Value {
 pub fn run(args: &Args) -> Result<Report, CliError> {
     let (date, threads) = check_args(args)?;
     let tof_days = args.tof_days;
-    let weights = args
-        .weights
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(traj_models::F32_TRAJW));
-    let raw = std::fs::read(&weights).map_err(|source| CliError::Io {
-        path: weights.clone(),
-        source,
-    })?;
-    let bytes = traj_export::flat::AlignedBytes::copy_from(&raw);
+    let (bytes, weights) = super::read_weights(
+        args.weights.as_deref(),
+        (traj_models::f32_bytes(), traj_models::F32_REPO_PATH),
+    )?;
+    let weights = PathBuf::from(weights);
     let view = WeightsView::from_bytes(bytes.as_slice()).map_err(|source| CliError::Weights {
         file: weights.display().to_string(),
         source,
@@ -385,6 +381,18 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     };
 
     let summary = GuessSummary::of(&checks, &refined);
+    // C3 and v-infinity of each converged refined transfer, against the ephemeris planets.
+    let excess: Vec<Option<traj_core::metrics::ExcessSpeeds>> = refined
+        .iter()
+        .enumerate()
+        .map(|(j, r)| {
+            let (data, _) = refined_data.as_ref()?;
+            r.converged.then_some(())?;
+            let t = &data[j * per..(j + 1) * per];
+            let v = |k: usize| traj_core::state::Vec2::new(t[3 * n + k], t[4 * n + k]);
+            traj_core::metrics::excess_speeds(v(0), v(n - 1), depart_mjd2000, tof_s).ok()
+        })
+        .collect();
     let per_guess: Vec<Value> = checks
         .iter()
         .enumerate()
@@ -393,10 +401,17 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
             if let Some(r) = refined.get(j) {
                 v["refined"] = json!({ "converged": r.converged, "iterations": r.iterations, "drn": r.drn,
                                        "lambert_dv_scaled": r.lambert_dv_scaled, "error": r.error });
+                if let Some(Some(e)) = excess.get(j) {
+                    v["refined"]["c3_km2_s2"] = json!(e.c3_km2_s2);
+                    v["refined"]["v_inf_depart_km_s"] = json!(e.v_inf_depart_km_s);
+                    v["refined"]["v_inf_arrive_km_s"] = json!(e.v_inf_arrive_km_s);
+                }
             }
             v
         })
         .collect();
+    // The transfer the figure highlights: the first converged one.
+    let first_excess = excess.iter().flatten().next().copied();
     let json_path = out.join("generate.json");
     let report = json!({
         "depart": args.depart, "depart_mjd2000": depart_mjd2000, "tof_days": tof_days, "ends": ends_name(ends),
@@ -405,6 +420,9 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         "seconds": drawn.seconds, "threads": threads, "kernels": kernels_name(drawn.kernels), "isa": drawn.kernels.isa_name(), "summary": summary.to_json(),
         "guesses": guesses_path, "refined": refined_data.as_ref().map(|(_, p)| p), "figure": figure,
         "generate_json": json_path, "per_guess": per_guess,
+        "refined_excess": excess.iter().map(|e| e.map(|e| json!({
+            "c3_km2_s2": e.c3_km2_s2, "v_inf_depart_km_s": e.v_inf_depart_km_s, "v_inf_arrive_km_s": e.v_inf_arrive_km_s,
+        }))).collect::<Vec<_>>(),
     });
     let bytes = serde_json::to_vec_pretty(&report).map_err(CliError::Json)?;
     atomic::write_atomic(&json_path, &bytes).map_err(|source| CliError::Io {
@@ -437,6 +455,12 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         text += &format!(
             "refined: {}/{} converged, {:.2} iterations on average, {} on the Lambert arc (dv <= 1e-6)\n",
             r.converged, args.count, r.iterations_mean, r.on_lambert
+        );
+    }
+    if let Some(e) = first_excess {
+        text += &format!(
+            "first converged transfer: C3 {:.3} km^2/s^2, v-infinity {:.3} km/s at departure, {:.3} km/s at arrival\n",
+            e.c3_km2_s2, e.v_inf_depart_km_s, e.v_inf_arrive_km_s
         );
     }
     text += &format!("wrote {}, {}", guesses_path.display(), json_path.display());

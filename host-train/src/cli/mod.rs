@@ -16,6 +16,7 @@ mod generate;
 mod info;
 mod lambert;
 mod low_thrust;
+mod porkchop;
 mod refine;
 mod sample;
 #[cfg(feature = "torch")]
@@ -61,6 +62,9 @@ pub enum Command {
     /// Solve a planar Lambert problem (orbit normal +z, or -z with --retrograde).
     #[command(allow_negative_numbers = true)]
     Lambert(lambert::Args),
+    /// Departure C3 and arrival v-infinity of the direct Earth->Mars Lambert arc over a grid
+    /// of departure dates and times of flight: porkchop maps (PNG) and a CSV.
+    Porkchop(porkchop::Args),
     /// Generate the paper's dataset of 26,019 Earth->Mars transfers at N nodes.
     Dataset(dataset::Args),
     /// DRN, EDRN, Lambert dv and endpoint misses of trajectories in a .npy file.
@@ -124,6 +128,7 @@ fn run_command(cli: &Cli) -> Result<Report, CliError> {
     match &cli.command {
         Command::Ephem(a) => ephem::run(a),
         Command::Lambert(a) => lambert::run(a),
+        Command::Porkchop(a) => porkchop::run(a),
         Command::Dataset(a) => dataset::run(a, cli.json),
         Command::Drn(a) => drn::run(a),
         Command::Evaluate(a) => evaluate::run(a),
@@ -139,6 +144,33 @@ fn run_command(cli: &Cli) -> Result<Report, CliError> {
         Command::TrainAndExport(a) => train_and_export::run(a),
         Command::LowThrust(c) => low_thrust::run(c),
         Command::Info(a) => info::run(a),
+    }
+}
+
+/// The bytes of the weight file `given`, or without one the shipped model's f32 weights built
+/// into the binary (`shipped`: `(traj_models::f32_bytes(), traj_models::F32_REPO_PATH)` or
+/// the low-thrust model's), with the name reports give the file: its path as given, or the
+/// shipped file's path in the repository. The built-in copy makes an installed `traj` work
+/// with the checkout gone.
+pub(crate) fn read_weights(
+    given: Option<&Path>,
+    shipped: (&'static [u8], &'static str),
+) -> Result<(traj_export::flat::AlignedBytes, String), CliError> {
+    match given {
+        Some(path) => {
+            let raw = std::fs::read(path).map_err(|source| CliError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
+            Ok((
+                traj_export::flat::AlignedBytes::copy_from(&raw),
+                path.display().to_string(),
+            ))
+        }
+        None => Ok((
+            traj_export::flat::AlignedBytes::copy_from(shipped.0),
+            shipped.1.to_string(),
+        )),
     }
 }
 

@@ -37,11 +37,16 @@ pub enum Preset {
 }
 
 impl Preset {
-    fn recipe_toml(self) -> &'static str {
-        match self {
-            Preset::Default => include_str!("../../../configs/recipe-one-run-ngf8-n64.toml"),
-            Preset::Shipped => include_str!("../../../configs/recipe-ngf8-n64.toml"),
-            Preset::Smoke => include_str!("../../../configs/recipe-smoke.toml"),
+    /// The recipe of the preset for `family`: the low-thrust family's default and shipped
+    /// recipes are one, `configs/recipe-low-thrust-ngf8-n32.toml`; its smoke recipe is
+    /// `configs/recipe-low-thrust-smoke.toml`.
+    fn recipe_toml(self, family: FamilyArg) -> &'static str {
+        match (family, self) {
+            (FamilyArg::Ballistic, Preset::Default) => include_str!("../../../configs/recipe-one-run-ngf8-n64.toml"),
+            (FamilyArg::Ballistic, Preset::Shipped) => include_str!("../../../configs/recipe-ngf8-n64.toml"),
+            (FamilyArg::Ballistic, Preset::Smoke) => include_str!("../../../configs/recipe-smoke.toml"),
+            (FamilyArg::LowThrust, Preset::Smoke) => include_str!("../../../configs/recipe-low-thrust-smoke.toml"),
+            (FamilyArg::LowThrust, _) => include_str!("../../../configs/recipe-low-thrust-ngf8-n32.toml"),
         }
     }
 
@@ -60,9 +65,10 @@ pub enum FamilyArg {
     /// Ballistic planar Earth->Mars transfers (the paper's problem): dataset, training,
     /// sampling, evaluation and export.
     Ballistic,
-    /// Minimum-fuel low-thrust Earth->Mars rendezvous: not run by this command yet (its
-    /// sampling and evaluation are the ballistic family's); train with `traj low-thrust
-    /// dataset`, `traj train --config configs/low-thrust-ngf8-n32.toml` and `traj export`.
+    /// Minimum-fuel low-thrust Earth->Mars rendezvous: `traj low-thrust dataset`, training,
+    /// the flat exports (f16 and f32; no ONNX, whose graph has the ballistic family's six
+    /// rows) and `traj low-thrust benchmark` of the model against random restarts and the
+    /// nearest neighbour.
     LowThrust,
 }
 
@@ -107,7 +113,7 @@ impl ModelSize {
 
 /// The training configurations the built-in recipes name (files in `configs/`), embedded so
 /// that the presets run from any working directory.
-const CONFIGS: [(&str, &str); 6] = [
+const CONFIGS: [(&str, &str); 8] = [
     (
         "scratch-sigma-0.001-curriculum-focus-40k.toml",
         include_str!("../../../configs/scratch-sigma-0.001-curriculum-focus-40k.toml"),
@@ -125,6 +131,14 @@ const CONFIGS: [(&str, &str); 6] = [
     (
         "smoke-fine-tune.toml",
         include_str!("../../../configs/smoke-fine-tune.toml"),
+    ),
+    (
+        "low-thrust-ngf8-n32.toml",
+        include_str!("../../../configs/low-thrust-ngf8-n32.toml"),
+    ),
+    (
+        "low-thrust-smoke.toml",
+        include_str!("../../../configs/low-thrust-smoke.toml"),
     ),
 ];
 
@@ -146,10 +160,12 @@ pub struct Args {
     #[arg(long)]
     pub recipe: Option<PathBuf>,
     /// Output folder: stages/NN-name/ (one run folder per stage), configs/, samples.npy,
-    /// snapshots.npy, evaluation/, export/ (default runs/main-<preset>).
+    /// snapshots.npy, evaluation/, export/ (default runs/main-<preset>, or
+    /// runs/main-low-thrust-<preset>).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Dataset folder (default runs/dataset-<nodes>; generated when missing).
+    /// Dataset folder (default runs/dataset-<nodes>, or runs/low-thrust-dataset; generated
+    /// when missing).
     #[arg(long)]
     pub dataset: Option<PathBuf>,
     /// Number of samples to draw and evaluate (overrides the recipe).
@@ -164,13 +180,18 @@ pub struct Args {
     pub stop_after: Option<String>,
 }
 
-fn dataset_ready(dir: &Path, nodes: usize) -> bool {
+fn dataset_ready(dir: &Path, nodes: usize, family: traj_core::family::Family) -> bool {
+    let data = if family == traj_core::family::Family::LowThrust {
+        "transfers.npy"
+    } else {
+        "trajectories.npy"
+    };
     std::fs::read(dir.join("meta.json"))
         .ok()
         .and_then(|b| serde_json::from_slice::<Value>(&b).ok())
         .is_some_and(|m| m["nodes"].as_u64() == Some(nodes as u64))
         && dir.join("scaled.npy").is_file()
-        && dir.join("trajectories.npy").is_file()
+        && dir.join(data).is_file()
 }
 
 /// The recipe to run and where its configuration files come from.
@@ -183,10 +204,14 @@ struct Loaded {
 
 impl Loaded {
     /// A built-in recipe, its configurations the embedded ones.
-    fn built_in(preset: Preset) -> Result<Loaded, RecipeError> {
+    fn built_in(preset: Preset, family: FamilyArg) -> Result<Loaded, RecipeError> {
+        let name = match family {
+            FamilyArg::Ballistic => preset.name().to_string(),
+            FamilyArg::LowThrust => format!("low-thrust-{}", preset.name()),
+        };
         Ok(Loaded {
-            recipe: Recipe::parse(preset.recipe_toml())?,
-            name: preset.name().into(),
+            recipe: Recipe::parse(preset.recipe_toml(family))?,
+            name,
             dir: None,
         })
     }
@@ -224,7 +249,7 @@ fn load(args: &Args) -> Result<Loaded, CliError> {
                 dir: Some(dir),
             })
         }
-        None => Loaded::built_in(args.preset).map_err(|e| CliError::Usage(e.to_string())),
+        None => Loaded::built_in(args.preset, args.family).map_err(|e| CliError::Usage(e.to_string())),
     }
 }
 
@@ -286,16 +311,16 @@ fn new_run_args(
 }
 
 pub fn run(args: &Args) -> Result<Report, CliError> {
-    if args.family == FamilyArg::LowThrust {
-        return Err(CliError::Usage(
-            "--family low-thrust: train-and-export runs the ballistic family's chain (its sampling and evaluation); \
-             for a low-thrust model run `traj low-thrust dataset`, `traj train --config configs/low-thrust-ngf8-n32.toml` \
-             and `traj export`"
-                .into(),
-        ));
-    }
     let loaded = load(args)?;
     let recipe = &loaded.recipe;
+    let family = recipe.family().map_err(|e| CliError::Usage(e.to_string()))?;
+    if family != args.family.family() {
+        return Err(CliError::Usage(format!(
+            "the recipe is for the {family} family; --family names the {} family",
+            args.family.family()
+        )));
+    }
+    let low_thrust = family == traj_core::family::Family::LowThrust;
     let stop_after = match &args.stop_after {
         Some(name) => Some(recipe.stages.iter().position(|s| &s.name == name).ok_or_else(|| {
             let names: Vec<&str> = recipe.stages.iter().map(|s| s.name.as_str()).collect();
@@ -310,10 +335,13 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("runs/main-{}", loaded.name)));
-    let dataset = args
-        .dataset
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("runs/dataset-{}", recipe.nodes)));
+    let dataset = args.dataset.clone().unwrap_or_else(|| {
+        PathBuf::from(if low_thrust {
+            "runs/low-thrust-dataset".to_string()
+        } else {
+            format!("runs/dataset-{}", recipe.nodes)
+        })
+    });
     let io = |path: &Path, source| CliError::Io {
         path: path.to_path_buf(),
         source,
@@ -340,21 +368,27 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
 
     // 1. Dataset.
     let t = Instant::now();
-    if dataset_ready(&dataset, recipe.nodes) {
+    if dataset_ready(&dataset, recipe.nodes, family) {
         stages.insert("dataset".into(), json!({ "reused": dataset }));
     } else {
         eprintln!(
-            "train-and-export: generating the {}-node dataset in {}",
+            "train-and-export: generating the {}-node {family} dataset in {}",
             recipe.nodes,
             dataset.display()
         );
-        let v = stage(&[
-            "dataset".into(),
+        let mut dataset_args: Vec<String> = if low_thrust {
+            vec!["low-thrust".into(), "dataset".into()]
+        } else {
+            vec!["dataset".into()]
+        };
+        dataset_args.extend([
             "--nodes".into(),
             recipe.nodes.to_string(),
             "--out".into(),
             path_arg(&dataset),
-        ])?;
+        ]);
+        dataset_args.extend(recipe.dataset_args.iter().cloned());
+        let v = stage(&dataset_args)?;
         stages.insert("dataset".into(), v);
     }
     seconds.insert("dataset".into(), json!(t.elapsed().as_secs_f64()));
@@ -472,6 +506,21 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     let model = crate::train::read_run_config(&train_dir)
         .map_err(|source| CliError::Train { run: None, source })?
         .model;
+    if low_thrust {
+        let stem = format!("low-thrust-ngf{}-n{}", model.ngf, model.nodes);
+        let count = args.samples.unwrap_or(recipe.samples);
+        return finish_low_thrust(
+            &loaded.name,
+            &out,
+            &dataset,
+            &train_dir,
+            &stem,
+            count,
+            stages,
+            seconds,
+            started,
+        );
+    }
     // The exports' file stem, as `models/<stem>/<stem>-f16.trajw` names the shipped ones.
     let stem = format!("ncsnv2-ngf{}-n{}", model.ngf, model.nodes);
 
@@ -626,6 +675,86 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     })
 }
 
+/// The low-thrust family's end of the chain: the flat exports (f16 and f32, each checked on
+/// reload) under `export/`, then `traj low-thrust benchmark` of the f32 export on `count`
+/// held-out requests into `evaluation/`.
+#[allow(clippy::too_many_arguments)] // the chain's state so far, each a distinct role
+fn finish_low_thrust(
+    name: &str,
+    out: &Path,
+    dataset: &Path,
+    train_dir: &Path,
+    stem: &str,
+    count: usize,
+    mut stages: serde_json::Map<String, Value>,
+    mut seconds: serde_json::Map<String, Value>,
+    started: Instant,
+) -> Result<Report, CliError> {
+    let t = Instant::now();
+    let export_dir = out.join("export");
+    let mut exports = serde_json::Map::new();
+    for dtype in ["f16", "f32"] {
+        let file = export_dir.join(format!("{stem}-{dtype}.trajw"));
+        let v = stage(&[
+            "export".into(),
+            "--run".into(),
+            path_arg(train_dir),
+            "--format".into(),
+            "flat".into(),
+            "--dtype".into(),
+            dtype.into(),
+            "--out".into(),
+            path_arg(&file),
+        ])?;
+        exports.insert(format!("flat-{dtype}"), v);
+    }
+    seconds.insert("export".into(), json!(t.elapsed().as_secs_f64()));
+    let t = Instant::now();
+    let eval_dir = out.join("evaluation");
+    let evaluation = stage(&[
+        "low-thrust".into(),
+        "benchmark".into(),
+        "--dataset".into(),
+        path_arg(dataset),
+        "--weights".into(),
+        path_arg(&export_dir.join(format!("{stem}-f32.trajw"))),
+        "--requests".into(),
+        count.to_string(),
+        "--out".into(),
+        path_arg(&eval_dir),
+    ])?;
+    seconds.insert("evaluate".into(), json!(t.elapsed().as_secs_f64()));
+    seconds.insert("total".into(), json!(started.elapsed().as_secs_f64()));
+    let method = |key: &str| {
+        let m = &evaluation["methods"][key];
+        format!(
+            "solved {}/{}, median converged {:.3}, {:.4} s per solved request",
+            m["solved"],
+            m["requests"],
+            m["median_converged_fraction"].as_f64().unwrap_or(f64::NAN),
+            m["per_solved_s"].as_f64().unwrap_or(f64::NAN)
+        )
+    };
+    let text = format!(
+        "train-and-export ({name} recipe) -> {}\n  training {:.1} s\n  random restarts: {}\n  nearest neighbour: {}\n  model: {}\n  evaluation: {}\n  export: {}",
+        out.display(),
+        seconds["train"].as_f64().unwrap_or(0.0),
+        method("random_restarts"),
+        method("nearest_neighbour"),
+        method("model"),
+        eval_dir.join("summary.json").display(),
+        export_dir.display()
+    );
+    stages.insert("evaluate".into(), evaluation.clone());
+    Ok(Report {
+        json: json!({
+            "recipe": name, "family": "low-thrust", "out": out, "dataset": dataset, "final_run": train_dir,
+            "stages": stages, "evaluation": evaluation, "export": Value::Object(exports), "seconds": seconds,
+        }),
+        text,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -637,7 +766,7 @@ mod tests {
     /// dataset and the run it starts from.
     #[test]
     fn the_shipped_recipe_ends_in_the_shipped_configuration() {
-        let loaded = Loaded::built_in(Preset::Shipped).unwrap();
+        let loaded = Loaded::built_in(Preset::Shipped, FamilyArg::Ballistic).unwrap();
         let last = loaded.recipe.stages.last().unwrap();
         let tmp = std::env::temp_dir().join(format!("traj-recipe-{}", std::process::id()));
         std::fs::create_dir_all(&tmp).unwrap();
@@ -682,8 +811,12 @@ mod tests {
 
     #[test]
     fn every_built_in_recipe_names_built_in_configurations() {
-        for &preset in Preset::value_variants() {
-            let loaded = Loaded::built_in(preset).unwrap();
+        for (&preset, &family) in Preset::value_variants()
+            .iter()
+            .flat_map(|p| FamilyArg::value_variants().iter().map(move |f| (p, f)))
+        {
+            let loaded = Loaded::built_in(preset, family).unwrap();
+            assert_eq!(loaded.recipe.family().unwrap(), family.family());
             for s in &loaded.recipe.stages {
                 if let Some(c) = &s.config {
                     let text = loaded.config_text(c).unwrap();
@@ -697,7 +830,7 @@ mod tests {
     /// weights or moments carried in, no early stop.
     #[test]
     fn the_default_recipe_is_one_run_from_fresh_weights() {
-        let loaded = Loaded::built_in(Preset::Default).unwrap();
+        let loaded = Loaded::built_in(Preset::Default, FamilyArg::Ballistic).unwrap();
         let recipe = &loaded.recipe;
         assert_eq!(recipe.stages.len(), 1);
         let s = &recipe.stages[0];

@@ -6,6 +6,7 @@
 
 pub mod evaluation;
 pub mod low_thrust;
+pub mod porkchop;
 pub mod transfers;
 
 use std::fmt;

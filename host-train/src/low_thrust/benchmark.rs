@@ -10,8 +10,8 @@
 //! - **the model**: guesses sampled from a low-thrust model (added by the caller through
 //!   [`solve_warm`]).
 //!
-//! A warm guess (neighbour or model) is solved directly at the final smoothing, and where that
-//! fails from a smoothing of 1e-2, as the dataset solves a cell from its neighbours.
+//! A warm guess (neighbour or model) is solved with the smoothing continuation from
+//! [`WARM_EPS_START`].
 
 use std::ops::ControlFlow;
 use std::time::Instant;
@@ -71,16 +71,22 @@ pub struct Outcome {
     pub wall_s: f64,
     /// Propagations of the shooting problem over all guesses.
     pub propagations: u64,
+    /// Newton iterations over all guesses.
+    pub iterations: u64,
+    /// The converged solution of the largest final mass.
+    pub best: Option<Solution>,
 }
 
 impl Outcome {
     fn add(&mut self, s: &Solution) {
         self.guesses += 1;
         self.propagations += u64::from(s.propagations);
+        self.iterations += u64::from(s.iterations);
         if s.converged {
             self.converged += 1;
             if self.best_kg.is_none_or(|b| s.m_final_kg > b) {
                 self.best_kg = Some(s.m_final_kg);
+                self.best = Some(*s);
             }
         }
     }
@@ -99,35 +105,28 @@ pub fn solve_random(problem: &Problem, count: u32, seed: u64) -> Outcome {
     out
 }
 
-/// Solves from each warm guess (decision vectors `[lambda_r, lambda_v, lambda_m, lambda0]`):
-/// directly at `eps = 1e-5`, and where that fails, continued from `eps = 1e-2`.
+/// The smoothing a warm guess is solved from: the continuation's levels from `eps = 0.1` down
+/// to `eps = 1e-5`. Measured on a converged solution perturbed by Gaussian noise
+/// (`cargo run --release -p traj-host --example warm_start_radius`): from 0.1 every start
+/// within 0.03 (per component of the unit decision vector) converges to the same optimum in
+/// about 110 propagations; solved directly at 1e-5 fewer than half do, even within 0.001.
+pub const WARM_EPS_START: f64 = 0.1;
+
+/// Solves from each warm guess (decision vectors `[lambda_r, lambda_v, lambda_m, lambda0]`)
+/// with the continuation from [`WARM_EPS_START`].
 pub fn solve_warm(problem: &Problem, guesses: &[[f64; 8]]) -> Outcome {
     let start = Instant::now();
     let mut out = Outcome::default();
-    let direct = SolveOptions {
-        eps_start: 1e-5,
-        evaluations_per_level: 25,
-        ..SolveOptions::default()
-    };
-    let gentle = SolveOptions {
-        eps_start: 1e-2,
-        evaluations_per_level: 25,
+    let options = SolveOptions {
+        eps_start: WARM_EPS_START,
         ..SolveOptions::default()
     };
     for g in guesses {
         let mut x = [0.0; 9];
         x[..8].copy_from_slice(g);
-        let Ok(mut s) = solve_from(problem, &x, &direct) else {
-            continue;
-        };
-        if !s.converged
-            && let Ok(again) = solve_from(problem, &x, &gentle)
-        {
-            let propagations = s.propagations + again.propagations;
-            s = again;
-            s.propagations = propagations;
+        if let Ok(s) = solve_from(problem, &x, &options) {
+            out.add(&s);
         }
-        out.add(&s);
     }
     out.wall_s = start.elapsed().as_secs_f64();
     out
@@ -298,6 +297,8 @@ mod tests {
             best_kg,
             wall_s,
             propagations: 0,
+            iterations: 0,
+            best: None,
         };
         let outcomes = [
             o(8, 8, Some(1000.0), 1.0),

@@ -8,3 +8,4 @@
 pub mod benchmark;
 pub mod dataset;
 pub mod images;
+pub mod model;

@@ -247,6 +247,9 @@ pub fn load(dir: &Path, nodes: i64, device: Device) -> Result<TrainData, TrainEr
     if family != traj_core::family::Family::BallisticPlanar {
         scaling_json["family"] = family.name().into();
         scaling_json["rows"] = rows.into();
+        if let Some(w) = crate::dataset::window_of(&meta) {
+            scaling_json["window"] = crate::dataset::window_json(&w);
+        }
     }
     Ok(TrainData {
         train: take(&train_idx),

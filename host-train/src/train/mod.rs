@@ -87,6 +87,9 @@ pub struct LoadedRun {
     pub scaling: Scaling,
     /// The problem family of the run's images (scaling.json's `family`, ballistic when absent).
     pub family: traj_core::family::Family,
+    /// The requests the training data spanned: scaling.json's `window`, or else the extent of
+    /// the run's dataset's requests (`crate::dataset::window_of`); `None` for ballistic runs.
+    pub window: Option<traj_core::weights::Window>,
 }
 
 /// Reads a run's resolved `config.toml`.
@@ -130,6 +133,15 @@ pub fn load_run(run_dir: &Path, device: Device) -> Result<LoadedRun, TrainError>
         path: scaling_path.clone(),
         message: e.to_string(),
     })?;
+    // The window: the run's own record, or the dataset's (runs before the record existed).
+    let window = if family == traj_core::family::Family::BallisticPlanar {
+        None
+    } else {
+        crate::dataset::window_of(&value).or_else(|| {
+            let meta = std::fs::read_to_string(config.dataset.join("meta.json")).ok()?;
+            crate::dataset::window_of(&serde_json::from_str(&meta).ok()?)
+        })
+    };
     let mut vs = nn::VarStore::new(device);
     let model = Ncsnv2::new(&vs.root(), &config.model);
     copy_group(&vs, &ckpt, "ema", &run_dir.join(checkpoint::WEIGHTS))?;
@@ -141,6 +153,7 @@ pub fn load_run(run_dir: &Path, device: Device) -> Result<LoadedRun, TrainError>
         step: ckpt.step,
         scaling,
         family,
+        window,
     })
 }
 

@@ -53,9 +53,18 @@ impl std::error::Error for RecipeError {}
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Recipe {
+    /// The problem family of the dataset and the model ([`traj_core::family::Family::name`]:
+    /// `"ballistic planar"`, the default, or `"low-thrust"`).
+    #[serde(default)]
+    pub family: Option<String>,
+    /// Extra arguments of the dataset command when the dataset is generated (`traj dataset`,
+    /// or `traj low-thrust dataset` for the low-thrust family), e.g. a smaller grid.
+    #[serde(default)]
+    pub dataset_args: Vec<String>,
     /// The dataset's node count.
     pub nodes: usize,
-    /// Samples drawn and evaluated after the last stage.
+    /// Samples drawn and evaluated after the last stage (for the low-thrust family: the
+    /// held-out requests drawn by the benchmark).
     pub samples: usize,
     /// Sample every k-th noise level (default: every level, the model's own schedule).
     #[serde(default)]
@@ -121,8 +130,21 @@ impl Recipe {
         Ok(r)
     }
 
+    /// The recipe's problem family (ballistic planar when it names none).
+    pub fn family(&self) -> Result<traj_core::family::Family, RecipeError> {
+        match &self.family {
+            None => Ok(traj_core::family::Family::BallisticPlanar),
+            Some(name) => traj_core::family::Family::from_name(name).ok_or_else(|| {
+                RecipeError(format!(
+                    "family {name:?}: expected \"ballistic planar\" or \"low-thrust\""
+                ))
+            }),
+        }
+    }
+
     fn check(&self) -> Result<(), RecipeError> {
         let bad = |m: String| Err(RecipeError(m));
+        self.family()?;
         if self.stages.is_empty() {
             return bad("no [[stage]]".into());
         }

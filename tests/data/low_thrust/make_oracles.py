@@ -8,7 +8,7 @@ regularisation eps) and pykep.trajopt.pontryagin_cartesian_time (minimum time).
 Usage (see README.md for the venv):
 
     /tmp/pykep-venv/bin/python make_oracles.py all
-    /tmp/pykep-venv/bin/python make_oracles.py case_a case_c literature grid timing
+    /tmp/pykep-venv/bin/python make_oracles.py case_a case_c literature grid held_out timing
 
 Each case writes one JSON file next to this script (or into --out).
 """
@@ -497,16 +497,21 @@ def case_c(args):
     write_json(os.path.join(args.out, "case_c.json"), obj)
 
 
-def grid(args):
+def grid(args, reqs=None, file="grid.json", n_starts=None, seed0=100, what="grid"):
     earth = pk.planet(pk.udpla.jpl_lp("earth"))
     mars = pk.planet(pk.udpla.jpl_lp("mars"))
     T_max, Isp, m0 = 0.6, 3000.0, 1500.0
     deps = [float(d) for d in args.grid_deps]
     tofs = [float(t) for t in args.grid_tofs]
-    reqs = [(d, t) for d in deps for t in tofs]
+    if reqs is None:
+        reqs = [(d, t) for d in deps for t in tofs]
+    else:
+        deps = sorted({d for d, _ in reqs})
+        tofs = sorted({t for _, t in reqs})
+    n_starts = n_starts or args.starts_grid
     udp = None
     out_reqs = []
-    path = os.path.join(args.out, "grid.json")
+    path = os.path.join(args.out, file)
     for idx, (dep, tof) in enumerate(reqs):
         r0, v0 = earth.eph(pk.epoch(dep))
         rf, vf = mars.eph(pk.epoch(dep + tof))
@@ -516,13 +521,13 @@ def grid(args):
         udp.posvel0 = [[v / L for v in r0], [v / VEL for v in v0]]
         udp.posvelf = [[v / L for v in rf], [v / VEL for v in vf]]
         udp.tof = tof * DAY / TIME
-        seed = 100 + idx
+        seed = seed0 + idx
         lam = pk.lambert_problem(r0, rf, tof * DAY, MU)  # context only: zero-rev prograde Lambert
         dv_lambert = float(np.linalg.norm(np.array(lam.v0[0]) - v0) + np.linalg.norm(np.array(lam.v1[0]) - vf))
         mdot = T_max / (Isp * G0)
         dv_cap = float(Isp * G0 * np.log(m0 / (m0 - mdot * tof * DAY)))
         t = time.perf_counter()
-        starts = multistart_mass(udp, args.starts_grid, seed, f"grid[{idx}] dep={dep} tof={tof}")
+        starts = multistart_mass(udp, n_starts, seed, f"{what}[{idx}] dep={dep} tof={tof}")
         best = best_of(starts)
         item = {
             "index": idx, "dep_mjd2000": dep, "tof_days": tof, "arr_mjd2000": dep + tof,
@@ -530,7 +535,7 @@ def grid(args):
             "r0_m": fl(r0), "v0_m_s": fl(v0), "rf_m": fl(rf), "vf_m_s": fl(vf),
             "lambert_dv_m_s": dv_lambert,
             "full_thrust_dv_capacity_m_s": dv_cap,
-            "n_starts": args.starts_grid,
+            "n_starts": n_starts,
             "n_converged": sum(s["converged"] for s in starts),
             "best_m_final_kg": best["m_final_kg"] if best else None,
             "best_start_index": best["index"] if best else None,
@@ -546,7 +551,7 @@ def grid(args):
             item["best_max_abs_residual"] = d["max_abs_residual"]
         out_reqs.append(item)
         obj = {
-            "description": "minimum-propellant fixed-time Earth->Mars rendezvous grid (pykep "
+            "description": f"minimum-propellant fixed-time Earth->Mars rendezvous {what} (pykep "
             "pontryagin_cartesian_mass, lambda0=None); Earth/Mars states from "
             "pk.planet(pk.udpla.jpl_lp(...)).eph(pk.epoch(mjd2000)), 3-D, SI",
             "versions": versions_block(), "constants": constants_block(m0),
@@ -562,6 +567,15 @@ def grid(args):
             "requests": out_reqs,
         }
         write_json(path, obj)  # rewritten after every request, so a cut-short run keeps its data
+
+
+# Held-out requests for the low-thrust model's tests: departures and times of flight inside the
+# dataset's window (2005-01-01 to 2006-12-31, 250-500 d) but off its daily / 2.5-day grid.
+HELD_OUT = [(1900.4, 401.3), (2000.6, 301.2), (2000.6, 398.7), (2400.3, 401.3)]
+
+
+def held_out(args):
+    grid(args, reqs=HELD_OUT, file="held_out.json", n_starts=args.starts_held_out, seed0=200, what="held-out requests")
 
 
 def timing(args):
@@ -658,7 +672,7 @@ def timing(args):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("cases", nargs="+",
-                    choices=["all", "case_a", "case_c", "literature", "grid", "timing"])
+                    choices=["all", "case_a", "case_c", "literature", "grid", "held_out", "timing"])
     ap.add_argument("--out", default=HERE)
     ap.add_argument("--starts-a", type=int, default=40)
     ap.add_argument("--starts-lit", type=int, default=30)
@@ -668,11 +682,13 @@ def main():
     ap.add_argument("--grid-deps", type=float, nargs="+", default=[1900, 2000, 2100, 2200, 2300, 2400])
     ap.add_argument("--grid-tofs", type=float, nargs="+", default=[300, 400])
     ap.add_argument("--starts-timing", type=int, default=40)
+    ap.add_argument("--starts-held-out", type=int, default=60)
     args = ap.parse_args()
     if _CREATED_GYM_FILES:
         print("created missing pykep gym files:", *_CREATED_GYM_FILES, sep="\n  ")
-    todo = ["case_a", "case_c", "literature", "grid", "timing"] if "all" in args.cases else args.cases
-    fns = {"case_a": case_a, "case_c": case_c, "literature": case_literature, "grid": grid, "timing": timing}
+    todo = ["case_a", "case_c", "literature", "grid", "held_out", "timing"] if "all" in args.cases else args.cases
+    fns = {"case_a": case_a, "case_c": case_c, "literature": case_literature, "grid": grid,
+           "held_out": held_out, "timing": timing}
     for name in todo:
         t = time.perf_counter()
         fns[name](args)

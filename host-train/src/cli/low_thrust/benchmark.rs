@@ -8,10 +8,12 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use serde_json::json;
 
+use super::generate::{SamplerArgs, load_model};
 use super::{CliError, Report};
 use crate::atomic;
 use crate::low_thrust::benchmark::{self, NeighbourIndex, Outcome, Request, Summary};
 use crate::low_thrust::dataset::{self, DatasetError};
+use crate::low_thrust::model;
 
 /// Arguments of `traj low-thrust benchmark`.
 #[derive(clap::Args, Debug)]
@@ -20,7 +22,9 @@ Draws --requests departure dates and times of flight uniformly over the dataset'
 its daily / 2.5-day grid, and finds the best solution known for each with --best-of random
 starts (pykep's draw, full smoothing continuation). Each feasible request (one where any search
 found a solution) is then solved from --guesses guesses of each method: random restarts, and
-the nearest training transfers' costates (solved directly at eps 1e-5, else from eps 1e-2).
+the nearest training transfers' costates (solved with the continuation from eps 0.1),
+and with --weights a model of the low-thrust family (its guesses sampled with --sampler and
+solved as the neighbours' are; the sampling counts in its seconds).
 
 Files in --out: requests.csv (per request: the best known mass, and per method the converged
 guesses, the best mass and the seconds) and summary.json (per method: requests solved,
@@ -48,6 +52,12 @@ pub struct Args {
     /// Output folder.
     #[arg(long, default_value = "runs/low-thrust-benchmark")]
     pub out: PathBuf,
+    /// A model of the low-thrust family to measure beside the baselines (a flat weight file).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// How the model's guesses are sampled.
+    #[command(flatten)]
+    pub sampler: SamplerArgs,
 }
 
 /// The per-request results.
@@ -57,6 +67,7 @@ struct Row {
     best_of_random_kg: Option<f64>,
     random: Outcome,
     neighbour: Outcome,
+    model: Option<Outcome>,
 }
 
 fn summary_json(s: &Summary, baseline: &Summary) -> serde_json::Value {
@@ -97,6 +108,12 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
             a.dataset.display()
         )));
     }
+    let loaded = a.weights.as_deref().map(|w| load_model(Some(w))).transpose()?;
+    let network = match &loaded {
+        Some(m) => Some(m.network()?),
+        None => None,
+    };
+    let sampler = a.sampler.resolve()?;
     let requests = benchmark::draw_requests(&spec, a.requests, a.seed);
     crate::interrupt::install();
     let rows = Mutex::new(vec![Row::default(); requests.len()]);
@@ -129,6 +146,31 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
                     };
                     row.random = benchmark::solve_random(&problem, a.guesses, seed);
                     row.neighbour = benchmark::solve_warm(&problem, &index.nearest(&r, a.guesses as usize));
+                    if let Some((net, header)) = &network {
+                        let outcome = traj_core::lowthrust::Shooting::new(
+                            &problem,
+                            traj_core::lowthrust::SolveOptions::default().tol,
+                        )
+                        .map_err(|e| e.to_string())
+                        .and_then(|shooting| {
+                            model::draw(net, header, sampler, &shooting, a.guesses as usize, seed)
+                                .map_err(|e| e.to_string())
+                        })
+                        .map(|drawn| {
+                            let starts: Vec<[f64; 8]> = drawn.starts.iter().filter_map(|s| s.ok()).collect();
+                            let mut o = benchmark::solve_warm(&problem, &starts);
+                            o.guesses = a.guesses;
+                            o.wall_s += drawn.sample_s;
+                            o
+                        });
+                        match outcome {
+                            Ok(o) => row.model = Some(o),
+                            Err(e) => {
+                                *failed.lock().expect("not poisoned") = Some(CliError::Usage(e));
+                                break;
+                            }
+                        }
+                    }
                     rows.lock().expect("not poisoned")[i] = row;
                     let n = done.fetch_add(1, Ordering::Relaxed) + 1;
                     if n.is_multiple_of(20) || n == requests.len() {
@@ -155,28 +197,37 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
     let best_known: Vec<Option<f64>> = rows
         .iter()
         .map(|r| {
-            [r.best_of_random_kg, r.random.best_kg, r.neighbour.best_kg]
-                .into_iter()
-                .flatten()
-                .reduce(f64::max)
+            [
+                r.best_of_random_kg,
+                r.random.best_kg,
+                r.neighbour.best_kg,
+                r.model.and_then(|m| m.best_kg),
+            ]
+            .into_iter()
+            .flatten()
+            .reduce(f64::max)
         })
         .collect();
     let random: Vec<Outcome> = rows.iter().map(|r| r.random).collect();
     let neighbour: Vec<Outcome> = rows.iter().map(|r| r.neighbour).collect();
     let s_random = benchmark::summarise(&random, &best_known);
     let s_neighbour = benchmark::summarise(&neighbour, &best_known);
+    let s_model = network.as_ref().map(|_| {
+        let outcomes: Vec<Outcome> = rows.iter().map(|r| r.model.unwrap_or_default()).collect();
+        benchmark::summarise(&outcomes, &best_known)
+    });
     std::fs::create_dir_all(&a.out).map_err(|source| CliError::Io {
         path: a.out.clone(),
         source,
     })?;
     let mut csv = String::from(
-        "depart_mjd2000,tof_days,best_known_kg,best_of_random_kg,random_converged,random_best_kg,random_s,neighbour_converged,neighbour_best_kg,neighbour_s\n",
+        "depart_mjd2000,tof_days,best_known_kg,best_of_random_kg,random_converged,random_best_kg,random_s,neighbour_converged,neighbour_best_kg,neighbour_s,model_converged,model_best_kg,model_s\n",
     );
     let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.7}"));
     for (r, b) in rows.iter().zip(&best_known) {
         let Some(q) = r.request else { continue };
         csv.push_str(&format!(
-            "{},{},{},{},{},{},{:.6},{},{},{:.6}\n",
+            "{},{},{},{},{},{},{:.6},{},{},{:.6},{},{},{}\n",
             q.depart_mjd2000,
             q.tof_days,
             opt(*b),
@@ -186,7 +237,10 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
             r.random.wall_s,
             r.neighbour.converged,
             opt(r.neighbour.best_kg),
-            r.neighbour.wall_s
+            r.neighbour.wall_s,
+            r.model.map_or(String::new(), |m| m.converged.to_string()),
+            opt(r.model.and_then(|m| m.best_kg)),
+            r.model.map_or(String::new(), |m| format!("{:.6}", m.wall_s)),
         ));
     }
     let csv_path = a.out.join("requests.csv");
@@ -194,6 +248,17 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
         path: csv_path.clone(),
         source,
     })?;
+    let mut methods = json!({
+        "random_restarts": summary_json(&s_random, &s_random),
+        "nearest_neighbour": summary_json(&s_neighbour, &s_random),
+    });
+    if let (Some(s), Some(m)) = (&s_model, &loaded) {
+        let mut entry = summary_json(s, &s_random);
+        entry["weights"] = json!(m.file);
+        entry["sampler"] = json!(a.sampler.name());
+        entry["evaluations_per_guess"] = json!(sampler.evaluations(&m.header));
+        methods["model"] = entry;
+    }
     let json = json!({
         "dataset": a.dataset,
         "requests_drawn": requests.len(),
@@ -203,10 +268,7 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
         "seed": a.seed,
         "threads": a.threads,
         "wall_s": started.elapsed().as_secs_f64(),
-        "methods": {
-            "random_restarts": summary_json(&s_random, &s_random),
-            "nearest_neighbour": summary_json(&s_neighbour, &s_random),
-        },
+        "methods": methods,
         "out": a.out,
     });
     super::write_json(&a.out.join("summary.json"), &json)?;
@@ -223,12 +285,13 @@ pub fn run(a: &Args) -> Result<Report, CliError> {
         )
     };
     let text = format!(
-        "{} requests drawn, {} feasible, {} guesses each\n{}{}wrote {}",
+        "{} requests drawn, {} feasible, {} guesses each\n{}{}{}wrote {}",
         requests.len(),
         s_random.requests,
         a.guesses,
         line("random restarts", &s_random),
         line("nearest neighbour", &s_neighbour),
+        s_model.as_ref().map_or(String::new(), |s| line("model", s)),
         a.out.display()
     );
     Ok(Report { json, text })

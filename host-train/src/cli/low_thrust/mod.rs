@@ -39,7 +39,7 @@ impl SpacecraftArgs {
 }
 
 /// Writes `value` as pretty JSON to `path`, atomically.
-fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), CliError> {
+pub(super) fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), CliError> {
     let text = serde_json::to_string_pretty(value).map_err(CliError::Json)?;
     crate::atomic::write_atomic(path, text.as_bytes()).map_err(|source| CliError::Io {
         path: path.to_path_buf(),

@@ -153,7 +153,7 @@ fn costates_json(file: &ProblemFile, sol: &Solution) -> Value {
 }
 
 /// The trajectory as CSV: [`CSV_HEADER`], then one line per node.
-fn csv(nodes: &[Node]) -> String {
+pub(super) fn csv(nodes: &[Node]) -> String {
     let mut s = String::with_capacity(nodes.len() * 260);
     s.push_str(CSV_HEADER);
     s.push('\n');

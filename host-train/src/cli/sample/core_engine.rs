@@ -2,8 +2,6 @@
 //! file (or on a run's weights, converted to an in-memory f32 flat file), portable noise, on
 //! the exact or the batched kernels.
 
-use std::path::PathBuf;
-
 use serde_json::{Value, json};
 use traj_core::langevin::{OdeMethod, SamplerSettings};
 use traj_core::weights::{Dtype, WeightsView};
@@ -20,18 +18,9 @@ use crate::train;
 /// The flat weight bytes to sample from and a label naming where they came from: `--weights`,
 /// the run's EMA weights (f32), or the shipped f32 weights.
 fn load_weights(args: &Args) -> Result<(AlignedBytes, String), CliError> {
-    let weights = args
-        .weights
-        .clone()
-        .or_else(|| args.run.is_none().then(|| PathBuf::from(traj_models::F32_TRAJW)));
-    match (&weights, &args.run) {
-        (Some(path), _) => {
-            let raw = std::fs::read(path).map_err(|e| CliError::Io {
-                path: path.clone(),
-                source: e,
-            })?;
-            Ok((AlignedBytes::copy_from(&raw), path.display().to_string()))
-        }
+    match (&args.weights, &args.run) {
+        (Some(path), _) => crate::cli::read_weights(Some(path), (traj_models::f32_bytes(), traj_models::F32_REPO_PATH)),
+        (None, None) => crate::cli::read_weights(None, (traj_models::f32_bytes(), traj_models::F32_REPO_PATH)),
         #[cfg(not(feature = "torch"))]
         (None, Some(_)) => Err(CliError::Usage(
             "--run needs a traj built with libtorch (the `torch` feature); give --weights FILE".into(),
@@ -54,7 +43,6 @@ fn load_weights(args: &Args) -> Result<(AlignedBytes, String), CliError> {
                 format!("{} (EMA, f32)", run_dir.display()),
             ))
         }
-        (None, None) => Err(CliError::Usage("give --weights FILE or --run DIR".into())),
     }
 }
 
