@@ -178,7 +178,7 @@ fn row_at(image: &[f32], n: usize, row: usize, u: f64) -> f64 {
 /// the first column's decision vector as [`start_from_image`] gives it, then the
 /// state-costates `[r, v, m, lambda_r, lambda_v, lambda_m]` at the `segments - 1` inner
 /// segment boundaries (equal times), read from the image between its columns
-/// ([`row_at`]'s cubic) and put in the solver's units, the costates divided by the same norm
+/// (a Catmull-Rom cubic through the four nearest columns) and put in the solver's units, the costates divided by the same norm
 /// as the first column's. A guess of the whole arc makes the inner nodes a better start than
 /// a propagation of the first column, which carries its error through the whole flight.
 pub fn multiple_start_from_image(
