@@ -91,7 +91,13 @@ fn main() {
     println!("cargo:rustc-link-arg-bins=-Tdefmt.x");
 
     println!("cargo:rerun-if-env-changed={WEIGHTS_VAR}");
-    let src = std::env::var_os(WEIGHTS_VAR).map_or_else(|| PathBuf::from(SHIPPED_WEIGHTS), PathBuf::from);
+    // The low-thrust model mode embeds the low-thrust model; every other build the shipped one.
+    let default = if std::env::var_os("CARGO_FEATURE_LOW_THRUST_MODEL").is_some() {
+        traj_models::low_thrust::F16_TRAJW
+    } else {
+        SHIPPED_WEIGHTS
+    };
+    let src = std::env::var_os(WEIGHTS_VAR).map_or_else(|| PathBuf::from(default), PathBuf::from);
     println!("cargo:rerun-if-changed={}", src.display());
     let mut bytes = std::fs::read(&src).unwrap_or_else(|e| fail(&src, &format!("cannot be read: {e}")));
     let (ngf, nodes) = network_of(&src, &bytes);

@@ -10,19 +10,29 @@
 //! - [`marks`]: phase marks for the instruction-counting QEMU plugin.
 //! - `low_thrust`, `run_low_thrust` (the `low-thrust` feature only): pykep's case A solved
 //!   onboard by `traj_core::lowthrust` from a stored costate guess, instead of the demo above.
+//! - `low_thrust_model`, `run_low_thrust_model` (the `low-thrust-model` feature only): a
+//!   held-out low-thrust request solved from a guess sampled onboard from the embedded
+//!   low-thrust model.
 #![no_std]
 #![no_main]
 // The low-thrust build runs only the solver: the demo's modules stay compiled but unused.
-#![cfg_attr(feature = "low-thrust", allow(dead_code, unused_imports))]
+#![cfg_attr(
+    any(feature = "low-thrust", feature = "low-thrust-model"),
+    allow(dead_code, unused_imports)
+)]
 
 mod config;
 mod exit;
-#[cfg(feature = "low-thrust")]
+#[cfg(any(feature = "low-thrust", feature = "low-thrust-model"))]
 mod low_thrust;
+#[cfg(feature = "low-thrust-model")]
+mod low_thrust_model;
 mod marks;
 mod run;
-#[cfg(feature = "low-thrust")]
+#[cfg(any(feature = "low-thrust", feature = "low-thrust-model"))]
 mod run_low_thrust;
+#[cfg(feature = "low-thrust-model")]
+mod run_low_thrust_model;
 mod stack;
 
 use core::panic::PanicInfo;
@@ -43,7 +53,7 @@ static WEIGHTS: &[u8] = traj_core::include_weights!(concat!(env!("OUT_DIR"), "/w
 /// exit with [`ExitCode::BufferTooSmall`]), else 0.
 const SCRATCH_SHORT: usize = cfg!(feature = "test-small-scratch") as usize;
 
-#[cfg(not(feature = "low-thrust"))]
+#[cfg(not(any(feature = "low-thrust", feature = "low-thrust-model")))]
 #[entry]
 fn main() -> ! {
     // cortex-m-rt turns these `static mut`s into `&'static mut` references that only this
@@ -90,7 +100,7 @@ fn main() -> ! {
 /// The low-thrust mode (`low-thrust` feature): pykep's case A solved from the stored guess
 /// (`src/run_low_thrust.rs`); no weights, no buffers of the demo. Its only failure is a request
 /// the solver refuses (exit code 5, `Other`).
-#[cfg(feature = "low-thrust")]
+#[cfg(all(feature = "low-thrust", not(feature = "low-thrust-model")))]
 #[entry]
 fn main() -> ! {
     stack::paint();
@@ -105,6 +115,41 @@ fn main() -> ! {
         Err(e) => {
             let code = ExitCode::Other;
             defmt::error!("failed: LowThrust({}); exit code {} ({=u8})", e, code, code as u8);
+            code
+        }
+    };
+    exit(code)
+}
+
+/// The low-thrust model mode (`low-thrust-model` feature): a guess sampled onboard from the
+/// embedded low-thrust model (`build.rs` embeds `traj_models::low_thrust`'s f16 file in this
+/// build), then solved (`src/run_low_thrust_model.rs`).
+#[cfg(feature = "low-thrust-model")]
+#[entry]
+fn main() -> ! {
+    static mut SCRATCH: [f32; low_thrust_model::SCRATCH_LEN] = [0.0; low_thrust_model::SCRATCH_LEN];
+    static mut IMAGE: [f32; low_thrust_model::IMAGE_LEN] = [0.0; low_thrust_model::IMAGE_LEN];
+    static mut VALUES: [f32; low_thrust_model::IMAGE_LEN] = [0.0; low_thrust_model::IMAGE_LEN];
+    static mut KNOWN: [bool; low_thrust_model::IMAGE_LEN] = [false; low_thrust_model::IMAGE_LEN];
+    stack::paint();
+    let result = run_low_thrust_model::run(
+        WEIGHTS,
+        run_low_thrust_model::Buffers {
+            scratch: SCRATCH,
+            image: IMAGE,
+            values: VALUES,
+            known: KNOWN,
+        },
+    );
+    defmt::info!(
+        "stack: high-water {=usize} bytes of {=usize} (the RAM left after the statics)",
+        stack::run_high_water_bytes(),
+        stack::region_bytes()
+    );
+    let code = match result {
+        Ok(()) => ExitCode::Success,
+        Err(code) => {
+            defmt::error!("failed: exit code {} ({=u8})", code, code as u8);
             code
         }
     };

@@ -55,6 +55,13 @@ pub fn run() -> Result<(), ProblemError> {
     traj_fw_mark(1);
     stack::end_phase("low-thrust solve (case A)");
     let s = solution?;
+    log_solution(&s);
+    defmt::info!("done: low-thrust solve, {=u32} marks", crate::marks::passed());
+    Ok(())
+}
+
+/// Logs a low-thrust solution: the solution line and the decision vector's bits (module docs).
+pub fn log_solution(s: &lowthrust::Solution) {
     defmt::info!(
         "low-thrust: converged {=bool} failure {} m_final_kg {=f64} bits {=u64:#018x} residual {=f64} bits {=u64:#018x} thrust_arcs {=u32} iterations {=u32} levels {=u32} propagations {=u32} steps {=u32} rejected {=u32} evaluations {=u32} eps {=f64} bits {=u64:#018x} hamiltonian_drift {=f64} bits {=u64:#018x} tof_s {=f64} bits {=u64:#018x}",
         s.converged,
@@ -89,6 +96,4 @@ pub fn run() -> Result<(), ProblemError> {
         x[6],
         x[7]
     );
-    defmt::info!("done: low-thrust solve, {=u32} marks", crate::marks::passed());
-    Ok(())
 }

@@ -5,11 +5,13 @@
 # real M4F code takes more than one cycle for loads, branches and f32 divides, and flash wait
 # states add more).
 #
-#   firmware-demo/tools/count-insns.sh [--full | --low-thrust] [ELF]
+#   firmware-demo/tools/count-insns.sh [--full | --low-thrust | --low-thrust-model] [ELF]
 #
 # `--low-thrust` (`cargo xtask fw --count --low-thrust`) counts the low-thrust build instead (the
 # `low-thrust` feature: pykep's case A solved from the stored costate guess, src/run_low_thrust.rs),
-# whose two marks bracket the solve.
+# whose two marks bracket the solve. `--low-thrust-model` counts the low-thrust model build (the
+# `low-thrust-model` feature, src/run_low_thrust_model.rs): its three marks bracket the guess
+# sampled from the embedded model and the solve from it.
 # Builds the firmware (release; `--full`: with the `full-schedule` feature) unless an ELF is
 # given, builds the plugin with gcc, runs QEMU with `-plugin insn-count.so,mark=<address of
 # traj_fw_mark>`. The firmware passes its marks in a fixed order (src/run.rs): before the score
@@ -26,12 +28,15 @@ fw="$(dirname "$here")"
 full=0
 lowthrust=0
 if [[ "${1:-}" == "--full" ]]; then full=1; shift; fi
+lowthrustmodel=0
 if [[ "${1:-}" == "--low-thrust" ]]; then lowthrust=1; shift; fi
+if [[ "${1:-}" == "--low-thrust-model" ]]; then lowthrustmodel=1; shift; fi
 elf="${1:-}"
 if [[ -z "$elf" ]]; then
     features=()
     if [[ $full == 1 ]]; then features=(--features full-schedule); fi
     if [[ $lowthrust == 1 ]]; then features=(--features low-thrust); fi
+    if [[ $lowthrustmodel == 1 ]]; then features=(--features low-thrust-model); fi
     (cd "$fw" && cargo build --release "${features[@]}")
     elf="$fw/target/thumbv7em-none-eabihf/release/firmware-demo"
 fi
@@ -63,7 +68,22 @@ rc=$?
 set -e
 echo "qemu exit code $rc ($(qemu-system-arm --version | head -1))"
 if command -v defmt-print > /dev/null; then defmt-print -e "$elf" < "$out" | sed 's/^/  log: /'; fi
-if [[ $lowthrust == 1 ]]; then
+if [[ $lowthrustmodel == 1 ]]; then
+    awk -v mhz="$mhz" '
+        $1 == "mark" { m[$2] = $3; n = $2 + 1 }
+        $1 == "total" { total = $2 }
+        END {
+            if (n != 3) { print "count-insns: the low-thrust model build passes 3 marks, not " n; exit 1 }
+            printf "%-44s %15s\n", "phase", "instructions"
+            printf "%-44s %15.0f\n", "boot, stack paint, weights checked, request", m[0]
+            printf "%-44s %15.0f\n", "guess (few-step, 94 evaluations)", m[1] - m[0]
+            printf "%-44s %15.0f  (see its low-thrust log line for the counts)\n", "solve from the guess (solve_from, eps 0.1)", m[2] - m[1]
+            printf "%-44s %15.0f\n", "stack scan, solution logged, exit", total - m[2]
+            printf "%-44s %15.0f\n", "total", total
+            printf "at %d MHz, 1 instruction/cycle (estimate): guess %.2f s, solve %.2f s\n", mhz, (m[1] - m[0]) / (mhz * 1e6), (m[2] - m[1]) / (mhz * 1e6)
+        }' "$log"
+    exit $rc
+elif [[ $lowthrust == 1 ]]; then
     awk -v mhz="$mhz" '
         $1 == "mark" { m[$2] = $3; n = $2 + 1 }
         $1 == "total" { total = $2 }

@@ -27,7 +27,16 @@ use traj_tests::qemu::{build_firmware, have_qemu, hex, repo_root, run_qemu};
 #[path = "../../firmware-demo/src/low_thrust.rs"]
 mod fw_low_thrust;
 
-/// The run takes about 3 s of QEMU; the limit only catches a hung firmware on a loaded machine.
+/// The low-thrust model mode's request and its guess, compiled here from its own source.
+#[path = "../../firmware-demo/src/low_thrust_model.rs"]
+mod fw_low_thrust_model;
+
+/// pykep 3.0.1's best final mass for the model mode's request (MJD2000 2000.6 + 398.7 d, 60
+/// random starts), kg (`tests/data/low_thrust/held_out.json`).
+const PYKEP_HELD_OUT_KG: f64 = 1230.5064340612919;
+
+/// The runs take about 3 s (case A) and 18 s (the model's guess) of QEMU; the limit only
+/// catches a hung firmware on a loaded machine.
 const QEMU_TIMEOUT: Duration = Duration::from_secs(600);
 
 /// pykep 3.0.1's converged case-A final mass, kg (`tests/data/low_thrust/case_a.json`).
@@ -154,11 +163,17 @@ fn one_line<'a>(lines: &'a [String], prefix: &str) -> &'a str {
     found[0]
 }
 
+/// The RAM the low-thrust model build is held to, bytes. The demo's goal of 128 KB
+/// ([`RAM_GOAL_BYTES`]) does not hold for it: its sampler scratch (79,360 B for the 16 x 32
+/// network with guidance) and the solver's stack (a 52 KB bound) need 136,160 B, so it is held
+/// to a part with 160 KB and the docs report it as over the demo's goal.
+const LOW_THRUST_MODEL_RAM_BYTES: u64 = 160_000;
+
 /// The static stack bound of `elf` against the high-water mark its run logged, and statics
-/// plus bound against the 128 KB goal (`call_graph::check_stack_bound`).
-fn stack_bound(elf: &Path, lines: &[String]) {
+/// plus bound against `goal` bytes (`call_graph::check_stack_bound`).
+fn stack_bound(elf: &Path, lines: &[String], goal: u64) {
     match traj_tests::call_graph::llvm_objdump() {
-        Some(objdump) => traj_tests::call_graph::check_stack_bound(&objdump, elf, lines, "low-thrust", RAM_GOAL_BYTES),
+        Some(objdump) => traj_tests::call_graph::check_stack_bound(&objdump, elf, lines, "low-thrust", goal),
         None => missing_tool(
             "the static stack bound",
             "llvm-objdump from the toolchain's llvm-tools component (`rustup component add llvm-tools`)",
@@ -185,7 +200,7 @@ fn low_thrust_firmware_matches_host() {
         println!("  {line}");
     }
     assert_eq!(run.code, Some(0), "the firmware must exit 0; log: {:#?}", run.lines);
-    stack_bound(&elf, &run.lines);
+    stack_bound(&elf, &run.lines, RAM_GOAL_BYTES);
 
     let guess_line = one_line(&run.lines, "low-thrust guess: ");
     let logged: Vec<u64> = guess_line.split_whitespace().skip(2).map(hex).collect();
@@ -244,6 +259,84 @@ fn low_thrust_firmware_matches_host() {
         run.lines
             .iter()
             .any(|l| l.starts_with("done: low-thrust solve, 2 marks")),
+        "the run finished"
+    );
+}
+
+/// The `low-thrust-model` build samples one guess onboard from the embedded low-thrust model
+/// (f16) for a held-out request and solves from it: the guess must equal the host's bit for
+/// bit (the same network, sampler and noise in traj-core), the solve must converge to pykep's
+/// best mass for the request to 1e-3 kg, and every logged number of the solution must equal
+/// the host's.
+#[test]
+fn low_thrust_model_firmware_matches_host() {
+    if !have_qemu() {
+        missing_tool(
+            "low_thrust_model_firmware_matches_host",
+            "qemu-system-arm is not on PATH (debian package qemu-system-arm)",
+        );
+        return;
+    }
+    let elf = build_firmware(&["low-thrust-model"], "low-thrust-model");
+    let run = run_qemu(&elf, QEMU_TIMEOUT);
+    println!("firmware (low-thrust-model) ran {:.2} s under QEMU; log:", run.seconds);
+    for line in &run.lines {
+        println!("  {line}");
+    }
+    assert_eq!(run.code, Some(0), "the firmware must exit 0; log: {:#?}", run.lines);
+    stack_bound(&elf, &run.lines, LOW_THRUST_MODEL_RAM_BYTES);
+
+    // The host draws the same guess from the same f16 file.
+    let bytes = traj_export::flat::AlignedBytes::copy_from(&std::fs::read(traj_models::low_thrust::F16_TRAJW).unwrap());
+    let view = traj_core::weights::WeightsView::from_bytes(bytes.as_slice()).unwrap();
+    let net = traj_core::nn::Ncsnv2::new(&view).unwrap();
+    let problem = fw_low_thrust_model::problem().unwrap();
+    let options = fw_low_thrust_model::options();
+    let shooting = lowthrust::Shooting::new(&problem, options.tol).unwrap();
+    let n = fw_low_thrust_model::IMAGE_LEN;
+    let (mut values, mut known) = (vec![0.0f32; n], vec![false; n]);
+    let (mut scratch, mut image) = (vec![0.0f32; fw_low_thrust_model::SCRATCH_LEN], vec![0.0f32; n]);
+    let start = fw_low_thrust_model::draw(
+        &net,
+        &view.header().scaling,
+        &shooting,
+        &mut values,
+        &mut known,
+        &mut scratch,
+        &mut image,
+    )
+    .unwrap();
+    let guess_line = one_line(&run.lines, "low-thrust model guess: ");
+    let logged: Vec<u64> = guess_line.split_whitespace().skip(3).take(8).map(hex).collect();
+    let host_guess: Vec<u64> = start[..8].iter().map(|v| v.to_bits()).collect();
+    assert_eq!(logged, host_guess, "the guess: firmware (left) and host (right) differ");
+
+    let host = lowthrust::solve_from(&problem, &start, &options).unwrap();
+    let host_line = solution_line(&host);
+    println!("host: {host_line}");
+    assert!(host.converged, "the model's guess converges on the host: {host_line}");
+    assert!(
+        (host.m_final_kg - PYKEP_HELD_OUT_KG).abs() < 1e-3,
+        "final mass {} kg against pykep's {PYKEP_HELD_OUT_KG}",
+        host.m_final_kg
+    );
+    let device_line = one_line(&run.lines, "low-thrust: converged ");
+    assert_eq!(
+        solution_bits(device_line),
+        solution_bits(&host_line),
+        "the solution: firmware (left) and host (right) differ"
+    );
+    let x_line = one_line(&run.lines, "low-thrust x: ");
+    let device_x: Vec<u64> = x_line.split_whitespace().skip(2).map(hex).collect();
+    let host_x: Vec<u64> = host.x[..8].iter().map(|v| v.to_bits()).collect();
+    assert_eq!(
+        device_x, host_x,
+        "the solved costates: firmware (left) and host (right) differ"
+    );
+    assert!(
+        run.lines
+            .iter()
+            .any(|l| l.starts_with("done: low-thrust model, 3 marks")),
         "the run finished"
     );
 }
