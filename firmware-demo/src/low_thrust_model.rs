@@ -73,6 +73,15 @@ pub enum DrawError {
     Sample(SampleError),
 }
 
+impl core::fmt::Display for DrawError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            DrawError::Guess(e) => write!(f, "the guess: {e}"),
+            DrawError::Sample(e) => write!(f, "sampling: {e}"),
+        }
+    }
+}
+
 /// One guess for `shooting`'s request from `net` (scaling `scaling`): the few-step path with
 /// the request's entries held (in `values` and `known`, `IMAGE_LEN` each), sampled into
 /// `image` with `scratch` (`SCRATCH_LEN`), and its first column as the solver's start.

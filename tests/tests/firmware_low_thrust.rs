@@ -305,7 +305,7 @@ fn low_thrust_model_firmware_matches_host() {
         &mut scratch,
         &mut image,
     )
-    .unwrap();
+    .unwrap_or_else(|e| panic!("the host's guess: {e}"));
     let guess_line = one_line(&run.lines, "low-thrust model guess: ");
     let logged: Vec<u64> = guess_line.split_whitespace().skip(3).take(8).map(hex).collect();
     let host_guess: Vec<u64> = start[..8].iter().map(|v| v.to_bits()).collect();
