@@ -293,4 +293,75 @@ mod tests {
         bad[8 * n] = f32::NAN;
         assert_eq!(start_from_image(&s, &sc, &bad), Err(GuessError::NotFinite));
     }
+
+    /// The image of a converged solution (its nodes scaled as the dataset scales them) gives
+    /// the multiple-shooting start: the first column's decision vector, the inner nodes close
+    /// to the solution's own arc (Catmull-Rom between 32 columns), and the multiple-shooting
+    /// solve from them converges to the same final mass.
+    #[test]
+    fn an_image_of_a_solution_starts_multiple_shooting_on_its_arc() {
+        use crate::lowthrust::multiple::solve_multiple_from_nodes;
+        use crate::lowthrust::solve::{SolveOptions, for_each_node, solve_from};
+        let p = Problem::PYKEP_CASE_A;
+        let s = Shooting::new(&p, SolveOptions::default().tol).unwrap();
+        let mut x = [0.0; MAX_UNKNOWNS];
+        x[..8].copy_from_slice(&[-0.0283, -0.1218, -0.1718, 0.0427, -0.0343, 0.6291, 0.1363, 0.7325]);
+        let best = solve_from(&p, &x, &SolveOptions::default()).unwrap();
+        assert!(best.converged);
+        let sc = scaling();
+        let n = 32;
+        let mut img = [0.0f32; ROWS * 32];
+        let (km, km_s) = (s.units.length_m / 1e3, s.units.speed_m_s / 1e3);
+        let mut nodes = [[0.0; DIM]; 32];
+        for_each_node(&s, &best.x, best.eps, n, |k, node, y| {
+            nodes[k] = *y;
+            let mut col = [0.0; ROWS];
+            col[0] = node.t_s;
+            for i in 0..3 {
+                col[1 + i] = y[i] * km;
+                col[4 + i] = y[3 + i] * km_s;
+            }
+            col[7] = y[6] * s.units.mass_kg;
+            col[8..15].copy_from_slice(&y[7..14]);
+            col[15] = best.x[7];
+            for (r, v) in col.iter().enumerate() {
+                img[r * n + k] = scale(&sc, r, *v).unwrap() as f32;
+            }
+        })
+        .unwrap();
+        let z = multiple_start_from_image(&s, &sc, &img, 2).unwrap();
+        for (j, (got, want)) in z.iter().zip(&best.x).take(8).enumerate() {
+            assert!((got - want).abs() < 2e-3, "x[{j}]: {got} against {want}");
+        }
+        // The inner node at half the flight, against the solution's nodes 15 and 16 around it.
+        for i in 0..DIM {
+            let (a, b) = (nodes[15][i], nodes[16][i]);
+            let (lo, hi) = (a.min(b), a.max(b));
+            let slack = 2e-3 * (1.0 + a.abs());
+            assert!(
+                z[8 + i] > lo - slack && z[8 + i] < hi + slack,
+                "Y_1[{i}] = {} not near [{lo}, {hi}]",
+                z[8 + i]
+            );
+        }
+        let opts = SolveOptions {
+            eps_start: 0.1,
+            ..SolveOptions::default()
+        };
+        let ms = solve_multiple_from_nodes(&s, 2, &z, &opts).unwrap();
+        assert!(ms.converged, "{ms:?}");
+        assert!(
+            (ms.m_final_kg - best.m_final_kg).abs() < 1e-6,
+            "{} against {}",
+            ms.m_final_kg,
+            best.m_final_kg
+        );
+        assert_eq!(
+            multiple_start_from_image(&s, &sc, &img, 5),
+            Err(GuessError::Length {
+                image: ROWS * 32,
+                expected: ROWS * 32
+            })
+        );
+    }
 }
