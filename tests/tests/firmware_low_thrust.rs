@@ -156,6 +156,24 @@ fn solution_bits(line: &str) -> Vec<String> {
         .collect()
 }
 
+/// The firmware's solution (`device_line` and its `low-thrust x:` line in `lines`) has the
+/// host's bits (`host`, formatted as `host_line`), and the run logged `done`.
+fn same_solution(lines: &[String], device_line: &str, host: &lowthrust::Solution, host_line: &str, done: &str) {
+    assert_eq!(
+        solution_bits(device_line),
+        solution_bits(host_line),
+        "the solution: firmware (left) and host (right) differ"
+    );
+    let x_line = one_line(lines, "low-thrust x: ");
+    let device_x: Vec<u64> = x_line.split_whitespace().skip(2).map(hex).collect();
+    let host_x: Vec<u64> = host.x[..8].iter().map(|v| v.to_bits()).collect();
+    assert_eq!(
+        device_x, host_x,
+        "the solved costates: firmware (left) and host (right) differ"
+    );
+    assert!(lines.iter().any(|l| l.starts_with(done)), "the run finished");
+}
+
 /// The one line of `lines` starting with `prefix`.
 fn one_line<'a>(lines: &'a [String], prefix: &str) -> &'a str {
     let found: Vec<&String> = lines.iter().filter(|l| l.starts_with(prefix)).collect();
@@ -243,23 +261,12 @@ fn low_thrust_firmware_matches_host() {
     );
     assert_eq!(host.thrust_arcs, 2, "case A has two thrust arcs: {host_line}");
 
-    assert_eq!(
-        solution_bits(device_line),
-        solution_bits(&host_line),
-        "the solution: firmware (left) and host (right) differ"
-    );
-    let x_line = one_line(&run.lines, "low-thrust x: ");
-    let device_x: Vec<u64> = x_line.split_whitespace().skip(2).map(hex).collect();
-    let host_x: Vec<u64> = host.x[..8].iter().map(|v| v.to_bits()).collect();
-    assert_eq!(
-        device_x, host_x,
-        "the solved costates: firmware (left) and host (right) differ"
-    );
-    assert!(
-        run.lines
-            .iter()
-            .any(|l| l.starts_with("done: low-thrust solve, 2 marks")),
-        "the run finished"
+    same_solution(
+        &run.lines,
+        device_line,
+        &host,
+        &host_line,
+        "done: low-thrust solve, 2 marks",
     );
 }
 
@@ -321,22 +328,11 @@ fn low_thrust_model_firmware_matches_host() {
         host.m_final_kg
     );
     let device_line = one_line(&run.lines, "low-thrust: converged ");
-    assert_eq!(
-        solution_bits(device_line),
-        solution_bits(&host_line),
-        "the solution: firmware (left) and host (right) differ"
-    );
-    let x_line = one_line(&run.lines, "low-thrust x: ");
-    let device_x: Vec<u64> = x_line.split_whitespace().skip(2).map(hex).collect();
-    let host_x: Vec<u64> = host.x[..8].iter().map(|v| v.to_bits()).collect();
-    assert_eq!(
-        device_x, host_x,
-        "the solved costates: firmware (left) and host (right) differ"
-    );
-    assert!(
-        run.lines
-            .iter()
-            .any(|l| l.starts_with("done: low-thrust model, 3 marks")),
-        "the run finished"
+    same_solution(
+        &run.lines,
+        device_line,
+        &host,
+        &host_line,
+        "done: low-thrust model, 3 marks",
     );
 }

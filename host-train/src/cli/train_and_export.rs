@@ -606,18 +606,7 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
         ("onnx", "f32", "onnx"),
     ] {
         let file = export_dir.join(format!("{stem}-{dtype}.{ext}"));
-        let v = stage(&[
-            "export".into(),
-            "--run".into(),
-            path_arg(&train_dir),
-            "--format".into(),
-            format.into(),
-            "--dtype".into(),
-            dtype.into(),
-            "--out".into(),
-            path_arg(&file),
-        ])?;
-        exports.insert(format!("{format}-{dtype}"), v);
+        exports.insert(format!("{format}-{dtype}"), export(&train_dir, format, dtype, &file)?);
     }
     seconds.insert("export".into(), json!(t.elapsed().as_secs_f64()));
     seconds.insert("total".into(), json!(started.elapsed().as_secs_f64()));
@@ -675,6 +664,22 @@ pub fn run(args: &Args) -> Result<Report, CliError> {
     })
 }
 
+/// `traj export` of the run `train_dir` in `format` (flat or onnx) and `dtype` to `file`,
+/// checked on reload; its report.
+fn export(train_dir: &Path, format: &str, dtype: &str, file: &Path) -> Result<Value, CliError> {
+    stage(&[
+        "export".into(),
+        "--run".into(),
+        path_arg(train_dir),
+        "--format".into(),
+        format.into(),
+        "--dtype".into(),
+        dtype.into(),
+        "--out".into(),
+        path_arg(file),
+    ])
+}
+
 /// The low-thrust family's end of the chain: the flat exports (f16 and f32, each checked on
 /// reload) under `export/`, then `traj low-thrust benchmark` of the f32 export on `count`
 /// held-out requests into `evaluation/`.
@@ -695,18 +700,7 @@ fn finish_low_thrust(
     let mut exports = serde_json::Map::new();
     for dtype in ["f16", "f32"] {
         let file = export_dir.join(format!("{stem}-{dtype}.trajw"));
-        let v = stage(&[
-            "export".into(),
-            "--run".into(),
-            path_arg(train_dir),
-            "--format".into(),
-            "flat".into(),
-            "--dtype".into(),
-            dtype.into(),
-            "--out".into(),
-            path_arg(&file),
-        ])?;
-        exports.insert(format!("flat-{dtype}"), v);
+        exports.insert(format!("flat-{dtype}"), export(train_dir, "flat", dtype, &file)?);
     }
     seconds.insert("export".into(), json!(t.elapsed().as_secs_f64()));
     let t = Instant::now();
