@@ -104,8 +104,10 @@ pub enum Command {
     /// from fresh weights; `--preset shipped` runs the shipped model's six-stage chain;
     /// `--preset smoke` runs the whole pipeline on a tiny model in under a minute.
     TrainAndExport(train_and_export::Args),
-    /// Low-thrust transfers by the indirect method (Pontryagin, single shooting on the
-    /// costates): `solve` one rendezvous from a problem file.
+    /// Low-thrust transfers by the indirect method (Pontryagin, shooting on the costates):
+    /// `solve` one rendezvous from a problem file, build the Earth->Mars `dataset`,
+    /// `generate` guesses with the low-thrust model, `benchmark` guesses against random
+    /// restarts.
     #[command(subcommand)]
     LowThrust(low_thrust::LowThrustCommand),
     /// Build and runtime facts: versions, libtorch, CUDA.
