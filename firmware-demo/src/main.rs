@@ -81,11 +81,7 @@ fn main() -> ! {
             start: START,
         },
     );
-    defmt::info!(
-        "stack: high-water {=usize} bytes of {=usize} (the RAM left after the statics)",
-        stack::run_high_water_bytes(),
-        stack::region_bytes()
-    );
+    log_stack_high_water();
     let code = match result {
         Ok(()) => ExitCode::Success,
         Err(failure) => {
@@ -105,11 +101,7 @@ fn main() -> ! {
 fn main() -> ! {
     stack::paint();
     let result = run_low_thrust::run();
-    defmt::info!(
-        "stack: high-water {=usize} bytes of {=usize} (the RAM left after the statics)",
-        stack::run_high_water_bytes(),
-        stack::region_bytes()
-    );
+    log_stack_high_water();
     let code = match result {
         Ok(()) => ExitCode::Success,
         Err(e) => {
@@ -141,11 +133,7 @@ fn main() -> ! {
             known: KNOWN,
         },
     );
-    defmt::info!(
-        "stack: high-water {=usize} bytes of {=usize} (the RAM left after the statics)",
-        stack::run_high_water_bytes(),
-        stack::region_bytes()
-    );
+    log_stack_high_water();
     let code = match result {
         Ok(()) => ExitCode::Success,
         Err(code) => {
@@ -154,6 +142,16 @@ fn main() -> ! {
         }
     };
     exit(code)
+}
+
+/// Logs the run's stack high-water mark against the RAM left after the statics (every mode's
+/// last line before its exit).
+fn log_stack_high_water() {
+    defmt::info!(
+        "stack: high-water {=usize} bytes of {=usize} (the RAM left after the statics)",
+        stack::run_high_water_bytes(),
+        stack::region_bytes()
+    );
 }
 
 /// A panic is a bug (every bad input has a typed error): log it and exit with its own code.
